@@ -2,7 +2,7 @@
 
 ``simulate_gallery_set(out_dir)`` writes the contract's galleries layout
 (``OUT/<vehicle_id>/<vehicle_id>_<k>.png``, ``OUT/spectrum.txt``, ``OUT/manifest.json`` with
-the ground truth) for 9 vehicles × 6 images: views all round the vehicle (azimuth
+the ground truth, ``OUT/boxes.json`` with each vehicle's box as a detector would give it) for 9 vehicles × 6 images: views all round the vehicle (azimuth
 ``offset + 60°·k`` ± 15°, so the set covers the full circle), elevation 5–35°, the vehicle
 spanning 40–75 % of the image width (less head-on: the camera stays 1.6 lengths away), a sun in a random direction with random strength,
 ambient and tint, cluttered or gradient backgrounds, a ground shadow, glossy highlights,
@@ -204,7 +204,8 @@ def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicle
     if manifest_path.is_file():
         try:
             old = json.loads(manifest_path.read_text())
-            if old.get("params_hash") == phash and all((out / r["file"]).is_file() for r in old["images"]):
+            if old.get("params_hash") == phash and (out / "boxes.json").is_file() \
+                    and all((out / r["file"]).is_file() for r in old["images"]):
                 return out
         except (ValueError, KeyError):
             pass
@@ -258,6 +259,9 @@ def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicle
                      for v in vehicles],
         "images": records,
     }
+    # The vehicle boxes a detector would hand over (the projected vehicle's box), in the
+    # layout's optional boxes.json; evaluate recognition --no-boxes ignores them.
+    (out / "boxes.json").write_text(json.dumps({r["file"]: r["bbox"] for r in records}, indent=1))
     manifest_path.write_text(json.dumps(manifest, indent=1))
     return out
 

@@ -9,9 +9,11 @@ albedo x SH fits them.
 
 ``appearance_residual`` renders the template's part labels and normals at the pose, fits
 the 9 SH coefficients (the albedo folds into them) to the grey body pixels by least squares
-and returns the RMS residual divided by the mean body grey level, plus the window/body grey
-ratio (windows should be darker). Worked number: body pixels 0.50 +- 0.05 around the fit
-give a residual 0.05 / 0.5 = 0.10; windows at 0.1 over such a body give a ratio 0.2.
+(trimmed: refitted on the best-fitting ``KEEP_FRACTION`` of them, so a two-tone roof or a
+highlight is outliers, not misfit) and returns the RMS residual of those pixels divided by
+the mean body grey level, plus the window/body grey ratio (windows should be darker). Worked
+number: kept body pixels 0.05 RMS off the fit over a mean grey of 0.5 give a residual
+0.05 / 0.5 = 0.10; windows at 0.1 over such a body give a ratio 0.2.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ __all__ = ["appearance_residual", "appearance_cost"]
 MAX_SIDE = 200  # px: the image is judged at most this large (shading is smooth)
 MIN_BODY_PX = 40
 WINDOW_WEIGHT = 0.5  # appearance_cost = residual + WINDOW_WEIGHT * window ratio
+KEEP_FRACTION = 0.75  # the residual is judged on the best-fitting 75 % of the body pixels
 
 
 def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> tuple[float, float]:
@@ -53,7 +56,13 @@ def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: In
     v = grey[body].astype(np.float64)
     B = sh_basis(g.normals[body])
     coef, *_ = np.linalg.lstsq(B, v, rcond=None)
-    res = float(np.sqrt(np.mean((B @ coef - v) ** 2)) / max(v.mean(), 1e-3))
+    # Trimmed: refit on the best-fitting KEEP_FRACTION and judge by those pixels only, so a
+    # second paint (a black roof) or a highlight does not condemn the true view.
+    r = np.abs(B @ coef - v)
+    keep = r <= np.quantile(r, KEEP_FRACTION)
+    coef, *_ = np.linalg.lstsq(B[keep], v[keep], rcond=None)
+    r = np.sort(np.abs(B @ coef - v))[: max(1, int(KEEP_FRACTION * len(v)))]
+    res = float(np.sqrt(np.mean(r ** 2)) / max(v.mean(), 1e-3))
     ratio = float(grey[win].mean() / max(v.mean(), 1e-3)) if win.sum() >= 10 else 1.0
     return res, ratio
 
@@ -62,3 +71,4 @@ def appearance_cost(image: np.ndarray, template: Template, pose: Pose, K: Intrin
     """One number (lower = more consistent): residual + WINDOW_WEIGHT * window ratio."""
     res, ratio = appearance_residual(image, template, pose, K)
     return res + WINDOW_WEIGHT * ratio
+

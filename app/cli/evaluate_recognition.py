@@ -7,6 +7,9 @@ report folder (index.html, results.json, table.md, similarity / rate-vs-k / CMC 
 content under ``$VMATCH_CACHE_DIR`` (default ``~/.cache/vmatch/fits``), so reruns cost little.
 ``--known-poses`` fits with the ground-truth model and pose of ``DIR/manifest.json`` (as
 engine.gallery_sim and the Cycles set write it): an ablation without pose-search errors.
+An optional ``DIR/boxes.json`` ``{"<vehicle_id>/<image>": [x, y, w, h]}`` gives vehicle boxes
+(a detector's or an annotator's; engine.gallery_sim writes one): those images are fitted inside
+their box; ``--no-boxes`` ignores the file and locates every vehicle.
 See engine.evaluation.recognition_eval for the protocol and the folder rules.
 """
 
@@ -33,13 +36,16 @@ def register(sub) -> None:
     p.add_argument("--no-cache", action="store_true", help="fit every image again and store nothing")
     p.add_argument("--known-poses", action="store_true",
                    help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
+    p.add_argument("--no-boxes", action="store_true",
+                   help="ignore DIR/boxes.json and locate every vehicle without a box")
     p.set_defaults(func=run)
 
 
-def default_report_dir(gallery_dir: str, known_poses: bool = False) -> Path:
+def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False) -> Path:
     base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
     name = Path(gallery_dir).resolve().name or "galleries"
-    return base / (f"recognition-{name}" + ("-known-poses" if known_poses else ""))
+    suffix = "-known-poses" if known_poses else "-no-boxes" if no_boxes else ""
+    return base / f"recognition-{name}{suffix}"
 
 
 def cache_dir(args) -> Path | None:
@@ -53,6 +59,7 @@ def run(args) -> dict:
     from engine.evaluation.recognition_eval import METHODS, run_recognition
 
     methods = parse_methods(args.methods, METHODS, "evaluate recognition")
-    out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses)
+    out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses, args.no_boxes)
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
-                           progress=sys.stderr.isatty(), known_poses=args.known_poses)
+                           progress=sys.stderr.isatty(), known_poses=args.known_poses,
+                           use_boxes=not args.no_boxes)

@@ -2,7 +2,10 @@
 
 ``DIR/<vehicle_id>/<image>.(png|jpg|jpeg)``, one sub-folder per physical vehicle, optional
 ``DIR/spectrum.txt``; ``DIR/manifest.json`` (as engine.gallery_sim and the Cycles development
-set write it) gives the known poses of the ablation.
+set write it) gives the known poses of the ablation; optional ``DIR/boxes.json`` (our
+extension of the contract's layout) gives vehicle boxes, as a detector or an annotator
+would: ``{"<vehicle_id>/<image>": [x, y, w, h], ...}`` in pixels; listed images are fitted
+inside their box (``--bbox``), the others are located by the fit itself.
 
 Spectrum rule (images of one spectrum are never compared with another): ``DIR/spectrum.txt``
 says ``visible`` (default) or ``nir``; a vehicle folder may hold its own spectrum.txt, and
@@ -116,6 +119,47 @@ def load_galleries(root: str | Path) -> GallerySet:
     if len(vehicle_ids) < 2:
         raise InputError(f"{root} holds one vehicle folder; recognition needs at least two vehicles")
     return GallerySet(root, spectrum, vehicle_ids, paths, np.asarray(labels, dtype=np.int64))
+
+
+BOXES_FILE = "boxes.json"
+
+
+def load_boxes(gallery: GallerySet) -> dict[str, tuple[float, float, float, float]]:
+    """The vehicle boxes of ``DIR/boxes.json`` per image name (``vehicle/file``), {} without
+    the file. Each value must be four finite numbers x, y, w, h with w, h > 0 and name an
+    image of the set (a stale name is an error, not silently ignored); whether a box lies
+    inside its image is checked when the image is read (``check_box``)."""
+    path = gallery.root / BOXES_FILE
+    if not path.is_file():
+        return {}
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError:
+        raise InputError(f"{path} is not valid JSON; expected {{\"<vehicle_id>/<image>\": [x, y, w, h]}}") from None
+    if not isinstance(raw, dict):
+        raise InputError(f"{path} must map image names to boxes: {{\"<vehicle_id>/<image>\": [x, y, w, h]}}")
+    names = set(gallery.image_names())
+    out = {}
+    for name, box in raw.items():
+        if name not in names:
+            raise InputError(f"{path} gives a box for {name!r}, which is not an image of the set")
+        try:
+            x, y, w, h = (float(v) for v in box)
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: the box of {name} must be four numbers [x, y, w, h]") from None
+        if not all(np.isfinite([x, y, w, h])) or w <= 0 or h <= 0:
+            raise InputError(f"{path}: the box of {name} must have a positive width and height")
+        out[name] = (x, y, w, h)
+    return out
+
+
+def check_box(name: str, box, width: int, height: int) -> None:
+    """InputError unless ``box`` [x, y, w, h] lies inside a ``width`` x ``height`` image
+    (half a pixel of slack, as the fit's own check)."""
+    x, y, w, h = box
+    if x < -0.5 or y < -0.5 or x + w > width + 0.5 or y + h > height + 0.5:
+        raise InputError(f"{BOXES_FILE}: the box {x:g},{y:g},{w:g},{h:g} of {name} lies outside its "
+                         f"{width}x{height} image")
 
 
 def read_gallery_image(path: Path, spectrum: str) -> tuple[np.ndarray, bytes]:

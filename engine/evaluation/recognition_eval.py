@@ -37,14 +37,14 @@ import numpy as np
 
 from ..errors import InputError, VmatchError
 from .fit_cache import FitCache, engine_version_tag
-from .gallery_folder import (IMAGE_SUFFIXES, GallerySet, KnownView, load_galleries, load_known_views,
-                             read_gallery_image)
+from .gallery_folder import (IMAGE_SUFFIXES, GallerySet, KnownView, check_box, load_boxes,
+                             load_galleries, load_known_views, read_gallery_image)
 
 __all__ = [  # the experiment, plus the folder and cache helpers it is used with
     "METHODS", "CMC_RANKS", "RecognitionRates", "recognition_rates", "expected_rank1", "expected_cmc",
     "distance_matrix", "distance_matrices", "engine_distances", "comparable_fraction", "nan_as_inf",
     "FitOutcome", "fit_gallery", "pose_agreement", "run_recognition", "FitCache", "engine_version_tag", "IMAGE_SUFFIXES",
-    "GallerySet", "KnownView", "load_galleries", "load_known_views", "read_gallery_image",
+    "GallerySet", "KnownView", "load_galleries", "load_known_views", "load_boxes", "read_gallery_image",
 ]
 
 METHODS = ("full", "uniform_albedo", "average_texture", "no_illumination")
@@ -255,19 +255,25 @@ class FitOutcome:
 
 
 def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
-                fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None) -> FitOutcome:
-    """Fit every image (cache first). Every file is checked (readable, spectrum rule) before
-    any fitting starts, so bad input fails at once with InputError. An image the pipeline
-    cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts as never matching.
-    ``known`` (``load_known_views``) fits with the true model and pose instead of searching."""
+                fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None,
+                boxes: dict[str, tuple] | None = None) -> FitOutcome:
+    """Fit every image (cache first). Every file is checked (readable, spectrum rule, its box
+    inside it) before any fitting starts, so bad input fails at once with InputError. An
+    image the pipeline cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts
+    as never matching. ``known`` (``load_known_views``) fits with the true model and pose
+    instead of searching; ``boxes`` (``load_boxes``) fits the listed images inside their box."""
     if fit_fn is None:
         from ..fit import fit_image as fit_fn
     t0 = time.perf_counter()
     out = FitOutcome([], [])
     names = gallery.image_names()
+    boxes = {} if known is not None else dict(boxes or {})
     for name, path in zip(names, gallery.paths):
-        _, data = read_gallery_image(path, gallery.spectrum)
+        image, data = read_gallery_image(path, gallery.spectrum)
         variant = gallery.spectrum if known is None else f"{gallery.spectrum}|known:{known[name].tag()}"
+        if name in boxes:
+            check_box(name, boxes[name], image.shape[1], image.shape[0])
+            variant += "|box:" + ",".join(f"{v:.2f}" for v in boxes[name])
         out.keys.append(cache.key(data, variant))
     for i, path in enumerate(_progress(gallery.paths, progress, "fitting", total=gallery.n_images)):
         fit = cache.get_fit(out.keys[i])
@@ -280,6 +286,8 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
         else:
             image, _ = read_gallery_image(path, gallery.spectrum)
             kwargs = {} if known is None else known[names[i]].fit_kwargs(image.shape[1], image.shape[0])
+            if names[i] in boxes:
+                kwargs["bbox"] = boxes[names[i]]
             try:
                 fit = fit_fn(image, gallery.spectrum, **kwargs)
             except VmatchError as exc:  # this image fails, the experiment goes on
@@ -316,20 +324,23 @@ def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownV
 
 
 def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
-                    out_dir: str | Path | None = None, progress: bool = False, known_poses: bool = False) -> dict:
+                    out_dir: str | Path | None = None, progress: bool = False, known_poses: bool = False,
+                    use_boxes: bool = True) -> dict:
     """Run the experiment on a galleries folder; write the report when ``out_dir`` is given.
 
     Returns the contract's JSON (``methods`` → rates) plus n_vehicles, n_images, spectrum,
-    poses ("searched" or "known": the manifest's, see ``load_known_views``), timings, failed
-    fits and the report path.
+    poses ("searched" or "known": the manifest's, see ``load_known_views``), boxes ("given":
+    every image has one in ``DIR/boxes.json``, "located": none used, or "given for N of M";
+    ``use_boxes`` False ignores the file), timings, failed fits and the report path.
     """
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise InputError(f"unknown method {unknown[0] if unknown else '(none)'}; choose among {', '.join(METHODS)}")
     gallery = load_galleries(root)
     known = load_known_views(gallery) if known_poses else None
+    boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes)
     n = gallery.n_images
     matrices, method_seconds = {}, {}
     for method in methods:
@@ -353,6 +364,8 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
         "images_per_vehicle": gallery.images_per_vehicle,
         "spectrum": gallery.spectrum,
         "poses": "known" if known_poses else "searched",
+        "boxes": ("located" if not boxes else "given" if len(boxes) == len(gallery.paths)
+                  else f"given for {len(boxes)} of {len(gallery.paths)}"),
         "protocol": "every image is the probe once; rates averaged exactly over every choice of "
                     "k gallery images per vehicle (the probe never in a gallery)",
         "failed_fits": {gallery.image_names()[i]: msg for i, msg in fits.errors.items()},

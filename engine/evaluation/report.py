@@ -175,7 +175,8 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
     title = f"Recognition: {gallery.root.name}"
     sub = (f"{result['n_vehicles']} vehicles, {result['n_images']} images ({result['spectrum']}), "
            f"gallery sizes 1–{max(1, result['images_per_vehicle'] - 1)}"
-           + (", known poses (manifest; no pose search)" if result.get("poses") == "known" else ""))
+           + (", known poses (manifest; no pose search)" if result.get("poses") == "known" else
+              f", vehicle boxes {result['boxes']}" if result.get("boxes") else ""))
 
     pngs = {}
     for m in methods:

@@ -53,3 +53,27 @@ def test_true_view_beats_front_rear_and_mirror_flips(tid, az):
                        noise_std=0.02, seed=int(az)).image
     costs = [appearance_cost(img, tpl, _view(tpl, a, K), K) for a in (az, 180 - az, az + 180, -az)]
     assert int(np.argmin(costs)) == 0, costs
+
+
+
+@pytest.mark.parametrize("az", [64.0, 150.0, 300.0])
+def test_two_tone_roof_is_trimmed_not_a_misfit(az, monkeypatch):
+    """A yellow compact with a black roof (a gallery confuser). Untrimmed, the roof is a
+    misfit of one albedo x SH (measured residual 0.25-0.44 at the true view) and at 150 deg
+    the rear flip even looked more consistent; trimmed, the true view's residual is
+    0.03-0.05 and its cost the lowest of the four views."""
+    import engine.pose_appearance as pa
+    from engine.gallery_sim import SimVehicle, face_albedo, render_vehicle
+
+    tpl = get_template("compact")
+    K = Intrinsics.default(320, 240)
+    veh = SimVehicle("y", "compact", (0.8, 0.65, 0.05), 0.7, (0.03, 0.03, 0.03), 0.05)
+    sh = np.repeat(sh_from_light(np.array([0.4, -0.6, -0.7]), 0.7, 0.25), 3, axis=0)
+    img, _ = render_vehicle(tpl, face_albedo(tpl, veh, "visible"), _view(tpl, az, K), K, sh,
+                            np.random.default_rng(3), background="gradient", noise_std=0.01)
+    views = [_view(tpl, a, K) for a in (az, 180 - az, az + 180, -az)]
+    assert appearance_residual(img, tpl, views[0], K)[0] < 0.06
+    costs = [appearance_cost(img, tpl, v, K) for v in views]
+    assert int(np.argmin(costs)) == 0, costs
+    monkeypatch.setattr(pa, "KEEP_FRACTION", 1.0)
+    assert appearance_residual(img, tpl, views[0], K)[0] > 0.2

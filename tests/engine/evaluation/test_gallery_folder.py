@@ -175,3 +175,33 @@ def test_known_views_errors(tiny_set, tmp_path):
     (g / "manifest.json").unlink()
     with pytest.raises(InputError, match="known poses need"):
         gf.load_known_views(gf.load_galleries(g))
+
+
+# --------------------------------------------------------------------------- boxes.json
+
+
+def test_boxes_are_read_per_image(tmp_path):
+    g = gf.load_galleries(_folder(tmp_path))
+    assert gf.load_boxes(g) == {}
+    (tmp_path / "boxes.json").write_text(json.dumps({"car0/0.png": [1, 2, 30, 20], "car1/1.png": [0, 0, 64, 48]}))
+    g = gf.load_galleries(tmp_path)  # boxes.json beside the folders is not an image folder
+    assert g.n_images == 4
+    assert gf.load_boxes(g) == {"car0/0.png": (1.0, 2.0, 30.0, 20.0), "car1/1.png": (0.0, 0.0, 64.0, 48.0)}
+    gf.check_box("car1/1.png", (0, 0, 64, 48), 64, 48)
+    with pytest.raises(InputError, match="lies outside its 64x48 image"):
+        gf.check_box("car1/1.png", (10, 0, 64, 48), 64, 48)
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not valid JSON"),
+    ("[[1, 2, 3, 4]]", "must map image names"),
+    ('{"car0/9.png": [1, 2, 3, 4]}', "not an image of the set"),
+    ('{"car0/0.png": [1, 2, 3]}', "four numbers"),
+    ('{"car0/0.png": [1, 2, 0, 4]}', "positive width and height"),
+    ('{"car0/0.png": [1, 2, "nan", 4]}', "positive width and height"),
+])
+def test_bad_boxes_file(tmp_path, content, message):
+    _folder(tmp_path)
+    (tmp_path / "boxes.json").write_text(content)
+    with pytest.raises(InputError, match=message):
+        gf.load_boxes(gf.load_galleries(tmp_path))

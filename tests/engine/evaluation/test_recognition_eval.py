@@ -227,3 +227,28 @@ def test_distance_matrices_go_probe_by_probe():
     mats, secs = rec.distance_matrices(3, {"a": fn("a"), "b": fn("b")}, after_row=released.append)
     assert order == [(0, "a"), (0, "b"), (1, "a"), (1, "b"), (2, "a"), (2, "b")] and released == [0, 1, 2]
     assert mats["a"][2, 1] == 1 and mats["b"][0, 2] == 12 and set(secs) == {"a", "b"}
+
+
+def test_boxes_reach_the_fit_and_the_cache_key(tiny_set, tmp_path):
+    """Images listed in boxes.json are fitted inside their box; a box is part of the cache
+    key (the same bytes with and without a box are different fits); a box outside its image
+    fails before any fit."""
+    g = rec.load_galleries(tiny_set)
+    boxes = rec.load_boxes(g)
+    assert sorted(boxes) == g.image_names()  # engine.gallery_sim writes one per image
+    seen = []
+
+    def fit_fn(image, spectrum, **kwargs):
+        seen.append(kwargs.get("bbox"))
+        raise InputError("not fitted in this test")
+
+    cache = rec.FitCache(None)
+    name = g.image_names()[0]
+    with_box = rec.fit_gallery(g, cache, fit_fn=fit_fn, boxes={name: boxes[name]})
+    assert seen == [boxes[name], None, None, None] and len(with_box.errors) == 4
+    without = rec.fit_gallery(g, cache, fit_fn=fit_fn)
+    assert with_box.keys[0] != without.keys[0] and with_box.keys[1:] == without.keys[1:]
+    seen.clear()
+    with pytest.raises(InputError, match="lies outside"):
+        rec.fit_gallery(g, cache, fit_fn=fit_fn, boxes={name: (100.0, 0.0, 100.0, 50.0)})
+    assert seen == []
