@@ -58,7 +58,9 @@ class FitOut(BaseModel):
     model_config = ConfigDict(extra="allow")
     model: str
     model_scores: dict[str, float | None] = Field(
-        ..., description="average closest-point distance in pixels per template (lower is better)")
+        ..., description="per template, the robust average closest-point distance in pixels of its best pose, "
+                         "weighted by how well one albedo x SH explains its body (lower is better; the chosen "
+                         "model has the lowest)")
     pose: PoseOut
     intrinsics: IntrinsicsOut
     chamfer_px: float | None

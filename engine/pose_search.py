@@ -3,11 +3,12 @@ Determination" and "Pose Recovery", Eq. 1.1).
 
 Pipeline of ``recover_pose``:
 
-1. **Where**: the caller's ``bbox``. Without one (``_recover_without_box``): a rough pose
-   (coarse + quick search of all templates) in each of the two best boxes of
-   ``engine.locate`` gives the vehicle's projected box, and the search below runs in it as
-   if it had been given (located boxes are rough; a fitted outline bounds the vehicle well).
-   Each box is cut out with a margin and resized so the vehicle is ``WORK_SIZE`` px across
+1. **Where**: the caller's ``bbox``. Without one (``_recover_without_box``): rough poses
+   (coarse + quick search of all templates) in the best boxes of ``engine.locate`` give
+   projected boxes, and the search below runs in up to three of them as if given (located
+   boxes are rough; a fitted outline bounds the vehicle well); the fit of lowest
+   ``choice_cost`` wins. Each box is cut out with a margin and resized so the vehicle is
+   ``WORK_SIZE`` px across
    (the *work frame*: ``K`` cropped and scaled, so a pose means the same in both frames).
 2. **Which model** (coarse search): every template's viewpoint library (azimuth every 10 deg
    over the full circle x elevations 0-40 deg, ``engine.pose_library``) is placed into the
@@ -24,12 +25,11 @@ Pipeline of ``recover_pose``:
    stops above a threshold a large jump is tried to leave a local minimum. Coarse-to-fine
    over a 2-level pyramid; visibility (depth render) is refreshed only at accepted poses.
 4. Template and flip are chosen together (``_joint_choice``): each refined template's three
-   flips (azimuth 180 - a, a + 180, -a about the vehicle centre) are searched briefly;
-   among all of these candidates that fit the edges within 25 % of the best, the shading
-   decides as well (``engine.pose_appearance``: one albedo x SH on the body, dark
-   windows): lowest ``robust * (1 + 0.5 residual + 0.25 window ratio)``. Edges alone
-   confuse a box-like outline with its flips and near-alike templates; on the synthetic
-   gallery set with boxes this took the right template from 46 to 48 of 54 images.
+   flips (azimuth 180 - a, a + 180, -a about the vehicle centre) are searched briefly; they,
+   the refined results and the other templates' best quick results are ranked by
+   ``choice_cost`` = robust distance x (1 + 0.5 shading residual + 0.25 window ratio)
+   (``engine.pose_appearance``: one albedo x SH on the body, dark windows). Edges alone
+   confuse a box-like outline with its flips and near-alike templates.
 
 Distances are reported in pixels of the caller's image. Worked number: a work frame scaled
 by 0.5 from the photo turns a 2.0 px work distance into 4.0 px.
@@ -61,9 +61,8 @@ TAU_FRAC = 0.06  # truncation distance as a fraction of the vehicle size (px / p
 MAX_REFINE_POINTS = 300
 QUICK_POINTS = 100  # points and iterations of the quick search after the coarse one
 QUICK_ITER = 15
-# Final choice (``_joint_choice``): candidates within 25 % of the best robust distance are
-# ranked by robust * (1 + RESIDUAL_WEIGHT * shading residual + WINDOW_WEIGHT * window ratio).
-CHOICE_EDGE_TOL = 1.25
+# Final choice (``_joint_choice``): candidates ranked by ``choice_cost`` = robust distance x
+# (1 + RESIDUAL_WEIGHT * shading residual + WINDOW_WEIGHT * window ratio).
 RESIDUAL_WEIGHT = 0.5
 WINDOW_WEIGHT = 0.25
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
@@ -73,10 +72,12 @@ REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-l
 class PoseEstimate:
     """Result of ``recover_pose`` (distances in pixels of the caller's image).
 
-    ``model_scores``: robust average closest-point distance per template tried (lower is
-    better; the chosen model has the lowest); ``chamfer_px``: Eq. 1.1 (plain model->image
-    mean) at the final pose; ``chamfer_robust_px``: the robust one there; ``bbox``
-    [x, y, w, h] of the projected vehicle (render mesh, clipped to the image).
+    ``model_scores``: per template, the robust average closest-point distance of its best
+    pose weighted by the shading factor of ``choice_cost`` (lower is better; the chosen
+    model has the lowest; e.g. 2.0 px with factor 1.125 scores 2.25); ``chamfer_px``:
+    Eq. 1.1 (plain model->image mean) at the final pose; ``chamfer_robust_px``: the robust
+    one there; ``bbox`` [x, y, w, h] of the projected vehicle (render mesh, clipped to the
+    image).
     """
 
     model: str
@@ -133,8 +134,10 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     half = cv2.resize(work, (max(1, cw // 2), max(1, ch // 2)), interpolation=cv2.INTER_AREA)
     Kh = Kw.scaled(0.5)
     Kh = Intrinsics(Kh.fx, Kh.fy, Kh.cx, Kh.cy, half.shape[1], half.shape[0])
-    levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7), Kh, tau / 2))
-    levels.append((edge_map(work, truncate=tau), Kw, tau))
+    import os
+    _sf = float(os.environ.get("VM_SF", "0.11"))
+    levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7, strong_fraction=_sf), Kh, tau / 2))
+    levels.append((edge_map(work, truncate=tau, strong_fraction=_sf), Kw, tau))
     return WorkFrame(Kw, float(np.sqrt(sx * sy)), boxw, levels)
 
 
@@ -531,16 +534,11 @@ def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
     # The paper's step: the best templates are refined fully (coarse-to-fine, visibility
     # re-rendered), from their best quick results.
     ranked = sorted(quick, key=lambda k: quick[k][0].score.robust)
-    scores = {k: quick[k][0].score.robust / wf.scale for k in ranked}
     refined: list[Candidate] = []
     for k in ranked[:n_refine_templates]:
         tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][:n_refine_each]]
-        best = min(tried + quick[k][:1], key=lambda c: c.score.robust)
-        refined.append(best)
-        scores[k] = min(scores[k], best.score.robust / wf.scale)
-    win = min(refined, key=lambda c: c.score.robust)
-    if flip_check:
-        win = _joint_choice(img, K, wf, refined, scores)
+        refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
+    win, choice_scores, win_cost = _joint_choice(img, K, wf, refined, quick, flips=flip_check)
     t2 = time.perf_counter()
     tau = wf.fine[2]
     if win.score.robust > REJECT_FRAC * tau or win.score.n_model == 0:
@@ -548,38 +546,47 @@ def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
     bb = _projected_box(win.template, win.pose, K)
     return PoseEstimate(
         model=win.template.id,
-        model_scores={k: float(v) for k, v in scores.items()},
+        model_scores={k: float(v) for k, v in choice_scores.items()},
         pose=win.pose,
         chamfer_px=float(win.score.plain / wf.scale),
         chamfer_robust_px=float(win.score.robust / wf.scale),
         bbox=bb,
         timings_ms={"model_selection": (t1 - t0) * 1000.0, "pose": (t2 - t1) * 1000.0},
         details={"m2i_px": win.score.m2i / wf.scale, "i2m_px": win.score.i2m / wf.scale,
-                 "work_scale": wf.scale, "boxes_tried": [list(map(float, box))]},
+                 "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost},
     )
 
 
 ROUGH_KEEP = 5  # no bbox: quick searches per located box (over all templates) for the rough pose
-ROUGH_BOXES = 2  # located boxes tried
+ROUGH_BOXES = 6  # located boxes tried
 ROUGH_VIEWS = (2, 6)  # ... from a lighter coarse search: placements kept, views on the fine level
+BOX_FITS = 3  # distinct rough boxes searched fully at most ...
+# ... stopping at the first whose ``choice_cost`` (work-frame px, so relative to the box) is
+# below CONFIDENT_COST. On the synthetic gallery set (54 images, three boxes each) right fits
+# (template right, azimuth within 15 deg, IoU >= 0.6) cost 1.6 / 2.3 / 3.5 (10th / 50th /
+# 90th percentile), fits on clutter or wrong ones 3.7 or more (5th percentile), none below 2.8.
+CONFIDENT_COST = 2.8
 
 
 def _recover_without_box(img, K, templates, n_refine_templates, n_refine_each, flip_check, t0) -> PoseEstimate:
-    """No bbox: a rough pose in the located boxes gives a tight box, then the bbox search.
+    """No bbox: rough poses in the located boxes give tight boxes, then the bbox search.
 
     The located boxes (``engine.locate``) are rough (median IoU with the true box 0.66 on
-    the synthetic gallery set), and both the coarse placement and the image->model term
-    depend on the box. So: in each of the ``ROUGH_BOXES`` best located boxes a lighter
-    coarse search of every template and a quick search of its ``ROUGH_KEEP`` best
-    placements; the projected box of the best of all of those (work-frame distances are
-    relative to the box size, so boxes compare by them) - even a wrong template's outline,
-    aligned to the edges, bounds the vehicle closely - is handed to the bbox path."""
-    from .locate import locate_vehicle
+    the synthetic gallery set; clutter fools the chamfer locator), and both the coarse
+    placement and the image->model term depend on the box. So: in each of the
+    ``ROUGH_BOXES`` best located boxes a lighter coarse search of every template and a quick
+    search of its ``ROUGH_KEEP`` best placements; the projected boxes of the best of those
+    (work-frame distances are relative to the box size, so boxes compare by them) - even a
+    wrong template's outline, aligned to the edges, bounds the vehicle closely - are handed
+    to the bbox path, best first, up to ``BOX_FITS`` distinct ones, stopping at a confident
+    fit; the fit of lowest ``choice_cost`` wins (edges alone rank clutter as high as the
+    vehicle; shading and dark windows do not). On the synthetic gallery set this took
+    template-and-azimuth-right fits from 35 to 41 of 54 images (median 1.4 -> 2.4 s)."""
+    from .locate import _iou, locate_vehicle
 
     located = locate_vehicle(img, templates, max_candidates=ROUGH_BOXES)
     if not located:
         raise NoVehicleFound("no vehicle found in the image")
-    boxes = [c.bbox for c in located]
     tried = []
     for loc in located:
         wf = make_work_frame(img, K, loc.bbox)
@@ -588,18 +595,36 @@ def _recover_without_box(img, K, templates, n_refine_templates, n_refine_each, f
                        key=lambda c: c.coarse)
         tried += [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
                                    rerender=False) for c in cands[:ROUGH_KEEP]]
-    # Work-frame distances are relative to the box size, so boxes compare by them.
-    rough = min(tried, key=lambda c: c.score.robust)
-    b = _projected_box(rough.template, rough.pose, K)
-    t_rough = (time.perf_counter() - t0) * 1000.0
-    if b[2] < 8 or b[3] < 8:
+    tried.sort(key=lambda c: c.score.robust)
+    boxes: list[list[float]] = []
+    for c in tried:
+        b = _projected_box(c.template, c.pose, K)
+        if b[2] >= 8 and b[3] >= 8 and all(_iou(b, o) < 0.5 for o in boxes):
+            boxes.append(b)
+        if len(boxes) >= BOX_FITS:
+            break
+    if not boxes:
         raise NoVehicleFound("no vehicle found in the image")
-    est = recover_pose(img, K, bbox=b, templates=templates, n_refine_templates=n_refine_templates,
-                       n_refine_each=n_refine_each, flip_check=flip_check)
-    est.timings_ms["model_selection"] += t_rough
-    est.details["boxes_tried"] = [list(map(float, x)) for x in boxes] + [list(map(float, b))]
-    est.details["rough_box"] = list(map(float, b))
-    return est
+    best, best_cost, best_box, fitted = None, math.inf, None, []
+    for b in boxes:
+        try:
+            est = recover_pose(img, K, bbox=b, templates=templates, n_refine_templates=n_refine_templates,
+                               n_refine_each=n_refine_each, flip_check=flip_check)
+        except NoVehicleFound:
+            continue
+        fitted.append(b)
+        cost = est.details["choice_cost"]
+        if cost < best_cost:
+            best, best_cost, best_box = est, cost, b
+        if cost < CONFIDENT_COST:
+            break
+    if best is None:
+        raise NoVehicleFound("no vehicle found in the image")
+    # Everything but the winner's own pose refinement counts as model selection.
+    best.timings_ms["model_selection"] = (time.perf_counter() - t0) * 1000.0 - best.timings_ms["pose"]
+    best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + fitted
+    best.details["rough_box"] = list(map(float, best_box))
+    return best
 
 
 def _flipped(cand: Candidate, wf: WorkFrame) -> list[Candidate]:
@@ -628,28 +653,45 @@ def _projected_box(tpl: Template, pose: Pose, K: Intrinsics) -> list[float]:
 
 
 
-def _joint_choice(img, K, wf, refined: list[Candidate], scores: dict[str, float]) -> Candidate:
+def _joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[str, list[Candidate]],
+                  flips: bool = True) -> tuple[Candidate, dict[str, float], float]:
     """Template and flip chosen together (step 4 of the module docstring).
 
-    Every refined template's three flips get a quick search; among all candidates whose
-    robust distance is within ``CHOICE_EDGE_TOL`` of the best, the lowest
-    ``robust * (1 + RESIDUAL_WEIGHT * residual + WINDOW_WEIGHT * min(window ratio, 2))``
-    wins (``engine.pose_appearance.appearance_residual``); a flip that wins is then refined
-    on the fine level. Worked number: robust 3.0 px, residual 0.10, ratio 0.3 cost
+    The candidates: each refined template's result, its three flips after a quick search
+    (``flips``), and every other template's best quick result. Each costs
+    ``choice_cost`` (robust distance x shading factor, work-frame px); the lowest wins, and a
+    winner that was not fully refined is refined on the fine level (kept if that lowers its
+    cost). Returns (winner, model_scores: per template its lowest cost in caller px - so the
+    chosen model has the lowest score -, the winner's cost in work-frame px)."""
+    cands = list(refined)
+    done = {c.template.id for c in refined}
+    cands += [q[0] for k, q in quick.items() if k not in done]
+    if flips:
+        for c in refined:
+            cands += [refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER) for f in _flipped(c, wf)]
+    costs = [choice_cost(img, K, c) for c in cands]
+    i = int(np.argmin(costs))
+    win, win_cost = cands[i], costs[i]
+    if not any(win is r for r in refined):
+        again = refine_candidate(win, wf, levels=(1,), jumps=0)
+        again_cost = choice_cost(img, K, again)
+        if again_cost < win_cost:
+            win, win_cost = again, again_cost
+            cands.append(again)
+            costs.append(again_cost)
+    scores: dict[str, float] = {}
+    for c, v in zip(cands, costs):
+        scores[c.template.id] = min(scores.get(c.template.id, math.inf), v / wf.scale)
+    return win, scores, win_cost
+
+
+def choice_cost(img: np.ndarray, K: Intrinsics, cand: Candidate) -> float:
+    """``robust * (1 + RESIDUAL_WEIGHT * residual + WINDOW_WEIGHT * min(window ratio, 2))`` of a
+    scored candidate, in work-frame px (``engine.pose_appearance.appearance_residual``: the
+    trimmed residual of one albedo x SH on the body, the window/body grey ratio). Edges
+    alone rank a box-like outline's flips and near-alike templates about equal; the shading
+    does not. Worked number: robust 3.0 px, residual 0.10, ratio 0.3 cost
     3.0 * (1 + 0.05 + 0.075) = 3.38; its flip at 2.9 px with residual 0.40 and ratio 1.0
     costs 2.9 * (1 + 0.2 + 0.25) = 4.21 and loses despite the better edges."""
-    cands = list(refined)
-    for c in refined:
-        cands += [refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER) for f in _flipped(c, wf)]
-    best = min(c.score.robust for c in cands)
-    close = [c for c in cands if c.score.robust <= CHOICE_EDGE_TOL * best]
-
-    def cost(c):
-        res, ratio = appearance_residual(img, c.template, c.pose, K)
-        return c.score.robust * (1 + RESIDUAL_WEIGHT * res + WINDOW_WEIGHT * min(ratio, 2.0))
-
-    win = min(close, key=cost)
-    if not any(win is r for r in refined):
-        win = refine_candidate(win, wf, levels=(1,), jumps=0)
-    scores[win.template.id] = min(scores[win.template.id], win.score.robust / wf.scale)
-    return win
+    res, ratio = appearance_residual(img, cand.template, cand.pose, K)
+    return float(cand.score.robust * (1 + RESIDUAL_WEIGHT * res + WINDOW_WEIGHT * min(ratio, 2.0)))

@@ -57,7 +57,10 @@ def test_estimate_fields(case, templates):
     assert est.model == min(est.model_scores, key=est.model_scores.get)
     assert all(np.isfinite(v) and v >= 0 for v in est.model_scores.values())
     assert set(est.timings_ms) == {"model_selection", "pose"}
-    assert est.chamfer_px >= 0 and est.chamfer_robust_px == pytest.approx(est.model_scores[est.model])
+    # Scores are the robust distance times the shading factor (>= 1): the chosen model's is
+    # its robust distance at least, and its cost in work-frame px is in the details.
+    assert est.chamfer_px >= 0 and est.model_scores[est.model] >= est.chamfer_robust_px - 1e-9
+    assert est.details["choice_cost"] == pytest.approx(est.model_scores[est.model] * est.details["work_scale"])
     x, y, w, h = est.bbox
     gx, gy, gw, gh = case.bbox
     assert abs(x - gx) < 0.15 * gw and abs(w - gw) < 0.2 * gw and abs(h - gh) < 0.2 * gh
