@@ -65,6 +65,14 @@ QUICK_ITER = 15
 # (1 + RESIDUAL_WEIGHT * shading residual + WINDOW_WEIGHT * window ratio).
 RESIDUAL_WEIGHT = 0.5
 WINDOW_WEIGHT = 0.25
+# Canny's high threshold in the work frame: the gradient exceeded by this fraction of its
+# pixels (engine.edges.auto_canny; 0.11 elsewhere). A work frame is mostly vehicle, and at
+# 0.11 the strong edges of saturated clutter beside it took the budget: a red or dark green
+# body's window and panel lines fell below the threshold. Synthetic gallery set with boxes,
+# 0.11 -> 0.22: right template 48 -> 51 of 54, azimuth within 15 deg 94 -> 100 %, full
+# rank-1 0.895 -> 0.951; bench cases (250, two seeds) unchanged within noise (template
+# 92.8 -> 93.6 %, azimuth within 15 deg 97.2 -> 96.8 %).
+WORK_STRONG_FRACTION = 0.22
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
 
 
@@ -134,10 +142,9 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     half = cv2.resize(work, (max(1, cw // 2), max(1, ch // 2)), interpolation=cv2.INTER_AREA)
     Kh = Kw.scaled(0.5)
     Kh = Intrinsics(Kh.fx, Kh.fy, Kh.cx, Kh.cy, half.shape[1], half.shape[0])
-    import os
-    _sf = float(os.environ.get("VM_SF", "0.11"))
-    levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7, strong_fraction=_sf), Kh, tau / 2))
-    levels.append((edge_map(work, truncate=tau, strong_fraction=_sf), Kw, tau))
+    levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7, strong_fraction=WORK_STRONG_FRACTION),
+                   Kh, tau / 2))
+    levels.append((edge_map(work, truncate=tau, strong_fraction=WORK_STRONG_FRACTION), Kw, tau))
     return WorkFrame(Kw, float(np.sqrt(sx * sy)), boxw, levels)
 
 

@@ -155,3 +155,30 @@ def test_synthetic_accuracy(templates):
     assert np.median(az_err) <= 5.0
     assert np.mean(az_err <= 15) >= 0.85
     assert np.median(el_err) <= 3.0
+
+
+@pytest.fixture(scope="module")
+def gallery_set(tmp_path_factory):
+    from engine.gallery_sim import simulate_gallery_set
+
+    return simulate_gallery_set(tmp_path_factory.mktemp("gallery") / "set")
+
+
+@pytest.mark.parametrize("name", ["v0_sedan_red/v0_sedan_red_0.png", "v8_suv_green/v8_suv_green_2.png"])
+def test_dark_paint_beside_saturated_clutter(gallery_set, name):
+    """Two synthetic gallery images (a small red sedan, a dark green SUV) where, with Canny's
+    usual budget (strong fraction 0.11), the clutter's strong edges pushed the body's window
+    and panel lines below the threshold and a wrong template won (an SUV 88 deg off, a
+    compact 24 deg off); the work frame's WORK_STRONG_FRACTION keeps them (measured: right
+    template, azimuth 1.0 deg off each)."""
+    import json
+
+    from engine.camera import Pose
+    from engine.imageio import read_image
+
+    rec = next(r for r in json.loads((gallery_set / "manifest.json").read_text())["images"] if r["file"] == name)
+    img = read_image(gallery_set / name)
+    K = Intrinsics.default(img.shape[1], img.shape[0])
+    est = recover_pose(img, K, bbox=rec["bbox"])
+    assert est.model == rec["template"]
+    assert angle_error_deg(est.pose.azimuth_deg, Pose.from_dict(rec["pose"]).azimuth_deg) < 5
