@@ -73,6 +73,11 @@ WINDOW_WEIGHT = 0.25
 # rank-1 0.895 -> 0.951; bench cases (250, two seeds) unchanged within noise (template
 # 92.8 -> 93.6 %, azimuth within 15 deg 97.2 -> 96.8 %).
 WORK_STRONG_FRACTION = 0.22
+# A box enlarged more than UPSCALED times holds no finer detail than the photo: its weaker
+# gradients are noise and compression blocks magnified, so it keeps the usual budget (on the
+# KITTI cars, 30-43 px wide, 0.22 turned 2 of 3 azimuths within 20 deg into 1 of 3).
+UPSCALED = 1.5
+UPSCALED_STRONG_FRACTION = 0.11
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
 
 
@@ -142,9 +147,9 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     half = cv2.resize(work, (max(1, cw // 2), max(1, ch // 2)), interpolation=cv2.INTER_AREA)
     Kh = Kw.scaled(0.5)
     Kh = Intrinsics(Kh.fx, Kh.fy, Kh.cx, Kh.cy, half.shape[1], half.shape[0])
-    levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7, strong_fraction=WORK_STRONG_FRACTION),
-                   Kh, tau / 2))
-    levels.append((edge_map(work, truncate=tau, strong_fraction=WORK_STRONG_FRACTION), Kw, tau))
+    frac = WORK_STRONG_FRACTION if s <= UPSCALED else UPSCALED_STRONG_FRACTION
+    levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7, strong_fraction=frac), Kh, tau / 2))
+    levels.append((edge_map(work, truncate=tau, strong_fraction=frac), Kw, tau))
     return WorkFrame(Kw, float(np.sqrt(sx * sy)), boxw, levels)
 
 

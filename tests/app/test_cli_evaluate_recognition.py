@@ -199,3 +199,19 @@ def test_known_poses_need_a_manifest(capsys, tmp_path, small_set):
 def test_unknown_method(capsys, small_set):
     _expect_error(capsys, ["evaluate", "recognition", str(small_set), "--methods", "full,magic"],
                   "unknown method(s) magic")
+
+
+def test_the_sets_boxes_are_used(first_run):
+    res, _ = first_run
+    assert res["boxes"] == "given"  # engine.gallery_sim writes boxes.json; the fits use it
+    assert res["pose_check"]["model_right"] >= res["n_images"] - 3
+
+
+@pytest.mark.parametrize("content, message", [
+    ('{"v0_sedan_red/nope.png": [1, 2, 30, 20]}', "not an image of the set"),
+    ('{"v0_sedan_red/v0_sedan_red_0.png": [200, 150, 100, 100]}', "lies outside its 240x180 image"),
+])
+def test_bad_boxes_file(capsys, tmp_path, small_set, content, message):
+    g = _copy(small_set, tmp_path)
+    (g / "boxes.json").write_text(content)
+    _expect_error(capsys, ["evaluate", "recognition", str(g), "--no-cache"], message)
