@@ -1,14 +1,15 @@
-"""Pose part of the fit: time per stage and accuracy on synthetic 640x480 images.
+"""The fit of one image: time per stage and accuracy on synthetic 640x480 images.
 
     .venv/bin/python bench/bench_fit.py [--n 100] [--size 640x480] [--seed 0] [--no-locate]
 
 For ``n`` random cases (``engine.pose_synth.random_case``: one of the five templates over
 clutter, noise, random SH light, full azimuth circle, elevation 5-35 deg, 35-80 % of the
-width, off-centre) it runs ``recover_pose`` with the true bbox and (unless --no-locate)
-without any bbox, and prints the median milliseconds of each stage - edges of the work
-frame, model selection (coarse library search of all templates + quick searches), pose
-refinement, the whole pose part - next to the 1000 ms target of the whole fit, then the
-accuracy: correct template, azimuth / elevation errors. The first call (viewpoint
+width, off-centre) it runs the whole fit (``fit_image``: pose search, albedo, lighting)
+with the true bbox and (unless --no-locate) ``recover_pose`` without any bbox, and prints the median milliseconds
+of each stage - edges of the work frame, model selection (coarse library search of all
+templates + quick searches), pose refinement and the template/flip choice, the whole pose
+part, albedo, lighting, the whole fit - next to the 1000 ms target of the whole fit, then
+the accuracy: correct template, azimuth / elevation errors. The first call (viewpoint
 libraries, built or read from the disk cache) is timed apart.
 """
 
@@ -24,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from engine.locate import locate_vehicle  # noqa: E402
+from engine.fit import fit_image  # noqa: E402
 from engine.pose_search import make_work_frame, recover_pose  # noqa: E402
 from engine.pose_synth import angle_error_deg, random_case  # noqa: E402
 from engine.templates import list_templates  # noqa: E402
@@ -55,18 +57,20 @@ def main() -> None:
     recover_pose(cases[0].image, cases[0].K, bbox=cases[0].bbox, templates=templates)
     first_ms = (time.perf_counter() - t) * 1000
 
-    rows = {k: [] for k in ("edges", "model_selection", "pose", "total_bbox", "locate", "total_no_bbox")}
+    rows = {k: [] for k in ("edges", "model_selection", "pose", "total_bbox", "albedo", "lighting", "whole_fit",
+                            "locate", "total_no_bbox")}
     acc = {"bbox": [], "no_bbox": []}
     for c in _progress(cases, len(cases)):
         t = time.perf_counter()
         make_work_frame(c.image, c.K, c.bbox)
         rows["edges"].append((time.perf_counter() - t) * 1000)
         t = time.perf_counter()
-        est = recover_pose(c.image, c.K, bbox=c.bbox, templates=templates)
-        rows["total_bbox"].append((time.perf_counter() - t) * 1000)
-        rows["model_selection"].append(est.timings_ms["model_selection"])
-        rows["pose"].append(est.timings_ms["pose"])
-        acc["bbox"].append(_errors(est, c))
+        fit = fit_image(c.image, "visible", bbox=c.bbox, intrinsics=c.K)
+        rows["whole_fit"].append((time.perf_counter() - t) * 1000)
+        for k in ("model_selection", "pose", "albedo", "lighting"):
+            rows[k].append(fit.timings_ms[k])
+        rows["total_bbox"].append(fit.timings_ms["model_selection"] + fit.timings_ms["pose"])
+        acc["bbox"].append(_errors(fit, c))
         if not a.no_locate:
             t = time.perf_counter()
             locate_vehicle(c.image, templates, max_candidates=3)
@@ -84,6 +88,8 @@ def main() -> None:
     print(f"{'stage':34s} {'median ms':>10s} {'p90 ms':>8s} {'/ 1 s target':>13s}")
     labels = {"edges": "edges (work frame, 2 levels)", "model_selection": "model selection (5 templates)",
               "pose": "pose refinement (3 templates)", "total_bbox": "whole pose part, bbox given",
+              "albedo": "albedo (uniform + texel map)", "lighting": "lighting (9 SH / channel)",
+              "whole_fit": "whole fit (fit_image), bbox given",
               "locate": "locate (no bbox)", "total_no_bbox": "whole pose part, no bbox"}
     for k, v in rows.items():
         if v:

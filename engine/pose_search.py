@@ -65,6 +65,7 @@ QUICK_ITER = 15
 # (1 + RESIDUAL_WEIGHT * shading residual + WINDOW_WEIGHT * window ratio).
 RESIDUAL_WEIGHT = 0.5
 WINDOW_WEIGHT = 0.25
+FLIP_KEEP = 1.5  # flips whose robust distance exceeds 1.5x the best are not judged by shading
 # Canny's high threshold in the work frame: the gradient exceeded by this fraction of its
 # pixels (engine.edges.auto_canny; 0.11 elsewhere). A work frame is mostly vehicle, and at
 # 0.11 the strong edges of saturated clutter beside it took the budget: a red or dark green
@@ -649,8 +650,14 @@ def _flipped(cand: Candidate, wf: WorkFrame) -> list[Candidate]:
     el = math.degrees(math.atan2(C[2], math.hypot(C[0], C[1])))
     d = float(np.linalg.norm(C))
     uv, _ = project_points(c[None], cand.pose.R, cand.pose.t, wf.K)
-    return [Candidate(cand.template, aimed_pose(fa, el, d, c, wf.K, uv[0]), None, cand.coarse, cand.view)
-            for fa in _flip_azimuths(az)]
+    lib = view_library(cand.template.search)
+    out = []
+    for fa in _flip_azimuths(az):
+        # The nearest library view's visible points stand in for a render (a quick search).
+        v = int(np.argmin(_ang_diff_arr(lib.azimuth, fa) + np.abs(lib.elevation - el)))
+        out.append(Candidate(cand.template, aimed_pose(fa, el, d, c, wf.K, uv[0]), None, cand.coarse, v,
+                             lib.point_idx[v][lib.weight[v] > 0]))
+    return out
 
 
 def _projected_box(tpl: Template, pose: Pose, K: Intrinsics) -> list[float]:
@@ -669,8 +676,9 @@ def _joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[s
                   flips: bool = True) -> tuple[Candidate, dict[str, float], float]:
     """Template and flip chosen together (step 4 of the module docstring).
 
-    The candidates: each refined template's result, its three flips after a quick search
-    (``flips``), and every other template's best quick result. Each costs
+    The candidates: each refined template's result, its three flips after the quick search
+    of the coarse candidates (library visibility, no render; ``flips``), and every other
+    template's best quick result. Each costs
     ``choice_cost`` (robust distance x shading factor, work-frame px); the lowest wins, and a
     winner that was not fully refined is refined on the fine level (kept if that lowers its
     cost). Returns (winner, model_scores: per template its lowest cost in caller px - so the
@@ -679,8 +687,11 @@ def _joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[s
     done = {c.template.id for c in refined}
     cands += [q[0] for k, q in quick.items() if k not in done]
     if flips:
-        for c in refined:
-            cands += [refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER) for f in _flipped(c, wf)]
+        tried = [refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
+                                  rerender=False) for c in refined for f in _flipped(c, wf)]
+        # A flip far behind on the edges cannot win on shading (it saves a render each).
+        best = min(c.score.robust for c in cands + tried)
+        cands += [f for f in tried if f.score.robust <= FLIP_KEEP * best]
     costs = [choice_cost(img, K, c) for c in cands]
     i = int(np.argmin(costs))
     win, win_cost = cands[i], costs[i]
