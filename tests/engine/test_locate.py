@@ -60,7 +60,7 @@ def test_recover_pose_without_bbox_on_plain_backgrounds(templates):
 
 
 def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templates):
-    """No bbox, cluttered backgrounds: up to three located boxes are fitted until one is
+    """No bbox, cluttered backgrounds: up to BOX_FITS located boxes are fitted until one is
     confident (``choice_cost`` below ``CONFIDENT_COST``). Measured on these 8: 5 right (IoU
     > 0.9, azimuth within 15 deg), and every confident fit was right; the 3 misses tried all
     boxes and stayed above the threshold (the cost tells the caller when to distrust a fit)."""
