@@ -83,7 +83,7 @@ def main() -> None:
                 acc["no_bbox"].append((False, 180.0, 90.0))
             rows["total_no_bbox"].append((time.perf_counter() - t) * 1000)
 
-    print(f"pose part of the fit, {W}x{H}, {a.n} synthetic images, 5 templates "
+    print(f"the fit of one image, {W}x{H}, {a.n} synthetic images, 5 templates "
           f"(first call incl. viewpoint libraries: {first_ms:.0f} ms)")
     print(f"{'stage':34s} {'median ms':>10s} {'p90 ms':>8s} {'/ 1 s target':>13s}")
     labels = {"edges": "edges (work frame, 2 levels)", "model_selection": "model selection (5 templates)",
