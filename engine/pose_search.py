@@ -573,12 +573,13 @@ def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
 ROUGH_KEEP = 5  # no bbox: quick searches per located box (over all templates) for the rough pose
 ROUGH_BOXES = 6  # located boxes tried
 ROUGH_VIEWS = (2, 6)  # ... from a lighter coarse search: placements kept, views on the fine level
-BOX_FITS = 4  # distinct rough boxes searched fully at most (gallery set, no boxes: full rank-1
-# 74.3 % with three, 77.4 % with four; a confident fit stops early, so the median time barely moves) ...
-# ... stopping at the first whose ``choice_cost`` (work-frame px, so relative to the box) is
-# below CONFIDENT_COST. On the synthetic gallery set (54 images, three boxes each) right fits
-# (template right, azimuth within 15 deg, IoU >= 0.6) cost 1.6 / 2.3 / 3.5 (10th / 50th /
-# 90th percentile), fits on clutter or wrong ones 3.7 or more (5th percentile), none below 2.8.
+# At most BOX_FITS distinct rough boxes are searched fully, stopping at the first fit whose
+# ``choice_cost`` (work-frame px, so relative to the box) is below CONFIDENT_COST. Synthetic
+# gallery set: right fits (template right, azimuth within 15 deg, IoU >= 0.6) cost 1.6 / 2.3 /
+# 3.5 (10th / 50th / 90th percentile), fits on clutter or wrong ones 3.7 or more (5th
+# percentile), none below 2.8; without boxes, full rank-1 74.3 % with three boxes, 77.4 % with
+# four (a confident fit stops early, so the median time barely moves).
+BOX_FITS = 4
 CONFIDENT_COST = 2.8
 
 
