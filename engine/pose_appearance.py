@@ -13,7 +13,11 @@ the 9 SH coefficients (the albedo folds into them) to the grey body pixels by le
 highlight is outliers, not misfit) and returns the RMS residual of those pixels divided by
 the mean body grey level, plus the window/body grey ratio (windows should be darker). Worked
 number: kept body pixels 0.05 RMS off the fit over a mean grey of 0.5 give a residual
-0.05 / 0.5 = 0.10; windows at 0.1 over such a body give a ratio 0.2.
+0.05 / 0.5 = 0.10; windows at 0.1 over such a body give a ratio 0.2. The frame is judged
+at most ``MAX_SIDE`` px across, so a vehicle a few tens of pixels wide in a large photo
+shows too little body to judge (inf; ``shading_factor`` then gives every view the same
+worst factor and the edges decide: judged at its own pixels instead, such a car's
+shading misled the choice on KITTI, 2 of 3 azimuths within 20 deg became 1 of 3).
 """
 
 from __future__ import annotations
@@ -25,12 +29,13 @@ from .camera import Intrinsics, Pose
 from .mesh import PART_BODY, PART_WINDOW, Template
 from .sh import sh_basis
 
-__all__ = ["appearance_residual", "appearance_cost"]
+__all__ = ["appearance_residual", "shading_factor"]
 
 MAX_SIDE = 200  # px: the image is judged at most this large (shading is smooth)
 MIN_BODY_PX = 40
-WINDOW_WEIGHT = 0.5  # appearance_cost = residual + WINDOW_WEIGHT * window ratio
 KEEP_FRACTION = 0.75  # the residual is judged on the best-fitting 75 % of the body pixels
+RESIDUAL_WEIGHT = 0.5  # shading_factor = 1 + RESIDUAL_WEIGHT * min(residual, 1) ...
+WINDOW_WEIGHT = 0.25  # ... + WINDOW_WEIGHT * min(window ratio, 2)
 
 
 def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> tuple[float, float]:
@@ -67,8 +72,11 @@ def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: In
     return res, ratio
 
 
-def appearance_cost(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
-    """One number (lower = more consistent): residual + WINDOW_WEIGHT * window ratio."""
+def shading_factor(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
+    """``1 + RESIDUAL_WEIGHT * min(residual, 1) + WINDOW_WEIGHT * min(window ratio, 2)``, in
+    [1, 2] (lower = more consistent): what ``engine.pose_search`` multiplies an edge distance
+    by. The caps keep a view with nothing to judge (too little body in sight: inf) at the
+    worst factor, 2, rather than infinite (an infinite model score is not even JSON). Worked number: residual 0.10 and ratio 0.3 give
+    1 + 0.05 + 0.075 = 1.125."""
     res, ratio = appearance_residual(image, template, pose, K)
-    return res + WINDOW_WEIGHT * ratio
-
+    return float(1.0 + RESIDUAL_WEIGHT * min(res, 1.0) + WINDOW_WEIGHT * min(ratio, 2.0))

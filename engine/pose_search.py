@@ -49,7 +49,7 @@ from .chamfer import ChamferScore, draw_overlay, fast_oriented_lookup, image_to_
 from .edges import N_ORIENT, EdgeMap, edge_map, orientation_bin
 from .errors import InputError, NoVehicleFound
 from .mesh import Template
-from .pose_appearance import appearance_residual
+from .pose_appearance import shading_factor
 from .pose_edges import ModelEdges, image_orientation, model_edges, project_points, visible_points
 from .pose_library import ViewLibrary, aimed_pose, place_views, view_library
 
@@ -62,9 +62,7 @@ MAX_REFINE_POINTS = 300
 QUICK_POINTS = 100  # points and iterations of the quick search after the coarse one
 QUICK_ITER = 15
 # Final choice (``_joint_choice``): candidates ranked by ``choice_cost`` = robust distance x
-# (1 + RESIDUAL_WEIGHT * shading residual + WINDOW_WEIGHT * window ratio).
-RESIDUAL_WEIGHT = 0.5
-WINDOW_WEIGHT = 0.25
+# engine.pose_appearance.shading_factor.
 FLIP_KEEP = 1.5  # flips whose robust distance exceeds 1.5x the best are not judged by shading
 # Canny's high threshold in the work frame: the gradient exceeded by this fraction of its
 # pixels (engine.edges.auto_canny; 0.11 elsewhere). A work frame is mostly vehicle, and at
@@ -711,12 +709,11 @@ def _joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[s
 
 
 def choice_cost(img: np.ndarray, K: Intrinsics, cand: Candidate) -> float:
-    """``robust * (1 + RESIDUAL_WEIGHT * residual + WINDOW_WEIGHT * min(window ratio, 2))`` of a
-    scored candidate, in work-frame px (``engine.pose_appearance.appearance_residual``: the
-    trimmed residual of one albedo x SH on the body, the window/body grey ratio). Edges
-    alone rank a box-like outline's flips and near-alike templates about equal; the shading
-    does not. Worked number: robust 3.0 px, residual 0.10, ratio 0.3 cost
-    3.0 * (1 + 0.05 + 0.075) = 3.38; its flip at 2.9 px with residual 0.40 and ratio 1.0
-    costs 2.9 * (1 + 0.2 + 0.25) = 4.21 and loses despite the better edges."""
-    res, ratio = appearance_residual(img, cand.template, cand.pose, K)
-    return float(cand.score.robust * (1 + RESIDUAL_WEIGHT * res + WINDOW_WEIGHT * min(ratio, 2.0)))
+    """The robust distance of a scored candidate (work-frame px) times its
+    ``engine.pose_appearance.shading_factor`` (1 + 0.5 trimmed SH residual on the body +
+    0.25 window/body grey ratio, in [1, 2]). Edges alone rank a box-like outline's flips
+    and near-alike templates about equal; the shading does not. Worked number: robust
+    3.0 px, residual 0.10, ratio 0.3 cost 3.0 * (1 + 0.05 + 0.075) = 3.38; its flip at
+    2.9 px with residual 0.40 and ratio 1.0 costs 2.9 * (1 + 0.2 + 0.25) = 4.21 and loses
+    despite the better edges."""
+    return float(cand.score.robust * shading_factor(img, cand.template, cand.pose, K))

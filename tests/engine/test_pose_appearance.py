@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from engine.camera import Intrinsics
-from engine.pose_appearance import appearance_cost, appearance_residual
+from engine.pose_appearance import appearance_residual, shading_factor
 from engine.pose_library import aimed_pose
 from engine.sh import sh_from_light
 from engine.synth import render_image
@@ -51,7 +51,7 @@ def test_true_view_beats_front_rear_and_mirror_flips(tid, az):
     sh = np.repeat(sh_from_light(np.array([rng.uniform(-1, 1), rng.uniform(-1, 0.2), -0.7]), 0.7, 0.25), 3, axis=0)
     img = render_image(tpl, _view(tpl, az, K), K, rng.uniform(0.2, 0.8, 3), sh, background="clutter",
                        noise_std=0.02, seed=int(az)).image
-    costs = [appearance_cost(img, tpl, _view(tpl, a, K), K) for a in (az, 180 - az, az + 180, -az)]
+    costs = [shading_factor(img, tpl, _view(tpl, a, K), K) for a in (az, 180 - az, az + 180, -az)]
     assert int(np.argmin(costs)) == 0, costs
 
 
@@ -73,7 +73,22 @@ def test_two_tone_roof_is_trimmed_not_a_misfit(az, monkeypatch):
                             np.random.default_rng(3), background="gradient", noise_std=0.01)
     views = [_view(tpl, a, K) for a in (az, 180 - az, az + 180, -az)]
     assert appearance_residual(img, tpl, views[0], K)[0] < 0.06
-    costs = [appearance_cost(img, tpl, v, K) for v in views]
+    costs = [shading_factor(img, tpl, v, K) for v in views]
     assert int(np.argmin(costs)) == 0, costs
     monkeypatch.setattr(pa, "KEEP_FRACTION", 1.0)
     assert appearance_residual(img, tpl, views[0], K)[0] > 0.2
+
+
+def test_too_small_to_judge_gives_the_worst_finite_factor():
+    """A 50 px sedan in a 1242 x 375 frame (KITTI's size) shows too little body once the
+    frame is judged at 200 px: the factor is the worst, 2, for every view - finite, so the
+    fit's model scores stay numbers - and the edges decide. Nothing in view: 2 as well."""
+    tpl = get_template("sedan")
+    K = Intrinsics(720.0, 720.0, 620.5, 187.0, 1242, 375)
+    pose = aimed_pose(60.0, 8.0, 60.0, np.array([0.0, 0.0, tpl.dimensions_m[2] / 2]), K, np.array([400.0, 200.0]))
+    sh = np.repeat(sh_from_light(np.array([0.3, -0.5, -0.8]), 0.7, 0.25), 3, axis=0)
+    img = render_image(tpl, pose, K, np.array([0.6, 0.2, 0.2]), sh, background="grey", noise_std=0.0, seed=1).image
+    assert appearance_residual(img, tpl, pose, K) == (math.inf, math.inf)
+    assert shading_factor(img, tpl, pose, K) == 2.0
+    behind = type(pose)(pose.R, pose.t * np.array([1.0, 1.0, -1.0]))
+    assert shading_factor(img, tpl, behind, K) == 2.0

@@ -130,15 +130,6 @@ def test_mixed_spectra_rules(tmp_path):
 # --------------------------------------------------------------------------- known poses
 
 
-@pytest.fixture(scope="module")
-def tiny_set(tmp_path_factory):
-    from engine.gallery_sim import paper_vehicles, simulate_gallery_set
-
-    vs = [v for v in paper_vehicles() if v.vehicle_id.startswith(("v0", "v1"))]
-    return simulate_gallery_set(tmp_path_factory.mktemp("rec") / "set", vehicles=vs, images_per_vehicle=2,
-                                size=(160, 120), seed=4)
-
-
 
 def test_known_views_come_from_the_manifest(tiny_set):
     known = gf.load_known_views(gf.load_galleries(tiny_set))

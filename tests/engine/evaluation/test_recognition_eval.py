@@ -125,15 +125,6 @@ def test_gallery_size_beyond_images_is_rejected():
 # --------------------------------------------------------------------------- fits and cache
 
 
-@pytest.fixture(scope="module")
-def tiny_set(tmp_path_factory):
-    from engine.gallery_sim import paper_vehicles, simulate_gallery_set
-
-    vs = [v for v in paper_vehicles() if v.vehicle_id.startswith(("v0", "v1"))]
-    return simulate_gallery_set(tmp_path_factory.mktemp("rec") / "set", vehicles=vs, images_per_vehicle=2,
-                                size=(160, 120), seed=4)
-
-
 def _known_pose_fit_fn(root):
     """fit_image through the manifest's model and pose (no pose search), counting calls."""
     from engine.fit import fit_image
