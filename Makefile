@@ -5,11 +5,16 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: run test setup system-deps bench clean
+.PHONY: run test setup system-deps test-deps bench clean
 
 # System packages: Mesa's EGL for headless rendering (installed only when missing).
 system-deps:
 	@bash scripts/system-deps.sh
+
+# ... plus Debian's Chromium for the browser tests (`make test` runs them all: a missing
+# browser fails them instead of skipping them).
+test-deps:
+	@bash scripts/system-deps.sh chromium
 
 $(BIN)/vmatch: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -22,8 +27,8 @@ setup: system-deps $(BIN)/vmatch
 run: setup
 	$(BIN)/vmatch serve --host $(HOST) --port $(PORT)
 
-test: setup
-	$(BIN)/python -m pytest -n 2 -q tests
+test: setup test-deps
+	VMATCH_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -n 2 -q tests
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

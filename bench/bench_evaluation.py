@@ -7,7 +7,7 @@ Tables (medians):
   2. NMD per pair, per method: batched ``nmd_against_many`` against a ``match_fits`` loop;
   3. the protocol's rates: the exact closed form against Monte-Carlo sampling of galleries
      (time and largest error of the sampled rates).
-The data is the synthetic paper set (engine.gallery_sim, generated once into ``--data``).
+The data is the synthetic paper set (engine.sim.galleries, generated once into ``--data``).
 ``--known-pose`` fits with the manifest's model and pose (no pose search).
 """
 
@@ -27,11 +27,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine import match as engine_match  # noqa: E402
+from engine.core.imageio import read_image  # noqa: E402
 from engine.evaluation import recognition_eval as rec  # noqa: E402
-from engine.fit import fit_image  # noqa: E402
-from engine.gallery_sim import simulate_gallery_set  # noqa: E402
-from engine.imageio import read_image  # noqa: E402
+from engine.matching import match as engine_match  # noqa: E402
+from engine.matching.fit import fit_image  # noqa: E402
+from engine.sim.galleries import simulate_gallery_set  # noqa: E402
 
 
 def _median_ms(fn, repeat: int) -> float:

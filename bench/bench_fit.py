@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_fit.py [--n 100] [--size 640x480] [--seed 0] [--no-locate]
 
-For ``n`` random cases (``engine.pose_synth.random_case``: one of the five templates over
+For ``n`` random cases (``engine.sim.pose_cases.random_case``: one of the five templates over
 clutter, noise, random SH light, full azimuth circle, elevation 5-35 deg, 35-80 % of the
 width, off-centre) it runs the whole fit (``fit_image``: pose search, albedo, lighting)
 with the true bbox and (unless --no-locate) ``recover_pose`` without any bbox, and prints the median milliseconds
@@ -24,11 +24,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine.locate import locate_vehicle  # noqa: E402
-from engine.fit import fit_image  # noqa: E402
-from engine.pose_search import make_work_frame, recover_pose  # noqa: E402
-from engine.pose_synth import angle_error_deg, random_case  # noqa: E402
-from engine.templates import list_templates  # noqa: E402
+from engine.matching.fit import fit_image  # noqa: E402
+from engine.pose import make_work_frame, recover_pose  # noqa: E402
+from engine.pose.locate import locate_vehicle  # noqa: E402
+from engine.sim.pose_cases import angle_error_deg, random_case  # noqa: E402
+from engine.templates.registry import list_templates  # noqa: E402
 
 TARGET_MS = 1000.0
 

@@ -25,11 +25,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine.handover import Gate, assign  # noqa: E402
-from engine.signatures import (  # noqa: E402
-    compute_signatures, correlation_matrix, correlations_reference, vehicle_scores,
+from engine.handover.assignment import Gate, assign  # noqa: E402
+from engine.handover.signatures import (  # noqa: E402
+    compute_signatures,
+    correlation_matrix,
+    correlations_reference,
+    vehicle_scores,
 )
-
 
 BEST: dict[str, float] = {}
 

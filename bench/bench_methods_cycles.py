@@ -36,12 +36,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.camera import Intrinsics, Pose  # noqa: E402
+from engine.core.camera import Intrinsics, Pose  # noqa: E402
+from engine.core.imageio import read_image  # noqa: E402
 from engine.evaluation.recognition_eval import recognition_rates  # noqa: E402
-from engine.fit import Fit, fit_image  # noqa: E402
-from engine.imageio import read_image  # noqa: E402
-from engine.match import COMPARE, METHODS, nmd_against_many  # noqa: E402
-from engine.templates import get_template  # noqa: E402
+from engine.matching.fit import Fit, fit_image  # noqa: E402
+from engine.matching.match import COMPARE, METHODS, nmd_against_many  # noqa: E402
+from engine.templates.registry import get_template  # noqa: E402
 
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "cycles-dev" / "galleries"
 

@@ -26,12 +26,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.camera import Intrinsics, look_at  # noqa: E402
-from engine.fit import Fit, fit_image  # noqa: E402
-from engine.match import METHODS, match_fits, nmd_against_many  # noqa: E402
-from engine.sh import direction_from_angles, sh_from_light  # noqa: E402
-from engine.synth import render_image  # noqa: E402
-from engine.templates import CATEGORIES, get_template  # noqa: E402
+from engine.core.camera import Intrinsics, look_at  # noqa: E402
+from engine.core.sh import direction_from_angles, sh_from_light  # noqa: E402
+from engine.matching.fit import Fit, fit_image  # noqa: E402
+from engine.matching.match import METHODS, match_fits, nmd_against_many  # noqa: E402
+from engine.sim.synth import render_image  # noqa: E402
+from engine.templates.registry import CATEGORIES, get_template  # noqa: E402
 
 K = Intrinsics.default(320, 240)
 

@@ -6,7 +6,7 @@ For synthetic frames of 320x240 and 640x480 (sedan and SUV, clutter, noise, a hi
 it prints medians in ms of: the work view (crop + G-buffer render; above FIT_MAX_SIDE also
 the area-averaged basis), uniform albedo (Eqs. 1.3-1.5), SH lighting (Eq. 1.6), the albedo
 map + raw texels, its regularised version for matching (``reg``:
-engine.albedo_map.regularised_albedo), and the whole ``fit_image`` with a known model and pose (which also renders
+engine.photometry.albedo_map.regularised_albedo), and the whole ``fit_image`` with a known model and pose (which also renders
 the match crop and scores Eq. 1.1 of the pose), plus the albedo error of each frame.
 """
 
@@ -23,15 +23,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.albedo_map import estimate_albedo_map, raw_texel_colours, regularised_albedo  # noqa: E402
-from engine.camera import Intrinsics, look_at  # noqa: E402
-from engine.fit import fit_image, projected_box, work_view  # noqa: E402
-from engine.lighting import estimate_lighting  # noqa: E402
-from engine.reflectance import estimate_albedo_from_render  # noqa: E402
-from engine.renderer import get_renderer  # noqa: E402
-from engine.sh import direction_from_angles, sh_from_light  # noqa: E402
-from engine.synth import render_image  # noqa: E402
-from engine.templates import get_template  # noqa: E402
+from engine.core.camera import Intrinsics, look_at  # noqa: E402
+from engine.core.sh import direction_from_angles, sh_from_light  # noqa: E402
+from engine.matching.fit import fit_image  # noqa: E402
+from engine.matching.work_view import projected_box, work_view  # noqa: E402
+from engine.photometry.albedo_map import estimate_albedo_map, raw_texel_colours, regularised_albedo  # noqa: E402
+from engine.photometry.lighting import estimate_lighting  # noqa: E402
+from engine.photometry.reflectance import estimate_albedo_from_render  # noqa: E402
+from engine.render.renderer import get_renderer  # noqa: E402
+from engine.sim.synth import render_image  # noqa: E402
+from engine.templates.registry import get_template  # noqa: E402
 
 
 def timed(fn, repeat):

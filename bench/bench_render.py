@@ -4,7 +4,7 @@ Prints a table of medians (ms) over ``--frames`` views (an azimuth sweep at 15 d
 elevation) at 320x240 and 640x480, plus the render/search ratio measured side by side, and
 the time to build all five built-in templates. A second table times the geometric edge map
 (``RenderOutput.edges``) on the same G-buffers against the old whole-frame numpy version kept in
-tests/engine/test_renderer.py, side by side, for that sweep and for close-ups where the vehicle
+tests/engine/render/test_renderer.py, side by side, for that sweep and for close-ups where the vehicle
 fills the frame, and counts the pixels where the two disagree (should be 0).
 Run: ``.venv/bin/python bench/bench_render.py``.
 """
@@ -20,10 +20,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine.camera import Intrinsics, look_at  # noqa: E402
-from engine.renderer import geometric_edges, get_renderer  # noqa: E402
-from engine.templates import CATEGORIES, build_builtin, get_template  # noqa: E402
 from tests.engine.test_renderer import _geometric_edges_reference  # noqa: E402
+
+from engine.core.camera import Intrinsics, look_at  # noqa: E402
+from engine.render.renderer import geometric_edges, get_renderer  # noqa: E402
+from engine.templates.registry import CATEGORIES, build_builtin, get_template  # noqa: E402
 
 SIZES = ((320, 240), (640, 480))
 

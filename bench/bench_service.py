@@ -101,8 +101,8 @@ def main() -> None:
     ap.add_argument("--loop-sample", type=int, default=40, help="match_fits calls timed for table 2")
     args = ap.parse_args()
 
-    from engine.fit import fit_image
-    from engine.match import match_fits
+    from engine.matching.fit import fit_image
+    from engine.matching.match import match_fits
 
     with tempfile.TemporaryDirectory(prefix="vmatch-bench-") as tmp:
         settings = Settings(data_dir=Path(tmp), database_url=None, api_key=None)
@@ -163,7 +163,7 @@ def main() -> None:
         sample = fits[: args.loop_sample]
         loop_ms, _ = _median_ms(lambda: [match_fits(f, probe) for f in sample], max(1, args.repeat // 2))
         loop_scaled = loop_ms * len(ids) / len(sample)
-        from engine.match import nmd_against_many
+        from engine.matching.match import nmd_against_many
 
         batch_ms, _ = _median_ms(lambda: nmd_against_many(probe, fits), args.repeat)
         _table(f"2. NMD of the probe against {len(ids)} fits",

@@ -2,7 +2,7 @@
 
 Each command group lives in its own module exposing ``register(subparsers)``; the handler it
 sets with ``set_defaults(func=...)`` takes the parsed args and returns a JSON-able object
-(printed on stdout) or None. User mistakes raise ``engine.errors.VmatchError`` (or
+(printed on stdout) or None. User mistakes raise ``engine.core.errors.VmatchError`` (or
 ``CliError``) and become one line on stderr with exit code 2 - never a traceback.
 """
 
@@ -13,7 +13,7 @@ import importlib
 import json
 import sys
 
-from engine.errors import VmatchError
+from engine.core.errors import VmatchError
 
 # Command modules, in help order. Each owns its commands (see module docstrings).
 _COMMAND_MODULES = (

@@ -6,9 +6,9 @@ report folder (index.html, results.json, table.md, similarity / rate-vs-k / CMC 
 ``./reports/recognition-<DIR name>``, or under ``$VMATCH_REPORTS_DIR``). Fits are cached by image
 content under ``$VMATCH_CACHE_DIR`` (default ``~/.cache/vmatch/fits``), so reruns cost little.
 ``--known-poses`` fits with the ground-truth model and pose of ``DIR/manifest.json`` (as
-engine.gallery_sim and the Cycles set write it): an ablation without pose-search errors.
+engine.sim.galleries and the Cycles set write it): an ablation without pose-search errors.
 An optional ``DIR/boxes.json`` ``{"<vehicle_id>/<image>": [x, y, w, h]}`` gives vehicle boxes
-(a detector's or an annotator's; engine.gallery_sim writes one): those images are fitted inside
+(a detector's or an annotator's; engine.sim.galleries writes one): those images are fitted inside
 their box; ``--no-boxes`` ignores the file and locates every vehicle.
 See engine.evaluation.recognition_eval for the protocol and the folder rules.
 """

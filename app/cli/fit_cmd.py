@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from engine.imageio import read_image, write_png
+from engine.core.imageio import read_image, write_png
 
 SPECTRA = ("visible", "nir")
 
@@ -44,7 +44,7 @@ def register(sub) -> None:
     m.add_argument("--intrinsics", default=None, metavar="fx,fy,cx,cy", help="intrinsics of both images")
     _add_fit_options(m, "reference-", "the reference image")
     _add_fit_options(m, "target-", "the target image")
-    from engine.match import COMPARE, DEFAULT_COMPARE, METHODS
+    from engine.matching.match import COMPARE, DEFAULT_COMPARE, METHODS
 
     m.add_argument("--method", choices=METHODS, default="full")
     m.add_argument("--compare", choices=COMPARE, default=DEFAULT_COMPARE,
@@ -54,14 +54,14 @@ def register(sub) -> None:
 
 
 def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose):
-    from engine.fit import fit_image
+    from engine.matching.fit import fit_image
 
     image = read_image(path, spectrum)
     return image, fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
 
 
 def run_fit(args) -> dict:
-    from engine.fit import preview_albedo, preview_overlay, preview_rerendered
+    from engine.matching.previews import preview_albedo, preview_overlay, preview_rerendered
 
     image, fit = _fit_file(args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose)
     if args.out:
@@ -73,7 +73,7 @@ def run_fit(args) -> dict:
 
 
 def run_match(args) -> dict:
-    from engine.match import match_fits, preview_relit, preview_target_rerendered
+    from engine.matching.match import match_fits, preview_relit, preview_target_rerendered
 
     side = {}
     for name in ("reference", "target"):

@@ -13,6 +13,6 @@ def register(sub) -> None:
 
 
 def run(args) -> list[dict]:
-    from engine.templates import list_templates
+    from engine.templates.registry import list_templates
 
     return [t.describe() for t in list_templates()]

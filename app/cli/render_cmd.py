@@ -1,6 +1,6 @@
 """``vmatch render MODEL --azimuth A --elevation E --distance D --out FILE.png``: a synthetic image.
 
-Draws a template with the project's renderer and image model (``engine.synth.render_image``)
+Draws a template with the project's renderer and image model (``engine.sim.synth.render_image``)
 and prints ``{"pose": {R, t, azimuth_deg, elevation_deg, distance_m}, "intrinsics": {...}}``
 plus what else it used (model, spectrum, albedo, sh, bbox). The camera stands at
 (azimuth, elevation, distance) from the vehicle's origin and looks at the vehicle's centre
@@ -11,7 +11,7 @@ to the image's left; its origin (0, 0, 0), on the ground, projects to (319.5, 29
 Lighting: ``--sh JSON`` (a list of C lists of 9 coefficients in the contract's order, C = 3
 for visible and 1 for nir) or the friendlier ``--light-azimuth/--light-elevation/
 --light-intensity/--ambient`` (a distant light in image terms, see
-``engine.sh.direction_from_angles``; default: from the upper left, 45 degrees towards
+``engine.core.sh.direction_from_angles``; default: from the upper left, 45 degrees towards
 the camera, intensity 0.8, ambient 0.3).
 """
 
@@ -58,11 +58,11 @@ def register(sub) -> None:
 def run(args) -> dict:
     import numpy as np
 
-    from engine.camera import Intrinsics, look_at
-    from engine.errors import InputError
-    from engine.imageio import channels_of, write_png
-    from engine.synth import render_image
-    from engine.templates import get_template
+    from engine.core.camera import Intrinsics, look_at
+    from engine.core.errors import InputError
+    from engine.core.imageio import channels_of, write_png
+    from engine.sim.synth import render_image
+    from engine.templates.registry import get_template
 
     for name in ("azimuth", "elevation", "distance", "noise", "highlight", "blur"):
         if not math.isfinite(getattr(args, name)):
@@ -109,7 +109,7 @@ def run(args) -> dict:
 
 
 def _intrinsics(args, Intrinsics):
-    from engine.errors import InputError
+    from engine.core.errors import InputError
 
     if args.intrinsics and args.fx is not None:
         raise InputError("give either --intrinsics or --fx, not both")
@@ -125,7 +125,7 @@ def _intrinsics(args, Intrinsics):
 
 def parse_albedo(text: str, channels: int) -> list[float]:
     """``"R,G,B"`` (or one number, repeated) -> ``channels`` finite albedos in [0, 1]."""
-    from engine.errors import InputError
+    from engine.core.errors import InputError
 
     try:
         vals = [float(x) for x in str(text).split(",")]
@@ -144,7 +144,7 @@ def parse_sh(text: str, channels: int):
     """``--sh`` JSON -> (channels, 9) array; one list is repeated for every channel."""
     import numpy as np
 
-    from engine.errors import InputError
+    from engine.core.errors import InputError
 
     try:
         data = json.loads(text)
@@ -169,8 +169,8 @@ def _is_number(x) -> bool:
 def _lighting(args, channels: int):
     import numpy as np
 
-    from engine.errors import InputError
-    from engine.sh import direction_from_angles, sh_from_light
+    from engine.core.errors import InputError
+    from engine.core.sh import direction_from_angles, sh_from_light
 
     given = {k: getattr(args, k) for k in DEFAULT_LIGHT if getattr(args, k) is not None}
     if args.sh is not None:

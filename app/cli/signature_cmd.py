@@ -1,8 +1,8 @@
 """``vmatch signature IMAGE`` and ``vmatch handover DIR``: Jelača et al.'s tunnel handover.
 
 ``signature`` prints the four projection-profile signatures of one grey crop (see
-engine.signatures for the conventions); ``handover`` matches the vehicles entering cam2 to those
-that left cam1 in a handover folder (layout and gates: engine.handover, the contract).
+engine.handover.signatures for the conventions); ``handover`` matches the vehicles entering cam2 to those
+that left cam1 in a handover folder (layout and gates: engine.handover.assignment, the contract).
 """
 
 from __future__ import annotations
@@ -44,15 +44,15 @@ def register(sub) -> None:
 
 
 def run_signature(args) -> dict:
-    from engine.handover import read_crop
-    from engine.signatures import compute_signatures, signatures_dict
+    from engine.handover.assignment import read_crop
+    from engine.handover.signatures import compute_signatures, signatures_dict
 
     sig = compute_signatures(read_crop(args.image), args.length, args.interpolation)
     return signatures_dict(sig)
 
 
 def run_handover(args) -> dict:
-    from engine.handover import handover_dir
+    from engine.handover.assignment import handover_dir
 
     return handover_dir(args.dir, directions=args.directions, camera_distance_m=args.camera_distance,
                         v_min_kmh=args.v_min, v_max_kmh=args.v_max, speed_tolerance=args.speed_tolerance)

@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.services.errors import ConflictError
-from engine.errors import NoVehicleFound, NotFoundError, RendererUnavailable, VmatchError
+from engine.core.errors import NotFoundError, NoVehicleFound, RendererUnavailable, VmatchError
 
 log = logging.getLogger("vmatch.api")
 

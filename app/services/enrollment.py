@@ -19,8 +19,9 @@ from app.db.models import Gallery, Image, Job, JobInput, utcnow
 from app.services.fitting import FitOptions, fit_json, fit_upload, thumbnail_png
 from app.services.jobs import set_state
 from app.services.uploads import Upload, check_upload
-from engine.errors import InputError, NotFoundError, VmatchError
-from engine.fit import Fit, parse_bbox
+from engine.core.errors import InputError, NotFoundError, VmatchError
+from engine.matching.fit import Fit
+from engine.matching.work_view import parse_bbox
 
 log = logging.getLogger("vmatch.enrollment")
 

@@ -1,6 +1,6 @@
 """Errors the service adds to the engine's (all are VmatchError: a 4xx with one sentence)."""
 
-from engine.errors import InputError
+from engine.core.errors import InputError
 
 
 class ConflictError(InputError):

@@ -1,6 +1,6 @@
 """Fitting uploads with the engine, and the fit's preview PNGs.
 
-One place turns API form fields into ``engine.fit.fit_image`` calls, so the routers, the
+One place turns API form fields into ``engine.matching.fit.fit_image`` calls, so the routers, the
 enrollment jobs and recognition fit alike. Previews are drawn at most ``PREVIEW_LONG_SIDE``
 pixels on the long side (a 6000 x 4000 photo previews at 1280 x 853) so a large upload never
 makes the renderer draw a huge frame.
@@ -17,8 +17,9 @@ import numpy as np
 
 from app.services.previews import PreviewStore
 from app.services.uploads import Upload
-from engine.errors import InputError
-from engine.fit import Fit, fit_image, preview_overlay, preview_rerendered
+from engine.core.errors import InputError
+from engine.matching.fit import Fit, fit_image
+from engine.matching.previews import preview_overlay, preview_rerendered
 
 PREVIEW_LONG_SIDE = 1280
 
@@ -94,7 +95,7 @@ def overlay_preview(fit: Fit, image: np.ndarray, store: PreviewStore) -> str:
 
 def thumbnail_png(image: np.ndarray, long_side: int) -> bytes:
     """A small PNG of the decoded image (long side ``long_side`` px) for the gallery viewer."""
-    from engine.imageio import encode_png
+    from engine.core.imageio import encode_png
 
     H, W = image.shape[:2]
     s = min(1.0, long_side / max(H, W))

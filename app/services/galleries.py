@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session, undefer
 from app.db.models import Gallery, Image
 from app.services.errors import ConflictError
 from app.services.fit_cache import FitCache
-from engine.errors import NotFoundError
+from engine.core.errors import NotFoundError
 
 
 def gallery_record(g: Gallery, image_count: int) -> dict:

@@ -18,7 +18,7 @@ from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Job, JobInput, utcnow
-from engine.errors import NotFoundError
+from engine.core.errors import NotFoundError
 
 log = logging.getLogger("vmatch.jobs")
 

@@ -1,7 +1,7 @@
 """Matching two uploads, and recognition of a probe against every enrolled image.
 
 Recognition fits the probe once, scores it against all enrolled fits of its spectrum with
-``engine.match.nmd_against_many`` (the probe's pose is rendered once per template and reused),
+``engine.matching.match.nmd_against_many`` (the probe's pose is rendered once per template and reused),
 ranks galleries by their best (lowest) NMD, and draws relit previews only for the top_k:
 the enrolled image relit in the probe's pose and lighting.
 """
@@ -18,9 +18,9 @@ from app.db.models import Image
 from app.services.enrollment import enrolled_ids
 from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
 from app.services.uploads import Upload
-from engine.errors import NotFoundError
-from engine.fit import Fit
-from engine.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
+from engine.core.errors import NotFoundError
+from engine.matching.fit import Fit
+from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
 
 
 def _nmd_or_none(x) -> float | None:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.errors import NotFoundError
-from engine.imageio import encode_png
+from engine.core.errors import NotFoundError
+from engine.core.imageio import encode_png
 
 NAME_RE = re.compile(r"^[0-9a-f]{32}-[a-z][a-z_]{0,30}$")
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.errors import InputError
-from engine.imageio import MIN_SIDE, decode_image
+from engine.core.errors import InputError
+from engine.core.imageio import MIN_SIDE, decode_image
 
 MEDIA_TYPES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp", "bmp": "image/bmp"}
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"

@@ -24,7 +24,7 @@ def engine_version_tag() -> str:
     folder = os.environ.get("VMATCH_TEMPLATES_DIR", "").strip()
     sig = ""
     if folder:
-        from ..custom_templates import folder_signature
+        from engine.templates.mesh_files import folder_signature
 
         sig = f"templates:{os.path.abspath(folder)}|{folder_signature(folder)}"
     return _version_tag(sig)
@@ -32,7 +32,7 @@ def engine_version_tag() -> str:
 
 @functools.lru_cache(maxsize=8)
 def _version_tag(templates_signature: str) -> str:
-    from .. import __version__
+    from engine import __version__
 
     pkg = Path(__file__).resolve().parents[1]
     h = hashlib.sha256(__version__.encode())
@@ -72,7 +72,7 @@ class FitCache:
         p = self._fit_path(key)
         if not p.is_file():
             return None
-        from ..fit import Fit
+        from engine.matching.fit import Fit
 
         try:
             return Fit.loads(p.read_bytes())

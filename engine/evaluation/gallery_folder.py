@@ -1,7 +1,7 @@
 """The galleries folder of the recognition experiment: layout, spectrum rule, ground truth.
 
 ``DIR/<vehicle_id>/<image>.(png|jpg|jpeg)``, one sub-folder per physical vehicle, optional
-``DIR/spectrum.txt``; ``DIR/manifest.json`` (as engine.gallery_sim and the Cycles development
+``DIR/spectrum.txt``; ``DIR/manifest.json`` (as engine.sim.galleries and the Cycles development
 set write it) gives the known poses of the ablation; optional ``DIR/boxes.json`` (our
 extension of the contract's layout) gives vehicle boxes, as a detector or an annotator
 would: ``{"<vehicle_id>/<image>": [x, y, w, h], ...}`` in pixels; listed images are fitted
@@ -26,8 +26,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputError, NotFoundError
-from ..imageio import SPECTRA, channels_of, to_float
+from engine.core.errors import InputError, NotFoundError
+from engine.core.imageio import SPECTRA, channels_of, to_float
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 # A colour file counts as grey when its channels differ by at most this (8-bit levels) on
@@ -199,7 +199,7 @@ class KnownView:
     intrinsics: tuple[float, float, float, float] | None
 
     def fit_kwargs(self, width: int, height: int) -> dict:
-        from ..camera import Intrinsics
+        from engine.core.camera import Intrinsics
 
         K = None if self.intrinsics is None else Intrinsics(*self.intrinsics, width, height)
         return {"model": self.model, "pose": self.pose, "intrinsics": K}
@@ -211,12 +211,12 @@ class KnownView:
 
 def load_known_views(gallery: GallerySet) -> dict[str, KnownView]:
     """Per image (``vehicle/file`` name) the model and pose from ``DIR/manifest.json``, the
-    ground truth that engine.gallery_sim and the Cycles development set write: ``images`` =
+    ground truth that engine.sim.galleries and the Cycles development set write: ``images`` =
     [{"file", "pose": {"R", "t"}, "intrinsics"?: {fx, fy, cx, cy}, "template"?}], the model
     being the image's ``template`` or its vehicle's ``template``/``category`` in ``vehicles``.
     The fit then skips model choice and pose search (it only estimates albedo and lighting),
     which separates pose errors from matching errors."""
-    from ..templates import list_templates
+    from engine.templates.registry import list_templates
 
     path = gallery.root / "manifest.json"
     if not path.is_file():

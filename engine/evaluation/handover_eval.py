@@ -1,7 +1,7 @@
 """The matching experiment of Jelača et al. (Table 1 and Fig. 4) on a handover folder.
 
 Every method scores template x candidate pairs, then the same gated Hungarian step
-(engine.handover) assigns them. Accuracy = share of templates (cam2 vehicles) given their true
+(engine.handover.assignment) assigns them. Accuracy = share of templates (cam2 vehicles) given their true
 cam1 vehicle (a template without a true partner counts as correct when left unmatched).
 ``ms_per_pair`` = (feature extraction of every crop + scoring + assignment) / pairs scored;
 image decoding is left out (shared by all methods). Signature methods and 2-D correlation
@@ -22,10 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..baselines import EigenImages, correlation_2d, sift_scores
-from ..handover import Gate, assign, load_handover_dir, read_crop
-from ..errors import InputError
-from ..signatures import DEFAULT_LENGTH, DIRECTIONS, compute_signatures, correlation_matrix, vehicle_scores
+from engine.core.errors import InputError
+from engine.handover.assignment import Gate, assign, load_handover_dir, read_crop
+from engine.handover.baselines import EigenImages, correlation_2d, sift_scores
+from engine.handover.signatures import (
+    DEFAULT_LENGTH,
+    DIRECTIONS,
+    compute_signatures,
+    correlation_matrix,
+    vehicle_scores,
+)
 
 METHODS = ("correlation_2d", "eigenimages", "sift", "signatures_2", "signatures_4")
 PAPER = {"correlation_2d": 0.84, "eigenimages": 0.90, "sift": 0.89, "signatures_2": 0.88, "signatures_4": 0.91}

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recognition_eval import comparable_fraction, nan_as_inf
+from .rates import comparable_fraction, nan_as_inf
 
 METHOD_LABELS = {
     "full": "full (SH relighting, per-texel albedo)",

@@ -102,11 +102,11 @@ class Shot:
 def render_shot(model: str = "sedan", azimuth: float = 35.0, elevation: float = 12.0, distance: float = 9.0,
                 albedo=(0.7, 0.12, 0.1), light=(0.3, -0.6, -0.7), size=(256, 192), spectrum: str = "visible",
                 background: str = "gradient", noise: float = 0.01, seed: int = 0) -> Shot:
-    from engine.camera import Intrinsics, look_at
-    from engine.imageio import encode_png
-    from engine.sh import sh_from_light
-    from engine.synth import render_image
-    from engine.templates import get_template
+    from engine.core.camera import Intrinsics, look_at
+    from engine.core.imageio import encode_png
+    from engine.core.sh import sh_from_light
+    from engine.sim.synth import render_image
+    from engine.templates.registry import get_template
 
     t = get_template(model)
     K = Intrinsics.default(*size)

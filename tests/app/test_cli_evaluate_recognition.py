@@ -14,7 +14,7 @@ import pytest
 
 from app.cli import main
 from engine.evaluation.recognition_eval import METHODS
-from engine.gallery_sim import paper_vehicles, simulate_gallery_set
+from engine.sim.galleries import paper_vehicles, simulate_gallery_set
 
 # Confusers: same template in red / blue / red with a white roof, same silver on two templates.
 SMALL_IDS = ("v0", "v1", "v2", "v3", "v4")
@@ -203,7 +203,7 @@ def test_unknown_method(capsys, small_set):
 
 def test_the_sets_boxes_are_used(first_run):
     res, _ = first_run
-    assert res["boxes"] == "given"  # engine.gallery_sim writes boxes.json; the fits use it
+    assert res["boxes"] == "given"  # engine.sim.galleries writes boxes.json; the fits use it
     assert res["pose_check"]["model_right"] >= res["n_images"] - 3
 
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.camera import Intrinsics, look_at
-from engine.imageio import write_png
-from engine.sh import direction_from_angles, sh_from_light
-from engine.synth import render_image
-from engine.templates import get_template
+from engine.core.camera import Intrinsics, look_at
+from engine.core.imageio import write_png
+from engine.core.sh import direction_from_angles, sh_from_light
+from engine.sim.synth import render_image
+from engine.templates.registry import get_template
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -107,7 +107,7 @@ def test_user_mistakes_are_one_line_exit_2(scene, args, needle):
 
 
 def test_match_end_to_end_without_models_or_poses(scene):
-    """Model choice and pose search (engine.pose_search) on both images, then relighting."""
+    """Model choice and pose search (engine.pose.search) on both images, then relighting."""
     d, _ = scene
     r = vmatch("match", d / "ref.png", d / "tgt.png")
     assert r.returncode == 0, r.stderr

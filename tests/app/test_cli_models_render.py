@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from engine.camera import Intrinsics, Pose, project
-from engine.templates import CATEGORIES, get_template
+from engine.core.camera import Intrinsics, Pose, project
+from engine.templates.registry import CATEGORIES, get_template
 
 ROOT = Path(__file__).resolve().parents[2]
 

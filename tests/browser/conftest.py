@@ -1,8 +1,10 @@
 """Headless Chromium (Debian's /usr/bin/chromium) driven by Python playwright; the service runs
-in uvicorn on a thread with a temporary data folder. Skips when chromium is missing."""
+in uvicorn on a thread with a temporary data folder. A missing chromium skips these tests, except
+under ``make test`` (``VMATCH_REQUIRE_BROWSER=1``), where it fails them: every test must run."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -16,7 +18,10 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 @pytest.fixture(scope="module")
 def browser():
     if not CHROMIUM.exists():
-        pytest.skip("/usr/bin/chromium is missing (apt-get install -y chromium)")
+        why = "/usr/bin/chromium is missing (apt-get install -y chromium, or `make test-deps`)"
+        if os.environ.get("VMATCH_REQUIRE_BROWSER") == "1":
+            pytest.fail(why)
+        pytest.skip(why)
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

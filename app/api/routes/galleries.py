@@ -10,8 +10,7 @@ from fastapi import APIRouter, File, Form, Response, UploadFile, status
 from fastapi.responses import JSONResponse
 
 from app.api.deps import ApiKeyDep, ServicesDep, SessionDep
-from app.schemas import (EnrollResponse, GalleryCreate, GalleryOut, ImageOut, JobAccepted, Spectrum,
-                         error_responses)
+from app.schemas import EnrollResponse, GalleryCreate, GalleryOut, ImageOut, JobAccepted, Spectrum, error_responses
 from app.services import enrollment, galleries
 from app.services.uploads import read_uploads
 

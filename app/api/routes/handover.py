@@ -1,7 +1,7 @@
 """``POST /v1/handover``: match vehicles entering cam2 (templates) to vehicles that left cam1.
 
 Each vehicle brings either its ``signature`` (as ``POST /v1/signatures`` answers it) or its crop
-as ``image_b64`` (base64 PNG/JPEG). Gates and assignment: engine.handover.
+as ``image_b64`` (base64 PNG/JPEG). Gates and assignment: engine.handover.assignment.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field, model_validator
 
 from app.api.routes.signatures import decode_crop
-from engine.errors import InputError
-from engine.handover import Gate, Vehicle, match_handover
-from engine.signatures import DIRECTIONS, compute_signatures, directions_for
+from engine.core.errors import InputError
+from engine.handover.assignment import Gate, Vehicle, match_handover
+from engine.handover.signatures import DIRECTIONS, compute_signatures, directions_for
 
 router = APIRouter(prefix="/v1", tags=["handover"])
 MAX_VEHICLES = 2000

@@ -5,8 +5,8 @@ from fastapi.responses import JSONResponse
 
 from app.core.config import VERSION
 from app.schemas import HealthOut, error_responses
-from engine.errors import RendererUnavailable
-from engine.renderer import get_renderer
+from engine.core.errors import RendererUnavailable
+from engine.render.renderer import get_renderer
 
 router = APIRouter(tags=["health"])
 

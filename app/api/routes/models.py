@@ -3,7 +3,7 @@
 from fastapi import APIRouter
 
 from app.schemas import ModelOut
-from engine.templates import list_templates
+from engine.templates.registry import list_templates
 
 router = APIRouter(prefix="/v1", tags=["models"])
 

@@ -7,9 +7,9 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, UploadFile
 from pydantic import BaseModel, Field
 
-from engine.errors import InputError
-from engine.imageio import decode_image
-from engine.signatures import MIN_CROP_SIDE, compute_signatures, signatures_dict, to_grey
+from engine.core.errors import InputError
+from engine.core.imageio import decode_image
+from engine.handover.signatures import MIN_CROP_SIDE, compute_signatures, signatures_dict, to_grey
 
 router = APIRouter(prefix="/v1", tags=["handover"])
 

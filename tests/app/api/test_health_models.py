@@ -8,7 +8,7 @@ def test_healthz_names_the_gl_renderer(client):
     assert r.status_code == 200
     body = r.json()
     assert body["status"] == "ok" and body["version"]
-    from engine.renderer import get_renderer
+    from engine.render.renderer import get_renderer
 
     assert body["renderer"] == get_renderer().gl_renderer
 
@@ -17,7 +17,7 @@ def test_models_lists_the_five_templates(client):
     r = client.get("/v1/models")
     assert r.status_code == 200
     rows = r.json()
-    from engine.templates import list_templates
+    from engine.templates.registry import list_templates
 
     assert rows == [t.describe() for t in list_templates()]
     assert {"compact", "sedan", "pickup", "suv", "truck"} <= {m["category"] for m in rows}

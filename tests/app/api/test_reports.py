@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from app.api.routes.reports import router
 from engine.evaluation.recognition_eval import load_galleries, recognition_rates
 from engine.evaluation.report import write_recognition_report
-from engine.gallery_sim import paper_vehicles, simulate_gallery_set
+from engine.sim.galleries import paper_vehicles, simulate_gallery_set
 
 
 def make_report(root, name="recognition-demo"):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.services.previews import PreviewStore
-from engine.errors import NotFoundError
+from engine.core.errors import NotFoundError
 
 
 def test_save_and_find(tmp_path):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.services.uploads import check_upload, sniff_image
-from engine.errors import InputError
+from engine.core.errors import InputError
 from tests.app.images import encoded, png_bomb
 
 MAX = 40_000_000

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.errors import InputError, NotFoundError
+from engine.core.errors import InputError, NotFoundError
 from engine.evaluation import gallery_folder as gf
 
 # --------------------------------------------------------------------------- gallery folder

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from engine.evaluation.handover_eval import METHODS, evaluate_handover
-from engine.tunnel_sim import cached_tunnel
+from engine.sim.tunnel import cached_tunnel
 
 CACHE = Path(tempfile.gettempdir()) / "vmatch-test-cache"
 

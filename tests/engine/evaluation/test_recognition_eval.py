@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from engine.errors import InputError
+from engine.core.errors import InputError
 from engine.evaluation import recognition_eval as rec
 
 NAN, INF = np.nan, np.inf
@@ -127,7 +127,7 @@ def test_gallery_size_beyond_images_is_rejected():
 
 def _known_pose_fit_fn(root):
     """fit_image through the manifest's model and pose (no pose search), counting calls."""
-    from engine.fit import fit_image
+    from engine.matching.fit import fit_image
 
     calls = []
 
@@ -170,7 +170,7 @@ def test_pose_agreement_with_the_manifest(tiny_set):
 
 
 def test_failed_fit_is_recorded_and_never_matches(tiny_set, tmp_path):
-    from engine.errors import NoVehicleFound
+    from engine.core.errors import NoVehicleFound
 
     g = rec.load_galleries(tiny_set)
     fit_fn, _, known = _known_pose_fit_fn(tiny_set)
@@ -226,7 +226,7 @@ def test_boxes_reach_the_fit_and_the_cache_key(tiny_set, tmp_path):
     fails before any fit."""
     g = rec.load_galleries(tiny_set)
     boxes = rec.load_boxes(g)
-    assert sorted(boxes) == g.image_names()  # engine.gallery_sim writes one per image
+    assert sorted(boxes) == g.image_names()  # engine.sim.galleries writes one per image
     seen = []
 
     def fit_fn(image, spectrum, **kwargs):

@@ -1,0 +1,297 @@
+"""The fit pipeline: template + pose -> uniform albedo, SH lighting and per-texel albedo.
+
+``fit_image(image, spectrum, bbox, intrinsics, model, pose)``:
+  1. Model and pose: given (``model`` id and ``pose``) or found by ``engine.pose.search``.
+     With both given the search is skipped; ``model_scores`` is then empty and
+     ``chamfer_px`` is Eq. 1.1 of the given pose (``pose_search.score_pose``; null where
+     that module is missing).
+  2. Work view (``engine.matching.work_view``): the projected template's box plus an 8 % margin, at native resolution up to
+     ``FIT_MAX_SIDE`` (400 px; larger crops are area-downsampled together with the harmonic
+     basis images, see WorkView, so the image model stays exact).
+  3. Uniform albedo (engine.photometry.reflectance, Eqs. 1.3-1.5), SH lighting (engine.photometry.lighting,
+     Eqs. 1.6-1.7), per-texel albedo map and raw texel colours (engine.photometry.albedo_map) on it.
+  4. The match crop: the same box resized so its long side is ``WORK_LONG_SIDE`` (192 px),
+     kept in the Fit with its intrinsics; relighting and NMD compare at that resolution.
+
+Albedo normalisation: |s| = 1 (see engine.photometry.reflectance): rendered with ``sh_from_light(d, 1,
+ambient)`` a body of albedo 0.6 fits 0.6 and its lighting fits ``sh_from_light(d, 1, ambient)``.
+
+``Fit.to_json()`` is exactly the contract's "Fit result"; ``Fit.dumps()``/``Fit.loads()`` keep
+everything a later match needs (maps, crop) in one compressed npz for a database.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.core.camera import Intrinsics, Pose
+from engine.core.errors import InputError, NotFoundError
+from engine.core.imageio import channels_of
+from engine.core.mesh import Template
+from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texel_colours, regularised_albedo
+from engine.photometry.lighting import estimate_lighting
+from engine.photometry.reflectance import estimate_albedo_from_render
+from engine.render.renderer import RenderOutput, get_renderer
+
+from .work_view import parse_bbox, projected_box, work_crop, work_view
+
+
+def resolve_template(model) -> Template:
+    """A Template object, or a template id looked up in engine.templates.registry (NotFoundError)."""
+    if isinstance(model, Template):
+        return model
+    if not isinstance(model, str) or not model:
+        raise InputError("model must be a template id such as 'sedan'")
+    try:
+        from engine.templates.registry import get_template
+    except ImportError:  # pragma: no cover - templates module missing in this checkout
+        raise NotFoundError(f"unknown model {model!r}: no templates are installed") from None
+    return get_template(model)
+
+
+@dataclass(eq=False)
+class Fit:
+    """Everything known about one vehicle image after fitting (see module docstring).
+
+    Texel arrays are per triangle of ``template.render``: ``albedo_map`` (F, C) NaN where
+    unseen, ``albedo_count`` (F,) pixels behind each value, ``raw_texels``/``raw_count`` the
+    image colours without shading removal. ``crop`` is the match crop (long side
+    ``WORK_LONG_SIDE``) and ``crop_intrinsics`` its camera; ``mean_colour`` the body's average
+    texture (raw image mean over the body samples). ``match_albedo`` (F, C) is the albedo map
+    made comparable across views (engine.photometry.albedo_map.regularised_albedo: mirror fill, part
+    colour, smoothed and shrunk pattern), what the "full" match compares; built by
+    ``fit_image`` and stored by ``dumps`` (None: ``comparable_albedo`` builds it on demand).
+    """
+
+    model: str
+    model_scores: dict
+    pose: Pose
+    intrinsics: Intrinsics
+    chamfer_px: float | None
+    albedo: np.ndarray
+    sh: np.ndarray
+    spectrum: str
+    bbox: tuple[int, int, int, int]
+    timings_ms: dict
+    albedo_map: np.ndarray
+    albedo_count: np.ndarray
+    raw_texels: np.ndarray
+    raw_count: np.ndarray
+    mean_colour: np.ndarray
+    crop: np.ndarray
+    crop_intrinsics: Intrinsics
+    crop_box: tuple[int, int, int, int]
+    light_dir: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    inlier_fraction: float = 0.0
+    match_albedo: np.ndarray | None = None
+    _template: Template | None = field(default=None, repr=False)
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def template(self) -> Template:
+        if self._template is None:
+            self._template = resolve_template(self.model)
+        return self._template
+
+    @property
+    def channels(self) -> int:
+        return int(len(self.albedo))
+
+    @property
+    def texel_map(self) -> TexelMap:
+        return TexelMap(self.albedo_map, self.albedo_count)
+
+    def comparable_albedo(self) -> np.ndarray:
+        """``match_albedo``, built from the albedo map the first time it is needed."""
+        if self.match_albedo is None:
+            self.match_albedo = regularised_albedo(self.texel_map, self.template.render, self.albedo)
+        return self.match_albedo
+
+    def crop_gbuf(self) -> RenderOutput:
+        """The fit's own template rendered at the crop (cached: matches reuse it)."""
+        g = self._cache.get("gbuf")
+        if g is None:
+            g = get_renderer().render(self.template.render, self.pose, self.crop_intrinsics)
+            self._cache["gbuf"] = g
+        return g
+
+    def to_json(self) -> dict:
+        """The contract's fit result."""
+        return {
+            "model": self.model,
+            "model_scores": {str(k): float(v) for k, v in self.model_scores.items()},
+            "pose": self.pose.to_dict(),
+            "intrinsics": self.intrinsics.to_dict(),
+            "chamfer_px": None if self.chamfer_px is None else float(self.chamfer_px),
+            "albedo": [float(a) for a in self.albedo],
+            "sh": [[float(v) for v in row] for row in np.asarray(self.sh).reshape(-1, 9)],
+            "spectrum": self.spectrum,
+            "bbox": [int(v) for v in self.bbox],
+            "timings_ms": {k: float(self.timings_ms.get(k, 0.0))
+                           for k in ("model_selection", "pose", "albedo", "lighting", "total")},
+        }
+
+    def dumps(self) -> bytes:
+        """Compressed npz bytes holding the whole fit (``Fit.loads`` reverses it)."""
+        meta = self.to_json()
+        meta.update({
+            "width": self.intrinsics.width, "height": self.intrinsics.height,
+            "crop_intrinsics": {**self.crop_intrinsics.to_dict(), "width": self.crop_intrinsics.width,
+                                "height": self.crop_intrinsics.height},
+            "crop_box": [int(v) for v in self.crop_box],
+            "light_dir": [float(v) for v in self.light_dir],
+            "inlier_fraction": float(self.inlier_fraction),
+            "timings_ms_all": {k: float(v) for k, v in self.timings_ms.items()},
+            "format": 1,
+        })
+        buf = io.BytesIO()
+        np.savez_compressed(
+            buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+            albedo_map=self.albedo_map.astype(np.float32), albedo_count=self.albedo_count.astype(np.int32),
+            raw_texels=self.raw_texels.astype(np.float32), raw_count=self.raw_count.astype(np.int32),
+            match_albedo=self.comparable_albedo().astype(np.float32),
+            mean_colour=np.asarray(self.mean_colour, np.float64),
+            # 16-bit keeps [0, 1] to 1.5e-5, well under 8-bit input quantisation.
+            crop=np.rint(np.clip(self.crop, 0, 1) * 65535).astype(np.uint16),
+        )
+        return buf.getvalue()
+
+    @classmethod
+    def loads(cls, data: bytes, template: Template | None = None) -> "Fit":
+        """Rebuild a fit stored with ``dumps``; ``template`` overrides the lookup by id."""
+        try:
+            z = np.load(io.BytesIO(data), allow_pickle=False)
+            meta = json.loads(bytes(z["meta"]).decode())
+        except Exception:
+            raise InputError("stored fit is not a vmatch fit (bad npz)") from None
+        W, H = int(meta["width"]), int(meta["height"])
+        ki, ci = meta["intrinsics"], meta["crop_intrinsics"]
+        return cls(
+            model=meta["model"], model_scores=dict(meta["model_scores"]),
+            pose=Pose(np.array(meta["pose"]["R"]), np.array(meta["pose"]["t"])),
+            intrinsics=Intrinsics(ki["fx"], ki["fy"], ki["cx"], ki["cy"], W, H),
+            chamfer_px=meta["chamfer_px"], albedo=np.array(meta["albedo"], np.float64),
+            sh=np.array(meta["sh"], np.float64), spectrum=meta["spectrum"], bbox=tuple(meta["bbox"]),
+            timings_ms=dict(meta.get("timings_ms_all", meta["timings_ms"])),
+            albedo_map=z["albedo_map"], albedo_count=z["albedo_count"],
+            raw_texels=z["raw_texels"], raw_count=z["raw_count"], mean_colour=z["mean_colour"],
+            crop=z["crop"].astype(np.float32) / 65535.0,
+            crop_intrinsics=Intrinsics(ci["fx"], ci["fy"], ci["cx"], ci["cy"], int(ci["width"]), int(ci["height"])),
+            crop_box=tuple(meta["crop_box"]), light_dir=np.array(meta["light_dir"]),
+            inlier_fraction=float(meta["inlier_fraction"]),
+            # Fits stored before the regularised map existed rebuild it on first use.
+            match_albedo=z["match_albedo"] if "match_albedo" in z.files else None, _template=template,
+        )
+
+
+def _check_image(image, spectrum: str) -> np.ndarray:
+    C = channels_of(spectrum)
+    if not isinstance(image, np.ndarray) or image.size == 0:
+        raise InputError("image is empty or not an image array")
+    img = image[..., None] if image.ndim == 2 else image
+    if img.ndim != 3 or img.shape[2] != C:
+        raise InputError(f"a {spectrum} image needs {C} channel(s), got an array of shape {image.shape}")
+    if min(img.shape[:2]) < 8:
+        raise InputError(f"image is {img.shape[1]}x{img.shape[0]} pixels, too small to fit")
+    return np.ascontiguousarray(img, dtype=np.float32)
+
+
+def _intrinsics_for(intrinsics, W: int, H: int) -> Intrinsics:
+    if intrinsics is None:
+        return Intrinsics.default(W, H)
+    if isinstance(intrinsics, str):
+        return Intrinsics.parse(intrinsics, W, H)
+    if isinstance(intrinsics, Intrinsics):
+        return Intrinsics(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, W, H)
+    raise InputError("intrinsics must be 'fx,fy,cx,cy' or an Intrinsics")
+
+
+def _pose_of(pose) -> Pose:
+    if isinstance(pose, Pose):
+        return pose
+    if isinstance(pose, str):
+        return Pose.parse(pose)
+    return Pose.from_dict(pose)
+
+
+def _chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float | None:
+    """Eq. 1.1 of a given pose (engine.pose.search.score_pose); None if that is unavailable."""
+    try:
+        from engine.pose.scoring import score_pose
+    except ImportError:
+        return None
+    return float(score_pose(img, template, pose, K).plain)
+
+
+def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsics=None,
+              model=None, pose=None) -> Fit:
+    """Fit one vehicle image (engine.core.imageio float (H, W, C)); see the module docstring.
+
+    ``model``: template id (or a Template); ``pose``: Pose, dict or JSON text. Both given:
+    no search. ``model`` alone: pose search restricted to that template. Unknown model id:
+    NotFoundError; a pose that leaves the vehicle behind the camera or outside the image:
+    InputError.
+    """
+    t0 = time.perf_counter()
+    img = _check_image(image, spectrum)
+    H, W = img.shape[:2]
+    K = _intrinsics_for(intrinsics, W, H)
+    user_box = parse_bbox(bbox, W, H)
+    timings = {"model_selection": 0.0, "pose": 0.0}
+    chamfer_px = None
+    scores: dict = {}
+    if pose is not None and model is None:
+        raise InputError("a pose needs a model: give the template id the pose belongs to")
+    if pose is None:
+        template_list = None if model is None else [resolve_template(model)]
+        try:
+            from engine.pose.search import recover_pose
+        except ImportError:
+            raise InputError("pose search is not available in this build; give both a model and a pose") from None
+        est = recover_pose(img, K, bbox=user_box, templates=template_list, spectrum=spectrum)
+        template = resolve_template(model) if model is not None else resolve_template(est.model)
+        the_pose, chamfer_px, scores = est.pose, est.chamfer_px, dict(est.model_scores)
+        timings.update({k: float(v) for k, v in est.timings_ms.items()})
+        found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
+    else:
+        template = resolve_template(model)
+        the_pose = _pose_of(pose)
+        found_box = None
+    box = projected_box(template, the_pose, K)
+    if pose is not None:
+        chamfer_px = _chamfer_at(img, template, the_pose, K)
+    wv = work_view(img, K, template, the_pose, box)
+
+    t1 = time.perf_counter()
+    est_a, vals, basis, _ = estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure,
+                                                          up=the_pose.R[:, 2])
+    t2 = time.perf_counter()
+    sh = estimate_lighting(vals, basis, est_a.albedo, est_a.inliers, prior=est_a.prior_sh())
+    t3 = time.perf_counter()
+    F = template.render.n_triangles
+    off_edges = ~wv.gbuf.edges if wv.pure is None else (~wv.gbuf.edges & wv.pure)
+    amap = estimate_albedo_map(wv.image, wv.gbuf, sh, F, basis=wv.basis, valid=off_edges)
+    raw = raw_texel_colours(wv.image, wv.gbuf, F)
+    t4 = time.perf_counter()
+    crop, Kc, crop_box = work_crop(img, K, box)
+    timings["albedo"] = 1e3 * ((t2 - t1) + (t4 - t3))
+    timings["lighting"] = 1e3 * (t3 - t2)
+    timings["total"] = 1e3 * (time.perf_counter() - t0)
+    fit = Fit(
+        model=template.id, model_scores=scores, pose=the_pose, intrinsics=K, chamfer_px=chamfer_px,
+        albedo=est_a.albedo, sh=sh, spectrum=spectrum, bbox=user_box or found_box or box,
+        timings_ms=timings, albedo_map=amap.values, albedo_count=amap.count,
+        raw_texels=raw.values, raw_count=raw.count, mean_colour=vals.mean(axis=0),
+        crop=crop, crop_intrinsics=Kc, crop_box=crop_box, light_dir=est_a.light_dir,
+        inlier_fraction=est_a.inlier_fraction, _template=template,
+    )
+    t5 = time.perf_counter()
+    fit.comparable_albedo()
+    timings["albedo"] += 1e3 * (time.perf_counter() - t5)
+    timings["total"] = 1e3 * (time.perf_counter() - t0)
+    return fit

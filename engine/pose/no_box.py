@@ -1,0 +1,86 @@
+"""Pose without a box: rough poses in the located boxes give tight boxes, then the box search.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from engine.core.errors import NoVehicleFound
+
+from .choice import projected_box
+from .coarse import template_candidates
+from .in_box import PoseEstimate, recover_in_box
+from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
+from .locate import box_iou, locate_vehicle
+from .work_frame import make_work_frame
+
+ROUGH_KEEP = 5  # no bbox: quick searches per located box (over all templates) for the rough pose
+ROUGH_BOXES = 6  # located boxes tried
+ROUGH_VIEWS = (2, 6)  # ... from a lighter coarse search: placements kept, views on the fine level
+# At most BOX_FITS distinct rough boxes are searched fully, stopping at the first fit whose
+# ``choice_cost`` (work-frame px, so relative to the box) is below CONFIDENT_COST. Synthetic
+# gallery set: right fits (template right, azimuth within 15 deg, IoU >= 0.6) cost 1.6 / 2.3 /
+# 3.5 (10th / 50th / 90th percentile), fits on clutter or wrong ones 3.7 or more (5th
+# percentile), none below 2.8; without boxes, full rank-1 74.3 % with three boxes, 77.4 % with
+# four (a confident fit stops early, so the median time barely moves).
+BOX_FITS = 4
+CONFIDENT_COST = 2.8
+
+
+def recover_without_box(img, K, templates, n_refine_templates=3, n_refine_each=1, flip_check=True) -> PoseEstimate:
+    """No bbox: rough poses in the located boxes give tight boxes, then the bbox search.
+
+    The located boxes (``engine.pose.locate``) are rough (median IoU with the true box 0.66 on
+    the synthetic gallery set; clutter fools the chamfer locator), and both the coarse
+    placement and the image->model term depend on the box. So: in each of the
+    ``ROUGH_BOXES`` best located boxes a lighter coarse search of every template and a quick
+    search of its ``ROUGH_KEEP`` best placements; the projected boxes of the best of those
+    (work-frame distances are relative to the box size, so boxes compare by them) - even a
+    wrong template's outline, aligned to the edges, bounds the vehicle closely - are handed
+    to the bbox path, best first, up to ``BOX_FITS`` distinct ones, stopping at a confident
+    fit; the fit of lowest ``choice_cost`` wins (edges alone rank clutter as high as the
+    vehicle; shading and dark windows do not). On the synthetic gallery set this took
+    template-and-azimuth-right fits from 35 to 41 of 54 images with three boxes (median 1.4 -> 2.4 s)."""
+    t0 = time.perf_counter()
+    located = locate_vehicle(img, templates, max_candidates=ROUGH_BOXES)
+    if not located:
+        raise NoVehicleFound("no vehicle found in the image")
+    tried = []
+    for loc in located:
+        wf = make_work_frame(img, K, loc.bbox)
+        cands = sorted((c for tpl in templates for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0],
+                                                                             n_fine_views=ROUGH_VIEWS[1])),
+                       key=lambda c: c.coarse)
+        tried += [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
+                                   rerender=False) for c in cands[:ROUGH_KEEP]]
+    tried.sort(key=lambda c: c.score.robust)
+    boxes: list[list[float]] = []
+    for c in tried:
+        b = projected_box(c.template, c.pose, K)
+        if b[2] >= 8 and b[3] >= 8 and all(box_iou(b, o) < 0.5 for o in boxes):
+            boxes.append(b)
+        if len(boxes) >= BOX_FITS:
+            break
+    if not boxes:
+        raise NoVehicleFound("no vehicle found in the image")
+    best, best_cost, best_box, fitted = None, math.inf, None, []
+    for b in boxes:
+        try:
+            est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
+                                 flip_check)
+        except NoVehicleFound:
+            continue
+        fitted.append(b)
+        cost = est.details["choice_cost"]
+        if cost < best_cost:
+            best, best_cost, best_box = est, cost, b
+        if cost < CONFIDENT_COST:
+            break
+    if best is None:
+        raise NoVehicleFound("no vehicle found in the image")
+    # Everything but the winner's own pose refinement counts as model selection.
+    best.timings_ms["model_selection"] = (time.perf_counter() - t0) * 1000.0 - best.timings_ms["pose"]
+    best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + fitted
+    best.details["rough_box"] = list(map(float, best_box))
+    return best

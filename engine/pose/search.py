@@ -1,0 +1,102 @@
+"""Model determination and 6-DOF pose recovery from one image (Hou et al., "Model
+Determination" and "Pose Recovery", Eq. 1.1).
+
+Pipeline of ``recover_pose``:
+
+1. **Where**: the caller's ``bbox``. Without one (``engine.pose.no_box``): rough poses
+   (coarse + quick search of all templates) in the best boxes of ``engine.pose.locate`` give
+   projected boxes, and the search below runs in up to four of them as if given (located
+   boxes are rough; a fitted outline bounds the vehicle well); the fit of lowest
+   ``choice_cost`` wins. Each box is cut out with a margin and resized so the vehicle is
+   ``WORK_SIZE`` px across
+   (the *work frame*, ``engine.pose.work_frame``: ``K`` cropped and scaled, so a pose means
+   the same in both frames).
+2. **Which model** (coarse search, ``engine.pose.coarse``): every template's viewpoint library (azimuth every 10 deg
+   over the full circle x elevations 0-40 deg, ``engine.pose.library``) is placed into the
+   box over a few scales and shifts and scored with the truncated oriented model->image
+   distance, all at once in numpy (layouts re-projected at the distance the box implies).
+   Per template the two best distinct placements, plus the front/rear and mirror
+   alternatives of the best (azimuth 180 - a, a + 180 and -a), become 3D poses.
+3. **Pose** (local search, the paper's; ``engine.pose.local_search``): every candidate gets a quick search on the coarse
+   level first (ranking unrefined placements is unreliable); then from the best result of
+   each of the three best templates (the paper refines two; one more costs little and
+   catches close calls), 27 translation and 27 rotation perturbations (3 x 3 x 3 each) are scored together
+   (vectorised projection + distance-transform lookup); the best is accepted when it lowers
+   the distance, else the step is halved; the step starts from the current distance; when it
+   stops above a threshold a large jump is tried to leave a local minimum. Coarse-to-fine
+   over a 2-level pyramid; visibility (depth render) is refreshed only at accepted poses.
+4. Template and flip are chosen together (``engine.pose.choice``): each refined template's three
+   flips (azimuth 180 - a, a + 180, -a about the vehicle centre) are searched briefly; they,
+   the refined results and the other templates' best quick results are ranked by
+   ``choice_cost`` = robust distance x (1 + 0.5 shading residual + 0.25 window ratio)
+   (``engine.pose.appearance``: one albedo x SH on the body, dark windows). Edges alone
+   confuse a box-like outline with its flips and near-alike templates.
+
+Distances are reported in pixels of the caller's image. Worked number: a work frame scaled
+by 0.5 from the photo turns a 2.0 px work distance into 4.0 px.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from engine.core.camera import Intrinsics
+from engine.core.errors import InputError
+
+from .in_box import PoseEstimate, recover_in_box
+from .no_box import recover_without_box
+
+__all__ = ["PoseEstimate", "recover_pose", "check_inputs"]
+
+
+def check_inputs(image: np.ndarray, bbox):
+    img = np.asarray(image)
+    if img.ndim not in (2, 3) or img.size == 0:
+        raise InputError("the image must be an (H, W) or (H, W, C) array")
+    H, W = img.shape[:2]
+    if min(H, W) < 32:
+        raise InputError(f"the image is {W}x{H} pixels; pose recovery needs at least 32 pixels on each side")
+    if bbox is None:
+        return None
+    try:
+        x, y, w, h = (float(v) for v in bbox)
+    except (TypeError, ValueError):
+        raise InputError("bbox must be four numbers x,y,w,h") from None
+    if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
+        raise InputError("bbox must have a positive width and height")
+    if x < -0.5 or y < -0.5 or x + w > W + 0.5 or y + h > H + 0.5:
+        raise InputError(f"bbox {x:g},{y:g},{w:g},{h:g} lies outside the {W}x{H} image")
+    if w < 8 or h < 8:
+        raise InputError("bbox is smaller than 8 pixels; the vehicle is too small to fit")
+    return (x, y, w, h)
+
+
+def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
+                 spectrum: str = "visible", n_refine_templates: int = 3, n_refine_each: int = 1,
+                 flip_check: bool = True) -> PoseEstimate:
+    """Choose the template and recover its pose from one image (see module docstring).
+
+    ``image``: engine float image (H, W, C) in [0, 1]; ``K``: the camera (its width/height
+    are taken from the image); ``bbox`` [x, y, w, h] of the vehicle when known; ``templates``
+    a list of ``engine.core.mesh.Template`` (default: all of ``engine.templates.registry``). ``spectrum``
+    only selects how the image is turned to grey (edges do not depend on colour).
+    Raises InputError for a bad image/bbox and NoVehicleFound when nothing fits.
+    """
+    box = check_inputs(image, bbox)
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    H, W = img.shape[:2]
+    K = Intrinsics(K.fx, K.fy, K.cx, K.cy, W, H)
+    if templates is None:
+        from engine.templates.registry import list_templates
+
+        templates = list_templates()
+    templates = list(templates)
+    if not templates:
+        raise InputError("no templates to fit")
+    if box is None:
+        return recover_without_box(img, K, templates, n_refine_templates, n_refine_each, flip_check)
+    return recover_in_box(img, K, box, templates, n_refine_templates, n_refine_each, flip_check)

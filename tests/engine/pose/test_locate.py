@@ -1,0 +1,79 @@
+"""Finding the vehicle without a bbox (chamfer search over positions, scales and views)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine.pose.locate import box_iou, locate_vehicle
+from engine.pose.search import recover_pose
+from engine.sim.pose_cases import angle_error_deg, random_case
+from engine.templates.registry import list_templates
+
+
+@pytest.fixture(scope="module")
+def templates():
+    return list_templates()
+
+
+def test_iou():
+    assert box_iou((0, 0, 10, 10), (0, 0, 10, 10)) == pytest.approx(1.0)
+    assert box_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150)
+    assert box_iou((0, 0, 10, 10), (20, 20, 5, 5)) == 0.0
+
+
+def test_boxes_are_inside_the_image_and_ranked(templates):
+    c = random_case(np.random.default_rng(5), templates, 320, 240)
+    found = locate_vehicle(c.image, templates, max_candidates=3)
+    assert 1 <= len(found) <= 3
+    assert [f.score for f in found] == sorted(f.score for f in found)
+    for f in found:
+        x, y, w, h = f.bbox
+        assert x >= 0 and y >= 0 and x + w <= 320 + 1e-6 and y + h <= 240 + 1e-6 and w > 0 and h > 0
+        assert f.template in {t.id for t in templates}
+
+
+def test_finds_the_vehicle_on_cluttered_backgrounds(templates):
+    """12 cluttered, noisy renders: one of the three boxes overlaps the vehicle (IoU > 0.5)
+    in most of them; the best box in at least half (measured: 90 % and 65 % on 20)."""
+    rng = np.random.default_rng(11)
+    any_hit, top_hit = [], []
+    for _ in range(12):
+        c = random_case(rng, templates, 320, 240)
+        ious = [box_iou(f.bbox, c.bbox) for f in locate_vehicle(c.image, templates, max_candidates=3)]
+        any_hit.append(max(ious) > 0.5)
+        top_hit.append(ious[0] > 0.5)
+    assert np.mean(any_hit) >= 0.75
+    assert np.mean(top_hit) >= 0.5
+
+
+def test_recover_pose_without_bbox_on_plain_backgrounds(templates):
+    """No bbox, gradient backgrounds: the fitted vehicle's box and azimuth are right in most
+    cases (measured: 3 of these 4, the fourth has the right azimuth and IoU 0.53)."""
+    hits = 0
+    for seed in (8, 9, 10, 12):
+        c = random_case(np.random.default_rng(seed), templates, 320, 240, background="gradient")
+        est = recover_pose(c.image, c.K, templates=templates)
+        assert len(est.details["boxes_tried"]) >= 1
+        hits += box_iou(est.bbox, c.bbox) > 0.6 and angle_error_deg(est.pose.azimuth_deg, c.pose.azimuth_deg) < 15
+    assert hits >= 3
+
+
+def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templates):
+    """No bbox, cluttered backgrounds: up to BOX_FITS located boxes are fitted until one is
+    confident (``choice_cost`` below ``CONFIDENT_COST``). Measured on these 8: 5 right (IoU
+    > 0.9, azimuth within 15 deg), and every confident fit was right; the 3 misses tried all
+    boxes and stayed above the threshold (the cost tells the caller when to distrust a fit)."""
+    from engine.pose.no_box import CONFIDENT_COST
+
+    hits, confident_misses = 0, 0
+    for seed in range(20, 28):
+        c = random_case(np.random.default_rng(seed), templates, 320, 240)
+        est = recover_pose(c.image, c.K, templates=templates)
+        right = (box_iou(est.bbox, c.bbox) > 0.6 and est.model == c.template.id
+                 and angle_error_deg(est.pose.azimuth_deg, c.pose.azimuth_deg) < 15)
+        hits += right
+        confident_misses += (est.details["choice_cost"] < CONFIDENT_COST) and not right
+        assert len(est.details["boxes_tried"]) >= 2  # located boxes, then the fitted ones
+    assert hits >= 4
+    assert confident_misses == 0

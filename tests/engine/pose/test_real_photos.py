@@ -1,0 +1,153 @@
+"""Pose recovery on vehicles whose shape is not one of our templates (read in place from
+../shared/data): Kenney toy meshes drawn by our renderer, path-traced Cycles renders of
+them, and real KITTI photos. The azimuth error is what is measured (the template cannot
+be right: these shapes are not ours).
+
+KITTI conventions (derived): the camera frame is x right, y down, z forward, as ours;
+``rotation_y`` turns the object about camera y and 0 means the car's forward axis is camera
++x, so forward = (cos ry, 0, -sin ry) and left = up x forward = (sin ry, 0, cos ry) with
+up = (0, -1, 0). The label's location is in the reference camera; the colour camera (P2)
+sits at ``b = K^-1 P2[:, 3]`` from it. The camera centre seen from the car is ``c = -X``,
+so our azimuth is ``atan2(c . left, c . forward)``. Worked number: a car facing right
+(ry = 0) straight ahead (X = (0, 1.6, 20)) has c . forward = 0, c . left = -20: azimuth
+270 deg, the camera on the car's right side, which is what one sees.
+
+Run with ``-s`` to print the per-set tables.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from engine.core.camera import Intrinsics
+from engine.core.imageio import read_image
+from engine.core.mesh import LabeledMesh, Template
+from engine.pose.search import recover_pose
+from engine.sim.pose_cases import angle_error_deg, random_case
+from engine.templates.registry import list_templates
+
+# Plausible real lengths per Kenney model (the Cycles set's choice for its eight).
+KENNEY_LENGTH = {"sedan": 4.7, "sedan-sports": 4.5, "hatchback-sports": 4.0, "taxi": 4.7, "police": 4.7,
+                 "suv": 4.7, "suv-luxury": 4.8, "van": 5.0, "truck": 5.3, "truck-flat": 5.3,
+                 "delivery": 7.0, "delivery-flat": 7.0, "garbage-truck": 8.0, "firetruck": 8.0,
+                 "ambulance": 6.0}
+
+
+def kitti_azimuth(location, rotation_y: float) -> tuple[float, float]:
+    """(azimuth, elevation) in degrees of the colour camera seen from a KITTI object at
+    ``location`` (its bottom centre in that camera's frame) with yaw ``rotation_y``."""
+    X = np.asarray(location, float)
+    fwd = np.array([math.cos(rotation_y), 0.0, -math.sin(rotation_y)])
+    left = np.array([math.sin(rotation_y), 0.0, math.cos(rotation_y)])
+    c = -X
+    az = math.degrees(math.atan2(c @ left, c @ fwd)) % 360.0
+    el = math.degrees(math.atan2(-c[1], math.hypot(c @ fwd, c @ left)))
+    return az, el
+
+
+def kenney_template(folder, name: str) -> Template:
+    """A Kenney OBJ as a template (Y-up, length along +Z per the kit's README), scaled to a
+    real length, on the ground, centred; one part (its windows are only painted)."""
+    scene = trimesh.load(folder / "obj" / f"{name}.obj", force="scene")
+    m = trimesh.util.concatenate(list(scene.geometry.values()))
+    V = np.asarray(m.vertices)[:, [2, 0, 1]]  # file (x, y up, z forward) -> (forward, left, up)
+    V = V * (KENNEY_LENGTH[name] / np.ptp(V[:, 0]))
+    V[:, :2] -= (V[:, :2].max(0) + V[:, :2].min(0)) / 2
+    V[:, 2] -= V[:, 2].min()
+    mesh = LabeledMesh(f"test:kenney:{name}", V, np.asarray(m.faces), np.zeros(len(m.faces), np.int8))
+    return Template(f"kenney-{name}", "sedan", mesh, mesh, source="test")
+
+
+def _run(cases, templates, label):
+    errs = []
+    for name, img, K, bbox, az in cases:
+        est = recover_pose(img, K, bbox=bbox, templates=templates)
+        e = angle_error_deg(est.pose.azimuth_deg, az)
+        errs.append(e)
+        print(f"{label:7s} {name:42s} truth {az:6.1f} fit {est.pose.azimuth_deg:6.1f} err {e:5.1f} ({est.model})")
+    errs = np.array(errs)
+    print(f"{label}: n={len(errs)} median {np.median(errs):.1f} deg, within 20 deg {np.mean(errs <= 20):.0%}, "
+          f"within 20 deg of the truth or its front/rear flip {np.mean((errs <= 20) | (errs >= 160)):.0%}")
+    return errs
+
+
+@pytest.fixture(scope="module")
+def templates():
+    return list_templates()
+
+
+# ---- feature: conventions --------------------------------------------------------------
+
+def test_kitti_convention_worked_number():
+    assert kitti_azimuth((0.0, 1.6, 20.0), 0.0)[0] == pytest.approx(270.0)
+    # Facing the camera (forward = -z, ry = pi/2): we see its front.
+    assert angle_error_deg(kitti_azimuth((0.0, 1.6, 20.0), math.pi / 2)[0], 0.0) < 1e-9
+    az, el = kitti_azimuth((0.0, 1.6, 20.0), -math.pi / 2)
+    assert az == pytest.approx(180.0) and el == pytest.approx(math.degrees(math.atan2(1.6, 20.0)))
+
+
+# ---- feature: accuracy on foreign shapes -----------------------------------------------
+
+def test_kitti_photos(shared_data, templates):
+    """The three labelled vehicles of the two KITTI frames (34-69 m away, 30-43 px wide)."""
+    root = shared_data / "kitti"
+    cases = []
+    for fid in ("000001", "000002"):
+        img = read_image(root / "image_2" / f"{fid}.png")
+        H, W = img.shape[:2]
+        P2 = next(np.array(line.split()[1:], float).reshape(3, 4)
+                  for line in (root / "calib" / f"{fid}.txt").read_text().splitlines() if line.startswith("P2:"))
+        K = Intrinsics(P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2], W, H)
+        b = np.linalg.solve(P2[:, :3], P2[:, 3])
+        for line in (root / "label_2" / f"{fid}.txt").read_text().splitlines():
+            f = line.split()
+            if f[0] not in ("Car", "Van", "Truck"):
+                continue
+            x1, y1, x2, y2 = map(float, f[4:8])
+            az, _ = kitti_azimuth(np.array(f[11:14], float) + b, float(f[14]))
+            cases.append((f"{fid}:{f[0]}", img, K, (x1, y1, x2 - x1, y2 - y1), az))
+    assert len(cases) == 3
+    errs = _run(cases, templates, "kitti")
+    assert np.mean(errs <= 20) >= 2 / 3  # measured: 2 or 3 of 3 (the 36 px car at 58 m flips)
+
+
+def test_cycles_galleries(shared_data, templates):
+    """40 path-traced 640x480 renders of 8 Kenney vehicles (manifest poses, bboxes, K)."""
+    root = shared_data / "cycles-dev" / "galleries"
+    m = json.loads((root / "manifest.json").read_text())
+    cases = []
+    for rec in m["images"]:
+        k = rec["intrinsics"]
+        K = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"])
+        cases.append((rec["file"], read_image(root / rec["file"]), K, rec["bbox"], rec["pose"]["azimuth_deg"]))
+    errs = _run(cases, templates, "cycles")
+    assert np.mean(errs <= 20) >= CYCLES_WITHIN_20
+    assert np.mean((errs <= 20) | (errs >= 160)) >= CYCLES_AXIS_WITHIN_20
+
+
+def test_kenney_meshes_in_our_renderer(shared_data, templates):
+    """All 15 Kenney meshes (toy proportions) drawn by our renderer over clutter, 2 views each."""
+    folder = shared_data / "kenney-car-kit"
+    rng = np.random.default_rng(17)
+    cases = []
+    for name in KENNEY_LENGTH:
+        tpl = kenney_template(folder, name)
+        for _ in range(2):
+            c = random_case(rng, [tpl], 320, 240)
+            cases.append((f"{name}", c.image, c.K, c.bbox, c.pose.azimuth_deg))
+    errs = _run(cases, templates, "kenney")
+    assert np.mean(errs <= 20) >= KENNEY_WITHIN_20
+    assert np.mean((errs <= 20) | (errs >= 160)) >= KENNEY_AXIS_WITHIN_20
+
+
+# Measured rates less a margin of about one case in ten (cycles: 55 % and 72 %; our renders
+# of the Kenney meshes: 40 % and 57 %). A blind guess scores 11 % and 22 %.
+CYCLES_WITHIN_20 = 0.45
+CYCLES_AXIS_WITHIN_20 = 0.6
+KENNEY_WITHIN_20 = 0.3
+KENNEY_AXIS_WITHIN_20 = 0.45
