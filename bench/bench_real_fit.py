@@ -1,0 +1,204 @@
+"""The fit on vehicles that are not ours: pose, class, box jitter, no box, time per stage.
+
+    .venv/bin/python bench/bench_real_fit.py [--sets apollo,cycles,rear,kitti] [--modes box,jitter,nobox]
+                                             [--n 40] [--seed 0] [--json OUT]
+
+Sets (read in place from ../shared/data, never copied):
+
+* ``apollo``: apollo-dev/pose, 40 Cycles renders of real CAD cars (ApolloCar3D), azimuth
+  stratified over the circle; the manifest's box and intrinsics; class = the manifest's
+  ``vehicles[].category`` (sedan, suv, compact).
+* ``cycles``: cycles-dev/galleries, 40 Cycles renders of 8 Kenney toy vehicles; same fields.
+* ``rear``: vehicle-rear, six real rear-view frames of one white VW Gol (truth: azimuth 180);
+  the box is the whole crop (the traffic cameras' crops are the vehicle, its roof cut off).
+* ``kitti``: the three labelled vehicles of the two KITTI frames (truth from the 3D labels,
+  ``tests/engine/pose/test_real_photos.py`` derives the convention).
+
+Modes: ``box`` (the given box), ``jitter`` (five boxes per image: centre moved by up to 4 %
+of the box, each side scaled by 0.93-1.08, seeded), ``nobox`` (the vehicle located by the
+fit). Printed per set and mode: median azimuth error, share within 20 deg (and 30 deg for
+``rear``), median elevation error, right class, median / p90 whole-fit time and the median
+of each stage; for ``jitter`` also the median per-image spread (the largest angular
+distance between an image's five azimuths). Errors are angular distances on the circle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from engine.core.camera import Intrinsics  # noqa: E402
+from engine.core.errors import VmatchError  # noqa: E402
+from engine.core.imageio import read_image  # noqa: E402
+from engine.matching.fit import fit_image  # noqa: E402
+from engine.sim.pose_cases import angle_error_deg  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data"
+JITTER_SHIFT = 0.04
+JITTER_SCALE = (0.93, 1.08)
+JITTER_BOXES = 5
+
+
+def manifest_cases(root: Path, n: int | None) -> list[dict]:
+    man = json.loads((root / "manifest.json").read_text())
+    category = {v["vehicle_id"]: v["category"] for v in man["vehicles"]}
+    out = []
+    for rec in man["images"][:n]:
+        k = rec["intrinsics"]
+        out.append({"name": rec["file"], "path": root / rec["file"], "bbox": rec["bbox"],
+                    "K": (k["fx"], k["fy"], k["cx"], k["cy"]), "az": rec["pose"]["azimuth_deg"],
+                    "el": rec["pose"]["elevation_deg"], "category": category[rec["vehicle_id"]]})
+    return out
+
+
+def rear_cases() -> list[dict]:
+    root = DATA / "vehicle-rear"
+    out = []
+    for name in sorted(p.name for p in root.glob("car*_*.png")):
+        img = read_image(root / name)
+        H, W = img.shape[:2]
+        out.append({"name": name, "path": root / name, "bbox": [0, 0, W, H], "K": None, "az": 180.0,
+                    "el": None, "category": "compact"})
+    return out
+
+
+def kitti_cases() -> list[dict]:
+    sys.path.insert(0, str(ROOT / "tests" / "engine" / "pose"))
+    from test_real_photos import kitti_azimuth  # the derived convention, tested there
+
+    root = DATA / "kitti"
+    out = []
+    for fid in ("000001", "000002"):
+        P2 = next(np.array(line.split()[1:], float).reshape(3, 4)
+                  for line in (root / "calib" / f"{fid}.txt").read_text().splitlines() if line.startswith("P2:"))
+        b = np.linalg.solve(P2[:, :3], P2[:, 3])
+        for line in (root / "label_2" / f"{fid}.txt").read_text().splitlines():
+            f = line.split()
+            if f[0] not in ("Car", "Van", "Truck"):
+                continue
+            x1, y1, x2, y2 = map(float, f[4:8])
+            az, el = kitti_azimuth(np.array(f[11:14], float) + b, float(f[14]))
+            out.append({"name": f"{fid}:{f[0]}", "path": root / "image_2" / f"{fid}.png",
+                        "bbox": [x1, y1, x2 - x1, y2 - y1], "K": (P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2]),
+                        "az": az, "el": el, "category": {"Car": "sedan", "Van": "suv", "Truck": "truck"}[f[0]]})
+    return out
+
+
+def jittered(box, rng, W: int, H: int) -> list[float]:
+    """``box`` with its centre moved by up to JITTER_SHIFT of its size and each side scaled
+    in JITTER_SCALE, clipped to the image."""
+    x, y, w, h = box
+    cx = x + w / 2 + rng.uniform(-JITTER_SHIFT, JITTER_SHIFT) * w
+    cy = y + h / 2 + rng.uniform(-JITTER_SHIFT, JITTER_SHIFT) * h
+    w2, h2 = w * rng.uniform(*JITTER_SCALE), h * rng.uniform(*JITTER_SCALE)
+    x0, y0 = max(0.0, cx - w2 / 2), max(0.0, cy - h2 / 2)
+    x1, y1 = min(float(W), cx + w2 / 2), min(float(H), cy + h2 / 2)
+    return [x0, y0, x1 - x0, y1 - y0]
+
+
+def fit_one(case: dict, img: np.ndarray, bbox) -> dict:
+    H, W = img.shape[:2]
+    K = None if case["K"] is None else Intrinsics(*case["K"], W, H)
+    t0 = time.perf_counter()
+    try:
+        fit = fit_image(img, "visible", bbox=bbox, intrinsics=K)
+    except VmatchError as exc:
+        return {"name": case["name"], "error": str(exc), "ms": 1e3 * (time.perf_counter() - t0)}
+    j = fit.to_json()
+    out = {"name": case["name"], "model": j["model"], "category": j.get("category", j["model"]),
+           "az": j["pose"]["azimuth_deg"], "el": j["pose"]["elevation_deg"],
+           "az_err": angle_error_deg(j["pose"]["azimuth_deg"], case["az"]),
+           "el_err": None if case["el"] is None else abs(j["pose"]["elevation_deg"] - case["el"]),
+           "right_class": j.get("category", j["model"]) == case["category"],
+           "confidence": j.get("confidence"), "ms": 1e3 * (time.perf_counter() - t0),
+           "stages": {k: float(v) for k, v in fit.timings_ms.items()}}
+    return out
+
+
+def spread_deg(azimuths: list[float]) -> float:
+    return max((angle_error_deg(a, b) for a in azimuths for b in azimuths), default=0.0)
+
+
+def summary(rows: list[dict], truth_within=(20.0,)) -> dict:
+    ok = [r for r in rows if "error" not in r]
+    az = np.array([r["az_err"] for r in ok]) if ok else np.array([np.inf])
+    el = [r["el_err"] for r in ok if r["el_err"] is not None]
+    ms = np.array([r["ms"] for r in rows])
+    stages: dict[str, list[float]] = {}
+    for r in ok:
+        for k, v in r["stages"].items():
+            stages.setdefault(k, []).append(v)
+    out = {"n": len(rows), "failed": len(rows) - len(ok), "median_az_err": float(np.median(az)),
+           "median_el_err": float(np.median(el)) if el else None,
+           "right_class": sum(r["right_class"] for r in ok), "median_ms": float(np.median(ms)),
+           "p90_ms": float(np.percentile(ms, 90)), "stages_ms": {k: float(np.median(v)) for k, v in stages.items()}}
+    for t in truth_within:
+        out[f"within_{t:g}"] = int(np.sum(az <= t))
+    return out
+
+
+def print_row(label: str, s: dict) -> None:
+    within = "  ".join(f"<= {k[7:]} deg {s[k]:3d}/{s['n']}" for k in s if k.startswith("within_"))
+    el = "  n/a" if s["median_el_err"] is None else f"{s['median_el_err']:5.1f}"
+    extra = f"  spread {s['median_spread']:5.1f}" if "median_spread" in s else ""
+    print(f"{label:16s} az med {s['median_az_err']:6.1f}  {within}  el med {el}  class {s['right_class']:2d}/{s['n']}"
+          f"  failed {s['failed']}  ms med {s['median_ms']:6.0f} p90 {s['p90_ms']:6.0f}{extra}")
+    print(" " * 16 + " stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in s["stages_ms"].items()))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sets", default="apollo,cycles,rear,kitti")
+    ap.add_argument("--modes", default="box,jitter,nobox")
+    ap.add_argument("--n", type=int, default=None, help="first N images of each manifest set")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None, help="write every row and summary here")
+    ap.add_argument("-v", "--verbose", action="store_true", help="one line per fit")
+    a = ap.parse_args()
+    loaders = {"apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
+               "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
+               "rear": rear_cases, "kitti": kitti_cases}
+    report: dict = {}
+    print(f"{'set/mode':16s} (azimuth errors in deg; class = fitted category equals the truth's)")
+    for name in a.sets.split(","):
+        cases = loaders[name]()
+        within = (20.0, 30.0) if name == "rear" else (20.0,)
+        images = {c["name"]: read_image(c["path"]) for c in cases}
+        for mode in a.modes.split(","):
+            if mode == "jitter" and name in ("rear", "kitti"):
+                continue
+            rng = np.random.default_rng(a.seed)
+            rows, spreads = [], []
+            for c in cases:
+                img = images[c["name"]]
+                H, W = img.shape[:2]
+                boxes = {"box": [c["bbox"]], "nobox": [None],
+                         "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)]}[mode]
+                got = [fit_one(c, img, b) for b in boxes]
+                rows += got
+                if mode == "jitter":
+                    spreads.append(spread_deg([r["az"] for r in got if "az" in r]))
+                if a.verbose:
+                    for r in got:
+                        print("   ", json.dumps({k: (round(v, 1) if isinstance(v, float) else v)
+                                                 for k, v in r.items() if k != "stages"}))
+            s = summary(rows, within)
+            if spreads:
+                s["median_spread"] = float(np.median(spreads))
+            print_row(f"{name}/{mode}", s)
+            report[f"{name}/{mode}"] = {"summary": s, "rows": rows}
+    if a.json:
+        a.json.write_text(json.dumps(report, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
