@@ -82,12 +82,15 @@ function fitSummary(title, fit) {
     `(fit ${fit.timings_ms.total.toFixed(0)} ms)`;
 }
 
+// Show the first chosen file in `img` (and its .boxdraw block: box overlay, hint, Clear button).
 function previewOnChange(input, img) {
+  const shown = img.closest(".boxdraw") || img;
   input.addEventListener("change", () => {
     const f = input.files[0];
-    if (!f) { img.hidden = true; return; }
+    if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+    if (!f) { shown.hidden = true; img.removeAttribute("src"); return; }
     img.src = URL.createObjectURL(f);
-    img.hidden = false;
+    shown.hidden = false;
   });
 }
 
@@ -146,6 +149,9 @@ function galleryCard(g) {
   showCount(node, g.image_count);
   $(".g-delete", node).addEventListener("click", () => deleteGallery(g));
   $(".enroll", node).addEventListener("submit", (ev) => enroll(ev, g, node));
+  const files = $(".enroll input[type=file]", node), preview = $(".enroll-preview", node);
+  previewOnChange(files, preview);
+  attachBoxDrawing(preview, $(".enroll input.bbox", node));
   loadThumbs(g, node);
   return node;
 }
@@ -259,6 +265,7 @@ async function enroll(ev, g, node) {
   text.textContent = "";
   if (ok) {
     input.value = "";
+    input.dispatchEvent(new Event("change")); // hide the preview of the enrolled files
     await refreshCard(g, node);
     setStatus(ok, "ok");
   }
@@ -302,9 +309,12 @@ function init() {
   key.value = localStorage.getItem("vmatch-api-key") || "";
   key.addEventListener("change", () => localStorage.setItem("vmatch-api-key", key.value));
   document.querySelectorAll(".tab[data-tab]").forEach((t) => t.addEventListener("click", () => showTab(t.dataset.tab)));
-  previewOnChange($("#match-reference"), $("#match-reference-preview"));
-  previewOnChange($("#match-target"), $("#match-target-preview"));
-  previewOnChange($("#recognize-probe"), $("#recognize-probe-preview"));
+  for (const [file, preview, box] of [["#match-reference", "#match-reference-preview", "[name=reference_bbox]"],
+    ["#match-target", "#match-target-preview", "[name=target_bbox]"],
+    ["#recognize-probe", "#recognize-probe-preview", "#recognize-form [name=bbox]"]]) {
+    previewOnChange($(file), $(preview));
+    attachBoxDrawing($(preview), $(box));
+  }
   $("#match-form").addEventListener("submit", onMatch);
   $("#gallery-form").addEventListener("submit", createGallery);
   $("#recognize-form").addEventListener("submit", onRecognize);
