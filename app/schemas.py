@@ -52,6 +52,11 @@ class IntrinsicsOut(BaseModel):
     cy: float
 
 
+class ShapeOut(BaseModel):
+    params: dict[str, float] = Field(..., description="shape parameters (scales of the template's own proportions)")
+    dimensions_m: list[float] = Field(..., description="length, width, height in metres")
+
+
 class FitOut(BaseModel):
     """The contract's fit result."""
 
@@ -69,6 +74,11 @@ class FitOut(BaseModel):
     spectrum: Spectrum
     bbox: list[float] | None = Field(None, description="[x, y, w, h] in pixels")
     timings_ms: dict[str, float]
+    category: str | None = Field(None, description="the template's class (compact, sedan, pickup, suv, truck)")
+    shape: ShapeOut | None = Field(None, description="the template's shape as fitted to this vehicle")
+    confidence: float | None = Field(
+        None, ge=0.0, le=1.0, description="how far the fit can be trusted: among fits of confidence c about a "
+                                          "fraction c has the azimuth within 20 deg (1.0 for a pose the caller gave)")
 
 
 class FitPreviews(BaseModel):

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -120,6 +119,7 @@ def fit_one(case: dict, img: np.ndarray, bbox) -> dict:
            "el_err": None if case["el"] is None else abs(j["pose"]["elevation_deg"] - case["el"]),
            "right_class": j.get("category", j["model"]) == case["category"],
            "confidence": j.get("confidence"), "ms": 1e3 * (time.perf_counter() - t0),
+           "choice_cost": fit.evidence.get("choice_cost"), "rival_cost": fit.evidence.get("rival_cost"),
            "stages": {k: float(v) for k, v in fit.timings_ms.items()}}
     return out
 

@@ -75,11 +75,18 @@ function esc(text) {
   return String(text).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 }
 
+const UNSURE_FIT = 0.5; // below this confidence the viewer asks for a box
+
 function fitSummary(title, fit) {
   const p = fit.pose;
+  const conf = typeof fit.confidence === "number" ? fit.confidence : null;
+  const sure = conf === null ? "" : `, confidence ${Math.round(100 * conf)} %`;
+  const warn = conf !== null && conf < UNSURE_FIT
+    ? ` <span class="unsure">Uncertain fit: draw the vehicle's box on the ${esc(title.toLowerCase())} image and try again.</span>`
+    : "";
   return `<b>${title}</b>: model <b>${esc(fit.model)}</b>, azimuth ${p.azimuth_deg.toFixed(0)}°, ` +
     `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, albedo ${swatch(fit.albedo)} ` +
-    `(fit ${fit.timings_ms.total.toFixed(0)} ms)`;
+    `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${warn}`;
 }
 
 // Show the first chosen file in `img` (and its .boxdraw block: box overlay, hint, Clear button).

@@ -69,6 +69,7 @@ __all__ = [  # the experiment, plus the folder and cache helpers it is used with
 
 METHODS = ("full", "uniform_albedo", "average_texture", "no_illumination")
 
+
 def distance_matrix(n: int, distances_to: DistancesTo, progress: bool = False, desc: str = "") -> np.ndarray:
     """``D[i, j]`` for i != j from a batched similarity function (diagonal = NaN)."""
     return distance_matrices(n, {desc or "nmd": distances_to}, progress)[0][desc or "nmd"]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -89,6 +90,8 @@ class Fit:
     light_dir: np.ndarray = field(default_factory=lambda: np.zeros(3))
     inlier_fraction: float = 0.0
     match_albedo: np.ndarray | None = None
+    confidence: float | None = None  # engine.pose.confidence; 1.0 for a pose the caller gave
+    evidence: dict = field(default_factory=dict)  # the pose search's choice_cost and rival_cost (work px)
     _template: Template | None = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
 
@@ -124,6 +127,10 @@ class Fit:
         """The contract's fit result."""
         return {
             "model": self.model,
+            "category": self.template.category,
+            "shape": {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": 1.0},
+                      "dimensions_m": [round(float(x), 3) for x in self.template.dimensions_m]},
+            "confidence": None if self.confidence is None else float(self.confidence),
             "model_scores": {str(k): float(v) for k, v in self.model_scores.items()},
             "pose": self.pose.to_dict(),
             "intrinsics": self.intrinsics.to_dict(),
@@ -146,6 +153,7 @@ class Fit:
             "crop_box": [int(v) for v in self.crop_box],
             "light_dir": [float(v) for v in self.light_dir],
             "inlier_fraction": float(self.inlier_fraction),
+            "evidence": {k: (float(v) if math.isfinite(v) else None) for k, v in self.evidence.items()},
             "timings_ms_all": {k: float(v) for k, v in self.timings_ms.items()},
             "format": 1,
         })
@@ -184,6 +192,8 @@ class Fit:
             crop_intrinsics=Intrinsics(ci["fx"], ci["fy"], ci["cx"], ci["cy"], int(ci["width"]), int(ci["height"])),
             crop_box=tuple(meta["crop_box"]), light_dir=np.array(meta["light_dir"]),
             inlier_fraction=float(meta["inlier_fraction"]),
+            confidence=meta.get("confidence"),
+            evidence={k: (math.inf if v is None else v) for k, v in meta.get("evidence", {}).items()},
             # Fits stored before the regularised map existed rebuild it on first use.
             match_albedo=z["match_albedo"] if "match_albedo" in z.files else None, _template=template,
         )
@@ -257,11 +267,16 @@ def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsic
         template = resolve_template(model) if model is not None else resolve_template(est.model)
         the_pose, chamfer_px, scores = est.pose, est.chamfer_px, dict(est.model_scores)
         timings.update({k: float(v) for k, v in est.timings_ms.items()})
+        # The pose search's stages (edges, coarse, quick, refine, choice) for benchmarks.
+        timings.update({f"pose.{k}": float(v) for k, v in est.details.get("stage_ms", {}).items()})
+        confidence = float(est.details.get("confidence", 0.0))
+        evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}
         found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
     else:
         template = resolve_template(model)
         the_pose = _pose_of(pose)
         found_box = None
+        confidence, evidence = 1.0, {}  # the caller's pose is taken as the truth
     box = projected_box(template, the_pose, K)
     if pose is not None:
         chamfer_px = _chamfer_at(img, template, the_pose, K)
@@ -288,7 +303,7 @@ def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsic
         timings_ms=timings, albedo_map=amap.values, albedo_count=amap.count,
         raw_texels=raw.values, raw_count=raw.count, mean_colour=vals.mean(axis=0),
         crop=crop, crop_intrinsics=Kc, crop_box=crop_box, light_dir=est_a.light_dir,
-        inlier_fraction=est_a.inlier_fraction, _template=template,
+        inlier_fraction=est_a.inlier_fraction, confidence=confidence, evidence=evidence, _template=template,
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

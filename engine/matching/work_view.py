@@ -24,6 +24,7 @@ FIT_MAX_SIDE = 400  # reflectance runs on the native crop up to this long side
 CROP_MARGIN = 0.08
 NEAR_M = 0.1
 
+
 def parse_bbox(bbox, width: int, height: int) -> tuple[int, int, int, int] | None:
     """``"x,y,w,h"`` text or 4 numbers -> ints clipped to the image; InputError if empty."""
     if bbox is None:

@@ -17,6 +17,8 @@ from engine.core.sh import LAMBERT_BAND, fibonacci_sphere, sh_basis
 FIRST_ORDER_TO_RHO_S = 2.0 * math.sqrt(3.0 / (4.0 * math.pi))  # 0.977205
 KERNEL = (0.09375, 0.5, 0.46875)  # g(x) = k0 + k1 x + k2 x^2, see the module docstring
 MIN_BODY_PIXELS = 30  # fewer body samples than this say nothing reliable about albedo or light
+
+
 def kernel(x: np.ndarray) -> np.ndarray:
     """g(x): shading of a unit distant light at cosine x (order-2 harmonic clamped cosine)."""
     return KERNEL[0] + x * (KERNEL[1] + KERNEL[2] * x)

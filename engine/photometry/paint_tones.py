@@ -82,6 +82,7 @@ def dominant_tone(I: np.ndarray, min_frac: float = 0.1, min_sep: float = 0.1,
     sure = max(lo, 6.0 * spread_dom * float(np.median(tot[dom])) / sep)
     return dom & (tot >= (sure if (dom & (tot >= sure)).sum() >= 0.3 * dom.sum() else lo))
 
+
 def bright_cluster(I: np.ndarray, pred: np.ndarray, min_frac: float = 0.15,
                     min_ratio: float = 1.5) -> np.ndarray | None:
     """The samples of the brighter mode when the image-to-model ratio is bimodal, else None.

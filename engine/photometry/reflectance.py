@@ -155,6 +155,7 @@ def as_basis(normals_or_basis: np.ndarray) -> np.ndarray:
     a = np.asarray(normals_or_basis, dtype=np.float64)
     return a if a.shape[-1] == 9 else sh_basis(a.reshape(-1, 3))
 
+
 def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, n_rounds: int = 4,
                     k_bright: float = 2.5, k_dark: float = 3.0, min_cos: float = -1.0,
                     bright_tail: float = 0.02, max_search_pixels: int = 2000,
@@ -282,6 +283,7 @@ def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, **kw) -> "Al
     inl[np.flatnonzero(subset)[est.inliers]] = True
     est.inliers = inl
     return est
+
 
 def estimate_albedo_from_render(image: np.ndarray, gbuf: RenderOutput, basis: np.ndarray | None = None,
                                 valid: np.ndarray | None = None, max_pixels: int = 10000, **kw) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:

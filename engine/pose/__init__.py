@@ -5,7 +5,8 @@ Public API: ``recover_pose`` (the entry point) returning a ``PoseEstimate``; ``s
 ``locate_vehicle`` (candidate boxes without a bbox). The pipeline, module by module:
 ``edges`` (image) and ``model_edges`` (template) -> ``library`` (viewpoint library) ->
 ``work_frame`` -> ``coarse`` -> ``local_search`` -> ``choice`` (with ``appearance``) ->
-``in_box`` / ``no_box`` (with ``locate``) -> ``search``.
+``in_box`` / ``no_box`` (with ``locate``) -> ``search``; ``confidence`` turns the choice's
+evidence into a calibrated trust in the answer.
 """
 
 from .chamfer import ChamferScore, draw_overlay

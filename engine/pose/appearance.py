@@ -29,7 +29,7 @@ from engine.core.camera import Intrinsics, Pose
 from engine.core.mesh import PART_BODY, PART_WINDOW, Template
 from engine.core.sh import sh_basis
 
-__all__ = ["appearance_residual", "shading_factor"]
+__all__ = ["appearance_residual", "appearance_terms", "shading_factor"]
 
 MAX_SIDE = 200  # px: the image is judged at most this large (shading is smooth)
 MIN_BODY_PX = 40
@@ -38,9 +38,87 @@ RESIDUAL_WEIGHT = 0.5  # shading_factor = 1 + RESIDUAL_WEIGHT * min(residual, 1)
 WINDOW_WEIGHT = 0.25  # ... + WINDOW_WEIGHT * min(window ratio, 2)
 
 
+def _sh_solve(B: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Least-squares SH coefficients by the 9 x 9 normal equations (``np.linalg.lstsq``'s SVD
+    of the (N, 9) basis took 28 ms a call on two busy cores, 0.7 s of a 1.9 s fit over its ~9
+    candidates; this takes < 1 ms). The SH basis columns are well conditioned on a body's
+    normals; the small ridge only keeps a degenerate (flat, one-normal) body solvable - in
+    float64: the float32 basis of a rank-deficient body (a low-poly mesh showing a few flat
+    faces) lost a 1e-9 ridge to rounding and left an exactly singular matrix."""
+    B = np.asarray(B, np.float64)
+    A = B.T @ B
+    ridge = 1e-9 * max(float(np.trace(A)), 1e-12)
+    try:
+        return np.linalg.solve(A + ridge * np.eye(A.shape[0]), B.T @ np.asarray(v, np.float64))
+    except np.linalg.LinAlgError:  # not finite (a NaN normal): the SVD copes
+        return np.linalg.lstsq(B, v, rcond=None)[0]
+
+
 def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> tuple[float, float]:
     """(relative SH-fit residual on the body, window/body grey ratio) of ``template`` in
     ``pose`` over ``image`` (engine float (H, W, C)); (inf, inf) when too little body shows."""
+    return appearance_terms(image, template, pose, K)[:2]
+
+
+# Front/rear lamp evidence. Edges and shading confuse azimuth a with a + 180 on a box-like
+# car; its lamps do not: tail lamps are red, head lamps white or amber. The *end zones* are
+# the render mesh's faces within END_ZONE_M of the front / rear end (bumper, lamps, the ends
+# of hood and boot: a real car's lamps sit somewhere in there, seldom where our light
+# patches are). Per zone in sight (at least MIN_ZONE_PX pixels) its redness - (R - max(G, B))
+# / (R + 0.05) on the sRGB image, the saturation of a red hue, dark red as much as bright -
+# at the LAMP_QUANTILE (lamps are a small part of a zone) minus the body's redness at the
+# same quantile (a paint highlight is no lamp), both clamped at 0. The term is front zone - rear zone: a pose
+# that puts its front where tail lamps are is penalised, one that puts its rear there is
+# favoured; clipped to +-LAMP_CLIP, weighted by LAMP_WEIGHT in ``shading_factor``. On red,
+# orange or yellow paint (body upper-quartile redness above RED_BODY) tail lamps do not
+# stand out: no term. At the true pose of apollo-dev/pose (40 cars, true template): -0.30
+# to -0.10 on most rear views, within +-0.06 on most others; at its a + 180 flip the sign
+# turns. Box jitter on apollo-dev/pose (10 images x 5 boxes): fits within 20 deg 47 -> 49
+# of 50 (a blue sedan's rear view 2 -> 4 of 5).
+END_ZONE_M = 0.35
+LAMP_QUANTILE = 0.9
+MIN_ZONE_PX = 12
+LAMP_CLIP = 0.3
+RED_BODY = 0.2  # body upper-quartile redness above this (red / orange / yellow paint): no lamp term
+LAMP_WEIGHT = 0.5
+_zones: dict[str, np.ndarray] = {}
+
+
+def _end_zones(mesh) -> np.ndarray:
+    """Per face of ``mesh``: +1 front end zone, -1 rear end zone, 0 neither (cached by key)."""
+    z = _zones.get(mesh.key)
+    if z is None:
+        x = mesh.vertices[mesh.faces].mean(1)[:, 0]
+        lo, hi = mesh.vertices[:, 0].min(), mesh.vertices[:, 0].max()
+        z = np.where(x > hi - END_ZONE_M, 1, np.where(x < lo + END_ZONE_M, -1, 0)).astype(np.int8)
+        if len(_zones) > 64:
+            _zones.clear()
+        _zones[mesh.key] = z
+    return z
+
+
+def _lamp_term(img: np.ndarray, g, body: np.ndarray, mesh) -> float:
+    """Front minus rear end-zone redness of the render ``g`` over ``img`` (see END_ZONE_M)."""
+    if img.ndim != 3 or img.shape[2] != 3:
+        return 0.0
+    red = (img[..., 0] - np.maximum(img[..., 1], img[..., 2])) / (img[..., 0] + 0.05)
+    if float(np.quantile(red[body], 0.75)) > RED_BODY:
+        return 0.0  # red, orange or yellow paint: tail lamps do not stand out from it
+    # Quantiles clamped at 0: a blue body is not "less red" than a grey lamp or window.
+    ref = max(float(np.quantile(red[body], LAMP_QUANTILE)), 0.0)
+    zone = np.zeros(g.tri.shape, np.int8)
+    hit = g.tri >= 0
+    zone[hit] = _end_zones(mesh)[g.tri[hit]]
+    out = 0.0
+    for sgn in (1, -1):
+        m = zone == sgn
+        if m.sum() >= MIN_ZONE_PX:
+            out += sgn * (max(float(np.quantile(red[m], LAMP_QUANTILE)), 0.0) - ref)
+    return float(np.clip(out, -LAMP_CLIP, LAMP_CLIP))
+
+
+def appearance_terms(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> tuple[float, float, float]:
+    """``appearance_residual``'s two terms plus the front/rear lamp term (see END_ZONE_M)."""
     from engine.render.renderer import get_renderer
 
     H, W = image.shape[:2]
@@ -57,26 +135,28 @@ def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: In
     body = cv2.erode((g.part == PART_BODY).astype(np.uint8), ker) > 0
     win = cv2.erode((g.part == PART_WINDOW).astype(np.uint8), ker) > 0
     if body.sum() < MIN_BODY_PX:
-        return float("inf"), float("inf")
+        return float("inf"), float("inf"), 0.0
     v = grey[body].astype(np.float64)
     B = sh_basis(g.normals[body])
-    coef, *_ = np.linalg.lstsq(B, v, rcond=None)
+    coef = _sh_solve(B, v)
     # Trimmed: refit on the best-fitting KEEP_FRACTION and judge by those pixels only, so a
     # second paint (a black roof) or a highlight does not condemn the true view.
     r = np.abs(B @ coef - v)
     keep = r <= np.quantile(r, KEEP_FRACTION)
-    coef, *_ = np.linalg.lstsq(B[keep], v[keep], rcond=None)
+    coef = _sh_solve(B[keep], v[keep])
     r = np.sort(np.abs(B @ coef - v))[: max(1, int(KEEP_FRACTION * len(v)))]
     res = float(np.sqrt(np.mean(r ** 2)) / max(v.mean(), 1e-3))
     ratio = float(grey[win].mean() / max(v.mean(), 1e-3)) if win.sum() >= 10 else 1.0
-    return res, ratio
+    lamp = _lamp_term(img, g, body, template.render)
+    return res, ratio, lamp
 
 
 def shading_factor(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
-    """``1 + RESIDUAL_WEIGHT * min(residual, 1) + WINDOW_WEIGHT * min(window ratio, 2)``, in
-    [1, 2] (lower = more consistent): what ``engine.pose.search`` multiplies an edge distance
-    by. The caps keep a view with nothing to judge (too little body in sight: inf) at the
-    worst factor, 2, rather than infinite (an infinite model score is not even JSON). Worked number: residual 0.10 and ratio 0.3 give
-    1 + 0.05 + 0.075 = 1.125."""
-    res, ratio = appearance_residual(image, template, pose, K)
-    return float(1.0 + RESIDUAL_WEIGHT * min(res, 1.0) + WINDOW_WEIGHT * min(ratio, 2.0))
+    """``1 + RESIDUAL_WEIGHT * min(residual, 1) + WINDOW_WEIGHT * min(window ratio, 2)
+    + LAMP_WEIGHT * lamp term``, in [0.85, 2.15] (lower = more consistent): what ``engine.pose.choice`` multiplies an edge distance
+    by. The caps keep a view with nothing to judge (too little body in sight: inf, no lamp
+    term) at the worst factor, 2, rather than infinite (an infinite model score is not even
+    JSON). Worked number: residual 0.10, ratio 0.3 and lamp term -0.2 (red at its rear) give
+    1 + 0.05 + 0.075 - 0.1 = 1.025."""
+    res, ratio, lamp = appearance_terms(image, template, pose, K)
+    return float(1.0 + RESIDUAL_WEIGHT * min(res, 1.0) + WINDOW_WEIGHT * min(ratio, 2.0) + LAMP_WEIGHT * lamp)

@@ -14,10 +14,23 @@ from engine.core.mesh import Template
 
 from .choice import joint_choice, projected_box
 from .coarse import Candidate, template_candidates
+from .confidence import fit_confidence
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
 from .work_frame import make_work_frame
 
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
+# Quick searches only for coarse placements within COARSE_KEEP of the best coarse score over
+# all templates, plus each template's best (so every template is ranked): fewer quick searches
+# (at 1.2: 25 -> 10 an image on apollo-dev/pose). Measured with N_REFINE 2 and FLIP_KEEP for the other
+# templates' quick results (engine.pose.choice): at 1.2 (the prototype's choice) apollo-dev/pose
+# (40, boxes) kept 38/40 within 20 deg, but the synthetic recognition set lost its order
+# (full method below average texture: a placement 1.2-1.35x behind did win after its quick
+# search there); at 1.35 and 1.5 that order is back and apollo-dev/pose gives 37/40 within
+# 20 deg, median 3.1 / 3.2 deg, elevation 3.5, class 16/40, whole fit 1.18 / 1.20 s median.
+COARSE_KEEP = 1.35
+# The best N_REFINE templates are refined fully (the paper refines two; with a third the
+# results on 20 apollo-dev/pose images were identical, at ~100 ms more).
+N_REFINE = 2
 
 
 @dataclass
@@ -41,8 +54,9 @@ class PoseEstimate:
     timings_ms: dict[str, float]
     details: dict = field(default_factory=dict)
 
+
 def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template],
-                   n_refine_templates: int = 3, n_refine_each: int = 1, flip_check: bool = True) -> PoseEstimate:
+                   n_refine_templates: int = N_REFINE, n_refine_each: int = 1, flip_check: bool = True) -> PoseEstimate:
     """Choose the template and recover its pose inside ``box`` [x, y, w, h] (caller px).
 
     ``img`` (H, W, C) float32, ``K`` sized to it, ``box`` and ``templates`` already checked
@@ -51,13 +65,17 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     t0 = time.perf_counter()
     # Coarse search of every template in the box.
     wf = make_work_frame(img, K, box)
+    te = time.perf_counter()
     coarse = {tpl.id: template_candidates(tpl, wf) for tpl in templates}
-    # A quick local search (coarse level, library visibility) of every placement: unrefined
-    # placements are too rough to compare templates by.
+    tc = time.perf_counter()
+    # A quick local search (coarse level, library visibility) of the placements near the best
+    # (COARSE_KEEP): unrefined placements are too rough to compare templates by.
+    best_coarse = min(c.coarse for cs in coarse.values() for c in cs)
     quick: dict[str, list[Candidate]] = {}
     for tpl in templates:
+        cs = [c for i, c in enumerate(coarse[tpl.id]) if i == 0 or c.coarse <= COARSE_KEEP * best_coarse]
         tried = [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS,
-                                  jumps=0, rerender=False) for c in coarse[tpl.id]]
+                                  jumps=0, rerender=False) for c in cs]
         quick[tpl.id] = sorted(tried, key=lambda c: c.score.robust)
     t1 = time.perf_counter()
     # The paper's step: the best templates are refined fully (coarse-to-fine, visibility
@@ -67,7 +85,8 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     for k in ranked[:n_refine_templates]:
         tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][:n_refine_each]]
         refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
-    win, choice_scores, win_cost = joint_choice(img, K, wf, refined, quick, flips=flip_check)
+    tr = time.perf_counter()
+    win, choice_scores, win_cost, rival_cost = joint_choice(img, K, wf, refined, quick, flips=flip_check)
     t2 = time.perf_counter()
     tau = wf.fine[2]
     if win.score.robust > REJECT_FRAC * tau or win.score.n_model == 0:
@@ -82,5 +101,8 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
         bbox=bb,
         timings_ms={"model_selection": (t1 - t0) * 1000.0, "pose": (t2 - t1) * 1000.0},
         details={"m2i_px": win.score.m2i / wf.scale, "i2m_px": win.score.i2m / wf.scale,
-                 "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost},
+                 "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost,
+                 "rival_cost": rival_cost, "confidence": fit_confidence(win_cost, rival_cost),
+                 "stage_ms": {"edges": (te - t0) * 1e3, "coarse": (tc - te) * 1e3, "quick": (t1 - tc) * 1e3,
+                              "refine": (tr - t1) * 1e3, "choice": (t2 - tr) * 1e3}},
     )

@@ -18,6 +18,8 @@ from .work_frame import WorkFrame
 
 QUICK_POINTS = 100  # points and iterations of the quick search after the coarse one
 QUICK_ITER = 15
+
+
 def _perturbations(pose: Pose, centre: np.ndarray, step_px: float, K: Intrinsics,
                    radius_m: float) -> tuple[np.ndarray, np.ndarray]:
     """The paper's 27 translation + 27 rotation perturbations of ``pose`` (3 x 3 x 3 each).

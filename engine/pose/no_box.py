@@ -10,7 +10,7 @@ from engine.core.errors import NoVehicleFound
 
 from .choice import projected_box
 from .coarse import template_candidates
-from .in_box import PoseEstimate, recover_in_box
+from .in_box import N_REFINE, PoseEstimate, recover_in_box
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
 from .locate import box_iou, locate_vehicle
 from .work_frame import make_work_frame
@@ -28,7 +28,7 @@ BOX_FITS = 4
 CONFIDENT_COST = 2.8
 
 
-def recover_without_box(img, K, templates, n_refine_templates=3, n_refine_each=1, flip_check=True) -> PoseEstimate:
+def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine_each=1, flip_check=True) -> PoseEstimate:
     """No bbox: rough poses in the located boxes give tight boxes, then the bbox search.
 
     The located boxes (``engine.pose.locate``) are rough (median IoU with the true box 0.66 on

@@ -85,6 +85,7 @@ def score_pose(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics,
     em = edge_map(image, truncate=tau_px)
     return PoseScorer(me, mesh, em, Kimg, tau_px).full(pose, idx)
 
+
 def robust_score(tpl: Template, pose: Pose, wf: WorkFrame, visible: np.ndarray | None = None) -> ChamferScore:
     """Plain and robust distances of ``tpl`` in ``pose`` at the work frame's fine level (the
     image->model part over the caller's box grown by 5 %); ``visible`` reuses a visibility."""

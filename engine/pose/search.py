@@ -45,7 +45,7 @@ import numpy as np
 from engine.core.camera import Intrinsics
 from engine.core.errors import InputError
 
-from .in_box import PoseEstimate, recover_in_box
+from .in_box import N_REFINE, PoseEstimate, recover_in_box
 from .no_box import recover_without_box
 
 __all__ = ["PoseEstimate", "recover_pose", "check_inputs"]
@@ -74,7 +74,7 @@ def check_inputs(image: np.ndarray, bbox):
 
 
 def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
-                 spectrum: str = "visible", n_refine_templates: int = 3, n_refine_each: int = 1,
+                 spectrum: str = "visible", n_refine_templates: int = N_REFINE, n_refine_each: int = 1,
                  flip_check: bool = True) -> PoseEstimate:
     """Choose the template and recover its pose from one image (see module docstring).
 

@@ -32,6 +32,8 @@ WORK_STRONG_FRACTION = 0.22
 # KITTI cars, 30-43 px wide, 0.22 turned 2 of 3 azimuths within 20 deg into 1 of 3).
 UPSCALED = 1.5
 UPSCALED_STRONG_FRACTION = 0.11
+
+
 @dataclass
 class WorkFrame:
     """The image around one box at work resolution, with its edge pyramid."""
@@ -77,6 +79,7 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     levels.append((edge_map(half, truncate=tau / 2, blur_sigma=0.7, strong_fraction=frac), Kh, tau / 2))
     levels.append((edge_map(work, truncate=tau, strong_fraction=frac), Kw, tau))
     return WorkFrame(Kw, float(np.sqrt(sx * sy)), boxw, levels)
+
 
 def grow_box(box, frac):
     x, y, w, h = box

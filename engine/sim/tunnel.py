@@ -46,6 +46,8 @@ from .tunnel_scene import LANES_X, RIGS, render_sighting
 from .tunnel_vehicles import CATEGORY_WEIGHTS, draw_vehicle, scaled_template
 
 GENERATOR = "vmatch-tunnel-sim-3"
+
+
 def _hex_ids(rng, n: int, prefix: str) -> list[str]:
     ids, seen = [], set()
     while len(ids) < n:

@@ -24,6 +24,8 @@ LANES_X = (-1.75, 1.75)
 WALL_X = 5.0
 LAMP_SPACING = 9.0
 LAMP_HEIGHT = 5.6
+
+
 @dataclass(frozen=True)
 class Rig:
     """One ceiling camera and its sensor (ranges are drawn per vehicle)."""

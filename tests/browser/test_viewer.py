@@ -114,3 +114,31 @@ def test_errors_show_a_sentence(page, tmp_path):
     page.click("#match-button")
     page.wait_for_selector("#status.error")
     assert "not a PNG, JPEG, WebP or BMP image" in page.text_content("#status")
+
+
+def test_an_uncertain_fit_asks_for_a_box(page, photos):
+    """A fit below the viewer's confidence threshold says so and invites the user to draw a
+    box; a confident one does not. The server's answer is stood in for (no fit is run): its
+    shape is the contract's, its previews one-pixel data URLs."""
+    import json
+
+    pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="
+
+    def fit(confidence):
+        return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],
+                "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0},
+                "timings_ms": {"total": 800.0}}
+
+    answer = {"nmd": 0.12, "reference": fit(0.2), "target": fit(0.9),
+              "previews": {k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")}}
+    page.route("**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json",
+                                                          body=json.dumps(answer)))
+    page.goto("/")
+    page.set_input_files("#match-reference", photos["red_a"])
+    page.set_input_files("#match-target", photos["red_b"])
+    page.click("#match-button")
+    _wait_status(page, "Matched")
+    assert "Uncertain fit" in page.text_content("#match-ref-fit")
+    assert "confidence 20 %" in page.text_content("#match-ref-fit")
+    assert "Uncertain fit" not in page.text_content("#match-tgt-fit")
+    assert "confidence 90 %" in page.text_content("#match-tgt-fit")

@@ -13,7 +13,8 @@ def test_fit_returns_contract_fields_and_previews(client, shot):
     assert r.status_code == 200, r.text
     body = r.json()
     assert {"model", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum", "bbox",
-            "timings_ms", "previews"} <= set(body)
+            "timings_ms", "previews", "category", "shape", "confidence"} <= set(body)
+    assert body["category"] == "sedan" and body["confidence"] == 1.0  # the caller's pose
     assert body["intrinsics"] == {"fx": 1.2 * 256, "fy": 1.2 * 256, "cx": 127.5, "cy": 95.5}
     assert set(body["timings_ms"]) >= {"model_selection", "pose", "albedo", "lighting", "total"}
     for kind in ("overlay", "rerendered"):

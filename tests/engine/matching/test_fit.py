@@ -18,7 +18,7 @@ from engine.matching.work_view import FIT_MAX_SIDE, WORK_LONG_SIDE, parse_bbox
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 
-FIT_KEYS = {"model", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
+FIT_KEYS = {"model", "category", "shape", "confidence", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
             "bbox", "timings_ms"}
 
 
@@ -57,6 +57,17 @@ def test_fit_json_is_the_contract(sedan_fit):
     # Given model + pose: Eq. 1.1 of that pose on clean synthetic edges is small.
     assert j["chamfer_px"] is not None and j["chamfer_px"] < 3.0
     assert max(fit.crop.shape[:2]) == WORK_LONG_SIDE
+
+
+def test_fit_json_names_category_shape_and_confidence(sedan_fit):
+    s, pose, sh, fit = sedan_fit
+    j = fit.to_json()
+    assert j["category"] == "sedan"
+    assert j["shape"]["dimensions_m"] == pytest.approx(list(fit.template.dimensions_m), abs=1e-3)
+    assert set(j["shape"]["params"]) == {"length_scale", "width_scale", "height_scale"}
+    assert j["confidence"] == 1.0  # the caller's pose is taken as the truth
+    back = Fit.loads(fit.dumps())
+    assert back.confidence == 1.0 and back.to_json()["category"] == "sedan"
 
 
 # ----------------------------------------------------------------------------- feature

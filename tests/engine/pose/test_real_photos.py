@@ -63,12 +63,14 @@ def kenney_template(folder, name: str) -> Template:
     return Template(f"kenney-{name}", "sedan", mesh, mesh, source="test")
 
 
-def _run(cases, templates, label):
+def _run(cases, templates, label, confidences=None):
     errs = []
     for name, img, K, bbox, az in cases:
         est = recover_pose(img, K, bbox=bbox, templates=templates)
         e = angle_error_deg(est.pose.azimuth_deg, az)
         errs.append(e)
+        if confidences is not None:
+            confidences.append(est.details["confidence"])
         print(f"{label:7s} {name:42s} truth {az:6.1f} fit {est.pose.azimuth_deg:6.1f} err {e:5.1f} ({est.model})")
     errs = np.array(errs)
     print(f"{label}: n={len(errs)} median {np.median(errs):.1f} deg, within 20 deg {np.mean(errs <= 20):.0%}, "
@@ -125,9 +127,16 @@ def test_cycles_galleries(shared_data, templates):
         k = rec["intrinsics"]
         K = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"])
         cases.append((rec["file"], read_image(root / rec["file"]), K, rec["bbox"], rec["pose"]["azimuth_deg"]))
-    errs = _run(cases, templates, "cycles")
+    conf: list[float] = []
+    errs = _run(cases, templates, "cycles", conf)
     assert np.mean(errs <= 20) >= CYCLES_WITHIN_20
     assert np.mean((errs <= 20) | (errs >= 160)) >= CYCLES_AXIS_WITHIN_20
+    # The confidence tells right fits from wrong ones and, in aggregate, matches the rate
+    # (measured: right 0.61 vs wrong 0.51 on average; mean 0.57 for 55 % right).
+    conf = np.array(conf)
+    right = errs <= 20
+    assert conf[right].mean() > conf[~right].mean()
+    assert abs(conf.mean() - right.mean()) <= 0.15
 
 
 def test_kenney_meshes_in_our_renderer(shared_data, templates):

@@ -63,6 +63,9 @@ def test_estimate_fields(case, templates):
     # its robust distance at least, and its cost in work-frame px is in the details.
     assert est.chamfer_px >= 0 and est.model_scores[est.model] >= est.chamfer_robust_px - 1e-9
     assert est.details["choice_cost"] == pytest.approx(est.model_scores[est.model] * est.details["work_scale"])
+    # The winner has the lowest cost, so the best answer at another azimuth costs no less.
+    assert est.details["rival_cost"] >= est.details["choice_cost"]
+    assert 0.0 <= est.details["confidence"] <= 1.0
     x, y, w, h = est.bbox
     gx, gy, gw, gh = case.bbox
     assert abs(x - gx) < 0.15 * gw and abs(w - gw) < 0.2 * gw and abs(h - gh) < 0.2 * gh
