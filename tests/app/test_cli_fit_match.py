@@ -39,6 +39,8 @@ def scene(tmp_path_factory):
         write_png(d / f"{name}.png", s.image)
         poses[name] = json.dumps({"R": pose.R.tolist(), "t": pose.t.tolist()})
     (d / "empty.png").write_bytes(b"")
+    write_png(d / "blank.png", np.full((240, 320, 3), 0.4, np.float32))  # nothing to fit
+    write_png(d / "tiny.png", np.full((20, 24, 3), 0.4, np.float32))
     (d / "notes.png").write_text("not an image")
     return d, poses
 
@@ -100,6 +102,10 @@ def test_match_prints_nmd_and_both_fits(scene, tmp_path):
     (["match", "{d}/ref.png", "{d}/tgt.png", "--reference-model", "sedan", "--reference-pose", "{ref}",
       "--target-model", "sedan", "--target-pose", "not json"], "JSON"),
     (["match", "{d}/ref.png", "{d}/tgt.png", "--method", "telepathy"], "method"),
+    # The fit's own refusals: nothing vehicle-like, a box off the image, an image too small.
+    (["fit", "{d}/blank.png"], "no vehicle found"),
+    (["fit", "{d}/ref.png", "--bbox", "400,300,40,30"], "outside"),
+    (["fit", "{d}/tiny.png"], "pixels"),
 ])
 def test_user_mistakes_are_one_line_exit_2(scene, args, needle):
     d, poses = scene
