@@ -26,21 +26,17 @@ from scipy.optimize import minimize
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.pose.confidence import MAX_MARGIN  # noqa: E402
+from engine.pose.confidence import confidence_features  # noqa: E402
 
 BINS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0001)
 RIGHT_DEG = 20.0
 
 
 def features(rows: list[dict]) -> np.ndarray:
-    """(N, 3): 1, ln cost, ln min(margin, MAX_MARGIN) - as engine.pose.confidence computes them."""
-    out = []
-    for r in rows:
-        c = float(r["choice_cost"])
-        rv = r["rival_cost"]
-        m = MAX_MARGIN if rv is None or not math.isfinite(float(rv)) else min(max(float(rv) / c, 1e-3), MAX_MARGIN)
-        out.append((1.0, math.log(c), math.log(m)))
-    return np.array(out)
+    """(N, 3): 1 and engine.pose.confidence's two features per row (a null rival: none)."""
+    return np.array([(1.0, *confidence_features(float(r["choice_cost"]),
+                                                math.inf if r["rival_cost"] is None else float(r["rival_cost"])))
+                     for r in rows])
 
 
 def fit_logistic(X: np.ndarray, y: np.ndarray) -> np.ndarray:

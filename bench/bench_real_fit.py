@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
+from engine.evaluation.kitti import kitti_vehicles  # noqa: E402
 from engine.matching.fit import fit_image  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
@@ -60,36 +61,16 @@ def manifest_cases(root: Path, n: int | None) -> list[dict]:
 
 
 def rear_cases() -> list[dict]:
+    """The six frames; ``bbox`` None: the whole crop (filled in once the image is read)."""
     root = DATA / "vehicle-rear"
-    out = []
-    for name in sorted(p.name for p in root.glob("car*_*.png")):
-        img = read_image(root / name)
-        H, W = img.shape[:2]
-        out.append({"name": name, "path": root / name, "bbox": [0, 0, W, H], "K": None, "az": 180.0,
-                    "el": None, "category": "compact"})
-    return out
+    return [{"name": p.name, "path": p, "bbox": None, "K": None, "az": 180.0, "el": None, "category": "compact"}
+            for p in sorted(root.glob("car*_*.png"))]
 
 
 def kitti_cases() -> list[dict]:
-    sys.path.insert(0, str(ROOT / "tests" / "engine" / "pose"))
-    from test_real_photos import kitti_azimuth  # the derived convention, tested there
-
-    root = DATA / "kitti"
-    out = []
-    for fid in ("000001", "000002"):
-        P2 = next(np.array(line.split()[1:], float).reshape(3, 4)
-                  for line in (root / "calib" / f"{fid}.txt").read_text().splitlines() if line.startswith("P2:"))
-        b = np.linalg.solve(P2[:, :3], P2[:, 3])
-        for line in (root / "label_2" / f"{fid}.txt").read_text().splitlines():
-            f = line.split()
-            if f[0] not in ("Car", "Van", "Truck"):
-                continue
-            x1, y1, x2, y2 = map(float, f[4:8])
-            az, el = kitti_azimuth(np.array(f[11:14], float) + b, float(f[14]))
-            out.append({"name": f"{fid}:{f[0]}", "path": root / "image_2" / f"{fid}.png",
-                        "bbox": [x1, y1, x2 - x1, y2 - y1], "K": (P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2]),
-                        "az": az, "el": el, "category": {"Car": "sedan", "Van": "suv", "Truck": "truck"}[f[0]]})
-    return out
+    kind_category = {"Car": "sedan", "Van": "suv", "Truck": "truck"}
+    return [{"name": v.name, "path": v.image, "bbox": list(v.bbox), "K": v.K, "az": v.azimuth_deg,
+             "el": v.elevation_deg, "category": kind_category[v.kind]} for v in kitti_vehicles(DATA / "kitti")]
 
 
 def jittered(box, rng, W: int, H: int) -> list[float]:
@@ -172,14 +153,18 @@ def main() -> None:
     for name in a.sets.split(","):
         cases = loaders[name]()
         within = (20.0, 30.0) if name == "rear" else (20.0,)
-        images = {c["name"]: read_image(c["path"]) for c in cases}
+        images = {p: read_image(p) for p in {c["path"] for c in cases}}  # KITTI frames hold several
+        for c in cases:
+            if c["bbox"] is None:
+                H, W = images[c["path"]].shape[:2]
+                c["bbox"] = [0, 0, W, H]
         for mode in a.modes.split(","):
             if mode == "jitter" and name in ("rear", "kitti"):
                 continue
             rng = np.random.default_rng(a.seed)
             rows, spreads = [], []
             for c in cases:
-                img = images[c["name"]]
+                img = images[c["path"]]
                 H, W = img.shape[:2]
                 boxes = {"box": [c["bbox"]], "nobox": [None],
                          "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)]}[mode]

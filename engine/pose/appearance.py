@@ -102,10 +102,11 @@ def _lamp_term(img: np.ndarray, g, body: np.ndarray, mesh) -> float:
     if img.ndim != 3 or img.shape[2] != 3:
         return 0.0
     red = (img[..., 0] - np.maximum(img[..., 1], img[..., 2])) / (img[..., 0] + 0.05)
-    if float(np.quantile(red[body], 0.75)) > RED_BODY:
+    q_paint, q_lamp = np.quantile(red[body], [0.75, LAMP_QUANTILE])
+    if q_paint > RED_BODY:
         return 0.0  # red, orange or yellow paint: tail lamps do not stand out from it
     # Quantiles clamped at 0: a blue body is not "less red" than a grey lamp or window.
-    ref = max(float(np.quantile(red[body], LAMP_QUANTILE)), 0.0)
+    ref = max(float(q_lamp), 0.0)
     zone = np.zeros(g.tri.shape, np.int8)
     hit = g.tri >= 0
     zone[hit] = _end_zones(mesh)[g.tri[hit]]

@@ -31,11 +31,15 @@ MAX_MARGIN = 3.0  # a rival three times worse is no rival: margins are capped he
 A, B, C = 4.869, -4.416, 8.618
 
 
+def confidence_features(choice_cost: float, rival_cost: float) -> tuple[float, float]:
+    """(ln cost, ln min(margin, MAX_MARGIN)): what the logistic weighs (no rival: MAX_MARGIN)."""
+    margin = rival_cost / choice_cost if math.isfinite(rival_cost) else MAX_MARGIN
+    return math.log(choice_cost), math.log(min(max(margin, 1e-3), MAX_MARGIN))
+
+
 def fit_confidence(choice_cost: float, rival_cost: float) -> float:
     """Calibrated probability that the azimuth is within 20 deg (see the module docstring)."""
     if not math.isfinite(choice_cost) or choice_cost <= 0:
         return 0.0
-    margin = rival_cost / choice_cost if math.isfinite(rival_cost) else MAX_MARGIN
-    margin = min(max(margin, 1e-3), MAX_MARGIN)
-    z = A + B * math.log(choice_cost) + C * math.log(margin)
-    return float(1.0 / (1.0 + math.exp(-z)))
+    log_cost, log_margin = confidence_features(choice_cost, rival_cost)
+    return float(1.0 / (1.0 + math.exp(-(A + B * log_cost + C * log_margin))))

@@ -52,6 +52,7 @@ __all__ = ["PoseEstimate", "recover_pose", "check_inputs"]
 
 
 def check_inputs(image: np.ndarray, bbox):
+    """The box as four floats (None without one); InputError for a bad image or box."""
     img = np.asarray(image)
     if img.ndim not in (2, 3) or img.size == 0:
         raise InputError("the image must be an (H, W) or (H, W, C) array")

@@ -171,7 +171,7 @@ def test_a_cycle_is_found():
     assert find_cycle({"engine.a.x": [("engine.a.y", 1)], "engine.a.y": []}) is None
 
 
-def test_relative_imports_resolve(tmp_path):
+def test_relative_imports_resolve():
     assert module_name(ROOT / "engine/pose/search.py") == "engine.pose.search"
     targets = {t for t, _ in imports_of(ROOT / "engine/pose/search.py")}
     assert {"engine.pose.in_box", "engine.pose.no_box", "engine.core.camera"} <= targets

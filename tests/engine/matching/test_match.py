@@ -13,7 +13,6 @@ import pytest
 from engine.core.camera import Intrinsics, Pose, look_at
 from engine.core.errors import InputError
 from engine.core.imageio import read_image
-from engine.core.mesh import PART_BODY
 from engine.core.sh import direction_from_angles, sh_from_light
 from engine.matching.fit import fit_image
 from engine.matching.match import (
@@ -27,8 +26,9 @@ from engine.matching.match import (
 )
 from engine.photometry.relight import relight_texels
 from engine.render.renderer import get_renderer
-from engine.sim.synth import PART_ALBEDO, make_background, render_image
+from engine.sim.synth import make_background, render_image
 from engine.templates.registry import get_template
+from tests.engine.texels import two_tone_texels
 
 K = Intrinsics.default(320, 240)
 RED, BLUE, GREEN = (0.6, 0.15, 0.1), (0.12, 0.2, 0.55), (0.2, 0.5, 0.2)
@@ -54,17 +54,6 @@ def _texel_image(model, texels, az, light, el=15, seed=0):
     img[g.mask] = relight_texels(texels, g, _sh(light))[g.mask]
     img = np.clip(img + np.random.default_rng(seed).normal(0, 0.004, img.shape), 0, 1).astype(np.float32)
     return fit_image(img, "visible", model=model, pose=pose)
-
-
-def _two_tone(model, lower, upper):
-    m = get_template(model).render
-    cz = m.vertices[m.faces][:, :, 2].mean(1)
-    tx = np.empty((m.n_triangles, 3), np.float32)
-    tx[:] = lower
-    tx[(m.face_parts == PART_BODY) & (cz > 0.6 * m.vertices[:, 2].max())] = upper
-    for pid, a in PART_ALBEDO.items():
-        tx[m.face_parts == pid] = a
-    return tx
 
 
 @pytest.fixture(scope="module")
@@ -129,8 +118,8 @@ def test_match_result_images(grid):
 def test_per_texel_albedo_tells_two_tone_from_one_tone():
     """A two-tone car (white upper body) against the one-tone red car: 'full' separates them,
     the paper's uniform albedo (dominated by the red majority) barely does."""
-    one = _two_tone("sedan", RED, RED)
-    two = _two_tone("sedan", RED, (0.85, 0.85, 0.85))
+    one = two_tone_texels(get_template("sedan"), RED, RED)
+    two = two_tone_texels(get_template("sedan"), RED, (0.85, 0.85, 0.85))
     ref_one = _texel_image("sedan", one, 30, (20, 50))
     ref_two = _texel_image("sedan", two, 30, (20, 50), seed=1)
     ok = 0

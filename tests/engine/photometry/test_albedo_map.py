@@ -23,22 +23,10 @@ from engine.photometry.relight import relight_texels
 from engine.render.renderer import get_renderer
 from engine.sim.synth import PART_ALBEDO, render_image
 from engine.templates.registry import get_template
+from tests.engine.texels import two_tone_texels
 
 K = Intrinsics.default(320, 240)
 SH = np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.25), 3, axis=0)
-
-
-def two_tone_texels(template, lower=(0.6, 0.15, 0.1), upper=(0.85, 0.85, 0.85)) -> np.ndarray:
-    """Body triangles above 60 % of the height get ``upper``, the rest ``lower``; other parts
-    the synth materials."""
-    m = template.render
-    cz = m.vertices[m.faces][:, :, 2].mean(1)
-    tx = np.empty((m.n_triangles, 3), np.float32)
-    tx[:] = lower
-    tx[(m.face_parts == PART_BODY) & (cz > 0.6 * m.vertices[:, 2].max())] = upper
-    for pid, a in PART_ALBEDO.items():
-        tx[m.face_parts == pid] = a
-    return tx
 
 
 def test_group_median_matches_numpy():

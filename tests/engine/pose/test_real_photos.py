@@ -3,14 +3,7 @@
 them, and real KITTI photos. The azimuth error is what is measured (the template cannot
 be right: these shapes are not ours).
 
-KITTI conventions (derived): the camera frame is x right, y down, z forward, as ours;
-``rotation_y`` turns the object about camera y and 0 means the car's forward axis is camera
-+x, so forward = (cos ry, 0, -sin ry) and left = up x forward = (sin ry, 0, cos ry) with
-up = (0, -1, 0). The label's location is in the reference camera; the colour camera (P2)
-sits at ``b = K^-1 P2[:, 3]`` from it. The camera centre seen from the car is ``c = -X``,
-so our azimuth is ``atan2(c . left, c . forward)``. Worked number: a car facing right
-(ry = 0) straight ahead (X = (0, 1.6, 20)) has c . forward = 0, c . left = -20: azimuth
-270 deg, the camera on the car's right side, which is what one sees.
+KITTI conventions: ``engine.evaluation.kitti``.
 
 Run with ``-s`` to print the per-set tables.
 """
@@ -18,7 +11,6 @@ Run with ``-s`` to print the per-set tables.
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -27,6 +19,7 @@ import trimesh
 from engine.core.camera import Intrinsics
 from engine.core.imageio import read_image
 from engine.core.mesh import LabeledMesh, Template
+from engine.evaluation.kitti import kitti_vehicles
 from engine.pose.search import recover_pose
 from engine.sim.pose_cases import angle_error_deg, random_case
 from engine.templates.registry import list_templates
@@ -36,18 +29,6 @@ KENNEY_LENGTH = {"sedan": 4.7, "sedan-sports": 4.5, "hatchback-sports": 4.0, "ta
                  "suv": 4.7, "suv-luxury": 4.8, "van": 5.0, "truck": 5.3, "truck-flat": 5.3,
                  "delivery": 7.0, "delivery-flat": 7.0, "garbage-truck": 8.0, "firetruck": 8.0,
                  "ambulance": 6.0}
-
-
-def kitti_azimuth(location, rotation_y: float) -> tuple[float, float]:
-    """(azimuth, elevation) in degrees of the colour camera seen from a KITTI object at
-    ``location`` (its bottom centre in that camera's frame) with yaw ``rotation_y``."""
-    X = np.asarray(location, float)
-    fwd = np.array([math.cos(rotation_y), 0.0, -math.sin(rotation_y)])
-    left = np.array([math.sin(rotation_y), 0.0, math.cos(rotation_y)])
-    c = -X
-    az = math.degrees(math.atan2(c @ left, c @ fwd)) % 360.0
-    el = math.degrees(math.atan2(-c[1], math.hypot(c @ fwd, c @ left)))
-    return az, el
 
 
 def kenney_template(folder, name: str) -> Template:
@@ -83,36 +64,18 @@ def templates():
     return list_templates()
 
 
-# ---- feature: conventions --------------------------------------------------------------
-
-def test_kitti_convention_worked_number():
-    assert kitti_azimuth((0.0, 1.6, 20.0), 0.0)[0] == pytest.approx(270.0)
-    # Facing the camera (forward = -z, ry = pi/2): we see its front.
-    assert angle_error_deg(kitti_azimuth((0.0, 1.6, 20.0), math.pi / 2)[0], 0.0) < 1e-9
-    az, el = kitti_azimuth((0.0, 1.6, 20.0), -math.pi / 2)
-    assert az == pytest.approx(180.0) and el == pytest.approx(math.degrees(math.atan2(1.6, 20.0)))
-
-
 # ---- feature: accuracy on foreign shapes -----------------------------------------------
 
 def test_kitti_photos(shared_data, templates):
     """The three labelled vehicles of the two KITTI frames (34-69 m away, 30-43 px wide)."""
-    root = shared_data / "kitti"
+    images = {}
     cases = []
-    for fid in ("000001", "000002"):
-        img = read_image(root / "image_2" / f"{fid}.png")
+    for v in kitti_vehicles(shared_data / "kitti"):
+        if v.image not in images:  # two labelled vehicles share a frame
+            images[v.image] = read_image(v.image)
+        img = images[v.image]
         H, W = img.shape[:2]
-        P2 = next(np.array(line.split()[1:], float).reshape(3, 4)
-                  for line in (root / "calib" / f"{fid}.txt").read_text().splitlines() if line.startswith("P2:"))
-        K = Intrinsics(P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2], W, H)
-        b = np.linalg.solve(P2[:, :3], P2[:, 3])
-        for line in (root / "label_2" / f"{fid}.txt").read_text().splitlines():
-            f = line.split()
-            if f[0] not in ("Car", "Van", "Truck"):
-                continue
-            x1, y1, x2, y2 = map(float, f[4:8])
-            az, _ = kitti_azimuth(np.array(f[11:14], float) + b, float(f[14]))
-            cases.append((f"{fid}:{f[0]}", img, K, (x1, y1, x2 - x1, y2 - y1), az))
+        cases.append((v.name, img, Intrinsics(*v.K, W, H), v.bbox, v.azimuth_deg))
     assert len(cases) == 3
     errs = _run(cases, templates, "kitti")
     assert np.mean(errs <= 20) >= 2 / 3  # measured: 2 or 3 of 3 (the 36 px car at 58 m flips)
