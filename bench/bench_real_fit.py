@@ -10,7 +10,9 @@ Sets (read in place from ../shared/data, never copied):
   ``vehicles[].category`` (sedan, suv, compact).
 * ``cycles``: cycles-dev/galleries, 40 Cycles renders of 8 Kenney toy vehicles; same fields.
 * ``rear``: vehicle-rear, six real rear-view frames of one white VW Gol (truth: azimuth 180);
-  the box is the whole crop (the traffic cameras' crops are the vehicle, its roof cut off).
+  the box is the visible car as a user draws it (``engine.evaluation.vehicle_rear``, by eye:
+  the camera's crops cut the roof off at the top and, for camera 2, the sides), so the fit
+  has to treat a vehicle cut by the image border.
 * ``kitti``: the three labelled vehicles of the two KITTI frames (truth from the 3D labels,
   ``tests/engine/pose/test_real_photos.py`` derives the convention).
 
@@ -39,6 +41,7 @@ from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
 from engine.evaluation.kitti import kitti_vehicles  # noqa: E402
+from engine.evaluation.vehicle_rear import REAR_AZIMUTH_DEG, REAR_CATEGORY, rear_frames  # noqa: E402
 from engine.matching.fit import fit_image  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
@@ -61,10 +64,9 @@ def manifest_cases(root: Path, n: int | None) -> list[dict]:
 
 
 def rear_cases() -> list[dict]:
-    """The six frames; ``bbox`` None: the whole crop (filled in once the image is read)."""
-    root = DATA / "vehicle-rear"
-    return [{"name": p.name, "path": p, "bbox": None, "K": None, "az": 180.0, "el": None, "category": "compact"}
-            for p in sorted(root.glob("car*_*.png"))]
+    """The six frames with their drawn boxes (engine.evaluation.vehicle_rear)."""
+    return [{"name": f.name, "path": f.image, "bbox": list(f.bbox), "K": None, "az": REAR_AZIMUTH_DEG, "el": None,
+             "category": REAR_CATEGORY} for f in rear_frames(DATA / "vehicle-rear")]
 
 
 def kitti_cases() -> list[dict]:
@@ -154,10 +156,6 @@ def main() -> None:
         cases = loaders[name]()
         within = (20.0, 30.0) if name == "rear" else (20.0,)
         images = {p: read_image(p) for p in {c["path"] for c in cases}}  # KITTI frames hold several
-        for c in cases:
-            if c["bbox"] is None:
-                H, W = images[c["path"]].shape[:2]
-                c["bbox"] = [0, 0, W, H]
         for mode in a.modes.split(","):
             if mode == "jitter" and name in ("rear", "kitti"):
                 continue

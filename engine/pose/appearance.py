@@ -66,17 +66,19 @@ def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: In
 # of hood and boot: a real car's lamps sit somewhere in there, seldom where our light
 # patches are). Per zone in sight (at least MIN_ZONE_PX pixels) its redness - (R - max(G, B))
 # / (R + 0.05) on the sRGB image, the saturation of a red hue, dark red as much as bright -
-# at the LAMP_QUANTILE (lamps are a small part of a zone) minus the body's redness at the
-# same quantile (a paint highlight is no lamp), both clamped at 0. The term is front zone - rear zone: a pose
-# that puts its front where tail lamps are is penalised, one that puts its rear there is
-# favoured; clipped to +-LAMP_CLIP, weighted by LAMP_WEIGHT in ``shading_factor``. On red,
-# orange or yellow paint (body upper-quartile redness above RED_BODY) tail lamps do not
-# stand out: no term. At the true pose of apollo-dev/pose (40 cars, true template): -0.30
-# to -0.10 on most rear views, within +-0.06 on most others; at its a + 180 flip the sign
-# turns. Box jitter on apollo-dev/pose (10 images x 5 boxes): fits within 20 deg 47 -> 49
-# of 50 (a blue sedan's rear view 2 -> 4 of 5).
+# at the LAMP_QUANTILE (lamps are a small part of a zone: 0.9 missed the lamps of most rear
+# views) minus the body's upper-quartile redness (a paint highlight is no lamp; not the lamp
+# quantile of the body, which a close rear view's lamps set themselves), both clamped at 0.
+# The term is front zone - rear zone: a pose that puts its front where tail lamps are is
+# penalised, one that puts its rear there is favoured; clipped to +-LAMP_CLIP, weighted by
+# LAMP_WEIGHT in ``shading_factor``. On red, orange or yellow paint (body upper-quartile
+# redness above RED_BODY) tail lamps do not stand out: no term. Measured at the true pose
+# and its a + 180 turn (true template, 40 apollo-dev/pose + 40 cycles-dev images): lower at
+# the truth for 37, higher for 10 (most by under 0.03), equal (no lamp in sight) for 33; with
+# the 0.9 quantile and the body's lamp-quantile reference 19, 12 and 49. Rear views at the
+# truth: -0.15 to -0.30.
 END_ZONE_M = 0.35
-LAMP_QUANTILE = 0.9
+LAMP_QUANTILE = 0.95
 MIN_ZONE_PX = 12
 LAMP_CLIP = 0.3
 RED_BODY = 0.2  # body upper-quartile redness above this (red / orange / yellow paint): no lamp term
@@ -102,11 +104,14 @@ def _lamp_term(img: np.ndarray, g, body: np.ndarray, mesh) -> float:
     if img.ndim != 3 or img.shape[2] != 3:
         return 0.0
     red = (img[..., 0] - np.maximum(img[..., 1], img[..., 2])) / (img[..., 0] + 0.05)
-    q_paint, q_lamp = np.quantile(red[body], [0.75, LAMP_QUANTILE])
+    q_paint = float(np.quantile(red[body], 0.75))
     if q_paint > RED_BODY:
         return 0.0  # red, orange or yellow paint: tail lamps do not stand out from it
-    # Quantiles clamped at 0: a blue body is not "less red" than a grey lamp or window.
-    ref = max(float(q_lamp), 0.0)
+    # The paint's reference is its upper quartile, not the lamp quantile: in a close rear view
+    # the red lamps cover more than a tenth of the body's pixels and set that quantile
+    # themselves (the vehicle-rear frames' lamp term was 0 at the true rear pose). Quantiles
+    # clamped at 0: a blue body is not "less red" than a grey lamp or window.
+    ref = max(float(q_paint), 0.0)
     zone = np.zeros(g.tri.shape, np.int8)
     hit = g.tri >= 0
     zone[hit] = _end_zones(mesh)[g.tri[hit]]

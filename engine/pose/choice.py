@@ -12,9 +12,9 @@ from engine.core.camera import Intrinsics, Pose
 from engine.core.mesh import Template
 
 from .appearance import shading_factor
-from .coarse import Candidate, angle_diff, angle_diff_many, flip_azimuths
-from .library import aimed_pose, view_library
+from .coarse import Candidate, angle_diff, flip_azimuths, placed_views_near
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
+from .locate import box_iou
 from .model_edges import model_edges, project_points
 from .work_frame import WorkFrame
 
@@ -22,26 +22,41 @@ from .work_frame import WorkFrame
 # engine.pose.appearance.shading_factor.
 FLIP_KEEP = 1.5  # flips (and other templates' quick results) this far behind on edges: not judged by shading
 RIVAL_DEG = 20.0  # a candidate this far from the winner's azimuth is a rival answer, not the same one
+# Priors a real camera gives (``prior_factor``). The caller's box is the vehicle's extent: a pose
+# whose projected box, clipped to the image, overlaps it by less than BOX_IOU_OK is penalised
+# by BOX_WEIGHT per unit of IoU missing (a cut-off rear view fitted as a small front view
+# inside its box had IoU 0.47). At 0.8 it cost fits on apollo-dev/pose with jittered boxes
+# (200: 178 within 20 deg against 185 without the prior; a template that is not the car's
+# shape fills a box less well); at 0.6, 184. A camera below the ground plane (the vehicle's
+# origin) is no road camera: x(1 + GROUND_WEIGHT per degree below 0).
+BOX_IOU_OK = 0.6
+BOX_WEIGHT = 2.0
+GROUND_WEIGHT = 0.05
+N_FINAL_REFINE = 2  # the best candidates on edges x shading refined before the priors judge
 
 
 def flipped_candidates(cand: Candidate, wf: WorkFrame) -> list[Candidate]:
-    """The candidate's pose turned to azimuths 180 - a, a + 180 and -a about the vehicle's
-    centre: same camera distance and elevation, the centre kept on the same pixel."""
+    """The candidate's front/rear and mirror alternatives, azimuths 180 - a, a + 180 and -a
+    (elevation about the vehicle's centre kept), each placed into the box the candidate
+    fills (``engine.pose.coarse.placed_views_near``); unscored."""
     me = model_edges(cand.template.search)
     c = me.centre
     C = cand.pose.camera_center - c
     az = math.degrees(math.atan2(C[1], C[0])) % 360.0
     el = math.degrees(math.atan2(C[2], math.hypot(C[0], C[1])))
-    d = float(np.linalg.norm(C))
-    uv, _ = project_points(c[None], cand.pose.R, cand.pose.t, wf.K)
-    lib = view_library(cand.template.search)
-    out = []
-    for fa in flip_azimuths(az):
-        # The nearest library view's visible points stand in for a render (a quick search).
-        v = int(np.argmin(angle_diff_many(lib.azimuth, fa) + np.abs(lib.elevation - el)))
-        out.append(Candidate(cand.template, aimed_pose(fa, el, d, c, wf.K, uv[0]), None, cand.coarse, v,
-                             lib.point_idx[v][lib.weight[v] > 0]))
-    return out
+    # Each flip is the best library view near its azimuth placed into the box the candidate
+    # fills (coarse placement): turned about its centre, the same vehicle fills the box
+    # differently (apollo-dev q20, a rear view from 27 deg: the turned compact was 20 % short
+    # of its box, and a quick search does not make up such a scale).
+    return placed_views_near(cand.template, wf, flip_azimuths(az), el, _extent(cand.template, cand.pose, wf.K))
+
+
+def _extent(tpl: Template, pose: Pose, K: Intrinsics) -> tuple[float, float, float, float]:
+    """[x, y, w, h] of the unclipped projected render mesh."""
+    uv, z = project_points(tpl.render.vertices, pose.R, pose.t, K)
+    uv = uv[z > 0]
+    lo, hi = uv.min(0), uv.max(0)
+    return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
 
 
 def projected_box(tpl: Template, pose: Pose, K: Intrinsics) -> list[float]:
@@ -82,16 +97,19 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
     # The same holds for the other templates' quick results (a render each).
     best = min(c.score.robust for c in cands)
     cands = [c for c in cands if any(c is r for r in refined) or c.score.robust <= FLIP_KEEP * best]
-    costs = [choice_cost(img, K, c) for c in cands]
+    # The camera priors judge a pose, not a rough placement: the two best candidates on edges x
+    # shading alone are refined on the fine level first when they were not (a front/rear flip
+    # placed from the library sits up to 20 % off its box until a fine search scales it).
+    base = [choice_cost(img, K, c) for c in cands]
+    for i in np.argsort(base)[:N_FINAL_REFINE]:
+        c = cands[int(i)]
+        if not any(c is r for r in refined):
+            again = refine_candidate(c, wf, levels=(1,), jumps=0)
+            cands.append(again)
+            base.append(choice_cost(img, K, again))
+    costs = [b * prior_factor(c, wf) for b, c in zip(base, cands)]
     i = int(np.argmin(costs))
     win, win_cost = cands[i], costs[i]
-    if not any(win is r for r in refined):
-        again = refine_candidate(win, wf, levels=(1,), jumps=0)
-        again_cost = choice_cost(img, K, again)
-        if again_cost < win_cost:
-            win, win_cost = again, again_cost
-            cands.append(again)
-            costs.append(again_cost)
     scores: dict[str, float] = {}
     for c, v in zip(cands, costs):
         scores[c.template.id] = min(scores.get(c.template.id, math.inf), v / wf.scale)
@@ -103,7 +121,19 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
     return win, scores, win_cost, float(rival)
 
 
-def choice_cost(img: np.ndarray, K: Intrinsics, cand: Candidate) -> float:
+def prior_factor(cand: Candidate, wf: WorkFrame) -> float:
+    """``1 + BOX_WEIGHT * max(0, BOX_IOU_OK - IoU) + GROUND_WEIGHT * max(0, -elevation)``: the
+    IoU of the candidate's projected box (clipped to the image) with the frame's box. Worked
+    number: IoU 0.4 at elevation -2 deg gives 1 + 2 * 0.2 + 0.05 * 2 = 1.5."""
+    x, y, w, h = projected_box(cand.template, cand.pose, wf.K)
+    ix, iy, iw, ih = wf.image_rect
+    x0, y0 = max(x, ix), max(y, iy)
+    x1, y1 = min(x + w, ix + iw), min(y + h, iy + ih)
+    iou = box_iou((x0, y0, max(0.0, x1 - x0), max(0.0, y1 - y0)), wf.box)
+    return 1.0 + BOX_WEIGHT * max(0.0, BOX_IOU_OK - iou) + GROUND_WEIGHT * max(0.0, -cand.pose.elevation_deg)
+
+
+def choice_cost(img: np.ndarray, K: Intrinsics, cand: Candidate, wf: WorkFrame | None = None) -> float:
     """The robust distance of a scored candidate (work-frame px) times its
     ``engine.pose.appearance.shading_factor`` (1 + 0.5 trimmed SH residual on the body +
     0.25 window/body grey ratio + 0.5 front-minus-rear lamp redness, in [0.85, 2.15]).
@@ -111,5 +141,7 @@ def choice_cost(img: np.ndarray, K: Intrinsics, cand: Candidate) -> float:
     and near-alike templates about equal; the shading does not. Worked number: robust
     3.0 px, residual 0.10, ratio 0.3 cost 3.0 * (1 + 0.05 + 0.075) = 3.38; its flip at
     2.9 px with residual 0.40 and ratio 1.0 costs 2.9 * (1 + 0.2 + 0.25) = 4.21 and loses
-    despite the better edges."""
-    return float(cand.score.robust * shading_factor(img, cand.template, cand.pose, K))
+    despite the better edges. With the work frame ``wf`` the camera priors multiply in as
+    well (``prior_factor``)."""
+    prior = 1.0 if wf is None else prior_factor(cand, wf)
+    return float(cand.score.robust * shading_factor(img, cand.template, cand.pose, K) * prior)

@@ -68,18 +68,21 @@ def flip_azimuths(a: float) -> list[float]:
     return [(180.0 - a) % 360.0, (a + 180.0) % 360.0, (-a) % 360.0]
 
 
-def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_views: int = 14) -> list[Candidate]:
+def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_views: int = 14,
+                        box=None) -> list[Candidate]:
     """Coarse search of one template in a work frame: its ``n_keep`` best distinct
     placements and the flips of the best, as 3D poses (unscored: ``score`` None).
 
     Two stages: every view at a few placements on the coarse pyramid level, then the best
     ``n_fine_views`` views (plus the front/rear/mirror alternatives of the best) over a finer
-    placement grid on the fine level."""
+    placement grid on the fine level. ``box`` (work px; default the frame's box): where the
+    views are placed (an amodal hypothesis of a truncated vehicle)."""
     lib = view_library(tpl.search)
     emc, _, _ = wf.levels[0]
     em, K, tau = wf.fine
-    placed = place_views(lib, K, wf.box)
-    box_c = tuple(b * 0.5 for b in wf.box)
+    box = wf.box if box is None else box
+    placed = place_views(lib, K, box)
+    box_c = tuple(b * 0.5 for b in box)
     sc0, _ = coarse_scores(lib, emc, box_c, JITTER_WIDE, stride=3, layout=placed.norm_uv)
     view0 = sc0.min(1)
     order = np.argsort(view0)
@@ -89,7 +92,7 @@ def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_vi
         near = np.flatnonzero((angle_diff_many(lib.azimuth, fa) <= 15) & (np.abs(lib.elevation - e0) <= 10))
         views.extend(int(v) for v in near)
     views = np.unique(np.asarray(views, np.int64))
-    sc, place = coarse_scores(lib, em, wf.box, JITTER_FINE, views=views, layout=placed.norm_uv)
+    sc, place = coarse_scores(lib, em, box, JITTER_FINE, views=views, layout=placed.norm_uv)
     best_j = sc.argmin(1)
     view_sc = sc[np.arange(len(views)), best_j]
     order = np.argsort(view_sc)
@@ -114,6 +117,28 @@ def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_vi
         cu, cv, sz = place[i, best_j[i]]
         v = int(views[i])
         out.append(Candidate(tpl, placed.pose_for_box(lib, v, (cu, cv), sz, K), None, float(view_sc[i]), v,
+                             lib.point_idx[v][lib.weight[v] > 0]))
+    return out
+
+
+def placed_views_near(tpl: Template, wf: WorkFrame, azimuths, elevation: float, box) -> list[Candidate]:
+    """Per azimuth, the template's best library view within 15 deg of it (and 10 deg of
+    ``elevation``; else the nearest view) placed into ``box`` (work px) over the fine jitter
+    grid, as an unscored Candidate."""
+    lib = view_library(tpl.search)
+    em, K, _ = wf.fine
+    placed = place_views(lib, K, box)
+    out = []
+    for fa in azimuths:
+        gap = angle_diff_many(lib.azimuth, fa)
+        near = np.flatnonzero((gap <= 15) & (np.abs(lib.elevation - elevation) <= 10))
+        if not len(near):
+            near = np.array([int(np.argmin(gap + np.abs(lib.elevation - elevation)))])
+        sc, place = coarse_scores(lib, em, box, JITTER_FINE, views=near, layout=placed.norm_uv)
+        i, j = np.unravel_index(int(np.argmin(sc)), sc.shape)
+        cu, cv, sz = place[i, j]
+        v = int(near[i])
+        out.append(Candidate(tpl, placed.pose_for_box(lib, v, (cu, cv), sz, K), None, float(sc[i, j]), v,
                              lib.point_idx[v][lib.weight[v] > 0]))
     return out
 

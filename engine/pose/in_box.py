@@ -16,7 +16,7 @@ from .choice import joint_choice, projected_box
 from .coarse import Candidate, template_candidates
 from .confidence import fit_confidence
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
-from .work_frame import make_work_frame
+from .work_frame import amodal_boxes, make_work_frame
 
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
 # Quick searches only for coarse placements within COARSE_KEEP of the best coarse score over
@@ -31,6 +31,7 @@ COARSE_KEEP = 1.35
 # The best N_REFINE templates are refined fully (the paper refines two; with a third the
 # results on 20 apollo-dev/pose images were identical, at ~100 ms more).
 N_REFINE = 2
+MAX_PLACEMENTS = 4  # coarse placements kept per template when a truncated box has several hypotheses
 
 
 @dataclass
@@ -64,9 +65,18 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     """
     t0 = time.perf_counter()
     # Coarse search of every template in the box.
-    wf = make_work_frame(img, K, box)
+    # A box at the image border: the vehicle may go on past it; its amodal hypotheses are
+    # placed too, in one frame that reaches over them all (engine.pose.work_frame).
+    H, W = img.shape[:2]
+    hyps = amodal_boxes(box, W, H)
+    reach = _union(hyps) if len(hyps) > 1 else None
+    wf = make_work_frame(img, K, box, reach=reach)
     te = time.perf_counter()
-    coarse = {tpl.id: template_candidates(tpl, wf) for tpl in templates}
+    coarse = {}
+    for tpl in templates:
+        cs = [c for b in hyps for c in template_candidates(tpl, wf, box=wf.to_work(b))]
+        # Over several hypotheses, a template's best few placements go on (each costs a quick search).
+        coarse[tpl.id] = sorted(cs, key=lambda c: c.coarse)[:MAX_PLACEMENTS if len(hyps) > 1 else None]
     tc = time.perf_counter()
     # A quick local search (coarse level, library visibility) of the placements near the best
     # (COARSE_KEEP): unrefined placements are too rough to compare templates by.
@@ -103,6 +113,15 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
         details={"m2i_px": win.score.m2i / wf.scale, "i2m_px": win.score.i2m / wf.scale,
                  "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost,
                  "rival_cost": rival_cost, "confidence": fit_confidence(win_cost, rival_cost),
+                 "truncated": len(hyps) > 1,
                  "stage_ms": {"edges": (te - t0) * 1e3, "coarse": (tc - te) * 1e3, "quick": (t1 - tc) * 1e3,
                               "refine": (tr - t1) * 1e3, "choice": (t2 - tr) * 1e3}},
     )
+
+
+def _union(boxes) -> tuple[float, float, float, float]:
+    x0 = min(b[0] for b in boxes)
+    y0 = min(b[1] for b in boxes)
+    x1 = max(b[0] + b[2] for b in boxes)
+    y1 = max(b[1] + b[3] for b in boxes)
+    return (x0, y0, x1 - x0, y1 - y0)

@@ -10,7 +10,9 @@ Pipeline of ``recover_pose``:
    ``choice_cost`` wins. Each box is cut out with a margin and resized so the vehicle is
    ``WORK_SIZE`` px across
    (the *work frame*, ``engine.pose.work_frame``: ``K`` cropped and scaled, so a pose means
-   the same in both frames).
+   the same in both frames). A box touching the image border holds a vehicle cut off there:
+   its amodal hypotheses (the open sides stretched by 30 and 60 %) are placed as well, in a
+   frame that reaches past the image, where unseen model points cost half the truncation.
 2. **Which model** (coarse search, ``engine.pose.coarse``): every template's viewpoint library (azimuth every 10 deg
    over the full circle x elevations 0-40 deg, ``engine.pose.library``) is placed into the
    box over a few scales and shifts and scored with the truncated oriented model->image
@@ -26,11 +28,15 @@ Pipeline of ``recover_pose``:
    stops above a threshold a large jump is tried to leave a local minimum. Coarse-to-fine
    over a 2-level pyramid; visibility (depth render) is refreshed only at accepted poses.
 4. Template and flip are chosen together (``engine.pose.choice``): each refined template's three
-   flips (azimuth 180 - a, a + 180, -a about the vehicle centre) are searched briefly; they,
-   the refined results and the other templates' best quick results are ranked by
-   ``choice_cost`` = robust distance x (1 + 0.5 shading residual + 0.25 window ratio)
-   (``engine.pose.appearance``: one albedo x SH on the body, dark windows). Edges alone
-   confuse a box-like outline with its flips and near-alike templates.
+   flips (azimuth 180 - a, a + 180, -a: the best library view near each, placed into the box
+   the refined pose fills) are searched briefly; they, the refined results and the other
+   templates' best quick results are ranked by ``choice_cost`` = robust distance x (1 + 0.5
+   shading residual + 0.25 window ratio + 0.5 front-minus-rear lamp redness)
+   (``engine.pose.appearance``: one albedo x SH on the body, dark windows, red tail lamps at
+   the rear); the two best are refined on the fine level if they were not, and then the
+   camera priors weigh in (the projected box must fill the caller's box, the camera must
+   not be below the ground). Edges alone confuse a box-like outline with its flips and
+   near-alike templates.
 
 Distances are reported in pixels of the caller's image. Worked number: a work frame scaled
 by 0.5 from the photo turns a 2.0 px work distance into 4.0 px.

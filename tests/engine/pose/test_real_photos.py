@@ -1,6 +1,6 @@
 """Pose recovery on vehicles whose shape is not one of our templates (read in place from
 ../shared/data): Kenney toy meshes drawn by our renderer, path-traced Cycles renders of
-them, and real KITTI photos. The azimuth error is what is measured (the template cannot
+them, real KITTI photos and the real vehicle-rear traffic-camera frames. The azimuth error is what is measured (the template cannot
 be right: these shapes are not ours).
 
 KITTI conventions: ``engine.evaluation.kitti``.
@@ -20,6 +20,7 @@ from engine.core.camera import Intrinsics
 from engine.core.imageio import read_image
 from engine.core.mesh import LabeledMesh, Template
 from engine.evaluation.kitti import kitti_vehicles
+from engine.evaluation.vehicle_rear import REAR_AZIMUTH_DEG, rear_frames
 from engine.pose.search import recover_pose
 from engine.sim.pose_cases import angle_error_deg, random_case
 from engine.templates.registry import list_templates
@@ -79,6 +80,20 @@ def test_kitti_photos(shared_data, templates):
     assert len(cases) == 3
     errs = _run(cases, templates, "kitti")
     assert np.mean(errs <= 20) >= 2 / 3  # measured: 2 or 3 of 3 (the 36 px car at 58 m flips)
+
+
+def test_vehicle_rear_frames(shared_data, templates):
+    """Six real rear views of one car by two traffic cameras, the roof (and for camera 2 the
+    sides) cut off by the crop; boxes drawn by eye. Measured: 4 of 6 within 30 deg of the
+    rear (all six were front or side views before the fit knew about cut-off vehicles)."""
+    errs = []
+    for f in rear_frames(shared_data / "vehicle-rear"):
+        img = read_image(f.image)
+        H, W = img.shape[:2]
+        est = recover_pose(img, Intrinsics.default(W, H), bbox=f.bbox, templates=templates)
+        errs.append(angle_error_deg(est.pose.azimuth_deg, REAR_AZIMUTH_DEG))
+        print(f"rear    {f.name:42s} fit {est.pose.azimuth_deg:6.1f} el {est.pose.elevation_deg:5.1f} ({est.model})")
+    assert sum(e <= 30 for e in errs) >= 3, errs
 
 
 def test_cycles_galleries(shared_data, templates):
