@@ -17,7 +17,8 @@ def engine_version_tag() -> str:
     """The engine version plus a hash of the engine's source files and of the user template
     folder (``$VMATCH_TEMPLATES_DIR``, which the pose search also tries): any change to the
     vision code or the templates invalidates cached fits and distances; changes to the
-    evaluation code do not. The sources are hashed once per process (the code that runs is
+    evaluation code and to engine.decision (which turns an NMD into an answer, and never
+    changes a fit or a distance) do not. The sources are hashed once per process (the code that runs is
     the code imported at start)."""
     import os
 
@@ -38,7 +39,7 @@ def _version_tag(templates_signature: str) -> str:
     h = hashlib.sha256(__version__.encode())
     for p in sorted(pkg.rglob("*.py")):
         rel = p.relative_to(pkg).as_posix()
-        if rel.startswith("evaluation/") or rel == "gallery_sim.py":
+        if rel.startswith(("evaluation/", "decision/")) or rel == "gallery_sim.py":
             continue
         h.update(rel.encode())
         h.update(p.read_bytes())

@@ -18,9 +18,10 @@ LAYERS = {
     "templates": 1, "render": 1, "handover": 1,
     "pose": 2, "photometry": 2,
     "matching": 3, "sim": 3,
-    "evaluation": 4,
+    "decision": 4,
+    "evaluation": 5,
 }
-APP_LAYER = 5
+APP_LAYER = 6
 MAX_LINES = 400
 
 
