@@ -24,7 +24,8 @@ log = logging.getLogger("vmatch.api")
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 # Our routers, then the ones another module owns (included when present in this checkout).
-_ROUTERS = ("health", "models", "fit", "match", "galleries", "images", "jobs", "recognize", "previews")
+_ROUTERS = ("health", "models", "fit", "match", "galleries", "images", "jobs", "recognize", "previews",
+            "calibrations")
 _OPTIONAL_ROUTERS = ("signatures", "handover", "reports")
 
 

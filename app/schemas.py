@@ -95,11 +95,45 @@ class MatchPreviews(BaseModel):
     target_rerendered: str = Field(..., description="URL of a PNG: the target re-rendered from its own fit")
     reference_overlay: str | None = Field(None, description="URL of a PNG: fitted template edges on the reference")
     target_overlay: str | None = Field(None, description="URL of a PNG: fitted template edges on the target")
+    residual: str | None = Field(None, description="URL of a PNG: the relit reference with each part coloured by "
+                                                   "how much the two differ there (blue none, red NMD 0.4 and more; "
+                                                   "the part that differs most outlined in white)")
+
+
+Decision = Literal["same", "different", "unsure"]
+
+
+class CalibrationSummary(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    spectrum: Spectrum
+    created_at: str = Field(..., description="when the calibration was made (ISO 8601, UTC)")
+    thresholds: dict[str, float] = Field(..., description="p_same at or above 'same' is same, at or below "
+                                                          "'different' is different, unsure between")
+    data: str | None = Field(None, description="the galleries folder the calibration was made on")
+
+
+class RegionResidual(BaseModel):
+    value: float | None = Field(..., description="the NMD the pair would have if the whole vehicle differed as "
+                                                 "this region does (null: too few shared pixels)")
+    pixels: int = Field(..., description="shared pixels in the region (at the target's working crop)")
+    share: float = Field(..., description="the region's share of the squared distance")
+
+
+class Residuals(BaseModel):
+    regions: dict[str, RegionResidual] = Field(
+        ..., description="body, roof, bonnet_boot, sides, ends (front and rear faces), glass_wheels_lights")
+    most_different: str | None = Field(None, description="the region (other than body as a whole) that differs most")
 
 
 class MatchResponse(BaseModel):
     nmd: float | None = Field(..., description="normalized matching distance (lower = more alike); "
                                                 "null when the two views share too few pixels")
+    decision: Decision = Field(..., description="same / different vehicle, or unsure (the fits are uncertain or "
+                                                "the NMD lies between the two thresholds)")
+    p_same: float = Field(..., ge=0.0, le=1.0, description="calibrated probability that the two show one vehicle "
+                                                           "(for as many same as different pairs)")
+    calibration: CalibrationSummary | None = None
+    residuals: Residuals | None = None
     method: str = "full"
     common_pixels: int = Field(0, description="pixels the comparison used (at the target's working crop)")
     reference: FitOut
@@ -168,12 +202,26 @@ class RecognizeMatch(BaseModel):
     gallery_name: str
     nmd: float | None = Field(..., description="best NMD over the gallery's images (null: nothing comparable)")
     image_id: str = Field(..., description="the enrolled image that gave the best NMD")
+    p_same: float | None = Field(None, ge=0.0, le=1.0, description="calibrated probability that the probe is this "
+                                                                    "gallery's vehicle")
+    decision: Decision | None = None
     previews: RecognizeMatchPreviews
+
+
+class OpenSet(BaseModel):
+    enrolled: bool = Field(..., description="false: even the best gallery is not a confident match, so the "
+                                            "probe's vehicle is answered 'not enrolled'")
+    decision: Decision = Field(..., description="the best gallery's decision (enrolled only when 'same')")
+    p_same: float | None = None
+    gallery_id: str | None = None
+    gallery_name: str | None = None
+    calibration: CalibrationSummary | None = None
 
 
 class RecognizeResponse(BaseModel):
     probe: FitOut
     matches: list[RecognizeMatch]
+    open_set: OpenSet | None = None
     method: str = "full"
     compared: int = Field(..., description="enrolled images the probe was compared with")
     timings_ms: dict[str, float]
@@ -193,3 +241,27 @@ _ERROR_TEXT = {
 def error_responses(*codes: int) -> dict[int, dict]:
     """OpenAPI entries for error answers, all ``{"detail": str}``."""
     return {c: {"model": ErrorOut, "description": _ERROR_TEXT[c]} for c in codes}
+
+
+class CalibrationIn(BaseModel):
+    """A calibration as ``vmatch evaluate verification --save-calibration`` writes it."""
+
+    model_config = ConfigDict(extra="allow")
+    spectrum: Spectrum
+    methods: dict[str, dict] = Field(..., description="per method {'a', 'b', 'gamma', 'prior'}: "
+                                                      "p_same = w sigmoid(a + b ln nmd) + (1 - w) prior, "
+                                                      "w = (confidence_ref confidence_target)^gamma")
+    thresholds: dict[str, float] | None = Field(None, description="{'same': p, 'different': p}")
+    created_at: str | None = None
+    source: dict | None = Field(None, description="the data it was made on")
+
+
+class CalibrationOut(BaseModel):
+    origin: str = Field(..., description="'uploaded', 'file <path>' (VMATCH_CALIBRATION_FILE) or 'default'")
+    calibration: dict = Field(..., description="the calibration record (format vmatch-calibration-1)")
+
+
+class CalibrationsOut(BaseModel):
+    visible: CalibrationOut
+    nir: CalibrationOut
+    problems: list[str] = Field(default_factory=list, description="calibration files refused at start")

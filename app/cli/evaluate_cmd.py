@@ -1,14 +1,14 @@
-"""``vmatch evaluate recognition|handover DIR [--out REPORT_DIR]``: the papers' experiments.
+"""``vmatch evaluate recognition|verification|handover DIR [--out REPORT_DIR]``: the experiments.
 
-The two experiments live in their own modules (``app.cli.evaluate_recognition`` and
-``app.cli.evaluate_handover``), each exposing ``register(subparsers)`` for its sub-command.
+Each experiment lives in its own module (``app.cli.evaluate_recognition``,
+``app.cli.evaluate_verification`` and ``app.cli.evaluate_handover``), each exposing ``register(subparsers)`` for its sub-command.
 """
 
 from __future__ import annotations
 
 import importlib
 
-_EXPERIMENTS = ("app.cli.evaluate_recognition", "app.cli.evaluate_handover")
+_EXPERIMENTS = ("app.cli.evaluate_recognition", "app.cli.evaluate_verification", "app.cli.evaluate_handover")
 
 
 def register(sub) -> None:

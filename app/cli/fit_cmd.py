@@ -4,9 +4,13 @@
 pose search (``--model`` alone searches the pose of that template only). ``--out DIR`` writes
 overlay.png, rerendered.png and albedo.png. ``match`` fits both images (options per side:
 ``--reference-*`` / ``--target-*``; ``--intrinsics`` applies to both unless a side sets its
-own) and prints ``{"nmd", "method", "compare", "common_pixels", "reference": fit, "target": fit}``;
-``nmd`` is null when the two views share too few pixels to compare. ``--out DIR`` writes
-relit.png and target_rerendered.png.
+own) and prints ``{"nmd", "decision", "p_same", "method", "compare", "common_pixels", "residuals",
+"calibration", "reference": fit, "target": fit}``; ``nmd`` is null when the two views share too few
+pixels to compare (then ``p_same`` is the prior and the decision "unsure"). ``decision`` and
+``p_same`` come from the packaged calibration of the spectrum, or ``--calibration FILE``
+(engine.decision.calibration); ``residuals`` says per part where the two differ
+(engine.decision.residuals). ``--out DIR`` writes relit.png, target_rerendered.png and
+residual.png (the heat map of the residual on the relit reference).
 """
 
 from __future__ import annotations
@@ -49,7 +53,9 @@ def register(sub) -> None:
     m.add_argument("--method", choices=METHODS, default="full")
     m.add_argument("--compare", choices=COMPARE, default=DEFAULT_COMPARE,
                    help="compare the relit reference with the target re-rendered by its own fit (default) or with the target image")
-    m.add_argument("--out", default=None, metavar="DIR", help="write relit.png and target_rerendered.png")
+    m.add_argument("--calibration", default=None, metavar="FILE",
+                   help="calibration for p_same and the decision (default: the packaged one of the spectrum)")
+    m.add_argument("--out", default=None, metavar="DIR", help="write relit.png, target_rerendered.png, residual.png")
     m.set_defaults(func=run_match)
 
 
@@ -73,20 +79,31 @@ def run_fit(args) -> dict:
 
 
 def run_match(args) -> dict:
+    from engine.decision.calibration import default_calibration, load_calibration
+    from engine.decision.residuals import part_residuals, preview_residual
     from engine.matching.match import match_fits, preview_relit, preview_target_rerendered
 
+    # The calibration first: a bad file is refused before any fitting.
+    cal = (load_calibration(args.calibration, args.spectrum) if args.calibration
+           else default_calibration(args.spectrum))
     side = {}
     for name in ("reference", "target"):
         g = lambda k: getattr(args, f"{name}_{k}")  # noqa: E731
         side[name] = _fit_file(getattr(args, name), args.spectrum, g("bbox"),
                                g("intrinsics") or args.intrinsics, g("model"), g("pose"))[1]
     res = match_fits(side["reference"], side["target"], args.method, args.compare)
+    nmd = res.nmd if math.isfinite(res.nmd) else None
+    parts = part_residuals(res, side["reference"], side["target"], args.compare)
     if args.out:
         out = Path(args.out)
         write_png(out / "relit.png", preview_relit(res, side["target"]))
         write_png(out / "target_rerendered.png", preview_target_rerendered(res, side["target"]))
+        write_png(out / "residual.png", preview_residual(res, side["target"], parts))
     return {
-        "nmd": res.nmd if math.isfinite(res.nmd) else None,
+        "nmd": nmd,
+        **cal.answer(nmd, side["reference"].confidence, side["target"].confidence, args.method),
+        "calibration": cal.summary(),
+        "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},
         "method": args.method,
         "compare": args.compare,
         "common_pixels": res.common_pixels,

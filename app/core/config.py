@@ -37,6 +37,11 @@ class Settings(BaseSettings):
                                                  "background so the first recognition is fast")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
+    calibration_file: Path | None = Field(
+        None, description="calibration (JSON, as `vmatch evaluate verification --save-calibration` writes) for "
+                          "visible images; default: the packaged one. An upload (PUT /v1/calibrations/visible) "
+                          "takes precedence")
+    nir_calibration_file: Path | None = Field(None, description="the same for nir images")
     reports_dir: Path = Field(Path("reports"), description="evaluation reports served at /reports/ "
                                                          "(what `vmatch evaluate` writes)")
 

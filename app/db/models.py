@@ -145,3 +145,18 @@ class JobInput(Base):
     filename: Mapped[str] = mapped_column(String(255), nullable=False, default="")
     data: Mapped[bytes] = mapped_column(LargeBinary, nullable=False)
     options: Mapped[dict] = mapped_column(JSON, nullable=False, default=dict)
+
+
+class CalibrationRecord(Base):
+    """A calibration a user uploaded (``PUT /v1/calibrations/{spectrum}``): the newest row of a
+    spectrum is the one in force, over ``VMATCH_CALIBRATION_FILE`` and the packaged default.
+    ``record`` is the engine.decision.calibration JSON, checked before it is stored."""
+
+    __tablename__ = "calibrations"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    spectrum: Mapped[str] = mapped_column(String(16), nullable=False)
+    record: Mapped[dict] = mapped_column(JSON, nullable=False)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
+
+    __table_args__ = (Index("ix_calibrations_spectrum", "spectrum"),)

@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.config import Settings
 from app.db.migrate import upgrade_to_head
 from app.db.session import make_engine, make_session_factory
+from app.services.calibrations import CalibrationStore
 from app.services.fit_cache import FitCache
 from app.services.jobs import JobRunner, ThreadJobRunner, fail_interrupted_jobs
 from app.services.previews import PreviewStore
@@ -28,6 +29,7 @@ class Services:
     fit_cache: FitCache
     runner: JobRunner
     interrupted_jobs: int = 0
+    calibrations: CalibrationStore | None = None
     extras: dict = field(default_factory=dict)
 
     @classmethod
@@ -42,7 +44,8 @@ class Services:
                        previews=PreviewStore(settings.previews_dir, settings.max_previews),
                        fit_cache=FitCache(settings.fit_cache_size),
                        runner=runner or ThreadJobRunner(settings.job_workers),
-                       interrupted_jobs=interrupted)
+                       interrupted_jobs=interrupted, calibrations=CalibrationStore(sessions, settings))
+        services.calibrations.load()
         if settings.preload_fits and settings.fit_cache_size > 0:
             threading.Thread(target=services.preload_fits, name="vmatch-preload", daemon=True).start()
         return services

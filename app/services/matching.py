@@ -1,5 +1,12 @@
 """Matching two uploads, and recognition of a probe against every enrolled image.
 
+Both answer with a decision from the calibration in force for the spectrum
+(app.services.calibrations, engine.decision.calibration): a match gets ``p_same`` and
+``decision`` (same / different / unsure) next to its NMD, plus the per-part residual
+(engine.decision.residuals) and its heat map preview; recognition gets each ranked gallery's
+``p_same`` and ``open_set``: the best gallery's decision, ``enrolled`` only when it is "same"
+(otherwise the probe is answered "not enrolled", and the ranked list still follows).
+
 Recognition fits the probe once, scores it against all enrolled fits of its spectrum with
 ``engine.matching.match.nmd_against_many`` (the probe's pose is rendered once per template and reused),
 ranks galleries by their best (lowest) NMD, and draws relit previews only for the top_k:
@@ -19,6 +26,7 @@ from app.services.enrollment import enrolled_ids
 from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
 from app.services.uploads import Upload
 from engine.core.errors import NotFoundError
+from engine.decision.residuals import part_residuals, preview_residual
 from engine.matching.fit import Fit
 from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
 
@@ -33,8 +41,14 @@ def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOpti
     ref_fit, ref_img = fit_upload(reference, ref_opts)
     tgt_fit, tgt_img = fit_upload(target, tgt_opts)
     res = match_fits(ref_fit, tgt_fit, method=method)
+    cal = services.calibrations.get(ref_opts.spectrum)
+    answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)
+    parts = part_residuals(res, ref_fit, tgt_fit)
     return {
         "nmd": _nmd_or_none(res.nmd),
+        **answer,
+        "calibration": cal.summary(),
+        "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},
         "reference": fit_json(ref_fit),
         "target": fit_json(tgt_fit),
         "method": method,
@@ -43,7 +57,8 @@ def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOpti
                      "target_rerendered": services.previews.save("target_rerendered",
                                                                  preview_target_rerendered(res, tgt_fit)),
                      "reference_overlay": overlay_preview(ref_fit, ref_img, services.previews),
-                     "target_overlay": overlay_preview(tgt_fit, tgt_img, services.previews)},
+                     "target_overlay": overlay_preview(tgt_fit, tgt_img, services.previews),
+                     "residual": services.previews.save("residual", preview_residual(res, tgt_fit, parts))},
     }
 
 
@@ -78,6 +93,17 @@ def rank(probe: Fit, candidates: list[tuple[str, str, str]], fits: list[Fit | No
     return ranked
 
 
+def open_set(ranked: list[dict], cal) -> dict:
+    """Is the probe's vehicle enrolled at all? The best gallery's p_same and decision under the
+    calibration in force: ``enrolled`` only when that decision is "same"."""
+    if not ranked:
+        return {"enrolled": False, "decision": "unsure", "p_same": None, "gallery_id": None, "gallery_name": None,
+                "calibration": cal.summary()}
+    best = ranked[0]
+    return {"enrolled": best["decision"] == "same", "decision": best["decision"], "p_same": best["p_same"],
+            "gallery_id": best["gallery_id"], "gallery_name": best["gallery_name"], "calibration": cal.summary()}
+
+
 def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: int, method: str = "full") -> dict:
     t0 = time.perf_counter()
     with services.sessions() as s:
@@ -91,6 +117,9 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     ranked = rank(probe, candidates, fits, method)
     t3 = time.perf_counter()
     by_id = {c[0]: f for c, f in zip(candidates, fits)}
+    cal = services.calibrations.get(opts.spectrum)
+    for m in ranked:
+        m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
     matches = []
     for m in ranked[:top_k]:
         relit = None
@@ -99,6 +128,6 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
             relit = services.previews.save("relit", preview_relit(res, probe))
         matches.append({**m, "previews": {"relit": relit}})
     t4 = time.perf_counter()
-    return {"probe": fit_json(probe), "matches": matches, "method": method, "compared": sum(f is not None for f in fits),
+    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method, "compared": sum(f is not None for f in fits),
             "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "load": 1e3 * (t2 - t1), "rank": 1e3 * (t3 - t2),
                            "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}

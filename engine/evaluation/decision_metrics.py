@@ -102,7 +102,9 @@ class Reliability:
     observed: np.ndarray
 
     def to_json(self) -> dict:
-        nz = lambda a: [None if not np.isfinite(v) else round(float(v), 4) for v in a]  # noqa: E731
+        def nz(a):
+            return [None if not np.isfinite(v) else round(float(v), 4) for v in a]
+
         return {"edges": [round(float(e), 4) for e in self.edges], "count": self.count.tolist(),
                 "mean_p": nz(self.mean_p), "observed": nz(self.observed)}
 

@@ -12,6 +12,10 @@ vehicle, in closed form (``engine.evaluation.rates.expected_rank1``): determinis
 number of combinations is astronomical. Rank-r rates (CMC) at k = 1 likewise average over
 every choice; rivals tied with the true vehicle rank ahead of it.
 
+Beyond the paper, per method: mAP as FastReID defines it for multi-shot galleries and the
+ROC of every (probe, other image) pair with AUC, EER and TAR at FAR 1 % / 0.1 %
+(``retrieval_metrics``).
+
 Worked number: one probe whose own vehicle's other images score NMD [1, 3] and whose only
 rival vehicle's images score [2, 4]: with k = 1 the pairs (own, rival) are (1,2) ✓ (1,4) ✓
 (3,2) ✗ (3,4) ✓, so its rank-1 rate is 3/4; with k = 2 the minima are 1 < 2, rate 1.
@@ -37,6 +41,7 @@ import numpy as np
 
 from engine.core.errors import InputError, VmatchError
 
+from .decision_metrics import matrix_pairs, mean_average_precision, verification_rates
 from .fit_cache import FitCache, engine_version_tag
 from .gallery_folder import (
     IMAGE_SUFFIXES,
@@ -62,7 +67,7 @@ from .report import write_recognition_report
 
 __all__ = [  # the experiment, plus the folder and cache helpers it is used with
     "METHODS", "CMC_RANKS", "RecognitionRates", "recognition_rates", "expected_rank1", "expected_cmc",
-    "distance_matrix", "distance_matrices", "engine_distances", "comparable_fraction", "nan_as_inf",
+    "distance_matrix", "distance_matrices", "engine_distances", "retrieval_metrics", "comparable_fraction", "nan_as_inf",
     "FitOutcome", "fit_gallery", "pose_agreement", "run_recognition", "FitCache", "engine_version_tag", "IMAGE_SUFFIXES",
     "GallerySet", "KnownView", "load_galleries", "load_known_views", "load_boxes", "read_gallery_image",
 ]
@@ -93,6 +98,13 @@ def distance_matrices(n: int, functions: dict[str, DistancesTo], progress: bool 
         if after_row is not None:
             after_row(i)
     return out, seconds
+
+
+def retrieval_metrics(D: np.ndarray, labels: np.ndarray) -> dict:
+    """mAP (FastReID, every other image as the gallery) and, over every ordered pair of
+    distinct images, ROC AUC, EER and TAR at FAR 1 % / 0.1 % (engine.evaluation.decision_metrics)."""
+    d, same = matrix_pairs(D, labels)
+    return {"map": mean_average_precision(D, labels), **verification_rates(d, same)}
 
 
 def _release_views(fit) -> None:
@@ -251,8 +263,8 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     matrices = {m: matrices[m] for m in methods}
     rates = {m: recognition_rates(matrices[m], gallery.labels) for m in methods}
     result = {
-        "methods": {m: {**rates[m].to_json(), "comparable_pairs": comparable_fraction(matrices[m])}
-                    for m in methods},
+        "methods": {m: {**rates[m].to_json(), **retrieval_metrics(matrices[m], gallery.labels),
+                        "comparable_pairs": comparable_fraction(matrices[m])} for m in methods},
         "n_vehicles": len(gallery.vehicle_ids),
         "n_images": n,
         "images_per_vehicle": gallery.images_per_vehicle,

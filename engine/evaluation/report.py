@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .decision_metrics import FAR_TARGETS, auc, eer, matrix_pairs, roc_curve
 from .rates import comparable_fraction, nan_as_inf
 
 METHOD_LABELS = {
@@ -83,6 +84,31 @@ def plot_rate_vs_gallery_size(path: Path, series: Mapping[str, Mapping[int, floa
         ax.plot(ks, [100 * rates[k] for k in ks], marker=marker, color=colour, label=METHOD_LABELS.get(name, name))
         ax.set_xticks(ks)
     _save_rate_axes(plt, fig, ax, path, "gallery size k (images per vehicle)", "rank-1 recognition rate (%)", title)
+
+
+def plot_roc(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str) -> None:
+    """TAR against FAR (log FAR axis from 0.1 %), one curve per method, AUC and EER in the legend."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    for name, (d, same) in series.items():
+        r = roc_curve(d, same)
+        colour, _ = METHOD_STYLE.get(name, (None, "o"))
+        far = np.maximum(r.far, 1e-4)
+        ax.step(far, 100 * r.tar, where="post", color=colour,
+                label=f"{METHOD_LABELS.get(name, name)}: AUC {auc(r):.3f}, EER {pct(eer(r))}")
+    for f in FAR_TARGETS:
+        ax.axvline(f, color="#999", lw=0.7, ls=":")
+    ax.set_xscale("log")
+    ax.set_xlim(1e-3, 1.0)
+    ax.set_ylim(0, 102)
+    ax.set_xlabel("false accept rate (different pairs called alike)")
+    ax.set_ylabel("true accept rate (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _save_rate_axes(plt, fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> None:
@@ -188,11 +214,16 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
                               f"Rank-1 rate against gallery size\n{result['n_vehicles']} vehicles, {result['n_images']} images"
                               + (", known poses" if result.get("poses") == "known" else ""))
     plot_cmc(out / "cmc_k1.png", {m: rates[m].cmc_k1 for m in methods}, "CMC at gallery size 1")
+    plot_roc(out / "roc.png", {m: matrix_pairs(matrices[m], gallery.labels) for m in methods},
+             "ROC of every (probe, gallery image) pair")
 
     ks = sorted(next(iter(rates.values())).rank1_by_gallery_size)
     head = (["method"] + [f"k={k}" for k in ks] + [f"rank-{r} (k=1)" for r in range(1, len(rates[methods[0]].cmc_k1) + 1)]
-            + ["comparable pairs"])
+            + ["mAP", "AUC", "EER", "TAR@FAR 1%", "comparable pairs"])
+    mj = result["methods"]
     rows = [[m] + [pct(rates[m].rank1_by_gallery_size[k]) for k in ks] + [pct(x) for x in rates[m].cmc_k1]
+            + ([pct(mj[m]["map"]), f"{mj[m]['auc']:.3f}", pct(mj[m]["eer"]), pct(mj[m]["tar_at_far"]["0.01"])]
+               if "map" in mj.get(m, {}) else ["n/a"] * 4)
             + [pct(comparable_fraction(matrices[m]))] for m in methods]
     vrows = [[vid] + [pct(rates[m].vehicle_rank1_k1[v]) for m in methods] for v, vid in enumerate(gallery.vehicle_ids)]
 
@@ -225,6 +256,7 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
             html_table(head, rows, "rates"), pose_line,
             figure("recognition_vs_gallery_size.png", "rank-1 rate against gallery size (Hou et al. Figs. 1.15–1.17)"),
             figure("cmc_k1.png", "CMC at gallery size 1"),
+            figure("roc.png", "ROC of every (probe, gallery image) pair: mAP, AUC and EER in the table"),
             "<h2>Similarity matrices (Fig. 1.14)</h2>",
             "<p>Rows: probes (targets); columns: gallery images (references), grouped by vehicle; dark = "
             "similar. Grey: the probe itself, or no comparison possible (too few shared known texels).</p>",

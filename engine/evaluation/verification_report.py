@@ -2,7 +2,7 @@
 
 ``index.html`` (relative links), ``results.json`` (all numbers and every pair's NMD, fit
 confidences, p_same and decision), ``table.md``, ``roc.png``, ``reliability.png``,
-``nmd_hist.png``. ROC curves are also drawn for the recognition report (``plot_roc``).
+``nmd_hist.png`` (the ROC plot is engine.evaluation.report.plot_roc, shared with recognition).
 """
 
 from __future__ import annotations
@@ -14,33 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .decision_metrics import FAR_TARGETS, auc, eer, reliability, roc_curve
-from .report import METHOD_LABELS, METHOD_STYLE, _pyplot, figure, html_table, markdown_table, pct, write_page
-
-
-def plot_roc(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str) -> None:
-    """TAR against FAR (log FAR axis from 0.1 %), one curve per method, AUC and EER in the legend."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.0, 4.4))
-    for name, (d, same) in series.items():
-        r = roc_curve(d, same)
-        colour, _ = METHOD_STYLE.get(name, (None, "o"))
-        far = np.maximum(r.far, 1e-4)
-        ax.step(far, 100 * r.tar, where="post", color=colour,
-                label=f"{METHOD_LABELS.get(name, name)}: AUC {auc(r):.3f}, EER {pct(eer(r))}")
-    for f in FAR_TARGETS:
-        ax.axvline(f, color="#999", lw=0.7, ls=":")
-    ax.set_xscale("log")
-    ax.set_xlim(1e-3, 1.0)
-    ax.set_ylim(0, 102)
-    ax.set_xlabel("false accept rate (different pairs called alike)")
-    ax.set_ylabel("true accept rate (%)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+from .decision_metrics import reliability
+from .report import (
+    METHOD_LABELS,
+    METHOD_STYLE,
+    _pyplot,
+    figure,
+    html_table,
+    markdown_table,
+    pct,
+    plot_roc,
+    write_page,
+)
 
 
 def plot_reliability(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str) -> None:
@@ -127,11 +112,12 @@ def write_verification_report(out_dir, gallery, result: dict, pairs, nmds: Mappi
                           str(calibration.decide(p[k])[0])])
     body = [f"<p>{html.escape(sub)}. Source: <code>{html.escape(str(gallery.root))}</code>.</p>",
             "<h2>Decision quality per method</h2>",
-            "<p>AUC, EER and TAR at a FAR come from the NMD alone; ECE, decision error (pairs called "
-            "same or different wrongly, over all pairs; then over the decided pairs only) and the unsure "
-            f"share use the calibration in force ({html.escape(cal['in_force'])}, {html.escape(str(cal.get('data')))}"
-            f", made {html.escape(str(cal.get('created_at')))}: same at p_same &ge; {cal['thresholds']['same']}, "
-            f"different at &le; {cal['thresholds']['different']}). FAR resolution: 1/{n['different']}.</p>",
+            ("<p>AUC, EER and TAR at a FAR come from the NMD alone; ECE, decision error (pairs called "
+             "same or different wrongly, over all pairs; then over the decided pairs only) and the unsure "
+             f"share use the calibration in force ({html.escape(cal['in_force'])}, "
+             f"{html.escape(str(cal.get('data')))}, made {html.escape(str(cal.get('created_at')))}: same at "
+             f"p_same &ge; {cal['thresholds']['same']}, different at &le; {cal['thresholds']['different']}). "
+             f"FAR resolution: 1/{n['different']}.</p>"),
             html_table(head, rows, "verification"),
             figure("roc.png", "ROC: true accept rate against false accept rate"),
             figure("reliability.png", "reliability of p_same (calibration in force)") if calibrated else "",
@@ -139,11 +125,13 @@ def write_verification_report(out_dir, gallery, result: dict, pairs, nmds: Mappi
             f"<h2>Least well explained pairs ({html.escape(ref)})</h2>",
             html_table(["reference", "target", "truth", "NMD", "confidence ref / tgt", "p_same", "decision"],
                        worst, "pairs") if worst else "<p>No calibration for this method.</p>",
-            f"<p>Timings (s): {html.escape(json.dumps(result.get('timings_s', {})))}. All numbers: "
-            "<a href='results.json'>results.json</a>.</p>"]
+            (f"<p>Timings (s): {html.escape(json.dumps(result.get('timings_s', {})))}. All numbers: "
+             "<a href='results.json'>results.json</a>.</p>")]
     write_page(out / "index.html", title, "\n".join(body))
     (out / "table.md").write_text(f"# {title}\n\n{sub}\n\n{markdown_table(head, rows)}\n", encoding="utf-8")
-    fin = lambda x: None if not np.isfinite(x) else round(float(x), 6)  # noqa: E731
+    def fin(x):
+        return None if not np.isfinite(x) else round(float(x), 6)
+
     full = {k: v for k, v in result.items() if k != "made_calibration"}
     full["experiment"] = "verification"
     full["pair_list"] = [

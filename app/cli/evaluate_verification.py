@@ -1,0 +1,79 @@
+"""``vmatch evaluate verification DIR [--out REPORT_DIR] [--save-calibration FILE]``.
+
+Same / different decisions on a galleries folder (engine.evaluation.verification_eval: every
+same-vehicle pair and as many seeded different-vehicle pairs). Prints ``{"pairs": {"same", "different"},
+"methods": {NAME: {"auc", "eer", "tar_at_far": {"0.01", "0.001"}, "ece", "decision_error",
+"unsure_fraction", ...}}, ...}`` and writes the report folder (index.html, results.json,
+table.md, roc.png, reliability.png, nmd_hist.png; default ``./reports/verification-<DIR name>``
+or under ``$VMATCH_REPORTS_DIR``). ``--calibration FILE`` measures ECE and decisions with that
+calibration instead of the packaged default of the folder's spectrum; ``--save-calibration FILE``
+writes the calibration made from this folder (serve it with ``VMATCH_CALIBRATION_FILE`` or
+``PUT /v1/calibrations/{spectrum}``). Fits are cached as for ``evaluate recognition``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from engine.core.errors import InputError
+
+
+def register(sub) -> None:
+    from engine.decision.calibration import DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT
+    from engine.evaluation.recognition_eval import METHODS
+
+    p = sub.add_parser("verification", help="same/different decisions, ROC, EER, calibration on a folder of galleries")
+    p.add_argument("dir", help="galleries folder: DIR/<vehicle_id>/<image>.png, optional DIR/spectrum.txt")
+    p.add_argument("--out", default=None,
+                   help="report folder (default $VMATCH_REPORTS_DIR or ./reports, then verification-<DIR name>)")
+    p.add_argument("--save-calibration", default=None, metavar="FILE",
+                   help="write the calibration made from this folder's pairs (JSON)")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="measure with this calibration (default: the packaged one of the folder's spectrum)")
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma-separated subset of {', '.join(METHODS)} (default all)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the different-vehicle pair sample (default 0)")
+    p.add_argument("--same-at", type=float, default=DEFAULT_SAME_AT,
+                   help=f"saved calibration: p_same at or above which a pair is 'same' (default {DEFAULT_SAME_AT})")
+    p.add_argument("--different-at", type=float, default=DEFAULT_DIFFERENT_AT,
+                   help=f"saved calibration: p_same at or below which a pair is 'different' (default {DEFAULT_DIFFERENT_AT})")
+    p.add_argument("--cache-dir", default=None,
+                   help="fit cache folder (default $VMATCH_CACHE_DIR or ~/.cache/vmatch/fits)")
+    p.add_argument("--no-cache", action="store_true", help="fit every image again and store nothing")
+    p.add_argument("--no-boxes", action="store_true",
+                   help="ignore DIR/boxes.json and locate every vehicle without a box")
+    p.set_defaults(func=run)
+
+
+def run(args) -> dict:
+    from app.cli import parse_methods
+    from app.cli.evaluate_recognition import cache_dir
+    from engine.decision.calibration import load_calibration
+    from engine.evaluation.recognition_eval import METHODS
+    from engine.evaluation.verification_eval import run_verification
+
+    methods = parse_methods(args.methods, METHODS, "evaluate verification")
+    if not 0 <= args.different_at < args.same_at <= 1:
+        raise InputError("--different-at must lie below --same-at, both in [0, 1]")
+    calibration = load_calibration(args.calibration) if args.calibration else None
+    save = Path(args.save_calibration).expanduser() if args.save_calibration else None
+    if save is not None and save.is_dir():
+        raise InputError(f"--save-calibration {save} is a folder; give a file name such as {save / 'calibration.json'}")
+    if args.out:
+        out = Path(args.out)
+    else:
+        base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
+        out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{'-no-boxes' if args.no_boxes else ''}"
+    result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
+                              progress=sys.stderr.isatty(), use_boxes=not args.no_boxes, calibration=calibration,
+                              seed=args.seed, thresholds=(args.different_at, args.same_at))
+    made = result.pop("made_calibration")
+    if save is not None:
+        if made is None:
+            raise InputError("no calibration could be made: too few comparable same and different pairs")
+        save.parent.mkdir(parents=True, exist_ok=True)
+        save.write_text(made.dumps(), encoding="utf-8")
+        result["saved_calibration"] = str(save)
+    return result
