@@ -101,6 +101,49 @@ function previewOnChange(input, img) {
   });
 }
 
+// ---------------------------------------------------------------- decisions
+
+const VERDICT = { same: "Same vehicle", different: "Different vehicles", unsure: "Unsure" };
+const PART_LABEL = { body: "body", roof: "roof", bonnet_boot: "bonnet / boot", sides: "sides",
+  ends: "front and rear", glass_wheels_lights: "glass, wheels, lights" };
+
+function fmtP(p) {
+  return p === null || p === undefined ? "n/a" : p.toFixed(2);
+}
+
+// Why the answer is what it is, in one or two sentences.
+function whyText(m) {
+  const confs = [["reference", m.reference.confidence], ["target", m.target.confidence]]
+    .filter(([, c]) => typeof c === "number" && c < UNSURE_FIT).map(([w]) => w);
+  const parts = [];
+  if (m.nmd === null) parts.push("The two views share too few pixels to compare.");
+  if (m.decision === "unsure" && confs.length) {
+    parts.push(`The fit of the ${confs.join(" and the ")} is uncertain, so the NMD says little; draw the vehicle's box and try again.`);
+  } else if (m.decision === "unsure") {
+    parts.push("The NMD lies between what same and different vehicles usually give.");
+  }
+  const worst = m.residuals && m.residuals.most_different;
+  if (worst) {
+    const r = m.residuals.regions[worst];
+    parts.push(`They differ most at the ${PART_LABEL[worst] || worst} (${r.value.toFixed(2)}; the whole body ${fmtNmd(m.residuals.regions.body.value)}).`);
+  }
+  return parts.join(" ");
+}
+
+function showParts(table, residuals) {
+  const body = $("tbody", table);
+  body.replaceChildren();
+  if (!residuals) { table.hidden = true; return; }
+  table.hidden = false;
+  for (const [name, r] of Object.entries(residuals.regions)) {
+    const tr = document.createElement("tr");
+    if (name === residuals.most_different) tr.classList.add("worst");
+    tr.innerHTML = `<td></td><td class="num">${fmtNmd(r.value)}</td><td class="num">${Math.round(100 * r.share)} %</td>`;
+    tr.firstElementChild.textContent = PART_LABEL[name] || name;
+    body.appendChild(tr);
+  }
+}
+
 // ---------------------------------------------------------------- tabs
 
 function showTab(name) {
@@ -121,6 +164,13 @@ async function onMatch(ev) {
   if (!res) return;
   const m = res.data;
   $("#match-result").hidden = false;
+  const verdict = VERDICT[m.decision] || m.decision;
+  $("#match-decision").textContent = verdict;
+  $("#match-verdict").className = `verdict ${m.decision}`;
+  $("#match-psame").textContent = fmtP(m.p_same);
+  $("#match-why").textContent = whyText(m);
+  if (m.previews.residual) $("#match-residual").src = m.previews.residual; else $("#match-residual").removeAttribute("src");
+  showParts($("#match-parts"), m.residuals);
   $("#match-nmd").textContent = fmtNmd(m.nmd);
   paintBar($("#match-nmd-bar"), m.nmd);
   $("#match-relit").src = m.previews.relit;
@@ -129,7 +179,7 @@ async function onMatch(ev) {
   $("#match-tgt-overlay").src = m.previews.target_overlay || "";
   $("#match-ref-fit").innerHTML = fitSummary("Reference", m.reference);
   $("#match-tgt-fit").innerHTML = fitSummary("Target", m.target);
-  setStatus(`Matched: NMD ${fmtNmd(m.nmd)} (lower means more alike).`, "ok");
+  setStatus(`Matched: ${verdict.toLowerCase()} (p_same ${fmtP(m.p_same)}, NMD ${fmtNmd(m.nmd)}).`, "ok");
 }
 
 // ---------------------------------------------------------------- galleries
@@ -290,13 +340,26 @@ async function onRecognize(ev) {
   $("#recognize-result").hidden = false;
   $("#recognize-summary").innerHTML = `${fitSummary("Probe", r.probe)}. Compared with ${r.compared} enrolled ` +
     `image${r.compared === 1 ? "" : "s"} in ${r.timings_ms.rank.toFixed(0)} ms.`;
+  const os = r.open_set;
+  const osEl = $("#recognize-openset");
+  if (os) {
+    const name = os.gallery_name ? `“${os.gallery_name}”` : "no gallery";
+    osEl.className = `verdict ${os.enrolled ? "same" : os.decision === "unsure" ? "unsure" : "different"}`;
+    osEl.textContent = os.enrolled
+      ? `Enrolled: this is ${name} (p_same ${fmtP(os.p_same)}).`
+      : os.decision === "unsure"
+        ? `Not enrolled, as far as we can tell: even the best gallery, ${name}, is not a confident match (p_same ${fmtP(os.p_same)}). The nearest galleries are listed below.`
+        : `Not enrolled: even the best gallery, ${name}, is a different vehicle (p_same ${fmtP(os.p_same)}). The nearest galleries are listed below.`;
+  } else {
+    osEl.textContent = "";
+  }
   const list = $("#recognize-list");
   list.replaceChildren();
   r.matches.forEach((m, i) => {
     const li = document.createElement("li");
     if (i === 0) li.classList.add("best");
     li.innerHTML = `<span class="rank">${i + 1}</span>
-      <div class="who"><b></b><span class="muted">NMD ${fmtNmd(m.nmd)}</span><div class="bar"><div class="bar-fill"></div></div></div>
+      <div class="who"><b></b><span class="muted">NMD ${fmtNmd(m.nmd)}, p_same ${fmtP(m.p_same)}</span><div class="bar"><div class="bar-fill"></div></div></div>
       <img class="thumb-img" alt="best enrolled image">
       <img class="relit" alt="enrolled image relit in the probe's pose">`;
     $(".who b", li).textContent = m.gallery_name;
@@ -306,7 +369,8 @@ async function onRecognize(ev) {
     if (m.previews.relit) relit.src = m.previews.relit; else relit.remove();
     list.appendChild(li);
   });
-  setStatus(r.matches.length ? `Best match: “${r.matches[0].gallery_name}” (NMD ${fmtNmd(r.matches[0].nmd)}).` : "No comparable gallery.", "ok");
+  const enrolled = !os || os.enrolled ? "" : " Not enrolled.";
+  setStatus(r.matches.length ? `Best match: “${r.matches[0].gallery_name}” (NMD ${fmtNmd(r.matches[0].nmd)}).${enrolled}` : "No comparable gallery.", "ok");
 }
 
 // ---------------------------------------------------------------- start
