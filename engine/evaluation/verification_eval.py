@@ -180,3 +180,39 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
                                                          c_ref, c_tgt, calibration))
     result["made_calibration"] = made_cal
     return result
+
+
+def open_set_rates(D: np.ndarray, labels, confidences, calibration: Calibration, method: str,
+                   enrolled: Sequence[int]) -> dict:
+    """Open-set recognition on a distance matrix ``D[probe, gallery image]``: the vehicles in
+    ``enrolled`` have every image enrolled; every image is a probe once (never in its own
+    gallery). As ``/v1/recognize`` does, a probe's best gallery is the enrolled vehicle of the
+    lowest NMD, its ``p_same`` that of the pair (best image, probe), and the probe is answered
+    "not enrolled" unless that decision is "same". Returns, for probes of vehicles not enrolled,
+    the share answered "not enrolled" (and called "different", not merely unsure), and for
+    enrolled probes the share wrongly answered "not enrolled" and the share given the wrong
+    gallery as "same"."""
+    D = np.asarray(D, dtype=np.float64)
+    labels = np.asarray(labels)
+    conf = np.asarray(confidences, dtype=np.float64)
+    model = calibration.method(method)
+    members = np.flatnonzero(np.isin(labels, list(enrolled)))
+    rows = {"enrolled": [], "not_enrolled": []}
+    for i in range(len(labels)):
+        g = members[members != i]
+        d = np.where(np.isfinite(D[i, g]), D[i, g], np.inf)
+        k = int(np.argmin(d))
+        p = float(model.p_same([None if not np.isfinite(d[k]) else d[k]], [conf[g[k]]], [conf[i]])[0])
+        dec = str(calibration.decide(p)[0])
+        right = labels[g[k]] == labels[i]
+        rows["enrolled" if labels[i] in enrolled else "not_enrolled"].append((dec, right))
+    ne, en = rows["not_enrolled"], rows["enrolled"]
+
+    def share(rs, f):
+        return float(np.mean([f(d, r) for d, r in rs])) if rs else float("nan")
+
+    return {"probes": {"enrolled": len(en), "not_enrolled": len(ne)},
+            "not_enrolled_answered_not_enrolled": share(ne, lambda d, r: d != "same"),
+            "not_enrolled_called_different": share(ne, lambda d, r: d == "different"),
+            "enrolled_answered_not_enrolled": share(en, lambda d, r: d != "same"),
+            "enrolled_wrong_gallery_same": share(en, lambda d, r: d == "same" and not r)}

@@ -83,12 +83,42 @@ def test_match_prints_nmd_and_both_fits(scene, tmp_path):
                poses["ref"], "--target-model", "sedan", "--target-pose", poses["tgt"], "--out", tmp_path)
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
-    assert {"nmd", "reference", "target"} <= set(j)
+    assert {"nmd", "decision", "p_same", "residuals", "calibration", "reference", "target"} <= set(j)
     assert 0 <= j["nmd"] < 0.1 and j["common_pixels"] > 500
+    from engine.decision.calibration import default_calibration
+
+    # Known poses (confidence 1): the packaged calibration's answer for this NMD.
+    assert {k: j[k] for k in ("p_same", "decision")} == default_calibration("visible").answer(j["nmd"], 1.0, 1.0)
+    assert j["calibration"]["spectrum"] == "visible" and j["residuals"]["most_different"] is not None
     assert j["reference"]["pose"]["azimuth_deg"] == pytest.approx(30)
     assert j["target"]["pose"]["azimuth_deg"] == pytest.approx(75)
-    for name in ("relit.png", "target_rerendered.png"):
+    for name in ("relit.png", "target_rerendered.png", "residual.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_match_with_a_calibration_file(scene, tmp_path):
+    d, poses = scene
+    cal = {"spectrum": "visible", "methods": {"full": {"a": -8.0, "b": -4.0, "gamma": 1.0, "prior": 0.5}},
+           "thresholds": {"same": 0.9, "different": 0.1}, "source": {"data": "hand-made"}}
+    (tmp_path / "cal.json").write_text(json.dumps(cal))
+    r = vmatch("match", d / "ref.png", d / "tgt.png", "--reference-model", "sedan", "--reference-pose",
+               poses["ref"], "--target-model", "sedan", "--target-pose", poses["tgt"],
+               "--calibration", tmp_path / "cal.json")
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    assert j["decision"] == "same" and j["p_same"] > 0.9 and j["calibration"]["data"] == "hand-made"
+
+
+@pytest.mark.parametrize("content,needle", [(None, "not found"), ("{oops", "not valid JSON"),
+                                            ('{"spectrum": "nir", "methods": {"full": {"a": 0, "b": -1}}}',
+                                             "made for nir images, not visible")])
+def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
+    d, poses = scene
+    path = tmp_path / "cal.json"
+    if content is not None:
+        path.write_text(content)
+    r = vmatch("match", d / "ref.png", d / "tgt.png", "--calibration", path)
+    assert needle in _one_line_error(r)
 
 
 @pytest.mark.parametrize("args,needle", [
