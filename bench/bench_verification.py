@@ -6,7 +6,8 @@
 Sets (each fitted once, cached under ``--work``/``$VMATCH_CACHE_DIR``): the synthetic 9 x 6
 set twice (engine.sim.galleries, seeds 0 and 1, its boxes.json), the same as nir, cycles-dev
 galleries without boxes (the data gives none beside the images) and with the manifest's boxes,
-apollo-dev galleries with its boxes.json. Printed:
+apollo-dev galleries with its boxes.json, and both with the manifests' known poses (an
+ablation without pose-search errors). Printed:
 
 1. per set and method: AUC, EER, TAR at FAR 1 % and 0.1 % of the NMD (engine.evaluation.
    verification_eval: every same pair, as many seeded different pairs);
@@ -94,6 +95,10 @@ def main() -> None:
     sets = _sets(Path(a.data), work)
     cache = FitCache(a.cache_dir)
     runs = {name: run_verification(d, cache_dir=a.cache_dir) for name, d in sets.items()}
+    for name in ("cycles-dev", "apollo-dev"):  # the ablation: the manifest's poses, no pose search
+        d = Path(a.data) / name / "galleries"
+        if (d / "manifest.json").is_file():
+            runs[f"{name} (known poses)"] = run_verification(d, cache_dir=a.cache_dir, known_poses=True)
     report: dict = {"sets": {}, "cross": {}, "open_set": {}}
 
     print("1. Verification per set (NMD alone): AUC / EER / TAR@FAR 1% / TAR@FAR 0.1%")

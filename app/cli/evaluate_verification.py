@@ -42,6 +42,8 @@ def register(sub) -> None:
     p.add_argument("--cache-dir", default=None,
                    help="fit cache folder (default $VMATCH_CACHE_DIR or ~/.cache/vmatch/fits)")
     p.add_argument("--no-cache", action="store_true", help="fit every image again and store nothing")
+    p.add_argument("--known-poses", action="store_true",
+                   help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
     p.add_argument("--no-boxes", action="store_true",
                    help="ignore DIR/boxes.json and locate every vehicle without a box")
     p.set_defaults(func=run)
@@ -65,10 +67,12 @@ def run(args) -> dict:
         out = Path(args.out)
     else:
         base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
-        out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{'-no-boxes' if args.no_boxes else ''}"
+        suffix = "-known-poses" if args.known_poses else "-no-boxes" if args.no_boxes else ""
+        out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{suffix}"
     result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                               progress=sys.stderr.isatty(), use_boxes=not args.no_boxes, calibration=calibration,
-                              seed=args.seed, thresholds=(args.different_at, args.same_at))
+                              seed=args.seed, thresholds=(args.different_at, args.same_at),
+                              known_poses=args.known_poses)
     made = result.pop("made_calibration")
     if save is not None:
         if made is None:

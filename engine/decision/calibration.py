@@ -55,9 +55,9 @@ DEFAULT_DIFFERENT_AT = 0.1
 # ln(NMD) is taken of max(NMD, NMD_FLOOR): an NMD of exactly 0 (identical up to scale) is finite.
 NMD_FLOOR = 1e-4
 GAMMA_RANGE = (1.0, 3.0)
-# Ridge on the standardised slope (a Gaussian prior of sd 3.2): keeps p_same off 0 and 1
+# Ridge on the standardised slope (a unit Gaussian prior): keeps p_same off 0 and 1
 # when the development pairs happen to be perfectly separated.
-SLOPE_RIDGE = 0.1
+SLOPE_RIDGE = 1.0
 PACKAGE_DIR = Path(__file__).resolve().parent / "calibrations"
 
 

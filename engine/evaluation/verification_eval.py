@@ -41,7 +41,7 @@ from engine.decision.calibration import (
 
 from .decision_metrics import decision_rates, expected_calibration_error, reliability, verification_rates
 from .fit_cache import FitCache
-from .gallery_folder import load_boxes, load_galleries
+from .gallery_folder import load_boxes, load_galleries, load_known_views
 from .recognition_eval import METHODS, engine_distances, fit_gallery
 
 DEFAULT_SEED = 0
@@ -117,11 +117,12 @@ def method_metrics(nmd: np.ndarray, c_ref: np.ndarray, c_tgt: np.ndarray, same: 
 
 def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
                      out_dir: str | Path | None = None, progress: bool = False, use_boxes: bool = True,
-                     calibration: Calibration | None = None, seed: int = DEFAULT_SEED,
+                     calibration: Calibration | None = None, seed: int = DEFAULT_SEED, known_poses: bool = False,
                      thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT)) -> dict:
     """Run the protocol on a galleries folder; returns the contract's JSON plus detail, and
     under ``"made_calibration"`` the Calibration made from this folder (a Python object, for
-    the caller to save; not JSON)."""
+    the caller to save; not JSON). ``known_poses``: fit with the manifest's model and pose
+    (``load_known_views``; no pose search), which tells pose errors from matching errors."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise InputError(f"unknown method {unknown[0] if unknown else '(none)'}; choose among {', '.join(METHODS)}")
@@ -133,9 +134,10 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     if calibration.spectrum != gallery.spectrum:
         raise InputError(f"the calibration was made for {calibration.spectrum} images but {gallery.root} is "
                          f"{gallery.spectrum}; visible and nir calibrate apart")
-    boxes = load_boxes(gallery) if use_boxes else {}
+    known = load_known_views(gallery) if known_poses else None
+    boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, boxes=boxes)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes)
     pairs = sample_pairs(gallery.labels, seed)
     c_ref, c_tgt = _confidences(fits.fits, pairs.ref), _confidences(fits.fits, pairs.tgt)
     t0 = time.perf_counter()
@@ -152,7 +154,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
             pass
     seconds = time.perf_counter() - t0
     names = gallery.image_names()
-    boxes_text = ("located" if not boxes else "given" if len(boxes) == len(gallery.paths)
+    boxes_text = ("known poses" if known_poses else "located" if not boxes else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}")
     made_cal = None
     if made:
@@ -165,7 +167,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
         "pairs": pairs.counts,
         "methods": per_method,
         "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images, "spectrum": gallery.spectrum,
-        "boxes": boxes_text, "seed": seed,
+        "boxes": boxes_text, "seed": seed, "poses": "known" if known_poses else "searched",
         "calibration": {"in_force": in_force, **calibration.summary()},
         "fit_confidence": {"median": float(np.median([_confidences(fits.fits, [i])[0] for i in range(len(names))])),
                            "below_0.5": int(sum(_confidences(fits.fits, [i])[0] < 0.5 for i in range(len(names))))},
