@@ -86,5 +86,5 @@ def test_a_calibration_of_the_other_spectrum_is_one_line(capsys, small_set, cach
                                            (["--same-at", "0.2", "--different-at", "0.5"], "below"),
                                            (["--methods", "telepathy"], "unknown method")])
 def test_bad_options_are_one_line(capsys, small_set, extra, needle):
-    code, out, err = _run(capsys, ["evaluate", "verification", small_set, *extra])
+    code, _out, err = _run(capsys, ["evaluate", "verification", small_set, *extra])
     assert code == 2 and needle in err and "Traceback" not in err

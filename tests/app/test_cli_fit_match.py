@@ -113,7 +113,7 @@ def test_match_with_a_calibration_file(scene, tmp_path):
                                             ('{"spectrum": "nir", "methods": {"full": {"a": 0, "b": -1}}}',
                                              "made for nir images, not visible")])
 def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
-    d, poses = scene
+    d, _ = scene
     path = tmp_path / "cal.json"
     if content is not None:
         path.write_text(content)

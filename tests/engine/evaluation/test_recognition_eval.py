@@ -243,3 +243,15 @@ def test_boxes_reach_the_fit_and_the_cache_key(tiny_set, tmp_path):
     with pytest.raises(InputError, match="lies outside"):
         rec.fit_gallery(g, cache, fit_fn=fit_fn, boxes={name: (100.0, 0.0, 100.0, 50.0)})
     assert seen == []
+
+
+def test_retrieval_metrics_of_the_hand_matrix():
+    m = rec.retrieval_metrics(HAND_D, HAND_LABELS)
+    assert set(m) >= {"map", "auc", "eer", "tar_at_far"}
+    assert 0 < m["map"] < 1 and 0 <= m["auc"] <= 1
+    from engine.evaluation.decision_metrics import mean_average_precision
+
+    assert m["map"] == mean_average_precision(HAND_D, HAND_LABELS)
+    perfect = np.where(np.eye(6, dtype=bool), NAN, np.where(HAND_LABELS[:, None] == HAND_LABELS[None, :], 1.0, 5.0))
+    p = rec.retrieval_metrics(perfect, HAND_LABELS)
+    assert p["map"] == 1.0 and p["auc"] == 1.0 and p["eer"] == 0.0

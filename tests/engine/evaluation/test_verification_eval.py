@@ -88,3 +88,20 @@ def test_a_calibration_of_the_other_spectrum_is_refused(tiny_set, tmp_path):
 def test_unknown_methods_are_refused(tiny_set):
     with pytest.raises(InputError, match="unknown method"):
         ver.run_verification(tiny_set, methods=["sideways"])
+
+
+def test_open_set_rates_on_a_hand_made_matrix():
+    # Vehicles 0, 1 enrolled (two images each), vehicle 2 (images 4, 5) not enrolled.
+    labels = np.array([0, 0, 1, 1, 2, 2])
+    D = np.full((6, 6), 0.9)
+    for a, b in ((0, 1), (2, 3), (4, 5)):
+        D[a, b] = D[b, a] = 0.02  # each vehicle's own images look alike
+    D[4, 0] = 0.135  # probe 4 is fairly close to vehicle 0 (p_same 0.5): unsure, still "not enrolled"
+    np.fill_diagonal(D, np.nan)
+    cal = Calibration("visible", {"full": MethodCalibration(-8.0, -4.0)})
+    r = ver.open_set_rates(D, labels, np.ones(6), cal, "full", [0, 1])
+    assert r["probes"] == {"enrolled": 4, "not_enrolled": 2}
+    assert r["not_enrolled_answered_not_enrolled"] == 1.0 and r["not_enrolled_called_different"] == 0.5
+    assert r["enrolled_answered_not_enrolled"] == 0.0 and r["enrolled_wrong_gallery_same"] == 0.0
+    doubtful = ver.open_set_rates(D, labels, np.full(6, 0.3), cal, "full", [0, 1])
+    assert doubtful["enrolled_answered_not_enrolled"] == 1.0  # uncertain fits: never a confident "enrolled"
