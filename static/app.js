@@ -108,7 +108,7 @@ const PART_LABEL = { body: "body", roof: "roof", bonnet_boot: "bonnet / boot", s
   ends: "front and rear", glass_wheels_lights: "glass, wheels, lights" };
 
 function fmtP(p) {
-  return p === null || p === undefined ? "n/a" : p.toFixed(2);
+  return p === null || p === undefined ? "n/a" : p.toFixed(3);
 }
 
 // Why the answer is what it is, in one or two sentences.
@@ -123,6 +123,7 @@ function whyText(m) {
     parts.push("The NMD lies between what same and different vehicles usually give.");
   }
   const worst = m.residuals && m.residuals.most_different;
+  if (worst && !(m.residuals.regions[worst] && typeof m.residuals.regions[worst].value === "number")) return parts.join(" ");
   if (worst) {
     const r = m.residuals.regions[worst];
     parts.push(`They differ most at the ${PART_LABEL[worst] || worst} (${r.value.toFixed(2)}; the whole body ${fmtNmd(m.residuals.regions.body.value)}).`);
@@ -164,11 +165,12 @@ async function onMatch(ev) {
   if (!res) return;
   const m = res.data;
   $("#match-result").hidden = false;
-  const verdict = VERDICT[m.decision] || m.decision;
+  const verdict = VERDICT[m.decision] || ""; // an answer without a decision (older server): NMD only
+  $("#match-verdict").hidden = !verdict;
   $("#match-decision").textContent = verdict;
-  $("#match-verdict").className = `verdict ${m.decision}`;
+  $("#match-verdict").className = `verdict ${m.decision || ""}`;
   $("#match-psame").textContent = fmtP(m.p_same);
-  $("#match-why").textContent = whyText(m);
+  $("#match-why").textContent = verdict ? whyText(m) : "";
   if (m.previews.residual) $("#match-residual").src = m.previews.residual; else $("#match-residual").removeAttribute("src");
   showParts($("#match-parts"), m.residuals);
   $("#match-nmd").textContent = fmtNmd(m.nmd);
@@ -179,7 +181,8 @@ async function onMatch(ev) {
   $("#match-tgt-overlay").src = m.previews.target_overlay || "";
   $("#match-ref-fit").innerHTML = fitSummary("Reference", m.reference);
   $("#match-tgt-fit").innerHTML = fitSummary("Target", m.target);
-  setStatus(`Matched: ${verdict.toLowerCase()} (p_same ${fmtP(m.p_same)}, NMD ${fmtNmd(m.nmd)}).`, "ok");
+  setStatus(verdict ? `Matched: ${verdict.toLowerCase()} (p_same ${fmtP(m.p_same)}, NMD ${fmtNmd(m.nmd)}).`
+    : `Matched: NMD ${fmtNmd(m.nmd)} (lower means more alike).`, "ok");
 }
 
 // ---------------------------------------------------------------- galleries

@@ -78,3 +78,34 @@ def test_recognize_says_not_enrolled_and_still_ranks(page, photos):
     assert page.locator("#recognize-list li").count() >= 1  # the ranked list is still shown
     assert "Not enrolled" in page.text_content("#status")
     screenshot(page, "recognize-not-enrolled")
+
+
+def test_an_unsure_answer_says_why(page, photos):
+    """The server's answer stood in for (no fit runs): an uncertain reference fit gives "Unsure"
+    and the sentence asks for the vehicle's box."""
+    import json
+
+    pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="
+
+    def fit(confidence):
+        return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],
+                "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0}, "timings_ms": {"total": 800.0}}
+
+    regions = {k: {"value": v, "pixels": 400, "share": 0.2} for k, v in
+               (("body", 0.1), ("roof", 0.3), ("bonnet_boot", 0.1), ("sides", 0.05), ("ends", None),
+                ("glass_wheels_lights", 0.08))}
+    answer = {"nmd": 0.12, "decision": "unsure", "p_same": 0.55, "reference": fit(0.2), "target": fit(0.9),
+              "residuals": {"regions": regions, "most_different": "roof"},
+              "previews": {k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay",
+                                              "residual")}}
+    page.route("**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json",
+                                                          body=json.dumps(answer)))
+    page.goto("/")
+    page.set_input_files("#match-reference", photos["red_a"])
+    page.set_input_files("#match-target", photos["red_probe"])
+    page.click("#match-button")
+    _wait_status(page, "Matched: unsure")
+    assert page.text_content("#match-decision") == "Unsure" and page.text_content("#match-psame") == "0.550"
+    why = page.text_content("#match-why")
+    assert "reference is uncertain" in why and "roof" in why
+    assert page.locator("#match-parts tr.worst td").first.text_content() == "roof"
