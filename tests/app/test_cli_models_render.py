@@ -162,7 +162,7 @@ def test_vehicle_outside_the_image_exit_2(capsys, tmp_path):
 
 def test_subprocess_errors_have_no_traceback(tmp_path):
     exe = ROOT / ".venv" / "bin" / "vmatch"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "app.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "app"]
     p = subprocess.run(cmd + ["render", "sedan", "--azimuth", "0", "--elevation", "0", "--distance", "9",
                               "--sh", "[1, 2", "--out", str(tmp_path / "x.png")],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
