@@ -57,6 +57,17 @@ class ShapeOut(BaseModel):
     dimensions_m: list[float] = Field(..., description="length, width, height in metres")
 
 
+class CandidateOut(BaseModel):
+    """A vehicle the search saw in an image given without a box (the fit's winner first)."""
+
+    bbox: list[float] = Field(..., description="[x, y, w, h] in pixels: the projected vehicle")
+    model: str
+    azimuth_deg: float
+    cost: float = Field(..., description="choice cost (work px, lower is better)")
+    fitted: bool = Field(..., description="searched fully (else: a rough pose the search did not reach)")
+    confidence: float | None = None
+
+
 class FitOut(BaseModel):
     """The contract's fit result."""
 
@@ -79,6 +90,9 @@ class FitOut(BaseModel):
     confidence: float | None = Field(
         None, ge=0.0, le=1.0, description="how far the fit can be trusted: among fits of confidence c about a "
                                           "fraction c has the azimuth within 20 deg (1.0 for a pose the caller gave)")
+    candidates: list[CandidateOut] = Field(
+        default_factory=list, description="without a box: every distinct vehicle the search saw, the fitted one first "
+                                          "(fit another one by giving its bbox); empty when a box was given")
 
 
 class FitPreviews(BaseModel):

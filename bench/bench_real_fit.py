@@ -18,7 +18,8 @@ Sets (read in place from ../shared/data, never copied):
 
 Modes: ``box`` (the given box), ``jitter`` (five boxes per image: centre moved by up to 4 %
 of the box, each side scaled by 0.93-1.08, seeded), ``nobox`` (the vehicle located by the
-fit). Printed per set and mode: median azimuth error, share within 20 deg (and 30 deg for
+fit), ``fill`` (no box either, the image cropped to the box plus ``FILL_MARGIN`` on each side:
+a vehicle filling the photo; manifest sets only). Printed per set and mode: median azimuth error, share within 20 deg (and 30 deg for
 ``rear``), median elevation error, right class, median / p90 whole-fit time and the median
 of each stage; for ``jitter`` also the median per-image spread (the largest angular
 distance between an image's five azimuths). Errors are angular distances on the circle.
@@ -49,6 +50,7 @@ DATA = ROOT.parent / "shared" / "data"
 JITTER_SHIFT = 0.04
 JITTER_SCALE = (0.93, 1.08)
 JITTER_BOXES = 5
+FILL_MARGIN = 0.04  # ``fill`` mode: the crop around the box, fraction of its size on each side
 
 
 def manifest_cases(root: Path, n: int | None) -> list[dict]:
@@ -107,6 +109,17 @@ def fit_one(case: dict, img: np.ndarray, bbox) -> dict:
     return out
 
 
+def filled(img: np.ndarray, case: dict) -> tuple[np.ndarray, dict]:
+    """The image cropped to the case's box plus FILL_MARGIN, and the case with its intrinsics
+    moved to the crop (the vehicle fills the photo)."""
+    H, W = img.shape[:2]
+    x, y, w, h = case["bbox"]
+    x0, y0 = int(max(0, x - FILL_MARGIN * w)), int(max(0, y - FILL_MARGIN * h))
+    x1, y1 = int(min(W, x + w + FILL_MARGIN * w)), int(min(H, y + h + FILL_MARGIN * h))
+    fx, fy, cx, cy = case["K"]
+    return img[y0:y1, x0:x1], {**case, "K": (fx, fy, cx - x0, cy - y0)}
+
+
 def spread_deg(azimuths: list[float]) -> float:
     return max((angle_error_deg(a, b) for a in azimuths for b in azimuths), default=0.0)
 
@@ -157,16 +170,20 @@ def main() -> None:
         within = (20.0, 30.0) if name == "rear" else (20.0,)
         images = {p: read_image(p) for p in {c["path"] for c in cases}}  # KITTI frames hold several
         for mode in a.modes.split(","):
-            if mode == "jitter" and name in ("rear", "kitti"):
+            if mode in ("jitter", "fill") and name in ("rear", "kitti"):
                 continue
             rng = np.random.default_rng(a.seed)
             rows, spreads = [], []
             for c in cases:
                 img = images[c["path"]]
                 H, W = img.shape[:2]
-                boxes = {"box": [c["bbox"]], "nobox": [None],
+                boxes = {"box": [c["bbox"]], "nobox": [None], "fill": [None],
                          "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)]}[mode]
-                got = [fit_one(c, img, b) for b in boxes]
+                if mode == "fill":
+                    crop, moved = filled(img, c)
+                    got = [fit_one(moved, crop, None)]
+                else:
+                    got = [fit_one(c, img, b) for b in boxes]
                 rows += got
                 if mode == "jitter":
                     spreads.append(spread_deg([r["az"] for r in got if "az" in r]))

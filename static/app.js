@@ -84,9 +84,15 @@ function fitSummary(title, fit) {
   const warn = conf !== null && conf < UNSURE_FIT
     ? ` <span class="unsure">Uncertain fit: draw the vehicle's box on the ${esc(title.toLowerCase())} image and try again.</span>`
     : "";
+  // Without a box the search reports every vehicle it saw (the fitted one first).
+  const others = (fit.candidates || []).slice(1);
+  const seen = others.length
+    ? ` <span class="candidates">Also seen: ${others.map((c) => `${esc(c.model)} at ${c.bbox.map((v) => Math.round(v)).join(",")}`).join("; ")}` +
+      ` (draw its box to fit another one).</span>`
+    : "";
   return `<b>${title}</b>: model <b>${esc(fit.model)}</b>, azimuth ${p.azimuth_deg.toFixed(0)}°, ` +
     `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, albedo ${swatch(fit.albedo)} ` +
-    `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${warn}`;
+    `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${warn}${seen}`;
 }
 
 // Show the first chosen file in `img` (and its .boxdraw block: box overlay, hint, Clear button).

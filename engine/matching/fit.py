@@ -92,6 +92,8 @@ class Fit:
     match_albedo: np.ndarray | None = None
     confidence: float | None = None  # engine.pose.confidence; 1.0 for a pose the caller gave
     evidence: dict = field(default_factory=dict)  # the pose search's choice_cost and rival_cost (work px)
+    # Without a box: the vehicles the search saw, the winner first (engine.pose.no_box).
+    candidates: list = field(default_factory=list)
     _template: Template | None = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
 
@@ -131,6 +133,7 @@ class Fit:
             "shape": {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": 1.0},
                       "dimensions_m": [round(float(x), 3) for x in self.template.dimensions_m]},
             "confidence": None if self.confidence is None else float(self.confidence),
+            "candidates": [dict(c) for c in self.candidates],
             "model_scores": {str(k): float(v) for k, v in self.model_scores.items()},
             "pose": self.pose.to_dict(),
             "intrinsics": self.intrinsics.to_dict(),
@@ -192,7 +195,7 @@ class Fit:
             crop_intrinsics=Intrinsics(ci["fx"], ci["fy"], ci["cx"], ci["cy"], int(ci["width"]), int(ci["height"])),
             crop_box=tuple(meta["crop_box"]), light_dir=np.array(meta["light_dir"]),
             inlier_fraction=float(meta["inlier_fraction"]),
-            confidence=meta.get("confidence"),
+            confidence=meta.get("confidence"), candidates=list(meta.get("candidates", [])),
             evidence={k: (math.inf if v is None else v) for k, v in meta.get("evidence", {}).items()},
             # Fits stored before the regularised map existed rebuild it on first use.
             match_albedo=z["match_albedo"] if "match_albedo" in z.files else None, _template=template,
@@ -272,11 +275,13 @@ def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsic
         confidence = float(est.details.get("confidence", 0.0))
         evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}
         found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
+        candidates = list(est.details.get("candidates", []))
     else:
         template = resolve_template(model)
         the_pose = _pose_of(pose)
         found_box = None
         confidence, evidence = 1.0, {}  # the caller's pose is taken as the truth
+        candidates = []
     box = projected_box(template, the_pose, K)
     if pose is not None:
         chamfer_px = _chamfer_at(img, template, the_pose, K)
@@ -303,7 +308,8 @@ def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsic
         timings_ms=timings, albedo_map=amap.values, albedo_count=amap.count,
         raw_texels=raw.values, raw_count=raw.count, mean_colour=vals.mean(axis=0),
         crop=crop, crop_intrinsics=Kc, crop_box=crop_box, light_dir=est_a.light_dir,
-        inlier_fraction=est_a.inlier_fraction, confidence=confidence, evidence=evidence, _template=template,
+        inlier_fraction=est_a.inlier_fraction, confidence=confidence, evidence=evidence, candidates=candidates,
+        _template=template,
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

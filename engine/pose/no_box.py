@@ -26,6 +26,11 @@ ROUGH_VIEWS = (2, 6)  # ... from a lighter coarse search: placements kept, views
 # four (a confident fit stops early, so the median time barely moves).
 BOX_FITS = 4
 CONFIDENT_COST = 2.8
+# Every distinct rough box (up to MAX_CANDIDATES) is reported in ``details["candidates"]``,
+# best first: the winner, then the other vehicles (or clutter) the search saw - fitted fully
+# when the search got to them, else with their rough template and azimuth - so that in a
+# crowded scene the caller can pick another vehicle and fit it with its box.
+MAX_CANDIDATES = 6
 
 
 def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine_each=1, flip_check=True) -> PoseEstimate:
@@ -56,16 +61,21 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
                                    rerender=False) for c in cands[:ROUGH_KEEP]]
     tried.sort(key=lambda c: c.score.robust)
     boxes: list[list[float]] = []
+    rough: list = []  # the quick result each box came from
     for c in tried:
         b = projected_box(c.template, c.pose, K)
         if b[2] >= 8 and b[3] >= 8 and all(box_iou(b, o) < 0.5 for o in boxes):
             boxes.append(b)
-        if len(boxes) >= BOX_FITS:
+            rough.append(c)
+        if len(boxes) >= MAX_CANDIDATES:
             break
+    # The full search runs in the best BOX_FITS; the rest are only reported (candidates).
+    boxes, rest = boxes[:BOX_FITS], boxes[BOX_FITS:]
     if not boxes:
         raise NoVehicleFound("no vehicle found in the image")
     best, best_cost, best_box, fitted = None, math.inf, None, []
-    for b in boxes:
+    found: dict[int, dict] = {}  # per rough box: what the full search made of it
+    for i, b in enumerate(boxes):
         try:
             est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
                                  flip_check)
@@ -73,14 +83,41 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
             continue
         fitted.append(b)
         cost = est.details["choice_cost"]
+        found[i] = {"bbox": [float(v) for v in est.bbox], "model": est.model,
+                    "azimuth_deg": float(est.pose.azimuth_deg), "cost": float(cost), "fitted": True,
+                    "confidence": float(est.details["confidence"])}
         if cost < best_cost:
             best, best_cost, best_box = est, cost, b
         if cost < CONFIDENT_COST:
             break
     if best is None:
         raise NoVehicleFound("no vehicle found in the image")
+    best.details["candidates"] = _candidates(boxes, rough, found)
     # Everything but the winner's own pose refinement counts as model selection.
     best.timings_ms["model_selection"] = (time.perf_counter() - t0) * 1000.0 - best.timings_ms["pose"]
     best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + fitted
     best.details["rough_box"] = list(map(float, best_box))
+    best.details["candidates"] += [_rough_entry(b, c) for b, c in zip(rest, rough[BOX_FITS:])
+                                   if all(box_iou(b, k["bbox"]) < 0.5 for k in best.details["candidates"])]
     return best
+
+
+def _rough_entry(box, cand) -> dict:
+    return {"bbox": [float(v) for v in box], "model": cand.template.id, "azimuth_deg": float(cand.pose.azimuth_deg),
+            "cost": float(cand.score.robust * 2.0), "fitted": False, "confidence": None}
+
+
+def _candidates(boxes, rough, found: dict[int, dict]) -> list[dict]:
+    """The searched boxes as candidate vehicles: the winner (lowest ``choice_cost``) first,
+    then the other fitted ones by cost, then those the search did not reach (a confident fit
+    came first) by their rough robust distance x 2 (the worst shading factor: a rough
+    placement is not judged by shading); one whose box repeats an earlier one's (IoU >= 0.5)
+    is dropped."""
+    out = sorted(found.values(), key=lambda e: e["cost"])
+    out += sorted((_rough_entry(b, c) for i, (b, c) in enumerate(zip(boxes, rough)) if i not in found),
+                  key=lambda e: e["cost"])
+    kept: list[dict] = []
+    for e in out:
+        if all(box_iou(e["bbox"], k["bbox"]) < 0.5 for k in kept):
+            kept.append(e)
+    return kept

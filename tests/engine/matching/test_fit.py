@@ -18,7 +18,7 @@ from engine.matching.work_view import FIT_MAX_SIDE, WORK_LONG_SIDE, parse_bbox
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 
-FIT_KEYS = {"model", "category", "shape", "confidence", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
+FIT_KEYS = {"model", "category", "shape", "confidence", "candidates", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
             "bbox", "timings_ms"}
 
 
@@ -66,8 +66,18 @@ def test_fit_json_names_category_shape_and_confidence(sedan_fit):
     assert j["shape"]["dimensions_m"] == pytest.approx(list(fit.template.dimensions_m), abs=1e-3)
     assert set(j["shape"]["params"]) == {"length_scale", "width_scale", "height_scale"}
     assert j["confidence"] == 1.0  # the caller's pose is taken as the truth
+    assert j["candidates"] == []  # only a search without a box reports what else it saw
     back = Fit.loads(fit.dumps())
     assert back.confidence == 1.0 and back.to_json()["category"] == "sedan"
+
+
+def test_a_fit_without_a_box_lists_its_candidates_and_stores_them():
+    s, pose, sh = _synth(az=120, el=20)
+    fit = fit_image(s.image, "visible")
+    cands = fit.to_json()["candidates"]
+    assert cands and cands[0]["fitted"] and cands[0]["model"] == fit.model
+    assert set(cands[0]) == {"bbox", "model", "azimuth_deg", "cost", "fitted", "confidence"}
+    assert Fit.loads(fit.dumps()).to_json()["candidates"] == cands
 
 
 # ----------------------------------------------------------------------------- feature

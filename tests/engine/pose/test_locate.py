@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from engine.core.camera import Intrinsics
 from engine.pose.locate import box_iou, locate_vehicle
 from engine.pose.search import recover_pose
 from engine.sim.pose_cases import angle_error_deg, random_case
@@ -77,3 +78,22 @@ def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templ
         assert len(est.details["boxes_tried"]) >= 2  # located boxes, then the fitted ones
     assert hits >= 4
     assert confident_misses == 0
+
+
+def test_two_vehicles_are_both_reported_as_candidates(templates):
+    """Two of our renders side by side, no box: the candidates list (the fit first, every box
+    distinct) covers both vehicles in most scenes (measured on these three, the best IoU with
+    each vehicle: 0.93 / 0.45, 0.67 / 0.18, 0.89 / 0.97)."""
+    both = 0
+    for seed in (5, 6, 7):
+        rng = np.random.default_rng(seed)
+        a, b = (random_case(rng, templates, 320, 240, width_frac=(0.5, 0.7)) for _ in range(2))
+        img = np.concatenate([a.image, b.image], axis=1)
+        boxes = [list(a.bbox), [b.bbox[0] + 320, *b.bbox[1:]]]
+        est = recover_pose(img, Intrinsics.default(640, 240), templates=templates)
+        cands = est.details["candidates"]
+        assert 2 <= len(cands) <= 6
+        assert cands[0]["bbox"] == [float(v) for v in est.bbox] and cands[0]["fitted"]
+        assert all(box_iou(p["bbox"], q["bbox"]) < 0.5 for i, p in enumerate(cands) for q in cands[:i])
+        both += all(max(box_iou(c["bbox"], t) for c in cands) >= 0.3 for t in boxes)
+    assert both >= 2
