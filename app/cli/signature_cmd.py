@@ -2,7 +2,8 @@
 
 ``signature`` prints the four projection-profile signatures of one grey crop (see
 engine.handover.signatures for the conventions); ``handover`` matches the vehicles entering cam2 to those
-that left cam1 in a handover folder (layout and gates: engine.handover.assignment, the contract).
+that left cam1 in a handover folder (layout and gates: engine.handover.assignment, the contract) with
+the fused method (engine.handover.batch, the default) or the paper's (``--method jelaca``, unchanged).
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ def register(sub) -> None:
 
     h = sub.add_parser("handover", help="match cam2 vehicles (templates) to cam1 vehicles (candidates)")
     h.add_argument("dir", help="handover folder: cam1/*.png, cam2/*.png, timing.json")
+    h.add_argument("--method", choices=("fused", "jelaca"), default="fused",
+                   help="fused = learned timing likelihood + appearance, close calls re-ranked (default); "
+                        "jelaca = the paper's speed gate and signature score, unchanged")
+    h.add_argument("--no-rerank", action="store_true", help="fused: leave the close calls to stage 1")
     h.add_argument("--directions", type=int, choices=(2, 4), default=4,
                    help="2 = vertical + horizontal signatures, 4 = also both diagonals (default)")
     h.add_argument("--camera-distance", type=_finite, default=None,
@@ -39,7 +44,7 @@ def register(sub) -> None:
     h.add_argument("--v-min", type=_finite, default=40.0, help="lowest plausible speed, km/h (default 40)")
     h.add_argument("--v-max", type=_finite, default=130.0, help="highest plausible speed, km/h (default 130)")
     h.add_argument("--speed-tolerance", type=_finite, default=0.3,
-                   help="relative gate around the measured cam2 speed (0.3 = +-30%%; 0 = off)")
+                   help="jelaca: relative gate around the measured cam2 speed (0.3 = +-30%%; 0 = off)")
     h.set_defaults(func=run_handover)
 
 
@@ -52,7 +57,11 @@ def run_signature(args) -> dict:
 
 
 def run_handover(args) -> dict:
-    from engine.handover.assignment import handover_dir
+    from engine.handover.batch import handover_folder
 
-    return handover_dir(args.dir, directions=args.directions, camera_distance_m=args.camera_distance,
-                        v_min_kmh=args.v_min, v_max_kmh=args.v_max, speed_tolerance=args.speed_tolerance)
+    res = handover_folder(args.dir, method=args.method, directions=args.directions,
+                          camera_distance_m=args.camera_distance, v_min_kmh=args.v_min, v_max_kmh=args.v_max,
+                          speed_tolerance=args.speed_tolerance, rerank=not args.no_rerank)
+    if "fused" in res:
+        res["fused"].pop("order", None)
+    return res

@@ -1,7 +1,10 @@
 """``POST /v1/handover``: match vehicles entering cam2 (templates) to vehicles that left cam1.
 
 Each vehicle brings either its ``signature`` (as ``POST /v1/signatures`` answers it) or its crop
-as ``image_b64`` (base64 PNG/JPEG). Gates and assignment: engine.handover.assignment.
+as ``image_b64`` (base64 PNG/JPEG). ``method`` = ``fused`` (default: learned timing likelihood and
+appearance, close calls re-ranked; engine.handover.batch) or ``jelaca`` (the paper's gate and
+score, unchanged; engine.handover.assignment). Both answer the same shape; fused assignments also
+carry ``cost``, ``confidence`` and ``stage``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from pydantic import BaseModel, Field, model_validator
 from app.api.routes.signatures import decode_crop
 from engine.core.errors import InputError
 from engine.handover.assignment import Gate, Vehicle, match_handover
+from engine.handover.batch import fused_handover, vehicles_to_sightings
+from engine.handover.fused import Limits
 from engine.handover.signatures import DIRECTIONS, compute_signatures, directions_for
 
 router = APIRouter(prefix="/v1", tags=["handover"])
@@ -56,6 +61,7 @@ class CandidateIn(_VehicleIn):
 
 
 class HandoverIn(BaseModel):
+    method: Literal["fused", "jelaca"] = Field("fused", description="fused (default) or the paper's jelaca")
     camera_distance_m: float = Field(500.0, gt=0, description="metres between the cameras")
     v_min_kmh: float = Field(40.0, gt=0, description="lowest plausible speed")
     v_max_kmh: float = Field(130.0, gt=0, description="highest plausible speed")
@@ -69,11 +75,15 @@ class AssignmentOut(BaseModel):
     template: str
     candidate: str
     score: float = Field(..., description="Euclidean norm of the per-direction correlations (max 2 with 4 directions)")
+    cost: float | None = Field(None, description="fused: negated log-likelihood ratio of the pair, nats")
+    confidence: float | None = Field(None, description="fused: posterior probability of the pair, 0-1")
+    stage: int | None = Field(None, description="fused: 1 = timing + signatures decided, 2 = re-ranked close call")
 
 
 class HandoverOut(BaseModel):
     assignments: list[AssignmentOut]
     unmatched: list[str] = Field(..., description="template ids left without a candidate")
+    fused: dict | None = Field(None, description="fused: how often each stage decided, the learned timing model")
 
 
 def _finite(v: float, what: str) -> float:
@@ -82,13 +92,18 @@ def _finite(v: float, what: str) -> float:
     return v
 
 
-def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str) -> np.ndarray:
+def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: list | None = None) -> np.ndarray:
     if v.image_b64 is not None:
         try:
             data = base64.b64decode(v.image_b64, validate=True)
         except (binascii.Error, ValueError):
             raise InputError(f"{role} {v.id!r}: image_b64 is not valid base64") from None
-        return compute_signatures(decode_crop(data, f"{role} {v.id!r} image"), length or 150)
+        crop = decode_crop(data, f"{role} {v.id!r} image")
+        if crops is not None:
+            crops.append(crop)
+        return compute_signatures(crop, length or 150)
+    if crops is not None:
+        crops.append(None)
     s = v.signature
     rows = [getattr(s, d) for d in DIRECTIONS[:ndir]]
     if any(r is None for r in rows):
@@ -121,14 +136,22 @@ def handover(body: HandoverIn):
     length = next((len(v.signature.vertical) for v in [*body.templates, *body.candidates]
                    if v.signature is not None), None)
     templates, candidates = [], []
+    crops_t, crops_c = [], []
     for t in body.templates:
-        sig = _signature(t, length, ndir, "template")
+        sig = _signature(t, length, ndir, "template", crops_t)
         length = sig.shape[1]
         templates.append(Vehicle(t.id, _finite(t.t_enter, f"t_enter of {t.id!r}"),
                                  _finite(t.speed_kmh, f"speed_kmh of {t.id!r}"), signature=sig))
     for c in body.candidates:
-        sig = _signature(c, length, ndir, "candidate")
+        sig = _signature(c, length, ndir, "candidate", crops_c)
         length = sig.shape[1]
         candidates.append(Vehicle(c.id, _finite(c.t_exit, f"t_exit of {c.id!r}"), signature=sig))
-    return match_handover(templates, candidates, gate, body.directions, length or 150)
+    if body.method == "jelaca":
+        return match_handover(templates, candidates, gate, body.directions, length or 150)
+    limits = Limits(gate.camera_distance_m, gate.v_min_kmh, gate.v_max_kmh)
+    st = vehicles_to_sightings(templates, [v.signature[:ndir] for v in templates], crops_t)
+    sc = vehicles_to_sightings(candidates, [v.signature[:ndir] for v in candidates], crops_c)
+    res = fused_handover(st, sc, limits, body.directions)
+    res["fused"].pop("order", None)
+    return res
 

@@ -1,0 +1,328 @@
+"""The fused handover score: timing and appearance as log-likelihood ratios learned online.
+
+For a template i (a vehicle entering the downstream camera at ``t_i`` with measured speed
+``v_i``) and a candidate j (a vehicle that left the upstream camera at ``t_j``, D metres
+before), the evidence that they are the same vehicle is one log-likelihood ratio (natural
+log, "nats"), the sum of independent terms:
+
+* **timing**: the residual ``r = log((t_i - t_j) * v / (3.6 * D))`` (0 when the travel time is
+  exactly the one the measured speed predicts; ``v`` is the mean of both cameras' measured
+  speeds when both have one) is N(mu, sigma^2) for the same vehicle and uniform over the
+  absolute gate, a width ``log(v_max / v_min)``, for a random one. Worked number: D = 500 m,
+  v = 80 km/h predicts 22.5 s; an observed 23.4 s gives r = log(1.04) = 0.039; with
+  mu = 0, sigma = 0.04 the term is -0.5*(0.039/0.04)^2 - log(0.04*sqrt(2 pi)) + log(log(130/40))
+  = -0.48 + 2.30 + 0.17 = +1.99 nats.
+* **signatures** (stage 1): the D per-direction correlations, Fisher-z transformed
+  (``atanh``), are Gaussian with one mean and covariance for same vehicles and another for
+  different ones.
+* **re-ranking evidence** (stage 2, only for close calls): the difference of the crops'
+  log aspect ratio (height / width: the vehicle's shape, which distance does not change), of
+  their log mean grey level (the paint seen through two cameras' lighting: the same-vehicle
+  offset is the pair's relative exposure, learned) and, where both crops are colour, of their
+  chromaticities; each a 1-D Gaussian, same versus different.
+
+Every distribution is learned from the data: "different" from all gated pairs seen, "same"
+from the confident matches of this camera pair, each starting from a wide prior worth
+``PRIOR_WEIGHT`` vehicles (timing: mu = 0, sigma = 0.3, the paper's +-30 % window as one
+standard deviation), so a fresh deployment starts wide and tightens as vehicles pass.
+
+"No match" comes from the same model: a template has a partner with probability ``pi``
+(learned as the mean posterior of being matched, Beta(1, 1) prior) and that partner is any of
+its N gated candidates alike, so pairing i with j beats "no match" when its log-likelihood
+ratio exceeds ``log(N) + log((1 - pi) / pi)``. Costs are negated log-likelihood ratios; the
+Hungarian method minimises their sum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.core.errors import InputError
+
+PRIOR_WEIGHT = 2.0  # pseudo-vehicles behind every "same vehicle" prior
+TIMING_PRIOR_SIGMA = 0.3  # the paper's +-30 % speed window, as one standard deviation of log time
+TIMING_PRIOR_WEIGHT = 0.5
+SIGMA_FLOOR = 0.005
+Z_CLIP = 0.995  # correlations are clipped to +-0.995 before atanh (|z| <= 2.99)
+SAME_Z_PRIOR = (math.atanh(0.8), 0.6)  # prior mean and spread of a same pair's Fisher z
+OUTLIER = 0.05  # share of same-vehicle pairs whose appearance looks like a different vehicle's
+EXTRA_FEATURES = ("aspect", "level", "grey_shape", "chroma_rg", "chroma_bg")
+EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_shape": (math.log(0.2), 1.0),
+               "chroma_rg": (0.0, 0.5), "chroma_bg": (0.0, 0.5)}  # (mean, sigma) of a same pair
+PI_PRIOR = (4.5, 5.0)  # matched, finalized pseudo-counts: pi starts at 0.9, worth 5 vehicles
+
+
+def _check_number(v, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise InputError(f"{what} must be a finite number, got {v!r}")
+    return float(v)
+
+
+@dataclass
+class Gaussian1:
+    """A 1-D Gaussian learned from weighted samples on top of a prior worth ``n0`` samples."""
+
+    mu0: float
+    sigma0: float
+    n0: float = PRIOR_WEIGHT
+    n: float = 0.0
+    s1: float = 0.0
+    s2: float = 0.0
+
+    @property
+    def mu(self) -> float:
+        return (self.n0 * self.mu0 + self.s1) / (self.n0 + self.n)
+
+    @property
+    def sigma(self) -> float:
+        """The spread, blended in log scale: log sigma = (2 n0 log sigma0 + 2 n log s) / (2 n0 + 2 n)
+        with s the samples' own spread (2n: the precision of log s from n samples). A prior
+        sigma0 = 0.3 worth n0 = 0.5 and 5 samples of spread 0.036 give
+        exp((1 * log 0.3 + 10 * log 0.036) / 11) = 0.044: wide at first, the data's after a few."""
+        if self.n <= 1e-9:
+            return max(SIGMA_FLOOR, self.sigma0)
+        m = self.s1 / self.n
+        s2 = max(self.s2 / self.n - m * m, SIGMA_FLOOR ** 2)
+        k0, k = 2 * self.n0, 2 * self.n
+        return max(SIGMA_FLOOR, math.exp((k0 * math.log(self.sigma0) + k * 0.5 * math.log(s2)) / (k0 + k)))
+
+    def add(self, x, w=None) -> None:
+        x = np.asarray(x, float).ravel()
+        w = np.ones_like(x) if w is None else np.asarray(w, float).ravel()
+        self.n += float(w.sum())
+        self.s1 += float((w * x).sum())
+        self.s2 += float((w * x * x).sum())
+
+    def logpdf(self, x) -> np.ndarray:
+        s = self.sigma
+        return -0.5 * ((np.asarray(x, float) - self.mu) / s) ** 2 - math.log(s * math.sqrt(2 * math.pi))
+
+    def to_dict(self) -> dict:
+        return {"mu0": self.mu0, "sigma0": self.sigma0, "n0": self.n0, "n": self.n, "s1": self.s1, "s2": self.s2}
+
+
+@dataclass
+class GaussianN:
+    """A D-dimensional Gaussian (full covariance) learned on top of an isotropic prior."""
+
+    mu0: np.ndarray
+    sigma0: float
+    n0: float = PRIOR_WEIGHT
+    n: float = 0.0
+    s1: np.ndarray | None = None
+    s2: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.mu0 = np.asarray(self.mu0, float)
+        d = len(self.mu0)
+        self.s1 = np.zeros(d) if self.s1 is None else np.asarray(self.s1, float)
+        self.s2 = np.zeros((d, d)) if self.s2 is None else np.asarray(self.s2, float)
+
+    def params(self) -> tuple[np.ndarray, np.ndarray]:
+        d = len(self.mu0)
+        tot = self.n0 + self.n
+        m = (self.n0 * self.mu0 + self.s1) / tot
+        dm = self.mu0 - m
+        scatter = self.s2 - np.outer(m, self.s1) - np.outer(self.s1, m) + self.n * np.outer(m, m)
+        cov = (self.n0 * (self.sigma0 ** 2 * np.eye(d) + np.outer(dm, dm)) + scatter) / tot
+        return m, cov + SIGMA_FLOOR ** 2 * np.eye(d)
+
+    def add(self, X, w=None) -> None:
+        X = np.asarray(X, float).reshape(-1, len(self.mu0))
+        w = np.ones(len(X)) if w is None else np.asarray(w, float).ravel()
+        self.n += float(w.sum())
+        self.s1 = self.s1 + (w[:, None] * X).sum(0)
+        self.s2 = self.s2 + (w[:, None, None] * X[:, :, None] * X[:, None, :]).sum(0)
+
+    def logpdf(self, X) -> np.ndarray:
+        m, cov = self.params()
+        X = np.asarray(X, float)
+        L = np.linalg.cholesky(cov)
+        z = np.linalg.solve(L, (X - m).reshape(-1, len(m)).T).T
+        ll = -0.5 * (z * z).sum(1) - np.log(np.diag(L)).sum() - 0.5 * len(m) * math.log(2 * math.pi)
+        return ll.reshape(X.shape[:-1])
+
+    def to_dict(self) -> dict:
+        return {"mu0": self.mu0.tolist(), "sigma0": self.sigma0, "n0": self.n0, "n": self.n,
+                "s1": self.s1.tolist(), "s2": self.s2.tolist()}
+
+
+def robust(llr: np.ndarray) -> np.ndarray:
+    """log((1 - e) * LR + e): the appearance ratio of a same-vehicle model in which a share
+    e = ``OUTLIER`` of same pairs looks like different ones (a lane change, glare), so the
+    appearance never counts below log(0.05) = -3.0 nats against a pair."""
+    x = np.asarray(llr, float)
+    a, e = math.log1p(-OUTLIER), math.log(OUTLIER)
+    return np.logaddexp(a + x, e) - np.logaddexp(a, e + x)
+
+
+def pair_extras(a: dict, b: dict) -> dict[str, float]:
+    """Stage-2 differences of a template's measurements ``a`` and a candidate's ``b`` (NaN where
+    either lacks one): aspect, level and chromaticities as differences; ``grey_shape`` = log of
+    the RMS difference of the two log grey-quantile vectors after removing their mean offset
+    (the shape of the grey-level distribution, whatever the exposure)."""
+    out = {f: a.get(f, math.nan) - b.get(f, math.nan) for f in EXTRA_FEATURES if f != "grey_shape"}
+    qa, qb = a.get("quantiles"), b.get("quantiles")
+    out["grey_shape"] = math.nan
+    if qa is not None and qb is not None and len(qa) == len(qb):
+        d = np.asarray(qa, float) - np.asarray(qb, float)
+        out["grey_shape"] = math.log(max(float(np.sqrt(((d - d.mean()) ** 2).mean())), 1e-4))
+    return out
+
+
+def fisher_z(per_direction: np.ndarray) -> np.ndarray:
+    """atanh of correlations clipped to +-0.995: 0.8 -> 1.099, 0.9 -> 1.472."""
+    return np.arctanh(np.clip(np.asarray(per_direction, float), -Z_CLIP, Z_CLIP))
+
+
+@dataclass
+class Limits:
+    """The absolute gate (kept hard): camera distance in metres, speeds in km/h."""
+
+    distance_m: float = 500.0
+    v_min_kmh: float = 40.0
+    v_max_kmh: float = 130.0
+
+    def __post_init__(self) -> None:
+        for name in ("distance_m", "v_min_kmh", "v_max_kmh"):
+            _check_number(getattr(self, name), name.replace("_", " "))
+        if self.distance_m <= 0:
+            raise InputError("camera distance must be positive")
+        if self.v_min_kmh <= 0 or self.v_max_kmh <= self.v_min_kmh:
+            raise InputError("speed limits must satisfy 0 < v_min < v_max")
+
+    @property
+    def t_min(self) -> float:
+        """Shortest plausible travel time, seconds (500 m at 130 km/h: 13.85 s)."""
+        return 3.6 * self.distance_m / self.v_max_kmh
+
+    @property
+    def t_max(self) -> float:
+        """Longest plausible travel time, seconds (500 m at 40 km/h: 45 s)."""
+        return 3.6 * self.distance_m / self.v_min_kmh
+
+
+class PairModel:
+    """Everything learned for one camera pair: timing, signatures, re-ranking evidence, pi."""
+
+    def __init__(self, directions: int = 4, state: dict | None = None) -> None:
+        self.directions = directions
+        self.timing = Gaussian1(0.0, TIMING_PRIOR_SIGMA, TIMING_PRIOR_WEIGHT)
+        self.same_z = GaussianN(np.full(directions, SAME_Z_PRIOR[0]), SAME_Z_PRIOR[1])
+        # "different" needs no prior beyond one pseudo-sample: gated pairs are plentiful
+        self.diff_z = GaussianN(np.zeros(directions), 0.5, n0=1.0)
+        self.same_x = {f: Gaussian1(*EXTRA_PRIOR[f]) for f in EXTRA_FEATURES}
+        self.diff_x = {f: Gaussian1(EXTRA_PRIOR[f][0], 2 * EXTRA_PRIOR[f][1], n0=1.0) for f in EXTRA_FEATURES}
+        self.matched, self.finalized = PI_PRIOR
+        if state:
+            self._load(state)
+
+    # -- persistence --------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"directions": self.directions, "timing": self.timing.to_dict(), "same_z": self.same_z.to_dict(),
+                "diff_z": self.diff_z.to_dict(), "same_x": {k: v.to_dict() for k, v in self.same_x.items()},
+                "diff_x": {k: v.to_dict() for k, v in self.diff_x.items()},
+                "matched": self.matched, "finalized": self.finalized}
+
+    def _load(self, s: dict) -> None:
+        self.timing = Gaussian1(**s["timing"])
+        self.same_z = GaussianN(**s["same_z"])
+        self.diff_z = GaussianN(**s["diff_z"])
+        self.same_x = {k: Gaussian1(**v) for k, v in s["same_x"].items()}
+        self.diff_x = {k: Gaussian1(**v) for k, v in s["diff_x"].items()}
+        self.matched, self.finalized = float(s["matched"]), float(s["finalized"])
+
+    # -- evidence -----------------------------------------------------------------------
+    @property
+    def pi(self) -> float:
+        """Probability that a template has a partner among the candidates."""
+        return min(max(self.matched / self.finalized, 1e-3), 1 - 1e-3)
+
+    def timing_llr(self, r: np.ndarray, width: float) -> np.ndarray:
+        """Log-likelihood ratio of the timing residuals ``r`` (same vs uniform over ``width``)."""
+        return self.timing.logpdf(r) + math.log(width)
+
+    def signature_llr(self, z: np.ndarray) -> np.ndarray:
+        """Log-likelihood ratio of Fisher-z per-direction correlations (..., D); pass the
+        appearance total through ``robust``."""
+        return self.same_z.logpdf(z) - self.diff_z.logpdf(z)
+
+    def extra_llr(self, name: str, x: np.ndarray) -> np.ndarray:
+        """Log-likelihood ratio of one re-ranking difference (NaN where it is missing -> 0)."""
+        x = np.asarray(x, float)
+        ok = np.isfinite(x)
+        x = np.where(ok, x, 0.0)
+        out = self.same_x[name].logpdf(x) - self.diff_x[name].logpdf(x)
+        return np.where(ok, out, 0.0)
+
+    def no_match_cost(self, n_gated: np.ndarray) -> np.ndarray:
+        """Cost of leaving a template with N gated candidates unmatched: log N + log((1-pi)/pi)."""
+        n = np.maximum(np.asarray(n_gated, float), 1.0)
+        return np.log(n) + math.log((1 - self.pi) / self.pi)
+
+    # -- learning -----------------------------------------------------------------------
+    def learn(self, same: dict, different: dict, n_final: int, p_matched: float) -> None:
+        """Add confident matches (``same``: {"r", "z", "w", extras...}) and gated pairs believed
+        different (``different``: {"z", extras...}) of ``n_final`` finalized templates."""
+        w = np.asarray(same.get("w", []), float)
+        if len(w):
+            self.timing.add(same["r"], w)
+            self.same_z.add(same["z"], w)
+            for f in EXTRA_FEATURES:
+                x = np.asarray(same.get(f, np.full(len(w), np.nan)), float)
+                ok = np.isfinite(x)
+                if ok.any():
+                    self.same_x[f].add(x[ok], w[ok])
+        zd = np.asarray(different.get("z", np.zeros((0, self.directions))), float).reshape(-1, self.directions)
+        if len(zd):
+            self.diff_z.add(zd)
+        for f in EXTRA_FEATURES:
+            x = np.asarray(different.get(f, []), float)
+            x = x[np.isfinite(x)]
+            if len(x):
+                self.diff_x[f].add(x)
+        self.matched += p_matched
+        self.finalized += n_final
+
+    def copy(self) -> "PairModel":
+        return PairModel(self.directions, self.to_dict())
+
+    def with_window(self, r: np.ndarray, z: np.ndarray, extras: dict, zd: np.ndarray, xd: dict) -> "PairModel":
+        """A copy that also believes the window's tentative matches (hard EM): residuals ``r``
+        of the assigned pairs enter by their robust moments (median and 1.4826 * MAD, so the
+        wrong assignments of a cold start do not widen the spread), signatures and stage-2
+        differences as samples weighted by how well their timing fits."""
+        m = self.copy()
+        r = np.asarray(r, float)
+        if len(r) >= 3:
+            med = float(np.median(r))
+            mad = max(1.4826 * float(np.median(np.abs(r - med))), SIGMA_FLOOR)
+            n = float(len(r))
+            m.timing.n += n
+            m.timing.s1 += n * med
+            m.timing.s2 += n * (mad * mad + med * med)
+            w = np.exp(-0.5 * ((r - med) / mad) ** 2)
+            w = w / (w + 0.1)  # ~1 inside 2 MAD, falling off outside
+            m.same_z.add(z, w)
+            for f in EXTRA_FEATURES:
+                x = np.asarray(extras[f], float)
+                ok = np.isfinite(x)
+                if ok.any():
+                    m.same_x[f].add(x[ok], w[ok])
+        if len(zd):
+            m.diff_z.add(zd)
+        for f in EXTRA_FEATURES:
+            x = np.asarray(xd[f], float)
+            x = x[np.isfinite(x)]
+            if len(x):
+                m.diff_x[f].add(x)
+        return m
+
+    def summary(self) -> dict:
+        """The learned figures in plain units, for reports and the API."""
+        return {"timing_mu": round(self.timing.mu, 5), "timing_sigma": round(self.timing.sigma, 5),
+                "pi": round(self.pi, 4), "confident_matches": round(self.timing.n, 2),
+                "level_offset": round(self.same_x["level"].mu, 4)}

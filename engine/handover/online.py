@@ -1,0 +1,337 @@
+"""Online handover for one camera pair: sliding windows in event time, Hungarian per window.
+
+Sightings arrive per camera in time order: *candidates* leave the upstream camera at ``t``,
+*templates* enter the downstream camera at ``t`` with a measured speed. Event time is cut
+into steps of ``step_s`` seconds (boundaries b = k * step_s). Step b runs once the pair's
+clocks allow it: the downstream clock (latest template time seen, or a heartbeat) has reached
+``b + lag`` and the upstream clock ``b + lag - t_min``, so every template before ``b + lag``
+and every candidate it could take have arrived. The step then
+
+1. costs every open template with ``t < b + lag`` against every open candidate inside the
+   absolute gate (engine.handover.fused: timing + signatures, negated log-likelihood ratios),
+   solves the Hungarian method with a private "no match" column per template;
+2. re-ranks the close calls: templates whose best and second-best options lie within
+   ``CLOSE_CALL_NATS`` get the stage-2 evidence (shape, grey level, colour) and the window is
+   solved again;
+3. makes final the templates with ``t < b`` (their match, or "no match"); those after b only
+   gave context (the look-ahead ``lag``, 4 timing standard deviations of the slowest travel
+   time, at least one step and at most the gate's width);
+4. learns from the finalized rows: confident matches (confidence >= ``LEARN_CONFIDENCE``)
+   feed the "same vehicle" models, their other gated pairs the "different" models;
+5. expires candidates older than ``b - t_max`` (no later template can reach them).
+
+Worked number: step 1 s, sigma 0.04, 500 m and 40 km/h (t_max = 45 s): lag = 4 * 0.04 * 45
+= 7.2 s, so the template that entered at 100.4 s is final once the downstream camera has
+reported 108.2 s (step b = 101). Every decision depends only on the events and never on
+when they arrived, so a batch run, a stream and a stream restarted from its stored events
+give the same assignments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from engine.core.errors import InputError
+
+from .fused import EXTRA_FEATURES, Limits, PairModel, fisher_z, pair_extras, robust
+from .signatures import correlation_matrix
+
+CLOSE_CALL_NATS = math.log(20.0)  # best and second-best options within a factor 20 of odds
+LEARN_CONFIDENCE = 0.5
+EM_ITERS = 4  # solve, refit on the window's tentative matches, solve again ...
+FORBIDDEN = 1e9
+
+
+@dataclass
+class Sighting:
+    """One vehicle seen by one camera: label, time (s), measured speed (km/h, NaN = none), the
+    (D, N) signatures and the stage-2 measurements (``aspect`` = log(h / w) of the crop,
+    ``level`` = log mean grey, ``chroma_rg`` / ``chroma_bg`` = log R/G and B/G; NaN = none)."""
+
+    id: str
+    t: float
+    speed_kmh: float
+    signature: np.ndarray
+    extras: dict = field(default_factory=dict)
+
+
+@dataclass
+class Decision:
+    """A finalized template: its candidate (or None), cost, confidence, deciding stage."""
+
+    template: str
+    candidate: str | None
+    t: float
+    cost: float
+    confidence: float
+    score: float  # the paper's signature score of the pair (norm of the correlations)
+    stage: int  # 1 = timing + signatures decided, 2 = re-ranked close call
+    changed: bool  # stage 2 picked another option than stage 1
+    step: float  # the step boundary that made it final
+    window_end: float  # b + lag: the downstream clock it waited for
+
+
+class PairMatcher:
+    """The online matcher of one camera pair (state: the model, the last step, the clocks)."""
+
+    def __init__(self, limits: Limits, directions: int = 4, step_s: float = 1.0, state: dict | None = None,
+                 rerank: bool = True) -> None:
+        if not (isinstance(step_s, (int, float)) and 0.05 <= step_s <= 60):
+            raise InputError("step must lie between 0.05 and 60 seconds")
+        self.limits, self.directions, self.step_s, self.rerank = limits, directions, float(step_s), rerank
+        state = state or {}
+        self.model = PairModel(directions, state.get("model"))
+        self.last_step: float | None = state.get("last_step")
+        self.up_clock = float(state.get("up_clock", -math.inf))
+        self.down_clock = float(state.get("down_clock", -math.inf))
+        self.templates: dict[str, Sighting] = {}
+        self.candidates: dict[str, Sighting] = {}
+        self.taken: set[str] = set()
+        self._rows: dict[str, dict[str, np.ndarray]] = {}  # template id -> {candidate id: z (D,)}
+        self.stats = {"steps": 0, "stage1": 0, "stage2": 0, "stage2_changed": 0}
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.to_dict(), "last_step": self.last_step,
+                "up_clock": self.up_clock if math.isfinite(self.up_clock) else -1e18,
+                "down_clock": self.down_clock if math.isfinite(self.down_clock) else -1e18}
+
+    # -- input ----------------------------------------------------------------------------
+    def add_candidate(self, s: Sighting, taken: bool = False) -> None:
+        self.candidates[s.id] = s
+        if taken:
+            self.taken.add(s.id)
+        self.up_clock = max(self.up_clock, s.t)
+
+    def add_template(self, s: Sighting) -> None:
+        if self.last_step is not None and s.t < self.last_step:
+            return  # already final (a restart re-adding stored events)
+        self.templates[s.id] = s
+        self.down_clock = max(self.down_clock, s.t)
+
+    def heartbeat(self, up: float | None = None, down: float | None = None) -> None:
+        """A camera reports it has sent everything up to this time (no traffic is news too)."""
+        if up is not None:
+            self.up_clock = max(self.up_clock, float(up))
+        if down is not None:
+            self.down_clock = max(self.down_clock, float(down))
+
+    # -- stepping -------------------------------------------------------------------------
+    @property
+    def lag(self) -> float:
+        lim = self.limits
+        return min(lim.t_max - lim.t_min, max(self.step_s, 4.0 * self.model.timing.sigma * lim.t_max))
+
+    def next_step(self) -> float | None:
+        """The next step boundary, or None while no template waits."""
+        if self.last_step is not None:
+            return self.last_step + self.step_s
+        if not self.templates:
+            return None
+        t0 = min(s.t for s in self.templates.values())
+        return (math.floor(t0 / self.step_s) + 1) * self.step_s
+
+    def ready(self) -> bool:
+        b = self.next_step()
+        if b is None or not self.templates:
+            return False
+        end = b + self.lag
+        return self.down_clock >= end and self.up_clock >= end - self.limits.t_min
+
+    def run(self, max_steps: int | None = None) -> list[Decision]:
+        """Every step the clocks allow; the decisions made final, in step order."""
+        out: list[Decision] = []
+        k = 0
+        while self.ready() and (max_steps is None or k < max_steps):
+            out += self.step()
+            k += 1
+        return out
+
+    def flush(self) -> list[Decision]:
+        """End of data: every remaining template is decided (clocks to infinity)."""
+        self.up_clock = self.down_clock = math.inf
+        out = []
+        while self.templates:
+            out += self.step()
+        return out
+
+    # -- one step -------------------------------------------------------------------------
+    def _row(self, tpl: Sighting) -> dict[str, np.ndarray]:
+        """Fisher z of the template against its canonical candidate set: every candidate (taken
+        or not) inside the absolute gate, in (t, id) order - computed once, so the floating-point
+        results never depend on what else was open."""
+        row = self._rows.get(tpl.id)
+        if row is None:
+            lim = self.limits
+            cands = sorted((c for c in self.candidates.values() if lim.t_min <= tpl.t - c.t <= lim.t_max),
+                           key=lambda c: (c.t, c.id))
+            row = {}
+            if cands:
+                C = np.stack([c.signature[:self.directions] for c in cands])
+                r = correlation_matrix(tpl.signature[None, :self.directions], C)[0]
+                row = {c.id: fisher_z(r[k]) for k, c in enumerate(cands)}
+            self._rows[tpl.id] = row
+        return row
+
+    def _timing(self, tpl: Sighting, cand: Sighting) -> float:
+        v = [x for x in (tpl.speed_kmh, cand.speed_kmh) if math.isfinite(x) and x > 0]
+        vm = sum(v) / len(v) if v else 3.6 * self.limits.distance_m / (0.5 * (self.limits.t_min + self.limits.t_max))
+        return math.log((tpl.t - cand.t) * vm / (3.6 * self.limits.distance_m))
+
+    def _extras(self, tpl: Sighting, cand: Sighting) -> dict[str, float]:
+        return pair_extras(tpl.extras, cand.extras)
+
+    def _solve_window(self, m: PairModel, Z, R, X, feas, n_gated):
+        """Stage 1 (timing + signatures) over the window, then stage 2 for the close calls."""
+        nT, nC = R.shape
+        width = math.log(self.limits.v_max_kmh / self.limits.v_min_kmh)
+        llr1 = np.full((nT, nC), -np.inf)
+        tim = np.zeros((nT, nC))
+        sig = np.zeros((nT, nC))
+        if feas.any():
+            tim[feas] = m.timing_llr(R[feas], width)
+            sig[feas] = m.signature_llr(Z[feas])
+            llr1[feas] = tim[feas] + robust(sig[feas])
+        c0 = m.no_match_cost(n_gated)
+        cost1 = np.where(feas, -llr1, FORBIDDEN)
+        pick1 = _solve(cost1, c0)
+        close = (_margins(cost1, c0, pick1) < CLOSE_CALL_NATS) & self.rerank
+        cost, pick = cost1, pick1
+        if close.any() and feas.any():
+            extra = np.zeros((nT, nC))
+            for f in EXTRA_FEATURES:
+                extra += np.where(feas, m.extra_llr(f, np.where(feas, X[f], np.nan)), 0.0)
+            cost2 = np.where(feas, -(tim + robust(sig + extra)), FORBIDDEN)
+            cost = np.where(close[:, None], cost2, cost1)
+            pick = _solve(cost, c0)
+        return cost1, cost, c0, pick1, pick, close
+
+    def step(self) -> list[Decision]:
+        b = self.next_step()
+        if b is None:
+            return []
+        lag = self.lag
+        end = b + lag
+        lim = self.limits
+        T = sorted((s for s in self.templates.values() if s.t < end), key=lambda s: (s.t, s.id))
+        C = sorted((c for c in self.candidates.values() if c.id not in self.taken and c.t < end - lim.t_min),
+                   key=lambda c: (c.t, c.id))
+        cidx = {c.id: k for k, c in enumerate(C)}
+        nT, nC, D = len(T), len(C), self.directions
+        Z = np.full((nT, nC, D), np.nan)
+        R = np.full((nT, nC), np.nan)
+        X = {f: np.full((nT, nC), np.nan) for f in EXTRA_FEATURES}
+        n_gated = np.zeros(nT)
+        for i, tpl in enumerate(T):
+            row = self._row(tpl)
+            n_gated[i] = len(row)
+            for cid, z in row.items():
+                k = cidx.get(cid)
+                if k is None:
+                    continue
+                Z[i, k] = z
+                R[i, k] = self._timing(tpl, C[k])
+                for f, x in self._extras(tpl, C[k]).items():
+                    X[f][i, k] = x
+        feas = np.isfinite(R)
+        m = self.model
+        for it in range(EM_ITERS):
+            cost1, cost, c0, pick1, pick, close = self._solve_window(m, Z, R, X, feas, n_gated)
+            if it == EM_ITERS - 1 or not feas.any():
+                break
+            rows = np.flatnonzero(pick >= 0)
+            cols = pick[rows]
+            others = feas.copy()
+            others[rows, cols] = False
+            m = self.model.with_window(R[rows, cols], Z[rows, cols], {f: X[f][rows, cols] for f in EXTRA_FEATURES},
+                                       Z[others], {f: X[f][others] for f in EXTRA_FEATURES})
+        conf, p_none = _confidence(cost, c0, pick, feas)
+        decisions, same, diff = [], {"r": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}, []
+        p_matched = 0.0
+        for i, tpl in enumerate(T):
+            if tpl.t >= b:
+                continue
+            k = pick[i]
+            stage = 2 if close[i] and self.rerank else 1
+            self.stats[f"stage{stage}"] += 1
+            changed = bool(stage == 2 and pick1[i] != k)
+            self.stats["stage2_changed"] += int(changed)
+            if k >= 0:
+                cand = C[k]
+                self.taken.add(cand.id)
+                score = float(np.sqrt((np.tanh(Z[i, k]) ** 2).sum()))
+                decisions.append(Decision(tpl.id, cand.id, tpl.t, float(cost[i, k]), float(conf[i]), score, stage,
+                                          changed, b, end))
+                if conf[i] >= LEARN_CONFIDENCE:
+                    same["r"].append(R[i, k])
+                    same["z"].append(Z[i, k])
+                    same["w"].append(float(conf[i]))
+                    for f in EXTRA_FEATURES:
+                        same[f].append(X[f][i, k])
+            else:
+                decisions.append(Decision(tpl.id, None, tpl.t, float(c0[i]), float(conf[i]), 0.0, stage, changed,
+                                          b, end))
+            p_matched += 1.0 - float(p_none[i])
+            others = feas[i].copy()
+            if k >= 0:
+                others[k] = False
+            diff.append((i, others))
+            del self.templates[tpl.id]
+            self._rows.pop(tpl.id, None)
+        if decisions:
+            dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, D))
+            dx = {f: np.concatenate([X[f][i][o] for i, o in diff]) for f in EXTRA_FEATURES}
+            self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, len(decisions), p_matched)
+        for cid in [c.id for c in self.candidates.values() if c.t < b - lim.t_max]:
+            del self.candidates[cid]
+            self.taken.discard(cid)
+        self.last_step = b
+        self.stats["steps"] += 1
+        return decisions
+
+
+def _solve(cost: np.ndarray, c0: np.ndarray) -> np.ndarray:
+    """Hungarian over [cost | diag(c0)]: the chosen column per row, -1 = no match."""
+    nT, nC = cost.shape
+    if nT == 0:
+        return np.zeros(0, int)
+    full = np.full((nT, nC + nT), FORBIDDEN)
+    full[:, :nC] = cost
+    full[np.arange(nT), nC + np.arange(nT)] = c0
+    rows, cols = linear_sum_assignment(full)
+    pick = np.full(nT, -1)
+    for r, c in zip(rows, cols):
+        if c < nC and cost[r, c] < FORBIDDEN:
+            pick[r] = c
+    return pick
+
+
+def _margins(cost: np.ndarray, c0: np.ndarray, pick: np.ndarray) -> np.ndarray:
+    """Per row: cost of the second-best option minus the best (options: pairs and no match)."""
+    opts = np.concatenate([cost, c0[:, None]], axis=1)
+    if opts.shape[1] < 2:
+        return np.full(len(c0), np.inf)
+    part = np.sort(opts, axis=1)[:, :2]
+    return part[:, 1] - part[:, 0]
+
+
+def _confidence(cost, c0, pick, feas) -> tuple[np.ndarray, np.ndarray]:
+    """Posterior of each row's chosen option: the softmax of -cost over the row's options (its
+    pairs and no match), and for a pair also over the column's rival templates; the smaller.
+    Also each row's posterior of "no match"."""
+    nT, nC = cost.shape
+    out, none = np.zeros(nT), np.zeros(nT)
+    for i in range(nT):
+        opts = np.concatenate([cost[i][feas[i]], [c0[i]]])
+        own = cost[i, pick[i]] if pick[i] >= 0 else c0[i]
+        p_row = 1.0 / np.exp(own - opts).sum()
+        none[i] = 1.0 / np.exp(c0[i] - opts).sum()
+        if pick[i] >= 0:
+            col = cost[:, pick[i]][feas[:, pick[i]]]
+            p_col = 1.0 / np.exp(own - col).sum()
+            p_row = min(p_row, p_col)
+        out[i] = p_row
+    return out, none
