@@ -25,7 +25,7 @@ STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 # Our routers, then the ones another module owns (included when present in this checkout).
 _ROUTERS = ("health", "models", "fit", "match", "galleries", "images", "jobs", "recognize", "previews")
-_OPTIONAL_ROUTERS = ("signatures", "handover", "reports")
+_OPTIONAL_ROUTERS = ("signatures", "handover", "reports", "tunnels")
 
 
 def _include_routers(app: FastAPI) -> None:

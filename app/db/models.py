@@ -1,4 +1,5 @@
-"""ORM models: galleries, enrolled images, jobs and the uploads a job still has to process.
+"""ORM models: galleries, enrolled images, jobs, the uploads a job still has to process, and the
+streaming handover (tunnels, their cameras, detections, camera-pair matcher states, final matches).
 
 An ``Image`` row is written in one transaction after its fit succeeded, holding everything
 recognition needs: the original bytes (so a fit can be redone by a later engine), a small
@@ -13,6 +14,7 @@ from datetime import datetime, timezone
 from sqlalchemy import (
     JSON,
     DateTime,
+    Float,
     ForeignKey,
     Index,
     Integer,
@@ -145,3 +147,85 @@ class JobInput(Base):
     filename: Mapped[str] = mapped_column(String(255), nullable=False, default="")
     data: Mapped[bytes] = mapped_column(LargeBinary, nullable=False)
     options: Mapped[dict] = mapped_column(JSON, nullable=False, default=dict)
+
+
+class Tunnel(Base):
+    """A chain of cameras along one road (streaming handover, app.services.tunnels)."""
+
+    __tablename__ = "tunnels"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    name: Mapped[str] = mapped_column(String(200), nullable=False)
+    options: Mapped[dict] = mapped_column(JSON, nullable=False, default=dict)  # speeds, step, directions
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
+
+
+class TunnelCamera(Base):
+    """One camera of a tunnel: its label, place along the road (metres) and clock (the latest
+    event time it has reported, heartbeats included)."""
+
+    __tablename__ = "tunnel_cameras"
+
+    tunnel_id: Mapped[str] = mapped_column(ForeignKey("tunnels.id", ondelete="CASCADE"), primary_key=True)
+    camera: Mapped[str] = mapped_column(String(100), primary_key=True)
+    position_m: Mapped[float] = mapped_column(Float, nullable=False)
+    clock: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class TunnelEvent(Base):
+    """A detection: camera, the camera's own label, time (s), measured speed, signatures (D x N
+    float32, little-endian), the stage-2 measurements and, when posted as an image, the crop."""
+
+    __tablename__ = "tunnel_events"
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    tunnel_id: Mapped[str] = mapped_column(ForeignKey("tunnels.id", ondelete="CASCADE"), nullable=False)
+    camera: Mapped[str] = mapped_column(String(100), nullable=False)
+    label: Mapped[str] = mapped_column(String(200), nullable=False)
+    t: Mapped[float] = mapped_column(Float, nullable=False)
+    speed_kmh: Mapped[float | None] = mapped_column(Float, nullable=True)
+    signature: Mapped[bytes] = mapped_column(LargeBinary, nullable=False)
+    sig_shape: Mapped[list] = mapped_column(JSON, nullable=False)
+    extras: Mapped[dict] = mapped_column(JSON, nullable=False, default=dict)
+    crop: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
+    received_at: Mapped[float] = mapped_column(Float, nullable=False)
+
+    __table_args__ = (UniqueConstraint("tunnel_id", "camera", "label", name="uq_tunnel_events_label"),
+                      Index("ix_tunnel_events_camera_t", "tunnel_id", "camera", "t"))
+
+
+class TunnelPair(Base):
+    """The online matcher's state of one camera pair (model, last step, clocks), written in the
+    same transaction as the matches that step made final."""
+
+    __tablename__ = "tunnel_pairs"
+
+    tunnel_id: Mapped[str] = mapped_column(ForeignKey("tunnels.id", ondelete="CASCADE"), primary_key=True)
+    upstream: Mapped[str] = mapped_column(String(100), primary_key=True)
+    downstream: Mapped[str] = mapped_column(String(100), nullable=False)
+    state: Mapped[dict] = mapped_column(JSON, nullable=False)
+
+
+class TunnelMatch(Base):
+    """A final decision for a downstream detection: its upstream partner (NULL = no match).
+    The unique constraints make a detection decided once and a partner taken once."""
+
+    __tablename__ = "tunnel_matches"
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    tunnel_id: Mapped[str] = mapped_column(ForeignKey("tunnels.id", ondelete="CASCADE"), nullable=False)
+    up_camera: Mapped[str] = mapped_column(String(100), nullable=False)
+    up_label: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    down_camera: Mapped[str] = mapped_column(String(100), nullable=False)
+    down_label: Mapped[str] = mapped_column(String(200), nullable=False)
+    t: Mapped[float] = mapped_column(Float, nullable=False)
+    cost: Mapped[float] = mapped_column(Float, nullable=False)
+    confidence: Mapped[float] = mapped_column(Float, nullable=False)
+    score: Mapped[float] = mapped_column(Float, nullable=False)
+    stage: Mapped[int] = mapped_column(Integer, nullable=False)
+    window_end: Mapped[float] = mapped_column(Float, nullable=False)
+    decided_at: Mapped[float] = mapped_column(Float, nullable=False)
+
+    __table_args__ = (UniqueConstraint("tunnel_id", "down_camera", "down_label", name="uq_tunnel_matches_down"),
+                      UniqueConstraint("tunnel_id", "up_camera", "up_label", name="uq_tunnel_matches_up"),
+                      Index("ix_tunnel_matches_tunnel_seq", "tunnel_id", "seq"))

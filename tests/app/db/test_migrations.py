@@ -36,8 +36,8 @@ def test_upgrade_of_empty_database_matches_models(database_url):
         version = conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
     engine.dispose()
     assert diff == [], diff
-    assert {"galleries", "images", "jobs", "job_inputs"} <= tables
-    assert version == "0001"
+    assert {"galleries", "images", "jobs", "job_inputs", "tunnels", "tunnel_events", "tunnel_matches"} <= tables
+    assert version == "0002"
 
 
 def test_upgrade_is_idempotent(database_url):
