@@ -72,7 +72,7 @@ class Decision:
     stage: int  # 1 = timing + signatures decided, 2 = re-ranked close call
     changed: bool  # stage 2 picked another option than stage 1
     step: float  # the step boundary that made it final
-    window_end: float  # b + lag: the downstream clock it waited for
+    window_end: float  # the downstream clock it waited for: max of b + lag over this and earlier steps
 
 
 class PairMatcher:
@@ -88,16 +88,18 @@ class PairMatcher:
         self.last_step: float | None = state.get("last_step")
         self.up_clock = float(state.get("up_clock", -math.inf))
         self.down_clock = float(state.get("down_clock", -math.inf))
+        self.clock_needed = float(state.get("clock_needed", -1e18))
         self.templates: dict[str, Sighting] = {}
         self.candidates: dict[str, Sighting] = {}
         self.taken: set[str] = set()
-        self._rows: dict[str, dict[str, np.ndarray]] = {}  # template id -> {candidate id: z (D,)}
+        self._rows: dict[str, dict] = {}  # template id -> {candidate id: (Fisher z (D,), paper's score)}
         self.stats = {"steps": 0, "stage1": 0, "stage2": 0, "stage2_changed": 0}
 
     def state_dict(self) -> dict:
         return {"model": self.model.to_dict(), "last_step": self.last_step,
                 "up_clock": self.up_clock if math.isfinite(self.up_clock) else -1e18,
-                "down_clock": self.down_clock if math.isfinite(self.down_clock) else -1e18}
+                "down_clock": self.down_clock if math.isfinite(self.down_clock) else -1e18,
+                "clock_needed": self.clock_needed if math.isfinite(self.clock_needed) else -1e18}
 
     # -- input ----------------------------------------------------------------------------
     def add_candidate(self, s: Sighting, taken: bool = False) -> None:
@@ -159,7 +161,7 @@ class PairMatcher:
         return out
 
     # -- one step -------------------------------------------------------------------------
-    def _row(self, tpl: Sighting) -> dict[str, np.ndarray]:
+    def _row(self, tpl: Sighting) -> dict[str, tuple[np.ndarray, float]]:
         """Fisher z of the template against its canonical candidate set: every candidate (taken
         or not) inside the absolute gate, in (t, id) order - computed once, so the floating-point
         results never depend on what else was open."""
@@ -172,7 +174,8 @@ class PairMatcher:
             if cands:
                 C = np.stack([c.signature[:self.directions] for c in cands])
                 r = correlation_matrix(tpl.signature[None, :self.directions], C)[0]
-                row = {c.id: fisher_z(r[k]) for k, c in enumerate(cands)}
+                row = {c.id: (fisher_z(r[k]), float(np.sqrt((r[k].astype(np.float64) ** 2).sum())))
+                       for k, c in enumerate(cands)}
             self._rows[tpl.id] = row
         return row
 
@@ -215,6 +218,8 @@ class PairMatcher:
             return []
         lag = self.lag
         end = b + lag
+        # steps run in order, so a decision also waited for every earlier step's window
+        self.clock_needed = max(self.clock_needed, end)
         lim = self.limits
         T = sorted((s for s in self.templates.values() if s.t < end), key=lambda s: (s.t, s.id))
         C = sorted((c for c in self.candidates.values() if c.id not in self.taken and c.t < end - lim.t_min),
@@ -222,17 +227,19 @@ class PairMatcher:
         cidx = {c.id: k for k, c in enumerate(C)}
         nT, nC, D = len(T), len(C), self.directions
         Z = np.full((nT, nC, D), np.nan)
+        S = np.zeros((nT, nC))
         R = np.full((nT, nC), np.nan)
         X = {f: np.full((nT, nC), np.nan) for f in EXTRA_FEATURES}
         n_gated = np.zeros(nT)
         for i, tpl in enumerate(T):
             row = self._row(tpl)
             n_gated[i] = len(row)
-            for cid, z in row.items():
+            for cid, (z, score) in row.items():
                 k = cidx.get(cid)
                 if k is None:
                     continue
                 Z[i, k] = z
+                S[i, k] = score
                 R[i, k] = self._timing(tpl, C[k])
                 for f, x in self._extras(tpl, C[k]).items():
                     X[f][i, k] = x
@@ -262,9 +269,9 @@ class PairMatcher:
             if k >= 0:
                 cand = C[k]
                 self.taken.add(cand.id)
-                score = float(np.sqrt((np.tanh(Z[i, k]) ** 2).sum()))
+                score = float(S[i, k])
                 decisions.append(Decision(tpl.id, cand.id, tpl.t, float(cost[i, k]), float(conf[i]), score, stage,
-                                          changed, b, end))
+                                          changed, b, self.clock_needed))
                 if conf[i] >= LEARN_CONFIDENCE:
                     same["r"].append(R[i, k])
                     same["z"].append(Z[i, k])
@@ -273,7 +280,7 @@ class PairMatcher:
                         same[f].append(X[f][i, k])
             else:
                 decisions.append(Decision(tpl.id, None, tpl.t, float(c0[i]), float(conf[i]), 0.0, stage, changed,
-                                          b, end))
+                                          b, self.clock_needed))
             p_matched += 1.0 - float(p_none[i])
             others = feas[i].copy()
             if k >= 0:

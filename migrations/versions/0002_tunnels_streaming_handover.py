@@ -6,9 +6,8 @@ Create Date: 2026-12-17 12:36:29.745476
 """
 from __future__ import annotations
 
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = '0002'
 down_revision = '0001'

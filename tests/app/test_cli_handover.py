@@ -27,8 +27,10 @@ def test_signature_prints_the_four_profiles(shared_data, capsys):
 
 
 def test_handover_matches_the_cycles_dev_tunnel(shared_data, capsys):
+    """The paper's method, unchanged behind --method jelaca."""
     root = shared_data / "cycles-dev" / "tunnel"
-    rc, out, _ = _run(capsys, "handover", str(root), "--directions", "4", "--speed-tolerance", "0.3")
+    rc, out, _ = _run(capsys, "handover", str(root), "--method", "jelaca", "--directions", "4",
+                      "--speed-tolerance", "0.3")
     assert rc == 0
     res = json.loads(out)
     assert set(res) == {"assignments", "unmatched"}
@@ -37,6 +39,28 @@ def test_handover_matches_the_cycles_dev_tunnel(shared_data, capsys):
     assert all(0 < a["score"] <= 2.0 for a in res["assignments"])
     candidates = [a["candidate"] for a in res["assignments"]]
     assert len(candidates) == len(set(candidates))
+
+
+def test_default_fused_method_beats_the_paper_on_cycles_dev(shared_data, capsys):
+    root = shared_data / "cycles-dev" / "tunnel"
+    rc, out, _ = _run(capsys, "handover", str(root))
+    assert rc == 0
+    res = json.loads(out)
+    assert {"assignments", "unmatched"} <= set(res)
+    fused = sum(a["template"] == a["candidate"] for a in res["assignments"])
+    rc, out, _ = _run(capsys, "handover", str(root), "--method", "jelaca")
+    paper = sum(a["template"] == a["candidate"] for a in json.loads(out)["assignments"])
+    assert fused > paper  # measured 24 against 19 of 30
+    assert all(0 <= a["confidence"] <= 1 and a["stage"] in (1, 2) for a in res["assignments"])
+    st = res["fused"]["stages"]
+    assert st["stage1"] + st["stage2"] == 30
+    candidates = [a["candidate"] for a in res["assignments"]]
+    assert len(candidates) == len(set(candidates))
+
+
+def test_unknown_method_is_one_line(shared_data, capsys):
+    rc, out, err = _run(capsys, "handover", str(shared_data / "cycles-dev" / "tunnel"), "--method", "best")
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1 and "jelaca" in err
 
 
 def test_tight_gates_leave_templates_unmatched(shared_data, capsys):

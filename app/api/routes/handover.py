@@ -119,7 +119,7 @@ def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: l
     return arr
 
 
-@router.post("/handover", response_model=HandoverOut,
+@router.post("/handover", response_model=HandoverOut, response_model_exclude_none=True,
              responses={400: {"description": "bad timing, speeds, signatures or images"}})
 def handover(body: HandoverIn):
     ndir = len(directions_for(body.directions))

@@ -67,8 +67,8 @@ def test_handover_with_images_and_with_signatures_agree(api, tunnel):
             "image_b64": _b64(root / "cam2" / f"{i}.png")} for i in ids]
     cand = [{"id": i, "t_exit": timing[i]["t_exit_cam1"], "image_b64": _b64(root / "cam1" / f"{i}.png")}
             for i in ids]
-    body = {"camera_distance_m": 500, "v_min_kmh": 40, "v_max_kmh": 130, "speed_tolerance": 0.3,
-            "directions": 4, "templates": tpl, "candidates": cand}
+    body = {"method": "jelaca", "camera_distance_m": 500, "v_min_kmh": 40, "v_max_kmh": 130,
+            "speed_tolerance": 0.3, "directions": 4, "templates": tpl, "candidates": cand}
     r = api.post("/v1/handover", json=body)
     assert r.status_code == 200, r.text
     by_image = r.json()
@@ -85,14 +85,33 @@ def test_handover_with_images_and_with_signatures_agree(api, tunnel):
            [(a["template"], a["candidate"]) for a in by_image["assignments"]]
 
 
+def test_fused_default_on_the_cycles_dev_crops(api, tunnel):
+    root, timing = tunnel
+    ids = sorted(timing)
+    body = {"templates": [{"id": i, "t_enter": timing[i]["t_enter_cam2"], "speed_kmh": timing[i]["speed_kmh_cam2"],
+                           "image_b64": _b64(root / "cam2" / f"{i}.png")} for i in ids],
+            "candidates": [{"id": i, "t_exit": timing[i]["t_exit_cam1"], "image_b64": _b64(root / "cam1" / f"{i}.png")}
+                           for i in ids]}
+    res = api.post("/v1/handover", json=body).json()
+    paper = api.post("/v1/handover", json={**body, "method": "jelaca"}).json()
+    right = sum(a["template"] == a["candidate"] for a in res["assignments"])
+    assert right > sum(a["template"] == a["candidate"] for a in paper["assignments"])  # measured 24 vs 19
+    assert res["fused"]["stages"]["stage1"] + res["fused"]["stages"]["stage2"] == 30
+
+
 def test_two_direction_signatures_may_omit_the_diagonals(api):
     rng = np.random.default_rng(0)
     sig = {"vertical": rng.random(50).tolist(), "horizontal": rng.random(50).tolist()}
-    body = {"directions": 2, "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig}],
+    body = {"method": "jelaca", "directions": 2,
+            "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig}],
             "candidates": [{"id": "c", "t_exit": 7.5, "signature": sig}]}
     r = api.post("/v1/handover", json=body)
     assert r.status_code == 200, r.text
     assert r.json()["assignments"] == [{"template": "t", "candidate": "c", "score": pytest.approx(2 ** 0.5, abs=1e-4)}]
+    body["method"] = "fused"  # the default: the same pair, the same score, and its cost and confidence
+    (a,) = api.post("/v1/handover", json=body).json()["assignments"]
+    assert (a["template"], a["candidate"]) == ("t", "c") and a["score"] == pytest.approx(2 ** 0.5, abs=1e-4)
+    assert a["cost"] < 0 and 0.5 < a["confidence"] <= 1
     body["directions"] = 4
     _assert_4xx(api.post("/v1/handover", json=body), 400)
 
@@ -101,9 +120,12 @@ def test_everything_gated_out_is_unmatched_not_an_error(api):
     sig = {d: list(np.linspace(0, 1, 40)) for d in ("vertical", "horizontal", "diagonal", "antidiagonal")}
     body = {"templates": [{"id": "t", "t_enter": 10.0, "speed_kmh": 80.0, "signature": sig}],
             "candidates": [{"id": "c", "t_exit": 9.0, "signature": sig}]}  # 1800 km/h
-    r = api.post("/v1/handover", json=body)
-    assert r.status_code == 200
-    assert r.json() == {"assignments": [], "unmatched": ["t"]}
+    for method in ("jelaca", "fused"):
+        r = api.post("/v1/handover", json={**body, "method": method})
+        assert r.status_code == 200
+        res = r.json()
+        res.pop("fused", None)
+        assert res == {"assignments": [], "unmatched": ["t"]}
 
 
 def _sig(n=40):

@@ -1,0 +1,107 @@
+"""engine.handover.fused: the learned distributions, the log-likelihood ratios, "no match"."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from engine.core.errors import InputError
+from engine.handover.fused import (
+    OUTLIER,
+    Gaussian1,
+    GaussianN,
+    Limits,
+    PairModel,
+    fisher_z,
+    pair_extras,
+    robust,
+)
+
+# --- smoke ----------------------------------------------------------------------------------
+
+
+def test_timing_worked_number_of_the_docstring():
+    m = PairModel()
+    m.timing = Gaussian1(0.0, 0.04, n0=1.0)  # a prior alone: mu 0, sigma 0.04
+    r = math.log(23.4 * 80 / (3.6 * 500))
+    assert r == pytest.approx(0.039, abs=5e-4)
+    assert float(m.timing_llr(np.array(r), math.log(130 / 40))) == pytest.approx(1.99, abs=0.02)
+
+
+def test_spread_blends_in_log_scale_worked_number():
+    g = Gaussian1(0.0, 0.3, n0=0.5)
+    assert g.sigma == pytest.approx(0.3)  # no data: the wide prior
+    x = np.array([-0.036, 0.036] * 2 + [0.0])
+    g.add(x)
+    s = float(np.std(x))
+    assert g.sigma == pytest.approx(math.exp((1 * math.log(0.3) + 10 * math.log(s)) / 11), rel=1e-6)
+    assert g.sigma < 0.06  # five vehicles already pull it near the data's own spread
+
+
+def test_fisher_z_and_limits_worked_numbers():
+    assert fisher_z(np.array([0.8, 0.9])) == pytest.approx([1.0986, 1.4722], abs=1e-4)
+    lim = Limits(500, 40, 130)
+    assert lim.t_min == pytest.approx(13.846, abs=1e-3) and lim.t_max == pytest.approx(45.0)
+
+
+# --- exceptions -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kw", [{"distance_m": 0}, {"v_min_kmh": 90, "v_max_kmh": 80},
+                                {"v_max_kmh": float("nan")}, {"distance_m": True}])
+def test_bad_limits_are_input_errors(kw):
+    with pytest.raises(InputError):
+        Limits(**kw)
+
+
+# --- cardinality ----------------------------------------------------------------------------
+
+def test_robust_ratio_is_bounded_both_ways():
+    x = np.array([-50.0, -3.0, 0.0, 3.0, 50.0])
+    y = robust(x)
+    bound = math.log((1 - OUTLIER) / OUTLIER)
+    assert np.all(np.abs(y) <= bound + 1e-9) and y[2] == pytest.approx(0.0)
+    assert np.all(np.diff(y) > 0)  # still ordered
+
+
+def test_pair_extras_missing_values_are_nan_not_zero():
+    out = pair_extras({"level": -1.0}, {"level": -1.2, "aspect": 0.1})
+    assert out["level"] == pytest.approx(0.2)
+    assert math.isnan(out["aspect"]) and math.isnan(out["grey_shape"])
+    q = list(np.linspace(-3, -0.5, 10))
+    same_shape = pair_extras({"quantiles": q}, {"quantiles": [x + 0.4 for x in q]})["grey_shape"]
+    assert same_shape == pytest.approx(math.log(1e-4))  # an exposure offset is no difference
+
+
+# --- features -------------------------------------------------------------------------------
+
+def test_state_round_trip_keeps_every_ratio():
+    rng = np.random.default_rng(1)
+    m = PairModel()
+    m.learn({"r": rng.normal(0, 0.04, 30), "z": rng.normal(1.5, 0.3, (30, 4)), "w": np.ones(30),
+             "level": rng.normal(0.1, 0.1, 30)},
+            {"z": rng.normal(0.8, 0.4, (200, 4)), "level": rng.normal(0, 0.5, 200)}, 30, 29.0)
+    m2 = PairModel(4, m.to_dict())
+    z = rng.normal(1.0, 0.5, (10, 4))
+    assert np.array_equal(m.signature_llr(z), m2.signature_llr(z))
+    assert m2.summary() == m.summary()
+    assert m.signature_llr(np.full((1, 4), 1.5))[0] > 0 > m.signature_llr(np.full((1, 4), 0.3))[0]
+
+
+def test_no_match_cost_follows_pi_and_the_number_of_candidates():
+    m = PairModel()
+    c = m.no_match_cost(np.array([1, 10]))
+    assert c[1] - c[0] == pytest.approx(math.log(10))
+    m.learn({"w": np.zeros(0)}, {}, 100, 100.0)  # 100 more templates, all matched
+    assert m.pi > 0.95 and m.no_match_cost(np.array([10]))[0] < c[1]
+
+
+def test_gaussian_n_learns_the_covariance():
+    rng = np.random.default_rng(2)
+    g = GaussianN(np.zeros(2), 1.0)
+    X = rng.multivariate_normal([1, -1], [[0.04, 0.03], [0.03, 0.04]], 2000)
+    g.add(X)
+    mu, cov = g.params()
+    assert mu == pytest.approx([1, -1], abs=0.02)
+    assert cov[0, 1] == pytest.approx(0.03, abs=0.01)

@@ -1,0 +1,151 @@
+"""engine.handover.online: sliding-window Hungarian, deterministic whatever the arrival order,
+restorable from its state; engine.handover.batch: the folder method on top of it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from engine.core.errors import InputError
+from engine.handover.batch import crop_extras, fused_handover, handover_folder
+from engine.handover.fused import Limits
+from engine.handover.online import PairMatcher, Sighting
+from engine.sim.tunnel_stream import simulate_chain
+
+
+def _pair_events(n_cameras=2, flow=1.0, duration=240.0, seed=0):
+    ev = simulate_chain(n_cameras, flow, duration, 500.0, seed)
+    cams = sorted({e.camera for e in ev})
+    return [e for e in ev if e.camera == cams[0]], [e for e in ev if e.camera == cams[1]]
+
+
+def _s(e):
+    return Sighting(e.id, e.t, e.speed_kmh, e.signature, crop_extras(None, e.signature))
+
+
+def _truth(up, down):
+    by_v = {e.vehicle: e.id for e in up}
+    return {e.id: by_v.get(e.vehicle) for e in down}
+
+
+# --- smoke ----------------------------------------------------------------------------------
+
+def test_a_simulated_pair_is_matched():
+    up, down = _pair_events()
+    res = fused_handover([_s(e) for e in down], [_s(e) for e in up], Limits(500))
+    truth = _truth(up, down)
+    got = {a["template"]: a["candidate"] for a in res["assignments"]}
+    acc = sum(got.get(t) == c for t, c in truth.items()) / len(truth)
+    assert acc >= 0.95
+    assert res["fused"]["model"]["timing_sigma"] < 0.1  # learned from 0.3
+
+
+def test_lag_worked_number_of_the_docstring():
+    pm = PairMatcher(Limits(500, 40, 130), step_s=1.0)
+    pm.model.timing.sigma0 = 0.04  # as if learned
+    assert pm.lag == pytest.approx(7.2)
+    pm.model.timing.sigma0 = 0.5
+    assert pm.lag == pytest.approx(45 - 3.6 * 500 / 130)  # at most the gate's width
+
+
+# --- exceptions -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("step", [0.0, 100.0, "1"])
+def test_bad_step_is_an_input_error(step):
+    with pytest.raises(InputError):
+        PairMatcher(Limits(500), step_s=step)
+
+
+def test_unknown_method_is_an_input_error(tmp_path):
+    with pytest.raises(InputError):
+        handover_folder(tmp_path, method="best")
+
+
+# --- cardinality ----------------------------------------------------------------------------
+
+def test_each_candidate_taken_once_each_template_decided_once():
+    up, down = _pair_events(flow=2.0, duration=120.0, seed=3)
+    pm = PairMatcher(Limits(500))
+    for e in up:
+        pm.add_candidate(_s(e))
+    for e in down:
+        pm.add_template(_s(e))
+    dec = pm.flush()
+    assert sorted(d.template for d in dec) == sorted(e.id for e in down)
+    taken = [d.candidate for d in dec if d.candidate is not None]
+    assert len(taken) == len(set(taken))
+    assert all(0.0 <= d.confidence <= 1.0 for d in dec)
+
+
+def test_a_vehicle_seen_only_downstream_gets_no_match():
+    up, down = _pair_events(seed=4)
+    truth = _truth(up, down)
+    lone = next(t for t, c in truth.items() if c is None) if None in truth.values() else None
+    ev_up = [e for e in up]
+    if lone is None:  # make one: drop a downstream vehicle's upstream sighting
+        drop = up[len(up) // 2]
+        ev_up = [e for e in up if e is not drop]
+        lone = next(e.id for e in down if e.vehicle == drop.vehicle)
+    res = fused_handover([_s(e) for e in down], [_s(e) for e in ev_up], Limits(500))
+    assert lone in res["unmatched"]
+
+
+def test_nothing_inside_the_gate_is_unmatched_not_an_error():
+    sig = np.tile(np.linspace(0.1, 0.9, 40, dtype=np.float32), (4, 1))
+    res = fused_handover([Sighting("t", 10.0, 80.0, sig)], [Sighting("c", 9.0, math.nan, sig)], Limits(500))
+    assert res["assignments"] == [] and res["unmatched"] == ["t"]
+
+
+# --- features -------------------------------------------------------------------------------
+
+def test_same_decisions_streamed_in_pieces_restored_midway_or_at_once():
+    up, down = _pair_events(flow=1.5, duration=200.0, seed=5)
+    lim = Limits(500)
+    batch = PairMatcher(lim)
+    for e in up:
+        batch.add_candidate(_s(e))
+    for e in down:
+        batch.add_template(_s(e))
+    want = [(d.template, d.candidate) for d in batch.flush()]
+
+    events = sorted([("up", e) for e in up] + [("down", e) for e in down], key=lambda x: x[1].t)
+    pm, got = PairMatcher(lim), []
+    half = len(events) // 2
+    for k, (side, e) in enumerate(events):
+        (pm.add_candidate if side == "up" else pm.add_template)(_s(e))
+        got += [(d.template, d.candidate) for d in pm.run()]
+        if k == half:  # a restart: a fresh matcher from the state and the stored events
+            state, taken = pm.state_dict(), {c for _, c in got if c is not None}
+            pm = PairMatcher(lim, state=state)
+            for side2, e2 in events[:k + 1]:
+                if side2 == "up":
+                    pm.add_candidate(_s(e2), taken=e2.id in taken)
+                else:
+                    pm.add_template(_s(e2))
+    got += [(d.template, d.candidate) for d in pm.flush()]
+    assert got == want
+
+
+def test_re_ranking_reports_its_stage_and_the_paper_stays_available(shared_data):
+    root = shared_data / "cycles-dev" / "tunnel"
+    fused = handover_folder(root)
+    paper = handover_folder(root, method="jelaca")
+    assert "fused" not in paper and {"assignments", "unmatched"} == set(paper)
+    st = fused["fused"]["stages"]
+    assert st["stage1"] + st["stage2"] == 30 and 0 <= st["stage2_changed"] <= st["stage2"]
+    right = sum(a["template"] == a["candidate"] for a in fused["assignments"])
+    assert right > sum(a["template"] == a["candidate"] for a in paper["assignments"])  # measured 24 vs 19
+
+
+def test_crop_extras_worked_number():
+    img = np.full((96, 120), 0.5, np.float32)  # w 120, h 96
+    sig = np.full((4, 150), 0.5, np.float32)
+    ex = crop_extras(img, sig)
+    assert ex["aspect"] == pytest.approx(math.log(0.8)) and ex["level"] == pytest.approx(math.log(0.501))
+    assert len(ex["quantiles"]) == 10 and math.isnan(ex["chroma_rg"])
+    rgb = np.zeros((96, 120, 3), np.float32)
+    rgb[..., 0], rgb[..., 1], rgb[..., 2] = 0.6, 0.3, 0.15
+    ex = crop_extras(rgb, sig)
+    assert ex["chroma_rg"] == pytest.approx(math.log(0.601 / 0.301), abs=1e-3)
