@@ -31,8 +31,10 @@ def register(sub) -> None:
                    help="resampling to --length (default nearest, as in the paper)")
     p.set_defaults(func=run_signature)
 
-    h = sub.add_parser("handover", help="match cam2 vehicles (templates) to cam1 vehicles (candidates)")
-    h.add_argument("dir", help="handover folder: cam1/*.png, cam2/*.png, timing.json")
+    h = sub.add_parser("handover", help="match cam2 vehicles (templates) to cam1 vehicles (candidates); "
+                                        "`vmatch handover replay DIR` streams a folder to a running server")
+    h.add_argument("dir", help="handover folder: cam1/*.png, cam2/*.png, timing.json (or the word replay)")
+    h.add_argument("replay_dir", nargs="?", default=None, help=argparse_suppress())
     h.add_argument("--method", choices=("fused", "jelaca"), default="fused",
                    help="fused = learned timing likelihood + appearance, close calls re-ranked (default); "
                         "jelaca = the paper's speed gate and signature score, unchanged")
@@ -45,6 +47,9 @@ def register(sub) -> None:
     h.add_argument("--v-max", type=_finite, default=130.0, help="highest plausible speed, km/h (default 130)")
     h.add_argument("--speed-tolerance", type=_finite, default=0.3,
                    help="jelaca: relative gate around the measured cam2 speed (0.3 = +-30%%; 0 = off)")
+    from app.cli.handover_replay import add_arguments
+
+    add_arguments(h)
     h.set_defaults(func=run_handover)
 
 
@@ -56,8 +61,24 @@ def run_signature(args) -> dict:
     return signatures_dict(sig)
 
 
+def argparse_suppress():
+    import argparse
+
+    return argparse.SUPPRESS
+
+
 def run_handover(args) -> dict:
     from engine.handover.batch import handover_folder
+
+    if args.replay_dir is not None:
+        if args.dir != "replay":
+            from app.cli import CliError
+
+            raise CliError(f"vmatch handover: unexpected argument {args.replay_dir!r} "
+                           "(did you mean `vmatch handover replay DIR`?)")
+        from app.cli.handover_replay import replay
+
+        return replay(args.replay_dir, args.rate, args.server, args.api_key)
 
     res = handover_folder(args.dir, method=args.method, directions=args.directions,
                           camera_distance_m=args.camera_distance, v_min_kmh=args.v_min, v_max_kmh=args.v_max,

@@ -112,6 +112,17 @@ class TunnelService:
                             for up, pm in self._matchers.get(tunnel_id, {}).items()]
         return out
 
+    def list(self, limit: int = 100) -> list[dict]:
+        """The newest tunnels first."""
+        with self.sessions() as s:
+            ts = s.scalars(select(Tunnel).order_by(Tunnel.created_at.desc()).limit(limit)).all()
+            out = []
+            for t in ts:
+                cams = s.scalars(select(TunnelCamera).where(TunnelCamera.tunnel_id == t.id)
+                                 .order_by(TunnelCamera.position_m)).all()
+                out.append(tunnel_json(t, list(cams)))
+        return out
+
     def options(self, tunnel_id: str) -> dict:
         """The tunnel's options (speeds, directions, step); NotFoundError when it does not exist."""
         with self.sessions() as s:

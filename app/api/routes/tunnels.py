@@ -213,6 +213,12 @@ def create_tunnel(body: TunnelIn, tunnels: TunnelsDep):
     return tunnels.create(body.name, [(c.id, c.position_m) for c in body.cameras], opts)
 
 
+@router.get("", response_model=list[TunnelOut])
+def list_tunnels(tunnels: TunnelsDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100):
+    """The tunnels, newest first."""
+    return tunnels.list(limit)
+
+
 @router.get("/{tunnel_id}", response_model=TunnelOut, responses={404: {"description": "no such tunnel"}})
 def get_tunnel(tunnel_id: str, tunnels: TunnelsDep):
     return tunnels.get(tunnel_id)
