@@ -2,7 +2,7 @@
 
 Revision ID: 0002
 Revises: 0001
-Create Date: 2026-12-20 12:00:00
+Create Date: 2026-12-17 12:00:00
 """
 from __future__ import annotations
 
