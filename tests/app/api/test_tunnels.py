@@ -187,11 +187,14 @@ def test_the_stream_sends_each_final_match_once(settings):
             with httpx.stream("GET", f"{srv.url}/v1/tunnels/{tid}/stream", timeout=30) as r:
                 assert r.headers["content-type"].startswith("text/event-stream")
                 ready.set()
-                for line in r.iter_lines():
-                    if line.startswith("data: "):
-                        got.append(json.loads(line[6:]))
-                    if len(got) >= want[0]:
-                        return
+                try:
+                    for line in r.iter_lines():
+                        if line.startswith("data: "):
+                            got.append(json.loads(line[6:]))
+                        if len(got) >= want[0]:
+                            return
+                except httpx.TransportError:  # the server shutting down ends the stream
+                    return
 
         want = [10 ** 9]
         th = threading.Thread(target=listen, daemon=True)
