@@ -92,3 +92,41 @@ def test_too_small_to_judge_gives_the_worst_finite_factor():
     assert shading_factor(img, tpl, pose, K) == 2.0
     behind = type(pose)(pose.R, pose.t * np.array([1.0, 1.0, -1.0]))
     assert shading_factor(img, tpl, behind, K) == 2.0
+
+
+# ---- feature: tail lamps -------------------------------------------------------------------
+
+def test_red_tail_lamps_favour_the_rear_view_even_when_they_fill_the_close_view():
+    """A white car seen from behind at close range, lamp red painted at the outer sixths of its
+    rear end zone: the lamps cover over a tenth of the body pixels (a traffic camera's crop),
+    yet the lamp term favours the true rear view and penalises its front/rear turn. (With the
+    body's own 0.9 quantile as the paint reference the lamps set that reference themselves and
+    the term was 0.)"""
+    from engine.core.mesh import PART_BODY
+    from engine.pose.appearance import _end_zones, appearance_terms
+    from engine.render.renderer import get_renderer
+
+    tpl = get_template("compact")
+    K = Intrinsics.default(200, 150)
+    pose = aimed_pose(180.0, 25.0, 6.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
+    sh = np.repeat(sh_from_light(np.array([0.3, -0.5, -0.8]), 0.8, 0.3), 3, axis=0)
+    img = render_image(tpl, pose, K, (0.8, 0.8, 0.8), sh, background="grey", noise_std=0.0).image.copy()
+    g = get_renderer().render(tpl.render, pose, K)
+    zone = np.zeros(g.tri.shape, np.int8)
+    hit = g.tri >= 0
+    zone[hit] = _end_zones(tpl.render)[g.tri[hit]]
+    rear = zone == -1
+    # Lamps: the outer sixths of the rear zone, over the middle half of its height.
+    cols, rows = np.flatnonzero(rear.any(axis=0)), np.flatnonzero(rear.any(axis=1))
+    sixth, quarter = (cols.max() - cols.min()) / 6, (rows.max() - rows.min()) / 4
+    v, u = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    lamps = (rear & ((u < cols.min() + sixth) | (u > cols.max() - sixth))
+             & (v > rows.min() + quarter) & (v < rows.max() - quarter))
+    img[lamps] = (0.55, 0.05, 0.05)
+    share = lamps.sum() / (g.part == PART_BODY).sum()
+    assert 0.1 < share < 0.25, share  # more than the 0.9 quantile leaves, less than red paint
+    turned = type(pose)(pose.R @ np.diag([-1.0, -1.0, 1.0]), pose.t)  # the a + 180 turn about the origin
+    _, _, at_rear = appearance_terms(img, tpl, pose, K)
+    _, _, at_front = appearance_terms(img, tpl, turned, K)
+    assert at_rear < -0.1
+    assert at_front > at_rear + 0.2
