@@ -31,6 +31,13 @@ def register(sub) -> None:
                    help="report folder (default $VMATCH_REPORTS_DIR or ./reports, then recognition-<DIR name>)")
     p.add_argument("--methods", default=",".join(METHODS),
                    help=f"comma-separated subset of {', '.join(METHODS)} (default all)")
+    add_fit_options(p)
+    p.set_defaults(func=run)
+
+
+def add_fit_options(p) -> None:
+    """How a galleries folder is fitted (shared with ``evaluate verification``): the fit
+    cache, and the known-poses / no-boxes ablations."""
     p.add_argument("--cache-dir", default=None,
                    help="fit cache folder (default $VMATCH_CACHE_DIR or ~/.cache/vmatch/fits)")
     p.add_argument("--no-cache", action="store_true", help="fit every image again and store nothing")
@@ -38,7 +45,6 @@ def register(sub) -> None:
                    help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
     p.add_argument("--no-boxes", action="store_true",
                    help="ignore DIR/boxes.json and locate every vehicle without a box")
-    p.set_defaults(func=run)
 
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False) -> Path:

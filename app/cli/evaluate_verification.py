@@ -21,6 +21,7 @@ from engine.core.errors import InputError
 
 
 def register(sub) -> None:
+    from app.cli.evaluate_recognition import add_fit_options
     from engine.decision.calibration import DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT
     from engine.evaluation.recognition_eval import METHODS
 
@@ -39,13 +40,7 @@ def register(sub) -> None:
                    help=f"saved calibration: p_same at or above which a pair is 'same' (default {DEFAULT_SAME_AT})")
     p.add_argument("--different-at", type=float, default=DEFAULT_DIFFERENT_AT,
                    help=f"saved calibration: p_same at or below which a pair is 'different' (default {DEFAULT_DIFFERENT_AT})")
-    p.add_argument("--cache-dir", default=None,
-                   help="fit cache folder (default $VMATCH_CACHE_DIR or ~/.cache/vmatch/fits)")
-    p.add_argument("--no-cache", action="store_true", help="fit every image again and store nothing")
-    p.add_argument("--known-poses", action="store_true",
-                   help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
-    p.add_argument("--no-boxes", action="store_true",
-                   help="ignore DIR/boxes.json and locate every vehicle without a box")
+    add_fit_options(p)
     p.set_defaults(func=run)
 
 

@@ -83,7 +83,7 @@ def plot_rate_vs_gallery_size(path: Path, series: Mapping[str, Mapping[int, floa
         colour, marker = METHOD_STYLE.get(name, (None, "o"))
         ax.plot(ks, [100 * rates[k] for k in ks], marker=marker, color=colour, label=METHOD_LABELS.get(name, name))
         ax.set_xticks(ks)
-    _save_rate_axes(plt, fig, ax, path, "gallery size k (images per vehicle)", "rank-1 recognition rate (%)", title)
+    save_axes(plt, fig, ax, path, "gallery size k (images per vehicle)", "rank-1 recognition rate (%)", title)
 
 
 def plot_roc(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str) -> None:
@@ -100,24 +100,19 @@ def plot_roc(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], ti
         ax.axvline(f, color="#999", lw=0.7, ls=":")
     ax.set_xscale("log")
     ax.set_xlim(1e-3, 1.0)
-    ax.set_ylim(0, 102)
-    ax.set_xlabel("false accept rate (different pairs called alike)")
-    ax.set_ylabel("true accept rate (%)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_axes(plt, fig, ax, path, "false accept rate (different pairs called alike)", "true accept rate (%)", title,
+              legend_size=7)
 
 
-def _save_rate_axes(plt, fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> None:
-    """Shared finish of the percentage plots: labels, 0-100 % axis, grid, legend, PNG."""
+def save_axes(plt, fig, ax, path: Path, xlabel: str, ylabel: str, title: str, ylim=(0, 102),
+              legend_loc: str = "lower right", legend_size: int = 8) -> None:
+    """Shared finish of the report plots: labels, y range (default the 0-100 % axis), grid,
+    legend, PNG."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_ylim(0, 102)
+    ax.set_ylim(*ylim)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=legend_size, loc=legend_loc)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -133,7 +128,7 @@ def plot_cmc(path: Path, series: Mapping[str, Sequence[float]], title: str) -> N
         r = np.arange(1, len(cmc) + 1)
         ax.plot(r, 100 * np.asarray(cmc), marker=marker, color=colour, label=METHOD_LABELS.get(name, name))
         ax.set_xticks(r)
-    _save_rate_axes(plt, fig, ax, path, "rank r", "recognition rate within rank r (%)", title)
+    save_axes(plt, fig, ax, path, "rank r", "recognition rate within rank r (%)", title)
 
 
 def _numeric(text: str) -> bool:

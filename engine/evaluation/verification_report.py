@@ -24,6 +24,7 @@ from .report import (
     markdown_table,
     pct,
     plot_roc,
+    save_axes,
     write_page,
 )
 
@@ -39,15 +40,8 @@ def plot_reliability(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarr
         colour, marker = METHOD_STYLE.get(name, (None, "o"))
         ax.plot(r.mean_p[ok], r.observed[ok], marker=marker, color=colour, label=METHOD_LABELS.get(name, name))
     ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.set_xlabel("p_same (mean in bin)")
-    ax.set_ylabel("observed share of same-vehicle pairs")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_axes(plt, fig, ax, path, "p_same (mean in bin)", "observed share of same-vehicle pairs", title,
+              ylim=(0, 1), legend_loc="upper left", legend_size=7)
 
 
 def plot_nmd_histograms(path: Path, nmds: Mapping[str, np.ndarray], same: np.ndarray) -> None:

@@ -48,25 +48,21 @@ def flipped_candidates(cand: Candidate, wf: WorkFrame) -> list[Candidate]:
     # fills (coarse placement): turned about its centre, the same vehicle fills the box
     # differently (apollo-dev q20, a rear view from 27 deg: the turned compact was 20 % short
     # of its box, and a quick search does not make up such a scale).
-    return placed_views_near(cand.template, wf, flip_azimuths(az), el, _extent(cand.template, cand.pose, wf.K))
+    box = projected_box(cand.template, cand.pose, wf.K, clip_to=None)
+    return placed_views_near(cand.template, wf, flip_azimuths(az), el, box)
 
 
-def _extent(tpl: Template, pose: Pose, K: Intrinsics) -> tuple[float, float, float, float]:
-    """[x, y, w, h] of the unclipped projected render mesh."""
-    uv, z = project_points(tpl.render.vertices, pose.R, pose.t, K)
-    uv = uv[z > 0]
-    lo, hi = uv.min(0), uv.max(0)
-    return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
-
-
-def projected_box(tpl: Template, pose: Pose, K: Intrinsics) -> list[float]:
-    """[x, y, w, h] of the projected render mesh's vertices, clipped to the image."""
+def projected_box(tpl: Template, pose: Pose, K: Intrinsics, clip_to="image") -> list[float]:
+    """[x, y, w, h] of the projected render mesh's vertices, clipped to the image of ``K``
+    (``clip_to`` "image"), to a rect [x, y, w, h], or not at all (None)."""
     uv, z = project_points(tpl.render.vertices, pose.R, pose.t, K)
     uv = uv[z > 0]
     if len(uv) == 0:
         return [0.0, 0.0, 0.0, 0.0]
-    lo = np.maximum(uv.min(0), -0.5)
-    hi = np.minimum(uv.max(0), [K.width - 0.5, K.height - 0.5])
+    lo, hi = uv.min(0), uv.max(0)
+    if clip_to is not None:
+        x, y, w, h = (-0.5, -0.5, float(K.width), float(K.height)) if clip_to == "image" else clip_to
+        lo, hi = np.maximum(lo, [x, y]), np.minimum(hi, [x + w, y + h])
     return [float(lo[0]), float(lo[1]), float(max(hi[0] - lo[0], 0)), float(max(hi[1] - lo[1], 0))]
 
 
@@ -125,11 +121,11 @@ def prior_factor(cand: Candidate, wf: WorkFrame) -> float:
     """``1 + BOX_WEIGHT * max(0, BOX_IOU_OK - IoU) + GROUND_WEIGHT * max(0, -elevation)``: the
     IoU of the candidate's projected box (clipped to the image) with the frame's box. Worked
     number: IoU 0.4 at elevation -2 deg gives 1 + 2 * 0.2 + 0.05 * 2 = 1.5."""
-    x, y, w, h = projected_box(cand.template, cand.pose, wf.K)
+    # Clipped to the part of the image the frame holds.
     ix, iy, iw, ih = wf.image_rect
-    x0, y0 = max(x, ix), max(y, iy)
-    x1, y1 = min(x + w, ix + iw), min(y + h, iy + ih)
-    iou = box_iou((x0, y0, max(0.0, x1 - x0), max(0.0, y1 - y0)), wf.box)
+    x0, y0 = max(ix, -0.5), max(iy, -0.5)
+    seen = (x0, y0, min(ix + iw, wf.K.width - 0.5) - x0, min(iy + ih, wf.K.height - 0.5) - y0)
+    iou = box_iou(projected_box(cand.template, cand.pose, wf.K, clip_to=seen), wf.box)
     return 1.0 + BOX_WEIGHT * max(0.0, BOX_IOU_OK - iou) + GROUND_WEIGHT * max(0.0, -cand.pose.elevation_deg)
 
 

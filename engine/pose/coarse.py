@@ -25,6 +25,9 @@ def _jitters(scales, shifts) -> np.ndarray:
 
 
 JITTER_WIDE = _jitters((0.9, 1.0, 1.1), (-0.06, 0.0, 0.06))
+# A flip's stand-in views: the library views this near the flipped azimuth and the elevation.
+NEAR_AZ_DEG = 15.0
+NEAR_EL_DEG = 10.0
 JITTER_FINE = _jitters((0.88, 0.94, 1.0, 1.06, 1.12), (-0.08, -0.04, 0.0, 0.04, 0.08))
 
 
@@ -89,7 +92,7 @@ def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_vi
     views = list(order[:n_fine_views])
     a0, e0 = lib.azimuth[order[0]], lib.elevation[order[0]]
     for fa in flip_azimuths(a0):
-        near = np.flatnonzero((angle_diff_many(lib.azimuth, fa) <= 15) & (np.abs(lib.elevation - e0) <= 10))
+        near = views_near(lib.azimuth, lib.elevation, fa, e0)
         views.extend(int(v) for v in near)
     views = np.unique(np.asarray(views, np.int64))
     sc, place = coarse_scores(lib, em, box, JITTER_FINE, views=views, layout=placed.norm_uv)
@@ -106,8 +109,7 @@ def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_vi
     # The front/rear and mirror alternatives of the best view: the best view near each.
     a0, e0 = lib.azimuth[views[picks[0]]], lib.elevation[views[picks[0]]]
     for fa in flip_azimuths(a0):
-        near = np.flatnonzero((angle_diff_many(lib.azimuth[views], fa) <= 15)
-                              & (np.abs(lib.elevation[views] - e0) <= 10))
+        near = views_near(lib.azimuth[views], lib.elevation[views], fa, e0)
         if len(near):
             i = int(near[np.argmin(view_sc[near])])
             if i not in picks:
@@ -130,10 +132,10 @@ def placed_views_near(tpl: Template, wf: WorkFrame, azimuths, elevation: float, 
     placed = place_views(lib, K, box)
     out = []
     for fa in azimuths:
-        gap = angle_diff_many(lib.azimuth, fa)
-        near = np.flatnonzero((gap <= 15) & (np.abs(lib.elevation - elevation) <= 10))
+        near = views_near(lib.azimuth, lib.elevation, fa, elevation)
         if not len(near):
-            near = np.array([int(np.argmin(gap + np.abs(lib.elevation - elevation)))])
+            gap = angle_diff_many(lib.azimuth, fa) + np.abs(lib.elevation - elevation)
+            near = np.array([int(np.argmin(gap))])
         sc, place = coarse_scores(lib, em, box, JITTER_FINE, views=near, layout=placed.norm_uv)
         i, j = np.unravel_index(int(np.argmin(sc)), sc.shape)
         cu, cv, sz = place[i, j]
@@ -141,6 +143,11 @@ def placed_views_near(tpl: Template, wf: WorkFrame, azimuths, elevation: float, 
         out.append(Candidate(tpl, placed.pose_for_box(lib, v, (cu, cv), sz, K), None, float(sc[i, j]), v,
                              lib.point_idx[v][lib.weight[v] > 0]))
     return out
+
+
+def views_near(azimuth: np.ndarray, elevation: np.ndarray, az: float, el: float) -> np.ndarray:
+    """Indices of the views within NEAR_AZ_DEG of azimuth ``az`` and NEAR_EL_DEG of ``el``."""
+    return np.flatnonzero((angle_diff_many(azimuth, az) <= NEAR_AZ_DEG) & (np.abs(elevation - el) <= NEAR_EL_DEG))
 
 
 def angle_diff(a: float, b: float) -> float:

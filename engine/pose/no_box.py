@@ -69,13 +69,11 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
             rough.append(c)
         if len(boxes) >= MAX_CANDIDATES:
             break
-    # The full search runs in the best BOX_FITS; the rest are only reported (candidates).
-    boxes, rest = boxes[:BOX_FITS], boxes[BOX_FITS:]
     if not boxes:
         raise NoVehicleFound("no vehicle found in the image")
     best, best_cost, best_box, fitted = None, math.inf, None, []
     found: dict[int, dict] = {}  # per rough box: what the full search made of it
-    for i, b in enumerate(boxes):
+    for i, b in enumerate(boxes[:BOX_FITS]):  # the rest are only reported (candidates)
         try:
             est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
                                  flip_check)
@@ -92,13 +90,11 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
             break
     if best is None:
         raise NoVehicleFound("no vehicle found in the image")
-    best.details["candidates"] = _candidates(boxes, rough, found)
     # Everything but the winner's own pose refinement counts as model selection.
     best.timings_ms["model_selection"] = (time.perf_counter() - t0) * 1000.0 - best.timings_ms["pose"]
     best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + fitted
     best.details["rough_box"] = list(map(float, best_box))
-    best.details["candidates"] += [_rough_entry(b, c) for b, c in zip(rest, rough[BOX_FITS:])
-                                   if all(box_iou(b, k["bbox"]) < 0.5 for k in best.details["candidates"])]
+    best.details["candidates"] = _candidates(boxes, rough, found)
     return best
 
 

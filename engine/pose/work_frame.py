@@ -67,13 +67,18 @@ class WorkFrame:
 
     def to_work(self, box) -> tuple[float, float, float, float]:
         """A caller-px box [x, y, w, h] in work px (pixel centres kept, as ``Intrinsics.scaled``)."""
-        x0, y0, sx, sy = self.origin
-        x, y, w, h = (float(v) for v in box)
-        return ((x - x0 + 0.5) * sx - 0.5, (y - y0 + 0.5) * sy - 0.5, w * sx, h * sy)
+        return _to_work(self.origin, box)
+
 
     @property
     def fine(self) -> tuple[EdgeMap, Intrinsics, float]:
         return self.levels[-1]
+
+
+def _to_work(origin, box) -> tuple[float, float, float, float]:
+    x0, y0, sx, sy = origin
+    x, y, w, h = (float(v) for v in box)
+    return ((x - x0 + 0.5) * sx - 0.5, (y - y0 + 0.5) * sy - 0.5, w * sx, h * sy)
 
 
 def open_sides(box, width: int, height: int) -> tuple[bool, bool, bool, bool]:
@@ -154,7 +159,7 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     Kc = Intrinsics(K.fx, K.fy, K.cx, K.cy, W, H).cropped(x0, y0, x1 - x0, y1 - y0)
     sx, sy = cw / (x1 - x0), ch / (y1 - y0)
     Kw = Intrinsics(Kc.fx * sx, Kc.fy * sy, (Kc.cx + 0.5) * sx - 0.5, (Kc.cy + 0.5) * sy - 0.5, cw, ch)
-    boxw = ((x - x0 + 0.5) * sx - 0.5, (y - y0 + 0.5) * sy - 0.5, w * sx, h * sy)
+    origin = (float(x0), float(y0), sx, sy)
     tau = TAU_FRAC * work_size
     levels = []
     half = cv2.resize(work, (max(1, cw // 2), max(1, ch // 2)), interpolation=cv2.INTER_AREA)
@@ -169,7 +174,7 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
         for em, Kl, t in levels:
             _mark_unseen(em, cv2.resize(seen.astype(np.uint8), em.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0,
                          UNSEEN_FRAC * t)
-    return WorkFrame(Kw, float(np.sqrt(sx * sy)), boxw, levels, seen, (float(x0), float(y0), sx, sy), (W, H))
+    return WorkFrame(Kw, float(np.sqrt(sx * sy)), _to_work(origin, box), levels, seen, origin, (W, H))
 
 
 def _mark_unseen(em: EdgeMap, seen: np.ndarray, cost: float) -> None:

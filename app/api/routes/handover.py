@@ -39,16 +39,20 @@ class SignatureIn(BaseModel):
     antidiagonal: list[float] | None = Field(None, max_length=4096)
 
 
-class _VehicleIn(BaseModel):
-    id: str = Field(..., min_length=1, max_length=200, description="a label, never used for matching")
-    signature: SignatureIn | None = Field(None, description="the vehicle's signatures (all of one length)")
-    image_b64: str | None = Field(None, description="the vehicle crop, base64-encoded PNG or JPEG")
+class OneSource(BaseModel):
+    """A vehicle given by exactly one of ``signature`` and ``image_b64`` (the subclass declares both)."""
 
     @model_validator(mode="after")
     def _one_source(self):
         if (self.signature is None) == (self.image_b64 is None):
             raise ValueError("give exactly one of 'signature' and 'image_b64'")
         return self
+
+
+class _VehicleIn(OneSource):
+    id: str = Field(..., min_length=1, max_length=200, description="a label, never used for matching")
+    signature: SignatureIn | None = Field(None, description="the vehicle's signatures (all of one length)")
+    image_b64: str | None = Field(None, description="the vehicle crop, base64-encoded PNG or JPEG")
 
 
 class TemplateIn(_VehicleIn):
@@ -92,30 +96,44 @@ def _finite(v: float, what: str) -> float:
     return v
 
 
+def decode_b64_crop(text: str, where: str) -> tuple[np.ndarray, bytes]:
+    """(grey crop, the encoded bytes) of a base64 PNG/JPEG; InputError naming ``where``."""
+    try:
+        data = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        raise InputError(f"{where}: image_b64 is not valid base64") from None
+    return decode_crop(data, f"{where} image"), data
+
+
+def signature_array(s: SignatureIn, ndir: int, where: str, min_length: int | None = None) -> np.ndarray:
+    """The first ``ndir`` directions of ``s`` as a (ndir, N) float32 array, all of one length
+    (at least ``min_length``) and finite; InputError naming ``where``."""
+    rows = [getattr(s, d) for d in DIRECTIONS[:ndir]]
+    if any(r is None for r in rows):
+        raise InputError(f"{where}: 4-direction matching needs the diagonal and antidiagonal signatures")
+    n = len(rows[0])
+    if any(len(r) != n for r in rows) or (min_length is not None and n < min_length):
+        at_least = "" if min_length is None else f" of at least {min_length}"
+        raise InputError(f"{where}: the signatures must all have one length{at_least}")
+    arr = np.array(rows, np.float32)
+    if not np.isfinite(arr).all():
+        raise InputError(f"{where}: the signature holds a non-finite number")
+    return arr
+
+
 def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: list | None = None) -> np.ndarray:
+    where = f"{role} {v.id!r}"
     if v.image_b64 is not None:
-        try:
-            data = base64.b64decode(v.image_b64, validate=True)
-        except (binascii.Error, ValueError):
-            raise InputError(f"{role} {v.id!r}: image_b64 is not valid base64") from None
-        crop = decode_crop(data, f"{role} {v.id!r} image")
+        crop, _ = decode_b64_crop(v.image_b64, where)
         if crops is not None:
             crops.append(crop)
         return compute_signatures(crop, length or 150)
     if crops is not None:
         crops.append(None)
-    s = v.signature
-    rows = [getattr(s, d) for d in DIRECTIONS[:ndir]]
-    if any(r is None for r in rows):
-        raise InputError(f"{role} {v.id!r}: 4-direction matching needs the diagonal and antidiagonal signatures")
-    n = len(rows[0])
-    if any(len(r) != n for r in rows) or n < 16:
-        raise InputError(f"{role} {v.id!r}: the signatures must all have one length of at least 16")
-    arr = np.array(rows, np.float32)
-    if not np.isfinite(arr).all():
-        raise InputError(f"{role} {v.id!r}: the signature holds a non-finite number")
+    arr = signature_array(v.signature, ndir, where, min_length=16)
+    n = arr.shape[1]
     if length is not None and n != length:
-        raise InputError(f"{role} {v.id!r}: signature length {n} differs from the others ({length})")
+        raise InputError(f"{where}: signature length {n} differs from the others ({length})")
     return arr
 
 

@@ -24,12 +24,11 @@ from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel, Field, model_validator
 
 from app.api.deps import ApiKeyDep, ServicesDep
-from app.api.routes.handover import SignatureIn
-from app.api.routes.signatures import decode_crop
+from app.api.routes.handover import OneSource, SignatureIn, decode_b64_crop, signature_array
 from app.services.tunnels import Detection, TunnelService
 from engine.core.errors import InputError
 from engine.handover.batch import crop_extras
-from engine.handover.signatures import DIRECTIONS, compute_signatures
+from engine.handover.signatures import compute_signatures
 
 router = APIRouter(prefix="/v1/tunnels", tags=["tunnels"])
 MAX_EVENTS = 5000
@@ -91,7 +90,7 @@ class TunnelOut(BaseModel):
     pairs: list[dict] | None = Field(None, description="per camera pair: the learned timing spread and more")
 
 
-class EventIn(BaseModel):
+class EventIn(OneSource):
     camera: str = Field(..., min_length=1, max_length=100)
     id: str = Field(..., min_length=1, max_length=200, description="the camera's own label of the vehicle")
     t: float = Field(..., description="time the vehicle left (or entered) the camera's view, seconds")
@@ -104,11 +103,6 @@ class EventIn(BaseModel):
     grey_quantiles: list[float] | None = Field(None, min_length=10, max_length=10,
                                                description="optional: log(q + 0.01) of the crop's grey levels")
 
-    @model_validator(mode="after")
-    def _one_source(self):
-        if (self.signature is None) == (self.image_b64 is None):
-            raise ValueError("give exactly one of 'signature' and 'image_b64'")
-        return self
 
 
 class HeartbeatIn(BaseModel):
@@ -157,11 +151,7 @@ class TrackOut(BaseModel):
 def _signature(e: EventIn, n_dir: int) -> tuple[np.ndarray, dict, bytes | None]:
     where = f"event {e.id!r} of camera {e.camera!r}"
     if e.image_b64 is not None:
-        try:
-            data = base64.b64decode(e.image_b64, validate=True)
-        except (binascii.Error, ValueError):
-            raise InputError(f"{where}: image_b64 is not valid base64") from None
-        crop = decode_crop(data, f"{where} image")
+        crop, data = decode_b64_crop(e.image_b64, where)
         sig = compute_signatures(crop)[:n_dir]
         return sig, crop_extras(crop, sig), data if len(data) <= MAX_CROP_STORED else None
     s = e.signature
@@ -178,12 +168,7 @@ def _signature(e: EventIn, n_dir: int) -> tuple[np.ndarray, dict, bytes | None]:
             raise InputError(f"{where}: signature needs {n_dir} lists of one length")
         sig = np.array(s[:n_dir], np.float32)
     else:
-        rows = [getattr(s, d) for d in DIRECTIONS[:n_dir]]
-        if any(r is None for r in rows):
-            raise InputError(f"{where}: 4-direction matching needs the diagonal and antidiagonal signatures")
-        if len({len(r) for r in rows}) != 1:
-            raise InputError(f"{where}: the signatures must all have one length")
-        sig = np.array(rows, np.float32)
+        sig = signature_array(s, n_dir, where)
     if not 16 <= sig.shape[1] <= 4096:
         raise InputError(f"{where}: signature length must lie between 16 and 4096")
     if not np.isfinite(sig).all():
