@@ -96,10 +96,7 @@ def rank(probe: Fit, candidates: list[tuple[str, str, str]], fits: list[Fit | No
 def open_set(ranked: list[dict], cal) -> dict:
     """Is the probe's vehicle enrolled at all? The best gallery's p_same and decision under the
     calibration in force: ``enrolled`` only when that decision is "same"."""
-    if not ranked:
-        return {"enrolled": False, "decision": "unsure", "p_same": None, "gallery_id": None, "gallery_name": None,
-                "calibration": cal.summary()}
-    best = ranked[0]
+    best = ranked[0] if ranked else {"decision": "unsure", "p_same": None, "gallery_id": None, "gallery_name": None}
     return {"enrolled": best["decision"] == "same", "decision": best["decision"], "p_same": best["p_same"],
             "gallery_id": best["gallery_id"], "gallery_name": best["gallery_name"], "calibration": cal.summary()}
 
