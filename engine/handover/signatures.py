@@ -39,6 +39,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from engine.core.blas import single_thread_blas
 from engine.core.errors import InputError
 
 DIRECTIONS = ("vertical", "horizontal", "diagonal", "antidiagonal")
@@ -212,22 +213,6 @@ def _znorm(x: np.ndarray) -> np.ndarray:
     return np.where(nrm > 1e-9, x / np.maximum(nrm, 1e-12), 0.0)
 
 
-@lru_cache(maxsize=1)
-def _blas_controller():
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
-
-
-def _single_thread_blas():
-    """Many small matrix products run faster on one BLAS thread: the threads' hand-over costs
-    more than the product, and much more on a busy machine."""
-    try:
-        return _blas_controller().limit(limits=1, user_api="blas")
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        return contextlib.nullcontext()
-
-
 def _candidate_windows(C: np.ndarray, P: int) -> np.ndarray:
     """Every window c[s:s + P] of every candidate, divided by its centred norm: (D, S, C, P).
 
@@ -302,7 +287,7 @@ def correlation_matrix(templates: np.ndarray, candidates: np.ndarray, part: int 
         for b0 in range(0, len(order), 16):
             rows = np.array(order[b0:b0 + 16])
             blocks.append((rows, np.flatnonzero(want[rows].any(axis=0))))
-    with _single_thread_blas() if (pairs is not None or nT * nC <= 20000) else contextlib.nullcontext():
+    with single_thread_blas() if (pairs is not None or nT * nC <= 20000) else contextlib.nullcontext():
         _fill_blocks(out, parts, B, blocks, nC, S, P, D)
     if pairs is not None:
         out[~want] = np.nan

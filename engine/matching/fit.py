@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine.core.blas import single_thread_blas
 from engine.core.camera import Intrinsics, Pose
 from engine.core.errors import InputError, NotFoundError
 from engine.core.imageio import channels_of
@@ -248,8 +249,13 @@ def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsic
     ``model``: template id (or a Template); ``pose``: Pose, dict or JSON text. Both given:
     no search. ``model`` alone: pose search restricted to that template. Unknown model id:
     NotFoundError; a pose that leaves the vehicle behind the camera or outside the image:
-    InputError.
+    InputError. BLAS runs on one thread meanwhile (engine.core.blas: thousands of small products).
     """
+    with single_thread_blas():
+        return _fit_image(image, spectrum, bbox, intrinsics, model, pose)
+
+
+def _fit_image(image, spectrum, bbox, intrinsics, model, pose) -> Fit:
     t0 = time.perf_counter()
     img = _check_image(image, spectrum)
     H, W = img.shape[:2]

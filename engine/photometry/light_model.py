@@ -64,11 +64,10 @@ def rank1_from_sums(S1, Sg, Sgg, q0, q1):
     tr, dt = m00 + m11, m00 * m11 - m01 * m10
     lam = 0.5 * (tr + np.sqrt(np.maximum(tr * tr - 4 * dt, 0.0)))
     # Eigenvector (w0, w1) with h = w0 + w1 g; pick the better-conditioned formula.
-    e1 = np.stack([m01, lam - m00], -1)
-    e2 = np.stack([lam - m11, m10], -1)
-    e = np.where((np.abs(e1).sum(-1) >= np.abs(e2).sum(-1))[..., None], e1, e2)
+    first = np.abs(m01) + np.abs(lam - m00) >= np.abs(lam - m11) + np.abs(m10)
+    e0, e1 = np.where(first, m01, lam - m11), np.where(first, lam - m00, m10)
     with np.errstate(divide="ignore", invalid="ignore"):
-        a = e[..., 0] / e[..., 1]
+        a = e0 / e1
     a = np.where(np.isfinite(a) & (a > 0), a, 0.0)
     hh = S1 * a * a + 2 * a * Sg + Sgg  # sum w h^2
     rho = (a[..., None] * q0 + q1) / np.maximum(hh, 1e-18)[..., None]
@@ -132,12 +131,51 @@ def _penalty(u: np.ndarray, v: np.ndarray, I: np.ndarray, s: np.ndarray | None =
     a non-negative ambient (a light from behind makes g nearly flat, and its quadratic
     part with a negative slope can then mimic a second paint colour) and, given the
     vehicle's ``up``, a light no lower than ``min_up`` (see ``estimate_albedo``)."""
-    m = np.sqrt(len(I)) * 10.0
-    floor = 0.02 * np.maximum(I.mean(0), 1e-3)
+    return _penalty_of(u, v, len(I), I.mean(0), s, up, min_up)
+
+
+def _penalty_of(u, v, n: int, mean_c: np.ndarray, s=None, up=None, min_up: float = 0.0) -> np.ndarray:
+    """``_penalty`` from the sample count ``n`` and the per-channel mean ``mean_c`` (C,)."""
+    m = math.sqrt(n) * 10.0
+    floor = 0.02 * np.maximum(mean_c, 1e-3)
     extra = [np.maximum(0.0, floor - v), np.maximum(0.0, -u - floor)]
     if up is not None and s is not None:
-        extra.append(np.atleast_1d(np.maximum(0.0, min_up - float(s @ up)) * np.maximum(I.mean(), 1e-3)))
+        extra.append([max(0.0, min_up - float(s @ up)) * max(float(mean_c.mean()), 1e-3)])
     return m * np.concatenate(extra)
+
+
+class _Compressed:
+    """A weighted body sample set reduced to its sufficient statistics for the direction search.
+
+    Every model ``I_pc ~ u_c + v_c g_p`` with ``g = B @ light_weights(s)`` lies in the span of
+    ``A = [1, B]`` (M, 10). With ``sqrt(w) A = Q R`` (reduced QR), the weighted residual norm is
+    ``||(1 - Q Q^T) sqrt(w) I||^2 + ||z - R beta||^2`` with ``z = Q^T sqrt(w) I`` (10, C) and
+    ``beta = (u; v light_weights(s))``: the first part does not depend on the parameters, so
+    least squares on the (10 C) residual ``z - R beta`` takes the same steps as on all M C
+    residuals, at a cost independent of M (2,000 body samples: about 6x faster here).
+    """
+
+    def __init__(self, B: np.ndarray, I: np.ndarray, w: np.ndarray | None = None) -> None:
+        M = len(B)
+        w = np.ones(M) if w is None else np.asarray(w, dtype=np.float64)
+        sw = np.sqrt(w)[:, None]
+        Q, self.R = np.linalg.qr(sw * np.concatenate([np.ones((M, 1)), B], axis=1))
+        self.z = Q.T @ (sw * I)
+        self.S1, self.bw, self.q0 = float(w.sum()), B.T @ w, w @ I
+        self.BB, self.BI = (B * w[:, None]).T @ B, (B * w[:, None]).T @ I
+        self.n, self.mean_c = M, I.mean(0)
+
+    def residual(self, p: np.ndarray, up: np.ndarray | None, min_up: float) -> np.ndarray:
+        d = _dir_from_angles(p)
+        lw = light_weights(d)
+        u, v = rank1_from_sums(self.S1, float(self.bw @ lw), float(lw @ self.BB @ lw), self.q0, lw @ self.BI)
+        beta = np.concatenate([u[None], lw[:, None] * v[None]], axis=0)  # (10, C)
+        return np.concatenate([(self.z - self.R @ beta).ravel(),
+                               _penalty_of(u, v, self.n, self.mean_c, d, up, min_up)])
+
+
+def _angles(s: np.ndarray) -> np.ndarray:
+    return np.array([np.arccos(np.clip(s[2], -1, 1)), np.arctan2(s[1], s[0])])
 
 
 def robust_refine(B: np.ndarray, I: np.ndarray, s: np.ndarray, u: np.ndarray, v: np.ndarray,
@@ -152,17 +190,10 @@ def robust_refine(B: np.ndarray, I: np.ndarray, s: np.ndarray, u: np.ndarray, v:
     for _ in range(n_iter):
         r = (I - u[None] - (B @ light_weights(s))[:, None] * v[None]) / (2.0 * sc[None])
         w = 1.0 / (1.0 + (r * r).sum(1))
-        sw = np.sqrt(w)[:, None]
-
-        def resid(p):
-            d = _dir_from_angles(p)
-            g = B @ light_weights(d)
-            uu, vv = linear_fit(g, I, w)
-            return np.concatenate([(sw * (I - uu[None] - g[:, None] * vv[None])).ravel(),
-                                   _penalty(uu, vv, I, d, up, min_up)])
-
-        p0 = np.array([np.arccos(np.clip(s[2], -1, 1)), np.arctan2(s[1], s[0])])
-        s = _dir_from_angles(least_squares(resid, p0, method="lm", xtol=1e-8, ftol=1e-8, max_nfev=60).x)
+        comp = _Compressed(B, I, w)
+        p = least_squares(comp.residual, _angles(s), args=(up, min_up), method="lm",
+                          xtol=1e-8, ftol=1e-8, max_nfev=60).x
+        s = _dir_from_angles(p)
         u, v = linear_fit(B @ light_weights(s), I, w)
     return s, u, v
 
@@ -172,17 +203,12 @@ def fit_direction(B: np.ndarray, I: np.ndarray, starts: list[np.ndarray], up: np
     """Direction s minimising the variable-projection residual of ``linear_fit``."""
     from scipy.optimize import least_squares
 
-    def resid(p):
-        d = _dir_from_angles(p)
-        g = B @ light_weights(d)
-        u, v = linear_fit(g, I)
-        return np.concatenate([(I - u[None] - g[:, None] * v[None]).ravel(), _penalty(u, v, I, d, up, min_up)])
-
+    comp = _Compressed(B, I)
     best = None
     for s in starts:
         s = s / max(np.linalg.norm(s), 1e-12)
-        p0 = np.array([np.arccos(np.clip(s[2], -1, 1)), np.arctan2(s[1], s[0])])
-        r = least_squares(resid, p0, method="lm", xtol=1e-9, ftol=1e-9, max_nfev=100)
+        r = least_squares(comp.residual, _angles(s), args=(up, min_up), method="lm",
+                          xtol=1e-9, ftol=1e-9, max_nfev=100)
         if best is None or r.cost < best.cost:
             best = r
     return _dir_from_angles(best.x)

@@ -135,7 +135,7 @@ def appearance_terms(image: np.ndarray, template: Template, pose: Pose, K: Intri
         Kv = Kv.scaled(s)
         img = cv2.resize(np.ascontiguousarray(img), (Kv.width, Kv.height), interpolation=cv2.INTER_AREA)
     grey = img if img.ndim == 2 else img.reshape(img.shape[0], img.shape[1], -1).mean(-1)
-    g = get_renderer().render(template.render, pose, Kv)
+    g = get_renderer().render(template.search, pose, Kv)
     # Erode the masks: pixels on a part's border mix two materials.
     ker = np.ones((3, 3), np.uint8)
     body = cv2.erode((g.part == PART_BODY).astype(np.uint8), ker) > 0
@@ -153,7 +153,7 @@ def appearance_terms(image: np.ndarray, template: Template, pose: Pose, K: Intri
     r = np.sort(np.abs(B @ coef - v))[: max(1, int(KEEP_FRACTION * len(v)))]
     res = float(np.sqrt(np.mean(r ** 2)) / max(v.mean(), 1e-3))
     ratio = float(grey[win].mean() / max(v.mean(), 1e-3)) if win.sum() >= 10 else 1.0
-    lamp = _lamp_term(img, g, body, template.render)
+    lamp = _lamp_term(img, g, body, template.search)
     return res, ratio, lamp
 
 

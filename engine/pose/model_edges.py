@@ -152,13 +152,21 @@ def project_points(X: np.ndarray, R: np.ndarray, t: np.ndarray, K: Intrinsics) -
 
     Returns uv (..., N, 2) and camera depth z (..., N).
     """
-    R = np.asarray(R)
-    Xc = np.matmul(X, np.swapaxes(R, -1, -2)) + np.asarray(t)[..., None, :]
+    R, t = np.asarray(R), np.asarray(t)
+    if R.ndim == 2:
+        Xc = np.moveaxis(R @ X.T + t[:, None], 0, -1)
+    else:
+        # One (3P, 3) x (3, N) product for all poses: the local search scores 54 at a time.
+        P = R.shape[0]
+        Xc = np.moveaxis((R.reshape(P * 3, 3) @ X.T).reshape(P, 3, -1) + t[:, :, None], 1, -1)
     z = Xc[..., 2]
-    zs = np.where(z > 1e-6, z, 1e-6)
-    u = K.fx * Xc[..., 0] / zs + K.cx
-    v = K.fy * Xc[..., 1] / zs + K.cy
-    return np.stack([u, v], axis=-1), z
+    zs = np.maximum(z, 1e-6)
+    uv = np.empty(z.shape + (2,))
+    np.divide(Xc[..., 0], zs, out=uv[..., 0])
+    np.divide(Xc[..., 1], zs, out=uv[..., 1])
+    uv[..., 0] = K.fx * uv[..., 0] + K.cx
+    uv[..., 1] = K.fy * uv[..., 1] + K.cy
+    return uv, z
 
 
 def image_orientation(me: ModelEdges, idx: np.ndarray, pose: Pose, K: Intrinsics) -> np.ndarray:
