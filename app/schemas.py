@@ -202,6 +202,8 @@ class JobOut(BaseModel):
     gallery_id: str | None = None
     result: dict | None = None
     error: str | None = None
+    attempts: int = Field(0, description="how many times a runner took the job up (above 1: a queue worker "
+                                         "stopped and another went on where the last commit ended)")
     created_at: datetime
     updated_at: datetime
 

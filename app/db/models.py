@@ -103,17 +103,29 @@ class Image(Base):
     original: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
     thumbnail: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
+    # The enrollment job and input position that wrote the row (NULL for a single upload): a
+    # retried job finds what an earlier attempt committed, and the unique pair makes a second
+    # write of one input fail instead of enrolling the image twice.
+    job_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    job_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
     gallery: Mapped[Gallery] = relationship(back_populates="images")
 
     __table_args__ = (
         Index("ix_images_gallery_id", "gallery_id"),
         Index("ix_images_spectrum", "spectrum"),
+        UniqueConstraint("job_id", "job_position", name="uq_images_job_position"),
     )
 
 
 class Job(Base):
-    """Long work (enrolling several images) with progress; states queued|running|done|failed."""
+    """Long work (enrolling several images) with progress; states queued|running|done|failed.
+
+    ``backend`` is the runner that owns it (``thread``: the server process; ``celery``: a
+    worker). A queue worker holds a lease while it runs the job (``worker``, ``lease_until``,
+    renewed by a heartbeat); ``attempts`` counts the workers that claimed it. An expired lease
+    means the worker died: another may claim the job and go on where the last commit ended.
+    """
 
     __tablename__ = "jobs"
 
@@ -129,6 +141,10 @@ class Job(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow,
                                                  onupdate=utcnow)
+    backend: Mapped[str] = mapped_column(String(16), nullable=False, default="thread", server_default="thread")
+    worker: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=0, server_default="0")
 
     inputs: Mapped[list["JobInput"]] = relationship(cascade="all, delete-orphan", passive_deletes=True,
                                                     order_by="JobInput.position")

@@ -5,19 +5,27 @@ the image row (bytes, thumbnail, fit JSON, ``Fit.dumps()``) is committed togethe
 job's progress in one transaction. Several images run as a job (``start_job``): the uploads
 are staged in ``job_inputs`` and ``run_enrollment_job(services, job_id)`` works through them,
 so the job function needs nothing but the job id.
+
+Idempotent: the runner first claims the job (app.services.leases); an input's staged row is
+deleted in the transaction that writes its image (tagged with the job and input position,
+unique together), so a job run again after its worker died skips every input already done and
+can never enrol one twice. The job's result is read back from those rows, so it lists the
+images of every attempt; per-image errors are kept in ``jobs.result`` as they happen.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass
 
-from sqlalchemy import delete, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.exc import IntegrityError
 
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
 from app.services.fitting import FitOptions, fit_json, fit_upload, thumbnail_png
 from app.services.jobs import set_state
+from app.services.leases import Heartbeat, claim, owns, release
 from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
 from engine.matching.fit import Fit
@@ -75,7 +83,8 @@ def start_job(services, gallery_id: str, uploads: list[Upload], opts: EnrollOpti
     """Stage the uploads, record a queued job, hand it to the runner; returns the job id."""
     try:
         with services.sessions.begin() as s:
-            job = Job(kind="enroll", state="queued", gallery_id=gallery_id, done=0, total=len(uploads))
+            job = Job(kind="enroll", state="queued", gallery_id=gallery_id, done=0, total=len(uploads),
+                      backend=services.runner.backend)
             s.add(job)
             s.flush()
             for i, (u, o) in enumerate(zip(uploads, opts.per_image)):
@@ -102,23 +111,46 @@ def run_enrollment_job(services, job_id: str) -> None:
 
 
 def _run(services, job_id: str) -> None:
+    runner = services.runner
+    me = runner.worker_id
+    c = claim(services.sessions, job_id, me, runner.lease_s, runner.max_attempts)
+    if c.status == "exhausted":
+        fail_exhausted(services, job_id)
+        return
+    if c.status != "claimed":  # ended, or a live worker has it (a duplicate message)
+        log.info("job %s not run here: %s", job_id, c.status)
+        return
     with services.sessions() as s:
         job = s.get(Job, job_id)
-        if job is None or job.state != "queued":
-            return
         gallery_id, total = job.gallery_id, job.total
-    set_state(services.sessions, job_id, state="running")
-    enrolled: list[dict] = []
-    errors: list[dict] = []
+    if runner.lease_s is None:
+        _work(services, job_id, gallery_id, total, threading.Event())
+        return
+    with Heartbeat(services.sessions, job_id, me, runner.lease_s) as beat:
+        _work(services, job_id, gallery_id, total, beat.lost)
+
+
+def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threading.Event) -> None:
+    """Enrol the inputs still staged, in order; each image, its progress and the staged input's
+    removal commit together, and only while this runner still owns the job (``lost`` unset and
+    ``owns`` inside the transaction), so a retry skips exactly what an earlier attempt committed."""
+    runner, me = services.runner, services.runner.worker_id
     for position in range(total):
-        if services.runner.stopping:
-            _finish(services, job_id, "failed", enrolled, errors,
+        if lost.is_set():
+            log.warning("job %s: lease lost to another worker; stopping without writing", job_id)
+            return
+        if runner.stopping:
+            if runner.lease_s is not None:  # a queue worker stopping: another goes on from here
+                release(services.sessions, job_id, me)
+                return
+            n = _enrolled_count(services, job_id)
+            _finish(services, job_id, "failed",
                     f"The server was stopped after {position} of {total} images "
-                    f"({len(enrolled)} enrolled); send the remaining images again.")
+                    f"({n} enrolled); send the remaining images again.")
             return
         with services.sessions() as s:
             item = s.get(JobInput, (job_id, position))
-            if item is None:
+            if item is None:  # done by an earlier attempt
                 continue
             data, filename, options = item.data, item.filename, dict(item.options)
         try:
@@ -126,49 +158,89 @@ def _run(services, job_id: str) -> None:
             opts = FitOptions(**options)
             fit, image = fit_upload(upload, opts)
             row = _image_row(gallery_id, upload, fit, image, services.settings.thumbnail_px)
+            row.job_id, row.job_position = job_id, position
         except VmatchError as exc:
-            errors.append({"index": position, "filename": filename, "detail": str(exc)})
+            error = {"index": position, "filename": filename, "detail": str(exc)}
             with services.sessions.begin() as s:
+                job = s.get(Job, job_id)
+                if not owns(job, me):
+                    return
+                errors = list((job.result or {}).get("errors", [])) + [error]
+                job.result = {"images": [], "errors": errors}  # a new dict: the JSON column sees it
+                job.done = position + 1
                 s.execute(delete(JobInput).where(JobInput.job_id == job_id, JobInput.position == position))
-                s.get(Job, job_id).done = position + 1
             continue
         # One transaction: the image, the progress and the staged upload's removal.
         gone = False
         try:
             with services.sessions.begin() as s:
+                job = s.get(Job, job_id)
+                if not owns(job, me):
+                    return
                 if gallery_id is None or s.get(Gallery, gallery_id) is None:
                     gone = True
                 else:
                     s.add(row)
                     s.execute(delete(JobInput).where(JobInput.job_id == job_id, JobInput.position == position))
-                    job = s.get(Job, job_id)
                     job.done = position + 1
                     job.updated_at = utcnow()
         except IntegrityError:  # the gallery went between the check and the commit
             gone = True
         if gone:
-            _finish(services, job_id, "failed", enrolled, errors,
-                    "The gallery was deleted while its images were being enrolled.")
+            _finish(services, job_id, "failed", "The gallery was deleted while its images were being enrolled.")
             return
         services.fit_cache.put(row.id, fit)
-        enrolled.append({"id": row.id, "filename": filename, "fit": row.fit_json})
-    if enrolled:
-        _finish(services, job_id, "done", enrolled, errors, None)
+    result = _result(services, job_id)
+    if result["images"]:
+        _finish(services, job_id, "done", None)
     else:
-        first = errors[0]["detail"] if errors else "no images"
-        _finish(services, job_id, "failed", enrolled, errors,
+        first = result["errors"][0]["detail"] if result["errors"] else "no images"
+        _finish(services, job_id, "failed",
                 f"None of the {total} images could be enrolled; the first problem: {first}")
 
 
-def _finish(services, job_id: str, state: str, enrolled: list, errors: list, error: str | None) -> None:
-    with services.sessions.begin() as s:
+def _enrolled_count(services, job_id: str) -> int:
+    with services.sessions() as s:
+        return s.scalar(select(func.count()).select_from(Image).where(Image.job_id == job_id))
+
+
+def _result(services, job_id: str) -> dict:
+    """What the job did, from the database (every attempt's images and per-image errors)."""
+    with services.sessions() as s:
+        job = s.get(Job, job_id)
+        errors = list((job.result or {}).get("errors", [])) if job is not None else []
+        rows = s.execute(select(Image.id, Image.filename, Image.fit_json).where(Image.job_id == job_id)
+                         .order_by(Image.job_position)).all()
+    return {"images": [{"id": i, "filename": f, "fit": j} for i, f, j in rows], "errors": errors}
+
+
+def fail_exhausted(services, job_id: str) -> None:
+    """End a job that was cut off ``max_attempts`` times (each time its worker stopped)."""
+    with services.sessions() as s:
         job = s.get(Job, job_id)
         if job is None:
             return
+        done, total, attempts = job.done, job.total, job.attempts
+    _finish(services, job_id, "failed",
+            f"The job was cut off {attempts} times (its worker stopped before it finished); "
+            f"{done} of {total} images were processed; send the remaining images again.", owner=None)
+
+
+def _finish(services, job_id: str, state: str, error: str | None, owner: str | None = "runner") -> None:
+    """Record the outcome and drop the staged inputs; only the owning runner may (``owner``
+    None: whoever ends a job nobody owns any more)."""
+    result = _result(services, job_id)
+    with services.sessions.begin() as s:
+        job = s.get(Job, job_id)
+        if job is None or job.state in ("done", "failed"):
+            return
+        if owner is not None and not owns(job, services.runner.worker_id):
+            return
         job.state = state
         job.error = error
-        job.result = {"images": enrolled, "errors": errors}
+        job.result = result
         job.updated_at = utcnow()
+        job.lease_until = None
         s.execute(delete(JobInput).where(JobInput.job_id == job_id))
 
 

@@ -3,13 +3,25 @@
 The runner is one small interface (``submit(fn, *args)``, ``shutdown()``, ``stopping``):
 the embedded default runs jobs in-process on a thread pool; a distributed queue can take its
 place, since a job's inputs live in the database (``job_inputs``) and the function needs
-only the job id. A job still queued or running when its server process dies is marked
-failed with a reason at the next start (``fail_interrupted_jobs``), never left running.
+only the job id. Two runners exist:
+
+- ``ThreadJobRunner`` (``VMATCH_JOB_BACKEND=thread``, the default): jobs run in the server
+  process, and a job of that backend still queued or running when the process dies is marked
+  failed with a reason at the next start (``fail_interrupted_jobs``), never left running. One
+  server process per database with this backend.
+- ``app.services.queue.CeleryJobRunner`` (``celery``): the server only sends the job id to a
+  Celery queue; ``vmatch worker`` processes run it under a lease (app.services.leases). A
+  server starting leaves those jobs alone: workers re-send jobs whose lease expired.
+
+A runner says who it is (``backend``, ``worker_id``) and how it holds jobs (``lease_s``: None
+for a lease that never expires; ``max_attempts``: claims before a job ends failed).
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import socket
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, Callable, Protocol
@@ -28,6 +40,11 @@ ACTIVE_STATES = ("queued", "running")
 class JobRunner(Protocol):
     """Where jobs run. ``fn(*args)`` must record its own progress and outcome in the database."""
 
+    backend: str
+    worker_id: str
+    lease_s: float | None
+    max_attempts: int
+
     @property
     def stopping(self) -> bool: ...
 
@@ -43,7 +60,12 @@ class ThreadJobRunner:
     reason) and drops jobs not yet started (they read failed at the next start).
     """
 
+    backend = "thread"
+    lease_s = None  # the process is the owner: its jobs end with it (fail_interrupted_jobs)
+    max_attempts = 1
+
     def __init__(self, workers: int = 2) -> None:
+        self.worker_id = f"thread:{socket.gethostname()}:{os.getpid()}"
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="vmatch-job")
         self._stop = threading.Event()
 
@@ -67,7 +89,8 @@ def _log_failure(fut: Future) -> None:
 
 def job_record(job: Job) -> dict:
     out = {"id": job.id, "kind": job.kind, "state": job.state, "done": job.done, "total": job.total,
-           "gallery_id": job.gallery_id, "created_at": job.created_at, "updated_at": job.updated_at}
+           "gallery_id": job.gallery_id, "attempts": job.attempts, "created_at": job.created_at,
+           "updated_at": job.updated_at}
     if job.result is not None:
         out["result"] = job.result
     if job.error is not None:
@@ -83,9 +106,10 @@ def get_job(session: Session, job_id: str) -> Job:
 
 
 def fail_interrupted_jobs(session_factory: sessionmaker[Session]) -> int:
-    """Mark every queued/running job failed (called once at start, before jobs run)."""
+    """Mark every queued/running job of the embedded runner failed (called once at start of a
+    thread-backend server, before jobs run). Queue jobs are left to the workers."""
     with session_factory.begin() as s:
-        jobs = s.scalars(select(Job).where(Job.state.in_(ACTIVE_STATES))).all()
+        jobs = s.scalars(select(Job).where(Job.state.in_(ACTIVE_STATES), Job.backend == "thread")).all()
         for job in jobs:
             job.state = "failed"
             job.error = (f"The server stopped before this job finished ({job.done} of {job.total} "
