@@ -18,6 +18,7 @@ from engine.core.errors import VmatchError
 # Command modules, in help order. Each owns its commands (see module docstrings).
 _COMMAND_MODULES = (
     "app.cli.serve_cmd",
+    "app.cli.worker_cmd",
     "app.cli.models_cmd",
     "app.cli.render_cmd",
     "app.cli.fit_cmd",

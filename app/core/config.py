@@ -10,6 +10,7 @@ import os
 import sys
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -30,7 +31,23 @@ class Settings(BaseSettings):
     max_body_mb: float = Field(20.0, gt=0, description="largest accepted request body, in megabytes")
     max_image_megapixels: float = Field(40.0, gt=0, description="largest accepted image, in megapixels")
     max_images_per_request: int = Field(64, ge=1, description="most image parts in one enrollment request")
-    job_workers: int = Field(2, ge=1, description="threads running enrollment jobs")
+    job_workers: int = Field(2, ge=1, description="threads running enrollment jobs (job_backend=thread)")
+    job_backend: Literal["thread", "celery"] = Field(
+        "thread", description="where enrollment jobs run: 'thread' (in the server process, one server per "
+                              "database) or 'celery' (sent to VMATCH_BROKER_URL, run by `vmatch worker` processes)")
+    broker_url: str = Field("redis://127.0.0.1:6379/0", description="the Celery broker (Redis) for job_backend=celery")
+    job_lease_s: float = Field(30.0, ge=1, description="a queue worker's lease on its job, renewed every third of "
+                                                       "it; a worker silent this long is taken for dead")
+    job_max_attempts: int = Field(3, ge=1, description="workers that may take a job up before it ends failed")
+    job_requeue_s: float = Field(600.0, ge=1, description="a queued job unchanged this long is sent again (a "
+                                                          "message the broker lost)")
+    job_visibility_s: float = Field(3600.0, ge=10, description="Redis hands an unacknowledged job message to "
+                                                               "another worker after this (a backstop: leases "
+                                                               "recover faster)")
+    store_dir: Path | None = Field(None, description="root of the file store every process shares (previews); "
+                                                     "default: the data folder")
+    calibration_ttl_s: float = Field(1.0, ge=0, description="how long a process trusts its calibration before "
+                                                            "checking the database for one another process put")
     fit_cache_size: int = Field(5000, ge=0, description="deserialised fits kept in memory, by image id "
                                                         "(about 1 MB each)")
     preload_fits: bool = Field(True, description="at start, load the stored fits into the cache in the "
@@ -53,7 +70,7 @@ class Settings(BaseSettings):
 
     @property
     def previews_dir(self) -> Path:
-        return self.data_dir / "previews"
+        return (self.store_dir or self.data_dir) / "previews"
 
     @property
     def max_body_bytes(self) -> int:

@@ -7,12 +7,18 @@ packaged default (engine.decision.calibration.default_calibration). A calibratio
 missing, malformed or made for the other spectrum is refused with a sentence and the one in
 force stays: an upload answers 400; a bad settings file at start is logged and listed under
 ``problems`` (``GET /v1/calibrations``), and the next in the order is used.
+
+Several API processes share one database: each keeps the calibrations in memory and, at most
+every ``VMATCH_CALIBRATION_TTL_S`` (1 s), compares the newest upload's id with the one it
+holds, so a PUT or DELETE through one process is in force in all of them a second later (at
+once in the process that took it).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass
 
 from sqlalchemy import delete, select
@@ -41,6 +47,9 @@ class CalibrationStore:
         self._settings = settings
         self._lock = threading.Lock()
         self._active: dict[str, Active] = {}
+        self._row_id: dict[str, str | None] = {}  # the newest upload's id behind _active (None: none)
+        self._checked: dict[str, float] = {}  # monotonic time of the last look at the database
+        self._ttl_s = float(getattr(settings, "calibration_ttl_s", 1.0))
         self.problems: list[str] = []
 
     def _file_setting(self, spectrum: str):
@@ -55,24 +64,52 @@ class CalibrationStore:
             except VmatchError as exc:
                 msg = f"{exc}; using the packaged default {spectrum} calibration"
                 log.error(msg)
-                self.problems.append(msg)
+                if msg not in self.problems:
+                    self.problems.append(msg)
         return Active(default_calibration(spectrum), "default")
+
+    def _newest(self, s, spectrum: str):
+        return s.scalars(select(CalibrationRecord).where(CalibrationRecord.spectrum == spectrum)
+                         .order_by(CalibrationRecord.created_at.desc()).limit(1)).first()
+
+    def _install(self, spectrum: str, row) -> None:
+        active = None
+        if row is not None:
+            try:
+                active = Active(parse_calibration(row.record, spectrum, "stored calibration"), "uploaded")
+            except VmatchError as exc:  # a row written by another version
+                if f"{exc}; ignored" not in self.problems:
+                    self.problems.append(f"{exc}; ignored")
+        active = active or self._fallback(spectrum)
+        with self._lock:
+            self._active[spectrum] = active
+            self._row_id[spectrum] = None if row is None else row.id
+            self._checked[spectrum] = time.monotonic()
 
     def load(self) -> None:
         """At start: each spectrum's newest upload, else its settings file, else the default."""
         with self._sessions() as s:
-            rows = {sp: s.scalars(select(CalibrationRecord).where(CalibrationRecord.spectrum == sp)
-                                  .order_by(CalibrationRecord.created_at.desc()).limit(1)).first()
-                    for sp in SPECTRA}
+            rows = {sp: self._newest(s, sp) for sp in SPECTRA}
         for sp in SPECTRA:
-            active = None
-            if rows[sp] is not None:
-                try:
-                    active = Active(parse_calibration(rows[sp].record, sp, "stored calibration"), "uploaded")
-                except VmatchError as exc:  # a row written by another version
-                    self.problems.append(f"{exc}; ignored")
-            with self._lock:
-                self._active[sp] = active or self._fallback(sp)
+            self._install(sp, rows[sp])
+
+    def _check(self, spectrum: str) -> None:
+        """Another process may have put or reset a calibration: every ``calibration_ttl_s``
+        compare the newest row's id (one indexed query) and reload when it changed."""
+        with self._lock:
+            fresh = time.monotonic() - self._checked.get(spectrum, -1e9) < self._ttl_s
+            known = self._row_id.get(spectrum, "?")
+        if fresh:
+            return
+        with self._sessions() as s:
+            newest = s.scalars(select(CalibrationRecord.id).where(CalibrationRecord.spectrum == spectrum)
+                               .order_by(CalibrationRecord.created_at.desc()).limit(1)).first()
+            if newest == known:
+                with self._lock:
+                    self._checked[spectrum] = time.monotonic()
+                return
+            row = self._newest(s, spectrum)
+        self._install(spectrum, row)
 
     def get(self, spectrum: str) -> Calibration:
         return self.active(spectrum).calibration
@@ -80,13 +117,9 @@ class CalibrationStore:
     def active(self, spectrum: str) -> Active:
         if spectrum not in SPECTRA:
             raise InputError(f"spectrum must be 'visible' or 'nir', got {spectrum!r}")
+        self._check(spectrum)
         with self._lock:
-            a = self._active.get(spectrum)
-        if a is None:  # used before load(): the fallback
-            a = self._fallback(spectrum)
-            with self._lock:
-                self._active.setdefault(spectrum, a)
-        return a
+            return self._active[spectrum]
 
     def put(self, spectrum: str, record: dict) -> Active:
         """Check ``record`` (InputError: malformed or for the other spectrum; nothing changes),
@@ -95,11 +128,14 @@ class CalibrationStore:
             raise InputError(f"spectrum must be 'visible' or 'nir', got {spectrum!r}")
         cal = parse_calibration(record, spectrum, "the uploaded calibration")
         with self._sessions() as s:
-            s.add(CalibrationRecord(spectrum=spectrum, record=cal.to_json()))
+            row = CalibrationRecord(spectrum=spectrum, record=cal.to_json())
+            s.add(row)
             s.commit()
         a = Active(cal, "uploaded")
         with self._lock:
             self._active[spectrum] = a
+            self._row_id[spectrum] = row.id
+            self._checked[spectrum] = time.monotonic()
         return a
 
     def reset(self, spectrum: str) -> Active:
@@ -112,4 +148,6 @@ class CalibrationStore:
         a = self._fallback(spectrum)
         with self._lock:
             self._active[spectrum] = a
+            self._row_id[spectrum] = None
+            self._checked[spectrum] = time.monotonic()
         return a

@@ -20,6 +20,16 @@ from app.services.previews import PreviewStore
 log = logging.getLogger("vmatch.services")
 
 
+def make_runner(settings: Settings) -> JobRunner:
+    """The runner the settings name: the embedded thread pool, or the Celery queue (imported
+    only then, so the embedded default needs no broker and no celery package)."""
+    if settings.job_backend == "celery":
+        from app.services.queue import CeleryJobRunner
+
+        return CeleryJobRunner(settings)
+    return ThreadJobRunner(settings.job_workers)
+
+
 @dataclass
 class Services:
     settings: Settings
@@ -34,16 +44,18 @@ class Services:
 
     @classmethod
     def start(cls, settings: Settings, runner: JobRunner | None = None) -> "Services":
-        """Open the database, apply migrations, fail jobs a previous process left unfinished."""
+        """Open the database, apply migrations, fail jobs a previous process left unfinished
+        (embedded runner only). ``runner`` defaults to the one ``VMATCH_JOB_BACKEND`` names."""
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         engine = make_engine(settings.resolved_database_url)
         upgrade_to_head(engine)
         sessions = make_session_factory(engine)
-        interrupted = fail_interrupted_jobs(sessions)
+        runner = runner or make_runner(settings)
+        # Only the embedded runner's jobs die with a process; queue jobs belong to the workers.
+        interrupted = fail_interrupted_jobs(sessions) if runner.backend == "thread" else 0
         services = cls(settings=settings, engine=engine, sessions=sessions,
                        previews=PreviewStore(settings.previews_dir, settings.max_previews),
-                       fit_cache=FitCache(settings.fit_cache_size),
-                       runner=runner or ThreadJobRunner(settings.job_workers),
+                       fit_cache=FitCache(settings.fit_cache_size), runner=runner,
                        interrupted_jobs=interrupted, calibrations=CalibrationStore(sessions, settings))
         services.calibrations.load()
         if settings.preload_fits and settings.fit_cache_size > 0:
