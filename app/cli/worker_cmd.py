@@ -1,4 +1,4 @@
-"""``vmatch worker [--data-dir DIR] [--name NAME]``: a queue worker for enrollment jobs.
+"""``vmatch worker [--data-dir DIR] [--name NAME] [--also-queues Q1,Q2]``: a queue worker for enrollment jobs.
 
 Needs ``VMATCH_JOB_BACKEND=celery`` and ``VMATCH_BROKER_URL`` (Redis), and the same
 ``VMATCH_DATABASE_URL`` and ``VMATCH_STORE_DIR`` as the API processes. One process runs one
@@ -10,6 +10,7 @@ images; ``kill -9`` is survived too (app.services.queue).
 from __future__ import annotations
 
 import os
+import re
 
 
 def register(sub) -> None:
@@ -19,6 +20,8 @@ def register(sub) -> None:
     p = sub.add_parser("worker", help="run a queue worker for enrollment jobs (VMATCH_JOB_BACKEND=celery)")
     p.add_argument("--data-dir", default=None, help="folder for the database and previews (VMATCH_DATA_DIR)")
     p.add_argument("--name", default=None, help="Celery node name (default celery@<host>); unique per worker")
+    p.add_argument("--also-queues", default="", metavar="Q1,Q2",
+                   help="more queues to take jobs from, besides VMATCH_JOB_QUEUE (comma-separated)")
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
     p.set_defaults(func=run)
 
@@ -42,5 +45,9 @@ def run(args) -> None:
         from app.services.queue import run_worker
     except ModuleNotFoundError as exc:
         raise CliError(f"vmatch worker: {exc.name} is not installed; pip install 'vmatch[queue]'") from None
-    run_worker(settings, loglevel=args.log_level, hostname=args.name)
+    extra = tuple(q.strip() for q in args.also_queues.split(",") if q.strip())
+    bad = [q for q in extra if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", q)]
+    if bad:
+        raise CliError(f"vmatch worker: bad queue name {bad[0]!r} (letters, digits, _ . - only)")
+    run_worker(settings, loglevel=args.log_level, hostname=args.name, extra_queues=extra)
     return None

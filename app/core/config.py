@@ -36,6 +36,8 @@ class Settings(BaseSettings):
         "thread", description="where enrollment jobs run: 'thread' (in the server process, one server per "
                               "database) or 'celery' (sent to VMATCH_BROKER_URL, run by `vmatch worker` processes)")
     broker_url: str = Field("redis://127.0.0.1:6379/0", description="the Celery broker (Redis) for job_backend=celery")
+    job_queue: str = Field("vmatch", pattern=r"^[A-Za-z0-9_.-]{1,64}$",
+                           description="the queue jobs are sent to (deployments sharing one Redis use their own)")
     job_lease_s: float = Field(30.0, ge=1, description="a queue worker's lease on its job, renewed every third of "
                                                        "it; a worker silent this long is taken for dead")
     job_max_attempts: int = Field(3, ge=1, description="workers that may take a job up before it ends failed")

@@ -222,8 +222,9 @@ def fail_exhausted(services, job_id: str) -> None:
             return
         done, total, attempts = job.done, job.total, job.attempts
     _finish(services, job_id, "failed",
-            f"The job was cut off {attempts} times (its worker stopped before it finished); "
-            f"{done} of {total} images were processed; send the remaining images again.", owner=None)
+            f"The job's worker stopped before it finished, {attempts} time(s), the most allowed "
+            f"(VMATCH_JOB_MAX_ATTEMPTS); {done} of {total} images were processed; "
+            f"send the remaining images again.", owner=None)
 
 
 def _finish(services, job_id: str, state: str, error: str | None, owner: str | None = "runner") -> None:

@@ -38,7 +38,6 @@ from app.services.leases import expired_jobs
 log = logging.getLogger("vmatch.queue")
 
 TASK = "vmatch.run_job"
-QUEUE = "vmatch"
 # The job functions a message may name (nothing else is imported from a message).
 JOB_FUNCTIONS = {"app.services.enrollment:run_enrollment_job"}
 
@@ -61,7 +60,7 @@ def make_celery(settings) -> Celery:
     app = Celery("vmatch", broker=settings.broker_url, set_as_current=False)
     app.conf.update(
         task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,
-        task_ignore_result=True, task_default_queue=QUEUE, task_serializer="json", accept_content=["json"],
+        task_ignore_result=True, task_default_queue=settings.job_queue, task_serializer="json", accept_content=["json"],
         broker_transport_options={"visibility_timeout": settings.job_visibility_s},
         broker_connection_retry_on_startup=True, worker_hijack_root_logger=False,
         worker_cancel_long_running_tasks_on_connection_loss=False,
@@ -85,6 +84,7 @@ class CeleryJobRunner:
     def __init__(self, settings, celery: Celery | None = None, role: str = "api") -> None:
         self.celery = celery or make_celery(settings)
         self.worker_id = f"{role}:{socket.gethostname()}:{os.getpid()}"
+        self.queue = settings.job_queue
         self.lease_s = settings.job_lease_s
         self.max_attempts = settings.job_max_attempts
         self._stop = threading.Event()
@@ -98,7 +98,7 @@ class CeleryJobRunner:
         away is logged; the job stays queued and a worker's reaper sends it again later."""
         _services, job_id = args
         try:
-            self.celery.send_task(TASK, args=[function_name(fn), job_id], queue=QUEUE,
+            self.celery.send_task(TASK, args=[function_name(fn), job_id], queue=self.queue,
                                   retry=True, retry_policy={"max_retries": 2, "interval_start": 0.2})
         except Exception:
             log.exception("could not send job %s to the queue; a worker will send it again", job_id)
@@ -164,9 +164,11 @@ class Reaper:
         return acted
 
 
-def run_worker(settings, loglevel: str = "info", hostname: str | None = None) -> None:
+def run_worker(settings, loglevel: str = "info", hostname: str | None = None,
+               extra_queues: tuple[str, ...] = ()) -> None:
     """Run one worker process until it is stopped (SIGTERM/SIGINT: the job in hand is given
-    back between two images, and another worker goes on with it)."""
+    back between two images, and another worker goes on with it). It consumes
+    ``VMATCH_JOB_QUEUE`` and ``extra_queues``; its reaper re-sends to ``VMATCH_JOB_QUEUE``."""
     global _worker_services
     from celery.signals import worker_shutting_down
 
@@ -180,7 +182,8 @@ def run_worker(settings, loglevel: str = "info", hostname: str | None = None) ->
     _worker_services = services
     worker_shutting_down.connect(lambda **_: runner.shutdown(wait=False), weak=False)
     reaper = Reaper(services).start()
-    argv = ["worker", "--pool=solo", "--concurrency=1", f"--loglevel={loglevel}", "-Q", QUEUE,
+    argv = ["worker", "--pool=solo", "--concurrency=1", f"--loglevel={loglevel}",
+            "-Q", ",".join(dict.fromkeys((settings.job_queue, *extra_queues))),
             "--without-gossip", "--without-mingle"]
     if hostname:
         argv += ["-n", hostname]

@@ -66,3 +66,16 @@ def start_serve(data_dir: Path, port: int, extra_env: dict | None = None) -> sub
         time.sleep(0.1)
     proc.kill()
     raise RuntimeError("vmatch serve did not answer /healthz within 60 s")
+
+
+def start_worker(env: dict, name: str, log_path: Path | None = None) -> subprocess.Popen:
+    """``vmatch worker`` in a fresh process; ``env`` adds the VMATCH_* settings (backend, broker,
+    database). Its output goes to ``log_path`` (read it when a test fails) or is dropped."""
+    full = {**os.environ, "VMATCH_JOB_BACKEND": "celery", **env}
+    out = open(log_path, "ab") if log_path else subprocess.DEVNULL
+    try:
+        return subprocess.Popen([sys.executable, "-m", "app", "worker", "--name", name, "--log-level", "warning"],
+                                cwd=ROOT, env=full, stdout=out, stderr=subprocess.STDOUT)
+    finally:
+        if log_path:
+            out.close()
