@@ -27,12 +27,13 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
+from sqlalchemy import String
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_jobs import COLOURS, MODELS, start_redis, start_workers  # noqa: E402
+from bench_jobs import COLOURS, MODELS, start_redis, start_workers, stop_all  # noqa: E402
 
 from tests.app.live import free_port, start_serve  # noqa: E402
 
@@ -75,6 +76,22 @@ def enrol(url: str, n: int, views) -> dict[str, str]:
     return ids
 
 
+def stored_bytes(db: str) -> dict[str, float]:
+    """Mean bytes per enrolled image row, by column (what the database grows by per image)."""
+    from sqlalchemy import func, select
+
+    from app.db.models import Image
+    from app.db.session import make_engine, make_session_factory
+
+    engine = make_engine(db)
+    with make_session_factory(engine)() as s:
+        cols = {"fit_blob": Image.fit_blob, "original": Image.original, "thumbnail": Image.thumbnail}
+        out = {k: float(s.scalar(select(func.avg(func.length(c))))) for k, c in cols.items()}
+        out["fit_json"] = float(s.scalar(select(func.avg(func.length(func.cast(Image.fit_json, String))))))
+    engine.dispose()
+    return out
+
+
 def recognize(url: str, probe) -> tuple[int, float, str | None]:
     t0 = time.perf_counter()
     try:
@@ -114,6 +131,7 @@ def main() -> None:
         print(f"enrolled {len(ids)} galleries ({3 * len(ids)} images, {2 * len(ids)} via jobs) in "
               f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
 
+        per_image = stored_bytes(db)
         rng = random.Random(args.seed)
         picks = [rng.randrange(args.galleries) for _ in range(args.requests)]
         t0 = time.perf_counter()
@@ -135,15 +153,7 @@ def main() -> None:
         names = [m["gallery_name"] for m in r.json().get("matches", [])]
         b_get = httpx.get(f"{urls[1]}/v1/galleries/{ids[gone]}").status_code
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        redis_proc.terminate()
-        redis_proc.wait(timeout=10)
+        stop_all([*procs, redis_proc])
 
     print(f"\n{args.requests} concurrent POST /v1/recognize on 2 API processes + 2 workers "
           f"({args.galleries} galleries, {3 * args.galleries} images enrolled)")
@@ -151,6 +161,9 @@ def main() -> None:
     print(f"latency p50 {statistics.median(lat):.2f} s, p95 {p95:.2f} s, max {lat[-1]:.2f} s; "
           f"wall {wall:.1f} s = {args.requests / wall:.2f} recognitions/s")
     print(f"right gallery first: {right} of {args.requests}")
+    total = sum(per_image.values())
+    print("stored per enrolled image: " + ", ".join(f"{k} {v / 1e3:.0f} kB" for k, v in per_image.items())
+          + f"; total {total / 1e3:.0f} kB = {1e9 / total:.0f} images per GB of database")
     print(f"deleted {gone} through A ({deleted}); B: GET {b_get}, recognize lists it: {gone in names} "
           f"(answer {r.status_code}, {len(names)} galleries)")
 

@@ -70,6 +70,16 @@ def start_workers(env: dict, folder: Path) -> list[subprocess.Popen]:
     return procs
 
 
+def stop_all(procs: list[subprocess.Popen]) -> None:
+    """SIGTERM each process (in order: the broker last), then wait; kill what does not end."""
+    for p in procs:
+        p.terminate()
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
 def make_shots(n: int):
     from tests.app.conftest import render_shot
 
@@ -152,15 +162,7 @@ def main() -> None:
         for c in clients.values():
             c.__exit__(None, None, None)
     finally:
-        for w in workers:
-            w.terminate()
-        for w in workers:
-            try:
-                w.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                w.kill()
-        redis_proc.terminate()
-        redis_proc.wait(timeout=10)
+        stop_all([*workers, redis_proc])
     fit = "pose search" if args.search else "known model and pose"
     print(f"\nEnrollment throughput, {args.jobs} jobs x {args.images} images per round ({fit}), "
           f"{os.cpu_count()} CPUs, medians of {args.rounds} rounds")

@@ -79,17 +79,23 @@ def _wait(client, job_id, until, alive=(), timeout=120.0) -> dict:
     raise AssertionError(f"job {job_id} never got there: {job}")
 
 
+def _enrol(client, name: str, n: int, shot) -> tuple[dict, str]:
+    """A gallery and a job of ``n`` copies of ``shot`` named 00.png, 01.png, ...; (gallery, job id)."""
+    g = client.post("/v1/galleries", json={"name": name}).json()
+    r = client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i:02d}.png") for i in range(n)],
+                    data=known_pose_fields(shot))
+    assert r.status_code == 202, r.text
+    return g, r.json()["job"]
+
+
 def test_a_job_runs_on_a_worker_process(client_factory, queue_env, workers, shot):
     s, env = queue_env
     c = _client(client_factory, s)
     w1 = workers(env, "w1")
-    g = c.post("/v1/galleries", json={"name": "queued"}).json()
-    r = c.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i}.png") for i in range(3)],
-               data=known_pose_fields(shot))
-    assert r.status_code == 202, r.text
-    job = _wait(c, r.json()["job"], lambda j: j["state"] in ("done", "failed"), [w1])
+    g, job_id = _enrol(c, "queued", 3, shot)
+    job = _wait(c, job_id, lambda j: j["state"] in ("done", "failed"), [w1])
     assert job["state"] == "done" and job["done"] == 3 and job["attempts"] == 1, job
-    assert [x["filename"] for x in job["result"]["images"]] == ["0.png", "1.png", "2.png"]
+    assert [x["filename"] for x in job["result"]["images"]] == ["00.png", "01.png", "02.png"]
     assert c.get(f"/v1/galleries/{g['id']}").json()["image_count"] == 3
 
 
@@ -97,11 +103,8 @@ def test_an_api_process_starting_leaves_running_queue_jobs_alone(client_factory,
     s, env = queue_env
     c = _client(client_factory, s)
     w1 = workers(env, "w1")
-    g = c.post("/v1/galleries", json={"name": "kept running"}).json()
     n = 8
-    r = c.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i}.png") for i in range(n)],
-               data=known_pose_fields(shot))
-    job_id = r.json()["job"]
+    _, job_id = _enrol(c, "kept running", n, shot)
     _wait(c, job_id, lambda j: j["done"] >= 1, [w1])
     c2 = _client(client_factory, s)  # a second API process starts meanwhile
     assert c2.get(f"/v1/jobs/{job_id}").json()["state"] == "running"
@@ -121,11 +124,8 @@ def test_kill_9_of_a_worker_mid_enrolment(client_factory, queue_env, workers, sh
     s = s.model_copy(update={"job_max_attempts": max_attempts})
     c = _client(client_factory, s)
     victim = workers(env, "victim")
-    g = c.post("/v1/galleries", json={"name": "interrupted"}).json()
     n = 10
-    r = c.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i:02d}.png") for i in range(n)],
-               data=known_pose_fields(shot))
-    job_id = r.json()["job"]
+    g, job_id = _enrol(c, "interrupted", n, shot)
     _wait(c, job_id, lambda j: j["done"] >= 2, [victim])
     victim.send_signal(signal.SIGKILL)
     victim.wait(timeout=10)
