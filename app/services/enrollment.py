@@ -141,7 +141,8 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
             return
         if runner.stopping:
             if runner.lease_s is not None:  # a queue worker stopping: another goes on from here
-                release(services.sessions, job_id, me)
+                if release(services.sessions, job_id, me):
+                    runner.submit(run_enrollment_job, services, job_id)
                 return
             n = _enrolled_count(services, job_id)
             _finish(services, job_id, "failed",

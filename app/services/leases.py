@@ -13,7 +13,9 @@ with an error well under the lease (30 s by default).
 
 Worked example: lease 30 s, worker A claims at 12:00:00 (lease to 12:00:30), renews at :10
 and :20, is killed at :25; at 12:00:50 the lease has expired, a reaper re-sends the job, B
-claims it (attempt 2) and skips the inputs A committed.
+claims it (attempt 2) and skips the inputs A committed. A worker stopped gracefully
+(SIGTERM) ``release``s its job between two images instead: queued again, the attempt not
+counted, and sent again at once.
 """
 
 from __future__ import annotations
@@ -73,13 +75,16 @@ def renew(sessions: sessionmaker[Session], job_id: str, worker: str, lease_s: fl
     return n == 1
 
 
-def release(sessions: sessionmaker[Session], job_id: str, worker: str) -> None:
-    """Give a running job back at once (a worker that is stopping): its lease ends now, so the
-    next reaper hands it to another worker, which goes on where this one stopped."""
+def release(sessions: sessionmaker[Session], job_id: str, worker: str) -> bool:
+    """Give a running job back (a worker that is stopping): it is ``queued`` again, claimable
+    at once, and the claim it had is not counted (a graceful stop is no failed attempt).
+    False when ``worker`` did not own it (nothing changed)."""
     with sessions.begin() as s:
-        s.execute(update(Job).where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
-                  .values(lease_until=utcnow() - timedelta(seconds=1))
-                  .execution_options(synchronize_session=False))
+        n = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
+                      .values(state="queued", worker=None, lease_until=None, attempts=Job.attempts - 1,
+                              updated_at=utcnow())
+                      .execution_options(synchronize_session=False)).rowcount
+    return n == 1
 
 
 def owns(job: Job | None, worker: str) -> bool:

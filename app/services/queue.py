@@ -104,7 +104,11 @@ class CeleryJobRunner:
             log.exception("could not send job %s to the queue; a worker will send it again", job_id)
 
     def shutdown(self, wait: bool = True) -> None:
+        """Tell a worker's job to stop between two images (it is given back); ``Services.close``
+        calls it with ``wait`` and then the broker connections are closed too."""
         self._stop.set()
+        if wait:
+            self.celery.close()
 
 
 class Reaper:

@@ -73,11 +73,14 @@ def test_a_lease_that_never_expires_is_never_taken_over(sessions):
     assert claim(sessions, jid, "worker:b", 30, 3).status == "busy"
 
 
-def test_release_hands_the_job_back_at_once(sessions):
+def test_release_hands_the_job_back_at_once_without_counting_the_attempt(sessions):
     jid = _job(sessions)
-    claim(sessions, jid, "worker:a", 30, 3)
-    release(sessions, jid, "worker:a")
-    assert claim(sessions, jid, "worker:b", 30, 3).status == "claimed"
+    claim(sessions, jid, "worker:a", 30, 1)
+    assert not release(sessions, jid, "worker:b")  # not its job: nothing changes
+    assert release(sessions, jid, "worker:a")
+    assert _get(sessions, jid).state == "queued"
+    c = claim(sessions, jid, "worker:b", 30, 1)  # even with one attempt allowed
+    assert (c.status, c.attempt) == ("claimed", 1)
 
 
 def test_heartbeat_keeps_the_lease_alive_and_notices_a_takeover(sessions):

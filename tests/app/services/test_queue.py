@@ -112,6 +112,24 @@ def test_an_api_process_starting_leaves_running_queue_jobs_alone(client_factory,
     assert job["state"] == "done" and job["done"] == n and job["attempts"] == 1
 
 
+def test_a_worker_stopped_with_sigterm_hands_its_job_to_another(client_factory, queue_env, workers, shot):
+    s, env = queue_env
+    env = {**env, "VMATCH_JOB_MAX_ATTEMPTS": "1"}  # a graceful hand-back is no failed attempt
+    c = _client(client_factory, s.model_copy(update={"job_max_attempts": 1}))
+    first = workers(env, "first")
+    n = 10
+    g, job_id = _enrol(c, "handed over", n, shot)
+    _wait(c, job_id, lambda j: j["done"] >= 1, [first])
+    first.send_signal(signal.SIGTERM)
+    assert first.wait(timeout=60) == 0  # it stopped after the image in hand
+    job = c.get(f"/v1/jobs/{job_id}").json()
+    assert job["state"] == "queued" and 1 <= job["done"] < n, job
+    second = workers(env, "second")
+    job = _wait(c, job_id, lambda j: j["state"] in ("done", "failed"), [second])
+    assert job["state"] == "done" and job["done"] == n and job["attempts"] == 1, job
+    assert c.get(f"/v1/galleries/{g['id']}").json()["image_count"] == n
+
+
 @pytest.mark.parametrize("max_attempts", [3, 1])
 def test_kill_9_of_a_worker_mid_enrolment(client_factory, queue_env, workers, shot, max_attempts):
     """Nothing half-written; the job is taken over by another worker and finished (attempt 2),
