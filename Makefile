@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: run test setup system-deps test-deps bench clean
+.PHONY: run worker test test-queue setup system-deps test-deps bench clean
 
 # System packages: Mesa's EGL for headless rendering (installed only when missing).
 system-deps:
@@ -26,6 +26,14 @@ setup: system-deps $(BIN)/vmatch
 
 run: setup
 	$(BIN)/vmatch serve --host $(HOST) --port $(PORT)
+
+# A queue worker for VMATCH_JOB_BACKEND=celery (Redis at VMATCH_BROKER_URL; docs/SCALING.md).
+worker: setup
+	VMATCH_JOB_BACKEND=celery $(BIN)/vmatch worker
+
+# The queue tests against a throw-away Redis and real workers, then the PostgreSQL run.
+test-queue: setup
+	PYTHON=$(BIN)/python bash scripts/ci-celery.sh
 
 test: setup test-deps
 	VMATCH_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -n 2 -q tests

@@ -16,6 +16,7 @@ from app.services.calibrations import CalibrationStore
 from app.services.fit_cache import FitCache
 from app.services.jobs import JobRunner, ThreadJobRunner, fail_interrupted_jobs
 from app.services.previews import PreviewStore
+from engine.core.errors import VmatchError
 
 log = logging.getLogger("vmatch.services")
 
@@ -24,8 +25,10 @@ def make_runner(settings: Settings) -> JobRunner:
     """The runner the settings name: the embedded thread pool, or the Celery queue (imported
     only then, so the embedded default needs no broker and no celery package)."""
     if settings.job_backend == "celery":
-        from app.services.queue import CeleryJobRunner
-
+        try:
+            from app.services.queue import CeleryJobRunner
+        except ModuleNotFoundError as exc:
+            raise VmatchError(f"VMATCH_JOB_BACKEND=celery needs {exc.name}: pip install 'vmatch[queue]'") from None
         return CeleryJobRunner(settings)
     return ThreadJobRunner(settings.job_workers)
 
