@@ -1,6 +1,7 @@
 """The FastAPI application: ``create_app(settings)`` builds one; ``app`` is the default instance
 (``uvicorn app.main:app``). At start (lifespan) it applies the Alembic migrations, marks jobs a previous
-process left unfinished as failed (embedded runner; queue jobs belong to the workers), and serves the viewer at ``/`` from ``static/``."""
+process left unfinished as failed (embedded runner; queue jobs belong to the workers), and serves the
+viewer at ``/`` from ``static/``."""
 
 from __future__ import annotations
 

@@ -61,3 +61,33 @@ def test_a_preview_written_by_one_process_is_served_by_the_other(client_factory,
     assert (store / "previews" / url.rsplit("/", 1)[1]).is_file()
     got = b.get(url)
     assert got.status_code == 200 and got.content[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_two_real_server_processes_agree_after_a_deletion(tmp_path, shot, shot2):
+    """The same with two ``vmatch serve`` processes on one SQLite file, as in a deployment
+    (queue backend: a server starting fails no job; no job is sent here, so no broker is needed)."""
+    import httpx
+
+    from tests.app.live import free_port, start_serve
+
+    env = {"VMATCH_JOB_BACKEND": "celery", "VMATCH_BROKER_URL": "redis://127.0.0.1:9/0",
+           "VMATCH_STORE_DIR": str(tmp_path / "store")}
+    procs = []
+    try:
+        urls = []
+        for _ in range(2):
+            port = free_port()
+            procs.append(start_serve(tmp_path / "data", port, extra_env=env))
+            urls.append(f"http://127.0.0.1:{port}")
+        a, b = (httpx.Client(base_url=u, timeout=120) for u in urls)
+        g = a.post("/v1/galleries", json={"name": "red"}).json()
+        assert a.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()],
+                      data=known_pose_fields(shot)).status_code == 201
+        assert _recognize(b, shot2) == ["red"]
+        assert a.delete(f"/v1/galleries/{g['id']}").status_code == 204
+        assert _recognize(b, shot2) == []
+        assert b.get(f"/v1/galleries/{g['id']}").status_code == 404
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(timeout=20)
