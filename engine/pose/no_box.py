@@ -31,6 +31,14 @@ CONFIDENT_COST = 2.8
 # when the search got to them, else with their rough template and azimuth - so that in a
 # crowded scene the caller can pick another vehicle and fit it with its box.
 MAX_CANDIDATES = 6
+# A part of a vehicle is no vehicle: a fitted box that lies mostly (PART_INSIDE of its area)
+# inside another fitted box of at least PART_AREA times its area, costing at most PART_COST
+# times as much, is taken to be a part of that vehicle (a bumper and grille outline on
+# apollo-dev q11 fitted as a small side view, 3.19 against the whole car's 3.22), and the
+# larger one wins.
+PART_INSIDE = 0.8
+PART_AREA = 2.0
+PART_COST = 1.1
 
 
 def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine_each=1, flip_check=True) -> PoseEstimate:
@@ -73,6 +81,7 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
         raise NoVehicleFound("no vehicle found in the image")
     best, best_cost, best_box, fitted = None, math.inf, None, []
     found: dict[int, dict] = {}  # per rough box: what the full search made of it
+    results: list = []  # (estimate, choice_cost, rough box) of every full search
     for i, b in enumerate(boxes[:BOX_FITS]):  # the rest are only reported (candidates)
         try:
             est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
@@ -84,18 +93,41 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
         found[i] = {"bbox": [float(v) for v in est.bbox], "model": est.model,
                     "azimuth_deg": float(est.pose.azimuth_deg), "cost": float(cost), "fitted": True,
                     "confidence": float(est.details["confidence"])}
+        results.append((est, cost, b, i))
         if cost < best_cost:
             best, best_cost, best_box = est, cost, b
         if cost < CONFIDENT_COST:
             break
     if best is None:
         raise NoVehicleFound("no vehicle found in the image")
+    whole = _whole_vehicle(best, best_cost, results)
+    if whole is not None:
+        best, best_cost, best_box, _ = whole
     # Everything but the winner's own pose refinement counts as model selection.
     best.timings_ms["model_selection"] = (time.perf_counter() - t0) * 1000.0 - best.timings_ms["pose"]
     best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + fitted
     best.details["rough_box"] = list(map(float, best_box))
-    best.details["candidates"] = _candidates(boxes, rough, found)
+    win = next(i for est, _, _, i in results if est is best)
+    best.details["candidates"] = _candidates(boxes, rough, found, win)
     return best
+
+
+def _inside_fraction(a, b) -> float:
+    """Share of box a's area [x, y, w, h] that lies inside box b."""
+    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    return ix * iy / max(a[2] * a[3], 1e-9)
+
+
+def _whole_vehicle(best, best_cost: float, results: list):
+    """The fitted result whose vehicle the winner is a part of (see PART_INSIDE), or None.
+    Worked number: a 175 x 54 px winner at cost 3.19 wholly inside a 334 x 343 px fit at 3.22
+    (12x its area, 1.01x its cost) gives way to it."""
+    a = best.bbox
+    wholes = [r for r in results if r[0] is not best
+              and r[0].bbox[2] * r[0].bbox[3] >= PART_AREA * a[2] * a[3]
+              and r[1] <= PART_COST * best_cost and _inside_fraction(a, r[0].bbox) >= PART_INSIDE]
+    return min(wholes, key=lambda r: r[1]) if wholes else None
 
 
 def _rough_entry(box, cand) -> dict:
@@ -103,13 +135,14 @@ def _rough_entry(box, cand) -> dict:
             "cost": float(cand.score.robust * 2.0), "fitted": False, "confidence": None}
 
 
-def _candidates(boxes, rough, found: dict[int, dict]) -> list[dict]:
-    """The searched boxes as candidate vehicles: the winner (lowest ``choice_cost``) first,
-    then the other fitted ones by cost, then those the search did not reach (a confident fit
+def _candidates(boxes, rough, found: dict[int, dict], win: int) -> list[dict]:
+    """The searched boxes as candidate vehicles: the winner (box ``win``: the lowest
+    ``choice_cost`` unless it was a part of another, ``_whole_vehicle``) first, then the other
+    fitted ones by cost, then those the search did not reach (a confident fit
     came first) by their rough robust distance x 2 (the worst shading factor: a rough
     placement is not judged by shading); one whose box repeats an earlier one's (IoU >= 0.5)
     is dropped."""
-    out = sorted(found.values(), key=lambda e: e["cost"])
+    out = [found[win]] + sorted((e for i, e in found.items() if i != win), key=lambda e: e["cost"])
     out += sorted((_rough_entry(b, c) for i, (b, c) in enumerate(zip(boxes, rough)) if i not in found),
                   key=lambda e: e["cost"])
     kept: list[dict] = []
