@@ -232,12 +232,19 @@ class OpenSet(BaseModel):
     calibration: CalibrationSummary | None = None
 
 
+class RetrievalInfo(BaseModel):
+    two_stage: bool = Field(..., description="true: descriptor search, then NMD re-rank of the candidates")
+    candidates: int = Field(..., description="enrolled images the index handed to the NMD re-rank")
+    indexed: int = Field(..., description="enrolled images of the spectrum in the index")
+
+
 class RecognizeResponse(BaseModel):
     probe: FitOut
     matches: list[RecognizeMatch]
     open_set: OpenSet | None = None
     method: str = "full"
     compared: int = Field(..., description="enrolled images the probe was compared with")
+    retrieval: RetrievalInfo | None = Field(None, description="set when recognition was two-stage (at scale)")
     timings_ms: dict[str, float]
 
 

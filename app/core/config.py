@@ -35,6 +35,10 @@ class Settings(BaseSettings):
                                                         "(about 1 MB each)")
     preload_fits: bool = Field(True, description="at start, load the stored fits into the cache in the "
                                                  "background so the first recognition is fast")
+    retrieval_candidates: int = Field(300, ge=1, description="recognition at scale: enrolled fits the "
+                                      "descriptor index hands to the full NMD re-rank")
+    retrieval_min_images: int = Field(2000, ge=0, description="below this many enrolled images of a spectrum, "
+                                      "recognition ranks every one exhaustively (the reference path)")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(

@@ -3,7 +3,8 @@ streaming handover (tunnels, their cameras, detections, camera-pair matcher stat
 
 An ``Image`` row is written in one transaction after its fit succeeded, holding everything
 recognition needs: the original bytes (so a fit can be redone by a later engine), a small
-thumbnail, the contract's fit JSON and ``Fit.dumps()`` (albedo map, pose, lighting).
+thumbnail, the contract's fit JSON and ``Fit.dumps()`` (albedo map, pose, lighting); its
+``FitDescriptor`` row (written in the same transaction) is what recognition at scale searches.
 """
 
 from __future__ import annotations
@@ -105,11 +106,33 @@ class Image(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
 
     gallery: Mapped[Gallery] = relationship(back_populates="images")
+    descriptor: Mapped["FitDescriptor | None"] = relationship(cascade="all, delete-orphan", passive_deletes=True,
+                                                              uselist=False)
 
     __table_args__ = (
         Index("ix_images_gallery_id", "gallery_id"),
         Index("ix_images_spectrum", "spectrum"),
     )
+
+
+class FitDescriptor(Base):
+    """What recognition at scale reads of an enrolled image (engine.retrieval): ``vector`` the
+    descriptor (float32 little-endian, D values), ``compact`` the CompactFit (about 5 KB). ``seq``
+    only grows (never reused), so an index that has read up to seq s refreshes with
+    ``seq > s``; deleting the image deletes its row (ON DELETE CASCADE)."""
+
+    __tablename__ = "fit_descriptors"
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    image_id: Mapped[str] = mapped_column(ForeignKey("images.id", ondelete="CASCADE"), nullable=False)
+    spectrum: Mapped[str] = mapped_column(String(16), nullable=False)
+    model: Mapped[str] = mapped_column(String(64), nullable=False)
+    vector: Mapped[bytes] = mapped_column(LargeBinary, nullable=False)
+    compact: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
+
+    __table_args__ = (UniqueConstraint("image_id", name="uq_fit_descriptors_image_id"),
+                      Index("ix_fit_descriptors_spectrum_seq", "spectrum", "seq"),
+                      {"sqlite_autoincrement": True})
 
 
 class Job(Base):

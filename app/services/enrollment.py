@@ -1,8 +1,8 @@
 """Enrolling images into a gallery: fit each, then store it in one transaction of its own.
 
 An image is enrolled whole or not at all: nothing is written until its fit succeeded, and
-the image row (bytes, thumbnail, fit JSON, ``Fit.dumps()``) is committed together with the
-job's progress in one transaction. Several images run as a job (``start_job``): the uploads
+the image row (bytes, thumbnail, fit JSON, ``Fit.dumps()``, and its descriptor + compact fit for
+recognition at scale) is committed together with the job's progress in one transaction. Several images run as a job (``start_job``): the uploads
 are staged in ``job_inputs`` and ``run_enrollment_job(services, job_id)`` works through them,
 so the job function needs nothing but the job id.
 """
@@ -18,6 +18,7 @@ from sqlalchemy.exc import IntegrityError
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
 from app.services.fitting import FitOptions, fit_json, fit_upload, thumbnail_png
 from app.services.jobs import set_state
+from app.services.retrieval import descriptor_row
 from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
 from engine.matching.fit import Fit
@@ -49,10 +50,12 @@ class EnrollOptions:
 
 
 def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, thumb_px: int) -> Image:
+    """The Image row with its FitDescriptor (app.services.retrieval), committed together."""
     return Image(gallery_id=gallery_id, spectrum=fit.spectrum, filename=upload.filename[:255],
                  media_type=upload.info.media_type, sha256=upload.sha256,
                  width=upload.info.width, height=upload.info.height, fit_json=fit_json(fit),
-                 fit_blob=fit.dumps(), original=upload.data, thumbnail=thumbnail_png(image, thumb_px))
+                 fit_blob=fit.dumps(), original=upload.data, thumbnail=thumbnail_png(image, thumb_px),
+                 descriptor=descriptor_row(fit))
 
 
 def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> dict:

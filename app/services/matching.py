@@ -11,6 +11,13 @@ Recognition fits the probe once, scores it against all enrolled fits of its spec
 ``engine.matching.match.nmd_against_many`` (the probe's pose is rendered once per template and reused),
 ranks galleries by their best (lowest) NMD, and draws relit previews only for the top_k:
 the enrolled image relit in the probe's pose and lighting.
+
+At scale (``VMATCH_RETRIEVAL_MIN_IMAGES`` or more enrolled images of the spectrum, default
+2,000) recognition is two-stage: the probe's descriptor (engine.retrieval.descriptor) is searched
+in a FAISS index of the enrolled descriptors for ``VMATCH_RETRIEVAL_CANDIDATES`` (300) nearest,
+whose compact fits are read from the database and re-ranked by the full NMD
+(engine.retrieval.rerank); the answer adds ``retrieval`` and ``timings_ms.search``. The
+exhaustive path stays for small galleries, for ``no_illumination`` and as the reference.
 """
 
 from __future__ import annotations
@@ -24,11 +31,15 @@ from sqlalchemy import select
 from app.db.models import Image
 from app.services.enrollment import enrolled_ids
 from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
+from app.services.retrieval import retrieval_for
 from app.services.uploads import Upload
 from engine.core.errors import NotFoundError
 from engine.decision.residuals import part_residuals, preview_residual
 from engine.matching.fit import Fit
 from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
+from engine.retrieval.compact import COMPACT_METHODS
+from engine.retrieval.descriptor import describe
+from engine.retrieval.rerank import compact_nmd_many
 
 
 def _nmd_or_none(x) -> float | None:
@@ -80,8 +91,13 @@ def rank(probe: Fit, candidates: list[tuple[str, str, str]], fits: list[Fit | No
     if not keep:
         return []
     scores = np.asarray(nmd_against_many(probe, [f for _, f in keep], method=method), dtype=np.float64)
+    return rank_scores([c for c, _ in keep], scores)
+
+
+def rank_scores(candidates: list[tuple[str, str, str]], scores) -> list[dict]:
+    """Galleries ranked by the best of their (image id, gallery id, gallery name)'s scores."""
     best: dict[str, dict] = {}
-    for (image_id, gallery_id, gallery_name), score in zip((c for c, _ in keep), scores):
+    for (image_id, gallery_id, gallery_name), score in zip(candidates, scores):
         s = float(score) if math.isfinite(score) else math.inf
         cur = best.get(gallery_id)
         if cur is None or s < cur["_score"]:
@@ -102,7 +118,12 @@ def open_set(ranked: list[dict], cal) -> dict:
 
 
 def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: int, method: str = "full") -> dict:
+    """Exhaustive below ``VMATCH_RETRIEVAL_MIN_IMAGES`` enrolled images of the spectrum (and for
+    no_illumination, which needs full fits); two-stage at and above it (``recognize_two_stage``)."""
     t0 = time.perf_counter()
+    if (method in COMPACT_METHODS
+            and retrieval_for(services).size(opts.spectrum) >= max(1, services.settings.retrieval_min_images)):
+        return recognize_two_stage(services, probe_upload, opts, top_k, method, t0)
     with services.sessions() as s:
         candidates = enrolled_ids(s, opts.spectrum)
     if not candidates:
@@ -117,6 +138,14 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     cal = services.calibrations.get(opts.spectrum)
     for m in ranked:
         m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
+    matches = _with_previews(services, probe, ranked, by_id, top_k, method)
+    t4 = time.perf_counter()
+    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method, "compared": sum(f is not None for f in fits),
+            "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "load": 1e3 * (t2 - t1), "rank": 1e3 * (t3 - t2),
+                           "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
+
+
+def _with_previews(services, probe: Fit, ranked: list[dict], by_id: dict, top_k: int, method: str) -> list[dict]:
     matches = []
     for m in ranked[:top_k]:
         relit = None
@@ -124,7 +153,32 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
             res = match_fits(by_id[m["image_id"]], probe, method=method)
             relit = services.previews.save("relit", preview_relit(res, probe))
         matches.append({**m, "previews": {"relit": relit}})
+    return matches
+
+
+def recognize_two_stage(services, probe_upload: Upload, opts: FitOptions, top_k: int, method: str,
+                        t0: float) -> dict:
+    """The probe's descriptor searched in the index (app.services.retrieval) for the
+    ``VMATCH_RETRIEVAL_CANDIDATES`` nearest enrolled fits, read from the database on demand and
+    re-ranked by the NMD of ``method`` against their compact fits."""
+    probe, _ = fit_upload(probe_upload, opts)
+    t1 = time.perf_counter()
+    found, ms = retrieval_for(services).candidates(opts.spectrum, describe(probe),
+                                                   services.settings.retrieval_candidates)
+    if not found:
+        raise NotFoundError(f"no gallery holds enrolled {opts.spectrum} images yet; enroll some first")
+    t2 = time.perf_counter()
+    fits = [c.fit for c in found]
+    scores = compact_nmd_many(probe, fits) if method == "full" else nmd_against_many(probe, fits, method=method)
+    ranked = rank_scores([(c.image_id, c.gallery_id, c.gallery_name) for c in found], scores)
+    t3 = time.perf_counter()
+    by_id = {c.image_id: c.fit for c in found}
+    cal = services.calibrations.get(opts.spectrum)
+    for m in ranked:
+        m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
+    matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
-    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method, "compared": sum(f is not None for f in fits),
-            "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "load": 1e3 * (t2 - t1), "rank": 1e3 * (t3 - t2),
-                           "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
+    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method,
+            "compared": len(found), "retrieval": {"two_stage": True, "candidates": len(found), "indexed": ms["indexed"]},
+            "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "search": ms["search"], "load": ms["load"],
+                           "rank": 1e3 * (t3 - t2), "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}

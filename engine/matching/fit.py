@@ -55,8 +55,21 @@ def resolve_template(model) -> Template:
     return get_template(model)
 
 
+class TemplateById:
+    """``template``: the Template named by ``model``, looked up once (or the one given as ``_template``)."""
+
+    model: str
+    _template: Template | None
+
+    @property
+    def template(self) -> Template:
+        if self._template is None:
+            self._template = resolve_template(self.model)
+        return self._template
+
+
 @dataclass(eq=False)
-class Fit:
+class Fit(TemplateById):
     """Everything known about one vehicle image after fitting (see module docstring).
 
     Texel arrays are per triangle of ``template.render``: ``albedo_map`` (F, C) NaN where
@@ -96,12 +109,6 @@ class Fit:
     candidates: list = field(default_factory=list)
     _template: Template | None = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def template(self) -> Template:
-        if self._template is None:
-            self._template = resolve_template(self.model)
-        return self._template
 
     @property
     def channels(self) -> int:

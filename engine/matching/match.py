@@ -182,7 +182,7 @@ def _same_spectrum(a: Fit, b: Fit) -> None:
         raise InputError(f"cannot compare a {a.spectrum} image with a {b.spectrum} image")
 
 
-def _with_colour(d_pattern, d_colour, colour_weight: float):
+def with_colour(d_pattern, d_colour, colour_weight: float):
     """``sqrt(d_p^2 + w d_c^2)`` ("full", module docstring); inf stays inf."""
     return np.sqrt(np.square(d_pattern) + colour_weight * np.square(d_colour))
 
@@ -208,10 +208,23 @@ def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str =
     relit[~common] = np.nan
     d = nmd(relit, side, common)
     if method == "full" and colour_weight > 0:
-        d = float(_with_colour(d, match_fits(reference, target, "average_texture", compare).nmd, colour_weight))
+        d = float(with_colour(d, match_fits(reference, target, "average_texture", compare).nmd, colour_weight))
     own = target.crop_gbuf()
     rer = relight_texels(filled_texels(target), own, target.sh)
     return MatchResult(d, relit, rer, common, method)
+
+
+def target_sums(target: Fit, mesh: LabeledMesh, method: str = "full",
+                compare: str = DEFAULT_COMPARE) -> TriangleSums:
+    """The target's per-triangle pixel sums for references on ``mesh`` (engine.photometry.relight.
+    TriangleSums over the common pixels of ``method``; ``tris`` are triangles of ``mesh``).
+    ``nmd_from_sums(target_sums(t, m), texels[:, sums.tris])`` is ``nmd_against_many``'s pattern
+    distance; engine.retrieval folds the same sums onto a coarser mesh."""
+    _check(method)
+    side = target_side(target, method, compare)
+    g = _view_of(target, mesh)
+    sh = None if method == "no_illumination" else target.sh
+    return TriangleSums.build(np.nan_to_num(side), g, sh, _common(target, g, method, side))
 
 
 def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
@@ -225,7 +238,6 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
     """
     _check(method)
     _check_weight(colour_weight)
-    side = target_side(target, method, compare)
     out = np.full(len(references), np.inf)
     groups: dict[int, list[int]] = {}
     meshes: dict[int, LabeledMesh] = {}
@@ -234,10 +246,8 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
         mesh = ref.template.render
         groups.setdefault(id(mesh), []).append(i)
         meshes[id(mesh)] = mesh
-    sh = None if method == "no_illumination" else target.sh
     for key, idx in groups.items():
-        g = _view_of(target, meshes[key])
-        sums = TriangleSums.build(np.nan_to_num(side), g, sh, _common(target, g, method, side))
+        sums = target_sums(target, meshes[key], method, compare)
         if len(sums.tris) == 0:
             continue
         if method in _UNIFORM:
@@ -248,7 +258,7 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
             tx = np.stack([_texels_at(references[i], method, sums.tris) for i in idx])
             out[idx] = nmd_from_sums(sums, tx)
     if method == "full" and colour_weight > 0:
-        out = _with_colour(out, nmd_against_many(target, references, "average_texture", compare), colour_weight)
+        out = with_colour(out, nmd_against_many(target, references, "average_texture", compare), colour_weight)
     return out
 
 

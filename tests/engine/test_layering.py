@@ -18,7 +18,7 @@ LAYERS = {
     "templates": 1, "render": 1, "handover": 1,
     "pose": 2, "photometry": 2,
     "matching": 3, "sim": 3,
-    "decision": 4,
+    "decision": 4, "retrieval": 4,
     "evaluation": 5,
 }
 APP_LAYER = 6

@@ -37,8 +37,8 @@ def test_upgrade_of_empty_database_matches_models(database_url):
     engine.dispose()
     assert diff == [], diff
     assert {"galleries", "images", "jobs", "job_inputs", "calibrations", "tunnels", "tunnel_events",
-            "tunnel_matches"} <= tables
-    assert version == "0003"
+            "tunnel_matches", "fit_descriptors"} <= tables
+    assert version == "0005"
 
 
 def test_upgrade_is_idempotent(database_url):
