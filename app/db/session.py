@@ -26,6 +26,9 @@ def make_engine(url: str) -> Engine:
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_conn, _record):  # every new connection
             cur = dbapi_conn.cursor()
+            # A new database only (a no-op later): 16 KB pages hold two or three ~6.5 KB
+            # descriptor rows each, where 4 KB pages would spill every one into an overflow page.
+            cur.execute("PRAGMA page_size=16384")
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA synchronous=NORMAL")
             cur.execute("PRAGMA foreign_keys=ON")

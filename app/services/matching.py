@@ -156,6 +156,22 @@ def _with_previews(services, probe: Fit, ranked: list[dict], by_id: dict, top_k:
     return matches
 
 
+def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dict], dict, dict]:
+    """Galleries ranked for a fitted probe through the index: (ranked, {image id: CompactFit},
+    timings ms ``{"search", "load", "rank"}`` plus ``indexed``)."""
+    found, ms = retrieval_for(services).candidates(probe.spectrum, describe(probe),
+                                                   services.settings.retrieval_candidates)
+    if not found:
+        raise NotFoundError(f"no gallery holds enrolled {probe.spectrum} images yet; enroll some first")
+    t0 = time.perf_counter()
+    fits = [c.fit for c in found]
+    scores = compact_nmd_many(probe, fits) if method == "full" else nmd_against_many(probe, fits, method=method)
+    ranked = rank_scores([(c.image_id, c.gallery_id, c.gallery_name) for c in found], scores)
+    ms["rank"] = 1e3 * (time.perf_counter() - t0)
+    ms["candidates"] = len(found)
+    return ranked, {c.image_id: c.fit for c in found}, ms
+
+
 def recognize_two_stage(services, probe_upload: Upload, opts: FitOptions, top_k: int, method: str,
                         t0: float) -> dict:
     """The probe's descriptor searched in the index (app.services.retrieval) for the
@@ -163,22 +179,15 @@ def recognize_two_stage(services, probe_upload: Upload, opts: FitOptions, top_k:
     re-ranked by the NMD of ``method`` against their compact fits."""
     probe, _ = fit_upload(probe_upload, opts)
     t1 = time.perf_counter()
-    found, ms = retrieval_for(services).candidates(opts.spectrum, describe(probe),
-                                                   services.settings.retrieval_candidates)
-    if not found:
-        raise NotFoundError(f"no gallery holds enrolled {opts.spectrum} images yet; enroll some first")
-    t2 = time.perf_counter()
-    fits = [c.fit for c in found]
-    scores = compact_nmd_many(probe, fits) if method == "full" else nmd_against_many(probe, fits, method=method)
-    ranked = rank_scores([(c.image_id, c.gallery_id, c.gallery_name) for c in found], scores)
+    ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()
-    by_id = {c.image_id: c.fit for c in found}
     cal = services.calibrations.get(opts.spectrum)
     for m in ranked:
         m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
     return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method,
-            "compared": len(found), "retrieval": {"two_stage": True, "candidates": len(found), "indexed": ms["indexed"]},
+            "compared": ms["candidates"],
+            "retrieval": {"two_stage": True, "candidates": ms["candidates"], "indexed": ms["indexed"]},
             "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "search": ms["search"], "load": ms["load"],
-                           "rank": 1e3 * (t3 - t2), "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
+                           "rank": ms["rank"], "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}

@@ -138,7 +138,7 @@ class CompactFit(TemplateById):
                            "confidence": None if self.confidence is None else float(self.confidence)},
                           separators=(",", ":")).encode()
         raw = np.ascontiguousarray(self.search_albedo, "<f2").view(np.uint8).reshape(-1, 2).T.tobytes()
-        return _MAGIC + struct.pack("<I", len(head)) + head + zlib.compress(raw, 6)
+        return _MAGIC + struct.pack("<I", len(head)) + head + zlib.compress(raw, 3)
 
     @classmethod
     def loads(cls, data: bytes, template: Template | None = None) -> "CompactFit":

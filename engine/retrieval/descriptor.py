@@ -90,9 +90,9 @@ def describe_many(template: Template, texels: np.ndarray, mean_colour: np.ndarra
     R, _, C = t.shape
     w = cell_weights(template).astype(np.float32)
     known = np.isfinite(t).all(-1)
-    lay = np.einsum("kf,rfc->rkc", w, np.where(known[..., None], t, 0.0))  # (R, K, C)
+    lay = np.matmul(w, np.where(known[..., None], t, 0.0))  # (K, F) @ (R, F, C) -> (R, K, C)
     # A cell part-unknown: rescale by the known share so the mean stays a mean.
-    share = np.einsum("kf,rf->rk", w, known.astype(np.float32)) / np.maximum(w.sum(1), 1e-12)
+    share = (known.astype(np.float32) @ w.T) / np.maximum(w.sum(1), 1e-12)
     lay = lay / np.maximum(share, 1e-6)[..., None]
     out = np.zeros((R, dimension(C)), np.float32)
     out[:, :N_CELLS * C] = _unit(lay.reshape(R, -1))

@@ -1,0 +1,151 @@
+"""Bulk writing of large honest galleries into the service's own database (bench helper).
+
+Base fits: every image of the Cycles and Apollo development galleries fitted at its known pose
+(``bench_methods_cycles.fit_cases``, cached). Each vehicle's first ``GALLERY_VIEWS`` views make
+the gallery; its last view is held out for probes. Gallery vehicle v copies base vehicle
+``v % n_bases`` under its own ``engine.retrieval.gallery_sim.Perturbation`` (colour per part,
+pattern), each of its images one real view's compact fit times that change times image noise.
+Rows go to ``galleries``, ``images`` (placeholders for the bytes recognition at scale never
+reads: empty original, thumbnail and full fit blob) and ``fit_descriptors`` (the real
+descriptor and compact fit), with ``executemany`` in one transaction per chunk.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from engine.matching.fit import Fit
+from engine.retrieval.compact import CompactFit
+from engine.retrieval.descriptor import describe_many
+from engine.retrieval.gallery_sim import Perturbation, noisy
+
+GALLERY_VIEWS = 4
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@dataclass
+class Base:
+    vehicle: str
+    model: str
+    views: list[CompactFit]  # gallery views
+    probe: Fit  # the held-out view (full fit)
+    probe_file: Path
+    probe_intrinsics: str
+
+
+def load_bases(cache_root: Path, datasets=("cycles-dev", "apollo-dev")) -> list[Base]:
+    from bench_methods_cycles import fit_cases, load_cases
+
+    bases = []
+    for ds in datasets:
+        cases = load_cases(DATA / ds / "galleries")
+        fits = fit_cases(cases, cache_root / f"{ds}_fits")
+        by: dict[str, list] = {}
+        for c, f in zip(cases, fits):
+            by.setdefault(c["vehicle"], []).append((c, f))
+        for vid, items in by.items():
+            c_last, f_last = items[-1]
+            K = c_last["K"]
+            bases.append(Base(vid, items[0][1].model, [CompactFit.from_fit(f) for _, f in items[:GALLERY_VIEWS]],
+                              f_last, Path(c_last["file"]), f"{K.fx},{K.fy},{K.cx},{K.cy}"))
+    return bases
+
+
+@dataclass
+class Gallery:
+    """Entries kept in memory for the exhaustive reference (up to ``keep_up_to`` images)."""
+
+    db: Path
+    bases: list[Base]
+    seed: int = 7
+    keep_up_to: int = 0
+    vehicles: int = 0
+    images: int = 0
+    kept: dict = field(default_factory=dict)  # model -> lists of (seqs, texels f16, mean colour)
+    # zlib lets go of the GIL: two threads compress while numpy works (the machine has two cores).
+    _pool: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(2))
+
+    def perturbation(self, vehicles: np.ndarray) -> Perturbation:
+        """Vehicle v's change, the same whenever asked (seeded by v)."""
+        ps = [Perturbation.random(np.random.default_rng([self.seed, int(v)]), 1, 3) for v in vehicles]
+        return Perturbation(np.concatenate([p.colour for p in ps]), np.concatenate([p.waves for p in ps]),
+                            np.concatenate([p.phase for p in ps]))
+
+    def grow(self, n_images: int, chunk_vehicles: int = 2500) -> None:
+        """Add vehicles until the gallery holds ``n_images`` images (GALLERY_VIEWS each)."""
+        con = sqlite3.connect(self.db)
+        con.execute("PRAGMA journal_mode=WAL")
+        con.execute("PRAGMA synchronous=NORMAL")
+        target = n_images // GALLERY_VIEWS
+        while self.vehicles < target:
+            vs = np.arange(self.vehicles, min(target, self.vehicles + chunk_vehicles))
+            self._write(con, vs)
+            self.vehicles = int(vs[-1]) + 1
+        con.close()
+
+    def _write(self, con, vs: np.ndarray) -> None:
+        now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")
+        gal, img, desc = [], [], []
+        nb = len(self.bases)
+        rng = np.random.default_rng([self.seed, int(vs[0]), 1])
+        gid = {int(v): uuid.uuid4().hex for v in vs}
+        for v in vs:
+            gal.append((gid[int(v)], f"bench-{int(v)}", "visible", now))
+        for b in range(nb):
+            mine = vs[vs % nb == b]
+            if len(mine) == 0:
+                continue
+            base = self.bases[b]
+            t = base.views[0].template
+            p = self.perturbation(mine)
+            fac = p.factors(t.search).astype(np.float32)  # (B, S, C)
+            mfac = p.mean_colour_factor(t.search)
+            for view in base.views:
+                tex = noisy(view.search_albedo.astype(np.float32)[None] * fac, rng).astype(np.float16)
+                mean = view.mean_colour[None] * mfac
+                vec = describe_many(t, tex, mean)
+                seqs = np.arange(len(mine)) + self.images + 1 + len(desc)
+                blobs = self._pool.map(lambda k: CompactFit(base.model, "visible", tex[k], view.albedo * mfac[k],
+                                                            mean[k], view.confidence).dumps(), range(len(mine)))
+                fj = json.dumps({"model": base.model})
+                for k, (v, blob) in enumerate(zip(mine, blobs)):
+                    iid = uuid.uuid4().hex
+                    img.append((iid, gid[int(v)], "visible", f"v{int(v)}.png", "image/png", "0" * 64, 640, 480,
+                                fj, b"", b"", b"", now))
+                    desc.append((int(seqs[k]), iid, "visible", base.model, vec[k].astype("<f4").tobytes(), blob))
+                if self.images + len(desc) <= self.keep_up_to:
+                    self.kept.setdefault(base.model, []).append((seqs, tex, mean))
+        with con:
+            con.executemany("INSERT INTO galleries (id, name, spectrum, created_at) VALUES (?,?,?,?)", gal)
+            con.executemany("INSERT INTO images (id, gallery_id, spectrum, filename, media_type, sha256, width, "
+                            "height, fit_json, fit_blob, original, thumbnail, created_at) "
+                            "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)", img)
+            con.executemany("INSERT INTO fit_descriptors (seq, image_id, spectrum, model, vector, compact) "
+                            "VALUES (?,?,?,?,?,?)", desc)
+        self.images += len(desc)
+
+    def stacks(self) -> dict:
+        """model -> (seqs (N,), texels (N, S, C) float16, mean colours (N, C)) of the kept entries."""
+        return {m: (np.concatenate([a for a, _, _ in parts]), np.concatenate([b for _, b, _ in parts]),
+                    np.concatenate([c for _, _, c in parts])) for m, parts in self.kept.items()}
+
+    def probe(self, rng: np.random.Generator) -> tuple[Fit, int]:
+        """A full probe fit of a random enrolled vehicle, seen in its base's held-out view
+        (its match albedo and mean colour under the vehicle's change, plus image noise)."""
+        v = int(rng.integers(self.vehicles))
+        base = self.bases[v % len(self.bases)]
+        f = base.probe
+        p = self.perturbation(np.array([v]))
+        mesh = f.template.render
+        out = Fit(**{k: getattr(f, k) for k in f.__dataclass_fields__ if k != "_cache"})
+        out.match_albedo = noisy(f.comparable_albedo() * p.factors(mesh)[0].astype(np.float32), rng)
+        out.mean_colour = f.mean_colour * p.mean_colour_factor(mesh)[0]
+        return out, v
