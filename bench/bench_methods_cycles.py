@@ -79,15 +79,19 @@ def fit_cases(cases: list[dict], cache: Path | None = None) -> list[Fit]:
     return fits
 
 
-def distance_matrix(fits: list[Fit], method: str, compare: str = "rerendered", **options) -> tuple[np.ndarray, float]:
-    """D[target i, reference j] (diagonal NaN) and the median ms of one target's row."""
+def distance_matrix(fits: list[Fit], method: str, compare: str = "rerendered", references=None, score=None,
+                    **options) -> tuple[np.ndarray, float]:
+    """D[target i, reference j] (diagonal NaN) and the median ms of one target's row;
+    ``references`` (default: the fits) in another form, scored by ``score(target, refs)``."""
     n = len(fits)
+    refs = fits if references is None else references
+    score = score or (lambda t, r: nmd_against_many(t, r, method, compare, **options))
     D = np.full((n, n), np.nan)
     times = []
     for i in range(n):
         js = [j for j in range(n) if j != i]
         t0 = time.perf_counter()
-        D[i, js] = nmd_against_many(fits[i], [fits[j] for j in js], method, compare, **options)
+        D[i, js] = score(fits[i], [refs[j] for j in js])
         times.append(1e3 * (time.perf_counter() - t0))
     return D, statistics.median(times)
 

@@ -45,7 +45,7 @@ from app.services.fitting import FitOptions  # noqa: E402
 from app.services.matching import recognize_upload, two_stage_rank  # noqa: E402
 from app.services.retrieval import Retrieval, retrieval_for  # noqa: E402
 from app.services.uploads import check_upload  # noqa: E402
-from engine.retrieval.descriptor import describe  # noqa: E402
+from engine.retrieval.descriptor import query_vector  # noqa: E402
 from engine.retrieval.rerank import score_stack  # noqa: E402
 
 
@@ -122,7 +122,7 @@ def main() -> None:
                     probe, _ = gal.probe(rng)
                     seq, d = exhaustive_top1(probe, stacks)
                     ranked, _, _ = two_stage_rank(services, probe)
-                    found, _ = retrieval_for(services).candidates("visible", describe(probe),
+                    found, _ = retrieval_for(services).candidates("visible", query_vector(probe),
                                                                   settings.retrieval_candidates)
                     hit += seq in {c.seq for c in found}
                     ok += seq_of(services, ranked[0]["image_id"]) == seq or abs(ranked[0]["nmd"] - d) < 1e-9

@@ -39,6 +39,9 @@ class Settings(BaseSettings):
                                       "descriptor index hands to the full NMD re-rank")
     retrieval_min_images: int = Field(2000, ge=0, description="below this many enrolled images of a spectrum, "
                                       "recognition ranks every one exhaustively (the reference path)")
+    store_full_fits: bool = Field(True, description="keep each enrolled image's full Fit.dumps() (~380 KB); "
+                                  "false keeps only its compact fit (~6 KB), which every ranking then uses "
+                                  "(method no_illumination needs full fits)")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(

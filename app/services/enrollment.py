@@ -23,6 +23,7 @@ from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
 from engine.matching.fit import Fit
 from engine.matching.work_view import parse_bbox
+from engine.retrieval.compact import CompactFit
 
 log = logging.getLogger("vmatch.enrollment")
 
@@ -49,19 +50,26 @@ class EnrollOptions:
         return cls([FitOptions(gallery.spectrum, b, intrinsics, model, pose) for b in boxes])
 
 
-def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, thumb_px: int) -> Image:
-    """The Image row with its FitDescriptor (app.services.retrieval), committed together."""
+def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, settings) -> Image:
+    """The Image row with its FitDescriptor (app.services.retrieval), committed together; the
+    full fit blob is empty under ``VMATCH_STORE_FULL_FITS=false`` (the compact fit stands in)."""
     return Image(gallery_id=gallery_id, spectrum=fit.spectrum, filename=upload.filename[:255],
                  media_type=upload.info.media_type, sha256=upload.sha256,
                  width=upload.info.width, height=upload.info.height, fit_json=fit_json(fit),
-                 fit_blob=fit.dumps(), original=upload.data, thumbnail=thumbnail_png(image, thumb_px),
+                 fit_blob=fit.dumps() if settings.store_full_fits else b"", original=upload.data,
+                 thumbnail=thumbnail_png(image, settings.thumbnail_px),
                  descriptor=descriptor_row(fit))
+
+
+def _ranked_form(services, fit: Fit, row: Image):
+    """What the exhaustive ranking of this process holds for the new image: the fit as stored."""
+    return fit if services.settings.store_full_fits else CompactFit.loads(row.descriptor.compact)
 
 
 def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> dict:
     """Fit one upload and commit it; returns ``{"id", "fit"}``."""
     fit, image = fit_upload(upload, opts)
-    row = _image_row(gallery_id, upload, fit, image, services.settings.thumbnail_px)
+    row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")
     try:
         with services.sessions.begin() as s:
@@ -70,7 +78,7 @@ def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> d
             s.add(row)
     except IntegrityError:  # deleted between the check and the commit
         raise gone from None
-    services.fit_cache.put(row.id, fit)
+    services.fit_cache.put(row.id, _ranked_form(services, fit, row))
     return {"id": row.id, "fit": row.fit_json}
 
 
@@ -128,7 +136,7 @@ def _run(services, job_id: str) -> None:
             upload = check_upload(data, filename, services.settings.max_pixels)
             opts = FitOptions(**options)
             fit, image = fit_upload(upload, opts)
-            row = _image_row(gallery_id, upload, fit, image, services.settings.thumbnail_px)
+            row = _image_row(gallery_id, upload, fit, image, services.settings)
         except VmatchError as exc:
             errors.append({"index": position, "filename": filename, "detail": str(exc)})
             with services.sessions.begin() as s:
@@ -153,7 +161,7 @@ def _run(services, job_id: str) -> None:
             _finish(services, job_id, "failed", enrolled, errors,
                     "The gallery was deleted while its images were being enrolled.")
             return
-        services.fit_cache.put(row.id, fit)
+        services.fit_cache.put(row.id, _ranked_form(services, fit, row))
         enrolled.append({"id": row.id, "filename": filename, "fit": row.fit_json})
     if enrolled:
         _finish(services, job_id, "done", enrolled, errors, None)

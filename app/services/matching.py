@@ -28,7 +28,7 @@ import time
 import numpy as np
 from sqlalchemy import select
 
-from app.db.models import Image
+from app.db.models import FitDescriptor, Image
 from app.services.enrollment import enrolled_ids
 from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
 from app.services.retrieval import retrieval_for
@@ -37,8 +37,8 @@ from engine.core.errors import NotFoundError
 from engine.decision.residuals import part_residuals, preview_residual
 from engine.matching.fit import Fit
 from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
-from engine.retrieval.compact import COMPACT_METHODS
-from engine.retrieval.descriptor import describe
+from engine.retrieval.compact import COMPACT_METHODS, CompactFit
+from engine.retrieval.descriptor import query_vector
 from engine.retrieval.rerank import compact_nmd_many
 
 
@@ -73,14 +73,16 @@ def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOpti
     }
 
 
-def load_fits(services, ids: list[str]) -> dict[str, Fit]:
-    """Deserialise stored fits (for the cache's misses), in batches of 500 ids."""
-    out: dict[str, Fit] = {}
+def load_fits(services, ids: list[str]) -> dict[str, Fit | CompactFit]:
+    """Deserialise stored fits (for the cache's misses), in batches of 500 ids; an image stored
+    without its full fit (``VMATCH_STORE_FULL_FITS=false``) gives its compact fit."""
+    out: dict[str, Fit | CompactFit] = {}
     with services.sessions() as s:
         for i in range(0, len(ids), 500):
-            rows = s.execute(select(Image.id, Image.fit_blob).where(Image.id.in_(ids[i:i + 500]))).all()
-            for image_id, blob in rows:
-                out[image_id] = Fit.loads(blob)
+            rows = s.execute(select(Image.id, Image.fit_blob, FitDescriptor.compact).outerjoin(FitDescriptor)
+                             .where(Image.id.in_(ids[i:i + 500]))).all()
+            for image_id, blob, compact in rows:
+                out[image_id] = Fit.loads(blob) if blob or compact is None else CompactFit.loads(compact)
     return out
 
 
@@ -159,7 +161,7 @@ def _with_previews(services, probe: Fit, ranked: list[dict], by_id: dict, top_k:
 def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dict], dict, dict]:
     """Galleries ranked for a fitted probe through the index: (ranked, {image id: CompactFit},
     timings ms ``{"search", "load", "rank"}`` plus ``indexed``)."""
-    found, ms = retrieval_for(services).candidates(probe.spectrum, describe(probe),
+    found, ms = retrieval_for(services).candidates(probe.spectrum, query_vector(probe),
                                                    services.settings.retrieval_candidates)
     if not found:
         raise NotFoundError(f"no gallery holds enrolled {probe.spectrum} images yet; enroll some first")

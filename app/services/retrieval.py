@@ -5,14 +5,16 @@ in the image's own transaction (``descriptor_row``). The in-process index is onl
 those rows, so the API stays stateless:
 
   * refresh: before every search the index reads the rows with ``seq`` above the largest it
-    holds (``seq`` only grows), so an image enrolled by another process is searchable at the
-    next request; the first search of a process reads all of them (1,000,000 rows: a few
+    holds less ``REFRESH_LOOKBACK`` (``seq`` only grows; the margin catches a transaction that
+    committed after a later one) and adds those it lacks, so an image enrolled by another
+    process is searchable at the next request; the first search of a process reads all of them (1,000,000 rows: a few
     seconds) after ``backfill`` has given images enrolled before migration 0005 their row.
   * deletion: the candidates' compact fits are read joined with their image and gallery, so an
     image deleted through any process is never returned; the ids the database no longer has
     leave the index, and the search is repeated if deletions left it short of candidates.
 
-``Retrieval.candidates(spectrum, descriptor, k)`` -> (list of ``Candidate`` nearest first,
+``Retrieval.candidates(spectrum, query, k)`` (the probe's
+engine.retrieval.descriptor.query_vector: visibility-weighted inner product search) -> (list of ``Candidate`` nearest first,
 ``{"search": ms, "load": ms, "indexed": images in the index}``).
 """
 
@@ -30,11 +32,14 @@ from sqlalchemy.exc import IntegrityError
 from app.db.models import FitDescriptor, Gallery, Image
 from engine.matching.fit import Fit
 from engine.retrieval.compact import CompactFit
-from engine.retrieval.descriptor import describe
+from engine.retrieval.descriptor import describe, index_vectors
 from engine.retrieval.index import VectorIndex
 
 log = logging.getLogger("vmatch.retrieval")
 READ_BATCH = 50_000
+# Rows re-read below the largest seq held: on PostgreSQL a transaction can commit after one that
+# took a later seq, and its row must not be skipped (SQLite commits one writer at a time).
+REFRESH_LOOKBACK = 1000
 
 
 @dataclass
@@ -60,7 +65,8 @@ def backfill(sessions, spectrum: str, batch: int = 200) -> int:
     while True:
         with sessions() as s:
             rows = s.execute(select(Image.id, Image.fit_blob).outerjoin(FitDescriptor)
-                             .where(Image.spectrum == spectrum, FitDescriptor.seq.is_(None)).limit(batch)).all()
+                             .where(Image.spectrum == spectrum, FitDescriptor.seq.is_(None), Image.fit_blob != b"")
+                             .limit(batch)).all()
         if not rows:
             return done
         new = []
@@ -106,7 +112,7 @@ class Retrieval:
                 n = backfill(self.sessions, spectrum)
                 if n:
                     log.info("wrote the descriptors of %d %s images enrolled before them", n, spectrum)
-            after = -1 if index is None else index.max_id
+            after = -1 if index is None else index.max_id - REFRESH_LOOKBACK
             with self.sessions() as s:
                 q = (select(FitDescriptor.seq, FitDescriptor.vector)
                      .where(FitDescriptor.spectrum == spectrum, FitDescriptor.seq > after)
@@ -114,9 +120,11 @@ class Retrieval:
                 for part in s.execute(q).partitions():
                     seqs = np.fromiter((r[0] for r in part), np.int64, len(part))
                     vecs = np.frombuffer(b"".join(r[1] for r in part), "<f4").reshape(len(part), -1)
+                    vecs = index_vectors(vecs)
                     if index is None:
-                        index = VectorIndex(vecs.shape[1])
-                    index.add(seqs, vecs)
+                        index = VectorIndex(vecs.shape[1], metric="ip")
+                    new = ~index.contains(seqs)
+                    index.add(seqs[new], vecs[new])
             if index is not None:
                 self._indexes[spectrum] = index
             return index
@@ -125,8 +133,9 @@ class Retrieval:
         index = self.refresh(spectrum)
         return 0 if index is None else len(index)
 
-    def candidates(self, spectrum: str, descriptor: np.ndarray, k: int) -> tuple[list[Candidate], dict]:
-        """The ``k`` enrolled fits nearest ``descriptor`` that still exist (module docstring)."""
+    def candidates(self, spectrum: str, query: np.ndarray, k: int) -> tuple[list[Candidate], dict]:
+        """The ``k`` enrolled fits best for ``query`` (engine.retrieval.descriptor.query_vector of
+        the probe) that still exist (module docstring)."""
         t0 = time.perf_counter()
         index = self.refresh(spectrum)
         if index is None:
@@ -134,7 +143,7 @@ class Retrieval:
         search_ms, load_ms = 1e3 * (time.perf_counter() - t0), 0.0  # the refresh counts as search
         for _ in range(4):
             t1 = time.perf_counter()
-            ids, _ = index.search(descriptor, k)
+            ids, _ = index.search(query, k)
             t2 = time.perf_counter()
             found = self._load(ids)
             search_ms += 1e3 * (t2 - t1)

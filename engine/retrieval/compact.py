@@ -125,7 +125,7 @@ class CompactFit(TemplateById):
     @property
     def raw_texels(self):
         raise InputError("a compact enrolled fit keeps no raw texels: method no_illumination needs the "
-                         f"exhaustive ranking (methods here: {', '.join(COMPACT_METHODS)})")
+                         f"full fit (compact fits rank by {', '.join(COMPACT_METHODS)})")
 
     raw_count = raw_texels
 

@@ -1,22 +1,30 @@
-"""A short vector per fit whose Euclidean distance follows the "full" NMD, for the vector index.
+"""A short vector per fit whose distance follows the "full" NMD, for the vector index.
 
 The "full" NMD (engine.matching.match) is ``sqrt(d_p^2 + d_c^2)``: ``d_p`` a scale-invariant
-chord distance ``sqrt(2 - 2 cos)`` between the relit albedo maps, ``d_c`` the same between the
-mean body colours. The descriptor mirrors both, in the vehicle frame so it needs no view:
+chord distance ``sqrt(2 - 2 cos)`` between the relit albedo maps over the pixels both show,
+``d_c`` the same between the mean body colours. The descriptor mirrors both, in the vehicle
+frame so it needs no view:
 
   * layout (``N_CELLS`` x C): the search mesh's body cut into ``X_BINS`` slices along the
-    length and ``Z_BINS`` along the height (normalised by the template's extent), plus one cell
-    each for windows, wheels and lights; each cell's area-weighted mean albedo times
-    sqrt(cell area share), the whole block scaled to unit length. Two maps that differ by a
-    brightness factor get the same block; the block distance is the chord ``sqrt(2 - 2 cos)``
-    of the area-weighted cell colours, as d_p is of the pixels.
+    length, ``Z_BINS`` along the height and ``Y_BINS`` sides (normalised by the template's
+    extent), plus windows, wheels and lights per side; each cell's area-weighted mean albedo
+    times sqrt(cell area share), the whole block scaled to unit length (a brightness factor
+    does not move it; block distances are chords, as d_p is).
   * colour (C): the mean body colour scaled to unit length, times sqrt(colour weight).
   * template (``TEMPLATE_SLOTS``): ``TEMPLATE_WEIGHT`` in the slot crc32(model) % slots; two
-    templates apart adds sqrt(2) x 0.25 = 0.35 (about a typical NMD between vehicles), so another
-    template can still come first when its colours agree much better.
+    templates apart adds sqrt(2) x 0.25 = 0.35 (about a typical NMD between vehicles).
 
-Size: 11 x 3 + 3 + 8 = 44 float32 for a visible fit (176 bytes), 11 + 1 + 8 = 20 for nir.
-Cells with nothing known (NaN everywhere) count as zero.
+Size: 22 x 3 + 3 + 8 = 77 float32 for a visible fit (308 bytes stored), 22 + 1 + 8 = 31 for nir.
+Cells with nothing known count as zero.
+
+The probe sees only part of the vehicle, and its NMD counts only those pixels, so the search
+weights each layout cell k by the share ``q_k`` of it the probe saw (``visibility``; 1 for the
+colour and template dims): distance ``sum_k q_k |x_k - y_k|^2 + |rest_x - rest_y|^2``. An
+inner-product index computes it exactly: enrolled ``index_vectors(y) = [y, |y_g|^2 per group]``
+(groups: the cells, then the rest; 77 + 23 = 100 dims), the probe's ``query_vector(fit) =
+[2 q x, -q]``, whose inner product is ``sum_g q_g |x_g|^2`` minus the weighted distance. On a
+100,000-image bench gallery (bench/gallery_scale.py, 60 probes) the exhaustive NMD top-1 was
+among the 300 nearest for 95 % of probes unweighted and 100 % weighted.
 """
 
 from __future__ import annotations
@@ -29,10 +37,11 @@ import numpy as np
 from engine.core.mesh import PART_BODY, PART_LIGHT, PART_WHEEL, PART_WINDOW, Template
 from engine.matching.match import FULL_COLOUR_WEIGHT
 
-from .compact import CompactFit, triangle_areas
+from .compact import CompactFit, render_to_search, triangle_areas
 
-X_BINS, Z_BINS = 4, 2
-N_CELLS = X_BINS * Z_BINS + 3
+X_BINS, Z_BINS, Y_BINS = 4, 2, 2
+N_BODY = X_BINS * Z_BINS * Y_BINS
+N_CELLS = N_BODY + 3 * Y_BINS
 TEMPLATE_SLOTS = 8
 TEMPLATE_WEIGHT = 0.25
 _cells: dict[str, np.ndarray] = {}
@@ -40,8 +49,24 @@ _lock = threading.Lock()
 
 
 def dimension(channels: int) -> int:
-    """Descriptor length for ``channels`` (3: 44, 1: 20)."""
+    """Descriptor length for ``channels`` (3: 77, 1: 31)."""
     return N_CELLS * channels + channels + TEMPLATE_SLOTS
+
+
+def cell_of(template: Template) -> np.ndarray:
+    """(F_search,) the layout cell of each search triangle (module docstring)."""
+    mesh = template.search
+    c = mesh.vertices[mesh.faces].mean(axis=1)
+    lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+    u = (c - lo) / np.maximum(hi - lo, 1e-9)
+    xb = np.minimum((u[:, 0] * X_BINS).astype(int), X_BINS - 1)
+    zb = np.minimum((u[:, 2] * Z_BINS).astype(int), Z_BINS - 1)
+    yb = np.minimum((u[:, 1] * Y_BINS).astype(int), Y_BINS - 1)
+    parts = mesh.face_parts
+    cell = np.where(parts == PART_BODY, (xb * Z_BINS + zb) * Y_BINS + yb, 0)
+    for k, p in enumerate((PART_WINDOW, PART_WHEEL, PART_LIGHT)):
+        cell = np.where(parts == p, N_BODY + k * Y_BINS + yb, cell)
+    return cell
 
 
 def cell_weights(template: Template) -> np.ndarray:
@@ -53,19 +78,11 @@ def cell_weights(template: Template) -> np.ndarray:
     w = _cells.get(key)
     if w is not None:
         return w
+    cell = cell_of(template)
     mesh = template.search
-    c = mesh.vertices[mesh.faces].mean(axis=1)
-    lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
-    u = (c - lo) / np.maximum(hi - lo, 1e-9)
-    xb = np.minimum((u[:, 0] * X_BINS).astype(int), X_BINS - 1)
-    zb = np.minimum((u[:, 2] * Z_BINS).astype(int), Z_BINS - 1)
-    parts = mesh.face_parts
-    cell = np.where(parts == PART_BODY, xb * Z_BINS + zb, 0)
-    for k, p in enumerate((PART_WINDOW, PART_WHEEL, PART_LIGHT)):
-        cell = np.where(parts == p, X_BINS * Z_BINS + k, cell)
     area = triangle_areas(mesh)
-    w = np.zeros((N_CELLS, len(parts)))
-    w[cell, np.arange(len(parts))] = area
+    w = np.zeros((N_CELLS, len(cell)))
+    w[cell, np.arange(len(cell))] = area
     w = w / area.sum()  # area shares: row sums = cell share a_k
     w = w / np.sqrt(np.maximum(w.sum(1, keepdims=True), 1e-12))  # mean x sqrt(a_k) = sum/sqrt(a_k)
     with _lock:
@@ -105,3 +122,43 @@ def describe(fit) -> np.ndarray:
     """The descriptor (D,) of a Fit or CompactFit."""
     c = fit if isinstance(fit, CompactFit) else CompactFit.from_fit(fit)
     return describe_many(c.template, c.search_albedo[None], np.asarray(c.mean_colour)[None])[0]
+
+
+def _groups(channels: int) -> np.ndarray:
+    """(D,) group of each descriptor dim: its cell for the layout, N_CELLS for the rest."""
+    g = np.full(dimension(channels), N_CELLS)
+    g[:N_CELLS * channels] = np.repeat(np.arange(N_CELLS), channels)
+    return g
+
+
+def index_vectors(descriptors: np.ndarray) -> np.ndarray:
+    """(R, D + N_CELLS + 1) float32: the descriptors and their squared norm per group."""
+    y = np.asarray(descriptors, np.float32)
+    C = (y.shape[1] - TEMPLATE_SLOTS) // (N_CELLS + 1)
+    norms = np.zeros((len(y), N_CELLS + 1), np.float32)
+    np.add.at(norms.T, _groups(C), (y * y).T)
+    return np.concatenate([y, norms], axis=1)
+
+
+def visibility(fit) -> np.ndarray:
+    """(N_CELLS,) share of each layout cell's area the fit saw (render triangles with albedo
+    samples, ``Fit.albedo_count > 0``); all ones for a fit without counts (a CompactFit)."""
+    count = getattr(fit, "albedo_count", None)
+    if count is None:
+        return np.ones(N_CELLS, np.float32)
+    t = fit.template
+    m = render_to_search(t)
+    area = triangle_areas(t.render)
+    S = t.search.n_triangles
+    seen = np.bincount(m, area * (np.asarray(count) > 0), S)
+    cell = cell_of(t)
+    total = np.bincount(cell, np.bincount(m, area, S), N_CELLS)
+    return (np.bincount(cell, seen, N_CELLS) / np.maximum(total, 1e-12)).astype(np.float32)
+
+
+def query_vector(fit) -> np.ndarray:
+    """(D + N_CELLS + 1,) float32 probe query for an inner-product index of ``index_vectors``."""
+    x = describe(fit)
+    C = fit.channels
+    q = np.append(visibility(fit), 1.0).astype(np.float32)
+    return np.concatenate([2.0 * q[_groups(C)] * x, -q])

@@ -41,6 +41,8 @@ def test_wrong_dimensions_and_nan_are_refused():
         ix.search(np.zeros(3), 1)
     with pytest.raises(InputError):
         VectorIndex(0)
+    with pytest.raises(InputError):
+        VectorIndex(4, metric="cosine")
 
 
 # ----------------------------------------------------------------------------- feature
@@ -53,3 +55,21 @@ def test_removed_ids_are_never_returned_and_more_are_asked_than_held():
     assert ix.remove([2, 3, 99]) == 2
     ids, _ = ix.search(x[2], 50)
     assert sorted(ids) == [0, 1, 4, 5]
+
+
+def test_contains_follows_adds_out_of_order_and_removals():
+    ix = VectorIndex(2)
+    ix.add([5, 9], np.zeros((2, 2)))
+    ix.add([7], np.ones((1, 2)))  # committed late
+    assert list(ix.contains([5, 6, 7, 9, 10])) == [True, False, True, True, False]
+    ix.remove([9])
+    assert list(ix.contains([7, 9])) == [True, False] and ix.max_id == 9
+    with pytest.raises(InputError):
+        ix.add([5], np.zeros((1, 2)))
+
+
+def test_inner_product_search_puts_the_largest_first():
+    ix = VectorIndex(2, metric="ip")
+    ix.add([1, 2, 3], np.array([[1, 0], [3, 0], [0, 5]], np.float32))
+    ids, s = ix.search(np.array([1.0, 0.0]), 2)
+    assert list(ids) == [2, 1] and s[0] > s[1]
