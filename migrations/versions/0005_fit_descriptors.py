@@ -3,7 +3,7 @@
 Images enrolled before this revision get their row from the service the first time it builds
 its index (app.services.retrieval.backfill), from the stored ``Fit.dumps()``.
 
-Revision ID: 0005
+Revision ID: 0005_fit_descriptors
 Revises: 0003
 Create Date: 2026-12-17 14:40:00
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = '0005'
+revision = '0005_fit_descriptors'
 down_revision = '0003'
 branch_labels = None
 depends_on = None
