@@ -42,7 +42,7 @@ def run(args) -> None:
     if settings.job_backend != "celery":
         raise CliError("vmatch worker: set VMATCH_JOB_BACKEND=celery (and VMATCH_BROKER_URL) to run queue workers")
     try:
-        from app.services.queue import run_worker
+        from app.services.worker import run_worker
     except ModuleNotFoundError as exc:
         raise CliError(f"vmatch worker: {exc.name} is not installed; pip install 'vmatch[queue]'") from None
     extra = tuple(q.strip() for q in args.also_queues.split(",") if q.strip())

@@ -1,8 +1,9 @@
 """Enrolling images into a gallery: fit each, then store it in one transaction of its own.
 
 An image is enrolled whole or not at all: nothing is written until its fit succeeded, and
-the image row (bytes, thumbnail, fit JSON, ``Fit.dumps()``) is committed together with the
-job's progress in one transaction. Several images run as a job (``start_job``): the uploads
+the image row (bytes, thumbnail, fit JSON, ``Fit.dumps()``, and its descriptor + compact fit for
+recognition at scale) is committed together with the job's progress in one transaction.
+Several images run as a job (``start_job``): the uploads
 are staged in ``job_inputs`` and ``run_enrollment_job(services, job_id)`` works through them,
 so the job function needs nothing but the job id.
 
@@ -26,10 +27,12 @@ from app.db.models import Gallery, Image, Job, JobInput, utcnow
 from app.services.fitting import FitOptions, fit_json, fit_upload, thumbnail_png
 from app.services.jobs import set_state
 from app.services.leases import Heartbeat, claim, owns, release
+from app.services.retrieval import descriptor_row
 from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
 from engine.matching.fit import Fit
 from engine.matching.work_view import parse_bbox
+from engine.retrieval.compact import CompactFit
 
 log = logging.getLogger("vmatch.enrollment")
 
@@ -56,17 +59,26 @@ class EnrollOptions:
         return cls([FitOptions(gallery.spectrum, b, intrinsics, model, pose) for b in boxes])
 
 
-def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, thumb_px: int) -> Image:
+def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, settings) -> Image:
+    """The Image row with its FitDescriptor (app.services.retrieval), committed together; the
+    full fit blob is empty under ``VMATCH_STORE_FULL_FITS=false`` (the compact fit stands in)."""
     return Image(gallery_id=gallery_id, spectrum=fit.spectrum, filename=upload.filename[:255],
                  media_type=upload.info.media_type, sha256=upload.sha256,
                  width=upload.info.width, height=upload.info.height, fit_json=fit_json(fit),
-                 fit_blob=fit.dumps(), original=upload.data, thumbnail=thumbnail_png(image, thumb_px))
+                 fit_blob=fit.dumps() if settings.store_full_fits else b"", original=upload.data,
+                 thumbnail=thumbnail_png(image, settings.thumbnail_px),
+                 descriptor=descriptor_row(fit))
+
+
+def _ranked_form(services, fit: Fit, row: Image):
+    """What the exhaustive ranking of this process holds for the new image: the fit as stored."""
+    return fit if services.settings.store_full_fits else CompactFit.loads(row.descriptor.compact)
 
 
 def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> dict:
     """Fit one upload and commit it; returns ``{"id", "fit"}``."""
     fit, image = fit_upload(upload, opts)
-    row = _image_row(gallery_id, upload, fit, image, services.settings.thumbnail_px)
+    row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")
     try:
         with services.sessions.begin() as s:
@@ -75,7 +87,7 @@ def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> d
             s.add(row)
     except IntegrityError:  # deleted between the check and the commit
         raise gone from None
-    services.fit_cache.put(row.id, fit)
+    services.fit_cache.put(row.id, _ranked_form(services, fit, row))
     return {"id": row.id, "fit": row.fit_json}
 
 
@@ -158,7 +170,7 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
             upload = check_upload(data, filename, services.settings.max_pixels)
             opts = FitOptions(**options)
             fit, image = fit_upload(upload, opts)
-            row = _image_row(gallery_id, upload, fit, image, services.settings.thumbnail_px)
+            row = _image_row(gallery_id, upload, fit, image, services.settings)
             row.job_id, row.job_position = job_id, position
         except VmatchError as exc:
             error = {"index": position, "filename": filename, "detail": str(exc)}
@@ -190,7 +202,7 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
         if gone:
             _finish(services, job_id, "failed", "The gallery was deleted while its images were being enrolled.")
             return
-        services.fit_cache.put(row.id, fit)
+        services.fit_cache.put(row.id, _ranked_form(services, fit, row))
     result = _result(services, job_id)
     if result["images"]:
         _finish(services, job_id, "done", None)

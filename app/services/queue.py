@@ -41,7 +41,7 @@ TASK = "vmatch.run_job"
 # The job functions a message may name (nothing else is imported from a message).
 JOB_FUNCTIONS = {"app.services.enrollment:run_enrollment_job"}
 
-_worker_services = None  # the Services of this worker process (set by run_worker)
+_worker_services = None  # the Services of this worker process (``bind_services``)
 
 
 def function_name(fn: Callable) -> str:
@@ -168,32 +168,7 @@ class Reaper:
         return acted
 
 
-def run_worker(settings, loglevel: str = "info", hostname: str | None = None,
-               extra_queues: tuple[str, ...] = ()) -> None:
-    """Run one worker process until it is stopped (SIGTERM/SIGINT: the job in hand is given
-    back between two images, and another worker goes on with it). It consumes
-    ``VMATCH_JOB_QUEUE`` and ``extra_queues``; its reaper re-sends to ``VMATCH_JOB_QUEUE``."""
+def bind_services(services) -> None:
+    """The Services this worker process runs its jobs with (app.services.worker; None unbinds)."""
     global _worker_services
-    from celery.signals import worker_shutting_down
-
-    from app.services.container import Services
-
-    celery = make_celery(settings)
-    runner = CeleryJobRunner(settings, celery, role="worker")
-    # Workers never recognise: no fit preloading. Services opens the database here, in the
-    # process that runs the jobs (solo pool: nothing forks later).
-    services = Services.start(settings.model_copy(update={"preload_fits": False}), runner=runner)
     _worker_services = services
-    worker_shutting_down.connect(lambda **_: runner.shutdown(wait=False), weak=False)
-    reaper = Reaper(services).start()
-    argv = ["worker", "--pool=solo", "--concurrency=1", f"--loglevel={loglevel}",
-            "-Q", ",".join(dict.fromkeys((settings.job_queue, *extra_queues))),
-            "--without-gossip", "--without-mingle"]
-    if hostname:
-        argv += ["-n", hostname]
-    try:
-        celery.worker_main(argv)
-    finally:
-        reaper.stop()
-        services.close()
-        _worker_services = None
