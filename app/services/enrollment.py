@@ -21,12 +21,11 @@ import threading
 from dataclasses import dataclass
 
 from sqlalchemy import delete, func, select
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, OperationalError
 
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
 from app.services.fitting import FitOptions, fit_json, fit_upload, thumbnail_png
-from app.services.jobs import set_state
-from app.services.leases import Heartbeat, claim, owns, release
+from app.services.leases import Heartbeat, claim, hold, release
 from app.services.retrieval import descriptor_row
 from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
@@ -114,12 +113,17 @@ def run_enrollment_job(services, job_id: str) -> None:
     """Work through a job's staged uploads (any worker that has ``services`` can run it)."""
     try:
         _run(services, job_id)
-    except Exception as exc:  # a bug: the job must still end, with a reason
+    except Exception as exc:  # a bug, or the database went away: the job must still end
         log.exception("enrollment job %s crashed", job_id)
-        set_state(services.sessions, job_id, state="failed",
-                  error=f"The job stopped on an internal error ({type(exc).__name__}); it is logged.")
+        if services.runner.lease_s is not None and isinstance(exc, OperationalError):
+            return  # a queue job: its lease runs out and another attempt goes on (the reaper)
+        # Only the owner ends it: a runner that lost the job meanwhile must leave the new owner be.
         with services.sessions.begin() as s:
-            s.execute(delete(JobInput).where(JobInput.job_id == job_id))
+            if hold(s, job_id, services.runner.worker_id):
+                job = s.get(Job, job_id)
+                job.state, job.lease_until = "failed", None
+                job.error = f"The job stopped on an internal error ({type(exc).__name__}); it is logged."
+                s.execute(delete(JobInput).where(JobInput.job_id == job_id))
 
 
 def _run(services, job_id: str) -> None:
@@ -145,7 +149,7 @@ def _run(services, job_id: str) -> None:
 def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threading.Event) -> None:
     """Enrol the inputs still staged, in order; each image, its progress and the staged input's
     removal commit together, and only while this runner still owns the job (``lost`` unset and
-    ``owns`` inside the transaction), so a retry skips exactly what an earlier attempt committed."""
+    ``hold`` first in the transaction), so a retry skips exactly what an earlier attempt committed."""
     runner, me = services.runner, services.runner.worker_id
     for position in range(total):
         if lost.is_set():
@@ -175,9 +179,9 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
         except VmatchError as exc:
             error = {"index": position, "filename": filename, "detail": str(exc)}
             with services.sessions.begin() as s:
-                job = s.get(Job, job_id)
-                if not owns(job, me):
+                if not hold(s, job_id, me):
                     return
+                job = s.get(Job, job_id)
                 errors = list((job.result or {}).get("errors", [])) + [error]
                 job.result = {"images": [], "errors": errors}  # a new dict: the JSON column sees it
                 job.done = position + 1
@@ -187,9 +191,9 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
         gone = False
         try:
             with services.sessions.begin() as s:
-                job = s.get(Job, job_id)
-                if not owns(job, me):
+                if not hold(s, job_id, me):
                     return
+                job = s.get(Job, job_id)
                 if gallery_id is None or s.get(Gallery, gallery_id) is None:
                     gone = True
                 else:
@@ -197,7 +201,12 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
                     s.execute(delete(JobInput).where(JobInput.job_id == job_id, JobInput.position == position))
                     job.done = position + 1
                     job.updated_at = utcnow()
-        except IntegrityError:  # the gallery went between the check and the commit
+        except IntegrityError:
+            # The gallery went between the check and the commit - or this input's image exists
+            # already (an attempt that no longer owned the job wrote it): then go on.
+            with services.sessions() as s:
+                if s.scalar(select(Image.id).where(Image.job_id == job_id, Image.job_position == position)):
+                    continue
             gone = True
         if gone:
             _finish(services, job_id, "failed", "The gallery was deleted while its images were being enrolled.")
@@ -245,10 +254,10 @@ def _finish(services, job_id: str, state: str, error: str | None, owner: str | N
     None: whoever ends a job nobody owns any more)."""
     result = _result(services, job_id)
     with services.sessions.begin() as s:
+        if owner is not None and not hold(s, job_id, services.runner.worker_id):
+            return
         job = s.get(Job, job_id)
         if job is None or job.state in ("done", "failed"):
-            return
-        if owner is not None and not owns(job, services.runner.worker_id):
             return
         job.state = state
         job.error = error

@@ -5,7 +5,7 @@ Conventions: a job is *claimed* with one conditional UPDATE (``queued``, or ``ru
 expired lease, and fewer than ``max_attempts`` claims so far): it becomes ``running`` with
 ``worker`` = the claimant and ``lease_until`` = now + ``lease_s``, and ``attempts`` goes up by
 one. The owner renews the lease (``renew``, every lease/3 seconds) and makes every commit
-conditional on still owning it (``owns``), so a worker that lost its lease (paused past it,
+conditional on still owning it (``hold``, the transaction's first statement), so a worker that lost its lease (paused past it,
 another took over) stops without writing. A lease of ``None`` (the embedded thread runner)
 never expires: such jobs are the server process's own (see ``jobs.fail_interrupted_jobs``).
 Times are UTC datetimes from the claimant's clock; machines need synchronised clocks (NTP),
@@ -88,8 +88,19 @@ def release(sessions: sessionmaker[Session], job_id: str, worker: str) -> bool:
 
 
 def owns(job: Job | None, worker: str) -> bool:
-    """Inside a transaction: may ``worker`` still write for this job?"""
+    """May ``worker`` still write for this job (as read; ``hold`` makes it hold until commit)?"""
     return job is not None and job.state == "running" and job.worker == worker[:200]
+
+
+def hold(session: Session, job_id: str, worker: str) -> bool:
+    """The first statement of a transaction that writes for a job: True when ``worker`` owns
+    the running job, and then it keeps owning it until the commit. It is an UPDATE of the job's
+    row, so it takes the row's write lock (PostgreSQL) or the database's (SQLite) before any
+    read: a claim by another worker waits for this commit, or has already made the UPDATE
+    match nothing. A plain read (``owns``) would let a claim land between check and write."""
+    n = session.execute(update(Job).where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
+                        .values(updated_at=utcnow()).execution_options(synchronize_session=False)).rowcount
+    return n == 1
 
 
 def expired_jobs(session: Session, backend: str, idle_s: float) -> list[Job]:

@@ -19,9 +19,9 @@ def run_worker(settings, loglevel: str = "info", hostname: str | None = None,
 
     celery = make_celery(settings)
     runner = CeleryJobRunner(settings, celery, role="worker")
-    # Workers never recognise: no fit preloading. Services opens the database here, in the
+    # Workers never recognise: no fit cache, no preloading. Services opens the database here, in the
     # process that runs the jobs (solo pool: nothing forks later).
-    services = Services.start(settings.model_copy(update={"preload_fits": False}), runner=runner)
+    services = Services.start(settings.model_copy(update={"preload_fits": False, "fit_cache_size": 0}), runner=runner)
     bind_services(services)
     worker_shutting_down.connect(lambda **_: runner.shutdown(wait=False), weak=False)
     reaper = Reaper(services).start()

@@ -11,7 +11,7 @@ import pytest
 from app.db.migrate import upgrade_to_head
 from app.db.models import Job, utcnow
 from app.db.session import make_engine, make_session_factory
-from app.services.leases import Heartbeat, claim, owns, release, renew
+from app.services.leases import Heartbeat, claim, hold, owns, release, renew
 
 
 @pytest.fixture
@@ -92,3 +92,61 @@ def test_heartbeat_keeps_the_lease_alive_and_notices_a_takeover(sessions):
         with sessions.begin() as s:  # someone takes the job over
             s.get(Job, jid).worker = "worker:c"
         assert beat.lost.wait(3)
+
+
+def test_hold_is_true_only_for_the_owner_of_a_running_job(sessions):
+    jid = _job(sessions)
+    assert claim(sessions, jid, "worker:a", 30, 3).status == "claimed"
+    with sessions.begin() as s:
+        assert hold(s, jid, "worker:a")
+    with sessions.begin() as s:
+        assert not hold(s, jid, "worker:b")
+    with sessions.begin() as s:  # ended jobs are held by nobody
+        s.get(Job, jid).state = "done"
+    with sessions.begin() as s:
+        assert not hold(s, jid, "worker:a")
+
+
+def test_a_runner_that_lost_its_job_neither_writes_nor_fails_it(sessions, monkeypatch):
+    """Worker A's lease ran out and B took the job over: A's crash handler and A's finish must
+    leave B's job running with its inputs (they once failed it and deleted B's inputs)."""
+    from types import SimpleNamespace
+
+    from app.db.models import JobInput
+    from app.services import enrollment
+
+    jid = _job(sessions, state="running", worker="worker:b", attempts=2,
+               lease_until=utcnow() + timedelta(seconds=30))
+    with sessions.begin() as s:
+        s.add(JobInput(job_id=jid, position=0, filename="x.png", data=b"x", options={}))
+    runner = SimpleNamespace(worker_id="worker:a", lease_s=30.0, max_attempts=3, stopping=False)
+    services = SimpleNamespace(sessions=sessions, runner=runner)
+
+    def boom(services, job_id):
+        raise RuntimeError("a bug in worker A")
+
+    monkeypatch.setattr(enrollment, "_run", boom)
+    enrollment.run_enrollment_job(services, jid)
+    enrollment._finish(services, jid, "failed", "A thinks it is done")
+    job = _get(sessions, jid)
+    assert (job.state, job.worker, job.error) == ("running", "worker:b", None)
+    with sessions() as s:
+        assert s.get(JobInput, (jid, 0)) is not None
+
+
+def test_the_owner_crashing_ends_its_job_failed_with_a_reason(sessions, monkeypatch):
+    from types import SimpleNamespace
+
+    from app.services import enrollment
+
+    jid = _job(sessions)
+    assert claim(sessions, jid, "worker:a", 30, 3).status == "claimed"
+    services = SimpleNamespace(sessions=sessions, runner=SimpleNamespace(worker_id="worker:a", lease_s=30.0))
+
+    def boom(services, job_id):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(enrollment, "_run", boom)
+    enrollment.run_enrollment_job(services, jid)
+    job = _get(sessions, jid)
+    assert job.state == "failed" and "internal error (RuntimeError)" in job.error
