@@ -5,9 +5,10 @@ Base fits: every image of the Cycles and Apollo development galleries fitted at 
 the gallery; its last view is held out for probes. Gallery vehicle v copies base vehicle
 ``v % n_bases`` under its own ``engine.retrieval.gallery_sim.Perturbation`` (colour per part,
 pattern), each of its images one real view's compact fit times that change times image noise.
-Rows go to ``galleries``, ``images`` (placeholders for the bytes recognition at scale never
-reads: empty original, thumbnail and full fit blob) and ``fit_descriptors`` (the real
-descriptor and compact fit), with ``executemany`` in one transaction per chunk.
+Rows go to ``galleries``, ``images`` and ``fit_descriptors`` (the real descriptor and compact
+fit), with ``executemany`` in one transaction per chunk. The image rows hold empty original,
+thumbnail and full-fit bytes: the two-stage path reads only ``fit_descriptors``, and the disk
+figure is then what ``VMATCH_STORE_FULL_FITS=false`` stores, uploads left out (the bench says so).
 """
 
 from __future__ import annotations

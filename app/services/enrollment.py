@@ -20,7 +20,7 @@ import logging
 import threading
 from dataclasses import dataclass
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
@@ -117,13 +117,17 @@ def run_enrollment_job(services, job_id: str) -> None:
         log.exception("enrollment job %s crashed", job_id)
         if services.runner.lease_s is not None and isinstance(exc, OperationalError):
             return  # a queue job: its lease runs out and another attempt goes on (the reaper)
-        # Only the owner ends it: a runner that lost the job meanwhile must leave the new owner be.
+        # Only the owner ends it: a queue runner that lost the job meanwhile must leave the new
+        # owner be (the embedded runner's process owns all its jobs, claimed or not yet).
         with services.sessions.begin() as s:
-            if hold(s, job_id, services.runner.worker_id):
-                job = s.get(Job, job_id)
-                job.state, job.lease_until = "failed", None
-                job.error = f"The job stopped on an internal error ({type(exc).__name__}); it is logged."
-                s.execute(delete(JobInput).where(JobInput.job_id == job_id))
+            if services.runner.lease_s is None or hold(s, job_id, services.runner.worker_id):
+                n = s.execute(update(Job).where(Job.id == job_id, Job.state.in_(("queued", "running")))
+                              .values(state="failed", lease_until=None, updated_at=utcnow(),
+                                      error=f"The job stopped on an internal error ({type(exc).__name__}); "
+                                            "it is logged.")
+                              .execution_options(synchronize_session=False)).rowcount
+                if n:
+                    s.execute(delete(JobInput).where(JobInput.job_id == job_id))
 
 
 def _run(services, job_id: str) -> None:

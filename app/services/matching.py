@@ -124,7 +124,7 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     no_illumination, which needs full fits); two-stage at and above it (``recognize_two_stage``)."""
     t0 = time.perf_counter()
     if (method in COMPACT_METHODS
-            and retrieval_for(services).size(opts.spectrum) >= max(1, services.settings.retrieval_min_images)):
+            and retrieval_for(services).at_least(opts.spectrum, max(1, services.settings.retrieval_min_images))):
         return recognize_two_stage(services, probe_upload, opts, top_k, method, t0)
     with services.sessions() as s:
         candidates = enrolled_ids(s, opts.spectrum)

@@ -99,6 +99,9 @@ class Retrieval:
         self._indexes: dict[str, VectorIndex] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._guard = threading.Lock()
+        bind = sessions.kw.get("bind")
+        # SQLite commits one writer at a time, in seq order: nothing to look back for there.
+        self._lookback = 0 if bind is not None and bind.dialect.name == "sqlite" else REFRESH_LOOKBACK
 
     def _lock(self, spectrum: str) -> threading.Lock:
         with self._guard:
@@ -112,7 +115,7 @@ class Retrieval:
                 n = backfill(self.sessions, spectrum)
                 if n:
                     log.info("wrote the descriptors of %d %s images enrolled before them", n, spectrum)
-            after = -1 if index is None else index.max_id - REFRESH_LOOKBACK
+            after = -1 if index is None else index.max_id - self._lookback
             with self.sessions() as s:
                 q = (select(FitDescriptor.seq, FitDescriptor.vector)
                      .where(FitDescriptor.spectrum == spectrum, FitDescriptor.seq > after)
@@ -132,6 +135,16 @@ class Retrieval:
     def size(self, spectrum: str) -> int:
         index = self.refresh(spectrum)
         return 0 if index is None else len(index)
+
+    def at_least(self, spectrum: str, n: int) -> bool:
+        """Does the spectrum hold ``n`` images or more? It picks the path (two-stage or
+        exhaustive, both correct answers): an index already that large is not refreshed for it,
+        since ``candidates`` refreshes right before it searches (one refresh a request); a
+        smaller one is (galleries grow through other processes)."""
+        index = self._indexes.get(spectrum)
+        if index is not None and len(index) >= n:
+            return True
+        return self.size(spectrum) >= n
 
     def candidates(self, spectrum: str, query: np.ndarray, k: int) -> tuple[list[Candidate], dict]:
         """The ``k`` enrolled fits best for ``query`` (engine.retrieval.descriptor.query_vector of

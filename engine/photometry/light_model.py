@@ -125,17 +125,12 @@ def grid_start(B: np.ndarray, I: np.ndarray, keep_frac: float = 0.5, c_steps: in
     return _GRID[j], u[j], v[j]
 
 
-def _penalty(u: np.ndarray, v: np.ndarray, I: np.ndarray, s: np.ndarray | None = None,
-             up: np.ndarray | None = None, min_up: float = 0.0) -> np.ndarray:
+def _penalty_of(u, v, n: int, mean_c: np.ndarray, s=None, up=None, min_up: float = 0.0) -> np.ndarray:
     """Extra residuals that keep the direction searches physical: a positive albedo slope,
     a non-negative ambient (a light from behind makes g nearly flat, and its quadratic
     part with a negative slope can then mimic a second paint colour) and, given the
-    vehicle's ``up``, a light no lower than ``min_up`` (see ``estimate_albedo``)."""
-    return _penalty_of(u, v, len(I), I.mean(0), s, up, min_up)
-
-
-def _penalty_of(u, v, n: int, mean_c: np.ndarray, s=None, up=None, min_up: float = 0.0) -> np.ndarray:
-    """``_penalty`` from the sample count ``n`` and the per-channel mean ``mean_c`` (C,)."""
+    vehicle's ``up``, a light no lower than ``min_up`` (see ``estimate_albedo``); from the
+    sample count ``n`` and the per-channel mean intensity ``mean_c`` (C,)."""
     m = math.sqrt(n) * 10.0
     floor = 0.02 * np.maximum(mean_c, 1e-3)
     extra = [np.maximum(0.0, floor - v), np.maximum(0.0, -u - floor)]

@@ -7,7 +7,9 @@ albedo times a smooth 9-coefficient SH function of the normal, while the windows
 With the wrong flip, body normals fall on windows, wheels and background, and no single
 albedo x SH fits them.
 
-``appearance_residual`` renders the template's part labels and normals at the pose, fits
+``appearance_residual`` renders the template's part labels and normals at the pose (its
+low-poly search mesh: 1,680 triangles render in 1.3 ms at 200 px against 5.7 ms for the
+~20,000 of the render mesh, and the choice judges about ten poses a fit), fits
 the 9 SH coefficients (the albedo folds into them) to the grey body pixels by least squares
 (trimmed: refitted on the best-fitting ``KEEP_FRACTION`` of them, so a two-tone roof or a
 highlight is outliers, not misfit) and returns the RMS residual of those pixels divided by
@@ -62,7 +64,7 @@ def appearance_residual(image: np.ndarray, template: Template, pose: Pose, K: In
 
 # Front/rear lamp evidence. Edges and shading confuse azimuth a with a + 180 on a box-like
 # car; its lamps do not: tail lamps are red, head lamps white or amber. The *end zones* are
-# the render mesh's faces within END_ZONE_M of the front / rear end (bumper, lamps, the ends
+# the search mesh's faces within END_ZONE_M of the front / rear end (bumper, lamps, the ends
 # of hood and boot: a real car's lamps sit somewhere in there, seldom where our light
 # patches are). Per zone in sight (at least MIN_ZONE_PX pixels) its redness - (R - max(G, B))
 # / (R + 0.05) on the sRGB image, the saturation of a red hue, dark red as much as bright -

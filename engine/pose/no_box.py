@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 
 from engine.core.errors import NoVehicleFound
@@ -79,35 +78,29 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
             break
     if not boxes:
         raise NoVehicleFound("no vehicle found in the image")
-    best, best_cost, best_box, fitted = None, math.inf, None, []
     found: dict[int, dict] = {}  # per rough box: what the full search made of it
-    results: list = []  # (estimate, choice_cost, rough box) of every full search
+    results: list = []  # (estimate, choice_cost, rough box, its index) of every full search
     for i, b in enumerate(boxes[:BOX_FITS]):  # the rest are only reported (candidates)
         try:
             est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
                                  flip_check)
         except NoVehicleFound:
             continue
-        fitted.append(b)
         cost = est.details["choice_cost"]
         found[i] = {"bbox": [float(v) for v in est.bbox], "model": est.model,
                     "azimuth_deg": float(est.pose.azimuth_deg), "cost": float(cost), "fitted": True,
                     "confidence": float(est.details["confidence"])}
         results.append((est, cost, b, i))
-        if cost < best_cost:
-            best, best_cost, best_box = est, cost, b
         if cost < CONFIDENT_COST:
             break
-    if best is None:
+    if not results:
         raise NoVehicleFound("no vehicle found in the image")
-    whole = _whole_vehicle(best, best_cost, results)
-    if whole is not None:
-        best, best_cost, best_box, _ = whole
+    lowest = min(results, key=lambda r: r[1])
+    best, _, best_box, win = _whole_vehicle(lowest, results) or lowest
     # Everything but the winner's own pose refinement counts as model selection.
     best.timings_ms["model_selection"] = (time.perf_counter() - t0) * 1000.0 - best.timings_ms["pose"]
-    best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + fitted
+    best.details["boxes_tried"] = [list(map(float, x.bbox)) for x in located] + [r[2] for r in results]
     best.details["rough_box"] = list(map(float, best_box))
-    win = next(i for est, _, _, i in results if est is best)
     best.details["candidates"] = _candidates(boxes, rough, found, win)
     return best
 
@@ -119,14 +112,15 @@ def _inside_fraction(a, b) -> float:
     return ix * iy / max(a[2] * a[3], 1e-9)
 
 
-def _whole_vehicle(best, best_cost: float, results: list):
-    """The fitted result whose vehicle the winner is a part of (see PART_INSIDE), or None.
-    Worked number: a 175 x 54 px winner at cost 3.19 wholly inside a 334 x 343 px fit at 3.22
-    (12x its area, 1.01x its cost) gives way to it."""
-    a = best.bbox
-    wholes = [r for r in results if r[0] is not best
+def _whole_vehicle(lowest, results: list):
+    """The fitted result (estimate, cost, box, index) whose vehicle ``lowest`` (the one of
+    lowest cost) is a part of (see PART_INSIDE), or None. Worked number: a 175 x 54 px winner
+    at cost 3.19 wholly inside a 334 x 343 px fit at 3.22 (12x its area, 1.01x its cost) gives
+    way to it."""
+    a = lowest[0].bbox
+    wholes = [r for r in results if r is not lowest
               and r[0].bbox[2] * r[0].bbox[3] >= PART_AREA * a[2] * a[3]
-              and r[1] <= PART_COST * best_cost and _inside_fraction(a, r[0].bbox) >= PART_INSIDE]
+              and r[1] <= PART_COST * lowest[1] and _inside_fraction(a, r[0].bbox) >= PART_INSIDE]
     return min(wholes, key=lambda r: r[1]) if wholes else None
 
 

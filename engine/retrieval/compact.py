@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from engine.core.errors import InputError
-from engine.core.mesh import LabeledMesh, Template
+from engine.core.mesh import Template
 from engine.matching.fit import Fit, TemplateById
 
 COMPACT_METHODS = ("full", "uniform_albedo", "average_texture")
@@ -39,23 +39,13 @@ _maps: dict[tuple[str, str], np.ndarray] = {}
 _maps_lock = threading.Lock()
 
 
-def _centroids(mesh: LabeledMesh) -> np.ndarray:
-    return mesh.vertices[mesh.faces].mean(axis=1)
-
-
-def triangle_areas(mesh: LabeledMesh) -> np.ndarray:
-    """Area of each face (F,), square metres."""
-    v = mesh.vertices[mesh.faces]
-    return 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
-
-
 def render_to_search(template: Template) -> np.ndarray:
     """(F_render,) int64: the search triangle of each render triangle (module docstring); cached."""
     key = (template.render.key, template.search.key)
     m = _maps.get(key)
     if m is not None:
         return m
-    rc, sc = _centroids(template.render), _centroids(template.search)
+    rc, sc = template.render.trimesh.triangles_center, template.search.trimesh.triangles_center
     rp, sp = template.render.face_parts, template.search.face_parts
     m = np.empty(len(rc), np.int64)
     for part in np.unique(rp):
@@ -77,7 +67,7 @@ def to_search_mesh(render_values: np.ndarray, template: Template) -> np.ndarray:
     S = template.search.n_triangles
     v = np.asarray(render_values, np.float64)
     known = np.isfinite(v).all(-1)
-    w = triangle_areas(template.render)[None, :] * known.reshape(-1, v.shape[-2])
+    w = template.render.trimesh.area_faces[None, :] * known.reshape(-1, v.shape[-2])
     flat = np.where(known[..., None], v, 0.0).reshape(-1, v.shape[-2], v.shape[-1])
     out = np.empty((flat.shape[0], S, v.shape[-1]))
     for r in range(flat.shape[0]):

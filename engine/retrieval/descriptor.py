@@ -37,7 +37,7 @@ import numpy as np
 from engine.core.mesh import PART_BODY, PART_LIGHT, PART_WHEEL, PART_WINDOW, Template
 from engine.matching.match import FULL_COLOUR_WEIGHT
 
-from .compact import CompactFit, render_to_search, triangle_areas
+from .compact import CompactFit, render_to_search
 
 X_BINS, Z_BINS, Y_BINS = 4, 2, 2
 N_BODY = X_BINS * Z_BINS * Y_BINS
@@ -56,7 +56,7 @@ def dimension(channels: int) -> int:
 def cell_of(template: Template) -> np.ndarray:
     """(F_search,) the layout cell of each search triangle (module docstring)."""
     mesh = template.search
-    c = mesh.vertices[mesh.faces].mean(axis=1)
+    c = mesh.trimesh.triangles_center
     lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
     u = (c - lo) / np.maximum(hi - lo, 1e-9)
     xb = np.minimum((u[:, 0] * X_BINS).astype(int), X_BINS - 1)
@@ -80,7 +80,7 @@ def cell_weights(template: Template) -> np.ndarray:
         return w
     cell = cell_of(template)
     mesh = template.search
-    area = triangle_areas(mesh)
+    area = mesh.trimesh.area_faces
     w = np.zeros((N_CELLS, len(cell)))
     w[cell, np.arange(len(cell))] = area
     w = w / area.sum()  # area shares: row sums = cell share a_k
@@ -148,7 +148,7 @@ def visibility(fit) -> np.ndarray:
         return np.ones(N_CELLS, np.float32)
     t = fit.template
     m = render_to_search(t)
-    area = triangle_areas(t.render)
+    area = t.render.trimesh.area_faces
     S = t.search.n_triangles
     seen = np.bincount(m, area * (np.asarray(count) > 0), S)
     cell = cell_of(t)

@@ -23,8 +23,6 @@ import numpy as np
 
 from engine.core.mesh import PART_BODY, LabeledMesh
 
-from .compact import triangle_areas
-
 BODY_SIGMA, PART_SIGMA = 0.35, 0.12
 PATTERN_AMP = 0.12
 NOISE_SIGMA = 0.03
@@ -65,7 +63,7 @@ class Perturbation:
     def mean_colour_factor(self, mesh: LabeledMesh) -> np.ndarray:
         """(B, C): what the mean body colour is multiplied by."""
         body = mesh.face_parts == PART_BODY
-        w = triangle_areas(mesh) * body
+        w = mesh.trimesh.area_faces * body
         return self.colour[:, PART_BODY] * ((self.pattern(mesh) * w).sum(1) / w.sum())[:, None]
 
 

@@ -87,6 +87,17 @@ def test_an_image_enrolled_through_another_process_is_found_next_time(client_fac
     assert r["retrieval"]["indexed"] == 2 and r["matches"][0]["gallery_name"] == "red"
 
 
+def test_a_process_takes_the_two_stage_path_once_others_enrolled_enough(client_factory, shots, probe):
+    """The path check refreshes an index below the threshold (galleries grow elsewhere)."""
+    a = client_factory(retrieval_min_images=2)
+    other = client_factory()
+    _enroll(a, "blue", shots["blue"])
+    assert _recognize(a, probe)["retrieval"] is None  # one image: exhaustive
+    _enroll(other, "red", shots["red"])
+    r = _recognize(a, probe)
+    assert r["retrieval"] == {"two_stage": True, "candidates": 2, "indexed": 2}
+
+
 def test_images_enrolled_before_the_descriptors_get_them_on_the_first_search(client_factory, database_url,
                                                                                 shots, probe):
     first = client_factory()

@@ -9,7 +9,7 @@ from engine.photometry.light_model import (
     _angles,
     _Compressed,
     _dir_from_angles,
-    _penalty,
+    _penalty_of,
     fit_direction,
     light_weights,
     linear_fit,
@@ -34,7 +34,7 @@ def _full_residual(B, I, w, p):
     g = B @ light_weights(d)
     u, v = linear_fit(g, I, w)
     sw = np.sqrt(w)[:, None]
-    return np.concatenate([(sw * (I - u[None] - g[:, None] * v[None])).ravel(), _penalty(u, v, I, d)])
+    return np.concatenate([(sw * (I - u[None] - g[:, None] * v[None])).ravel(), _penalty_of(u, v, len(I), I.mean(0), d)])
 
 
 class TestCardinality:

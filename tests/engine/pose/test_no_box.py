@@ -25,12 +25,12 @@ class TestFeature:
         """apollo-dev q11: a bumper outline (175 x 54) at 3.19 inside the car's fit at 3.22."""
         part, car = _est([271, 321, 175, 54]), _est([176, 88, 334, 343])
         results = [(part, 3.19, None, 0), (car, 3.22, None, 1)]
-        assert _whole_vehicle(part, 3.19, results)[0] is car
+        assert _whole_vehicle(results[0], results)[0] is car
 
     def test_a_much_worse_fit_does_not_take_over(self):
         part, car = _est([271, 321, 175, 54]), _est([176, 88, 334, 343])
         results = [(part, 3.0, None, 0), (car, 3.0 * PART_COST * 1.05, None, 1)]
-        assert _whole_vehicle(part, 3.0, results) is None
+        assert _whole_vehicle(results[0], results) is None
 
     def test_a_neighbour_is_not_a_whole(self):
         """Two vehicles side by side, or one barely larger: the better fit stays."""
@@ -39,7 +39,7 @@ class TestFeature:
         similar = _est([-5, -5, 110, 70])  # contains a, but less than PART_AREA times its area
         assert 110 * 70 < PART_AREA * 100 * 60
         results = [(a, 2.0, None, 0), (beside, 2.05, None, 1), (similar, 2.05, None, 2)]
-        assert _whole_vehicle(a, 2.0, results) is None
+        assert _whole_vehicle(results[0], results) is None
 
     def test_candidates_put_the_winner_first(self):
         found = {0: {"bbox": [271, 321, 175, 54], "cost": 3.19}, 1: {"bbox": [176, 88, 334, 343], "cost": 3.22}}
