@@ -50,6 +50,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-vehicles", type=int, default=300)
     ap.add_argument("--sim-seed", type=int, default=0)
+    ap.add_argument("--subsets", type=int, default=40, help="random cycles-dev subsets for the stability line")
     args = ap.parse_args()
     shared = Path(os.environ.get("VMATCH_SHARED_DATA", ROOT.parent / "shared" / "data"))
     sets = {}
@@ -89,8 +90,38 @@ def main() -> int:
     print("  ".join(h.ljust(w) for h, w in zip(head, widths)))
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)))
+    if cyc.is_dir():
+        _stability(cyc, args.subsets)
     print(f"load average (1 min): {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     return 0 if ok_all else 1
+
+
+def _stability(root: Path, n: int, drop: int = 3) -> None:
+    """Thirty vehicles decide a figure by single vehicles, and a cold start decides most of
+    them: the default method again on ``n`` random subsets of the cycles-dev tunnel without
+    ``drop`` vehicles (both cameras), each a tunnel the method has not seen in that order."""
+    import numpy as np
+
+    from engine.core.imageio import read_image
+    from engine.handover.assignment import signatures_of
+    from engine.handover.batch import fused_handover, vehicles_to_sightings
+    from engine.handover.fused import Limits
+
+    hs = load_handover_dir(root)
+    sides = [vehicles_to_sightings(vs, signatures_of(vs), [read_image(v.path, "visible", min_side=8) for v in vs])
+             for vs in (hs.templates, hs.candidates)]
+    rng = np.random.default_rng(0)
+    accs = []
+    for _ in range(n):
+        gone = set(rng.choice([t.id for t in sides[0]], drop, replace=False))
+        tpl = [s for s in sides[0] if s.id not in gone]
+        res = fused_handover(tpl, [s for s in sides[1] if hs.truth.get(s.id) not in gone and s.id not in gone],
+                             Limits(hs.camera_distance_m))
+        got = {a["template"]: a["candidate"] for a in res["assignments"]}
+        accs.append(np.mean([got.get(s.id) == hs.truth[s.id] for s in tpl]))
+    a = np.asarray(accs)
+    print(f"\ncycles-dev tunnel without {drop} random vehicles, {n} subsets, default method: accuracy mean "
+          f"{a.mean():.3f}, median {np.median(a):.3f}, min {a.min():.3f}, subsets >= {TARGET}: {(a >= TARGET).mean():.0%}")
 
 
 if __name__ == "__main__":

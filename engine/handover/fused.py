@@ -7,19 +7,23 @@ log, "nats"), the sum of independent terms:
 
 * **timing**: the residual ``r = log((t_i - t_j) * v / (3.6 * D))`` (0 when the travel time is
   exactly the one the measured speed predicts; ``v`` is the mean of both cameras' measured
-  speeds when both have one) is N(mu, sigma^2) for the same vehicle and uniform over the
+  speeds when both have one) is Student-t(mu, sigma) for the same vehicle, with as many
+  degrees of freedom as samples stand behind sigma (a spread learned from few vehicles is
+  uncertain itself; after many it is the Gaussian N(mu, sigma^2)), and uniform over the
   absolute gate, a width ``log(v_max / v_min)``, for a random one. Worked number: D = 500 m,
   v = 80 km/h predicts 22.5 s; an observed 23.4 s gives r = log(1.04) = 0.039; with
-  mu = 0, sigma = 0.04 the term is -0.5*(0.039/0.04)^2 - log(0.04*sqrt(2 pi)) + log(log(130/40))
-  = -0.48 + 2.30 + 0.17 = +1.99 nats.
+  mu = 0, sigma = 0.04 the Gaussian term is -0.5*(0.039/0.04)^2 - log(0.04*sqrt(2 pi))
+  + log(log(130/40)) = -0.48 + 2.30 + 0.17 = +1.99 nats (+1.97 as a t with 30 degrees).
 * **signatures** (stage 1): the D per-direction correlations, Fisher-z transformed
   (``atanh``), are Gaussian with one mean and covariance for same vehicles and another for
-  different ones.
+  different ones; a direction above the same mean counts as the mean (evidence never falls
+  as the likeness rises).
 * **re-ranking evidence** (stage 2, only for close calls): the difference of the crops'
   log aspect ratio (height / width: the vehicle's shape, which distance does not change), of
   their log mean grey level (the paint seen through two cameras' lighting: the same-vehicle
   offset is the pair's relative exposure, learned) and, where both crops are colour, of their
-  chromaticities; each a 1-D Gaussian, same versus different.
+  chromaticities; each a 1-D Student-t with 4 degrees of freedom (``EXTRA_NU``: a crop cut by
+  the frame edge or a lane change is no rare event), same versus different.
 
 Every distribution is learned from the data: "different" from all gated pairs seen, "same"
 from the confident matches of this camera pair, each starting from a wide prior worth
@@ -52,6 +56,8 @@ OUTLIER = 0.05  # share of same-vehicle pairs whose appearance looks like a diff
 EXTRA_FEATURES = ("aspect", "level", "grey_shape", "chroma_rg", "chroma_bg")
 EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_shape": (math.log(0.2), 1.0),
                "chroma_rg": (0.0, 0.5), "chroma_bg": (0.0, 0.5)}  # (mean, sigma) of a same pair
+EXTRA_NU = 4.0  # Student-t tails for the crop measurements: a crop cut by the frame edge is no rare event
+GATE_TOLERANCE_S = 1e-3  # timestamps are rounded: the absolute gate's bounds get a millisecond
 PI_PRIOR = (4.5, 5.0)  # matched, finalized pseudo-counts: pi starts at 0.9, worth 5 vehicles
 
 
@@ -78,16 +84,30 @@ class Gaussian1:
 
     @property
     def sigma(self) -> float:
-        """The spread, blended in log scale: log sigma = (2 n0 log sigma0 + 2 n log s) / (2 n0 + 2 n)
-        with s the samples' own spread (2n: the precision of log s from n samples). A prior
-        sigma0 = 0.3 worth n0 = 0.5 and 5 samples of spread 0.036 give
-        exp((1 * log 0.3 + 10 * log 0.036) / 11) = 0.044: wide at first, the data's after a few."""
-        if self.n <= 1e-9:
+        """The spread, blended in log scale: log sigma = (2 n0 log sigma0 + 2 (n - 1) log s) /
+        (2 n0 + 2 (n - 1)) with s the samples' unbiased spread (2 (n - 1): the precision of
+        log s from n samples; one sample says nothing about a spread). A prior sigma0 = 0.3
+        worth n0 = 0.5 and 5 samples of spread 0.04 give exp((1 * log 0.3 + 8 * log 0.04) / 9)
+        = 0.050: wide at first, the data's after a few."""
+        dof = self.n - 1.0
+        if dof <= 1e-9:
             return max(SIGMA_FLOOR, self.sigma0)
         m = self.s1 / self.n
-        s2 = max(self.s2 / self.n - m * m, SIGMA_FLOOR ** 2)
-        k0, k = 2 * self.n0, 2 * self.n
+        s2 = max((self.s2 / self.n - m * m) * self.n / dof, SIGMA_FLOOR ** 2)
+        k0, k = 2 * self.n0, 2 * dof
         return max(SIGMA_FLOOR, math.exp((k0 * math.log(self.sigma0) + k * 0.5 * math.log(s2)) / (k0 + k)))
+
+    @property
+    def dof(self) -> float:
+        """Degrees of freedom behind ``sigma``: the prior's n0 plus n - 1 from the samples."""
+        return self.n0 + max(self.n - 1.0, 0.0)
+
+    @property
+    def sigma_upper(self) -> float:
+        """A spread the data cannot rule out: two standard errors of log sigma above it
+        (sigma * exp(2 / sqrt(2 dof))): 0.04 learned from 5 samples (dof 4.5) gives 0.078,
+        from 50 samples 0.049."""
+        return self.sigma * math.exp(2.0 / math.sqrt(2.0 * self.dof))
 
     def add(self, x, w=None) -> None:
         x = np.asarray(x, float).ravel()
@@ -99,6 +119,16 @@ class Gaussian1:
     def logpdf(self, x) -> np.ndarray:
         s = self.sigma
         return -0.5 * ((np.asarray(x, float) - self.mu) / s) ** 2 - math.log(s * math.sqrt(2 * math.pi))
+
+    def logpdf_t(self, x, nu: float | None = None) -> np.ndarray:
+        """The Student-t with ``nu`` (default ``dof``) degrees of freedom and scale ``sigma``: a
+        spread learned from few samples is uncertain itself, so its tails are heavier. With
+        sigma = 0.02 from 4 samples and n0 = 0.5 (dof 3.5), a residual of 3.5 sigma costs
+        6.1 nats below the peak as a Gaussian, 3.4 as this t."""
+        s, nu = self.sigma, self.dof if nu is None else nu
+        u = (np.asarray(x, float) - self.mu) / s
+        c = math.lgamma((nu + 1) / 2) - math.lgamma(nu / 2) - 0.5 * math.log(nu * math.pi) - math.log(s)
+        return c - 0.5 * (nu + 1) * np.log1p(u * u / nu)
 
     def to_dict(self) -> dict:
         return {"mu0": self.mu0, "sigma0": self.sigma0, "n0": self.n0, "n": self.n, "s1": self.s1, "s2": self.s2}
@@ -204,6 +234,12 @@ class Limits:
         """Longest plausible travel time, seconds (500 m at 40 km/h: 45 s)."""
         return 3.6 * self.distance_m / self.v_min_kmh
 
+    def admits(self, dt: float) -> bool:
+        """Whether a travel time of ``dt`` seconds lies inside the gate, bounds included with
+        ``GATE_TOLERANCE_S`` to spare: cameras round their timestamps, so a vehicle at exactly
+        130 km/h over 500 m (13.84615 s) reported to 0.1 ms as 13.8461 s is still inside."""
+        return self.t_min - GATE_TOLERANCE_S <= dt <= self.t_max + GATE_TOLERANCE_S
+
 
 class PairModel:
     """Everything learned for one camera pair: timing, signatures, re-ranking evidence, pi."""
@@ -243,11 +279,16 @@ class PairModel:
 
     def timing_llr(self, r: np.ndarray, width: float) -> np.ndarray:
         """Log-likelihood ratio of the timing residuals ``r`` (same vs uniform over ``width``)."""
-        return self.timing.logpdf(r) + math.log(width)
+        return self.timing.logpdf_t(r) + math.log(width)
 
     def signature_llr(self, z: np.ndarray) -> np.ndarray:
         """Log-likelihood ratio of Fisher-z per-direction correlations (..., D); pass the
-        appearance total through ``robust``."""
+        appearance total through ``robust``. A direction that correlates better than a typical
+        same pair counts as a typical same pair: the two Gaussians' quadratic ratio would
+        otherwise call an excellent match unlikely (z = 2.3, r = 0.98, against a same mean of
+        1.5 with spread 0.5 loses 2 nats), and evidence must not fall as the likeness rises."""
+        mu, _ = self.same_z.params()
+        z = np.minimum(np.asarray(z, float), mu)
         return self.same_z.logpdf(z) - self.diff_z.logpdf(z)
 
     def extra_llr(self, name: str, x: np.ndarray) -> np.ndarray:
@@ -255,7 +296,7 @@ class PairModel:
         x = np.asarray(x, float)
         ok = np.isfinite(x)
         x = np.where(ok, x, 0.0)
-        out = self.same_x[name].logpdf(x) - self.diff_x[name].logpdf(x)
+        out = self.same_x[name].logpdf_t(x, EXTRA_NU) - self.diff_x[name].logpdf_t(x, EXTRA_NU)
         return np.where(ok, out, 0.0)
 
     def no_match_cost(self, n_gated: np.ndarray) -> np.ndarray:

@@ -15,14 +15,17 @@ and every candidate it could take have arrived. The step then
    solved again;
 3. makes final the templates with ``t < b`` (their match, or "no match"); those after b only
    gave context (the look-ahead ``lag``, 4 timing standard deviations of the slowest travel
-   time, at least one step and at most the gate's width);
+   time, at least one step and at most the gate's width; the deviation is the largest the
+   learned samples cannot rule out, ``Gaussian1.sigma_upper``, so a fresh pair whose spread
+   rests on a few vehicles looks further ahead and decides with more context);
 4. learns from the finalized rows: confident matches (confidence >= ``LEARN_CONFIDENCE``)
    feed the "same vehicle" models, their other gated pairs the "different" models;
 5. expires candidates older than ``b - t_max`` (no later template can reach them).
 
-Worked number: step 1 s, sigma 0.04, 500 m and 40 km/h (t_max = 45 s): lag = 4 * 0.04 * 45
-= 7.2 s, so the template that entered at 100.4 s is final once the downstream camera has
-reported 108.2 s (step b = 101). Every decision depends only on the events and never on
+Worked number: step 1 s, sigma 0.04 learned from 50 vehicles (upper 0.04 * exp(2 / sqrt(99))
+= 0.0489), 500 m and 40 km/h (t_max = 45 s): lag = 4 * 0.0489 * 45 = 8.8 s, so the template
+that entered at 100.4 s is final once the downstream camera has reported 109.8 s (step
+b = 101). Every decision depends only on the events and never on
 when they arrived, so a batch run, a stream and a stream restarted from its stored events
 give the same assignments.
 """
@@ -37,7 +40,7 @@ from scipy.optimize import linear_sum_assignment
 
 from engine.core.errors import InputError
 
-from .fused import EXTRA_FEATURES, Limits, PairModel, fisher_z, pair_extras, robust
+from .fused import EXTRA_FEATURES, GATE_TOLERANCE_S, Limits, PairModel, fisher_z, pair_extras, robust
 from .signatures import correlation_matrix
 
 CLOSE_CALL_NATS = math.log(20.0)  # best and second-best options within a factor 20 of odds
@@ -125,7 +128,7 @@ class PairMatcher:
     @property
     def lag(self) -> float:
         lim = self.limits
-        return min(lim.t_max - lim.t_min, max(self.step_s, 4.0 * self.model.timing.sigma * lim.t_max))
+        return min(lim.t_max - lim.t_min, max(self.step_s, 4.0 * self.model.timing.sigma_upper * lim.t_max))
 
     def next_step(self) -> float | None:
         """The next step boundary, or None while no template waits."""
@@ -168,7 +171,7 @@ class PairMatcher:
         row = self._rows.get(tpl.id)
         if row is None:
             lim = self.limits
-            cands = sorted((c for c in self.candidates.values() if lim.t_min <= tpl.t - c.t <= lim.t_max),
+            cands = sorted((c for c in self.candidates.values() if lim.admits(tpl.t - c.t)),
                            key=lambda c: (c.t, c.id))
             row = {}
             if cands:
@@ -292,7 +295,7 @@ class PairMatcher:
             dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, D))
             dx = {f: np.concatenate([X[f][i][o] for i, o in diff]) for f in EXTRA_FEATURES}
             self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, len(decisions), p_matched)
-        for cid in [c.id for c in self.candidates.values() if c.t < b - lim.t_max]:
+        for cid in [c.id for c in self.candidates.values() if c.t < b - lim.t_max - GATE_TOLERANCE_S]:
             del self.candidates[cid]
             self.taken.discard(cid)
         self.last_step = b

@@ -24,20 +24,40 @@ from engine.handover.fused import (
 
 def test_timing_worked_number_of_the_docstring():
     m = PairModel()
-    m.timing = Gaussian1(0.0, 0.04, n0=1.0)  # a prior alone: mu 0, sigma 0.04
+    m.timing = Gaussian1(0.0, 0.04, n0=30.0)  # as if learned from 31 vehicles: mu 0, sigma 0.04
     r = math.log(23.4 * 80 / (3.6 * 500))
     assert r == pytest.approx(0.039, abs=5e-4)
-    assert float(m.timing_llr(np.array(r), math.log(130 / 40))) == pytest.approx(1.99, abs=0.02)
+    width = math.log(130 / 40)
+    assert float(m.timing.logpdf(np.array(r))) + math.log(width) == pytest.approx(1.99, abs=0.02)
+    assert float(m.timing_llr(np.array(r), width)) == pytest.approx(1.97, abs=0.02)
 
 
 def test_spread_blends_in_log_scale_worked_number():
     g = Gaussian1(0.0, 0.3, n0=0.5)
     assert g.sigma == pytest.approx(0.3)  # no data: the wide prior
-    x = np.array([-0.036, 0.036] * 2 + [0.0])
+    x = np.array([-0.04, 0.04] * 2 + [0.0])
     g.add(x)
-    s = float(np.std(x))
-    assert g.sigma == pytest.approx(math.exp((1 * math.log(0.3) + 10 * math.log(s)) / 11), rel=1e-6)
-    assert g.sigma < 0.06  # five vehicles already pull it near the data's own spread
+    s = float(np.std(x, ddof=1))
+    assert s == pytest.approx(0.04)
+    assert g.sigma == pytest.approx(math.exp((1 * math.log(0.3) + 8 * math.log(0.04)) / 9), rel=1e-6)
+    assert g.sigma == pytest.approx(0.050, abs=5e-4)  # the docstring's number
+    assert g.dof == pytest.approx(4.5)
+
+
+def test_one_sample_says_nothing_about_the_spread():
+    g = Gaussian1(0.0, 0.3, n0=0.5)
+    g.add([0.01])
+    assert g.sigma == pytest.approx(0.3)
+    assert g.mu == pytest.approx(0.01 / 1.5)  # ... but it does move the mean
+
+
+def test_t_predictive_has_heavier_tails_while_the_spread_rests_on_few_samples():
+    g = Gaussian1(0.0, 0.02, n0=3.5)  # dof 3.5: the docstring's "4 samples"
+    drop_t = float(g.logpdf_t(0.0) - g.logpdf_t(3.5 * 0.02))
+    drop_n = float(g.logpdf(0.0) - g.logpdf(3.5 * 0.02))
+    assert drop_n == pytest.approx(6.125) and drop_t == pytest.approx(3.38, abs=0.01)
+    many = Gaussian1(0.0, 0.02, n0=1e4)  # many samples: the Gaussian
+    assert float(many.logpdf_t(0.05)) == pytest.approx(float(many.logpdf(0.05)), abs=1e-2)
 
 
 def test_fisher_z_and_limits_worked_numbers():
@@ -87,6 +107,20 @@ def test_state_round_trip_keeps_every_ratio():
     assert np.array_equal(m.signature_llr(z), m2.signature_llr(z))
     assert m2.summary() == m.summary()
     assert m.signature_llr(np.full((1, 4), 1.5))[0] > 0 > m.signature_llr(np.full((1, 4), 0.3))[0]
+
+
+def test_signature_evidence_never_falls_as_the_likeness_rises():
+    rng = np.random.default_rng(2)
+    m = PairModel()
+    # a tight "same" model and a broad "different" one: their quadratic ratio peaks and falls
+    m.learn({"r": rng.normal(0, 0.04, 40), "z": rng.normal(1.5, 0.2, (40, 4)), "w": np.ones(40)},
+            {"z": rng.normal(0.8, 0.4, (400, 4))}, 40, 40.0)
+    ladder = np.linspace(0.0, 2.99, 60)[:, None] * np.ones((1, 4))
+    llr = m.signature_llr(ladder)
+    assert np.all(np.diff(llr) >= -1e-9)
+    mu, _ = m.same_z.params()
+    excellent, typical = np.full((1, 4), 2.9), mu[None]
+    assert m.signature_llr(excellent)[0] == pytest.approx(m.signature_llr(typical)[0])
 
 
 def test_no_match_cost_follows_pi_and_the_number_of_candidates():

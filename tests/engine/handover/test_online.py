@@ -10,7 +10,7 @@ import pytest
 
 from engine.core.errors import InputError
 from engine.handover.batch import crop_extras, fused_handover, handover_folder
-from engine.handover.fused import Limits
+from engine.handover.fused import Gaussian1, Limits
 from engine.handover.online import PairMatcher, Sighting
 from engine.sim.tunnel_stream import simulate_chain
 
@@ -44,9 +44,13 @@ def test_a_simulated_pair_is_matched():
 
 def test_lag_worked_number_of_the_docstring():
     pm = PairMatcher(Limits(500, 40, 130), step_s=1.0)
-    pm.model.timing.sigma0 = 0.04  # as if learned
-    assert pm.lag == pytest.approx(7.2)
-    pm.model.timing.sigma0 = 0.5
+    pm.model.timing = Gaussian1(0.0, 0.04, n0=49.5)  # as if learned from 50 vehicles
+    assert pm.model.timing.sigma_upper == pytest.approx(0.0489, abs=1e-4)
+    assert pm.lag == pytest.approx(4 * 0.04 * math.exp(2 / math.sqrt(99)) * 45)
+    assert pm.lag == pytest.approx(8.8, abs=0.01)
+    pm.model.timing = Gaussian1(0.0, 0.04, n0=4.5)  # the same spread from 5 vehicles: look further
+    assert pm.lag > 13
+    pm.model.timing = Gaussian1(0.0, 0.5, n0=49.5)
     assert pm.lag == pytest.approx(45 - 3.6 * 500 / 130)  # at most the gate's width
 
 
@@ -136,7 +140,20 @@ def test_re_ranking_reports_its_stage_and_the_paper_stays_available(shared_data)
     st = fused["fused"]["stages"]
     assert st["stage1"] + st["stage2"] == 30 and 0 <= st["stage2_changed"] <= st["stage2"]
     right = sum(a["template"] == a["candidate"] for a in fused["assignments"])
-    assert right > sum(a["template"] == a["candidate"] for a in paper["assignments"])  # measured 24 vs 19
+    # measured 30 of 30 against the paper's 19; 27 leaves room for a different BLAS or OpenCV
+    assert right >= 27 > sum(a["template"] == a["candidate"] for a in paper["assignments"])
+
+
+def test_a_vehicle_at_the_speed_limit_with_rounded_times_stays_inside_the_gate():
+    lim = Limits(500, 40, 130)
+    assert lim.admits(13.8461) and not lim.admits(13.84)  # 13.84615 s rounded to 0.1 ms
+    sig = np.tile(np.linspace(0.2, 0.8, 150, dtype=np.float32), (4, 1))
+    up = Sighting("a", 100.0, math.nan, sig, crop_extras(None, sig))
+    down = Sighting("b", 113.8461, 130.0, sig, crop_extras(None, sig))
+    pm = PairMatcher(lim)
+    pm.add_candidate(up)
+    pm.add_template(down)
+    assert [(d.template, d.candidate) for d in pm.flush()] == [("b", "a")]
 
 
 def test_crop_extras_worked_number():
