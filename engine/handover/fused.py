@@ -13,7 +13,9 @@ log, "nats"), the sum of independent terms:
   absolute gate, a width ``log(v_max / v_min)``, for a random one. Worked number: D = 500 m,
   v = 80 km/h predicts 22.5 s; an observed 23.4 s gives r = log(1.04) = 0.039; with
   mu = 0, sigma = 0.04 the Gaussian term is -0.5*(0.039/0.04)^2 - log(0.04*sqrt(2 pi))
-  + log(log(130/40)) = -0.48 + 2.30 + 0.17 = +1.99 nats (+1.97 as a t with 30 degrees).
+  + log(log(130/40)) = -0.48 + 2.30 + 0.17 = +1.99 nats, +1.97 as a t with 30 degrees, and
+  log(0.95 * exp(1.97) + 0.05) = +1.93 once 5 % of vehicles may take any time
+  (``TIMING_OUTLIER``: one braked or queued), so timing never counts below -3.0 nats.
 * **signatures** (stage 1): the D per-direction correlations, Fisher-z transformed
   (``atanh``), are Gaussian with one mean and covariance for same vehicles and another for
   different ones; a direction above the same mean counts as the mean (evidence never falls
@@ -58,6 +60,7 @@ EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_shape": (math.lo
                "chroma_rg": (0.0, 0.5), "chroma_bg": (0.0, 0.5)}  # (mean, sigma) of a same pair
 EXTRA_NU = 4.0  # Student-t tails for the crop measurements: a crop cut by the frame edge is no rare event
 GATE_TOLERANCE_S = 1e-3  # timestamps are rounded: the absolute gate's bounds get a millisecond
+TIMING_OUTLIER = 0.05  # share of same vehicles whose travel time the measured speed does not predict
 PI_PRIOR = (4.5, 5.0)  # matched, finalized pseudo-counts: pi starts at 0.9, worth 5 vehicles
 
 
@@ -278,8 +281,12 @@ class PairModel:
         return min(max(self.matched / self.finalized, 1e-3), 1 - 1e-3)
 
     def timing_llr(self, r: np.ndarray, width: float) -> np.ndarray:
-        """Log-likelihood ratio of the timing residuals ``r`` (same vs uniform over ``width``)."""
-        return self.timing.logpdf_t(r) + math.log(width)
+        """Log-likelihood ratio of the timing residuals ``r`` (same vs uniform over ``width``),
+        through a share ``TIMING_OUTLIER`` of same vehicles whose travel time is anything in the
+        gate (one braked, queued or sped up: the measured speed no longer predicts it), so
+        timing never counts below log(0.05) = -3.0 nats against a pair, as appearance does."""
+        llr = self.timing.logpdf_t(r) + math.log(width)
+        return np.logaddexp(math.log1p(-TIMING_OUTLIER) + llr, math.log(TIMING_OUTLIER))
 
     def signature_llr(self, z: np.ndarray) -> np.ndarray:
         """Log-likelihood ratio of Fisher-z per-direction correlations (..., D); pass the

@@ -29,7 +29,11 @@ def test_timing_worked_number_of_the_docstring():
     assert r == pytest.approx(0.039, abs=5e-4)
     width = math.log(130 / 40)
     assert float(m.timing.logpdf(np.array(r))) + math.log(width) == pytest.approx(1.99, abs=0.02)
-    assert float(m.timing_llr(np.array(r), width)) == pytest.approx(1.97, abs=0.02)
+    t = float(m.timing.logpdf_t(np.array(r))) + math.log(width)
+    assert t == pytest.approx(1.97, abs=0.02)
+    assert float(m.timing_llr(np.array(r), width)) == pytest.approx(math.log(0.95 * math.exp(t) + 0.05))
+    assert float(m.timing_llr(np.array(r), width)) == pytest.approx(1.93, abs=0.02)
+    assert float(m.timing_llr(np.array(1.0), width)) == pytest.approx(math.log(0.05), abs=1e-6)  # the floor
 
 
 def test_spread_blends_in_log_scale_worked_number():
