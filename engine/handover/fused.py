@@ -32,10 +32,15 @@ from the confident matches of this camera pair, each starting from a wide prior 
 ``PRIOR_WEIGHT`` vehicles (timing: mu = 0, sigma = 0.3, the paper's +-30 % window as one
 standard deviation), so a fresh deployment starts wide and tightens as vehicles pass.
 
-"No match" comes from the same model: a template has a partner with probability ``pi``
-(learned as the mean posterior of being matched, Beta(1, 1) prior) and that partner is any of
-its N gated candidates alike, so pairing i with j beats "no match" when its log-likelihood
-ratio exceeds ``log(N) + log((1 - pi) / pi)``. Costs are negated log-likelihood ratios; the
+"No match" comes from the same model: a template has a partner with probability ``q = pi *
+coverage`` (pi learned as the mean posterior of being matched among templates whose partner
+was observable; coverage, the chance that the partner left the upstream camera after it began
+reporting, is 1 once a pair has run a while) and that partner is any of its N gated
+candidates alike, so the odds of "i is j" against "i has none" are (q / N) / (1 - q) times the
+pair's likelihood ratio: pairing beats "no match" when the log-likelihood ratio exceeds
+``log(N) + log((1 - q) / q)``, and the cost of "no match" is minus that. Worked number: N = 20,
+q = 0.95: a pair needs more than log 20 + log(0.05 / 0.95) = 3.00 - 2.94 = +0.05 nats; at
+q = 0.5 (a recording's first vehicles) +3.0. Costs are negated log-likelihood ratios; the
 Hungarian method minimises their sum.
 """
 
@@ -306,15 +311,20 @@ class PairModel:
         out = self.same_x[name].logpdf_t(x, EXTRA_NU) - self.diff_x[name].logpdf_t(x, EXTRA_NU)
         return np.where(ok, out, 0.0)
 
-    def no_match_cost(self, n_gated: np.ndarray) -> np.ndarray:
-        """Cost of leaving a template with N gated candidates unmatched: log N + log((1-pi)/pi)."""
+    def no_match_cost(self, n_gated: np.ndarray, coverage=1.0) -> np.ndarray:
+        """Cost of leaving a template with N gated candidates unmatched: -(log N + log((1 - q) / q))
+        with q = pi * coverage, the chance its partner passed the upstream camera while that
+        camera was reporting (``coverage`` 1 once the pair has run a while; at a recording's
+        start a vehicle may have left the upstream camera before it began). A pair of cost c
+        (its negated log-likelihood ratio) is taken over "no match" when c is below this."""
         n = np.maximum(np.asarray(n_gated, float), 1.0)
-        return np.log(n) + math.log((1 - self.pi) / self.pi)
+        q = np.clip(self.pi * np.asarray(coverage, float), 1e-3, 1 - 1e-3)
+        return -(np.log(n) + np.log((1 - q) / q))
 
-    # -- learning -----------------------------------------------------------------------
-    def learn(self, same: dict, different: dict, n_final: int, p_matched: float) -> None:
+    def learn(self, same: dict, different: dict, n_final: float, p_matched: float) -> None:
         """Add confident matches (``same``: {"r", "z", "w", extras...}) and gated pairs believed
-        different (``different``: {"z", extras...}) of ``n_final`` finalized templates."""
+        different (``different``: {"z", extras...}) of finalized templates worth ``n_final``
+        (their summed coverage: pi is the partner rate of templates whose partner was observable)."""
         w = np.asarray(same.get("w", []), float)
         if len(w):
             self.timing.add(same["r"], w)

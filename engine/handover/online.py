@@ -9,7 +9,9 @@ and every candidate it could take have arrived. The step then
 
 1. costs every open template with ``t < b + lag`` against every open candidate inside the
    absolute gate (engine.handover.fused: timing + signatures, negated log-likelihood ratios),
-   solves the Hungarian method with a private "no match" column per template;
+   solves the Hungarian method with a private "no match" column per template, and refits the
+   model on the window's tentative matches a few times (hard EM; the first tentative matches
+   take no "no match", or a cold window under the wide prior would match and learn nothing);
 2. re-ranks the close calls: templates whose best and second-best options lie within
    ``CLOSE_CALL_NATS`` get the stage-2 evidence (shape, grey level, colour) and the window is
    solved again;
@@ -92,6 +94,8 @@ class PairMatcher:
         self.up_clock = float(state.get("up_clock", -math.inf))
         self.down_clock = float(state.get("down_clock", -math.inf))
         self.clock_needed = float(state.get("clock_needed", -1e18))
+        # the upstream camera's first report: a partner that passed before it was never seen
+        self.up_start = float(state.get("up_start", -1e18))
         self.templates: dict[str, Sighting] = {}
         self.candidates: dict[str, Sighting] = {}
         self.taken: set[str] = set()
@@ -102,11 +106,14 @@ class PairMatcher:
         return {"model": self.model.to_dict(), "last_step": self.last_step,
                 "up_clock": self.up_clock if math.isfinite(self.up_clock) else -1e18,
                 "down_clock": self.down_clock if math.isfinite(self.down_clock) else -1e18,
-                "clock_needed": self.clock_needed if math.isfinite(self.clock_needed) else -1e18}
+                "clock_needed": self.clock_needed if math.isfinite(self.clock_needed) else -1e18,
+                "up_start": self.up_start}
 
     # -- input ----------------------------------------------------------------------------
     def add_candidate(self, s: Sighting, taken: bool = False) -> None:
         self.candidates[s.id] = s
+        if self.up_start <= -1e17:
+            self.up_start = s.t
         if taken:
             self.taken.add(s.id)
         self.up_clock = max(self.up_clock, s.t)
@@ -121,6 +128,8 @@ class PairMatcher:
         """A camera reports it has sent everything up to this time (no traffic is news too)."""
         if up is not None:
             self.up_clock = max(self.up_clock, float(up))
+            if self.up_start <= -1e17:
+                self.up_start = float(up)
         if down is not None:
             self.down_clock = max(self.down_clock, float(down))
 
@@ -187,10 +196,22 @@ class PairMatcher:
         vm = sum(v) / len(v) if v else 3.6 * self.limits.distance_m / (0.5 * (self.limits.t_min + self.limits.t_max))
         return math.log((tpl.t - cand.t) * vm / (3.6 * self.limits.distance_m))
 
+    def _coverage(self, tpl: Sighting, m) -> float:
+        """Chance that the template's partner left the upstream camera after it began reporting:
+        Phi((predicted departure - start) / (sigma * predicted travel time))."""
+        if self.up_start <= -1e17:
+            return 1.0
+        lim = self.limits
+        v = tpl.speed_kmh if math.isfinite(tpl.speed_kmh) and tpl.speed_kmh > 0 else \
+            3.6 * lim.distance_m / (0.5 * (lim.t_min + lim.t_max))
+        travel = 3.6 * lim.distance_m / v * math.exp(m.timing.mu)
+        u = (tpl.t - travel - self.up_start) / max(m.timing.sigma * travel, 1e-6)
+        return 0.5 * math.erfc(-u / math.sqrt(2.0))
+
     def _extras(self, tpl: Sighting, cand: Sighting) -> dict[str, float]:
         return pair_extras(tpl.extras, cand.extras)
 
-    def _solve_window(self, m: PairModel, Z, R, X, feas, n_gated):
+    def _solve_window(self, m: PairModel, Z, R, X, feas, n_gated, cover):
         """Stage 1 (timing + signatures) over the window, then stage 2 for the close calls."""
         nT, nC = R.shape
         width = math.log(self.limits.v_max_kmh / self.limits.v_min_kmh)
@@ -201,7 +222,7 @@ class PairMatcher:
             tim[feas] = m.timing_llr(R[feas], width)
             sig[feas] = m.signature_llr(Z[feas])
             llr1[feas] = tim[feas] + robust(sig[feas])
-        c0 = m.no_match_cost(n_gated)
+        c0 = m.no_match_cost(n_gated, cover)
         cost1 = np.where(feas, -llr1, FORBIDDEN)
         pick1 = _solve(cost1, c0)
         close = (_margins(cost1, c0, pick1) < CLOSE_CALL_NATS) & self.rerank
@@ -249,9 +270,14 @@ class PairMatcher:
         feas = np.isfinite(R)
         m = self.model
         for it in range(EM_ITERS):
-            cost1, cost, c0, pick1, pick, close = self._solve_window(m, Z, R, X, feas, n_gated)
+            cover = np.array([self._coverage(tpl, m) for tpl in T])
+            cost1, cost, c0, pick1, pick, close = self._solve_window(m, Z, R, X, feas, n_gated, cover)
             if it == EM_ITERS - 1 or not feas.any():
                 break
+            if it == 0:
+                # the first tentative matches take no "no match": under a wide prior every
+                # pair looks weak, and a window that matched nothing would learn nothing
+                pick = _solve(cost, np.full(len(T), FORBIDDEN / 2))
             rows = np.flatnonzero(pick >= 0)
             cols = pick[rows]
             others = feas.copy()
@@ -260,7 +286,7 @@ class PairMatcher:
                                        Z[others], {f: X[f][others] for f in EXTRA_FEATURES})
         conf, p_none = _confidence(cost, c0, pick, feas)
         decisions, same, diff = [], {"r": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}, []
-        p_matched = 0.0
+        p_matched = n_cover = 0.0
         for i, tpl in enumerate(T):
             if tpl.t >= b:
                 continue
@@ -285,6 +311,7 @@ class PairMatcher:
                 decisions.append(Decision(tpl.id, None, tpl.t, float(c0[i]), float(conf[i]), 0.0, stage, changed,
                                           b, self.clock_needed))
             p_matched += 1.0 - float(p_none[i])
+            n_cover += float(cover[i])
             others = feas[i].copy()
             if k >= 0:
                 others[k] = False
@@ -294,7 +321,7 @@ class PairMatcher:
         if decisions:
             dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, D))
             dx = {f: np.concatenate([X[f][i][o] for i, o in diff]) for f in EXTRA_FEATURES}
-            self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, len(decisions), p_matched)
+            self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, max(n_cover, p_matched), p_matched)
         for cid in [c.id for c in self.candidates.values() if c.t < b - lim.t_max - GATE_TOLERANCE_S]:
             del self.candidates[cid]
             self.taken.discard(cid)

@@ -130,9 +130,21 @@ def test_signature_evidence_never_falls_as_the_likeness_rises():
 def test_no_match_cost_follows_pi_and_the_number_of_candidates():
     m = PairModel()
     c = m.no_match_cost(np.array([1, 10]))
-    assert c[1] - c[0] == pytest.approx(math.log(10))
+    # more candidates: each is less likely to be the partner, so "no match" is cheaper
+    assert c[0] - c[1] == pytest.approx(math.log(10))
+    assert c[0] == pytest.approx(math.log(0.9 / 0.1))  # one candidate, pi 0.9: +2.2 nats
     m.learn({"w": np.zeros(0)}, {}, 100, 100.0)  # 100 more templates, all matched
-    assert m.pi > 0.95 and m.no_match_cost(np.array([10]))[0] < c[1]
+    assert m.pi > 0.95 and m.no_match_cost(np.array([10]))[0] > c[1]  # partners are the rule
+
+
+def test_no_match_cost_worked_number_and_coverage():
+    m = PairModel()
+    m.matched, m.finalized = 95.0, 100.0  # pi 0.95
+    assert float(m.no_match_cost(np.array([20]))[0]) == pytest.approx(-(math.log(20) + math.log(0.05 / 0.95)))
+    assert -float(m.no_match_cost(np.array([20]))[0]) == pytest.approx(0.05, abs=0.01)  # the docstring
+    # a template whose partner may have left before the upstream camera began: q = 0.95 * 0.53
+    half = float(m.no_match_cost(np.array([20]), np.array([0.5 / 0.95]))[0])
+    assert -half == pytest.approx(math.log(20), abs=1e-9)  # q 0.5: log 20 = +3.0 nats needed
 
 
 def test_gaussian_n_learns_the_covariance():

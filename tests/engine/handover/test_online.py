@@ -166,3 +166,16 @@ def test_crop_extras_worked_number():
     rgb[..., 0], rgb[..., 1], rgb[..., 2] = 0.6, 0.3, 0.15
     ex = crop_extras(rgb, sig)
     assert ex["chroma_rg"] == pytest.approx(math.log(0.601 / 0.301), abs=1e-3)
+
+
+def test_coverage_knows_when_the_upstream_camera_began():
+    pm = PairMatcher(Limits(500, 40, 130))
+    sig = np.tile(np.linspace(0.2, 0.8, 150, dtype=np.float32), (4, 1))
+    assert pm._coverage(Sighting("t", 50.0, 90.0, sig), pm.model) == 1.0  # nothing seen upstream yet
+    pm.add_candidate(Sighting("c", 100.0, math.nan, sig))
+    pm.model.timing = Gaussian1(0.0, 0.04, n0=49.5)
+    travel = 3.6 * 500 / 90.0  # 20 s at 90 km/h
+    early = Sighting("e", 100.0 + travel - 5.0, 90.0, sig)  # would have left 5 s before the start
+    late = Sighting("l", 100.0 + travel + 5.0, 90.0, sig)
+    assert pm._coverage(early, pm.model) < 0.01 < 0.99 < pm._coverage(late, pm.model)
+    assert PairMatcher(Limits(500), state=pm.state_dict()).up_start == 100.0  # survives a restart
