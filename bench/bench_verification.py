@@ -112,7 +112,8 @@ def main() -> None:
     pairs = [("synthetic-s0", "synthetic-s1"), ("synthetic-nir-s0", "synthetic-nir-s1"),
              ("cycles-dev (boxes)", "apollo-dev (boxes)"), ("apollo-dev (boxes)", "cycles-dev (boxes)"),
              ("synthetic-s0", "apollo-dev (boxes)"), ("cycles-dev (boxes)", "cycles-dev (located)")]
-    print("\n2. Calibrated on one set, measured on another: ECE / decision error (all) / error (decided) / unsure")
+    print("\n2. Calibrated on one set, measured on another: ECE (a calibrated p's ECE on as many pairs) / "
+          "decision error (all) / error (decided) / unsure")
     print(f"{'calibrated on -> measured on':>48} " + " ".join(f"{m:>30}" for m in METHODS))
     cals = {}
     for src, dst in pairs:
@@ -121,11 +122,12 @@ def main() -> None:
         cal = cals[src] = runs[src]["made_calibration"]
         r = run_verification(sets[dst], cache_dir=a.cache_dir, calibration=cal)
         ms = r["methods"]
-        cells = [f"{ms[m]['ece']:.3f} {_pct(ms[m]['decision_error'])} {_pct(ms[m]['decision_error_decided'])} "
-                 f"{_pct(ms[m]['unsure_fraction'])}" for m in METHODS]
+        cells = [f"{ms[m]['ece']:.3f} ({ms[m]['ece_calibrated_floor']:.3f}) {_pct(ms[m]['decision_error'])} "
+                 f"{_pct(ms[m]['decision_error_decided'])} {_pct(ms[m]['unsure_fraction'])}" for m in METHODS]
         print(f"{src + ' -> ' + dst:>48} " + " ".join(f"{c:>30}" for c in cells))
-        report["cross"][f"{src} -> {dst}"] = {m: {k: ms[m][k] for k in ("ece", "decision_error", "decision_error_decided",
-                                                                       "unsure_fraction")} for m in METHODS}
+        report["cross"][f"{src} -> {dst}"] = {m: {k: ms[m][k] for k in ("ece", "ece_calibrated_floor", "decision_error",
+                                                                       "decision_error_decided", "unsure_fraction")}
+                                               for m in METHODS}
 
     print("\n3. Open set (full method; half the vehicles enrolled, then the other half):")
     print(f"{'set (calibration)':>48} {'not enrolled -> not enrolled':>29} {'(called different)':>19} "

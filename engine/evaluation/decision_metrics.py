@@ -132,6 +132,19 @@ def expected_calibration_error(p, same, bins: int = ECE_BINS) -> float:
     return float(np.sum(r.count[ok] / n * np.abs(r.observed[ok] - r.mean_p[ok]))) if n else float("nan")
 
 
+def ece_of_a_calibrated_p(p, bins: int = ECE_BINS, draws: int = 400, seed: int = 0) -> float:
+    """The ECE a perfectly calibrated ``p`` shows on this many pairs: labels drawn as
+    Bernoulli(p), median ECE over ``draws`` draws. ECE is a sum of absolute gaps, so sampling
+    noise alone makes it positive: 200 pairs with p spread evenly over 0.2-0.8 give 0.06 (all
+    at p = 0.5: 0.025, one bin), 2000 pairs at 0.5 give 0.008. A measured ECE near
+    this floor is as calibrated as the number of pairs can show."""
+    p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
+    if not len(p):
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    return float(np.median([expected_calibration_error(p, rng.random(len(p)) < p, bins) for _ in range(draws)]))
+
+
 def decision_rates(decisions, same) -> dict:
     """``decision_error`` (pairs called same or different wrongly, over all pairs: the
     contract's), ``decision_error_decided`` (the same errors over the pairs not called

@@ -39,7 +39,7 @@ def _version_tag(templates_signature: str) -> str:
     h = hashlib.sha256(__version__.encode())
     for p in sorted(pkg.rglob("*.py")):
         rel = p.relative_to(pkg).as_posix()
-        if rel.startswith(("evaluation/", "decision/")) or rel == "gallery_sim.py":
+        if rel.startswith(("evaluation/", "decision/", "handover/")) or rel == "gallery_sim.py":
             continue
         h.update(rel.encode())
         h.update(p.read_bytes())

@@ -39,7 +39,13 @@ from engine.decision.calibration import (
     now_iso,
 )
 
-from .decision_metrics import decision_rates, expected_calibration_error, reliability, verification_rates
+from .decision_metrics import (
+    decision_rates,
+    ece_of_a_calibrated_p,
+    expected_calibration_error,
+    reliability,
+    verification_rates,
+)
 from .fit_cache import FitCache
 from .gallery_folder import load_boxes, load_galleries, load_known_views
 from .recognition_eval import METHODS, engine_distances, fit_gallery
@@ -106,10 +112,11 @@ def method_metrics(nmd: np.ndarray, c_ref: np.ndarray, c_tgt: np.ndarray, same: 
     out["comparable_pairs"] = float(np.isfinite(nmd).mean())
     model = None if calibration is None else calibration.methods.get(method)
     if model is None:
-        out.update({"ece": None, "decision_error": None, "decision_error_decided": None, "unsure_fraction": None})
+        out.update({"ece": None, "ece_calibrated_floor": None, "decision_error": None, "decision_error_decided": None, "unsure_fraction": None})
         return out, None
     p = model.p_same(nmd, c_ref, c_tgt)
     out["ece"] = expected_calibration_error(p, same)
+    out["ece_calibrated_floor"] = ece_of_a_calibrated_p(p)
     out.update(decision_rates(calibration.decide(p), same))
     out["reliability"] = reliability(p, same).to_json()
     return out, p

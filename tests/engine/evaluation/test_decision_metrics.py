@@ -100,3 +100,13 @@ def test_a_roc_needs_both_kinds_of_pairs():
         dm.roc_curve([0.1, 0.2], [1, 1])
     with pytest.raises(ValueError, match="length"):
         dm.roc_curve([0.1, 0.2], [1])
+
+
+def test_a_calibrated_p_still_shows_an_ece_that_shrinks_with_the_pairs():
+    spread = np.random.default_rng(1).uniform(0.2, 0.8, 200)
+    floor = dm.ece_of_a_calibrated_p(spread)
+    assert 0.03 < floor < 0.09  # about 0.06: the docstring's number
+    assert dm.ece_of_a_calibrated_p(np.full(2000, 0.5)) < dm.ece_of_a_calibrated_p(np.full(200, 0.5)) < 0.05
+    # a miscalibrated p on as many pairs stands well above its floor
+    same = np.random.default_rng(2).random(200) < spread
+    assert dm.expected_calibration_error(np.clip(spread + 0.3, 0, 1), same) > 3 * floor
