@@ -11,7 +11,8 @@ and every candidate it could take have arrived. The step then
    absolute gate (engine.handover.fused: timing + signatures, negated log-likelihood ratios),
    solves the Hungarian method with a private "no match" column per template, and refits the
    model on the window's tentative matches a few times (hard EM; the first tentative matches
-   take no "no match", or a cold window under the wide prior would match and learn nothing);
+   take no "no match" unless the template's partner may predate the upstream camera, or a cold
+   window under the wide prior would match and learn nothing);
 2. re-ranks the close calls: templates whose best and second-best options lie within
    ``CLOSE_CALL_NATS`` get the stage-2 evidence (shape, grey level, colour) and the window is
    solved again;
@@ -275,9 +276,10 @@ class PairMatcher:
             if it == EM_ITERS - 1 or not feas.any():
                 break
             if it == 0:
-                # the first tentative matches take no "no match": under a wide prior every
-                # pair looks weak, and a window that matched nothing would learn nothing
-                pick = _solve(cost, np.full(len(T), FORBIDDEN / 2))
+                # the first tentative matches take no "no match" (under a wide prior every pair
+                # looks weak, and a window that matched nothing would learn nothing), except a
+                # template whose partner may predate the upstream camera (coverage < 0.5)
+                pick = _solve(cost, np.where(cover > 0.5, FORBIDDEN / 2, c0))
             rows = np.flatnonzero(pick >= 0)
             cols = pick[rows]
             others = feas.copy()
