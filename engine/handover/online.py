@@ -95,7 +95,9 @@ class PairMatcher:
         self.up_clock = float(state.get("up_clock", -math.inf))
         self.down_clock = float(state.get("down_clock", -math.inf))
         self.clock_needed = float(state.get("clock_needed", -1e18))
-        # the upstream camera's first report: a partner that passed before it was never seen
+        # the upstream camera's first detection: a partner that passed before it was never seen
+        # (a detection, not a heartbeat: the database keeps every detection, so a matcher
+        # rebuilt after a crash finds the same start)
         self.up_start = float(state.get("up_start", -1e18))
         self.templates: dict[str, Sighting] = {}
         self.candidates: dict[str, Sighting] = {}
@@ -129,8 +131,6 @@ class PairMatcher:
         """A camera reports it has sent everything up to this time (no traffic is news too)."""
         if up is not None:
             self.up_clock = max(self.up_clock, float(up))
-            if self.up_start <= -1e17:
-                self.up_start = float(up)
         if down is not None:
             self.down_clock = max(self.down_clock, float(down))
 
