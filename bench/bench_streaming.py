@@ -7,7 +7,8 @@ detections per second in total over the chain (20 cameras at 20 per second: 1 ve
 second through every camera), ``--minutes`` of simulated time in steady state. The client posts
 the detections in time order, ``--batch-s`` seconds of traffic per ``POST /v1/tunnels/{id}/events``
 (signatures as base64 float32, 3.2 KB each), back to back - as fast as the server takes them,
-never waiting for simulated time - then one heartbeat per camera that closes the last windows.
+never waiting for simulated time - after one opening heartbeat per camera at t = 0 (when the
+cameras began reporting) and before one heartbeat per camera that closes the last windows.
 A second thread listens to ``GET /v1/tunnels/{id}/stream`` (server-sent events).
 
 Measured, for a clean run and for a run whose server is SIGKILLed halfway and restarted on
@@ -59,6 +60,7 @@ def batch_matches(events, cams) -> set[tuple[str, str]]:
     by_cam = {c: [e for e in events if e.camera == c] for c in cams}
     for a, b in zip(cams, cams[1:]):
         pm = PairMatcher(Limits(SPACING))
+        pm.begin_upstream(0.0)  # every camera's opening heartbeat
         for e in by_cam[a]:
             pm.add_candidate(Sighting(e.id, e.t, e.speed_kmh, e.signature, crop_extras(None, e.signature)))
         for e in by_cam[b]:
@@ -126,6 +128,10 @@ def run_once(events, cams, batch_s: float, kill_at: float | None, workdir: Path)
     kill_index = None if kill_at is None else int(len(batches) * kill_at)
     restart_s = 0.0
     t_post0 = time.perf_counter()
+    # cameras say when they begin (t = 0, before any traffic), so a pair knows that a vehicle
+    # whose partner would have left the upstream camera earlier has none to find
+    r = client.post(f"/v1/tunnels/{tid}/events", json={"heartbeats": [{"camera": c, "t": 0.0} for c in cams]})
+    r.raise_for_status()
     for i, b in enumerate(batches + [None]):
         body = _payload(b) if b is not None else {"heartbeats": [{"camera": c, "t": t_end + 1e5} for c in cams]}
         for e in b or []:

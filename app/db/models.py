@@ -215,8 +215,9 @@ class Tunnel(Base):
 
 
 class TunnelCamera(Base):
-    """One camera of a tunnel: its label, place along the road (metres) and clock (the latest
-    event time it has reported, heartbeats included)."""
+    """One camera of a tunnel: its label, place along the road (metres), clock (the latest
+    event time it has reported, heartbeats included) and start (the earliest time of its first
+    post, heartbeats included: a vehicle that passed before it was never seen)."""
 
     __tablename__ = "tunnel_cameras"
 
@@ -224,6 +225,7 @@ class TunnelCamera(Base):
     camera: Mapped[str] = mapped_column(String(100), primary_key=True)
     position_m: Mapped[float] = mapped_column(Float, nullable=False)
     clock: Mapped[float | None] = mapped_column(Float, nullable=True)
+    started_t: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class TunnelEvent(Base):

@@ -54,7 +54,8 @@ class Detection:
 
 
 def tunnel_json(t: Tunnel, cams: list[TunnelCamera]) -> dict:
-    return {"id": t.id, "name": t.name, "cameras": [{"id": c.camera, "position_m": c.position_m, "clock": c.clock}
+    return {"id": t.id, "name": t.name, "cameras": [{"id": c.camera, "position_m": c.position_m, "clock": c.clock,
+                                             "started_t": c.started_t}
                                                     for c in cams],
             **t.options, "created_at": t.created_at.isoformat()}
 
@@ -151,6 +152,8 @@ class TunnelService:
         for a, b in zip(cams, cams[1:]):
             lim = Limits(b.position_m - a.position_m, opts["v_min_kmh"], opts["v_max_kmh"])
             pm = PairMatcher(lim, opts["directions"], opts["step_s"], state=states.get(a.camera))
+            if a.started_t is not None:
+                pm.begin_upstream(a.started_t)
             last = pm.last_step if pm.last_step is not None else -math.inf
             taken = set(s.scalars(select(TunnelMatch.up_label).where(
                 TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_camera == a.camera,
@@ -208,15 +211,22 @@ class TunnelService:
                                       speed_kmh=d.speed_kmh, signature=d.signature.astype("<f4").tobytes(),
                                       sig_shape=list(d.signature.shape), extras=d.extras, crop=d.crop,
                                       received_at=now))
-                clocks = {}
+                clocks, firsts, starts = {}, {}, {}
                 for cam, tt in [*((d.camera, d.t) for d in new), *heartbeats]:
                     clocks[cam] = max(clocks.get(cam, -math.inf), tt)
+                    firsts[cam] = min(firsts.get(cam, math.inf), tt)
                 for cam, tt in clocks.items():
                     c = s.get(TunnelCamera, (tunnel_id, cam))
                     c.clock = tt if c.clock is None else max(c.clock, tt)
+                    if c.started_t is None:  # the camera's first post: when it began reporting
+                        c.started_t = firsts[cam]
+                    starts[cam] = c.started_t
                 s.commit()
                 pms = self._load(s, tunnel_id)
             order = [c.camera for c in self._cams[tunnel_id]]
+            for cam, tt in starts.items():  # before its detections, as a rebuilt matcher has it
+                if order.index(cam) + 1 < len(order):
+                    pms[cam].begin_upstream(tt)
             late = 0
             for d in sorted(new, key=lambda d: (d.t, d.label)):
                 k = order.index(d.camera)

@@ -95,9 +95,8 @@ class PairMatcher:
         self.up_clock = float(state.get("up_clock", -math.inf))
         self.down_clock = float(state.get("down_clock", -math.inf))
         self.clock_needed = float(state.get("clock_needed", -1e18))
-        # the upstream camera's first detection: a partner that passed before it was never seen
-        # (a detection, not a heartbeat: the database keeps every detection, so a matcher
-        # rebuilt after a crash finds the same start)
+        # when the upstream camera began reporting (``begin_upstream``, else its first
+        # detection): a partner that passed before it was never seen
         self.up_start = float(state.get("up_start", -1e18))
         self.templates: dict[str, Sighting] = {}
         self.candidates: dict[str, Sighting] = {}
@@ -126,6 +125,12 @@ class PairMatcher:
             return  # already final (a restart re-adding stored events)
         self.templates[s.id] = s
         self.down_clock = max(self.down_clock, s.t)
+
+    def begin_upstream(self, t: float) -> None:
+        """The upstream camera began reporting at ``t`` (its first detection or heartbeat, as the
+        caller has stored it): no partner that left it earlier was seen. Kept once set."""
+        if self.up_start <= -1e17:
+            self.up_start = float(t)
 
     def heartbeat(self, up: float | None = None, down: float | None = None) -> None:
         """A camera reports it has sent everything up to this time (no traffic is news too)."""

@@ -74,6 +74,8 @@ class CameraOut(BaseModel):
     id: str
     position_m: float
     clock: float | None = Field(None, description="latest time the camera reported (events, heartbeats)")
+    started_t: float | None = Field(None, description="when the camera began reporting: the earliest time of its "
+                                    "first post (send a heartbeat when a camera starts, before its traffic)")
 
 
 class TunnelOut(BaseModel):

@@ -216,3 +216,23 @@ def test_the_stream_sends_each_final_match_once(settings):
                 if line.startswith("data: "):
                     assert json.loads(line[6:])["seq"] == ms[-1]["seq"]
                     break
+
+
+def test_a_cameras_start_is_its_first_post_and_survives_a_restart(settings):
+    evs = [e for e in _events(seed=3, duration=90.0) if e.t >= 5.0]
+    with TestClient(create_app(settings)) as c:
+        tid = _tunnel(c)
+        c.post(f"/v1/tunnels/{tid}/events", json={"heartbeats": [{"camera": x, "t": 1.0} for x in CAMS]})
+        c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[: len(evs) // 2]))
+        cams = {x["id"]: x for x in c.get(f"/v1/tunnels/{tid}").json()["cameras"]}
+        assert all(cams[x]["started_t"] == 1.0 for x in CAMS)  # later posts keep it
+        assert _starts(c, tid) == {CAMS[0]: 1.0, CAMS[1]: 1.0}  # not the first detections (>= 5 s)
+    with TestClient(create_app(settings)) as c:  # a new process rebuilds its matchers
+        c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[len(evs) // 2:]))
+        assert _starts(c, tid) == {CAMS[0]: 1.0, CAMS[1]: 1.0}
+
+
+def _starts(c, tid) -> dict:
+    """Each pair's upstream start as its matcher holds it."""
+    svc = c.app.state.services.extras["tunnels"]
+    return {up: pm.up_start for up, pm in svc._matchers[tid].items()}

@@ -38,7 +38,7 @@ def test_upgrade_of_empty_database_matches_models(database_url):
     assert diff == [], diff
     assert {"galleries", "images", "jobs", "job_inputs", "calibrations", "tunnels", "tunnel_events",
             "tunnel_matches", "fit_descriptors"} <= tables
-    assert version == "0005_fit_descriptors"
+    assert version == "0006_camera_start"
 
 
 def test_upgrade_is_idempotent(database_url):

@@ -179,3 +179,32 @@ def test_coverage_knows_when_the_upstream_camera_began():
     late = Sighting("l", 100.0 + travel + 5.0, 90.0, sig)
     assert pm._coverage(early, pm.model) < 0.01 < 0.99 < pm._coverage(late, pm.model)
     assert PairMatcher(Limits(500), state=pm.state_dict()).up_start == 100.0  # survives a restart
+
+
+def test_a_partner_at_the_upstream_cameras_first_detection_needs_the_cameras_start():
+    """The upstream camera's first detection is the partner, but the template's own speed puts
+    the departure 1.2 s earlier: from the first detection alone the partner looks unobservable;
+    with the camera's start (its opening heartbeat at t = 0) the pair is taken."""
+    rng = np.random.default_rng(3)
+    sig = rng.uniform(0.2, 0.8, (4, 150)).astype(np.float32)
+    others = [rng.uniform(0.2, 0.8, (4, 150)).astype(np.float32) for _ in range(3)]
+    travel = 3.6 * 500 / 90.0  # 20 s at 90 km/h
+
+    def run(start):
+        pm = PairMatcher(Limits(500, 40, 130))
+        pm.model.timing = Gaussian1(0.0, 0.015, n0=40.0)  # learned: 1.5 % spread
+        if start is not None:
+            pm.begin_upstream(start)
+        pm.add_candidate(Sighting("first", 10.0, math.nan, sig, crop_extras(None, sig)))
+        for k, o in enumerate(others):
+            pm.add_candidate(Sighting(f"o{k}", 14.0 + 3 * k, math.nan, o, crop_extras(None, o)))
+        noisy = sig + rng.normal(0, 0.03, sig.shape).astype(np.float32)
+        pm.add_template(Sighting("tpl", 10.0 - 1.2 + travel, 90.0, noisy, crop_extras(None, noisy)))
+        return {d.template: d.candidate for d in pm.flush()}
+
+    assert run(None) == {"tpl": None}  # the first detection as the start: coverage 0.02
+    assert run(0.0) == {"tpl": "first"}
+    pm = PairMatcher(Limits(500))
+    pm.begin_upstream(0.0)
+    pm.begin_upstream(5.0)  # kept once set
+    assert pm.up_start == 0.0
