@@ -204,7 +204,9 @@ class PairMatcher:
 
     def _coverage(self, tpl: Sighting, m) -> float:
         """Chance that the template's partner left the upstream camera after it began reporting:
-        Phi((predicted departure - start) / (sigma * predicted travel time))."""
+        Phi((predicted departure - start) / (sigma * predicted travel time)). Worked number:
+        start 100 s, 500 m at 90 km/h (20 s), sigma 0.04 (0.8 s): a template entering at 125 s
+        gives Phi(6.25) = 1.0, one entering at 118 s Phi(-2.5) = 0.006."""
         if self.up_start <= -1e17:
             return 1.0
         lim = self.limits
