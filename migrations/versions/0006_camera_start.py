@@ -2,7 +2,8 @@
 
 A downstream vehicle whose partner would have left the upstream camera before that camera's
 first report has none to find (engine.handover.online, coverage). Cameras stored before this
-revision keep NULL, which means "from the first detection", as before.
+revision get the time of their first stored detection (NULL without one: the first detection
+to come stands for the start).
 
 Revision ID: 0006_camera_start
 Revises: 0005_fit_descriptors
@@ -22,6 +23,8 @@ depends_on = None
 def upgrade() -> None:
     with op.batch_alter_table('tunnel_cameras', schema=None) as batch_op:
         batch_op.add_column(sa.Column('started_t', sa.Float(), nullable=True))
+    op.execute("UPDATE tunnel_cameras SET started_t = (SELECT MIN(e.t) FROM tunnel_events e "
+               "WHERE e.tunnel_id = tunnel_cameras.tunnel_id AND e.camera = tunnel_cameras.camera)")
 
 
 def downgrade() -> None:

@@ -58,3 +58,30 @@ def test_sqlite_runs_in_wal_mode_with_foreign_keys(tmp_path):
         assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
     engine.dispose()
     assert (tmp_path / "sub" / "v.db").exists()
+
+
+def test_camera_start_is_backfilled_from_the_first_stored_detection(database_url):
+    """0006 gives cameras stored before it the time of their first detection (NULL without one)."""
+    from alembic import command
+
+    from app.db.migrate import alembic_config
+
+    engine = make_engine(database_url)
+    cfg = alembic_config(engine)
+    with engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        command.upgrade(cfg, "0005_fit_descriptors")
+        conn.execute(text("INSERT INTO tunnels (id, name, options, created_at) "
+                          "VALUES ('t1', 'A1', '{}', '2026-12-17 00:00:00')"))
+        for cam, pos in (("cam1", 0.0), ("cam2", 500.0), ("cam3", 1000.0)):
+            conn.execute(text("INSERT INTO tunnel_cameras (tunnel_id, camera, position_m, clock) "
+                              "VALUES ('t1', :c, :p, 50.0)"), {"c": cam, "p": pos})
+        for cam, label, t in (("cam1", "a", 12.5), ("cam1", "b", 3.25), ("cam2", "c", 30.0)):
+            conn.execute(text("INSERT INTO tunnel_events (tunnel_id, camera, label, t, signature, sig_shape, "
+                              "extras, received_at) VALUES ('t1', :c, :l, :t, :s, '[4, 2]', '{}', 0.0)"),
+                         {"c": cam, "l": label, "t": t, "s": b"\0" * 32})
+    upgrade_to_head(engine)
+    with engine.connect() as conn:
+        got = dict(conn.execute(text("SELECT camera, started_t FROM tunnel_cameras ORDER BY camera")).all())
+    engine.dispose()
+    assert got == {"cam1": 3.25, "cam2": 30.0, "cam3": None}
