@@ -102,21 +102,18 @@ def _stability(root: Path, n: int, drop: int = 3) -> None:
     ``drop`` vehicles (both cameras), each a tunnel the method has not seen in that order."""
     import numpy as np
 
-    from engine.core.imageio import read_image
-    from engine.handover.assignment import signatures_of
-    from engine.handover.batch import fused_handover, vehicles_to_sightings
+    from engine.handover.batch import folder_sightings, fused_handover
     from engine.handover.fused import Limits
 
     hs = load_handover_dir(root)
-    sides = [vehicles_to_sightings(vs, signatures_of(vs), [read_image(v.path, "visible", min_side=8) for v in vs])
-             for vs in (hs.templates, hs.candidates)]
+    templates, candidates = folder_sightings(hs)
     rng = np.random.default_rng(0)
     accs = []
     for _ in range(n):
-        gone = set(rng.choice([t.id for t in sides[0]], drop, replace=False))
-        tpl = [s for s in sides[0] if s.id not in gone]
-        res = fused_handover(tpl, [s for s in sides[1] if hs.truth.get(s.id) not in gone and s.id not in gone],
-                             Limits(hs.camera_distance_m))
+        gone = set(rng.choice([t.id for t in templates], drop, replace=False))
+        gone_up = {hs.truth.get(t) for t in gone}  # the same vehicles at the upstream camera
+        tpl = [s for s in templates if s.id not in gone]
+        res = fused_handover(tpl, [s for s in candidates if s.id not in gone_up], Limits(hs.camera_distance_m))
         got = {a["template"]: a["candidate"] for a in res["assignments"]}
         accs.append(np.mean([got.get(s.id) == hs.truth[s.id] for s in tpl]))
     a = np.asarray(accs)

@@ -219,12 +219,11 @@ class TunnelService:
                     c = s.get(TunnelCamera, (tunnel_id, cam))
                     c.clock = tt if c.clock is None else max(c.clock, tt)
                     if c.started_t is None:  # the camera's first post: when it began reporting
-                        c.started_t = firsts[cam]
-                    starts[cam] = c.started_t
+                        c.started_t = starts[cam] = firsts[cam]
                 s.commit()
                 pms = self._load(s, tunnel_id)
             order = [c.camera for c in self._cams[tunnel_id]]
-            for cam, tt in starts.items():  # before its detections, as a rebuilt matcher has it
+            for cam, tt in starts.items():  # matchers held in memory learn a new start before its detections
                 if order.index(cam) + 1 < len(order):
                     pms[cam].begin_upstream(tt)
             late = 0

@@ -112,7 +112,8 @@ def method_metrics(nmd: np.ndarray, c_ref: np.ndarray, c_tgt: np.ndarray, same: 
     out["comparable_pairs"] = float(np.isfinite(nmd).mean())
     model = None if calibration is None else calibration.methods.get(method)
     if model is None:
-        out.update({"ece": None, "ece_calibrated_floor": None, "decision_error": None, "decision_error_decided": None, "unsure_fraction": None})
+        out.update({k: None for k in ("ece", "ece_calibrated_floor", "decision_error", "decision_error_decided",
+                                      "unsure_fraction")})
         return out, None
     p = model.p_same(nmd, c_ref, c_tgt)
     out["ece"] = expected_calibration_error(p, same)

@@ -109,9 +109,8 @@ def handover_folder(root, method: str = "fused", directions: int = 4, camera_dis
     engine.handover.assignment.handover_dir) or the fused online method (the default; it keeps
     the absolute speed limits and replaces the relative tolerance by the learned timing model)."""
     from engine.core.errors import InputError
-    from engine.core.imageio import read_image
 
-    from .assignment import handover_dir, load_handover_dir, signatures_of
+    from .assignment import handover_dir, load_handover_dir
     from .signatures import directions_for
 
     if method not in METHODS:
@@ -121,9 +120,19 @@ def handover_folder(root, method: str = "fused", directions: int = 4, camera_dis
     directions_for(directions)
     hs = load_handover_dir(root)
     limits = Limits(hs.camera_distance_m if camera_distance_m is None else camera_distance_m, v_min_kmh, v_max_kmh)
+    templates, candidates = folder_sightings(hs, directions)
+    return fused_handover(templates, candidates, limits, directions, rerank)
+
+
+def folder_sightings(hs, directions: int = 4) -> tuple[list[Sighting], list[Sighting]]:
+    """The templates' and candidates' Sightings of a loaded handover folder
+    (``engine.handover.assignment.load_handover_dir``): signatures and crop measurements."""
+    from engine.core.imageio import read_image
+
+    from .assignment import signatures_of
+
     sides = []
     for vs in (hs.templates, hs.candidates):
-        sigs = signatures_of(vs)[:, :directions]
         imgs = [read_image(v.path, "visible", min_side=8) for v in vs]
-        sides.append(vehicles_to_sightings(vs, sigs, imgs))
-    return fused_handover(sides[0], sides[1], limits, directions, rerank)
+        sides.append(vehicles_to_sightings(vs, signatures_of(vs)[:, :directions], imgs))
+    return sides[0], sides[1]

@@ -124,10 +124,6 @@ class Gaussian1:
         self.s1 += float((w * x).sum())
         self.s2 += float((w * x * x).sum())
 
-    def logpdf(self, x) -> np.ndarray:
-        s = self.sigma
-        return -0.5 * ((np.asarray(x, float) - self.mu) / s) ** 2 - math.log(s * math.sqrt(2 * math.pi))
-
     def logpdf_t(self, x, nu: float | None = None) -> np.ndarray:
         """The Student-t with ``nu`` (default ``dof``) degrees of freedom and scale ``sigma``: a
         spread learned from few samples is uncertain itself, so its tails are heavier. With
@@ -321,6 +317,7 @@ class PairModel:
         q = np.clip(self.pi * np.asarray(coverage, float), 1e-3, 1 - 1e-3)
         return -(np.log(n) + np.log((1 - q) / q))
 
+    # -- learning -----------------------------------------------------------------------
     def learn(self, same: dict, different: dict, n_final: float, p_matched: float) -> None:
         """Add confident matches (``same``: {"r", "z", "w", extras...}) and gated pairs believed
         different (``different``: {"z", extras...}) of finalized templates worth ``n_final``

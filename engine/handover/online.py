@@ -114,8 +114,7 @@ class PairMatcher:
     # -- input ----------------------------------------------------------------------------
     def add_candidate(self, s: Sighting, taken: bool = False) -> None:
         self.candidates[s.id] = s
-        if self.up_start <= -1e17:
-            self.up_start = s.t
+        self.begin_upstream(s.t)  # without a known start, the first detection stands for it
         if taken:
             self.taken.add(s.id)
         self.up_clock = max(self.up_clock, s.t)
@@ -330,7 +329,9 @@ class PairMatcher:
         if decisions:
             dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, D))
             dx = {f: np.concatenate([X[f][i][o] for i, o in diff]) for f in EXTRA_FEATURES}
-            self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, max(n_cover, p_matched), p_matched)
+            # pi = matched / covered; a partner found where coverage said unlikely still counts whole
+            self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx},
+                             max(n_cover, p_matched), p_matched)
         for cid in [c.id for c in self.candidates.values() if c.t < b - lim.t_max - GATE_TOLERANCE_S]:
             del self.candidates[cid]
             self.taken.discard(cid)

@@ -19,6 +19,12 @@ from engine.handover.fused import (
     robust,
 )
 
+
+def _normal_logpdf(x, g: Gaussian1) -> float:
+    """The Gaussian with the model's mean and spread: the reference the t is compared with."""
+    return float(-0.5 * ((x - g.mu) / g.sigma) ** 2 - math.log(g.sigma * math.sqrt(2 * math.pi)))
+
+
 # --- smoke ----------------------------------------------------------------------------------
 
 
@@ -28,7 +34,7 @@ def test_timing_worked_number_of_the_docstring():
     r = math.log(23.4 * 80 / (3.6 * 500))
     assert r == pytest.approx(0.039, abs=5e-4)
     width = math.log(130 / 40)
-    assert float(m.timing.logpdf(np.array(r))) + math.log(width) == pytest.approx(1.99, abs=0.02)
+    assert _normal_logpdf(r, m.timing) + math.log(width) == pytest.approx(1.99, abs=0.02)
     t = float(m.timing.logpdf_t(np.array(r))) + math.log(width)
     assert t == pytest.approx(1.97, abs=0.02)
     assert float(m.timing_llr(np.array(r), width)) == pytest.approx(math.log(0.95 * math.exp(t) + 0.05))
@@ -58,10 +64,10 @@ def test_one_sample_says_nothing_about_the_spread():
 def test_t_predictive_has_heavier_tails_while_the_spread_rests_on_few_samples():
     g = Gaussian1(0.0, 0.02, n0=3.5)  # dof 3.5: the docstring's "4 samples"
     drop_t = float(g.logpdf_t(0.0) - g.logpdf_t(3.5 * 0.02))
-    drop_n = float(g.logpdf(0.0) - g.logpdf(3.5 * 0.02))
+    drop_n = _normal_logpdf(0.0, g) - _normal_logpdf(3.5 * 0.02, g)
     assert drop_n == pytest.approx(6.125) and drop_t == pytest.approx(3.38, abs=0.01)
     many = Gaussian1(0.0, 0.02, n0=1e4)  # many samples: the Gaussian
-    assert float(many.logpdf_t(0.05)) == pytest.approx(float(many.logpdf(0.05)), abs=1e-2)
+    assert float(many.logpdf_t(0.05)) == pytest.approx(_normal_logpdf(0.05, many), abs=1e-2)
 
 
 def test_fisher_z_and_limits_worked_numbers():
