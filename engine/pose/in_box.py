@@ -31,6 +31,8 @@ COARSE_KEEP = 1.35
 # The best N_REFINE templates are refined fully (the paper refines two; with a third the
 # results on 20 apollo-dev/pose images were identical, at ~100 ms more).
 N_REFINE = 2
+POLISH_ITER = 80  # the winner's last search (``polish``): steps, and points (all visible ones)
+POLISH_POINTS = 100_000
 MAX_PLACEMENTS = 4  # coarse placements kept per template when a truncated box has several hypotheses
 
 
@@ -97,6 +99,8 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
         refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
     tr = time.perf_counter()
     win, choice_scores, win_cost, rival_cost = joint_choice(img, K, wf, refined, quick, flips=flip_check)
+    tp = time.perf_counter()
+    win = polish(win, wf)
     t2 = time.perf_counter()
     tau = wf.fine[2]
     if win.score.robust > REJECT_FRAC * tau or win.score.n_model == 0:
@@ -115,8 +119,21 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
                  "rival_cost": rival_cost, "confidence": fit_confidence(win_cost, rival_cost),
                  "truncated": len(hyps) > 1,
                  "stage_ms": {"edges": (te - t0) * 1e3, "coarse": (tc - te) * 1e3, "quick": (t1 - tc) * 1e3,
-                              "refine": (tr - t1) * 1e3, "choice": (t2 - tr) * 1e3}},
+                              "refine": (tr - t1) * 1e3, "choice": (tp - tr) * 1e3, "polish": (t2 - tp) * 1e3}},
     )
+
+
+def polish(win: Candidate, wf) -> Candidate:
+    """The chosen pose searched once more on the fine level with every visible edge point
+    (the searches before use at most 300, ``engine.pose.scoring.MAX_REFINE_POINTS``) and up to
+    POLISH_ITER steps; kept only where it lowers the robust distance. Why: a subset of 300
+    points leaves the optimum a few degrees loose, and the loose part follows the box: on
+    apollo-dev/pose (40 images x 5 jittered boxes, bench/bench_real_fit.py) the median
+    per-image azimuth spread fell from 7.3 to 5.9 deg (within 20 deg 184/200 both), at
+    about 30 ms a fit. Several starts (azimuth +-5, elevation +-3 deg) found lower distances
+    but not better poses (16 images: azimuth error 3.9 -> 4.2 deg); not kept."""
+    again = refine_candidate(win, wf, levels=(1,), max_iter=POLISH_ITER, n_points=POLISH_POINTS, jumps=0)
+    return again if again.score.robust < win.score.robust else win
 
 
 def _union(boxes) -> tuple[float, float, float, float]:

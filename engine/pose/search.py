@@ -37,6 +37,8 @@ Pipeline of ``recover_pose``:
    camera priors weigh in (the projected box must fill the caller's box, the camera must
    not be below the ground). Edges alone confuse a box-like outline with its flips and
    near-alike templates.
+5. **Polish** (``engine.pose.in_box.polish``): the winner searched once more on the fine
+   level with all its visible edge points; kept when its robust distance drops.
 
 Distances are reported in pixels of the caller's image. Worked number: a work frame scaled
 by 0.5 from the photo turns a 2.0 px work distance into 4.0 px.
