@@ -142,6 +142,24 @@ def test_local_search_returns_to_the_true_pose(case):
     assert abs(out.pose.distance_m / case.pose.distance_m - 1) < 0.03
 
 
+def test_polish_never_worsens_and_closes_in(case):
+    """The winner's polish (every visible point): from 3 deg off it lowers the robust distance
+    and lands nearer the rendered pose; from its own result it never raises the distance."""
+    from engine.pose.in_box import polish
+
+    tpl = case.template
+    wf = make_work_frame(case.image, case.K, case.bbox)
+    start = aimed_pose(case.pose.azimuth_deg + 3, case.pose.elevation_deg - 2, case.pose.distance_m,
+                       np.array([0, 0, tpl.dimensions_m[2] / 2]), wf.K,
+                       (wf.box[0] + wf.box[2] / 2, wf.box[1] + wf.box[3] / 2))
+    off = Candidate(tpl, start, robust_score(tpl, start, wf), 0.0)
+    out = polish(off, wf)
+    assert out.score.robust < off.score.robust
+    assert angle_error_deg(out.pose.azimuth_deg, case.pose.azimuth_deg) < 3.0
+    again = polish(out, wf)
+    assert again.score.robust <= out.score.robust
+
+
 def test_synthetic_accuracy(templates):
     """20 random cluttered, noisy, randomly lit 320x240 renders (full azimuth circle,
     elevation 5-35 deg, 35-80 % of the width, off-centre), bbox given: template and pose.

@@ -1,0 +1,124 @@
+"""What the fit can reach on real cars: the ceilings behind #11's class and recognition targets.
+
+    .venv/bin/python bench/bench_fit_ceiling.py [--data ../shared/data] [--skip-recognition]
+
+Two tables on apollo-dev (ApolloCar3D CAD cars, Cycles renders; read in place, never copied):
+
+1. **Class at the true pose** (apollo-dev/pose, 40 images, the manifest's box and intrinsics).
+   Each car template (compact, sedan, suv, pickup) starts at the manifest's pose, its
+   translation scaled by template length / car length (so it fills the car's place), and is
+   refined by the paper's local search; the class is the template of the lowest choice cost
+   (``engine.pose.choice``: robust edge distance x shading x camera priors), as the search
+   decides it. Printed next to the search's own class, with the manifest categories'
+   scale-free proportions (length / height, width / length): one image holds no absolute
+   size (a pinhole image is unchanged when the scene is scaled about the camera centre),
+   so a class is only as separable as these proportions and the shape details are.
+2. **Recognition ceiling** (apollo-dev/galleries, 10 cars x 5 images, located without boxes):
+   the full method's rank-1 at gallery size 1 with (a) the search's own fits, (b) the pose
+   searched but the template forced to the car's category (a perfect class), (c) the
+   manifest's poses and the category's template (``--known-poses``: no pose error at all).
+   (c) bounds what any fit improvement can give with our five templates and the NMD.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from engine.core.camera import Intrinsics, Pose  # noqa: E402
+from engine.core.imageio import read_image  # noqa: E402
+from engine.pose.choice import choice_cost, prior_factor  # noqa: E402
+from engine.pose.coarse import Candidate  # noqa: E402
+from engine.pose.local_search import refine_candidate  # noqa: E402
+from engine.pose.search import recover_pose  # noqa: E402
+from engine.pose.work_frame import make_work_frame  # noqa: E402
+from engine.templates.registry import get_template  # noqa: E402
+
+CAR_TEMPLATES = ("compact", "sedan", "suv", "pickup")
+
+
+def class_at_truth(root: Path) -> dict:
+    """Table 1's counts: right class from the true pose and from the search, per category."""
+    man = json.loads((root / "manifest.json").read_text())
+    vehicles = {v["vehicle_id"]: v for v in man["vehicles"]}
+    rows = []
+    for rec in man["images"]:
+        veh = vehicles[rec["vehicle_id"]]
+        img = read_image(root / rec["file"]).astype(np.float32)
+        H, W = img.shape[:2]
+        k = rec["intrinsics"]
+        K = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], W, H)
+        wf = make_work_frame(img, K, tuple(rec["bbox"]))
+        R, t = np.array(rec["pose"]["R"]), np.array(rec["pose"]["t"])
+        costs = {}
+        for tid in CAR_TEMPLATES:
+            tpl = get_template(tid)
+            start = Pose(R, t * tpl.dimensions_m[0] / veh["dims_lwh_m"][0])
+            got = refine_candidate(Candidate(tpl, start, None, 0.0), wf, levels=(0, 1))
+            costs[tid] = choice_cost(img, K, got) * prior_factor(got, wf)
+        searched = recover_pose(img, K, bbox=rec["bbox"]).model
+        rows.append({"category": veh["category"], "at_truth": min(costs, key=costs.get), "searched": searched,
+                     "lh": veh["dims_lwh_m"][0] / veh["dims_lwh_m"][2]})
+    return {"rows": rows}
+
+
+def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
+    """Table 2: rank-1 at gallery size 1 of the full method for the three kinds of fit."""
+    from engine.evaluation.fit_cache import FitCache
+    from engine.evaluation.gallery_folder import load_galleries, load_known_views
+    from engine.evaluation.rates import recognition_rates
+    from engine.evaluation.recognition_eval import distance_matrices, engine_distances, fit_gallery
+    from engine.matching.fit import fit_image
+
+    g = load_galleries(root)
+    labels = np.asarray(g.labels)
+    category = {v["vehicle_id"]: v["category"] for v in json.loads((root / "manifest.json").read_text())["vehicles"]}
+    cache = FitCache(cache_dir)
+    fits = {"searched": fit_gallery(g, cache, boxes={}).fits,
+            "searched, category template": [fit_image(read_image(p), g.spectrum, model=category[g.vehicle_ids[lab]])
+                                            for p, lab in zip(g.paths, labels)],
+            "known poses": fit_gallery(g, cache, known=load_known_views(g), boxes={}).fits}
+    out = {}
+    for name, fs in fits.items():
+        D = distance_matrices(len(fs), {"full": engine_distances(fs, "full")})[0]["full"]
+        out[name] = recognition_rates(D, labels, [1]).rank1_by_gallery_size[1]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
+    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser()))
+    ap.add_argument("--skip-recognition", action="store_true")
+    a = ap.parse_args()
+    apollo = Path(a.data) / "apollo-dev"
+
+    res = class_at_truth(apollo / "pose")
+    rows = res["rows"]
+    print("1. apollo-dev/pose: right class (of the manifest's category), 40 images")
+    print(f"{'category':>9} {'n':>3} {'L/H range':>11} {'search':>7} {'from the true pose':>19}   chosen from the true pose")
+    for cat in sorted({r["category"] for r in rows}):
+        rs = [r for r in rows if r["category"] == cat]
+        lh = [r["lh"] for r in rs]
+        chosen = {t: sum(r["at_truth"] == t for r in rs) for t in CAR_TEMPLATES}
+        print(f"{cat:>9} {len(rs):>3} {min(lh):5.2f}-{max(lh):4.2f} {sum(r['searched'] == cat for r in rs):>7} "
+              f"{sum(r['at_truth'] == cat for r in rs):>19}   " + ", ".join(f"{t} {n}" for t, n in chosen.items() if n))
+    print(f"{'all':>9} {len(rows):>3} {'':>11} {sum(r['searched'] == r['category'] for r in rows):>7} "
+          f"{sum(r['at_truth'] == r['category'] for r in rows):>19}")
+    if a.skip_recognition:
+        return
+    print("\n2. apollo-dev/galleries: full method, rank-1 at gallery size 1 (located, no boxes)")
+    for name, v in recognition_ceiling(apollo / "galleries", a.cache_dir).items():
+        print(f"{name:>30}  {100 * v:5.1f} %")
+
+
+if __name__ == "__main__":
+    main()
