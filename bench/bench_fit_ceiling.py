@@ -14,10 +14,13 @@ Two tables on apollo-dev (ApolloCar3D CAD cars, Cycles renders; read in place, n
    size (a pinhole image is unchanged when the scene is scaled about the camera centre),
    so a class is only as separable as these proportions and the shape details are.
 2. **Recognition ceiling** (apollo-dev/galleries, 10 cars x 5 images, located without boxes):
-   the full method's rank-1 at gallery size 1 with (a) the search's own fits, (b) the pose
-   searched but the template forced to the car's category (a perfect class), (c) the
-   manifest's poses and the category's template (``--known-poses``: no pose error at all).
-   (c) bounds what any fit improvement can give with our five templates and the NMD.
+   the full method's rank-1 at gallery size 1 with (a) the search's own fits; (b) the pose
+   searched, the template forced to the car's category (a perfect class); (c) as (b) with
+   that template stretched to the car's true length x width x height (a perfect class and
+   a perfect overall shape: what an adapted shape could give at best); (d) the manifest's
+   poses and the category's template (``evaluate recognition --known-poses``); (e) the
+   manifest's poses and the stretched template (no pose error, the true overall shape).
+   ApolloCar3D widths include the door mirrors: the body is taken MIRROR_M narrower.
 """
 
 from __future__ import annotations
@@ -43,6 +46,21 @@ from engine.pose.work_frame import make_work_frame  # noqa: E402
 from engine.templates.registry import get_template  # noqa: E402
 
 CAR_TEMPLATES = ("compact", "sedan", "suv", "pickup")
+MIRROR_M = 0.2  # ApolloCar3D's width is mirror to mirror; the body is about this much narrower
+
+
+def true_shape(template, dims_lwh, tag: str):
+    """``template`` stretched along x, y, z to the car's length, body width and height."""
+    from engine.core.mesh import LabeledMesh, Template
+
+    L, W, H = template.dimensions_m
+    s = np.array([dims_lwh[0] / L, (dims_lwh[1] - MIRROR_M) / W, dims_lwh[2] / H])
+
+    def stretched(m):
+        return LabeledMesh(f"{m.key}:true-{tag}", m.vertices * s, m.faces, m.face_parts, m.crease_angle_deg)
+
+    return Template(template.id, template.category, stretched(template.render), stretched(template.search),
+                    template.source, template.meta)
 
 
 def class_at_truth(root: Path) -> dict:
@@ -80,12 +98,23 @@ def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
 
     g = load_galleries(root)
     labels = np.asarray(g.labels)
-    category = {v["vehicle_id"]: v["category"] for v in json.loads((root / "manifest.json").read_text())["vehicles"]}
+    vehicles = {v["vehicle_id"]: v for v in json.loads((root / "manifest.json").read_text())["vehicles"]}
+    vid = [g.vehicle_ids[lab] for lab in labels]
+    shaped = {v: true_shape(get_template(vehicles[v]["category"]), vehicles[v]["dims_lwh_m"], v) for v in set(vid)}
+    known = load_known_views(g)
+    images = [read_image(p) for p in g.paths]
     cache = FitCache(cache_dir)
-    fits = {"searched": fit_gallery(g, cache, boxes={}).fits,
-            "searched, category template": [fit_image(read_image(p), g.spectrum, model=category[g.vehicle_ids[lab]])
-                                            for p, lab in zip(g.paths, labels)],
-            "known poses": fit_gallery(g, cache, known=load_known_views(g), boxes={}).fits}
+
+    def at_truth(i, model):
+        kw = known[g.image_names()[i]].fit_kwargs(images[i].shape[1], images[i].shape[0])
+        return fit_image(images[i], g.spectrum, **{**kw, "model": model})
+
+    fits = {"(a) searched": fit_gallery(g, cache, boxes={}).fits,
+            "(b) searched, category template": [fit_image(im, g.spectrum, model=vehicles[v]["category"])
+                                                for im, v in zip(images, vid)],
+            "(c) searched, true-shape template": [fit_image(im, g.spectrum, model=shaped[v]) for im, v in zip(images, vid)],
+            "(d) true pose, category template": fit_gallery(g, cache, known=known, boxes={}).fits,
+            "(e) true pose, true-shape template": [at_truth(i, shaped[v]) for i, v in enumerate(vid)]}
     out = {}
     for name, fs in fits.items():
         D = distance_matrices(len(fs), {"full": engine_distances(fs, "full")})[0]["full"]
@@ -117,7 +146,7 @@ def main() -> None:
         return
     print("\n2. apollo-dev/galleries: full method, rank-1 at gallery size 1 (located, no boxes)")
     for name, v in recognition_ceiling(apollo / "galleries", a.cache_dir).items():
-        print(f"{name:>30}  {100 * v:5.1f} %")
+        print(f"{name:>36}  {100 * v:5.1f} %")
 
 
 if __name__ == "__main__":
