@@ -13,6 +13,9 @@ ablation without pose-search errors). Printed:
    verification_eval: every same pair, as many seeded different pairs);
 2. calibration made on one set (``fit_method_calibration`` through ``run_verification``) and
    measured on another: ECE, decision error over all pairs and over the decided ones, unsure share;
+   below it the ECE over *every* pair of the other set, weighed back to the calibration's 50/50
+   mix (``decision_metrics.balanced_ece``): more pairs, a lower floor (apollo-dev: 1225 pairs,
+   floor about 0.05 against 0.07 on the protocol's 200), and no luck of one draw of pairs;
 3. open set (``open_set_rates``): half of a set's vehicles enrolled (then the other half, both
    averaged), every image a probe: the share of not-enrolled probes answered "not enrolled",
    against the share of enrolled probes wrongly answered so, with the calibration of 2.
@@ -32,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from engine.evaluation.decision_metrics import balanced_ece  # noqa: E402
 from engine.evaluation.fit_cache import FitCache  # noqa: E402
 from engine.evaluation.gallery_folder import load_boxes, load_galleries  # noqa: E402
 from engine.evaluation.recognition_eval import METHODS, distance_matrices, engine_distances, fit_gallery  # noqa: E402
@@ -128,6 +132,14 @@ def main() -> None:
         report["cross"][f"{src} -> {dst}"] = {m: {k: ms[m][k] for k in ("ece", "ece_calibrated_floor", "decision_error",
                                                                        "decision_error_decided", "unsure_fraction")}
                                                for m in METHODS}
+        every = []
+        for m in METHODS:  # every pair of the set, weighted back to the calibration's 50/50 mix
+            D, labels, conf = _matrix(sets[dst], cache, m)
+            i, j = np.triu_indices(len(labels), k=1)
+            ece, floor = balanced_ece(cal.method(m).p_same(D[j, i], conf[i], conf[j]), labels[i] == labels[j])
+            every.append(f"{ece:.3f} ({floor:.3f})")
+            report["cross"][f"{src} -> {dst}"][m].update({"ece_every_pair": ece, "ece_every_pair_floor": floor})
+        print(f"{'  every pair, weighted 50/50: ECE (floor)':>48} " + " ".join(f"{c:>30}" for c in every))
 
     print("\n3. Open set (full method; half the vehicles enrolled, then the other half):")
     print(f"{'set (calibration)':>48} {'not enrolled -> not enrolled':>29} {'(called different)':>19} "

@@ -109,27 +109,36 @@ class Reliability:
                 "mean_p": nz(self.mean_p), "observed": nz(self.observed)}
 
 
-def reliability(p, same, bins: int = ECE_BINS) -> Reliability:
-    """The reliability diagram's numbers; p = 1 falls in the last bin."""
+def reliability(p, same, bins: int = ECE_BINS, weights=None) -> Reliability:
+    """The reliability diagram's numbers; p = 1 falls in the last bin. ``weights`` (one per
+    pair, default 1) weigh the pairs: ``count`` stays the number of pairs, ``mean_p`` and
+    ``observed`` are weighted means."""
     p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
     y = np.asarray(same, dtype=np.float64).reshape(-1)
+    w = np.ones_like(p) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
     edges = np.linspace(0, 1, bins + 1)
     idx = np.minimum((p * bins).astype(int), bins - 1)
     count = np.bincount(idx, minlength=bins)
+    mass = np.bincount(idx, w, bins)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean_p = np.bincount(idx, p, bins) / count
-        observed = np.bincount(idx, y, bins) / count
+        mean_p = np.bincount(idx, w * p, bins) / mass
+        observed = np.bincount(idx, w * y, bins) / mass
     return Reliability(edges, count, mean_p, observed)
 
 
-def expected_calibration_error(p, same, bins: int = ECE_BINS) -> float:
-    """ECE = sum over bins of (pairs in bin / pairs) * |observed same share - mean p_same|.
-    Worked number: p = [0.9, 0.9, 0.1, 0.1] for labels [1, 0, 0, 0]: bins 0.1 (observed 0,
-    gap 0.1) and 0.9 (observed 0.5, gap 0.4): ECE = 0.5 * 0.1 + 0.5 * 0.4 = 0.25."""
-    r = reliability(p, same, bins)
-    n = r.count.sum()
+def expected_calibration_error(p, same, bins: int = ECE_BINS, weights=None) -> float:
+    """ECE = sum over bins of (pairs in bin / pairs) * |observed same share - mean p_same|
+    (with ``weights``: each bin's share of the weight, weighted means). Worked number:
+    p = [0.9, 0.9, 0.1, 0.1] for labels [1, 0, 0, 0]: bins 0.1 (observed 0, gap 0.1) and 0.9
+    (observed 0.5, gap 0.4): ECE = 0.5 * 0.1 + 0.5 * 0.4 = 0.25."""
+    p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
+    w = np.ones_like(p) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    r = reliability(p, same, bins, w)
+    idx = np.minimum((p * bins).astype(int), bins - 1)
+    mass = np.bincount(idx, w, bins)
+    total = mass.sum()
     ok = r.count > 0
-    return float(np.sum(r.count[ok] / n * np.abs(r.observed[ok] - r.mean_p[ok]))) if n else float("nan")
+    return float(np.sum(mass[ok] / total * np.abs(r.observed[ok] - r.mean_p[ok]))) if total > 0 else float("nan")
 
 
 def ece_of_a_calibrated_p(p, bins: int = ECE_BINS, draws: int = 400, seed: int = 0) -> float:
@@ -143,6 +152,40 @@ def ece_of_a_calibrated_p(p, bins: int = ECE_BINS, draws: int = 400, seed: int =
         return float("nan")
     rng = np.random.default_rng(seed)
     return float(np.median([expected_calibration_error(p, rng.random(len(p)) < p, bins) for _ in range(draws)]))
+
+
+def balanced_weights(same) -> np.ndarray:
+    """Per pair, 1 / (pairs of its kind): same and different pairs weigh half each, the mix a
+    calibration made on as many same as different pairs (prior 0.5) describes. Worked number:
+    100 same and 1125 different pairs weigh 0.01 and 0.000889 each. With every pair of a
+    folder (not only as many different as same ones), the ECE of a 50/50 calibration is
+    measured on more pairs (``balanced_ece``)."""
+    y = np.asarray(same, dtype=bool).reshape(-1)
+    n_s, n_d = int(y.sum()), int((~y).sum())
+    if n_s == 0 or n_d == 0:
+        raise ValueError("balanced weights need both same and different pairs")
+    return np.where(y, 1.0 / n_s, 1.0 / n_d)
+
+
+def balanced_ece(p, same, bins: int = ECE_BINS, draws: int = 400, seed: int = 0) -> tuple[float, float]:
+    """(ECE with ``balanced_weights``, the same for a perfectly calibrated p): the ECE of a
+    calibration made for a 50/50 mix, measured on pairs in any mix (every pair of a folder).
+    The floor draws labels as a calibrated p would give them in this mix - p turned to the
+    folder's odds, q = p r / (p r + 1 - p) with r = same / different pairs - and weighs each
+    draw by its own labels; median of ``draws``. On apollo-dev's 1225 pairs (100 same) the
+    floor is about 0.05, against 0.07 on the protocol's 200 pairs."""
+    p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
+    y = np.asarray(same, dtype=bool).reshape(-1)
+    ece = expected_calibration_error(p, y, bins, balanced_weights(y))
+    r = y.sum() / max((~y).sum(), 1)
+    q = p * r / np.maximum(p * r + 1 - p, 1e-12)
+    rng = np.random.default_rng(seed)
+    floors = []
+    for _ in range(draws):
+        yy = rng.random(len(p)) < q
+        if yy.any() and (~yy).any():
+            floors.append(expected_calibration_error(p, yy, bins, balanced_weights(yy)))
+    return ece, float(np.median(floors)) if floors else float("nan")
 
 
 def decision_rates(decisions, same) -> dict:

@@ -110,3 +110,32 @@ def test_a_calibrated_p_still_shows_an_ece_that_shrinks_with_the_pairs():
     # a miscalibrated p on as many pairs stands well above its floor
     same = np.random.default_rng(2).random(200) < spread
     assert dm.expected_calibration_error(np.clip(spread + 0.3, 0, 1), same) > 3 * floor
+
+
+def test_balanced_weights_worked_number_and_both_kinds():
+    w = dm.balanced_weights([True] * 100 + [False] * 1125)
+    assert w[0] == pytest.approx(0.01) and w[-1] == pytest.approx(1 / 1125)
+    with pytest.raises(ValueError, match="both"):
+        dm.balanced_weights([True, True])
+
+
+def test_weighted_ece_with_equal_weights_is_the_plain_one():
+    p, y = [0.9, 0.9, 0.1, 0.1], [1, 0, 0, 0]
+    assert dm.expected_calibration_error(p, y, weights=[2, 2, 2, 2]) == pytest.approx(0.25)
+    # a pair weighted up moves its bin's observed share and its bin's weight
+    assert dm.expected_calibration_error(p, y, weights=[3, 1, 1, 1]) == pytest.approx(4 / 6 * 0.15 + 2 / 6 * 0.1)
+
+
+def test_balanced_ece_of_a_fifty_fifty_calibration_on_an_unbalanced_mix():
+    """A p calibrated for a 50/50 mix, measured on 1 same pair in 10: near its floor; the same
+    p pushed 0.3 towards "same" stands well above it."""
+    rng = np.random.default_rng(4)
+    n_s, n_d = 150, 1350
+    # labels drawn from p itself in a 50/50 mix (p uniform), then 150 same and 1350 different kept
+    p50 = rng.uniform(0.05, 0.95, 4000)
+    y50 = rng.random(4000) < p50
+    keep = np.r_[np.flatnonzero(y50)[:n_s], np.flatnonzero(~y50)[:n_d]]
+    ece, floor = dm.balanced_ece(p50[keep], y50[keep])
+    assert ece < 2.5 * floor and floor < 0.08
+    worse, _ = dm.balanced_ece(np.clip(p50[keep] + 0.3, 0, 1), y50[keep])
+    assert worse > 3 * floor
