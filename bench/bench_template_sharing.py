@@ -1,0 +1,83 @@
+"""Recognition when both images of a comparison share a template: the schemes side by side.
+
+    .venv/bin/python bench/bench_template_sharing.py [--data ../shared/data] [--sets apollo,cycles]
+
+Today every image is fitted with the template its own search chooses, and a comparison relights
+the reference's template into the target: two images of one car fitted as "compact" and "suv"
+compare texel maps of two different shapes. Here every gallery image (apollo-dev and cycles-dev
+galleries, located, no boxes) is fitted once per template (pose searched for that template
+alone, ``fit_image(model=...)``), and the full method's rank-1 at gallery size 1 is printed for:
+
+* ``own choice``: each image's own search (what the service does);
+* ``all as T``: every image fitted with template T;
+* ``mean over car templates``: the NMD of each pair averaged over compact, sedan, suv and
+  pickup (the shape left uncertain and averaged out);
+* ``joint choice``: per pair the template that costs both images least (sum of each image's
+  ln(cost / its best cost));
+* ``gallery's template``: the probe compared under the template its gallery image chose.
+
+About 8 minutes a set here (5 fits an image).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from engine.core.imageio import read_image  # noqa: E402
+from engine.evaluation.gallery_folder import load_galleries  # noqa: E402
+from engine.evaluation.rates import recognition_rates  # noqa: E402
+from engine.evaluation.recognition_eval import distance_matrices, engine_distances  # noqa: E402
+from engine.matching.fit import fit_image  # noqa: E402
+from engine.templates.registry import CATEGORIES  # noqa: E402
+
+CARS = ("compact", "sedan", "suv", "pickup")
+
+
+def schemes(root: Path) -> dict[str, float]:
+    g = load_galleries(root)
+    labels = np.asarray(g.labels)
+    images = [read_image(p) for p in g.paths]
+    n = len(images)
+    fits = {t: [fit_image(im, g.spectrum, model=t) for im in images] for t in CATEGORIES}
+    D = {t: distance_matrices(n, {"full": engine_distances(fits[t], "full")})[0]["full"] for t in CATEGORIES}
+    own = [fit_image(im, g.spectrum) for im in images]
+    cost = np.array([[fits[t][i].model_scores[t] for t in CATEGORIES] for i in range(n)])
+    rel = np.log(cost / cost.min(1, keepdims=True))
+    choice = rel.argmin(1)
+    joint = np.array([[D[CATEGORIES[int(np.argmin(rel[i] + rel[j]))]][i, j] for j in range(n)] for i in range(n)])
+    gallery_t = np.array([[D[CATEGORIES[choice[j]]][i, j] for j in range(n)] for i in range(n)])
+
+    def rank1(M):
+        return recognition_rates(M, labels, [1]).rank1_by_gallery_size[1]
+
+    out = {"own choice": rank1(distance_matrices(n, {"full": engine_distances(own, "full")})[0]["full"])}
+    out.update({f"all as {t}": rank1(D[t]) for t in CATEGORIES})
+    out["mean over car templates"] = rank1(np.mean([D[t] for t in CARS], 0))
+    out["joint choice"] = rank1(joint)
+    out["gallery's template"] = rank1(gallery_t)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
+    ap.add_argument("--sets", default="apollo,cycles")
+    a = ap.parse_args()
+    dirs = {"apollo": Path(a.data) / "apollo-dev" / "galleries", "cycles": Path(a.data) / "cycles-dev" / "galleries"}
+    results = {s: schemes(dirs[s]) for s in a.sets.split(",")}
+    print("full method, rank-1 at gallery size 1, vehicles located (no boxes)")
+    print(f"{'scheme':>26} " + " ".join(f"{s + '-dev':>11}" for s in results))
+    for k in next(iter(results.values())):
+        print(f"{k:>26} " + " ".join(f"{100 * r[k]:10.1f}%" for r in results.values()))
+
+
+if __name__ == "__main__":
+    main()
