@@ -38,6 +38,12 @@ sys.path.insert(0, str(ROOT))
 
 from engine.core.camera import Intrinsics, Pose  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
+from engine.core.mesh import LabeledMesh, Template  # noqa: E402
+from engine.evaluation.fit_cache import FitCache  # noqa: E402
+from engine.evaluation.gallery_folder import load_galleries, load_known_views  # noqa: E402
+from engine.evaluation.rates import recognition_rates  # noqa: E402
+from engine.evaluation.recognition_eval import distance_matrix, engine_distances, fit_gallery  # noqa: E402
+from engine.matching.fit import fit_image  # noqa: E402
 from engine.pose.choice import choice_cost, prior_factor  # noqa: E402
 from engine.pose.coarse import Candidate  # noqa: E402
 from engine.pose.local_search import refine_candidate  # noqa: E402
@@ -51,8 +57,6 @@ MIRROR_M = 0.2  # ApolloCar3D's width is mirror to mirror; the body is about thi
 
 def true_shape(template, dims_lwh, tag: str):
     """``template`` stretched along x, y, z to the car's length, body width and height."""
-    from engine.core.mesh import LabeledMesh, Template
-
     L, W, H = template.dimensions_m
     s = np.array([dims_lwh[0] / L, (dims_lwh[1] - MIRROR_M) / W, dims_lwh[2] / H])
 
@@ -63,8 +67,8 @@ def true_shape(template, dims_lwh, tag: str):
                     template.source, template.meta)
 
 
-def class_at_truth(root: Path) -> dict:
-    """Table 1's counts: right class from the true pose and from the search, per category."""
+def class_at_truth(root: Path) -> list[dict]:
+    """Table 1's rows: per image its category, the class won from the true pose and the search's."""
     man = json.loads((root / "manifest.json").read_text())
     vehicles = {v["vehicle_id"]: v for v in man["vehicles"]}
     rows = []
@@ -85,17 +89,11 @@ def class_at_truth(root: Path) -> dict:
         searched = recover_pose(img, K, bbox=rec["bbox"]).model
         rows.append({"category": veh["category"], "at_truth": min(costs, key=costs.get), "searched": searched,
                      "lh": veh["dims_lwh_m"][0] / veh["dims_lwh_m"][2]})
-    return {"rows": rows}
+    return rows
 
 
 def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
     """Table 2: rank-1 at gallery size 1 of the full method for the three kinds of fit."""
-    from engine.evaluation.fit_cache import FitCache
-    from engine.evaluation.gallery_folder import load_galleries, load_known_views
-    from engine.evaluation.rates import recognition_rates
-    from engine.evaluation.recognition_eval import distance_matrices, engine_distances, fit_gallery
-    from engine.matching.fit import fit_image
-
     g = load_galleries(root)
     labels = np.asarray(g.labels)
     vehicles = {v["vehicle_id"]: v for v in json.loads((root / "manifest.json").read_text())["vehicles"]}
@@ -117,8 +115,8 @@ def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
             "(e) true pose, true-shape template": [at_truth(i, shaped[v]) for i, v in enumerate(vid)]}
     out = {}
     for name, fs in fits.items():
-        D = distance_matrices(len(fs), {"full": engine_distances(fs, "full")})[0]["full"]
-        out[name] = recognition_rates(D, labels, [1]).rank1_by_gallery_size[1]
+        out[name] = recognition_rates(distance_matrix(len(fs), engine_distances(fs, "full")), labels,
+                                      [1]).rank1_by_gallery_size[1]
     return out
 
 
@@ -130,8 +128,7 @@ def main() -> None:
     a = ap.parse_args()
     apollo = Path(a.data) / "apollo-dev"
 
-    res = class_at_truth(apollo / "pose")
-    rows = res["rows"]
+    rows = class_at_truth(apollo / "pose")
     print("1. apollo-dev/pose: right class (of the manifest's category), 40 images")
     print(f"{'category':>9} {'n':>3} {'L/H range':>11} {'search':>7} {'from the true pose':>19}   chosen from the true pose")
     for cat in sorted({r["category"] for r in rows}):

@@ -16,7 +16,8 @@ alone, ``fit_image(model=...)``), and the full method's rank-1 at gallery size 1
   ln(cost / its best cost));
 * ``gallery's template``: the probe compared under the template its gallery image chose.
 
-About 8 minutes a set here (5 fits an image).
+About 8 minutes a set here (5 fits an image; the own-choice fits come from the evaluation's
+fit cache, ``--cache-dir``).
 """
 
 from __future__ import annotations
@@ -32,23 +33,24 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine.core.imageio import read_image  # noqa: E402
+from engine.evaluation.fit_cache import FitCache  # noqa: E402
 from engine.evaluation.gallery_folder import load_galleries  # noqa: E402
 from engine.evaluation.rates import recognition_rates  # noqa: E402
-from engine.evaluation.recognition_eval import distance_matrices, engine_distances  # noqa: E402
+from engine.evaluation.recognition_eval import distance_matrix, engine_distances, fit_gallery  # noqa: E402
 from engine.matching.fit import fit_image  # noqa: E402
 from engine.templates.registry import CATEGORIES  # noqa: E402
 
 CARS = ("compact", "sedan", "suv", "pickup")
 
 
-def schemes(root: Path) -> dict[str, float]:
+def schemes(root: Path, cache: FitCache) -> dict[str, float]:
     g = load_galleries(root)
     labels = np.asarray(g.labels)
     images = [read_image(p) for p in g.paths]
     n = len(images)
     fits = {t: [fit_image(im, g.spectrum, model=t) for im in images] for t in CATEGORIES}
-    D = {t: distance_matrices(n, {"full": engine_distances(fits[t], "full")})[0]["full"] for t in CATEGORIES}
-    own = [fit_image(im, g.spectrum) for im in images]
+    D = {t: distance_matrix(n, engine_distances(fits[t], "full")) for t in CATEGORIES}
+    own = fit_gallery(g, cache, boxes={}).fits  # each image's own search, from the evaluation's fit cache
     cost = np.array([[fits[t][i].model_scores[t] for t in CATEGORIES] for i in range(n)])
     rel = np.log(cost / cost.min(1, keepdims=True))
     choice = rel.argmin(1)
@@ -58,7 +60,7 @@ def schemes(root: Path) -> dict[str, float]:
     def rank1(M):
         return recognition_rates(M, labels, [1]).rank1_by_gallery_size[1]
 
-    out = {"own choice": rank1(distance_matrices(n, {"full": engine_distances(own, "full")})[0]["full"])}
+    out = {"own choice": rank1(distance_matrix(n, engine_distances(own, "full")))}
     out.update({f"all as {t}": rank1(D[t]) for t in CATEGORIES})
     out["mean over car templates"] = rank1(np.mean([D[t] for t in CARS], 0))
     out["joint choice"] = rank1(joint)
@@ -70,9 +72,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
     ap.add_argument("--sets", default="apollo,cycles")
+    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser()))
     a = ap.parse_args()
+    cache = FitCache(a.cache_dir)
     dirs = {"apollo": Path(a.data) / "apollo-dev" / "galleries", "cycles": Path(a.data) / "cycles-dev" / "galleries"}
-    results = {s: schemes(dirs[s]) for s in a.sets.split(",")}
+    results = {s: schemes(dirs[s], cache) for s in a.sets.split(",")}
     print("full method, rank-1 at gallery size 1, vehicles located (no boxes)")
     print(f"{'scheme':>26} " + " ".join(f"{s + '-dev':>11}" for s in results))
     for k in next(iter(results.values())):

@@ -71,10 +71,15 @@ def _sets(data: Path, work: Path) -> dict[str, Path]:
     return out
 
 
+_SET_FITS: dict = {}  # root -> (gallery, fits): each set's fits read from the cache once
+
+
 def _matrix(root: Path, cache: FitCache, method: str):
     """The full NMD matrix of a set (cached like evaluate recognition's), labels and confidences."""
-    g = load_galleries(root)
-    fits = fit_gallery(g, cache, boxes=load_boxes(g))
+    if root not in _SET_FITS:
+        g = load_galleries(root)
+        _SET_FITS[root] = g, fit_gallery(g, cache, boxes=load_boxes(g))
+    g, fits = _SET_FITS[root]
     D = cache.get_matrix(cache.matrix_key(method, fits.keys))
     if D is None or D.shape != (g.n_images,) * 2:
         D = distance_matrices(g.n_images, {method: engine_distances(fits.fits, method)})[0][method]

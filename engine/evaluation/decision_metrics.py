@@ -109,21 +109,25 @@ class Reliability:
                 "mean_p": nz(self.mean_p), "observed": nz(self.observed)}
 
 
-def reliability(p, same, bins: int = ECE_BINS, weights=None) -> Reliability:
-    """The reliability diagram's numbers; p = 1 falls in the last bin. ``weights`` (one per
-    pair, default 1) weigh the pairs: ``count`` stays the number of pairs, ``mean_p`` and
-    ``observed`` are weighted means."""
+def _binned(p, same, bins: int, weights):
+    """Per equal-width bin of p: pairs, weight, weighted mean p and weighted same share."""
     p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
     y = np.asarray(same, dtype=np.float64).reshape(-1)
     w = np.ones_like(p) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-    edges = np.linspace(0, 1, bins + 1)
     idx = np.minimum((p * bins).astype(int), bins - 1)
-    count = np.bincount(idx, minlength=bins)
     mass = np.bincount(idx, w, bins)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_p = np.bincount(idx, w * p, bins) / mass
         observed = np.bincount(idx, w * y, bins) / mass
-    return Reliability(edges, count, mean_p, observed)
+    return np.bincount(idx, minlength=bins), mass, mean_p, observed
+
+
+def reliability(p, same, bins: int = ECE_BINS, weights=None) -> Reliability:
+    """The reliability diagram's numbers; p = 1 falls in the last bin. ``weights`` (one per
+    pair, default 1) weigh the pairs: ``count`` stays the number of pairs, ``mean_p`` and
+    ``observed`` are weighted means."""
+    count, _, mean_p, observed = _binned(p, same, bins, weights)
+    return Reliability(np.linspace(0, 1, bins + 1), count, mean_p, observed)
 
 
 def expected_calibration_error(p, same, bins: int = ECE_BINS, weights=None) -> float:
@@ -131,14 +135,10 @@ def expected_calibration_error(p, same, bins: int = ECE_BINS, weights=None) -> f
     (with ``weights``: each bin's share of the weight, weighted means). Worked number:
     p = [0.9, 0.9, 0.1, 0.1] for labels [1, 0, 0, 0]: bins 0.1 (observed 0, gap 0.1) and 0.9
     (observed 0.5, gap 0.4): ECE = 0.5 * 0.1 + 0.5 * 0.4 = 0.25."""
-    p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
-    w = np.ones_like(p) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-    r = reliability(p, same, bins, w)
-    idx = np.minimum((p * bins).astype(int), bins - 1)
-    mass = np.bincount(idx, w, bins)
+    _, mass, mean_p, observed = _binned(p, same, bins, weights)
     total = mass.sum()
-    ok = r.count > 0
-    return float(np.sum(mass[ok] / total * np.abs(r.observed[ok] - r.mean_p[ok]))) if total > 0 else float("nan")
+    ok = mass > 0
+    return float(np.sum(mass[ok] / total * np.abs(observed[ok] - mean_p[ok]))) if total > 0 else float("nan")
 
 
 def ece_of_a_calibrated_p(p, bins: int = ECE_BINS, draws: int = 400, seed: int = 0) -> float:
@@ -176,9 +176,9 @@ def balanced_ece(p, same, bins: int = ECE_BINS, draws: int = 400, seed: int = 0)
     floor is about 0.05, against 0.07 on the protocol's 200 pairs."""
     p = np.clip(np.asarray(p, dtype=np.float64).reshape(-1), 0, 1)
     y = np.asarray(same, dtype=bool).reshape(-1)
-    ece = expected_calibration_error(p, y, bins, balanced_weights(y))
-    r = y.sum() / max((~y).sum(), 1)
-    q = p * r / np.maximum(p * r + 1 - p, 1e-12)
+    ece = expected_calibration_error(p, y, bins, balanced_weights(y))  # raises unless both kinds
+    r = y.sum() / (~y).sum()
+    q = p * r / (p * r + 1 - p)  # >= min(r, 1) * p > 0 below
     rng = np.random.default_rng(seed)
     floors = []
     for _ in range(draws):

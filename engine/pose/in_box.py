@@ -16,7 +16,7 @@ from .choice import joint_choice, projected_box
 from .coarse import Candidate, template_candidates
 from .confidence import fit_confidence
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
-from .work_frame import amodal_boxes, make_work_frame
+from .work_frame import WorkFrame, amodal_boxes, make_work_frame
 
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
 # Quick searches only for coarse placements within COARSE_KEEP of the best coarse score over
@@ -123,7 +123,7 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     )
 
 
-def polish(win: Candidate, wf) -> Candidate:
+def polish(win: Candidate, wf: WorkFrame) -> Candidate:
     """The chosen pose searched once more on the fine level with every visible edge point
     (the searches before use at most 300, ``engine.pose.scoring.MAX_REFINE_POINTS``) and up to
     POLISH_ITER steps; kept only where it lowers the robust distance. Why: a subset of 300
