@@ -68,6 +68,14 @@ class CandidateOut(BaseModel):
     confidence: float | None = None
 
 
+class TemplateViewOut(BaseModel):
+    """The image fitted under one shared car template (engine.matching.template_views)."""
+
+    pose: PoseOut
+    chamfer_px: float | None = None
+    confidence: float | None = None
+
+
 class FitOut(BaseModel):
     """The contract's fit result."""
 
@@ -93,6 +101,10 @@ class FitOut(BaseModel):
     candidates: list[CandidateOut] = Field(
         default_factory=list, description="without a box: every distinct vehicle the search saw, the fitted one first "
                                           "(fit another one by giving its bbox); empty when a box was given")
+    template_views: dict[str, TemplateViewOut] = Field(
+        default_factory=dict, description="match, recognize and enrollment: the image fitted under each car template "
+                                          "(compact, sedan, suv, pickup), its pose searched for that template alone; "
+                                          "empty for a pose the caller gave or with VMATCH_TEMPLATE_VIEWS=false")
 
 
 class FitPreviews(BaseModel):
@@ -141,7 +153,16 @@ class Residuals(BaseModel):
 
 class MatchResponse(BaseModel):
     nmd: float | None = Field(..., description="normalized matching distance (lower = more alike); "
-                                                "null when the two views share too few pixels")
+                                                "null when the two views share too few pixels. With template "
+                                                "views on both sides: blended with the mean over the car templates "
+                                                "(shared_weight)")
+    own_template_nmd: float | None = Field(None, description="the NMD under the reference's own template (what "
+                                                             "the previews show; equals nmd without template views)")
+    template_views: bool = Field(False, description="true: both images were fitted under every car template too")
+    shared_weight: float = Field(0.0, ge=0.0, le=1.0, description=(
+        "the weight of the distance averaged over the car templates in nmd (the rest is own_template_nmd): "
+        "1 where both fits' templates were guesses (their runner-up scored within 10 %), 0 where both were clear "
+        "(15 % or more apart)"))
     decision: Decision = Field(..., description="same / different vehicle, or unsure (the fits are uncertain or "
                                                 "the NMD lies between the two thresholds)")
     p_same: float = Field(..., ge=0.0, le=1.0, description="calibrated probability that the two show one vehicle "

@@ -9,13 +9,16 @@ uniform albedo are scaled by random colours (so every reference is distinct; sto
 method: ``nmd_against_many`` cold (the probe's views of the 5 templates rendered inside the
 call) and warm (views cached on the probe), against a ``match_fits`` loop over a sample of 40
 references scaled to the full count. Target: 1,000 references ranked in <= 1 s after the
-probe is fitted.
+probe is fitted. Then the same with template views on every fit (engine.matching.template_views:
+each pair compared under the 4 car templates, as the service does for searched fits), cold,
+beside the own-template cold time of the same run. About 6 GB of memory at 1,000 references.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import statistics
 import sys
 import time
@@ -30,6 +33,7 @@ from engine.core.camera import Intrinsics, look_at  # noqa: E402
 from engine.core.sh import direction_from_angles, sh_from_light  # noqa: E402
 from engine.matching.fit import Fit, fit_image  # noqa: E402
 from engine.matching.match import METHODS, match_fits, nmd_against_many  # noqa: E402
+from engine.matching.template_views import SHARED_TEMPLATES  # noqa: E402
 from engine.sim.synth import render_image  # noqa: E402
 from engine.templates.registry import CATEGORIES, get_template  # noqa: E402
 
@@ -37,15 +41,31 @@ K = Intrinsics.default(320, 240)
 
 
 def _fit(model, albedo, az, light, seed):
+    """A known-pose fit of one render, with template views: the same image fitted under each
+    shared car template at that pose (what the views cost to rank does not depend on how their
+    poses were found)."""
     pose = look_at(az, 15, 9.0)
     sh = np.repeat(sh_from_light(direction_from_angles(*light), 1.0, 0.2), 3, axis=0)
     s = render_image(get_template(model), pose, K, albedo, sh, background="clutter", noise_std=0.004, seed=seed)
-    return fit_image(s.image, "visible", model=model, pose=pose)
+    f = fit_image(s.image, "visible", model=model, pose=pose)
+    f.template_views = {t: fit_image(s.image, "visible", model=t, pose=pose) for t in SHARED_TEMPLATES}
+    return f
+
+
+def _bare(f: Fit) -> Fit:
+    """``f`` without its template views (compared under its own template)."""
+    return dataclasses.replace(f, template_views={}, _cache=f._cache)
 
 
 def _variant(base: Fit, rng) -> Fit:
     f = Fit.loads(base.dumps(), template=base.template)
     k = rng.uniform(0.5, 1.5, size=len(f.albedo))
+    for v in f.template_views.values():
+        _scale(v, k)
+    return _scale(f, k)
+
+
+def _scale(f: Fit, k) -> Fit:
     f.albedo = f.albedo * k
     f.mean_colour = f.mean_colour * k
     f.albedo_map = (f.albedo_map * k).astype(np.float32)
@@ -62,8 +82,9 @@ def main() -> None:
     rng = np.random.default_rng(0)
     bases = [_fit(m, c, az, (20, 50), i) for i, (m, c, az) in enumerate(
         (m, c, az) for m in CATEGORIES for c, az in (((0.6, 0.15, 0.1), 30), ((0.2, 0.3, 0.6), 140)))]
-    refs = [_variant(bases[i % len(bases)], rng) for i in range(a.references)]
-    probe = _fit("sedan", (0.6, 0.15, 0.1), 75, (150, 30), 99)
+    shared_refs = [_variant(bases[i % len(bases)], rng) for i in range(a.references)]
+    shared_probe = _fit("sedan", (0.6, 0.15, 0.1), 75, (150, 30), 99)
+    refs, probe = [_bare(r) for r in shared_refs], _bare(shared_probe)
     print(f"{a.references} references over {len(CATEGORIES)} templates; probe crop "
           f"{probe.crop.shape[1]}x{probe.crop.shape[0]}")
     print(f"{'method':>16} {'cold ms':>9} {'warm ms':>9} {'loop ms (scaled)':>17} {'loop/warm':>10}")
@@ -87,6 +108,29 @@ def main() -> None:
         loop = 1e3 * (time.perf_counter() - t0) * len(refs) / len(sample)
         print(f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} {loop:17.0f} "
               f"{loop / statistics.median(warm):10.1f}")
+    # Template views on both sides (the service's default for searched fits): every pair
+    # compared under the 4 car templates, the probe's view of each rendered once.
+    print(f"\nwith template views ({len(SHARED_TEMPLATES)} car templates), against the own template above")
+    print(f"{'method':>16} {'cold ms':>9} {'warm ms':>9} {'cold / own cold':>16}")
+    for method in METHODS:
+        cold, warm, own = [], [], []
+        for _ in range(a.repeat):
+            for pr, rs, out in ((shared_probe, shared_refs, cold), (probe, refs, own)):
+                pr._cache.clear()
+                for v in pr.template_views.values():
+                    v._cache.clear()
+                for r in rs:
+                    r._cache.pop("texels", None)
+                    for v in r.template_views.values():
+                        v._cache.pop("texels", None)
+                t0 = time.perf_counter()
+                nmd_against_many(pr, rs, method)
+                out.append(1e3 * (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            nmd_against_many(shared_probe, shared_refs, method)
+            warm.append(1e3 * (time.perf_counter() - t0))
+        print(f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} "
+              f"{statistics.median(cold) / statistics.median(own):16.2f}")
 
 
 if __name__ == "__main__":

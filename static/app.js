@@ -181,6 +181,16 @@ async function onMatch(ev) {
   showParts($("#match-parts"), m.residuals);
   $("#match-nmd").textContent = fmtNmd(m.nmd);
   paintBar($("#match-nmd-bar"), m.nmd);
+  // Template views: how much of the NMD comes from comparing under every car template (the
+  // previews always show the reference's own template).
+  const views = m.template_views ? Object.keys(m.reference.template_views).join(", ") : "";
+  $("#match-templates").textContent = !m.template_views ? ""
+    : m.shared_weight > 0
+      ? `The templates were close calls, so the NMD leans ${Math.round(100 * m.shared_weight)} % on comparing the two ` +
+        `under each car template (${views}); under the reference's own template (${m.reference.model}, shown below) ` +
+        `it is ${fmtNmd(m.own_template_nmd)}.`
+      : `Both templates were clear choices: compared under the reference's own template (${m.reference.model}); ` +
+        `each car template (${views}) was fitted too, for close calls.`;
   $("#match-relit").src = m.previews.relit;
   $("#match-tgt-rerendered").src = m.previews.target_rerendered;
   $("#match-ref-overlay").src = m.previews.reference_overlay || "";

@@ -45,6 +45,9 @@ def add_fit_options(p) -> None:
                    help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
     p.add_argument("--no-boxes", action="store_true",
                    help="ignore DIR/boxes.json and locate every vehicle without a box")
+    p.add_argument("--own-template", action="store_true",
+                   help="compare each pair under the reference's own template only (the paper's scheme), "
+                        "not averaged over every car template (engine.matching.template_views)")
 
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False) -> Path:
@@ -68,4 +71,4 @@ def run(args) -> dict:
     out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses, args.no_boxes)
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                            progress=sys.stderr.isatty(), known_poses=args.known_poses,
-                           use_boxes=not args.no_boxes)
+                           use_boxes=not args.no_boxes, template_views=not args.own_template)

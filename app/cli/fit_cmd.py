@@ -56,14 +56,23 @@ def register(sub) -> None:
     m.add_argument("--calibration", default=None, metavar="FILE",
                    help="calibration for p_same and the decision (default: the packaged one of the spectrum)")
     m.add_argument("--out", default=None, metavar="DIR", help="write relit.png, target_rerendered.png, residual.png")
+    m.add_argument("--own-template", action="store_true",
+                   help="compare under the reference's own template only, not averaged over every car "
+                        "template (faster: one fit per image)")
     m.set_defaults(func=run_match)
 
 
-def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose):
+def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, template_views: bool = False):
+    from engine.core.blas import single_thread_blas
     from engine.matching.fit import fit_image
+    from engine.matching.template_views import with_template_views
 
     image = read_image(path, spectrum)
-    return image, fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
+    fit = fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
+    if template_views:
+        with single_thread_blas():
+            with_template_views(image, fit)
+    return image, fit
 
 
 def run_fit(args) -> dict:
@@ -90,7 +99,8 @@ def run_match(args) -> dict:
     for name in ("reference", "target"):
         g = lambda k: getattr(args, f"{name}_{k}")  # noqa: E731
         side[name] = _fit_file(getattr(args, name), args.spectrum, g("bbox"),
-                               g("intrinsics") or args.intrinsics, g("model"), g("pose"))[1]
+                               g("intrinsics") or args.intrinsics, g("model"), g("pose"),
+                               template_views=not args.own_template)[1]
     res = match_fits(side["reference"], side["target"], args.method, args.compare)
     nmd = res.nmd if math.isfinite(res.nmd) else None
     parts = part_residuals(res, side["reference"], side["target"], args.compare)
@@ -101,6 +111,9 @@ def run_match(args) -> dict:
         write_png(out / "residual.png", preview_residual(res, side["target"], parts))
     return {
         "nmd": nmd,
+        "own_template_nmd": nmd if res.own_nmd is None else (res.own_nmd if math.isfinite(res.own_nmd) else None),
+        "template_views": res.own_nmd is not None,
+        "shared_weight": res.shared_weight,
         **cal.answer(nmd, side["reference"].confidence, side["target"].confidence, args.method),
         "calibration": cal.summary(),
         "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},

@@ -50,8 +50,8 @@ class Settings(BaseSettings):
                                                      "default: the data folder")
     calibration_ttl_s: float = Field(1.0, ge=0, description="how long a process trusts its calibration before "
                                                             "checking the database for one another process put")
-    fit_cache_size: int = Field(5000, ge=0, description="deserialised fits kept in memory, by image id "
-                                                        "(about 1 MB each)")
+    fit_cache_size: int = Field(2000, ge=0, description="deserialised fits kept in memory, by image id "
+                                                        "(about 1.1 MB each, 5.6 MB with template views)")
     preload_fits: bool = Field(True, description="at start, load the stored fits into the cache in the "
                                                  "background so the first recognition is fast")
     retrieval_candidates: int = Field(300, ge=1, description="recognition at scale: enrolled fits the "
@@ -61,6 +61,9 @@ class Settings(BaseSettings):
     store_full_fits: bool = Field(True, description="keep each enrolled image's full Fit.dumps() (~380 KB); "
                                   "false keeps only its compact fit (~6 KB), which every ranking then uses "
                                   "(method no_illumination needs full fits)")
+    template_views: bool = Field(True, description="match, recognize and enrollment also fit every image under "
+                                 "each car template and compare the two images shape for shape, the NMD averaged "
+                                 "over the templates (engine.matching.template_views; about 3x the fit time)")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(

@@ -17,9 +17,11 @@ import numpy as np
 
 from app.services.previews import PreviewStore
 from app.services.uploads import Upload
+from engine.core.blas import single_thread_blas
 from engine.core.errors import InputError
 from engine.matching.fit import Fit, fit_image
 from engine.matching.previews import preview_overlay, preview_rerendered
+from engine.matching.template_views import with_template_views
 
 PREVIEW_LONG_SIDE = 1280
 
@@ -43,11 +45,16 @@ def _blank(text: str | None) -> str | None:
     return text if text is not None and text.strip() else None
 
 
-def fit_upload(upload: Upload, opts: FitOptions) -> tuple[Fit, np.ndarray]:
-    """Decode and fit one upload; returns (fit, decoded image). Engine errors pass through."""
+def fit_upload(upload: Upload, opts: FitOptions, template_views: bool = False) -> tuple[Fit, np.ndarray]:
+    """Decode and fit one upload; returns (fit, decoded image). Engine errors pass through.
+    ``template_views``: also fit it under every shared car template (engine.matching.
+    template_views), what matching and recognition compare when both sides have them."""
     image = upload.decode(opts.spectrum)
     fit = fit_image(image, opts.spectrum, bbox=_blank(opts.bbox), intrinsics=_blank(opts.intrinsics),
                     model=_blank(opts.model), pose=_blank(opts.pose))
+    if template_views:
+        with single_thread_blas():
+            with_template_views(image, fit)
     return fit, image
 
 

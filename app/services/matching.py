@@ -49,14 +49,18 @@ def _nmd_or_none(x) -> float | None:
 
 def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOptions, tgt_opts: FitOptions,
                   method: str = "full") -> dict:
-    ref_fit, ref_img = fit_upload(reference, ref_opts)
-    tgt_fit, tgt_img = fit_upload(target, tgt_opts)
+    views = services.settings.template_views
+    ref_fit, ref_img = fit_upload(reference, ref_opts, views)
+    tgt_fit, tgt_img = fit_upload(target, tgt_opts, views)
     res = match_fits(ref_fit, tgt_fit, method=method)
     cal = services.calibrations.get(ref_opts.spectrum)
     answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)
     parts = part_residuals(res, ref_fit, tgt_fit)
     return {
         "nmd": _nmd_or_none(res.nmd),
+        "own_template_nmd": _nmd_or_none(res.nmd if res.own_nmd is None else res.own_nmd),
+        "template_views": res.own_nmd is not None,
+        "shared_weight": res.shared_weight,
         **answer,
         "calibration": cal.summary(),
         "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},
@@ -130,7 +134,7 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
         candidates = enrolled_ids(s, opts.spectrum)
     if not candidates:
         raise NotFoundError(f"no gallery holds enrolled {opts.spectrum} images yet; enroll some first")
-    probe, _ = fit_upload(probe_upload, opts)
+    probe, _ = fit_upload(probe_upload, opts, services.settings.template_views)
     t1 = time.perf_counter()
     fits = services.fit_cache.get_many([c[0] for c in candidates], lambda ids: load_fits(services, ids))
     t2 = time.perf_counter()
@@ -179,7 +183,7 @@ def recognize_two_stage(services, probe_upload: Upload, opts: FitOptions, top_k:
     """The probe's descriptor searched in the index (app.services.retrieval) for the
     ``VMATCH_RETRIEVAL_CANDIDATES`` nearest enrolled fits, read from the database on demand and
     re-ranked by the NMD of ``method`` against their compact fits."""
-    probe, _ = fit_upload(probe_upload, opts)
+    probe, _ = fit_upload(probe_upload, opts)  # compact fits hold no template views
     t1 = time.perf_counter()
     ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()

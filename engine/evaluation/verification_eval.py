@@ -126,11 +126,13 @@ def method_metrics(nmd: np.ndarray, c_ref: np.ndarray, c_tgt: np.ndarray, same: 
 def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
                      out_dir: str | Path | None = None, progress: bool = False, use_boxes: bool = True,
                      calibration: Calibration | None = None, seed: int = DEFAULT_SEED, known_poses: bool = False,
-                     thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT)) -> dict:
+                     thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT),
+                     template_views: bool = True) -> dict:
     """Run the protocol on a galleries folder; returns the contract's JSON plus detail, and
     under ``"made_calibration"`` the Calibration made from this folder (a Python object, for
     the caller to save; not JSON). ``known_poses``: fit with the manifest's model and pose
-    (``load_known_views``; no pose search), which tells pose errors from matching errors."""
+    (``load_known_views``; no pose search), which tells pose errors from matching errors.
+    ``template_views`` as ``run_recognition`` (False: each pair under the reference's own template)."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise InputError(f"unknown method {unknown[0] if unknown else '(none)'}; choose among {', '.join(METHODS)}")
@@ -145,7 +147,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, template_views=template_views)
     pairs = sample_pairs(gallery.labels, seed)
     c_ref, c_tgt = _confidences(fits.fits, pairs.ref), _confidences(fits.fits, pairs.tgt)
     t0 = time.perf_counter()
@@ -164,11 +166,13 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     names = gallery.image_names()
     boxes_text = ("known poses" if known_poses else "located" if not boxes else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}")
+    templates_text = "shared" if template_views and not known_poses else "own"
     made_cal = None
     if made:
         made_cal = Calibration(gallery.spectrum, made, thresholds[1], thresholds[0], now_iso(), {
             "data": str(gallery.root), "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images,
             "pairs": pairs.counts, "seed": seed, "boxes": boxes_text, "engine_version": cache.version,
+            "templates": templates_text,
             "protocol": "vmatch evaluate verification: every same-vehicle pair, as many sampled "
                         "different-vehicle pairs; lower-index image as the reference"})
     result = {
@@ -176,6 +180,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
         "methods": per_method,
         "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images, "spectrum": gallery.spectrum,
         "boxes": boxes_text, "seed": seed, "poses": "known" if known_poses else "searched",
+        "templates": templates_text,
         "calibration": {"in_force": in_force, **calibration.summary()},
         "fit_confidence": {"median": float(np.median([_confidences(fits.fits, [i])[0] for i in range(len(names))])),
                            "below_0.5": int(sum(_confidences(fits.fits, [i])[0] < 0.5 for i in range(len(names))))},

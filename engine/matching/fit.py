@@ -108,6 +108,12 @@ class Fit(TemplateById):
     evidence: dict = field(default_factory=dict)  # the pose search's choice_cost and rival_cost (work px)
     # Without a box: the vehicles the search saw, the winner first (engine.pose.no_box).
     candidates: list = field(default_factory=list)
+    # The same image fitted under each shared car template (engine.matching.template_views),
+    # {template id: Fit}; empty when not made. Comparisons use them when both fits have them.
+    template_views: dict = field(default_factory=dict)
+    # The box the winning pose search ran in: the caller's, or without one the rough box
+    # engine.pose.no_box handed to the box search (None: no search). Template views search in it.
+    search_box: tuple | None = None
     _template: Template | None = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
 
@@ -150,8 +156,13 @@ class Fit(TemplateById):
             "sh": [[float(v) for v in row] for row in np.asarray(self.sh).reshape(-1, 9)],
             "spectrum": self.spectrum,
             "bbox": [int(v) for v in self.bbox],
+            # "views": the template views' time, present when they were made (part of "total").
             "timings_ms": {k: float(self.timings_ms.get(k, 0.0))
-                           for k in ("model_selection", "pose", "albedo", "lighting", "total")},
+                           for k in ("model_selection", "pose", "albedo", "lighting", "views", "total")
+                           if k != "views" or k in self.timings_ms},
+            "template_views": {t: {"pose": v.pose.to_dict(), "chamfer_px": v.chamfer_px,
+                                   "confidence": None if v.confidence is None else float(v.confidence)}
+                               for t, v in self.template_views.items()},
         }
 
     def dumps(self) -> bytes:
@@ -166,11 +177,14 @@ class Fit(TemplateById):
             "inlier_fraction": float(self.inlier_fraction),
             "evidence": {k: (float(v) if math.isfinite(v) else None) for k, v in self.evidence.items()},
             "timings_ms_all": {k: float(v) for k, v in self.timings_ms.items()},
+            "search_box": None if self.search_box is None else [float(v) for v in self.search_box],
             "format": 1,
         })
+        # Each template view is a whole fit of its own, stored as its dumps() bytes.
+        views = {f"view:{t}": np.frombuffer(v.dumps(), dtype=np.uint8) for t, v in self.template_views.items()}
         buf = io.BytesIO()
         np.savez_compressed(
-            buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+            buf, **views, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
             albedo_map=self.albedo_map.astype(np.float32), albedo_count=self.albedo_count.astype(np.int32),
             raw_texels=self.raw_texels.astype(np.float32), raw_count=self.raw_count.astype(np.int32),
             match_albedo=self.comparable_albedo().astype(np.float32),
@@ -207,6 +221,8 @@ class Fit(TemplateById):
             evidence={k: (math.inf if v is None else v) for k, v in meta.get("evidence", {}).items()},
             # Fits stored before the regularised map existed rebuild it on first use.
             match_albedo=z["match_albedo"] if "match_albedo" in z.files else None, _template=template,
+            search_box=None if meta.get("search_box") is None else tuple(meta["search_box"]),
+            template_views={f[5:]: cls.loads(bytes(z[f])) for f in z.files if f.startswith("view:")},
         )
 
 
@@ -289,12 +305,14 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose) -> Fit:
         evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}
         found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
         candidates = list(est.details.get("candidates", []))
+        search_box = user_box or (tuple(float(v) for v in est.details["rough_box"])
+                                  if "rough_box" in est.details else found_box)
     else:
         template = resolve_template(model)
         the_pose = _pose_of(pose)
         found_box = None
         confidence, evidence = 1.0, {}  # the caller's pose is taken as the truth
-        candidates = []
+        candidates, search_box = [], None
     box = projected_box(template, the_pose, K)
     if pose is not None:
         chamfer_px = _chamfer_at(img, template, the_pose, K)
@@ -322,7 +340,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose) -> Fit:
         raw_texels=raw.values, raw_count=raw.count, mean_colour=vals.mean(axis=0),
         crop=crop, crop_intrinsics=Kc, crop_box=crop_box, light_dir=est_a.light_dir,
         inlier_fraction=est_a.inlier_fraction, confidence=confidence, evidence=evidence, candidates=candidates,
-        _template=template,
+        search_box=search_box, _template=template,
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

@@ -52,6 +52,7 @@ from engine.render.renderer import RenderOutput, get_renderer
 
 from .fit import Fit
 from .previews import checker, filled_texels
+from .template_views import SHARED_TEMPLATES, blend, mean_finite, pair_weight, shares_templates
 
 METHODS = ("full", "uniform_albedo", "average_texture", "no_illumination")
 COMPARE = ("rerendered", "image")
@@ -74,6 +75,8 @@ class MatchResult:
     target_rerendered: np.ndarray
     mask: np.ndarray
     method: str
+    own_nmd: float | None = None  # under the reference's own template, when both fits have template views
+    shared_weight: float = 0.0  # the weight of the shared-template distance in ``nmd`` (template_views)
 
     @property
     def common_pixels(self) -> int:
@@ -195,10 +198,23 @@ def _check_weight(colour_weight: float) -> None:
 def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str = DEFAULT_COMPARE,
                colour_weight: float = FULL_COLOUR_WEIGHT) -> MatchResult:
     """Relight ``reference`` into ``target``'s view and compare (see module docstring);
-    ``colour_weight`` only matters for "full" (0: the texel pattern alone)."""
+    ``colour_weight`` only matters for "full" (0: the texel pattern alone).
+
+    When both fits carry template views (engine.matching.template_views) ``nmd`` blends in their
+    shared-template distance (``shared_weight`` of the pair) and ``own_nmd`` is the one under the
+    reference's own template, which the images (``relit``, ``mask``) always show."""
     _check(method)
     _check_weight(colour_weight)
     _same_spectrum(reference, target)
+    res = _match_own(reference, target, method, compare, colour_weight)
+    if shares_templates(reference, target):
+        res.own_nmd = res.nmd
+        res.shared_weight = pair_weight(reference, target)
+        res.nmd = float(nmd_against_many(target, [reference], method, compare, colour_weight)[0])
+    return res
+
+
+def _match_own(reference: Fit, target: Fit, method: str, compare: str, colour_weight: float) -> MatchResult:
     side = target_side(target, method, compare)
     g = _view_of(target, reference.template.render)
     common = _common(target, g, method, side)
@@ -208,7 +224,7 @@ def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str =
     relit[~common] = np.nan
     d = nmd(relit, side, common)
     if method == "full" and colour_weight > 0:
-        d = float(with_colour(d, match_fits(reference, target, "average_texture", compare).nmd, colour_weight))
+        d = float(with_colour(d, _match_own(reference, target, "average_texture", compare, 0.0).nmd, colour_weight))
     own = target.crop_gbuf()
     rer = relight_texels(filled_texels(target), own, target.sh)
     return MatchResult(d, relit, rer, common, method)
@@ -234,10 +250,23 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
 
     The target's view of each distinct reference template is rendered once; per template the
     target's pixel sums are folded per triangle (engine.photometry.relight.TriangleSums) and all of its
-    references are scored with a few array products.
+    references are scored with a few array products. References that share template views with
+    the target (engine.matching.template_views) get the mean of their per-template NMDs.
     """
     _check(method)
     _check_weight(colour_weight)
+    out = _nmd_own_many(target, references, method, compare, colour_weight)
+    lam = np.array([pair_weight(r, target) for r in references])
+    shared = np.flatnonzero(lam > 0)
+    if len(shared):
+        per_t = [nmd_against_many(target.template_views[t], [references[i].template_views[t] for i in shared],
+                                  method, compare, colour_weight) for t in SHARED_TEMPLATES]
+        out[shared] = blend(out[shared], mean_finite(np.stack(per_t)), lam[shared])
+    return out
+
+
+def _nmd_own_many(target: Fit, references: list, method: str, compare: str, colour_weight: float) -> np.ndarray:
+    """``nmd_against_many`` under each reference's own template."""
     out = np.full(len(references), np.inf)
     groups: dict[int, list[int]] = {}
     meshes: dict[int, LabeledMesh] = {}
@@ -258,7 +287,7 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
             tx = np.stack([_texels_at(references[i], method, sums.tris) for i in idx])
             out[idx] = nmd_from_sums(sums, tx)
     if method == "full" and colour_weight > 0:
-        out = with_colour(out, nmd_against_many(target, references, "average_texture", compare), colour_weight)
+        out = with_colour(out, _nmd_own_many(target, references, "average_texture", compare, 0.0), colour_weight)
     return out
 
 

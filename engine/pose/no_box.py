@@ -105,6 +105,24 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
     return best
 
 
+def template_box(img, K, box, template) -> tuple[float, float, float, float]:
+    """The box ``template``'s own outline gives inside ``box``: the projected box of its best
+    quick-searched placement there (the rough step of ``recover_without_box`` for one box and
+    one template). Why: the box search's prior wants the outline to fill the box, and a box
+    cut to another template's outline (a pickup's bed, a compact's short nose) squeezes this one;
+    ``box`` itself when nothing usable is found. ``img`` float (H, W, C), ``K`` sized to it."""
+    wf = make_work_frame(img, K, box)
+    cands = sorted(template_candidates(template, wf, n_keep=ROUGH_VIEWS[0], n_fine_views=ROUGH_VIEWS[1]),
+                   key=lambda c: c.coarse)
+    quick = [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
+                              rerender=False) for c in cands[:ROUGH_KEEP]]
+    if not quick:
+        return tuple(float(v) for v in box)
+    best = min(quick, key=lambda c: c.score.robust)
+    b = projected_box(best.template, best.pose, K)  # clipped to the image
+    return tuple(float(v) for v in (b if b[2] >= 8 and b[3] >= 8 else box))
+
+
 def _inside_fraction(a, b) -> float:
     """Share of box a's area [x, y, w, h] that lies inside box b."""
     ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))

@@ -54,6 +54,9 @@ def test_match_page(page, photos):
     _wait_status(page, "Matched")
     nmd = float(page.text_content("#match-nmd"))
     assert 0 <= nmd < 1.0
+    # Searched fits: each car template fitted too, and the page says how the NMD used them
+    # (our renders: clear templates, the own one).
+    assert "each car template (compact, sedan, suv, pickup)" in page.text_content("#match-templates")
     for sel in ("#match-relit", "#match-tgt-rerendered", "#match-ref-overlay", "#match-tgt-overlay"):
         page.wait_for_function(f"document.querySelector('{sel}').naturalWidth > 32")
     assert "model" in page.text_content("#match-ref-fit")

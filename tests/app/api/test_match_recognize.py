@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from tests.app.conftest import known_pose_fields, render_shot
 
@@ -75,3 +76,37 @@ def test_recognition_never_mixes_spectra(client, shot):
                         data={**known_pose_fields(shot), "spectrum": spectrum})
         assert r.status_code == 200, r.text
         assert [m["gallery_name"] for m in r.json()["matches"]] == [name] and r.json()["compared"] == 1
+
+
+def test_searched_fits_compare_under_every_car_template(client_factory, shot, shot2):
+    """Without a caller's pose both sides get template views (engine.matching.template_views):
+    the answer's nmd blends in the shared-template distance by ``shared_weight``,
+    ``own_template_nmd`` is the old one, and an enrolled image's views are stored and used by
+    recognition. Off by setting: one fit each."""
+    fields = {"spectrum": "visible", "reference_bbox": _box(shot), "target_bbox": _box(shot2)}
+    on = client_factory()
+    a = on.post("/v1/match", files=[shot.part("reference"), shot2.part("target")], data=fields).json()
+    assert a["template_views"] is True
+    assert set(a["reference"]["template_views"]) == set(a["target"]["template_views"]) == {
+        "compact", "sedan", "suv", "pickup"}
+    assert a["nmd"] is not None and a["own_template_nmd"] is not None and 0 <= a["shared_weight"] <= 1
+    if a["shared_weight"] == 0:  # both templates clear (our renders): the paper's comparison
+        assert a["nmd"] == pytest.approx(a["own_template_nmd"])
+    assert a["reference"]["timings_ms"]["views"] > 0
+    g = on.post("/v1/galleries", json={"name": "red"}).json()
+    r = on.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()], data={"bbox": _box(shot)})
+    assert r.status_code == 201, r.text
+    assert set(r.json()["images"][0]["fit"]["template_views"]) == {"compact", "sedan", "suv", "pickup"}
+    rec = on.post("/v1/recognize", files=[shot2.part("probe")], data={"bbox": _box(shot2)}).json()
+    assert rec["matches"][0]["nmd"] == pytest.approx(a["nmd"], rel=1e-3)  # the same pair, shared
+
+    off = client_factory(template_views=False)
+    b = off.post("/v1/match", files=[shot.part("reference"), shot2.part("target")], data=fields).json()
+    assert b["template_views"] is False and b["reference"]["template_views"] == {}
+    assert b["nmd"] == b["own_template_nmd"]
+    assert "views" not in b["reference"]["timings_ms"]
+
+
+def _box(s) -> str:
+    ys, xs = np.nonzero((np.abs(s.image - s.image[0, 0]).sum(-1) > 0.1))
+    return f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}"
