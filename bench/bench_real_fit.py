@@ -23,6 +23,8 @@ a vehicle filling the photo; manifest sets only). Printed per set and mode: medi
 ``rear``), median elevation error, right class, median / p90 whole-fit time and the median
 of each stage; for ``jitter`` also the median per-image spread (the largest angular
 distance between an image's five azimuths). Errors are angular distances on the circle.
+``--views``: each fit also gets its template views (engine.matching.template_views), printed as
+the ``views`` stage beside the fit's own time.
 """
 
 from __future__ import annotations
@@ -38,12 +40,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from engine.core.blas import single_thread_blas  # noqa: E402
 from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
 from engine.evaluation.kitti import kitti_vehicles  # noqa: E402
 from engine.evaluation.vehicle_rear import REAR_AZIMUTH_DEG, REAR_CATEGORY, rear_frames  # noqa: E402
 from engine.matching.fit import fit_image  # noqa: E402
+from engine.matching.template_views import with_template_views  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
@@ -89,7 +93,7 @@ def jittered(box, rng, W: int, H: int) -> list[float]:
     return [x0, y0, x1 - x0, y1 - y0]
 
 
-def fit_one(case: dict, img: np.ndarray, bbox) -> dict:
+def fit_one(case: dict, img: np.ndarray, bbox, views: bool = False) -> dict:
     H, W = img.shape[:2]
     K = None if case["K"] is None else Intrinsics(*case["K"], W, H)
     t0 = time.perf_counter()
@@ -97,13 +101,17 @@ def fit_one(case: dict, img: np.ndarray, bbox) -> dict:
         fit = fit_image(img, "visible", bbox=bbox, intrinsics=K)
     except VmatchError as exc:
         return {"name": case["name"], "error": str(exc), "ms": 1e3 * (time.perf_counter() - t0)}
+    fit_ms = 1e3 * (time.perf_counter() - t0)
+    if views:  # what match, recognize and enrollment add (engine.matching.template_views)
+        with single_thread_blas():
+            with_template_views(img, fit)
     j = fit.to_json()
     out = {"name": case["name"], "model": j["model"], "category": j.get("category", j["model"]),
            "az": j["pose"]["azimuth_deg"], "el": j["pose"]["elevation_deg"],
            "az_err": angle_error_deg(j["pose"]["azimuth_deg"], case["az"]),
            "el_err": None if case["el"] is None else abs(j["pose"]["elevation_deg"] - case["el"]),
            "right_class": j.get("category", j["model"]) == case["category"],
-           "confidence": j.get("confidence"), "ms": 1e3 * (time.perf_counter() - t0),
+           "confidence": j.get("confidence"), "ms": fit_ms,
            "choice_cost": fit.evidence.get("choice_cost"), "rival_cost": fit.evidence.get("rival_cost"),
            "stages": {k: float(v) for k, v in fit.timings_ms.items()}}
     return out
@@ -159,6 +167,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="write every row and summary here")
     ap.add_argument("-v", "--verbose", action="store_true", help="one line per fit")
+    ap.add_argument("--views", action="store_true",
+                    help="also make each fit's template views (as match, recognize and enrollment do); their "
+                         "time is the 'views' stage, the fit's time stays the fit alone")
     a = ap.parse_args()
     loaders = {"apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
                "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
@@ -183,7 +194,7 @@ def main() -> None:
                     crop, moved = filled(img, c)
                     got = [fit_one(moved, crop, None)]
                 else:
-                    got = [fit_one(c, img, b) for b in boxes]
+                    got = [fit_one(c, img, b, a.views) for b in boxes]
                 rows += got
                 if mode == "jitter":
                     spreads.append(spread_deg([r["az"] for r in got if "az" in r]))
