@@ -161,8 +161,8 @@ class MatchResponse(BaseModel):
     template_views: bool = Field(False, description="true: both images were fitted under every car template too")
     shared_weight: float = Field(0.0, ge=0.0, le=1.0, description=(
         "the weight of the distance averaged over the car templates in nmd (the rest is own_template_nmd): "
-        "1 where both fits' templates were guesses (their runner-up scored within 10 %), 0 where both were clear "
-        "(15 % or more apart)"))
+        "1 where both fits' templates were guesses (the runner-up template's score at most 10.5 % above the "
+        "winner's, ln ratio 0.10), 0 where both were clear (16 % or more apart, ln ratio 0.15)"))
     decision: Decision = Field(..., description="same / different vehicle, or unsure (the fits are uncertain or "
                                                 "the NMD lies between the two thresholds)")
     p_same: float = Field(..., ge=0.0, le=1.0, description="calibrated probability that the two show one vehicle "

@@ -58,7 +58,8 @@ class Settings(BaseSettings):
                                       "descriptor index hands to the full NMD re-rank")
     retrieval_min_images: int = Field(2000, ge=0, description="below this many enrolled images of a spectrum, "
                                       "recognition ranks every one exhaustively (the reference path)")
-    store_full_fits: bool = Field(True, description="keep each enrolled image's full Fit.dumps() (~380 KB); "
+    store_full_fits: bool = Field(True, description="keep each enrolled image's full Fit.dumps() (~380 KB, "
+                                  "~1.8 MB with template views); "
                                   "false keeps only its compact fit (~6 KB), which every ranking then uses "
                                   "(method no_illumination needs full fits)")
     template_views: bool = Field(True, description="match, recognize and enrollment also fit every image under "

@@ -251,7 +251,9 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
     The target's view of each distinct reference template is rendered once; per template the
     target's pixel sums are folded per triangle (engine.photometry.relight.TriangleSums) and all of its
     references are scored with a few array products. References that share template views with
-    the target (engine.matching.template_views) get the mean of their per-template NMDs.
+    the target (engine.matching.template_views) get their own-template NMD blended with the mean
+    of their per-template NMDs by the pair's ``pair_weight`` (0: the own-template NMD alone), so
+    one ranking may mix both: a reference without views is a pair of weight 0.
     """
     _check(method)
     _check_weight(colour_weight)

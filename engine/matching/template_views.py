@@ -6,8 +6,6 @@ class is decided by a few per cent of edge distance), and then the texel maps of
 shapes are compared. Fitting each image once per car template (``SHARED_TEMPLATES``, the pose
 searched for that template alone, in its own box inside the box the image's own search ran in)
 and averaging the NMD over the templates leaves the shape uncertain and averages it out.
-Measured (development galleries, full method, rank-1 at gallery size 1, located; see
-``fit_template_views``): apollo-dev 51.4 % -> 62.0 %, cycles-dev 51.7 % -> 55.8 %.
 
 Rule (engine.matching.match.nmd_against_many and match_fits). The template *margin* of a fit
 is ln(second-lowest / lowest model score) of its own search: how clearly one template won.
@@ -24,11 +22,13 @@ NMDs (compact 0.10, sedan 0.12, suv inf, pickup 0.14) give shared 0.12, and with
 distance is 0.75 x 0.12 + 0.25 x 0.20 = 0.14. A fit made with the caller's model or pose has no
 views (w = 0): its pairs compare under the own template as before.
 
-Measured (rank-1 at gallery size 1, full method; own -> this rule; scratch runs over the
-cached fits of bench_verification's sets): synthetic nir 77.2 -> 78.7 %, synthetic visible
-94.8 -> 95.1 %, cycles-dev with boxes 59.2 -> 71.3 %, apollo-dev with boxes 51.8 -> 65.4 %,
-apollo-dev located 51.4 -> 60.6 %. Averaging over the car templates alone (lam = 1) gives the
-real sets about the same (72.0 / 67.5 / 61.0 %) but the synthetic ones 27.8 / 70.9 %.
+Measured (rank-1 at gallery size 1, full method; own template -> this rule; ``vmatch evaluate
+recognition`` with and without ``--own-template``, and bench_template_sharing ``--quick`` for
+the located rows): synthetic visible 94.8 -> 95.1 %, synthetic nir 77.2 -> 78.7 %, cycles-dev
+with boxes 59.2 -> 71.3 %, apollo-dev with boxes 51.8 -> 65.4 %, apollo-dev located 51.4 ->
+60.2 %, cycles-dev located 51.7 -> 53.3 %. Averaging over the car templates alone (lam = 1) gave
+the real sets about the same in a scratch run but the synthetic ones 70.9 / 27.8 %: there the
+template is right and other templates' fits are poor.
 
 The truck is left out: it is a different vehicle class, not a shape variant of a car, and
 averaging it in would compare every car through a box van.
@@ -72,8 +72,8 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
     box = fit.search_box if fit.search_box is not None else fit.bbox
     views: dict[str, Fit] = {}
     for t in templates:
-        own_box = template_box(img, fit.intrinsics, box, get_template(t))
         try:
+            own_box = template_box(img, fit.intrinsics, box, get_template(t))
             views[t] = fit_image(img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t)
         except VmatchError:  # this template finds nothing there: the image compares under its own
             continue
@@ -102,7 +102,8 @@ def shares_templates(a, b) -> bool:
 
 
 def template_margin(fit) -> float:
-    """ln(second-lowest / lowest) of ``fit.model_scores`` (inf with fewer than two finite scores).
+    """ln(second-lowest / lowest) of ``fit.model_scores`` over its finite, positive scores (a
+    score is a distance, so never 0 in practice); inf with fewer than two of them.
 
     >>> round(template_margin(type("F", (), {"model_scores": {"sedan": 2.0, "suv": 2.2, "truck": 3.0}})()), 4)
     0.0953

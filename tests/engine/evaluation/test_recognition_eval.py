@@ -255,3 +255,20 @@ def test_retrieval_metrics_of_the_hand_matrix():
     perfect = np.where(np.eye(6, dtype=bool), NAN, np.where(HAND_LABELS[:, None] == HAND_LABELS[None, :], 1.0, 5.0))
     p = rec.retrieval_metrics(perfect, HAND_LABELS)
     assert p["map"] == 1.0 and p["auc"] == 1.0 and p["eer"] == 0.0
+
+
+def test_template_views_are_made_cached_apart_and_reported(tiny_set, tmp_path):
+    """Searched fits get template views unless asked not to; the two are different cache
+    entries, and the report says which comparison ran."""
+    g = rec.load_galleries(tiny_set)
+    boxes = rec.load_boxes(g)
+    cache = rec.FitCache(tmp_path / "cache", version="test-views")
+    own = rec.fit_gallery(g, cache, boxes=boxes, template_views=False)
+    shared = rec.fit_gallery(g, cache, boxes=boxes, template_views=True)
+    assert not set(own.keys) & set(shared.keys)
+    assert all(f.template_views == {} for f in own.fits)
+    assert all(set(f.template_views) == {"compact", "sedan", "suv", "pickup"} for f in shared.fits)
+    again = rec.fit_gallery(g, cache, boxes=boxes, template_views=True)
+    assert again.cached == 4 and all(len(f.template_views) == 4 for f in again.fits)
+    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache", template_views=False)
+    assert r["templates"] == "own"
