@@ -33,10 +33,12 @@ from app.services.enrollment import enrolled_ids
 from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
 from app.services.retrieval import retrieval_for
 from app.services.uploads import Upload
+from engine.core.blas import single_thread_blas
 from engine.core.errors import NotFoundError
 from engine.decision.residuals import part_residuals, preview_residual
 from engine.matching.fit import Fit
 from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
+from engine.matching.template_views import with_template_views
 from engine.retrieval.compact import COMPACT_METHODS, CompactFit
 from engine.retrieval.descriptor import query_vector
 from engine.retrieval.rerank import compact_nmd_many
@@ -134,10 +136,17 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
         candidates = enrolled_ids(s, opts.spectrum)
     if not candidates:
         raise NotFoundError(f"no gallery holds enrolled {opts.spectrum} images yet; enroll some first")
-    probe, _ = fit_upload(probe_upload, opts, services.settings.template_views)
-    t1 = time.perf_counter()
+    probe, image = fit_upload(probe_upload, opts)
+    t_fit = time.perf_counter()
     fits = services.fit_cache.get_many([c[0] for c in candidates], lambda ids: load_fits(services, ids))
+    t_load = time.perf_counter()
+    # The probe's template views only help against enrolled fits that have them (not those
+    # enrolled before views existed, nor compact fits): about 2 s saved otherwise.
+    if services.settings.template_views and any(getattr(f, "template_views", None) for f in fits):
+        with single_thread_blas():
+            with_template_views(image, probe)
     t2 = time.perf_counter()
+    probe_ms, load_ms = 1e3 * ((t_fit - t0) + (t2 - t_load)), 1e3 * (t_load - t_fit)  # views count as fitting
     ranked = rank(probe, candidates, fits, method)
     t3 = time.perf_counter()
     by_id = {c[0]: f for c, f in zip(candidates, fits)}
@@ -147,7 +156,7 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
     return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method, "compared": sum(f is not None for f in fits),
-            "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "load": 1e3 * (t2 - t1), "rank": 1e3 * (t3 - t2),
+            "timings_ms": {"probe_fit": probe_ms, "load": load_ms, "rank": 1e3 * (t3 - t2),
                            "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
 
 

@@ -110,3 +110,13 @@ def test_searched_fits_compare_under_every_car_template(client_factory, shot, sh
 def _box(s) -> str:
     ys, xs = np.nonzero((np.abs(s.image - s.image[0, 0]).sum(-1) > 0.1))
     return f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}"
+
+
+def test_a_probe_gets_no_views_when_no_enrolled_image_has_them(client, shot, shot2):
+    """Enrolled with the caller's pose (no views): recognizing a searched probe skips its views."""
+    g = client.post("/v1/galleries", json={"name": "known"}).json()
+    assert client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()],
+                       data=known_pose_fields(shot)).status_code == 201
+    body = client.post("/v1/recognize", files=[shot2.part("probe")], data={"bbox": _box(shot2)}).json()
+    assert body["probe"]["template_views"] == {} and "views" not in body["probe"]["timings_ms"]
+    assert body["matches"][0]["gallery_name"] == "known"
