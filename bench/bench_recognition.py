@@ -9,9 +9,10 @@ uniform albedo are scaled by random colours (so every reference is distinct; sto
 method: ``nmd_against_many`` cold (the probe's views of the 5 templates rendered inside the
 call) and warm (views cached on the probe), against a ``match_fits`` loop over a sample of 40
 references scaled to the full count. Target: 1,000 references ranked in <= 1 s after the
-probe is fitted. Then the same with template views on every fit (engine.matching.template_views:
-each pair compared under the 4 car templates, as the service does for searched fits), cold,
-beside the own-template cold time of the same run. About 6 GB of memory at 1,000 references.
+probe is fitted. Then the same with template views on every fit (engine.matching.template_views),
+every template a close call so that every pair is compared under the 4 car templates as well as
+its own (the dearest case), cold and warm, beside the own-template cold time of the same run.
+About 6 GB of memory at 1,000 references.
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ def _fit(model, albedo, az, light, seed):
     s = render_image(get_template(model), pose, K, albedo, sh, background="clutter", noise_std=0.004, seed=seed)
     f = fit_image(s.image, "visible", model=model, pose=pose)
     f.template_views = {t: fit_image(s.image, "visible", model=t, pose=pose) for t in SHARED_TEMPLATES}
+    # Every template a close call (template margin 0): every pair is compared under all four,
+    # the dearest case (engine.matching.template_views).
+    f.model_scores = dict.fromkeys(CATEGORIES, 1.0)
     return f
 
 
@@ -91,16 +95,9 @@ def main() -> None:
     for method in METHODS:
         cold, warm = [], []
         for _ in range(a.repeat):
-            p = copy.copy(probe)
-            p._cache = {"gbuf": probe._cache.get("gbuf")}  # keep its own view, drop the others
-            for r in refs:
-                r._cache.pop("texels", None)
-            t0 = time.perf_counter()
-            nmd_against_many(p, refs, method)
-            cold.append(1e3 * (time.perf_counter() - t0))
-            t0 = time.perf_counter()
-            nmd_against_many(p, refs, method)
-            warm.append(1e3 * (time.perf_counter() - t0))
+            c, w = _cold_and_warm(probe, refs, method)
+            cold.append(c)
+            warm.append(w)
         sample = refs[:40]
         t0 = time.perf_counter()
         for r in sample:
@@ -108,29 +105,43 @@ def main() -> None:
         loop = 1e3 * (time.perf_counter() - t0) * len(refs) / len(sample)
         print(f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} {loop:17.0f} "
               f"{loop / statistics.median(warm):10.1f}")
-    # Template views on both sides (the service's default for searched fits): every pair
-    # compared under the 4 car templates, the probe's view of each rendered once.
-    print(f"\nwith template views ({len(SHARED_TEMPLATES)} car templates), against the own template above")
-    print(f"{'method':>16} {'cold ms':>9} {'warm ms':>9} {'cold / own cold':>16}")
+    # Template views on both sides (the service's default for searched fits), every pair a
+    # close call: compared under the 4 car templates and under the own one.
+    print(f"\nwith template views ({len(SHARED_TEMPLATES)} car templates, every pair shared), beside the own "
+          "template in the same run")
+    print(f"{'method':>16} {'cold ms':>9} {'warm ms':>9} {'own cold ms':>12} {'cold / own cold':>16}")
     for method in METHODS:
         cold, warm, own = [], [], []
         for _ in range(a.repeat):
-            for pr, rs, out in ((shared_probe, shared_refs, cold), (probe, refs, own)):
-                pr._cache.clear()
-                for v in pr.template_views.values():
-                    v._cache.clear()
-                for r in rs:
-                    r._cache.pop("texels", None)
-                    for v in r.template_views.values():
-                        v._cache.pop("texels", None)
-                t0 = time.perf_counter()
-                nmd_against_many(pr, rs, method)
-                out.append(1e3 * (time.perf_counter() - t0))
-            t0 = time.perf_counter()
-            nmd_against_many(shared_probe, shared_refs, method)
-            warm.append(1e3 * (time.perf_counter() - t0))
+            c, w = _cold_and_warm(shared_probe, shared_refs, method)
+            cold.append(c)
+            warm.append(w)
+            own.append(_cold_and_warm(probe, refs, method)[0])
         print(f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} "
-              f"{statistics.median(cold) / statistics.median(own):16.2f}")
+              f"{statistics.median(own):12.1f} {statistics.median(cold) / statistics.median(own):16.2f}")
+
+
+def _cold_and_warm(probe: Fit, refs: list[Fit], method: str) -> tuple[float, float]:
+    """ms of ``nmd_against_many`` with the probe's views of other templates and the references'
+    texel maps dropped (cold), then again (warm)."""
+    p = copy.copy(probe)
+    p._cache = {"gbuf": probe._cache.get("gbuf")}  # keep its own view, drop the others
+    p.template_views = {t: _fresh(v) for t, v in probe.template_views.items()}
+    for r in refs:
+        r._cache.pop("texels", None)
+        for v in r.template_views.values():
+            v._cache.pop("texels", None)
+    t0 = time.perf_counter()
+    nmd_against_many(p, refs, method)
+    t1 = time.perf_counter()
+    nmd_against_many(p, refs, method)
+    return 1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1)
+
+
+def _fresh(v: Fit) -> Fit:
+    f = copy.copy(v)
+    f._cache = {"gbuf": v._cache.get("gbuf")}
+    return f
 
 
 if __name__ == "__main__":
