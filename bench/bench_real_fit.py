@@ -40,7 +40,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.core.blas import single_thread_blas  # noqa: E402
 from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
@@ -103,8 +102,7 @@ def fit_one(case: dict, img: np.ndarray, bbox, views: bool = False) -> dict:
         return {"name": case["name"], "error": str(exc), "ms": 1e3 * (time.perf_counter() - t0)}
     fit_ms = 1e3 * (time.perf_counter() - t0)
     if views:  # what match, recognize and enrollment add (engine.matching.template_views)
-        with single_thread_blas():
-            with_template_views(img, fit)
+        with_template_views(img, fit)
     j = fit.to_json()
     out = {"name": case["name"], "model": j["model"], "category": j.get("category", j["model"]),
            "az": j["pose"]["azimuth_deg"], "el": j["pose"]["elevation_deg"],

@@ -55,8 +55,9 @@ def schemes(root: Path, cache: FitCache, quick: bool = False) -> dict[str, float
     def rank1(M):
         return recognition_rates(M, labels, [1]).rank1_by_gallery_size[1]
 
-    own = fit_gallery(g, cache, boxes={}, template_views=False).fits  # each image's own search
     built = fit_gallery(g, cache, boxes={}, template_views=True).fits
+    # Each image's own search is the built fit without its views (one search, not two).
+    own = [None if f is None else f.without_views() for f in built]
     out = {"own choice": rank1(distance_matrix(n, engine_distances(own, "full"))),
            "template views (built)": rank1(distance_matrix(n, engine_distances(built, "full"))),
            "views: seconds a fit, median": float(np.median([f.timings_ms.get("views", np.nan) for f in built

@@ -63,15 +63,13 @@ def register(sub) -> None:
 
 
 def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, template_views: bool = False):
-    from engine.core.blas import single_thread_blas
     from engine.matching.fit import fit_image
     from engine.matching.template_views import with_template_views
 
     image = read_image(path, spectrum)
     fit = fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
     if template_views:
-        with single_thread_blas():
-            with_template_views(image, fit)
+        with_template_views(image, fit)
     return image, fit
 
 
@@ -111,9 +109,7 @@ def run_match(args) -> dict:
         write_png(out / "residual.png", preview_residual(res, side["target"], parts))
     return {
         "nmd": nmd,
-        "own_template_nmd": nmd if res.own_nmd is None else (res.own_nmd if math.isfinite(res.own_nmd) else None),
-        "template_views": res.own_nmd is not None,
-        "shared_weight": res.shared_weight,
+        **res.template_fields(),
         **cal.answer(nmd, side["reference"].confidence, side["target"].confidence, args.method),
         "calibration": cal.summary(),
         "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},

@@ -62,9 +62,9 @@ class Settings(BaseSettings):
                                   "~1.8 MB with template views); "
                                   "false keeps only its compact fit (~6 KB), which every ranking then uses "
                                   "(method no_illumination needs full fits)")
-    template_views: bool = Field(True, description="match, recognize and enrollment also fit every image under "
-                                 "each car template and compare the two images shape for shape, the NMD averaged "
-                                 "over the templates (engine.matching.template_views; about 3x the fit time)")
+    template_views: bool = Field(True, description="match, recognize and enrollment also fit every searched image "
+                                 "under each car template; pairs whose templates were close calls are compared "
+                                 "under all of them (engine.matching.template_views; about 2 s more a fit)")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(

@@ -17,7 +17,6 @@ import numpy as np
 
 from app.services.previews import PreviewStore
 from app.services.uploads import Upload
-from engine.core.blas import single_thread_blas
 from engine.core.errors import InputError
 from engine.matching.fit import Fit, fit_image
 from engine.matching.previews import preview_overlay, preview_rerendered
@@ -53,8 +52,7 @@ def fit_upload(upload: Upload, opts: FitOptions, template_views: bool = False) -
     fit = fit_image(image, opts.spectrum, bbox=_blank(opts.bbox), intrinsics=_blank(opts.intrinsics),
                     model=_blank(opts.model), pose=_blank(opts.pose))
     if template_views:
-        with single_thread_blas():
-            with_template_views(image, fit)
+        with_template_views(image, fit)
     return fit, image
 
 

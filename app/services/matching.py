@@ -33,7 +33,6 @@ from app.services.enrollment import enrolled_ids
 from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
 from app.services.retrieval import retrieval_for
 from app.services.uploads import Upload
-from engine.core.blas import single_thread_blas
 from engine.core.errors import NotFoundError
 from engine.decision.residuals import part_residuals, preview_residual
 from engine.matching.fit import Fit
@@ -60,9 +59,7 @@ def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOpti
     parts = part_residuals(res, ref_fit, tgt_fit)
     return {
         "nmd": _nmd_or_none(res.nmd),
-        "own_template_nmd": _nmd_or_none(res.nmd if res.own_nmd is None else res.own_nmd),
-        "template_views": res.own_nmd is not None,
-        "shared_weight": res.shared_weight,
+        **res.template_fields(),
         **answer,
         "calibration": cal.summary(),
         "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},
@@ -143,8 +140,7 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     # The probe's template views only help against enrolled fits that have them (not those
     # enrolled before views existed, nor compact fits): about 2 s saved otherwise.
     if services.settings.template_views and any(getattr(f, "template_views", None) for f in fits):
-        with single_thread_blas():
-            with_template_views(image, probe)
+        with_template_views(image, probe)
     t2 = time.perf_counter()
     probe_ms, load_ms = 1e3 * ((t_fit - t0) + (t2 - t_load)), 1e3 * (t_load - t_fit)  # views count as fitting
     ranked = rank(probe, candidates, fits, method)

@@ -107,14 +107,6 @@ def retrieval_metrics(D: np.ndarray, labels: np.ndarray) -> dict:
     return {"map": mean_average_precision(D, labels), **verification_rates(d, same)}
 
 
-def _release_views(fit) -> None:
-    """Drop the views of other templates a target fit cached while it was compared (a few MB
-    each): its row is done. Only a memory bound; a no-op if the engine keeps no such cache."""
-    cache = getattr(fit, "_cache", None)
-    if isinstance(cache, dict):
-        cache.pop("views", None)
-
-
 def engine_distances(fits: Sequence, method: str) -> DistancesTo:
     """The engine's NMD between fits as a ``DistancesTo`` (None fits give NaN)."""
     from engine.matching import match as engine_match
@@ -170,7 +162,6 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
     instead of searching; ``boxes`` (``load_boxes``) fits the listed images inside their box.
     ``template_views``: a searched fit also gets its views under every shared car template
     (engine.matching.template_views), as the service's do, and comparisons use them."""
-    from engine.core.blas import single_thread_blas
     from engine.matching.template_views import with_template_views
 
     if fit_fn is None:
@@ -204,8 +195,7 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
             try:
                 fit = fit_fn(image, gallery.spectrum, **kwargs)
                 if template_views and known is None:
-                    with single_thread_blas():
-                        with_template_views(image, fit)
+                    with_template_views(image, fit)
             except VmatchError as exc:  # this image fails, the experiment goes on
                 out.errors[i] = str(exc)
                 cache.put_error(out.keys[i], str(exc))
@@ -267,7 +257,9 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
             matrices[method], method_seconds[method] = D, 0.0
     pending = {m: engine_distances(fits.fits, m) for m in methods if m not in matrices}
     if pending:
-        computed, secs = distance_matrices(n, pending, progress, after_row=lambda i: _release_views(fits.fits[i]))
+        from engine.matching.match import drop_rendered_views  # a row done: its target's renders go
+
+        computed, secs = distance_matrices(n, pending, progress, after_row=lambda i: drop_rendered_views(fits.fits[i]))
         for m, D in computed.items():
             cache.put_matrix(cache.matrix_key(m, fits.keys), D)
         matrices.update(computed)

@@ -85,14 +85,14 @@ def pair_distances(fits: Sequence, pairs: PairSet, method: str, matrix: np.ndarr
     given, otherwise computed target by target (one batched call per target)."""
     if matrix is not None:
         return matrix[pairs.tgt, pairs.ref].astype(np.float64)
+    from engine.matching.match import drop_rendered_views
+
     out = np.full(len(pairs.ref), np.nan)
     fn = engine_distances(fits, method)
     for t in np.unique(pairs.tgt):
         sel = np.flatnonzero(pairs.tgt == t)
         out[sel] = fn(int(t), pairs.ref[sel])
-        cache = getattr(fits[t], "_cache", None)
-        if isinstance(cache, dict):
-            cache.pop("views", None)
+        drop_rendered_views(fits[t])  # this target is done: its renders of other templates go
     return out
 
 

@@ -26,7 +26,7 @@ import io
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -130,6 +130,11 @@ class Fit(TemplateById):
         if self.match_albedo is None:
             self.match_albedo = regularised_albedo(self.texel_map, self.template.render, self.albedo)
         return self.match_albedo
+
+    def without_views(self) -> "Fit":
+        """This fit without its template views (its own template's comparison only), sharing
+        its arrays; a render cache of its own."""
+        return replace(self, template_views={}, _cache={})
 
     def crop_gbuf(self) -> RenderOutput:
         """The fit's own template rendered at the crop (cached: matches reuse it)."""

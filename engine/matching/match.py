@@ -82,6 +82,13 @@ class MatchResult:
     def common_pixels(self) -> int:
         return int(self.mask.sum())
 
+    def template_fields(self) -> dict:
+        """The answer's template-view fields: ``own_template_nmd`` (null when not finite),
+        ``template_views`` (both fits had them) and ``shared_weight``."""
+        own = self.nmd if self.own_nmd is None else self.own_nmd
+        return {"own_template_nmd": float(own) if np.isfinite(own) else None,
+                "template_views": self.own_nmd is not None, "shared_weight": float(self.shared_weight)}
+
 
 def _check(method: str) -> None:
     if method not in METHODS:
@@ -209,8 +216,10 @@ def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str =
     res = _match_own(reference, target, method, compare, colour_weight)
     if shares_templates(reference, target):
         res.own_nmd = res.nmd
-        res.shared_weight = pair_weight(reference, target)
-        res.nmd = float(nmd_against_many(target, [reference], method, compare, colour_weight)[0])
+        res.shared_weight = lam = pair_weight(reference, target)
+        if lam > 0:
+            shared = _shared_nmd_many(target, [reference], method, compare, colour_weight)
+            res.nmd = float(blend(res.nmd, shared, lam)[0])
     return res
 
 
@@ -261,10 +270,26 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
     lam = np.array([pair_weight(r, target) for r in references])
     shared = np.flatnonzero(lam > 0)
     if len(shared):
-        per_t = [nmd_against_many(target.template_views[t], [references[i].template_views[t] for i in shared],
-                                  method, compare, colour_weight) for t in SHARED_TEMPLATES]
-        out[shared] = blend(out[shared], mean_finite(np.stack(per_t)), lam[shared])
+        d = _shared_nmd_many(target, [references[i] for i in shared], method, compare, colour_weight)
+        out[shared] = blend(out[shared], d, lam[shared])
     return out
+
+
+def _shared_nmd_many(target: Fit, references: list, method: str, compare: str, colour_weight: float) -> np.ndarray:
+    """Mean over the shared car templates of each reference's NMD against the target, view
+    against view (all of one template at once: the target's view renders its mesh once)."""
+    per_t = [_nmd_own_many(target.template_views[t], [r.template_views[t] for r in references],
+                           method, compare, colour_weight) for t in SHARED_TEMPLATES]
+    return mean_finite(np.stack(per_t))
+
+
+def drop_rendered_views(fit: Fit | None) -> None:
+    """Forget the renders of other templates' meshes a target fit cached while compared (a few
+    MB each): a memory bound for callers done with a target (None: nothing). Its template views
+    never hold such renders: a view is only ever compared with views of its own template."""
+    cache = getattr(fit, "_cache", None)
+    if isinstance(cache, dict):
+        cache.pop("views", None)
 
 
 def _nmd_own_many(target: Fit, references: list, method: str, compare: str, colour_weight: float) -> np.ndarray:

@@ -41,9 +41,10 @@ import time
 
 import numpy as np
 
+from engine.core.blas import single_thread_blas
 from engine.core.errors import VmatchError
 
-from .fit import Fit, fit_image
+from .fit import Fit, _check_image, fit_image
 
 SHARED_TEMPLATES = ("compact", "sedan", "suv", "pickup")
 # Template margins (module docstring) at or below which a fit's template is a guess (shared
@@ -67,8 +68,7 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
     from engine.pose.no_box import template_box
     from engine.templates.registry import get_template
 
-    img = image[..., None] if image.ndim == 2 else image
-    img = np.ascontiguousarray(img, dtype=np.float32)
+    img = _check_image(image, fit.spectrum)
     box = fit.search_box if fit.search_box is not None else fit.bbox
     views: dict[str, Fit] = {}
     for t in templates:
@@ -88,7 +88,8 @@ def with_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES)
     if len(fit.model_scores) < 2:
         return fit
     t0 = time.perf_counter()
-    fit.template_views = fit_template_views(image, fit, templates)
+    with single_thread_blas():  # as fit_image: thousands of small products
+        fit.template_views = fit_template_views(image, fit, templates)
     ms = 1e3 * (time.perf_counter() - t0)
     fit.timings_ms["views"] = ms
     fit.timings_ms["total"] = float(fit.timings_ms.get("total", 0.0)) + ms

@@ -60,12 +60,7 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
         raise NoVehicleFound("no vehicle found in the image")
     tried = []
     for loc in located:
-        wf = make_work_frame(img, K, loc.bbox)
-        cands = sorted((c for tpl in templates for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0],
-                                                                             n_fine_views=ROUGH_VIEWS[1])),
-                       key=lambda c: c.coarse)
-        tried += [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
-                                   rerender=False) for c in cands[:ROUGH_KEEP]]
+        tried += rough_placements(make_work_frame(img, K, loc.bbox), templates)
     tried.sort(key=lambda c: c.score.robust)
     boxes: list[list[float]] = []
     rough: list = []  # the quick result each box came from
@@ -105,17 +100,23 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
     return best
 
 
+def rough_placements(wf, templates) -> list:
+    """The rough step in one work frame: a lighter coarse search of every template, then a
+    quick search of the ``ROUGH_KEEP`` best placements (their refined candidates)."""
+    cands = sorted((c for tpl in templates for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0],
+                                                                         n_fine_views=ROUGH_VIEWS[1])),
+                   key=lambda c: c.coarse)
+    return [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
+                             rerender=False) for c in cands[:ROUGH_KEEP]]
+
+
 def template_box(img, K, box, template) -> tuple[float, float, float, float]:
     """The box ``template``'s own outline gives inside ``box``: the projected box of its best
     quick-searched placement there (the rough step of ``recover_without_box`` for one box and
-    one template). Why: the box search's prior wants the outline to fill the box, and a box
+    one template, ``rough_placements``). Why: the box search's prior wants the outline to fill the box, and a box
     cut to another template's outline (a pickup's bed, a compact's short nose) squeezes this one;
     ``box`` itself when nothing usable is found. ``img`` float (H, W, C), ``K`` sized to it."""
-    wf = make_work_frame(img, K, box)
-    cands = sorted(template_candidates(template, wf, n_keep=ROUGH_VIEWS[0], n_fine_views=ROUGH_VIEWS[1]),
-                   key=lambda c: c.coarse)
-    quick = [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
-                              rerender=False) for c in cands[:ROUGH_KEEP]]
+    quick = rough_placements(make_work_frame(img, K, box), [template])
     if not quick:
         return tuple(float(v) for v in box)
     best = min(quick, key=lambda c: c.score.robust)

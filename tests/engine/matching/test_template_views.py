@@ -16,7 +16,7 @@ import pytest
 from engine.core.camera import Intrinsics, look_at
 from engine.core.sh import direction_from_angles, sh_from_light
 from engine.matching.fit import Fit, fit_image
-from engine.matching.match import match_fits, nmd_against_many
+from engine.matching.match import drop_rendered_views, match_fits, nmd_against_many
 from engine.matching.template_views import (
     DECIDED_AT,
     SHARED_TEMPLATES,
@@ -105,7 +105,7 @@ def test_the_distance_blends_own_and_shared_by_the_template_margins(trio, m_ref,
     assert pair_weight(a, b) == pytest.approx(lam)
     per_t = [nmd_against_many(b.template_views[t], [a.template_views[t]])[0] for t in SHARED_TEMPLATES]
     shared = float(np.mean([d for d in per_t if np.isfinite(d)]))
-    own = match_fits(_no_views(a), _no_views(b)).nmd
+    own = match_fits(a.without_views(), b.without_views()).nmd
     expected = lam * shared + (1 - lam) * own
     assert nmd_against_many(b, [a])[0] == pytest.approx(expected, rel=1e-6)
     res = match_fits(a, b)
@@ -125,25 +125,26 @@ def test_the_margin_of_our_own_renders_keeps_their_own_template(trio):
     comparison stays the paper's (shape differences count)."""
     a, b, c = trio
     assert min(template_margin(f) for f in trio) > DECIDED_AT
-    assert nmd_against_many(b, [a, c]) == pytest.approx(nmd_against_many(_no_views(b), [_no_views(a), _no_views(c)]))
+    bare = nmd_against_many(b.without_views(), [a.without_views(), c.without_views()])
+    assert nmd_against_many(b, [a, c]) == pytest.approx(bare)
 
 
 def test_a_pair_without_views_on_one_side_compares_under_the_own_template(trio):
     a, b, _ = trio
-    bare = _no_views(a)
+    bare = a.without_views()
     assert not shares_templates(bare, b)
     res = match_fits(bare, b)
     assert res.own_nmd is None
     assert res.nmd == pytest.approx(nmd_against_many(b, [bare])[0])
-    assert res.nmd == pytest.approx(match_fits(bare, _no_views(b)).nmd)
+    assert res.nmd == pytest.approx(match_fits(bare, b.without_views()).nmd)
 
 
 def test_mixed_references_are_each_scored_by_their_own_rule(trio):
     a, b, c = trio
     a, b = _with_margin(a, 0.05), _with_margin(b, 0.05)
-    both = nmd_against_many(b, [a, _no_views(c)])
+    both = nmd_against_many(b, [a, c.without_views()])
     assert both[0] == pytest.approx(nmd_against_many(b, [a])[0])
-    assert both[1] == pytest.approx(nmd_against_many(b, [_no_views(c)])[0])
+    assert both[1] == pytest.approx(nmd_against_many(b, [c.without_views()])[0])
 
 
 def test_same_vehicle_closer_than_another_under_shared_templates(trio):
@@ -164,13 +165,23 @@ def _iou(a, b) -> float:
     return ix * iy / (a[2] * a[3] + b[2] * b[3] - ix * iy)
 
 
-def _no_views(f: Fit) -> Fit:
-    import dataclasses
-
-    return dataclasses.replace(f, template_views={}, _cache={})
-
-
 def test_a_callers_model_gets_no_views():
     img, box, _ = _image("suv", RED, 20, 5)
     f = with_template_views(img, fit_image(img, "visible", bbox=box, model="suv"))
     assert list(f.model_scores) == ["suv"] and f.template_views == {}
+
+
+def test_the_answer_fields_and_dropping_a_targets_renders(trio):
+    a, b = _with_margin(trio[0], 0.05), _with_margin(trio[1], 0.05)
+    res = match_fits(a, b)
+    assert res.template_fields() == {"own_template_nmd": pytest.approx(res.own_nmd), "template_views": True,
+                                     "shared_weight": 1.0}
+    assert match_fits(a.without_views(), b).template_fields()["template_views"] is False
+    img, _, pose = _image("suv", BLUE, 50, 6)
+    suv = fit_image(img, "visible", model="suv", pose=pose)
+    target = b.without_views()
+    nmd_against_many(target, [suv])  # the suv mesh drawn in the target's pose, cached on it
+    assert "views" in target._cache
+    drop_rendered_views(target)
+    assert "views" not in target._cache and "gbuf" in target._cache  # its own render stays
+    drop_rendered_views(None)  # a failed fit: nothing to drop
