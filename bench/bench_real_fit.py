@@ -23,7 +23,8 @@ a vehicle filling the photo; manifest sets only). Printed per set and mode: medi
 ``rear``), median elevation error, right class, median / p90 whole-fit time and the median
 of each stage; for ``jitter`` also the median per-image spread (the largest angular
 distance between an image's five azimuths). Errors are angular distances on the circle.
-``--views``: each fit also gets its template views (engine.matching.template_views), printed as
+``--adapt-shape``: the fit also tries the leading templates stretched in height
+(engine.templates.shape), its ``shape`` stage printed. ``--views``: each fit also gets its template views (engine.matching.template_views), printed as
 the ``views`` stage beside the fit's own time.
 """
 
@@ -92,12 +93,12 @@ def jittered(box, rng, W: int, H: int) -> list[float]:
     return [x0, y0, x1 - x0, y1 - y0]
 
 
-def fit_one(case: dict, img: np.ndarray, bbox, views: bool = False) -> dict:
+def fit_one(case: dict, img: np.ndarray, bbox, views: bool = False, stretch: bool = False) -> dict:
     H, W = img.shape[:2]
     K = None if case["K"] is None else Intrinsics(*case["K"], W, H)
     t0 = time.perf_counter()
     try:
-        fit = fit_image(img, "visible", bbox=bbox, intrinsics=K)
+        fit = fit_image(img, "visible", bbox=bbox, intrinsics=K, stretch=stretch)
     except VmatchError as exc:
         return {"name": case["name"], "error": str(exc), "ms": 1e3 * (time.perf_counter() - t0)}
     fit_ms = 1e3 * (time.perf_counter() - t0)
@@ -109,7 +110,8 @@ def fit_one(case: dict, img: np.ndarray, bbox, views: bool = False) -> dict:
            "az_err": angle_error_deg(j["pose"]["azimuth_deg"], case["az"]),
            "el_err": None if case["el"] is None else abs(j["pose"]["elevation_deg"] - case["el"]),
            "right_class": j.get("category", j["model"]) == case["category"],
-           "confidence": j.get("confidence"), "ms": fit_ms,
+           "height_scale": j["shape"]["params"]["height_scale"], "el_signed": None if case["el"] is None
+           else j["pose"]["elevation_deg"] - case["el"], "confidence": j.get("confidence"), "ms": fit_ms,
            "choice_cost": fit.evidence.get("choice_cost"), "rival_cost": fit.evidence.get("rival_cost"),
            "stages": {k: float(v) for k, v in fit.timings_ms.items()}}
     return out
@@ -168,6 +170,8 @@ def main() -> None:
     ap.add_argument("--views", action="store_true",
                     help="also make each fit's template views (as match, recognize and enrollment do); their "
                          "time is the 'views' stage, the fit's time stays the fit alone")
+    ap.add_argument("--adapt-shape", action="store_true",
+                    help="fit with the adapted shape (engine.templates.shape: stretched heights tried too)")
     a = ap.parse_args()
     loaders = {"apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
                "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
@@ -190,9 +194,9 @@ def main() -> None:
                          "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)]}[mode]
                 if mode == "fill":
                     crop, moved = filled(img, c)
-                    got = [fit_one(moved, crop, None)]
+                    got = [fit_one(moved, crop, None, stretch=a.adapt_shape)]
                 else:
-                    got = [fit_one(c, img, b, a.views) for b in boxes]
+                    got = [fit_one(c, img, b, a.views, a.adapt_shape) for b in boxes]
                 rows += got
                 if mode == "jitter":
                     spreads.append(spread_deg([r["az"] for r in got if "az" in r]))

@@ -90,7 +90,12 @@ function fitSummary(title, fit) {
     ? ` <span class="candidates">Also seen: ${others.map((c) => `${esc(c.model)} at ${c.bbox.map((v) => Math.round(v)).join(",")}`).join("; ")}` +
       ` (draw its box to fit another one).</span>`
     : "";
-  return `<b>${title}</b>: model <b>${esc(fit.model)}</b>, azimuth ${p.azimuth_deg.toFixed(0)}°, ` +
+  // The adapted shape: the template stretched in height when that fitted better.
+  const h = fit.shape && fit.shape.params ? fit.shape.params.height_scale : 1;
+  const dims = fit.shape && fit.shape.dimensions_m ? fit.shape.dimensions_m.map((v) => v.toFixed(2)).join(" × ") : "";
+  const shape = h && Math.abs(h - 1) > 1e-6
+    ? ` <span class="shape">(${h.toFixed(1)}× its height: ${dims} m)</span>` : "";
+  return `<b>${title}</b>: model <b>${esc(fit.model)}</b>${shape}, azimuth ${p.azimuth_deg.toFixed(0)}°, ` +
     `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, albedo ${swatch(fit.albedo)} ` +
     `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${warn}${seen}`;
 }

@@ -48,6 +48,9 @@ def add_fit_options(p) -> None:
     p.add_argument("--own-template", action="store_true",
                    help="compare each pair under the reference's own template only (the paper's scheme), "
                         "not averaged over every car template (engine.matching.template_views)")
+    p.add_argument("--adapt-shape", action="store_true",
+                   help="fit with the adapted shape: the leading templates stretched 1.2x and 1.4x in height "
+                        "tried too (engine.templates.shape; VMATCH_ADAPTED_SHAPE in the service)")
 
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False) -> Path:
@@ -71,4 +74,5 @@ def run(args) -> dict:
     out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses, args.no_boxes)
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                            progress=sys.stderr.isatty(), known_poses=args.known_poses,
-                           use_boxes=not args.no_boxes, template_views=not args.own_template)
+                           use_boxes=not args.no_boxes, template_views=not args.own_template,
+                           adapt_shape=args.adapt_shape)

@@ -67,7 +67,8 @@ def run(args) -> dict:
     result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                               progress=sys.stderr.isatty(), use_boxes=not args.no_boxes, calibration=calibration,
                               seed=args.seed, thresholds=(args.different_at, args.same_at),
-                              known_poses=args.known_poses, template_views=not args.own_template)
+                              known_poses=args.known_poses, template_views=not args.own_template,
+                              adapt_shape=args.adapt_shape)
     made = result.pop("made_calibration")
     if save is not None:
         if made is None:

@@ -21,6 +21,8 @@ from pathlib import Path
 from engine.core.imageio import read_image, write_png
 
 SPECTRA = ("visible", "nir")
+ADAPT_HELP = ("also try the leading templates stretched 1.2x and 1.4x in height; the fit's shape says "
+              "which height won (engine.templates.shape)")
 
 
 def _add_fit_options(p, prefix: str = "", who: str = "the image") -> None:
@@ -39,6 +41,7 @@ def register(sub) -> None:
     p.add_argument("--spectrum", choices=SPECTRA, default="visible")
     _add_fit_options(p)
     p.add_argument("--out", default=None, metavar="DIR", help="write overlay.png, rerendered.png, albedo.png")
+    p.add_argument("--adapt-shape", action="store_true", help=ADAPT_HELP)
     p.set_defaults(func=run_fit)
 
     m = sub.add_parser("match", help="compare two vehicle images by relighting (NMD, lower = more alike)")
@@ -59,15 +62,18 @@ def register(sub) -> None:
     m.add_argument("--own-template", action="store_true",
                    help="compare under the reference's own template only, not averaged over every car "
                         "template (faster: one fit per image)")
+    m.add_argument("--adapt-shape", action="store_true", help=ADAPT_HELP)
     m.set_defaults(func=run_match)
 
 
-def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, template_views: bool = False):
+def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, template_views: bool = False,
+              adapt_shape: bool = False):
     from engine.matching.fit import fit_image
     from engine.matching.template_views import with_template_views
 
     image = read_image(path, spectrum)
-    fit = fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
+    fit = fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose,
+                    stretch=adapt_shape)
     if template_views:
         with_template_views(image, fit)
     return image, fit
@@ -76,7 +82,8 @@ def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, template_
 def run_fit(args) -> dict:
     from engine.matching.previews import preview_albedo, preview_overlay, preview_rerendered
 
-    image, fit = _fit_file(args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose)
+    image, fit = _fit_file(args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose,
+                           adapt_shape=args.adapt_shape)
     if args.out:
         out = Path(args.out)
         write_png(out / "overlay.png", preview_overlay(fit, image))
@@ -98,7 +105,7 @@ def run_match(args) -> dict:
         g = lambda k: getattr(args, f"{name}_{k}")  # noqa: E731
         side[name] = _fit_file(getattr(args, name), args.spectrum, g("bbox"),
                                g("intrinsics") or args.intrinsics, g("model"), g("pose"),
-                               template_views=not args.own_template)[1]
+                               template_views=not args.own_template, adapt_shape=args.adapt_shape)[1]
     res = match_fits(side["reference"], side["target"], args.method, args.compare)
     nmd = res.nmd if math.isfinite(res.nmd) else None
     parts = part_residuals(res, side["reference"], side["target"], args.compare)

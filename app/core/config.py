@@ -65,6 +65,10 @@ class Settings(BaseSettings):
     template_views: bool = Field(True, description="match, recognize and enrollment also fit every searched image "
                                  "under each car template; pairs whose templates were close calls are compared "
                                  "under all of them (engine.matching.template_views; about 2 s more a fit)")
+    adapted_shape: bool = Field(False, description="the pose search also tries the two leading templates "
+                                "stretched 1.2x and 1.4x in height, and the fit reports the height that won "
+                                "(engine.templates.shape; off: measured, it fits vehicles unlike our templates "
+                                "better but does not rank galleries better)")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(

@@ -154,14 +154,16 @@ class FitOutcome:
 
 def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
                 fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None,
-                boxes: dict[str, tuple] | None = None, template_views: bool = True) -> FitOutcome:
+                boxes: dict[str, tuple] | None = None, template_views: bool = True,
+                adapt_shape: bool = False) -> FitOutcome:
     """Fit every image (cache first). Every file is checked (readable, spectrum rule, its box
     inside it) before any fitting starts, so bad input fails at once with InputError. An
     image the pipeline cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts
     as never matching. ``known`` (``load_known_views``) fits with the true model and pose
     instead of searching; ``boxes`` (``load_boxes``) fits the listed images inside their box.
     ``template_views``: a searched fit also gets its views under every shared car template
-    (engine.matching.template_views), as the service's do, and comparisons use them."""
+    (engine.matching.template_views), as the service's do, and comparisons use them.
+    ``adapt_shape``: searched fits try stretched heights too (``fit_image(stretch=True)``)."""
     from engine.matching.template_views import with_template_views
 
     if fit_fn is None:
@@ -178,6 +180,8 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
             variant += "|box:" + ",".join(f"{v:.2f}" for v in boxes[name])
         if template_views and known is None:
             variant += "|views"
+        if adapt_shape and known is None:
+            variant += "|shape"
         out.keys.append(cache.key(data, variant))
     for i, path in enumerate(_progress(gallery.paths, progress, "fitting", total=gallery.n_images)):
         fit = cache.get_fit(out.keys[i])
@@ -192,6 +196,8 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
             kwargs = {} if known is None else known[names[i]].fit_kwargs(image.shape[1], image.shape[0])
             if names[i] in boxes:
                 kwargs["bbox"] = boxes[names[i]]
+            if adapt_shape and known is None:
+                kwargs["stretch"] = True
             try:
                 fit = fit_fn(image, gallery.spectrum, **kwargs)
                 if template_views and known is None:
@@ -231,7 +237,7 @@ def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownV
 
 def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
                     out_dir: str | Path | None = None, progress: bool = False, known_poses: bool = False,
-                    use_boxes: bool = True, template_views: bool = True) -> dict:
+                    use_boxes: bool = True, template_views: bool = True, adapt_shape: bool = False) -> dict:
     """Run the experiment on a galleries folder; write the report when ``out_dir`` is given.
 
     Returns the contract's JSON (``methods`` → rates) plus n_vehicles, n_images, spectrum,
@@ -239,7 +245,8 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     every image has one in ``DIR/boxes.json``, "located": none used, or "given for N of M";
     ``use_boxes`` False ignores the file), timings, failed fits and the report path.
     ``template_views`` False compares every pair under the reference's own template (the
-    paper's scheme) instead of averaging over the shared car templates.
+    paper's scheme) instead of averaging over the shared car templates; ``adapt_shape`` fits
+    with the adapted shape (engine.templates.shape).
     """
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
@@ -248,7 +255,8 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, template_views=template_views)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, template_views=template_views,
+                       adapt_shape=adapt_shape)
     n = gallery.n_images
     matrices, method_seconds = {}, {}
     for method in methods:
@@ -277,6 +285,7 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
         "boxes": ("located" if not boxes else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}"),
         "templates": "shared" if template_views and not known_poses else "own",
+        "shape": "adapted" if adapt_shape and not known_poses else "template",
         "protocol": "every image is the probe once; rates averaged exactly over every choice of "
                     "k gallery images per vehicle (the probe never in a gallery)",
         "failed_fits": {gallery.image_names()[i]: msg for i, msg in fits.errors.items()},

@@ -39,6 +39,7 @@ from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texe
 from engine.photometry.lighting import estimate_lighting
 from engine.photometry.reflectance import estimate_albedo_from_render
 from engine.render.renderer import RenderOutput, get_renderer
+from engine.templates.shape import height_scale_of, shape_params, stretched
 
 from .work_view import parse_bbox, projected_box, work_crop, work_view
 
@@ -57,15 +58,17 @@ def resolve_template(model) -> Template:
 
 
 class TemplateById:
-    """``template``: the Template named by ``model``, looked up once (or the one given as ``_template``)."""
+    """``template``: the Template named by ``model``, stretched to ``height_scale``
+    (engine.templates.shape), looked up once (or the one given as ``_template``)."""
 
     model: str
     _template: Template | None
+    height_scale: float = 1.0
 
     @property
     def template(self) -> Template:
         if self._template is None:
-            self._template = resolve_template(self.model)
+            self._template = stretched(resolve_template(self.model), self.height_scale)
         return self._template
 
 
@@ -111,6 +114,7 @@ class Fit(TemplateById):
     # The same image fitted under each shared car template (engine.matching.template_views),
     # {template id: Fit}; empty when not made. Comparisons use them when both fits have them.
     template_views: dict = field(default_factory=dict)
+    height_scale: float = 1.0  # the adapted shape: the template stretched in height (engine.templates.shape)
     # The box the winning pose search ran in: the caller's, or without one the rough box
     # engine.pose.no_box handed to the box search (None: no search). Template views search in it.
     search_box: tuple | None = None
@@ -149,8 +153,7 @@ class Fit(TemplateById):
         return {
             "model": self.model,
             "category": self.template.category,
-            "shape": {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": 1.0},
-                      "dimensions_m": [round(float(x), 3) for x in self.template.dimensions_m]},
+            "shape": shape_params(self.template),
             "confidence": None if self.confidence is None else float(self.confidence),
             "candidates": [dict(c) for c in self.candidates],
             "model_scores": {str(k): float(v) for k, v in self.model_scores.items()},
@@ -209,6 +212,9 @@ class Fit(TemplateById):
             raise InputError("stored fit is not a vmatch fit (bad npz)") from None
         W, H = int(meta["width"]), int(meta["height"])
         ki, ci = meta["intrinsics"], meta["crop_intrinsics"]
+        h = float(meta.get("shape", {}).get("params", {}).get("height_scale", 1.0))
+        if template is not None and height_scale_of(template) == 1.0:
+            template = stretched(template, h)
         return cls(
             model=meta["model"], model_scores=dict(meta["model_scores"]),
             pose=Pose(np.array(meta["pose"]["R"]), np.array(meta["pose"]["t"])),
@@ -228,6 +234,7 @@ class Fit(TemplateById):
             match_albedo=z["match_albedo"] if "match_albedo" in z.files else None, _template=template,
             search_box=None if meta.get("search_box") is None else tuple(meta["search_box"]),
             template_views={f[5:]: cls.loads(bytes(z[f])) for f in z.files if f.startswith("view:")},
+            height_scale=h,
         )
 
 
@@ -271,19 +278,21 @@ def _chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) 
 
 
 def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsics=None,
-              model=None, pose=None) -> Fit:
+              model=None, pose=None, stretch: bool = False) -> Fit:
     """Fit one vehicle image (engine.core.imageio float (H, W, C)); see the module docstring.
 
     ``model``: template id (or a Template); ``pose``: Pose, dict or JSON text. Both given:
     no search. ``model`` alone: pose search restricted to that template. Unknown model id:
     NotFoundError; a pose that leaves the vehicle behind the camera or outside the image:
-    InputError. BLAS runs on one thread meanwhile (engine.core.blas: thousands of small products).
+    InputError. ``stretch`` True: the search also tries the leading templates stretched in
+    height (the adapted shape, engine.templates.shape; off by default: measured, it helps
+    the fit of vehicles unlike our templates but not recognition, see that module). BLAS runs on one thread meanwhile (engine.core.blas: thousands of small products).
     """
     with single_thread_blas():
-        return _fit_image(image, spectrum, bbox, intrinsics, model, pose)
+        return _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch)
 
 
-def _fit_image(image, spectrum, bbox, intrinsics, model, pose) -> Fit:
+def _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch) -> Fit:
     t0 = time.perf_counter()
     img = _check_image(image, spectrum)
     H, W = img.shape[:2]
@@ -300,8 +309,9 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose) -> Fit:
             from engine.pose.search import recover_pose
         except ImportError:
             raise InputError("pose search is not available in this build; give both a model and a pose") from None
-        est = recover_pose(img, K, bbox=user_box, templates=template_list, spectrum=spectrum)
-        template = resolve_template(model) if model is not None else resolve_template(est.model)
+        est = recover_pose(img, K, bbox=user_box, templates=template_list, spectrum=spectrum, stretch=stretch)
+        # The winner's template: stretched when its adapted shape won (engine.templates.shape).
+        template = est.template or resolve_template(model if model is not None else est.model)
         the_pose, chamfer_px, scores = est.pose, est.chamfer_px, dict(est.model_scores)
         timings.update({k: float(v) for k, v in est.timings_ms.items()})
         # The pose search's stages (edges, coarse, quick, refine, choice) for benchmarks.
@@ -345,7 +355,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose) -> Fit:
         raw_texels=raw.values, raw_count=raw.count, mean_colour=vals.mean(axis=0),
         crop=crop, crop_intrinsics=Kc, crop_box=crop_box, light_dir=est_a.light_dir,
         inlier_fraction=est_a.inlier_fraction, confidence=confidence, evidence=evidence, candidates=candidates,
-        search_box=search_box, _template=template,
+        search_box=search_box, _template=template, height_scale=height_scale_of(template),
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

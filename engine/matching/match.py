@@ -44,11 +44,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.core.errors import InputError
-from engine.core.mesh import PART_BODY, LabeledMesh
+from engine.core.mesh import PART_BODY, LabeledMesh, Template
 from engine.photometry.albedo_map import TexelMap, cached_mirror_map, fill_mirrored, lit_pixels
 from engine.photometry.reflectance import SATURATED
 from engine.photometry.relight import TriangleSums, nmd, nmd_from_sums, nmd_uniform_from_sums, relight_texels
 from engine.render.renderer import RenderOutput, get_renderer
+from engine.templates.shape import base_key
 
 from .fit import Fit
 from .previews import checker, filled_texels
@@ -124,6 +125,19 @@ def _texels_at(ref: Fit, method: str, tris: np.ndarray) -> np.ndarray:
         mt = cached_mirror_map(ref.template.render)[tris[miss]]
         t[miss] = np.where((ref.raw_count[mt] > 0)[:, None], ref.raw_texels[mt], np.nan)
     return t
+
+
+def drawn_mesh(reference_template: Template, target: Fit) -> LabeledMesh:
+    """The mesh a reference of ``reference_template`` is drawn with in the target's pose: the
+    target's own when both are one template at two adapted heights (engine.templates.shape:
+    the same triangles, so the reference's texels index it), else the reference's. Why: the
+    fitted height of one vehicle varies from image to image as its template does, and drawn
+    at its own height the reference's outline would not meet the target's pixels; the shape
+    is the target's estimate for the image it is in."""
+    own = target.template
+    if reference_template.id == own.id and base_key(reference_template) == base_key(own):
+        return own.render
+    return reference_template.render
 
 
 def _view_of(target: Fit, mesh: LabeledMesh) -> RenderOutput:
@@ -225,7 +239,7 @@ def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str =
 
 def _match_own(reference: Fit, target: Fit, method: str, compare: str, colour_weight: float) -> MatchResult:
     side = target_side(target, method, compare)
-    g = _view_of(target, reference.template.render)
+    g = _view_of(target, drawn_mesh(reference.template, target))
     common = _common(target, g, method, side)
     sh = None if method == "no_illumination" else target.sh
     relit = relight_texels(reference_texels(reference, method), g, sh)
@@ -299,7 +313,7 @@ def _nmd_own_many(target: Fit, references: list, method: str, compare: str, colo
     meshes: dict[int, LabeledMesh] = {}
     for i, ref in enumerate(references):
         _same_spectrum(ref, target)
-        mesh = ref.template.render
+        mesh = drawn_mesh(ref.template, target)
         groups.setdefault(id(mesh), []).append(i)
         meshes[id(mesh)] = mesh
     for key, idx in groups.items():

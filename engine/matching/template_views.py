@@ -74,7 +74,11 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
     for t in templates:
         try:
             own_box = template_box(img, fit.intrinsics, box, get_template(t))
-            views[t] = fit_image(img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t)
+            # At the template's own height whatever the image's own fit did (adapted shape): a
+            # view is compared triangle for triangle with other images' views of its template,
+            # and one height keeps each triangle on the same part of every vehicle. (Stretched
+            # views, scratch run with boxes: apollo-dev 68.1 -> 65.2 %, cycles-dev 64.5 -> 66.1 %.)
+            views[t] = fit_image(img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t, stretch=False)
         except VmatchError:  # this template finds nothing there: the image compares under its own
             continue
     return views

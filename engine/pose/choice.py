@@ -10,6 +10,7 @@ import numpy as np
 
 from engine.core.camera import Intrinsics, Pose
 from engine.core.mesh import Template
+from engine.templates.shape import height_scale_of
 
 from .appearance import shading_factor
 from .coarse import Candidate, angle_diff, flip_azimuths, placed_views_near
@@ -32,6 +33,13 @@ RIVAL_DEG = 20.0  # a candidate this far from the winner's azimuth is a rival an
 BOX_IOU_OK = 0.6
 BOX_WEIGHT = 2.0
 GROUND_WEIGHT = 0.05
+# The adapted shape's prior (engine.templates.shape): a template stretched by h costs
+# x(1 + SHAPE_WEIGHT |ln h|), 1.018 at 1.2 and 1.034 at 1.4: a stretch must buy a little fit.
+# Measured with boxes (apollo-dev/pose, cycles-dev within 20 deg of 40; KITTI of 3): at 0,
+# 39 / 29 / 0; at 0.1, 39 / 28 / 0; at 0.25, 39 / 27 / 1, apollo-dev's elevation gain gone
+# (3.6 -> 4.1 deg); unstretched templates only, 39 / 24 / 1. KITTI 000001's van turns to a
+# front view as a 1.4x compact at 0.94x the cost of the sedan's true rear view.
+SHAPE_WEIGHT = 0.1
 N_FINAL_REFINE = 2  # the best candidates on edges x shading refined before the priors judge
 
 
@@ -82,7 +90,7 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
     azimuth is more than RIVAL_DEG from the winner's - a flip or another view -, inf when
     none was judged; ``engine.pose.confidence`` reads the ratio of the two)."""
     cands = list(refined)
-    done = {c.template.id for c in refined}
+    done = {c.template.search.key for c in refined}  # ``quick`` is keyed by search mesh (stretched variants apart)
     cands += [q[0] for k, q in quick.items() if k not in done]
     if flips:
         tried = [refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
@@ -106,11 +114,14 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
     costs = [b * prior_factor(c, wf) for b, c in zip(base, cands)]
     i = int(np.argmin(costs))
     win, win_cost = cands[i], costs[i]
-    scores: dict[str, float] = {}
+    scores: dict[str, float] = {}  # per template id: a stretched variant counts as its template
     for c, v in zip(cands, costs):
         scores[c.template.id] = min(scores.get(c.template.id, math.inf), v / wf.scale)
-    for k, q in quick.items():  # not judged by shading (FLIP_KEEP): the worst factor, 2
-        scores.setdefault(k, 2.0 * q[0].score.robust / wf.scale)
+    judged = set(scores)
+    for q in quick.values():  # not judged by shading (FLIP_KEEP): the worst factor, 2
+        k = q[0].template.id
+        if k not in judged:
+            scores[k] = min(scores.get(k, math.inf), 2.0 * q[0].score.robust / wf.scale)
     az = win.pose.azimuth_deg
     rival = min((v for c, v in zip(cands, costs) if angle_diff(c.pose.azimuth_deg, az) > RIVAL_DEG),
                 default=math.inf)
@@ -118,15 +129,17 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
 
 
 def prior_factor(cand: Candidate, wf: WorkFrame) -> float:
-    """``1 + BOX_WEIGHT * max(0, BOX_IOU_OK - IoU) + GROUND_WEIGHT * max(0, -elevation)``: the
-    IoU of the candidate's projected box (clipped to the image) with the frame's box. Worked
-    number: IoU 0.4 at elevation -2 deg gives 1 + 2 * 0.2 + 0.05 * 2 = 1.5."""
+    """``(1 + BOX_WEIGHT * max(0, BOX_IOU_OK - IoU) + GROUND_WEIGHT * max(0, -elevation))
+    * (1 + SHAPE_WEIGHT * |ln height_scale|)``: the IoU of the candidate's projected box
+    (clipped to the image) with the frame's box, the template's adapted height. Worked number:
+    IoU 0.4 at elevation -2 deg gives 1 + 2 * 0.2 + 0.05 * 2 = 1.5; stretched 1.2x, 1.53."""
     # Clipped to the part of the image the frame holds.
     ix, iy, iw, ih = wf.image_rect
     x0, y0 = max(ix, -0.5), max(iy, -0.5)
     seen = (x0, y0, min(ix + iw, wf.K.width - 0.5) - x0, min(iy + ih, wf.K.height - 0.5) - y0)
     iou = box_iou(projected_box(cand.template, cand.pose, wf.K, clip_to=seen), wf.box)
-    return 1.0 + BOX_WEIGHT * max(0.0, BOX_IOU_OK - iou) + GROUND_WEIGHT * max(0.0, -cand.pose.elevation_deg)
+    shape = 1.0 + SHAPE_WEIGHT * abs(math.log(height_scale_of(cand.template)))
+    return (1.0 + BOX_WEIGHT * max(0.0, BOX_IOU_OK - iou) + GROUND_WEIGHT * max(0.0, -cand.pose.elevation_deg)) * shape
 
 
 def choice_cost(img: np.ndarray, K: Intrinsics, cand: Candidate, wf: WorkFrame | None = None) -> float:

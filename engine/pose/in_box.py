@@ -11,6 +11,7 @@ import numpy as np
 from engine.core.camera import Intrinsics, Pose
 from engine.core.errors import NoVehicleFound
 from engine.core.mesh import Template
+from engine.templates.shape import base_key, height_variants
 
 from .choice import joint_choice, projected_box
 from .coarse import Candidate, template_candidates
@@ -33,6 +34,9 @@ COARSE_KEEP = 1.35
 N_REFINE = 2
 POLISH_ITER = 80  # the winner's last search (``polish``): steps, and points (all visible ones)
 POLISH_POINTS = 100_000
+# Adapted shape: the STRETCH_LEADING templates best after their quick search also try their
+# stretched variants (engine.templates.shape.height_variants).
+STRETCH_LEADING = 2
 MAX_PLACEMENTS = 4  # coarse placements kept per template when a truncated box has several hypotheses
 
 
@@ -45,7 +49,7 @@ class PoseEstimate:
     model has the lowest; e.g. 2.0 px with factor 1.125 scores 2.25); ``chamfer_px``:
     Eq. 1.1 (plain model->image mean) at the final pose; ``chamfer_robust_px``: the robust
     one there; ``bbox`` [x, y, w, h] of the projected vehicle (render mesh, clipped to the
-    image).
+    image). ``model`` is the template's id whatever its adapted height (``template``).
     """
 
     model: str
@@ -56,10 +60,12 @@ class PoseEstimate:
     bbox: list[float]
     timings_ms: dict[str, float]
     details: dict = field(default_factory=dict)
+    template: Template | None = None  # the winner's template: stretched when its adapted shape won
 
 
 def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template],
-                   n_refine_templates: int = N_REFINE, n_refine_each: int = 1, flip_check: bool = True) -> PoseEstimate:
+                   n_refine_templates: int = N_REFINE, n_refine_each: int = 1, flip_check: bool = True,
+                   stretch: bool = False) -> PoseEstimate:
     """Choose the template and recover its pose inside ``box`` [x, y, w, h] (caller px).
 
     ``img`` (H, W, C) float32, ``K`` sized to it, ``box`` and ``templates`` already checked
@@ -74,25 +80,19 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     reach = _union(hyps) if len(hyps) > 1 else None
     wf = make_work_frame(img, K, box, reach=reach)
     te = time.perf_counter()
-    coarse = {}
-    for tpl in templates:
-        cs = [c for b in hyps for c in template_candidates(tpl, wf, box=wf.to_work(b))]
-        # Over several hypotheses, a template's best few placements go on (each costs a quick search).
-        coarse[tpl.id] = sorted(cs, key=lambda c: c.coarse)[:MAX_PLACEMENTS if len(hyps) > 1 else None]
+    quick = _quick_searches(wf, hyps, templates)
     tc = time.perf_counter()
-    # A quick local search (coarse level, library visibility) of the placements near the best
-    # (COARSE_KEEP): unrefined placements are too rough to compare templates by.
-    best_coarse = min(c.coarse for cs in coarse.values() for c in cs)
-    quick: dict[str, list[Candidate]] = {}
-    for tpl in templates:
-        cs = [c for i, c in enumerate(coarse[tpl.id]) if i == 0 or c.coarse <= COARSE_KEEP * best_coarse]
-        tried = [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS,
-                                  jumps=0, rerender=False) for c in cs]
-        quick[tpl.id] = sorted(tried, key=lambda c: c.score.robust)
+    # Adapted shape: the leading templates' stretched variants (engine.templates.shape) join
+    # from the same coarse-and-quick start; one that fits better wins on the same terms.
+    if stretch:
+        leading = _leaders(quick)[:STRETCH_LEADING]
+        variants = [v for k in leading for v in height_variants(quick[k][0].template)]
+        if variants:
+            quick.update(_quick_searches(wf, hyps, variants, best=min(c.coarse for q in quick.values() for c in q)))
     t1 = time.perf_counter()
     # The paper's step: the best templates are refined fully (coarse-to-fine, visibility
     # re-rendered), from their best quick results.
-    ranked = sorted(quick, key=lambda k: quick[k][0].score.robust)
+    ranked = _leaders(quick)
     refined: list[Candidate] = []
     for k in ranked[:n_refine_templates]:
         tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][:n_refine_each]]
@@ -118,9 +118,45 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
                  "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost,
                  "rival_cost": rival_cost, "confidence": fit_confidence(win_cost, rival_cost),
                  "truncated": len(hyps) > 1,
-                 "stage_ms": {"edges": (te - t0) * 1e3, "coarse": (tc - te) * 1e3, "quick": (t1 - tc) * 1e3,
+                 "stage_ms": {"edges": (te - t0) * 1e3, "search": (tc - te) * 1e3, "shape": (t1 - tc) * 1e3,
                               "refine": (tr - t1) * 1e3, "choice": (tp - tr) * 1e3, "polish": (t2 - tp) * 1e3}},
+        template=win.template,
     )
+
+
+def _leaders(quick: dict[str, list[Candidate]]) -> list[str]:
+    """The keys of ``quick`` best first, one per template: a template's stretched variants
+    (engine.templates.shape) are one template with its best height, so they do not take the
+    refinement of the runner-up template (the paper refines the two best templates, not two
+    heights of one)."""
+    best: dict[str, str] = {}
+    for k, q in quick.items():
+        b = base_key(q[0].template)
+        if b not in best or q[0].score.robust < quick[best[b]][0].score.robust:
+            best[b] = k
+    return sorted(best.values(), key=lambda k: quick[k][0].score.robust)
+
+
+def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -> dict[str, list[Candidate]]:
+    """Per template (keyed by its search mesh: a stretched variant is a template of its own
+    here) its quick-searched coarse placements, best first: each template's best placement
+    and those within COARSE_KEEP of the best coarse score over all (``best``, else over
+    ``templates``) get a quick search (coarse level, library visibility)."""
+    coarse = {}
+    for tpl in templates:
+        cs = [c for b in hyps for c in template_candidates(tpl, wf, box=wf.to_work(b))]
+        # Over several hypotheses, a template's best few placements go on (each costs a quick search).
+        coarse[tpl.search.key] = sorted(cs, key=lambda c: c.coarse)[:MAX_PLACEMENTS if len(hyps) > 1 else None]
+    if best is None:
+        best = min((c.coarse for cs in coarse.values() for c in cs), default=np.inf)
+    quick: dict[str, list[Candidate]] = {}
+    for k, found in coarse.items():
+        cs = [c for i, c in enumerate(found) if i == 0 or c.coarse <= COARSE_KEEP * best]
+        tried = [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS,
+                                  jumps=0, rerender=False) for c in cs]
+        if tried:
+            quick[k] = sorted(tried, key=lambda c: c.score.robust)
+    return quick
 
 
 def polish(win: Candidate, wf: WorkFrame) -> Candidate:

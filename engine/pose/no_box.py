@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 from engine.core.errors import NoVehicleFound
+from engine.templates.shape import height_variants
 
 from .choice import projected_box
 from .coarse import template_candidates
@@ -40,7 +41,8 @@ PART_AREA = 2.0
 PART_COST = 1.1
 
 
-def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine_each=1, flip_check=True) -> PoseEstimate:
+def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine_each=1, flip_check=True,
+                        stretch: bool = False) -> PoseEstimate:
     """No bbox: rough poses in the located boxes give tight boxes, then the bbox search.
 
     The located boxes (``engine.pose.locate``) are rough (median IoU with the true box 0.66 on
@@ -60,7 +62,7 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
         raise NoVehicleFound("no vehicle found in the image")
     tried = []
     for loc in located:
-        tried += rough_placements(make_work_frame(img, K, loc.bbox), templates)
+        tried += rough_placements(make_work_frame(img, K, loc.bbox), templates, stretch)
     tried.sort(key=lambda c: c.score.robust)
     boxes: list[list[float]] = []
     rough: list = []  # the quick result each box came from
@@ -78,7 +80,7 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
     for i, b in enumerate(boxes[:BOX_FITS]):  # the rest are only reported (candidates)
         try:
             est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
-                                 flip_check)
+                                 flip_check, stretch)
         except NoVehicleFound:
             continue
         cost = est.details["choice_cost"]
@@ -100,12 +102,19 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
     return best
 
 
-def rough_placements(wf, templates) -> list:
+def rough_placements(wf, templates, stretch: bool = False) -> list:
     """The rough step in one work frame: a lighter coarse search of every template, then a
-    quick search of the ``ROUGH_KEEP`` best placements (their refined candidates)."""
-    cands = sorted((c for tpl in templates for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0],
-                                                                         n_fine_views=ROUGH_VIEWS[1])),
-                   key=lambda c: c.coarse)
+    quick search of the ``ROUGH_KEEP`` best placements (their refined candidates). With
+    ``stretch`` the coarse leader's stretched variants (engine.templates.shape) are placed too:
+    a tall cabin over a car's body (cycles-dev g0, a toy sedan) is otherwise bounded at the
+    body's top, and the box search that follows is squeezed into that box."""
+    def coarse(tpls):
+        return [c for tpl in tpls for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0],
+                                                                n_fine_views=ROUGH_VIEWS[1])]
+
+    cands = sorted(coarse(templates), key=lambda c: c.coarse)
+    if stretch and cands:
+        cands = sorted(cands + coarse(height_variants(cands[0].template)), key=lambda c: c.coarse)
     return [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
                              rerender=False) for c in cands[:ROUGH_KEEP]]
 
@@ -113,7 +122,7 @@ def rough_placements(wf, templates) -> list:
 def template_box(img, K, box, template) -> tuple[float, float, float, float]:
     """The box ``template``'s own outline gives inside ``box``: the projected box of its best
     quick-searched placement there (the rough step of ``recover_without_box`` for one box and
-    one template, ``rough_placements``). Why: the box search's prior wants the outline to fill the box, and a box
+    one template at its own height, ``rough_placements``). Why: the box search's prior wants the outline to fill the box, and a box
     cut to another template's outline (a pickup's bed, a compact's short nose) squeezes this one;
     ``box`` itself when nothing usable is found. ``img`` float (H, W, C), ``K`` sized to it."""
     quick = rough_placements(make_work_frame(img, K, box), [template])

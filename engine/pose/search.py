@@ -19,6 +19,12 @@ Pipeline of ``recover_pose``:
    distance, all at once in numpy (layouts re-projected at the distance the box implies).
    Per template the two best distinct placements, plus the front/rear and mirror
    alternatives of the best (azimuth 180 - a, a + 180 and -a), become 3D poses.
+   **Adapted shape** (``stretch``, off by default; ``engine.templates.shape``): the two templates best after their quick
+   search (step 3's first part) are also placed and quick-searched stretched in height by 1.2
+   and 1.4 (a tall cabin: an MPV's, a toy's); a stretched variant is one template with
+   another height, so it takes no refinement slot from the runner-up template and wins only
+   on the same terms (choice cost, with a mild prior against stretching,
+   ``engine.pose.choice.SHAPE_WEIGHT``). The fit's ``shape`` reports the height that won.
 3. **Pose** (local search, the paper's; ``engine.pose.local_search``): every candidate gets a quick search on the coarse
    level first (ranking unrefined placements is unreliable); then from the best result of
    each of the three best templates (the paper refines two; one more costs little and
@@ -84,7 +90,7 @@ def check_inputs(image: np.ndarray, bbox):
 
 def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
                  spectrum: str = "visible", n_refine_templates: int = N_REFINE, n_refine_each: int = 1,
-                 flip_check: bool = True) -> PoseEstimate:
+                 flip_check: bool = True, stretch: bool = False) -> PoseEstimate:
     """Choose the template and recover its pose from one image (see module docstring).
 
     ``image``: engine float image (H, W, C) in [0, 1]; ``K``: the camera (its width/height
@@ -107,5 +113,5 @@ def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
     if not templates:
         raise InputError("no templates to fit")
     if box is None:
-        return recover_without_box(img, K, templates, n_refine_templates, n_refine_each, flip_check)
-    return recover_in_box(img, K, box, templates, n_refine_templates, n_refine_each, flip_check)
+        return recover_without_box(img, K, templates, n_refine_templates, n_refine_each, flip_check, stretch)
+    return recover_in_box(img, K, box, templates, n_refine_templates, n_refine_each, flip_check, stretch)

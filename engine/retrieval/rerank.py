@@ -21,7 +21,7 @@ import numpy as np
 
 from engine.core.errors import InputError
 from engine.matching.fit import Fit, resolve_template
-from engine.matching.match import DEFAULT_COMPARE, FULL_COLOUR_WEIGHT, target_sums, with_colour
+from engine.matching.match import DEFAULT_COMPARE, FULL_COLOUR_WEIGHT, drawn_mesh, target_sums, with_colour
 from engine.photometry.relight import TriangleSums, nmd_from_sums, nmd_uniform_from_sums
 
 from .compact import CompactFit, render_to_search
@@ -35,7 +35,7 @@ def folded_sums(probe: Fit, model: str, compare: str = DEFAULT_COMPARE) -> Trian
     key = (model, compare)
     if key not in cache:
         t = resolve_template(model)
-        s = target_sums(probe, t.render, "full", compare)
+        s = target_sums(probe, drawn_mesh(t, probe), "full", compare)
         tris, inv = np.unique(render_to_search(t)[s.tris], return_inverse=True)
         J = len(tris)
         fold = lambda a: np.stack([np.bincount(inv, a[:, c], J) for c in range(a.shape[1])], 1)  # noqa: E731
@@ -48,7 +48,7 @@ def colour_sums(probe: Fit, model: str, compare: str = DEFAULT_COMPARE) -> Trian
     cache = probe._cache.setdefault("colour_sums", {})
     key = (model, compare)
     if key not in cache:
-        cache[key] = target_sums(probe, resolve_template(model).render, "average_texture", compare)
+        cache[key] = target_sums(probe, drawn_mesh(resolve_template(model), probe), "average_texture", compare)
     return cache[key]
 
 

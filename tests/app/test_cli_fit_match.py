@@ -15,6 +15,7 @@ from engine.core.imageio import write_png
 from engine.core.sh import direction_from_angles, sh_from_light
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
+from engine.templates.shape import stretched
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -38,6 +39,12 @@ def scene(tmp_path_factory):
         s = render_image(get_template("sedan"), pose, K, alb, sh, background="clutter", noise_std=0.003)
         write_png(d / f"{name}.png", s.image)
         poses[name] = json.dumps({"R": pose.R.tolist(), "t": pose.t.tolist()})
+    # A sedan 1.4x its height, for the adapted shape.
+    tall = render_image(stretched(get_template("sedan"), 1.4), look_at(40, 12, 9.0), K, (0.6, 0.2, 0.1),
+                        np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.25), 3, axis=0),
+                        background="clutter", noise_std=0.003)
+    write_png(d / "tall.png", tall.image)
+    poses["tall_bbox"] = ",".join(str(v) for v in tall.gbuf.bbox)
     (d / "empty.png").write_bytes(b"")
     write_png(d / "blank.png", np.full((240, 320, 3), 0.4, np.float32))  # nothing to fit
     write_png(d / "tiny.png", np.full((20, 24, 3), 0.4, np.float32))
@@ -65,6 +72,13 @@ def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_p
     assert np.allclose(j["albedo"], [0.6, 0.15, 0.1], rtol=0.02)
     for name in ("overlay.png", "rerendered.png", "albedo.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_fit_adapt_shape_finds_the_height(scene):
+    d, poses = scene
+    r = vmatch("fit", d / "tall.png", "--model", "sedan", "--bbox", poses["tall_bbox"], "--adapt-shape")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["shape"]["params"]["height_scale"] == 1.4
 
 
 def test_fit_nir_with_intrinsics(scene):

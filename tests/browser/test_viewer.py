@@ -121,18 +121,21 @@ def test_errors_show_a_sentence(page, tmp_path):
 
 def test_an_uncertain_fit_asks_for_a_box(page, photos):
     """A fit below the viewer's confidence threshold says so and invites the user to draw a
-    box; a confident one does not. The server's answer is stood in for (no fit is run): its
+    box; a confident one does not; a fit whose template was stretched names its adapted height
+    and size. The server's answer is stood in for (no fit is run): its
     shape is the contract's, its previews one-pixel data URLs."""
     import json
 
     pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="
 
-    def fit(confidence):
+    def fit(confidence, height_scale=1.0):
         return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],
                 "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0},
+                "shape": {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": height_scale},
+                          "dimensions_m": [4.708, 1.8, 1.45 * height_scale]},
                 "timings_ms": {"total": 800.0}}
 
-    answer = {"nmd": 0.12, "reference": fit(0.2), "target": fit(0.9),
+    answer = {"nmd": 0.12, "reference": fit(0.2, 1.4), "target": fit(0.9),
               "previews": {k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")}}
     page.route("**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json",
                                                           body=json.dumps(answer)))
@@ -145,3 +148,6 @@ def test_an_uncertain_fit_asks_for_a_box(page, photos):
     assert "confidence 20 %" in page.text_content("#match-ref-fit")
     assert "Uncertain fit" not in page.text_content("#match-tgt-fit")
     assert "confidence 90 %" in page.text_content("#match-tgt-fit")
+    # The adapted shape is named where the template was stretched, not otherwise.
+    assert "1.4× its height: 4.71 × 1.80 × 2.03 m" in page.text_content("#match-ref-fit")
+    assert "its height" not in page.text_content("#match-tgt-fit")

@@ -32,5 +32,6 @@ def fit(
     pose: PoseField = None,
 ):
     upload = read_upload(image, services.settings.max_pixels, "image")
-    result, decoded = fit_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose))
+    result, decoded = fit_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose),
+                                 adapt_shape=services.settings.adapted_shape)
     return {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}

@@ -90,3 +90,29 @@ def test_grey_alpha_16bit_and_other_formats_are_accepted(client, shot):
     assert np.allclose(albedos["photo.jpg"], ref, rtol=0.1)
     grey = np.array(albedos["grey.png"])
     assert np.ptp(grey) < 0.02 * grey.mean()  # grey repeated into RGB: no colour left
+
+
+def test_adapted_shape_setting_reports_the_fitted_height(client_factory):
+    """VMATCH_ADAPTED_SHAPE on: a sedan drawn 1.4x its height is fitted as the sedan stretched
+    so, and the answer's shape says it; off (the default): the template keeps its height."""
+    from engine.core.camera import Intrinsics, look_at
+    from engine.core.imageio import encode_png
+    from engine.core.sh import sh_from_light
+    from engine.sim.synth import render_image
+    from engine.templates.registry import get_template
+    from engine.templates.shape import stretched
+
+    K = Intrinsics.default(320, 240)
+    tall = stretched(get_template("sedan"), 1.4)
+    s = render_image(tall, look_at(40, 12, 9.0), K, np.array([0.6, 0.2, 0.1]),
+                     sh_from_light(np.array([0.3, -0.6, -0.7]), [1.0] * 3, [0.3] * 3), background="clutter",
+                     noise_std=0.003)
+    fields = {"model": "sedan", "bbox": ",".join(str(v) for v in s.gbuf.bbox)}
+    files = [("image", ("tall.png", encode_png(s.image), "image/png"))]
+    on = client_factory(adapted_shape=True).post("/v1/fit", files=files, data=fields)
+    assert on.status_code == 200, on.text
+    shape = on.json()["shape"]
+    assert shape["params"]["height_scale"] == 1.4
+    assert shape["dimensions_m"][2] == round(1.4 * get_template("sedan").dimensions_m[2], 3)
+    off = client_factory().post("/v1/fit", files=files, data=fields)
+    assert off.status_code == 200 and off.json()["shape"]["params"]["height_scale"] == 1.0
