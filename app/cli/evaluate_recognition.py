@@ -53,11 +53,12 @@ def add_fit_options(p) -> None:
                         "tried too (engine.templates.shape; VMATCH_ADAPTED_SHAPE in the service)")
 
 
-def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False) -> Path:
+def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False,
+                       adapt_shape: bool = False) -> Path:
     base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
     name = Path(gallery_dir).resolve().name or "galleries"
     suffix = "-known-poses" if known_poses else "-no-boxes" if no_boxes else ""
-    return base / f"recognition-{name}{suffix}"
+    return base / f"recognition-{name}{suffix}{'-adapted-shape' if adapt_shape and not known_poses else ''}"
 
 
 def cache_dir(args) -> Path | None:
@@ -71,7 +72,7 @@ def run(args) -> dict:
     from engine.evaluation.recognition_eval import METHODS, run_recognition
 
     methods = parse_methods(args.methods, METHODS, "evaluate recognition")
-    out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses, args.no_boxes)
+    out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapt_shape)
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                            progress=sys.stderr.isatty(), known_poses=args.known_poses,
                            use_boxes=not args.no_boxes, template_views=not args.own_template,

@@ -63,6 +63,7 @@ def run(args) -> dict:
     else:
         base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
         suffix = "-known-poses" if args.known_poses else "-no-boxes" if args.no_boxes else ""
+        suffix += "-adapted-shape" if args.adapt_shape and not args.known_poses else ""
         out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{suffix}"
     result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                               progress=sys.stderr.isatty(), use_boxes=not args.no_boxes, calibration=calibration,

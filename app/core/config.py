@@ -68,7 +68,7 @@ class Settings(BaseSettings):
     adapted_shape: bool = Field(False, description="the pose search also tries the two leading templates "
                                 "stretched 1.2x and 1.4x in height, and the fit reports the height that won "
                                 "(engine.templates.shape; off: measured, it fits vehicles unlike our templates "
-                                "better but does not rank galleries better)")
+                                "better and ranks located ones better, but costs ranking with boxes on two sets)")
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(

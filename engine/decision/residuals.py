@@ -1,6 +1,7 @@
 """Where two vehicles differ: the NMD split over the parts of the vehicle, and a heat map.
 
-Regions (per triangle of the reference's template, the mesh the relit image is drawn with;
+Regions (per triangle of the mesh the relit image is drawn with, engine.matching.match.drawn_mesh:
+the reference's template, at the target's adapted height when both are one template;
 vehicle frame, +x forward, +z up, face normal n, centroid c; ``beltline`` = the lowest
 window vertex, 0.7 of the height without windows):
   * ``roof``: body faces looking up (n_z > 0.5) above the beltline;
@@ -26,7 +27,7 @@ import numpy as np
 
 from engine.core.mesh import PART_BODY, PART_WINDOW, LabeledMesh
 from engine.matching.fit import Fit
-from engine.matching.match import DEFAULT_COMPARE, MatchResult, preview_relit, target_side
+from engine.matching.match import DEFAULT_COMPARE, MatchResult, drawn_mesh, preview_relit, target_side
 from engine.render.renderer import get_renderer
 
 REGIONS = ("body", "roof", "bonnet_boot", "sides", "ends", "glass_wheels_lights")
@@ -63,8 +64,9 @@ def face_regions(mesh: LabeledMesh) -> np.ndarray:
 
 
 def _pixel_regions(reference: Fit, target: Fit) -> np.ndarray:
-    """Leaf region code per pixel of the target crop (-1 off the reference's template)."""
-    mesh = reference.template.render
+    """Leaf region code per pixel of the target crop (-1 off the reference's template), on the
+    mesh the relit image was drawn with (``drawn_mesh``)."""
+    mesh = drawn_mesh(reference.template, target)
     g = target.crop_gbuf() if mesh is target.template.render else \
         get_renderer().render(mesh, target.pose, target.crop_intrinsics)
     out = np.full(g.tri.shape, -1, np.int16)

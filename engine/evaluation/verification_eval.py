@@ -169,12 +169,13 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     boxes_text = ("known poses" if known_poses else "located" if not boxes else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}")
     templates_text = "shared" if template_views and not known_poses else "own"
+    shape_text = "adapted" if adapt_shape and not known_poses else "template"
     made_cal = None
     if made:
         made_cal = Calibration(gallery.spectrum, made, thresholds[1], thresholds[0], now_iso(), {
             "data": str(gallery.root), "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images,
             "pairs": pairs.counts, "seed": seed, "boxes": boxes_text, "engine_version": cache.version,
-            "templates": templates_text,
+            "templates": templates_text, "shape": shape_text,
             "protocol": "vmatch evaluate verification: every same-vehicle pair, as many sampled "
                         "different-vehicle pairs; lower-index image as the reference"})
     result = {
@@ -182,7 +183,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
         "methods": per_method,
         "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images, "spectrum": gallery.spectrum,
         "boxes": boxes_text, "seed": seed, "poses": "known" if known_poses else "searched",
-        "templates": templates_text,
+        "templates": templates_text, "shape": shape_text,
         "calibration": {"in_force": in_force, **calibration.summary()},
         "fit_confidence": {"median": float(np.median([_confidences(fits.fits, [i])[0] for i in range(len(names))])),
                            "below_0.5": int(sum(_confidences(fits.fits, [i])[0] < 0.5 for i in range(len(names))))},

@@ -1,7 +1,8 @@
 """The fit pipeline: template + pose -> uniform albedo, SH lighting and per-texel albedo.
 
-``fit_image(image, spectrum, bbox, intrinsics, model, pose)``:
-  1. Model and pose: given (``model`` id and ``pose``) or found by ``engine.pose.search``.
+``fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch)``:
+  1. Model and pose: given (``model`` id and ``pose``) or found by ``engine.pose.search``
+     (with ``stretch``, the template's adapted height too: engine.templates.shape).
      With both given the search is skipped; ``model_scores`` is then empty and
      ``chamfer_px`` is Eq. 1.1 of the given pose (``pose_search.score_pose``; null where
      that module is missing).
@@ -212,9 +213,12 @@ class Fit(TemplateById):
             raise InputError("stored fit is not a vmatch fit (bad npz)") from None
         W, H = int(meta["width"]), int(meta["height"])
         ki, ci = meta["intrinsics"], meta["crop_intrinsics"]
-        h = float(meta.get("shape", {}).get("params", {}).get("height_scale", 1.0))
-        if template is not None and height_scale_of(template) == 1.0:
-            template = stretched(template, h)
+        h = _stored_height(meta)
+        if template is not None:
+            if height_scale_of(template) == 1.0:
+                template = stretched(template, h)
+            elif height_scale_of(template) != h:
+                raise InputError(f"the template given is stretched {height_scale_of(template)}x, the stored fit {h}x")
         return cls(
             model=meta["model"], model_scores=dict(meta["model_scores"]),
             pose=Pose(np.array(meta["pose"]["R"]), np.array(meta["pose"]["t"])),
@@ -236,6 +240,18 @@ class Fit(TemplateById):
             template_views={f[5:]: cls.loads(bytes(z[f])) for f in z.files if f.startswith("view:")},
             height_scale=h,
         )
+
+
+def _stored_height(meta: dict) -> float:
+    """The adapted height of a stored fit's meta (1.0 for fits stored before it existed)."""
+    shape = meta.get("shape") or {}
+    try:
+        h = float((shape.get("params") or {}).get("height_scale", 1.0))
+    except (AttributeError, TypeError, ValueError):
+        raise InputError("stored fit has a malformed shape") from None
+    if not math.isfinite(h) or h <= 0:
+        raise InputError(f"stored fit has a height scale of {h}, not a positive number")
+    return h
 
 
 def _check_image(image, spectrum: str) -> np.ndarray:
@@ -285,8 +301,10 @@ def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsic
     no search. ``model`` alone: pose search restricted to that template. Unknown model id:
     NotFoundError; a pose that leaves the vehicle behind the camera or outside the image:
     InputError. ``stretch`` True: the search also tries the leading templates stretched in
-    height (the adapted shape, engine.templates.shape; off by default: measured, it helps
-    the fit of vehicles unlike our templates but not recognition, see that module). BLAS runs on one thread meanwhile (engine.core.blas: thousands of small products).
+    height (the adapted shape, engine.templates.shape; off by default, see that module's
+    figures). With ``model`` and ``pose`` given there is no search and the template keeps its
+    own height (a stretched fit's pose with its model id is not that fit). BLAS runs on one
+    thread meanwhile (engine.core.blas: thousands of small products).
     """
     with single_thread_blas():
         return _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch)
@@ -314,7 +332,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch) -> Fit:
         template = est.template or resolve_template(model if model is not None else est.model)
         the_pose, chamfer_px, scores = est.pose, est.chamfer_px, dict(est.model_scores)
         timings.update({k: float(v) for k, v in est.timings_ms.items()})
-        # The pose search's stages (edges, coarse, quick, refine, choice) for benchmarks.
+        # The pose search's stages (edges, coarse, quick, shape, refine, choice, polish) for benchmarks.
         timings.update({f"pose.{k}": float(v) for k, v in est.details.get("stage_ms", {}).items()})
         confidence = float(est.details.get("confidence", 0.0))
         evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}

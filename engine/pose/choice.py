@@ -80,11 +80,12 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
 
     The candidates: each refined template's result, its three flips after the quick search
     of the coarse candidates (library visibility, no render; ``flips``), and every other
-    template's best quick result (within FLIP_KEEP of the best, as the flips). Each costs
-    ``choice_cost`` (robust distance x shading factor, work-frame px); the lowest wins, and a
-    winner that was not fully refined is refined on the fine level (kept if that lowers its
-    cost). Returns (winner, model_scores: per template its lowest cost in caller px - so the
-    chosen model has the lowest score; a template not judged by shading scores its robust
+    template's best quick result (within FLIP_KEEP of the best, as the flips; with the
+    adapted shape also the other heights of every template: ``quick`` is keyed by search
+    mesh). Each costs ``choice_cost`` (robust distance x shading factor, work-frame px); the
+    lowest wins, and a winner that was not fully refined is refined on the fine level (kept
+    if that lowers its cost). Returns (winner, model_scores: per template its lowest cost in
+    caller px - so the chosen model has the lowest score; a template not judged by shading scores its robust
     distance x 2, the worst factor, above any judged cost since it is 1.5x behind -, the
     winner's cost in work-frame px, the *rival's* cost: the lowest among the candidates whose
     azimuth is more than RIVAL_DEG from the winner's - a flip or another view -, inf when

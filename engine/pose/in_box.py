@@ -35,7 +35,7 @@ N_REFINE = 2
 POLISH_ITER = 80  # the winner's last search (``polish``): steps, and points (all visible ones)
 POLISH_POINTS = 100_000
 # Adapted shape: the STRETCH_LEADING templates best after their quick search also try their
-# stretched variants (engine.templates.shape.height_variants).
+# stretched variants (engine.templates.shape.height_variants; a truck among them has none).
 STRETCH_LEADING = 2
 MAX_PLACEMENTS = 4  # coarse placements kept per template when a truncated box has several hypotheses
 
@@ -80,15 +80,17 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     reach = _union(hyps) if len(hyps) > 1 else None
     wf = make_work_frame(img, K, box, reach=reach)
     te = time.perf_counter()
-    quick = _quick_searches(wf, hyps, templates)
-    tc = time.perf_counter()
+    quick, coarse_s = _quick_searches(wf, hyps, templates)
+    tc = te + coarse_s  # the coarse search's end (its quick searches follow it)
+    tq = time.perf_counter()
     # Adapted shape: the leading templates' stretched variants (engine.templates.shape) join
     # from the same coarse-and-quick start; one that fits better wins on the same terms.
     if stretch:
         leading = _leaders(quick)[:STRETCH_LEADING]
         variants = [v for k in leading for v in height_variants(quick[k][0].template)]
         if variants:
-            quick.update(_quick_searches(wf, hyps, variants, best=min(c.coarse for q in quick.values() for c in q)))
+            quick.update(_quick_searches(wf, hyps, variants,
+                                         best=min(c.coarse for q in quick.values() for c in q))[0])
     t1 = time.perf_counter()
     # The paper's step: the best templates are refined fully (coarse-to-fine, visibility
     # re-rendered), from their best quick results.
@@ -118,7 +120,8 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
                  "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost,
                  "rival_cost": rival_cost, "confidence": fit_confidence(win_cost, rival_cost),
                  "truncated": len(hyps) > 1,
-                 "stage_ms": {"edges": (te - t0) * 1e3, "search": (tc - te) * 1e3, "shape": (t1 - tc) * 1e3,
+                 "stage_ms": {"edges": (te - t0) * 1e3, "coarse": (tc - te) * 1e3, "quick": (tq - tc) * 1e3,
+                              "shape": (t1 - tq) * 1e3,
                               "refine": (tr - t1) * 1e3, "choice": (tp - tr) * 1e3, "polish": (t2 - tp) * 1e3}},
         template=win.template,
     )
@@ -137,16 +140,19 @@ def _leaders(quick: dict[str, list[Candidate]]) -> list[str]:
     return sorted(best.values(), key=lambda k: quick[k][0].score.robust)
 
 
-def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -> dict[str, list[Candidate]]:
+def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -> tuple[dict, float]:
     """Per template (keyed by its search mesh: a stretched variant is a template of its own
     here) its quick-searched coarse placements, best first: each template's best placement
     and those within COARSE_KEEP of the best coarse score over all (``best``, else over
-    ``templates``) get a quick search (coarse level, library visibility)."""
+    ``templates``) get a quick search (coarse level, library visibility). Returns that dict
+    and the seconds the coarse search took."""
+    t0 = time.perf_counter()
     coarse = {}
     for tpl in templates:
         cs = [c for b in hyps for c in template_candidates(tpl, wf, box=wf.to_work(b))]
         # Over several hypotheses, a template's best few placements go on (each costs a quick search).
         coarse[tpl.search.key] = sorted(cs, key=lambda c: c.coarse)[:MAX_PLACEMENTS if len(hyps) > 1 else None]
+    coarse_s = time.perf_counter() - t0
     if best is None:
         best = min((c.coarse for cs in coarse.values() for c in cs), default=np.inf)
     quick: dict[str, list[Candidate]] = {}
@@ -156,7 +162,7 @@ def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -
                                   jumps=0, rerender=False) for c in cs]
         if tried:
             quick[k] = sorted(tried, key=lambda c: c.score.robust)
-    return quick
+    return quick, coarse_s
 
 
 def polish(win: Candidate, wf: WorkFrame) -> Candidate:

@@ -97,6 +97,8 @@ def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
     are taken from the image); ``bbox`` [x, y, w, h] of the vehicle when known; ``templates``
     a list of ``engine.core.mesh.Template`` (default: all of ``engine.templates.registry``). ``spectrum``
     only selects how the image is turned to grey (edges do not depend on colour).
+    ``stretch``: also try the leading templates' stretched heights (the adapted shape, step 2;
+    ``PoseEstimate.template`` is then the winner's, stretched or not).
     Raises InputError for a bad image/bbox and NoVehicleFound when nothing fits.
     """
     box = check_inputs(image, bbox)

@@ -31,7 +31,7 @@ from scipy.spatial import cKDTree
 
 from engine.core.errors import InputError
 from engine.core.mesh import Template
-from engine.matching.fit import Fit, TemplateById
+from engine.matching.fit import Fit, TemplateById, resolve_template
 
 COMPACT_METHODS = ("full", "uniform_albedo", "average_texture")
 _MAGIC = b"VMC1"
@@ -99,7 +99,10 @@ class CompactFit(TemplateById):
 
     @classmethod
     def from_fit(cls, fit: Fit) -> "CompactFit":
-        t = fit.template
+        """The fit's albedo averaged onto its template's search mesh at the template's own
+        height: a compact fit stores no adapted shape (engine.templates.shape; the same
+        triangles), so one made here and one loaded back compare alike."""
+        t = resolve_template(fit.model)
         sa = to_search_mesh(fit.comparable_albedo(), t).astype(np.float16)
         return cls(fit.model, fit.spectrum, sa, np.asarray(fit.albedo, np.float64),
                    np.asarray(fit.mean_colour, np.float64), fit.confidence, _template=t)

@@ -15,8 +15,13 @@ Measured (bench/bench_real_fit.py --modes box, against the same search with unst
 templates only): cycles-dev galleries (toy cars with tall cabins) within 20 deg 24 -> 28 of 40,
 median azimuth error 14.2 -> 8.9 deg, class 11 -> 15 of 40; apollo-dev/pose (real CAD cars)
 39 -> 39 of 40, median elevation error 4.1 -> 3.6 deg; vehicle-rear 4 -> 4 of 6; KITTI 1 -> 0
-of 3 (000001's van: a 1.4x compact's front view beat the sedan's rear view). Heights below 1
-(0.9) made apollo-dev worse in a scratch run (36 of 40, elevation 4.7 deg).
+of 3 (000001's van: a 1.4x compact's front view beat the sedan's rear view). Recognition
+(rank-1 at gallery size 1, full method, template views): located, apollo-dev 60.2 -> 62.5 %,
+cycles-dev 53.3 -> 64.2 %; with boxes apollo-dev 65.4 -> 68.1 %, cycles-dev 71.3 -> 64.5 %, our
+synthetic visible 95.1 -> 95.1 %, nir 78.7 -> 73.4 %. So the search stretches only when asked
+(``stretch``; the service's VMATCH_ADAPTED_SHAPE). Heights below 1 (0.9) made apollo-dev worse
+in a scratch run (36 of 40, elevation 4.7 deg); only 1.4, our nir 75.3 %; a stronger prior
+(SHAPE_WEIGHT 0.25), nir 73.4 %.
 """
 
 from __future__ import annotations
@@ -45,8 +50,9 @@ def base_key(template: Template) -> str:
 
 def stretched(template: Template, height_scale: float) -> Template:
     """``template`` stretched by ``height_scale`` along the vehicle's z (up) axis about the
-    ground; the same template for 1.0. Cached per (template, scale): the renderer and the
-    pose libraries cache by mesh key, so one stretched variant is built once."""
+    ground; the same template for 1.0. Cached per (template, scale), so one stretched variant
+    is one object: comparisons tell meshes apart by identity, and the renderer's buffers go
+    by mesh key."""
     h = round(float(height_scale), 3)
     if not np.isfinite(h) or h <= 0:
         raise ValueError(f"height_scale must be positive, got {height_scale!r}")
@@ -72,7 +78,7 @@ def height_variants(template: Template) -> list[Template]:
     template that is already stretched)."""
     if template.category not in STRETCHABLE or height_scale_of(template) != 1.0:
         return []
-    return [stretched(template, h) for h in HEIGHT_SCALES]
+    return [stretched(template, h) for h in HEIGHT_SCALES if abs(h - 1.0) > 1e-9]
 
 
 def shape_params(template: Template) -> dict:
@@ -84,8 +90,8 @@ def shape_params(template: Template) -> dict:
 def _stretch(mesh: LabeledMesh, s: np.ndarray, h: float) -> LabeledMesh:
     out = LabeledMesh(f"{mesh.key}@h{h:.3f}", mesh.vertices * s, mesh.faces, mesh.face_parts,
                       crease_angle_deg=mesh.crease_angle_deg)
-    # A linear map x -> S x turns normals by S^-T: exact for the smooth corner normals and
-    # much faster than rebuilding them from the crease graph.
+    # A linear map x -> S x turns normals by S^-T: exact for area-weighted corner normals and
+    # much faster than rebuilding them; the crease grouping is the unstretched mesh's.
     n = mesh.corner_normals / s
     out.__dict__["corner_normals"] = n / np.linalg.norm(n, axis=-1, keepdims=True)
     return out

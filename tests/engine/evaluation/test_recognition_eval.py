@@ -272,3 +272,29 @@ def test_template_views_are_made_cached_apart_and_reported(tiny_set, tmp_path):
     assert again.cached == 4 and all(len(f.template_views) == 4 for f in again.fits)
     r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache", template_views=False)
     assert r["templates"] == "own"
+
+
+def test_adapted_shape_fits_are_cached_apart_and_reported(tiny_set, tmp_path):
+    """``adapt_shape`` fits are other cache entries than the default ones (a fit made either way
+    is never served for the other), and the report says which shape ran."""
+    from engine.matching.fit import fit_image
+
+    g = rec.load_galleries(tiny_set)
+    boxes = rec.load_boxes(g)
+    cache = rec.FitCache(tmp_path / "cache", version="test-shape")
+    asked = []
+
+    def spy(image, spectrum, **kw):
+        asked.append(kw.get("stretch", False))
+        return fit_image(image, spectrum, **kw)
+
+    plain = rec.fit_gallery(g, cache, boxes=boxes, template_views=False, fit_fn=spy)
+    shaped = rec.fit_gallery(g, cache, boxes=boxes, template_views=False, adapt_shape=True, fit_fn=spy)
+    assert not set(plain.keys) & set(shaped.keys) and shaped.cached == 0
+    assert asked == [False] * g.n_images + [True] * g.n_images  # the search was asked to stretch
+    assert all(f.height_scale == 1.0 for f in plain.fits)
+    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache", template_views=False,
+                            adapt_shape=True)
+    assert r["shape"] == "adapted"
+    assert rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
+                               template_views=False)["shape"] == "template"

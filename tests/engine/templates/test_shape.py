@@ -104,12 +104,56 @@ def test_stored_fit_keeps_its_shape(tall_sedan_fit):
     assert again.template.dimensions_m == pytest.approx(fit.template.dimensions_m)
 
 
-def test_without_stretch_the_template_keeps_its_height(tall_sedan_fit):
-    """The default search (stretch off) never stretches, whatever the vehicle."""
+def test_without_stretch_no_variant_is_tried(tall_sedan_fit, monkeypatch):
+    """The default search (stretch off) never asks for a stretched variant, with a box or
+    without one, so its fits are the templates' own heights whatever the vehicle."""
+    import engine.pose.in_box as in_box
+    import engine.pose.no_box as no_box
+
+    def refuse(template):
+        raise AssertionError("a stretched variant was asked for with stretch off")
+
+    monkeypatch.setattr(in_box, "height_variants", refuse)
+    monkeypatch.setattr(no_box, "height_variants", refuse)
     s, _, _ = tall_sedan_fit
     K = Intrinsics.default(320, 240)
-    fit = fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=K, model="sedan")
-    assert fit.height_scale == 1.0 and fit.to_json()["shape"]["params"]["height_scale"] == 1.0
+    boxed = fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=K, model="sedan")
+    located = fit_image(s.image, "visible", intrinsics=K, model="sedan")
+    assert boxed.height_scale == located.height_scale == 1.0
+
+
+def test_without_a_box_the_height_is_found_too(tall_sedan_fit):
+    s, _, _ = tall_sedan_fit
+    fit = fit_image(s.image, "visible", intrinsics=Intrinsics.default(320, 240), model="sedan", stretch=True)
+    assert fit.height_scale == pytest.approx(1.4)
+    assert angle_error_deg(fit.pose.azimuth_deg, 40.0) < 10.0
+
+
+def test_a_stored_shape_is_checked(tall_sedan_fit):
+    """A stored fit whose shape is malformed or not positive is refused with a sentence, and
+    a template stretched otherwise than the stored fit is not silently taken."""
+    import io
+    import json
+
+    from engine.core.errors import InputError
+
+    _, _, fit = tall_sedan_fit
+
+    def with_shape(shape):
+        z = dict(np.load(io.BytesIO(fit.dumps()), allow_pickle=False))
+        meta = json.loads(bytes(z["meta"]).decode())
+        meta["shape"] = shape
+        z["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **z)
+        return buf.getvalue()
+
+    for bad in ("tall", {"params": {"height_scale": "x"}}, {"params": {"height_scale": -1.0}}):
+        with pytest.raises(InputError, match="shape|height scale"):
+            Fit.loads(with_shape(bad))
+    with pytest.raises(InputError, match="stretched"):
+        Fit.loads(fit.dumps(), template=stretched(get_template("sedan"), 1.2))
+    assert Fit.loads(with_shape(None)).height_scale == 1.0  # stored before shapes existed
 
 
 def test_unstretched_sedan_keeps_its_height():
@@ -133,3 +177,19 @@ def test_two_heights_of_one_template_compare_on_the_targets_mesh(tall_sedan_fit)
     assert drawn_mesh(get_template("suv"), tall) is get_template("suv").render
     res = match_fits(tall, plain)
     assert np.isfinite(res.nmd) and res.mask.sum() > 100
+
+
+def test_part_residuals_use_the_mesh_the_reference_was_drawn_with(tall_sedan_fit):
+    """The per-part residual labels the pixels the relit reference covers: with a stretched
+    reference and an unstretched target that is the target's mesh, not the taller outline."""
+    from engine.decision.residuals import _pixel_regions, part_residuals
+    from engine.matching.match import match_fits
+
+    s, _, tall = tall_sedan_fit
+    plain = fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=Intrinsics.default(320, 240), model="sedan")
+    res = match_fits(tall, plain)
+    regions = _pixel_regions(tall, plain)
+    assert np.array_equal(regions >= 0, plain.crop_gbuf().mask)
+    assert (regions[res.mask] >= 0).all()
+    body = part_residuals(res, tall, plain)["regions"]["body"]
+    assert body["pixels"] > 100 and np.isfinite(body["value"])
