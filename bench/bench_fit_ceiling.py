@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from engine.core.camera import Intrinsics, Pose  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
-from engine.core.mesh import LabeledMesh, Template  # noqa: E402
+from engine.core.mesh import Template  # noqa: E402
 from engine.evaluation.fit_cache import FitCache  # noqa: E402
 from engine.evaluation.gallery_folder import load_galleries, load_known_views  # noqa: E402
 from engine.evaluation.rates import recognition_rates  # noqa: E402
@@ -60,11 +60,8 @@ def true_shape(template, dims_lwh, tag: str):
     L, W, H = template.dimensions_m
     s = np.array([dims_lwh[0] / L, (dims_lwh[1] - MIRROR_M) / W, dims_lwh[2] / H])
 
-    def stretched(m):
-        return LabeledMesh(f"{m.key}:true-{tag}", m.vertices * s, m.faces, m.face_parts, m.crease_angle_deg)
-
-    return Template(template.id, template.category, stretched(template.render), stretched(template.search),
-                    template.source, template.meta)
+    return Template(template.id, template.category, template.render.scaled(s, f"{template.render.key}:true-{tag}"),
+                    template.search.scaled(s, f"{template.search.key}:true-{tag}"), template.source, template.meta)
 
 
 def class_at_truth(root: Path) -> list[dict]:

@@ -48,9 +48,9 @@ def add_fit_options(p) -> None:
     p.add_argument("--own-template", action="store_true",
                    help="compare each pair under the reference's own template only (the paper's scheme), "
                         "not averaged over every car template (engine.matching.template_views)")
-    p.add_argument("--adapt-shape", action="store_true",
-                   help="fit with the adapted shape: the leading templates stretched 1.2x and 1.4x in height "
-                        "tried too (engine.templates.shape; VMATCH_ADAPTED_SHAPE in the service)")
+    from app.cli.fit_cmd import ADAPT_HELP
+
+    p.add_argument("--adapt-shape", action="store_true", help=ADAPT_HELP + " (VMATCH_ADAPTED_SHAPE in the service)")
 
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False,

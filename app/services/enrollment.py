@@ -76,8 +76,7 @@ def _ranked_form(services, fit: Fit, row: Image):
 
 def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> dict:
     """Fit one upload and commit it; returns ``{"id", "fit"}``."""
-    fit, image = fit_upload(upload, opts, services.settings.template_views,
-                                    services.settings.adapted_shape)
+    fit, image = fit_upload(upload, opts, services.settings, with_views=True)
     row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")
     try:
@@ -178,8 +177,7 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
         try:
             upload = check_upload(data, filename, services.settings.max_pixels)
             opts = FitOptions(**options)
-            fit, image = fit_upload(upload, opts, services.settings.template_views,
-                                    services.settings.adapted_shape)
+            fit, image = fit_upload(upload, opts, services.settings, with_views=True)
             row = _image_row(gallery_id, upload, fit, image, services.settings)
             row.job_id, row.job_position = job_id, position
         except VmatchError as exc:

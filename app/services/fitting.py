@@ -44,16 +44,16 @@ def _blank(text: str | None) -> str | None:
     return text if text is not None and text.strip() else None
 
 
-def fit_upload(upload: Upload, opts: FitOptions, template_views: bool = False,
-               adapt_shape: bool = False) -> tuple[Fit, np.ndarray]:
-    """Decode and fit one upload; returns (fit, decoded image). Engine errors pass through.
-    ``template_views``: also fit it under every shared car template (engine.matching.
-    template_views), what matching and recognition compare when both sides have them;
-    ``adapt_shape``: the search tries stretched heights too (``VMATCH_ADAPTED_SHAPE``)."""
+def fit_upload(upload: Upload, opts: FitOptions, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
+    """Decode and fit one upload as the service's ``settings`` say; returns (fit, decoded
+    image). Engine errors pass through. ``with_views``: also fit it under every shared car
+    template when ``VMATCH_TEMPLATE_VIEWS`` is on (engine.matching.template_views), what
+    matching and recognition compare when both sides have them; the search tries stretched
+    heights when ``VMATCH_ADAPTED_SHAPE`` is on (engine.templates.shape)."""
     image = upload.decode(opts.spectrum)
     fit = fit_image(image, opts.spectrum, bbox=_blank(opts.bbox), intrinsics=_blank(opts.intrinsics),
-                    model=_blank(opts.model), pose=_blank(opts.pose), stretch=adapt_shape)
-    if template_views:
+                    model=_blank(opts.model), pose=_blank(opts.pose), stretch=settings.adapted_shape)
+    if with_views and settings.template_views:
         with_template_views(image, fit)
     return fit, image
 

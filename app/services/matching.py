@@ -50,9 +50,8 @@ def _nmd_or_none(x) -> float | None:
 
 def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOptions, tgt_opts: FitOptions,
                   method: str = "full") -> dict:
-    views, shape = services.settings.template_views, services.settings.adapted_shape
-    ref_fit, ref_img = fit_upload(reference, ref_opts, views, shape)
-    tgt_fit, tgt_img = fit_upload(target, tgt_opts, views, shape)
+    ref_fit, ref_img = fit_upload(reference, ref_opts, services.settings, with_views=True)
+    tgt_fit, tgt_img = fit_upload(target, tgt_opts, services.settings, with_views=True)
     res = match_fits(ref_fit, tgt_fit, method=method)
     cal = services.calibrations.get(ref_opts.spectrum)
     answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)
@@ -133,7 +132,7 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
         candidates = enrolled_ids(s, opts.spectrum)
     if not candidates:
         raise NotFoundError(f"no gallery holds enrolled {opts.spectrum} images yet; enroll some first")
-    probe, image = fit_upload(probe_upload, opts, adapt_shape=services.settings.adapted_shape)
+    probe, image = fit_upload(probe_upload, opts, services.settings)
     t_fit = time.perf_counter()
     fits = services.fit_cache.get_many([c[0] for c in candidates], lambda ids: load_fits(services, ids))
     t_load = time.perf_counter()
@@ -188,8 +187,7 @@ def recognize_two_stage(services, probe_upload: Upload, opts: FitOptions, top_k:
     """The probe's descriptor searched in the index (app.services.retrieval) for the
     ``VMATCH_RETRIEVAL_CANDIDATES`` nearest enrolled fits, read from the database on demand and
     re-ranked by the NMD of ``method`` against their compact fits."""
-    # Compact fits hold no template views.
-    probe, _ = fit_upload(probe_upload, opts, adapt_shape=services.settings.adapted_shape)
+    probe, _ = fit_upload(probe_upload, opts, services.settings)  # compact fits hold no template views
     t1 = time.perf_counter()
     ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()

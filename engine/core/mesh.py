@@ -42,6 +42,18 @@ class LabeledMesh:
     def n_triangles(self) -> int:
         return int(len(self.faces))
 
+    def scaled(self, scale, key: str) -> "LabeledMesh":
+        """This mesh stretched per axis of the vehicle frame by ``scale`` (sx, sy, sz) about the
+        origin, the same faces and parts, under ``key``. Corner normals are turned by S^-T (a
+        linear map x -> S x): exact for the area-weighted average within a crease group, and
+        fast; the groups stay this mesh's. Worked number: scale (1, 1, 1.2) takes a vertex at
+        z = 1.0 m to 1.2 m and a normal (0, 0.6, 0.8) to (0, 0.6, 0.667) / 0.897."""
+        s = np.asarray(scale, dtype=np.float64).reshape(3)
+        out = LabeledMesh(key, self.vertices * s, self.faces, self.face_parts, self.crease_angle_deg)
+        n = self.corner_normals / s
+        out.__dict__["corner_normals"] = n / np.linalg.norm(n, axis=-1, keepdims=True)  # skip the slow rebuild
+        return out
+
     @cached_property
     def trimesh(self) -> trimesh.Trimesh:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)

@@ -27,8 +27,7 @@ import numpy as np
 
 from engine.core.mesh import PART_BODY, PART_WINDOW, LabeledMesh
 from engine.matching.fit import Fit
-from engine.matching.match import DEFAULT_COMPARE, MatchResult, drawn_mesh, preview_relit, target_side
-from engine.render.renderer import get_renderer
+from engine.matching.match import DEFAULT_COMPARE, MatchResult, drawn_mesh, preview_relit, target_side, view_of
 
 REGIONS = ("body", "roof", "bonnet_boot", "sides", "ends", "glass_wheels_lights")
 REGION_LABELS = {"body": "body", "roof": "roof", "bonnet_boot": "bonnet / boot", "sides": "sides",
@@ -67,8 +66,7 @@ def _pixel_regions(reference: Fit, target: Fit) -> np.ndarray:
     """Leaf region code per pixel of the target crop (-1 off the reference's template), on the
     mesh the relit image was drawn with (``drawn_mesh``)."""
     mesh = drawn_mesh(reference.template, target)
-    g = target.crop_gbuf() if mesh is target.template.render else \
-        get_renderer().render(mesh, target.pose, target.crop_intrinsics)
+    g = view_of(target, mesh)  # the render the match drew the reference with (cached on the target)
     out = np.full(g.tri.shape, -1, np.int16)
     m = g.mask
     out[m] = face_regions(mesh)[g.tri[m]]

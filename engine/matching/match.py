@@ -135,12 +135,10 @@ def drawn_mesh(reference_template: Template, target: Fit) -> LabeledMesh:
     at its own height the reference's outline would not meet the target's pixels; the shape
     is the target's estimate for the image it is in."""
     own = target.template
-    if reference_template.id == own.id and base_key(reference_template) == base_key(own):
-        return own.render
-    return reference_template.render
+    return own.render if base_key(reference_template) == base_key(own) else reference_template.render
 
 
-def _view_of(target: Fit, mesh: LabeledMesh) -> RenderOutput:
+def view_of(target: Fit, mesh: LabeledMesh) -> RenderOutput:
     """``mesh`` drawn in the target's pose at the target's crop (cached on the target)."""
     if mesh is target.template.render:
         return target.crop_gbuf()
@@ -239,7 +237,7 @@ def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str =
 
 def _match_own(reference: Fit, target: Fit, method: str, compare: str, colour_weight: float) -> MatchResult:
     side = target_side(target, method, compare)
-    g = _view_of(target, drawn_mesh(reference.template, target))
+    g = view_of(target, drawn_mesh(reference.template, target))
     common = _common(target, g, method, side)
     sh = None if method == "no_illumination" else target.sh
     relit = relight_texels(reference_texels(reference, method), g, sh)
@@ -261,7 +259,7 @@ def target_sums(target: Fit, mesh: LabeledMesh, method: str = "full",
     distance; engine.retrieval folds the same sums onto a coarser mesh."""
     _check(method)
     side = target_side(target, method, compare)
-    g = _view_of(target, mesh)
+    g = view_of(target, mesh)
     sh = None if method == "no_illumination" else target.sh
     return TriangleSums.build(np.nan_to_num(side), g, sh, _common(target, g, method, side))
 

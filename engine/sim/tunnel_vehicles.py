@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.core.mesh import PART_BODY, PART_LIGHT, PART_WINDOW, LabeledMesh, Template
+from engine.core.mesh import PART_BODY, PART_LIGHT, PART_WINDOW, Template
 
 CATEGORY_WEIGHTS = {"compact": 0.25, "sedan": 0.3, "suv": 0.2, "pickup": 0.1, "truck": 0.15}
 # Linear-RGB paint albedos and how common they are (roughly the world's car-colour mix).
@@ -22,10 +22,7 @@ PAINTS = {
 
 def scaled_template(base: Template, scale: np.ndarray, key: str) -> Template:
     """The base render mesh stretched per axis; normals follow the inverse scaling."""
-    m = base.render
-    sm = LabeledMesh(key, m.vertices * scale, m.faces, m.face_parts)
-    n = m.corner_normals / scale
-    sm.__dict__["corner_normals"] = n / np.linalg.norm(n, axis=-1, keepdims=True)  # skip the slow rebuild
+    sm = base.render.scaled(scale, key)
     return Template(f"{base.id}-scaled", base.category, sm, sm)
 
 

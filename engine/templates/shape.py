@@ -30,7 +30,7 @@ import threading
 
 import numpy as np
 
-from engine.core.mesh import LabeledMesh, Template
+from engine.core.mesh import Template
 
 HEIGHT_SCALES = (1.2, 1.4)  # the stretched variants tried beside each template's own height
 STRETCHABLE = ("compact", "sedan", "suv", "pickup")  # categories whose templates get variants
@@ -65,8 +65,9 @@ def stretched(template: Template, height_scale: float) -> Template:
         hit = _cache.get(key)
     if hit is not None:
         return hit
-    s = np.array([1.0, 1.0, h])
-    out = Template(template.id, template.category, _stretch(template.render, s, h), _stretch(template.search, s, h),
+    s = (1.0, 1.0, h)
+    out = Template(template.id, template.category, template.render.scaled(s, f"{template.render.key}@h{h:.3f}"),
+                   template.search.scaled(s, f"{template.search.key}@h{h:.3f}"),
                    source=template.source, meta={**template.meta, "height_scale": h,
                                                  "base_key": template.search.key})
     with _lock:
@@ -85,13 +86,3 @@ def shape_params(template: Template) -> dict:
     """The fit JSON's ``shape``: the parameters and the stretched L x W x H in metres."""
     return {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": height_scale_of(template)},
             "dimensions_m": [round(float(x), 3) for x in template.dimensions_m]}
-
-
-def _stretch(mesh: LabeledMesh, s: np.ndarray, h: float) -> LabeledMesh:
-    out = LabeledMesh(f"{mesh.key}@h{h:.3f}", mesh.vertices * s, mesh.faces, mesh.face_parts,
-                      crease_angle_deg=mesh.crease_angle_deg)
-    # A linear map x -> S x turns normals by S^-T: exact for area-weighted corner normals and
-    # much faster than rebuilding them; the crease grouping is the unstretched mesh's.
-    n = mesh.corner_normals / s
-    out.__dict__["corner_normals"] = n / np.linalg.norm(n, axis=-1, keepdims=True)
-    return out

@@ -32,6 +32,5 @@ def fit(
     pose: PoseField = None,
 ):
     upload = read_upload(image, services.settings.max_pixels, "image")
-    result, decoded = fit_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose),
-                                 adapt_shape=services.settings.adapted_shape)
+    result, decoded = fit_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
     return {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}
