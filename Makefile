@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: run worker test test-queue setup system-deps test-deps bench clean
+.PHONY: run worker test test-queue setup system-deps test-deps lint bench clean
 
 # System packages: Mesa's EGL for headless rendering (installed only when missing).
 system-deps:
@@ -34,6 +34,10 @@ worker: setup
 # The queue tests against a throw-away Redis and real workers, then the PostgreSQL run.
 test-queue: setup
 	PYTHON=$(BIN)/python bash scripts/ci-celery.sh
+
+# ruff check, ruff format --check and mypy (scripts/lint.sh; configured in pyproject.toml).
+lint: setup
+	PYTHON=$(BIN)/python bash scripts/lint.sh
 
 test: setup test-deps
 	VMATCH_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -n 2 -q tests

@@ -107,7 +107,8 @@ def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
     fits = {"(a) searched": fit_gallery(g, cache, boxes={}).fits,
             "(b) searched, category template": [fit_image(im, g.spectrum, model=vehicles[v]["category"])
                                                 for im, v in zip(images, vid)],
-            "(c) searched, true-shape template": [fit_image(im, g.spectrum, model=shaped[v]) for im, v in zip(images, vid)],
+            "(c) searched, true-shape template": [fit_image(im, g.spectrum, model=shaped[v])
+                                                  for im, v in zip(images, vid)],
             "(d) true pose, category template": fit_gallery(g, cache, known=known, boxes={}).fits,
             "(e) true pose, true-shape template": [at_truth(i, shaped[v]) for i, v in enumerate(vid)]}
     out = {}
@@ -120,14 +121,16 @@ def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
-    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser()))
+    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
+                    or str(Path("~/.cache/vmatch/fits").expanduser()))
     ap.add_argument("--skip-recognition", action="store_true")
     a = ap.parse_args()
     apollo = Path(a.data) / "apollo-dev"
 
     rows = class_at_truth(apollo / "pose")
     print("1. apollo-dev/pose: right class (of the manifest's category), 40 images")
-    print(f"{'category':>9} {'n':>3} {'L/H range':>11} {'search':>7} {'from the true pose':>19}   chosen from the true pose")
+    print(f"{'category':>9} {'n':>3} {'L/H range':>11} {'search':>7} {'from the true pose':>19}"
+          "   chosen from the true pose")
     for cat in sorted({r["category"] for r in rows}):
         rs = [r for r in rows if r["category"] == cat]
         lh = [r["lh"] for r in rs]

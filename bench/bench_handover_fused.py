@@ -118,7 +118,8 @@ def _stability(root: Path, n: int, drop: int = 3) -> None:
         accs.append(np.mean([got.get(s.id) == hs.truth[s.id] for s in tpl]))
     a = np.asarray(accs)
     print(f"\ncycles-dev tunnel without {drop} random vehicles, {n} subsets, default method: accuracy mean "
-          f"{a.mean():.3f}, median {np.median(a):.3f}, min {a.min():.3f}, subsets >= {TARGET}: {(a >= TARGET).mean():.0%}")
+          f"{a.mean():.3f}, median {np.median(a):.3f}, min {a.min():.3f}, "
+          f"subsets >= {TARGET}: {(a >= TARGET).mean():.0%}")
 
 
 if __name__ == "__main__":

@@ -19,12 +19,14 @@ Sets (read in place from ../shared/data, never copied):
 Modes: ``box`` (the given box), ``jitter`` (five boxes per image: centre moved by up to 4 %
 of the box, each side scaled by 0.93-1.08, seeded), ``nobox`` (the vehicle located by the
 fit), ``fill`` (no box either, the image cropped to the box plus ``FILL_MARGIN`` on each side:
-a vehicle filling the photo; manifest sets only). Printed per set and mode: median azimuth error, share within 20 deg (and 30 deg for
+a vehicle filling the photo; manifest sets only). Printed per set and mode: median azimuth error, share
+within 20 deg (and 30 deg for
 ``rear``), median elevation error, right class, median / p90 whole-fit time and the median
 of each stage; for ``jitter`` also the median per-image spread (the largest angular
 distance between an image's five azimuths). Errors are angular distances on the circle.
 ``--adapt-shape``: the fit also tries the leading templates stretched in height
-(engine.templates.shape), its ``shape`` stage printed. ``--views``: each fit also gets its template views (engine.matching.template_views), printed as
+(engine.templates.shape), its ``shape`` stage printed. ``--views``: each fit also gets its template views
+(engine.matching.template_views), printed as
 the ``views`` stage beside the fit's own time.
 """
 

@@ -6,7 +6,8 @@ For synthetic frames of 320x240 and 640x480 (sedan and SUV, clutter, noise, a hi
 it prints medians in ms of: the work view (crop + G-buffer render; above FIT_MAX_SIDE also
 the area-averaged basis), uniform albedo (Eqs. 1.3-1.5), SH lighting (Eq. 1.6), the albedo
 map + raw texels, its regularised version for matching (``reg``:
-engine.photometry.albedo_map.regularised_albedo), and the whole ``fit_image`` with a known model and pose (which also renders
+engine.photometry.albedo_map.regularised_albedo), and the whole ``fit_image`` with a known model and pose
+(which also renders
 the match crop and scores Eq. 1.1 of the pose), plus the albedo error of each frame.
 """
 
@@ -61,7 +62,8 @@ def main() -> None:
             s = render_image(tpl, pose, K, albedo, sh, background="clutter", noise_std=0.004, highlight=0.4)
             box = projected_box(tpl, pose, K)
             wv, t_view = timed(lambda: work_view(s.image, K, tpl, pose, box), a.repeat)
-            (est, vals, B, _), t_alb = timed(lambda: estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure), a.repeat)
+            (est, vals, B, _), t_alb = timed(
+                lambda: estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure), a.repeat)
             l, t_light = timed(lambda: estimate_lighting(vals, B, est.albedo, est.inliers), a.repeat)
             F = tpl.render.n_triangles
             valid = ~wv.gbuf.edges if wv.pure is None else (~wv.gbuf.edges & wv.pure)

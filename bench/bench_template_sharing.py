@@ -85,7 +85,8 @@ def main() -> None:
     ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
     ap.add_argument("--sets", default="apollo,cycles")
     ap.add_argument("--quick", action="store_true", help="only the own choice and the built template views")
-    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser()))
+    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
+                    or str(Path("~/.cache/vmatch/fits").expanduser()))
     a = ap.parse_args()
     cache = FitCache(a.cache_dir)
     dirs = {"apollo": Path(a.data) / "apollo-dev" / "galleries", "cycles": Path(a.data) / "cycles-dev" / "galleries"}

@@ -18,7 +18,7 @@ import sqlite3
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +93,7 @@ class Gallery:
         con.close()
 
     def _write(self, con, vs: np.ndarray) -> None:
-        now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")
+        now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S.%f")
         gal, img, desc = [], [], []
         nb = len(self.bases)
         rng = np.random.default_rng([self.seed, int(vs[0]), 1])

@@ -1,7 +1,8 @@
 """``vmatch evaluate recognition|verification|handover DIR [--out REPORT_DIR]``: the experiments.
 
 Each experiment lives in its own module (``app.cli.evaluate_recognition``,
-``app.cli.evaluate_verification`` and ``app.cli.evaluate_handover``), each exposing ``register(subparsers)`` for its sub-command.
+``app.cli.evaluate_verification`` and ``app.cli.evaluate_handover``), each exposing ``register(subparsers)``
+for its sub-command.
 """
 
 from __future__ import annotations

@@ -72,7 +72,8 @@ def run(args) -> dict:
     from engine.evaluation.recognition_eval import METHODS, run_recognition
 
     methods = parse_methods(args.methods, METHODS, "evaluate recognition")
-    out = Path(args.out) if args.out else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapt_shape)
+    out = (Path(args.out) if args.out
+           else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapt_shape))
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                            progress=sys.stderr.isatty(), known_poses=args.known_poses,
                            use_boxes=not args.no_boxes, template_views=not args.own_template,

@@ -39,7 +39,8 @@ def register(sub) -> None:
     p.add_argument("--same-at", type=float, default=DEFAULT_SAME_AT,
                    help=f"saved calibration: p_same at or above which a pair is 'same' (default {DEFAULT_SAME_AT})")
     p.add_argument("--different-at", type=float, default=DEFAULT_DIFFERENT_AT,
-                   help=f"saved calibration: p_same at or below which a pair is 'different' (default {DEFAULT_DIFFERENT_AT})")
+                   help="saved calibration: p_same at or below which a pair is 'different' "
+                        f"(default {DEFAULT_DIFFERENT_AT})")
     add_fit_options(p)
     p.set_defaults(func=run)
 

@@ -55,7 +55,8 @@ def register(sub) -> None:
 
     m.add_argument("--method", choices=METHODS, default="full")
     m.add_argument("--compare", choices=COMPARE, default=DEFAULT_COMPARE,
-                   help="compare the relit reference with the target re-rendered by its own fit (default) or with the target image")
+                   help="compare the relit reference with the target re-rendered by its own fit (default) "
+                        "or with the target image")
     m.add_argument("--calibration", default=None, metavar="FILE",
                    help="calibration for p_same and the decision (default: the packaged one of the spectrum)")
     m.add_argument("--out", default=None, metavar="DIR", help="write relit.png, target_rerendered.png, residual.png")

@@ -39,8 +39,10 @@ def register(sub) -> None:
     p.add_argument("--spectrum", default="visible", choices=("visible", "nir"))
     p.add_argument("--albedo", default=None, help="body albedo R,G,B (nir: one number); default 0.6,0.1,0.1 / 0.5")
     p.add_argument("--sh", default=None, help="lighting as JSON: C lists of 9 SH coefficients")
-    p.add_argument("--light-azimuth", type=float, default=None, help="degrees in the image, 0 = from the right, 90 = from the top")
-    p.add_argument("--light-elevation", type=float, default=None, help="degrees towards the camera (90 = from the camera)")
+    p.add_argument("--light-azimuth", type=float, default=None,
+                   help="degrees in the image, 0 = from the right, 90 = from the top")
+    p.add_argument("--light-elevation", type=float, default=None,
+                   help="degrees towards the camera (90 = from the camera)")
     p.add_argument("--light-intensity", type=float, default=None)
     p.add_argument("--ambient", type=float, default=None)
     p.add_argument("--background", default="black", choices=("black", "grey", "gradient", "clutter"))

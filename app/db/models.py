@@ -10,7 +10,7 @@ thumbnail, the contract's fit JSON and ``Fit.dumps()`` (albedo map, pose, lighti
 from __future__ import annotations
 
 import uuid
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from sqlalchemy import (
     JSON,
@@ -44,7 +44,7 @@ def new_id() -> str:
 
 
 def utcnow() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 class UTCDateTime(TypeDecorator):
@@ -56,12 +56,12 @@ class UTCDateTime(TypeDecorator):
 
     def process_bind_param(self, value, dialect):
         if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=timezone.utc)
-        return None if value is None else value.astimezone(timezone.utc)
+            value = value.replace(tzinfo=UTC)
+        return None if value is None else value.astimezone(UTC)
 
     def process_result_value(self, value, dialect):
         if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=timezone.utc)
+            value = value.replace(tzinfo=UTC)
         return value
 
 
@@ -79,7 +79,7 @@ class Gallery(Base):
     spectrum: Mapped[str] = mapped_column(String(16), nullable=False)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
 
-    images: Mapped[list["Image"]] = relationship(back_populates="gallery", cascade="all, delete-orphan",
+    images: Mapped[list[Image]] = relationship(back_populates="gallery", cascade="all, delete-orphan",
                                                  passive_deletes=True)
 
     __table_args__ = (UniqueConstraint("name"),)
@@ -111,7 +111,7 @@ class Image(Base):
     job_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
     gallery: Mapped[Gallery] = relationship(back_populates="images")
-    descriptor: Mapped["FitDescriptor | None"] = relationship(cascade="all, delete-orphan", passive_deletes=True,
+    descriptor: Mapped[FitDescriptor | None] = relationship(cascade="all, delete-orphan", passive_deletes=True,
                                                               uselist=False)
 
     __table_args__ = (
@@ -169,7 +169,7 @@ class Job(Base):
     lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
     attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=0, server_default="0")
 
-    inputs: Mapped[list["JobInput"]] = relationship(cascade="all, delete-orphan", passive_deletes=True,
+    inputs: Mapped[list[JobInput]] = relationship(cascade="all, delete-orphan", passive_deletes=True,
                                                     order_by="JobInput.position")
 
     __table_args__ = (Index("ix_jobs_state", "state"),)

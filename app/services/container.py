@@ -46,7 +46,7 @@ class Services:
     extras: dict = field(default_factory=dict)
 
     @classmethod
-    def start(cls, settings: Settings, runner: JobRunner | None = None) -> "Services":
+    def start(cls, settings: Settings, runner: JobRunner | None = None) -> Services:
         """Open the database, apply migrations, fail jobs a previous process left unfinished
         (embedded runner only). ``runner`` defaults to the one ``VMATCH_JOB_BACKEND`` names."""
         settings.data_dir.mkdir(parents=True, exist_ok=True)

@@ -42,7 +42,7 @@ class EnrollOptions:
 
     @classmethod
     def build(cls, gallery: Gallery, uploads: list[Upload], *, bboxes: list[str] | None, spectrum: str | None,
-              intrinsics: str | None, model: str | None, pose: str | None) -> "EnrollOptions":
+              intrinsics: str | None, model: str | None, pose: str | None) -> EnrollOptions:
         """Per-image fit options; one bbox serves every image, else one per image in order."""
         if spectrum is not None and spectrum != gallery.spectrum:
             raise InputError(f"gallery {gallery.name!r} holds {gallery.spectrum} images; "

@@ -18,9 +18,9 @@ import numpy as np
 from app.services.previews import PreviewStore
 from app.services.uploads import Upload
 from engine.core.errors import InputError
-from engine.matching.fit import Fit, fit_image
+from engine.matching.fit import Fit
 from engine.matching.previews import preview_overlay, preview_rerendered
-from engine.matching.template_views import with_template_views
+from engine.matching.recipe import FitRecipe
 
 PREVIEW_LONG_SIDE = 1280
 
@@ -44,17 +44,22 @@ def _blank(text: str | None) -> str | None:
     return text if text is not None and text.strip() else None
 
 
+def fit_recipe(settings) -> FitRecipe:
+    """The service's fit (engine.matching.recipe): ``VMATCH_ADAPTED_SHAPE`` (the search tries
+    stretched heights, engine.templates.shape) and ``VMATCH_TEMPLATE_VIEWS`` (every searched
+    image fitted under each shared car template too, engine.matching.template_views)."""
+    return FitRecipe(adapted_shape=settings.adapted_shape, template_views=settings.template_views)
+
+
 def fit_upload(upload: Upload, opts: FitOptions, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
-    """Decode and fit one upload as the service's ``settings`` say; returns (fit, decoded
-    image). Engine errors pass through. ``with_views``: also fit it under every shared car
-    template when ``VMATCH_TEMPLATE_VIEWS`` is on (engine.matching.template_views), what
-    matching and recognition compare when both sides have them; the search tries stretched
-    heights when ``VMATCH_ADAPTED_SHAPE`` is on (engine.templates.shape)."""
+    """Decode and fit one upload with the service's recipe (``fit_recipe(settings)``); returns
+    (fit, decoded image). Engine errors pass through. ``with_views`` False leaves the template
+    views out even when the settings ask for them (a probe gets them later, only when the
+    enrolled fits have them: ``fit_recipe(settings).add_views``)."""
     image = upload.decode(opts.spectrum)
-    fit = fit_image(image, opts.spectrum, bbox=_blank(opts.bbox), intrinsics=_blank(opts.intrinsics),
-                    model=_blank(opts.model), pose=_blank(opts.pose), stretch=settings.adapted_shape)
-    if with_views and settings.template_views:
-        with_template_views(image, fit)
+    recipe = fit_recipe(settings) if with_views else fit_recipe(settings).without_views()
+    fit = recipe.fit(image, opts.spectrum, bbox=_blank(opts.bbox), intrinsics=_blank(opts.intrinsics),
+                     model=_blank(opts.model), pose=_blank(opts.pose))
     return fit, image
 
 

@@ -5,7 +5,8 @@ Conventions: a job is *claimed* with one conditional UPDATE (``queued``, or ``ru
 expired lease, and fewer than ``max_attempts`` claims so far): it becomes ``running`` with
 ``worker`` = the claimant and ``lease_until`` = now + ``lease_s``, and ``attempts`` goes up by
 one. The owner renews the lease (``renew``, every lease/3 seconds) and makes every commit
-conditional on still owning it (``hold``, the transaction's first statement), so a worker that lost its lease (paused past it,
+conditional on still owning it (``hold``, the transaction's first statement), so a worker that lost its lease
+(paused past it,
 another took over) stops without writing. A lease of ``None`` (the embedded thread runner)
 never expires: such jobs are the server process's own (see ``jobs.fail_interrupted_jobs``).
 Times are UTC datetimes from the claimant's clock; machines need synchronised clocks (NTP),
@@ -124,7 +125,7 @@ class Heartbeat:
         self.lost = threading.Event()
         self._thread = threading.Thread(target=self._loop, name=f"vmatch-lease-{job_id[:8]}", daemon=True)
 
-    def __enter__(self) -> "Heartbeat":
+    def __enter__(self) -> Heartbeat:
         self._thread.start()
         return self
 

@@ -30,14 +30,13 @@ from sqlalchemy import select
 
 from app.db.models import FitDescriptor, Image
 from app.services.enrollment import enrolled_ids
-from app.services.fitting import FitOptions, fit_json, fit_upload, overlay_preview
+from app.services.fitting import FitOptions, fit_json, fit_recipe, fit_upload, overlay_preview
 from app.services.retrieval import retrieval_for
 from app.services.uploads import Upload
 from engine.core.errors import NotFoundError
 from engine.decision.residuals import part_residuals, preview_residual
 from engine.matching.fit import Fit
 from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
-from engine.matching.template_views import with_template_views
 from engine.retrieval.compact import COMPACT_METHODS, CompactFit
 from engine.retrieval.descriptor import query_vector
 from engine.retrieval.rerank import compact_nmd_many
@@ -138,8 +137,8 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     t_load = time.perf_counter()
     # The probe's template views only help against enrolled fits that have them (not those
     # enrolled before views existed, nor compact fits): about 2 s saved otherwise.
-    if services.settings.template_views and any(getattr(f, "template_views", None) for f in fits):
-        with_template_views(image, probe)
+    if any(getattr(f, "template_views", None) for f in fits):
+        fit_recipe(services.settings).add_views(image, probe)
     t2 = time.perf_counter()
     probe_ms, load_ms = 1e3 * ((t_fit - t0) + (t2 - t_load)), 1e3 * (t_load - t_fit)  # views count as fitting
     ranked = rank(probe, candidates, fits, method)
@@ -150,7 +149,8 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
         m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
-    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method, "compared": sum(f is not None for f in fits),
+    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method,
+            "compared": sum(f is not None for f in fits),
             "timings_ms": {"probe_fit": probe_ms, "load": load_ms, "rank": 1e3 * (t3 - t2),
                            "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
 

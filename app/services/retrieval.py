@@ -14,7 +14,8 @@ those rows, so the API stays stateless:
     leave the index, and the search is repeated if deletions left it short of candidates.
 
 ``Retrieval.candidates(spectrum, query, k)`` (the probe's
-engine.retrieval.descriptor.query_vector: visibility-weighted inner product search) -> (list of ``Candidate`` nearest first,
+engine.retrieval.descriptor.query_vector: visibility-weighted inner product search) -> (list of ``Candidate``
+nearest first,
 ``{"search": ms, "load": ms, "indexed": images in the index}``).
 """
 

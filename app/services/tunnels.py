@@ -158,11 +158,13 @@ class TunnelService:
             taken = set(s.scalars(select(TunnelMatch.up_label).where(
                 TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_camera == a.camera,
                 TunnelMatch.up_label.is_not(None))).all())
-            for e in s.scalars(select(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.camera == a.camera,
+            for e in s.scalars(select(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id,
+                                                          TunnelEvent.camera == a.camera,
                                                           TunnelEvent.t >= last - lim.t_max - pm.step_s)
                                .order_by(TunnelEvent.t, TunnelEvent.label)):
                 pm.add_candidate(_sighting(e), taken=e.label in taken)
-            for e in s.scalars(select(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.camera == b.camera,
+            for e in s.scalars(select(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id,
+                                                          TunnelEvent.camera == b.camera,
                                                           TunnelEvent.t >= last)
                                .order_by(TunnelEvent.t, TunnelEvent.label)):
                 pm.add_template(_sighting(e))

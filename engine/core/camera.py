@@ -54,12 +54,12 @@ class Intrinsics:
     height: int
 
     @classmethod
-    def default(cls, width: int, height: int) -> "Intrinsics":
+    def default(cls, width: int, height: int) -> Intrinsics:
         f = 1.2 * max(width, height)
         return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
 
     @classmethod
-    def parse(cls, text: str, width: int, height: int) -> "Intrinsics":
+    def parse(cls, text: str, width: int, height: int) -> Intrinsics:
         """Parse ``"fx,fy,cx,cy"``; raises InputError with a sentence on bad text."""
         try:
             vals = [float(x) for x in str(text).split(",")]
@@ -76,7 +76,7 @@ class Intrinsics:
         """The 3x3 camera matrix."""
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
-    def scaled(self, s: float) -> "Intrinsics":
+    def scaled(self, s: float) -> Intrinsics:
         """Intrinsics of the same camera for an image resized by ``s`` (pixel centres kept).
 
         A pixel centre u maps to (u + 0.5) * s - 0.5, so cx' = (cx + 0.5) * s - 0.5.
@@ -86,7 +86,7 @@ class Intrinsics:
             max(1, int(round(self.width * s))), max(1, int(round(self.height * s))),
         )
 
-    def cropped(self, x0: int, y0: int, width: int, height: int) -> "Intrinsics":
+    def cropped(self, x0: int, y0: int, width: int, height: int) -> Intrinsics:
         """Intrinsics of the crop whose top-left pixel is (x0, y0) in this image."""
         return Intrinsics(self.fx, self.fy, self.cx - x0, self.cy - y0, int(width), int(height))
 
@@ -138,7 +138,7 @@ class Pose:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Pose":
+    def from_dict(cls, d: dict) -> Pose:
         """Build from ``{"R", "t"}`` or from ``{"azimuth_deg", "elevation_deg", "distance_m"}``.
 
         Raises InputError with a sentence for anything else (wrong shapes, non-finite numbers,
@@ -171,7 +171,7 @@ class Pose:
         raise InputError("pose must hold 'R' and 't', or azimuth_deg, elevation_deg and distance_m")
 
     @classmethod
-    def parse(cls, text: str) -> "Pose":
+    def parse(cls, text: str) -> Pose:
         """Parse pose JSON text (see ``from_dict``); malformed JSON raises InputError."""
         try:
             d = json.loads(text)

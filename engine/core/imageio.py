@@ -69,7 +69,7 @@ def to_float(img: np.ndarray, channels: int, name: str = "image", min_side: int 
     if min(h, w) < min_side:
         raise InputError(f"{name} is {w}x{h} pixels; vmatch needs at least {min_side} pixels on each side")
     if img.dtype == np.uint8:
-        f = img.astype(np.float32) / 255.0
+        f: np.ndarray = img.astype(np.float32) / 255.0
     elif img.dtype == np.uint16:
         f = img.astype(np.float32) / 65535.0
     elif img.dtype in (np.float32, np.float64):

@@ -42,7 +42,7 @@ class LabeledMesh:
     def n_triangles(self) -> int:
         return int(len(self.faces))
 
-    def scaled(self, scale, key: str) -> "LabeledMesh":
+    def scaled(self, scale, key: str) -> LabeledMesh:
         """This mesh stretched per axis of the vehicle frame by ``scale`` (sx, sy, sz) about the
         origin, the same faces and parts, under ``key``. Corner normals are turned by S^-T (a
         linear map x -> S x): exact for the area-weighted average within a crease group, and

@@ -43,9 +43,9 @@ def sh_basis(normals: np.ndarray) -> np.ndarray:
     """
     n = np.asarray(normals, dtype=np.float64)
     if n.shape == (3,):  # one direction (the light searches call this thousands of times)
-        x, y, z = (float(c) for c in n)
-        return np.array([_C0, _C1 * y, _C1 * z, _C1 * x, _C2 * x * y, _C2 * y * z, _C20 * (3 * z * z - 1),
-                         _C2 * x * z, _C22 * (x * x - y * y)])
+        a, b, c = (float(v) for v in n)  # x, y, z
+        return np.array([_C0, _C1 * b, _C1 * c, _C1 * a, _C2 * a * b, _C2 * b * c, _C20 * (3 * c * c - 1),
+                         _C2 * a * c, _C22 * (a * a - b * b)])
     x, y, z = n[..., 0], n[..., 1], n[..., 2]
     return np.stack([
         np.full_like(x, _C0),

@@ -198,7 +198,8 @@ def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "c
         if b > 0:
             raise InputError(f"{w}: 'b' must be <= 0 (a larger NMD can never make 'same' likelier)")
         extra = {k: v for k, v in m.items() if k not in ("a", "b", "gamma", "prior")}
-        out[str(name)] = MethodCalibration(_number(m, "a", w), b, _number({"gamma": m.get("gamma", 1.0)}, "gamma", w, 0, 10),
+        out[str(name)] = MethodCalibration(_number(m, "a", w), b,
+                                           _number({"gamma": m.get("gamma", 1.0)}, "gamma", w, 0, 10),
                                            _number({"prior": m.get("prior", 0.5)}, "prior", w, 0.001, 0.999), extra)
     th = obj.get("thresholds", {})
     if not isinstance(th, dict):

@@ -67,8 +67,9 @@ from .report import write_recognition_report
 
 __all__ = [  # the experiment, plus the folder and cache helpers it is used with
     "METHODS", "CMC_RANKS", "RecognitionRates", "recognition_rates", "expected_rank1", "expected_cmc",
-    "distance_matrix", "distance_matrices", "engine_distances", "retrieval_metrics", "comparable_fraction", "nan_as_inf",
-    "FitOutcome", "fit_gallery", "pose_agreement", "run_recognition", "FitCache", "engine_version_tag", "IMAGE_SUFFIXES",
+    "distance_matrix", "distance_matrices", "engine_distances", "retrieval_metrics", "comparable_fraction",
+    "nan_as_inf", "FitOutcome", "fit_gallery", "pose_agreement", "run_recognition", "FitCache", "engine_version_tag",
+    "IMAGE_SUFFIXES",
     "GallerySet", "KnownView", "load_galleries", "load_known_views", "load_boxes", "read_gallery_image",
 ]
 

@@ -206,14 +206,16 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
                         f"NMD matrix, {METHOD_LABELS.get(m, m)}")
     plot_rate_vs_gallery_size(out / "recognition_vs_gallery_size.png",
                               {m: rates[m].rank1_by_gallery_size for m in methods},
-                              f"Rank-1 rate against gallery size\n{result['n_vehicles']} vehicles, {result['n_images']} images"
+                              "Rank-1 rate against gallery size\n"
+                              f"{result['n_vehicles']} vehicles, {result['n_images']} images"
                               + (", known poses" if result.get("poses") == "known" else ""))
     plot_cmc(out / "cmc_k1.png", {m: rates[m].cmc_k1 for m in methods}, "CMC at gallery size 1")
     plot_roc(out / "roc.png", {m: matrix_pairs(matrices[m], gallery.labels) for m in methods},
              "ROC of every (probe, gallery image) pair")
 
     ks = sorted(next(iter(rates.values())).rank1_by_gallery_size)
-    head = (["method"] + [f"k={k}" for k in ks] + [f"rank-{r} (k=1)" for r in range(1, len(rates[methods[0]].cmc_k1) + 1)]
+    head = (["method"] + [f"k={k}" for k in ks]
+            + [f"rank-{r} (k=1)" for r in range(1, len(rates[methods[0]].cmc_k1) + 1)]
             + ["mAP", "AUC", "EER", "TAR@FAR 1%", "comparable pairs"])
     mj = result["methods"]
     rows = [[m] + [pct(rates[m].rank1_by_gallery_size[k]) for k in ks] + [pct(x) for x in rates[m].cmc_k1]

@@ -166,7 +166,8 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
             pass
     seconds = time.perf_counter() - t0
     names = gallery.image_names()
-    boxes_text = ("known poses" if known_poses else "located" if not boxes else "given" if len(boxes) == len(gallery.paths)
+    boxes_text = ("known poses" if known_poses else "located" if not boxes
+                  else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}")
     templates_text = "shared" if template_views and not known_poses else "own"
     shape_text = "adapted" if adapt_shape and not known_poses else "template"

@@ -53,7 +53,7 @@ class EigenImages:
     basis: np.ndarray
 
     @classmethod
-    def fit(cls, crops: list[np.ndarray], n_components: int = 40, size: tuple[int, int] = (32, 32)) -> "EigenImages":
+    def fit(cls, crops: list[np.ndarray], n_components: int = 40, size: tuple[int, int] = (32, 32)) -> EigenImages:
         """Train on crops that are NOT among the ones later compared."""
         if len(crops) < 2:
             raise InputError("eigenimages need at least 2 training crops")

@@ -342,10 +342,10 @@ class PairModel:
         self.matched += p_matched
         self.finalized += n_final
 
-    def copy(self) -> "PairModel":
+    def copy(self) -> PairModel:
         return PairModel(self.directions, self.to_dict())
 
-    def with_window(self, r: np.ndarray, z: np.ndarray, extras: dict, zd: np.ndarray, xd: dict) -> "PairModel":
+    def with_window(self, r: np.ndarray, z: np.ndarray, extras: dict, zd: np.ndarray, xd: dict) -> PairModel:
         """A copy that also believes the window's tentative matches (hard EM): residuals ``r``
         of the assigned pairs enter by their robust moments (median and 1.4826 * MAD, so the
         wrong assignments of a cold start do not widen the spread), signatures and stage-2

@@ -6,8 +6,8 @@
      With both given the search is skipped; ``model_scores`` is then empty and
      ``chamfer_px`` is Eq. 1.1 of the given pose (``pose_search.score_pose``; null where
      that module is missing).
-  2. Work view (``engine.matching.work_view``): the projected template's box plus an 8 % margin, at native resolution up to
-     ``FIT_MAX_SIDE`` (400 px; larger crops are area-downsampled together with the harmonic
+  2. Work view (``engine.matching.work_view``): the projected template's box plus an 8 % margin, at native
+     resolution up to ``FIT_MAX_SIDE`` (400 px; larger crops are area-downsampled together with the harmonic
      basis images, see WorkView, so the image model stays exact).
   3. Uniform albedo (engine.photometry.reflectance, Eqs. 1.3-1.5), SH lighting (engine.photometry.lighting,
      Eqs. 1.6-1.7), per-texel albedo map and raw texel colours (engine.photometry.albedo_map) on it.
@@ -95,7 +95,7 @@ class Fit(TemplateById):
     albedo: np.ndarray
     sh: np.ndarray
     spectrum: str
-    bbox: tuple[int, int, int, int]
+    bbox: tuple[int, ...]  # (x, y, w, h)
     timings_ms: dict
     albedo_map: np.ndarray
     albedo_count: np.ndarray
@@ -136,7 +136,7 @@ class Fit(TemplateById):
             self.match_albedo = regularised_albedo(self.texel_map, self.template.render, self.albedo)
         return self.match_albedo
 
-    def without_views(self) -> "Fit":
+    def without_views(self) -> Fit:
         """This fit without its template views (its own template's comparison only), sharing
         its arrays; a render cache of its own."""
         return replace(self, template_views={}, _cache={})
@@ -193,7 +193,7 @@ class Fit(TemplateById):
         views = {f"view:{t}": np.frombuffer(v.dumps(), dtype=np.uint8) for t, v in self.template_views.items()}
         buf = io.BytesIO()
         np.savez_compressed(
-            buf, **views, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+            buf, **views, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),  # type: ignore[arg-type]
             albedo_map=self.albedo_map.astype(np.float32), albedo_count=self.albedo_count.astype(np.int32),
             raw_texels=self.raw_texels.astype(np.float32), raw_count=self.raw_count.astype(np.int32),
             match_albedo=self.comparable_albedo().astype(np.float32),
@@ -204,7 +204,7 @@ class Fit(TemplateById):
         return buf.getvalue()
 
     @classmethod
-    def loads(cls, data: bytes, template: Template | None = None) -> "Fit":
+    def loads(cls, data: bytes, template: Template | None = None) -> Fit:
         """Rebuild a fit stored with ``dumps``; ``template`` overrides the lookup by id."""
         try:
             z = np.load(io.BytesIO(data), allow_pickle=False)

@@ -348,7 +348,7 @@ def _rgb(a: np.ndarray) -> np.ndarray:
 def _over(img: np.ndarray, target: Fit, mask: np.ndarray) -> np.ndarray:
     out = 0.5 * _rgb(target.crop).astype(np.float32)
     veh = target.crop_gbuf().mask
-    chk = checker(*mask.shape, cell=6)
+    chk = checker(mask.shape[0], mask.shape[1], cell=6)
     out[veh & ~mask] = chk[veh & ~mask]
     out[mask] = np.clip(_rgb(np.nan_to_num(img))[mask], 0, 1)
     return out

@@ -274,7 +274,7 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, n_rounds: int = 
     return est
 
 
-def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, **kw) -> "AlbedoEstimate":
+def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, **kw) -> AlbedoEstimate:
     """Fit only the samples in boolean ``subset`` (one paint tone, the sunlit mode) and express
     the inliers over all samples again. The light stays held above the horizon if ``up`` is
     given, and the subset is not split a second time."""
@@ -286,7 +286,8 @@ def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, **kw) -> "Al
 
 
 def estimate_albedo_from_render(image: np.ndarray, gbuf: RenderOutput, basis: np.ndarray | None = None,
-                                valid: np.ndarray | None = None, max_pixels: int = 10000, **kw) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:
+                                valid: np.ndarray | None = None, max_pixels: int = 10000,
+                                **kw) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:
     """``estimate_albedo`` over the body pixels of ``image`` seen through ``gbuf``.
 
     Returns (estimate, values, basis rows, flat pixel indices) so the lighting fit can reuse

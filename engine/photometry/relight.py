@@ -83,7 +83,7 @@ class TriangleSums:
 
     @classmethod
     def build(cls, image: np.ndarray, gbuf: RenderOutput, sh: np.ndarray | None,
-              valid: np.ndarray) -> "TriangleSums":
+              valid: np.ndarray) -> TriangleSums:
         """``image`` (H, W, C) the target, ``gbuf`` the reference's template in the target's
         pose, ``sh`` the target's lighting (None: S = 1), ``valid`` (H, W) usable pixels."""
         img = np.asarray(image, dtype=np.float64)

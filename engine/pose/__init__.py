@@ -12,8 +12,8 @@ evidence into a calibrated trust in the answer.
 from .chamfer import ChamferScore, draw_overlay
 from .locate import LocatedBox, locate_vehicle
 from .scoring import score_pose
-from .search import PoseEstimate, recover_pose
+from .search import PoseEstimate, PoseSearchSettings, recover_pose
 from .work_frame import WorkFrame, make_work_frame
 
-__all__ = ["ChamferScore", "LocatedBox", "PoseEstimate", "WorkFrame", "draw_overlay", "locate_vehicle",
+__all__ = ["ChamferScore", "LocatedBox", "PoseEstimate", "PoseSearchSettings", "WorkFrame", "draw_overlay", "locate_vehicle",
            "make_work_frame", "recover_pose", "score_pose"]

@@ -161,7 +161,8 @@ def appearance_terms(image: np.ndarray, template: Template, pose: Pose, K: Intri
 
 def shading_factor(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
     """``1 + RESIDUAL_WEIGHT * min(residual, 1) + WINDOW_WEIGHT * min(window ratio, 2)
-    + LAMP_WEIGHT * lamp term``, in [0.85, 2.15] (lower = more consistent): what ``engine.pose.choice`` multiplies an edge distance
+    + LAMP_WEIGHT * lamp term``, in [0.85, 2.15] (lower = more consistent): what ``engine.pose.choice``
+    multiplies an edge distance
     by. The caps keep a view with nothing to judge (too little body in sight: inf, no lamp
     term) at the worst factor, 2, rather than infinite (an infinite model score is not even
     JSON). Worked number: residual 0.10, ratio 0.3 and lamp term -0.2 (red at its rear) give

@@ -48,7 +48,7 @@ class ChamferScore:
     def robust(self) -> float:
         return M2I_WEIGHT * self.m2i + (1.0 - M2I_WEIGHT) * self.i2m
 
-    def scaled(self, s: float) -> "ChamferScore":
+    def scaled(self, s: float) -> ChamferScore:
         """The same distances in pixels of an image ``s`` times as large."""
         return ChamferScore(self.plain * s, self.m2i * s, self.i2m * s, self.n_model, self.n_image)
 

@@ -37,7 +37,8 @@ def coarse_scores(lib: ViewLibrary, em: EdgeMap, box, jit: np.ndarray, views=Non
 
     Placement: ``uv = centre + size * (shift + scale * norm_uv)``, size = sqrt(w h) of the
     box, (shift, scale) the rows of ``jit``; ``views`` selects views (default all), ``stride``
-    thins their points; ``layout`` (V, P, 2) replaces the library's reference layouts. Returns (scores (V, J), placements (V, J, 3) = (u, v, size)).
+    thins their points; ``layout`` (V, P, 2) replaces the library's reference layouts.
+    Returns (scores (V, J), placements (V, J, 3) = (u, v, size)).
     """
     x, y, w, h = box
     size = math.sqrt(max(w * h, 1.0))

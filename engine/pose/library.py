@@ -77,13 +77,13 @@ class PlacedViews:
     box_size: np.ndarray  # (V,) px, sqrt(w h) of the projected box at that distance
     target_offset: np.ndarray  # (V, 2) (target pixel - box centre) / box_size
 
-    def pose_for_box(self, lib: "ViewLibrary", view: int, centre_uv, size_px: float, K: Intrinsics) -> Pose:
+    def pose_for_box(self, lib: ViewLibrary, view: int, centre_uv, size_px: float, K: Intrinsics) -> Pose:
         d = float(self.distance[view]) * float(self.box_size[view]) / max(float(size_px), 1e-6)
         tgt_uv = np.asarray(centre_uv, float) + float(size_px) * self.target_offset[view]
         return aimed_pose(float(lib.azimuth[view]), float(lib.elevation[view]), d, lib.target, K, tgt_uv)
 
 
-def place_views(lib: "ViewLibrary", K: Intrinsics, box) -> PlacedViews:
+def place_views(lib: ViewLibrary, K: Intrinsics, box) -> PlacedViews:
     """Re-project every view's points at the distance the box implies, all views at once.
 
     The reference layouts were drawn from ``2.4 x length``; a vehicle filling a wide-angle

@@ -122,7 +122,8 @@ def rough_placements(wf, templates, stretch: bool = False) -> list:
 def template_box(img, K, box, template) -> tuple[float, float, float, float]:
     """The box ``template``'s own outline gives inside ``box``: the projected box of its best
     quick-searched placement there (the rough step of ``recover_without_box`` for one box and
-    one template at its own height, ``rough_placements``). Why: the box search's prior wants the outline to fill the box, and a box
+    one template at its own height, ``rough_placements``). Why: the box search's prior wants the outline to
+    fill the box, and a box
     cut to another template's outline (a pickup's bed, a compact's short nose) squeezes this one;
     ``box`` itself when nothing usable is found. ``img`` float (H, W, C), ``K`` sized to it."""
     quick = rough_placements(make_work_frame(img, K, box), [template])

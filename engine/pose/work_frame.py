@@ -171,7 +171,7 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     seen = None
     if seen_full is not None:
         seen = cv2.resize(seen_full, (cw, ch), interpolation=cv2.INTER_NEAREST) > 0
-        for em, Kl, t in levels:
+        for em, _Kl, t in levels:
             _mark_unseen(em, cv2.resize(seen.astype(np.uint8), em.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0,
                          UNSEEN_FRAC * t)
     return WorkFrame(Kw, float(np.sqrt(sx * sy)), _to_work(origin, box), levels, seen, origin, (W, H))

@@ -13,7 +13,8 @@ Per view the renderer returns, as numpy arrays of the image size (row 0 = top):
   edges     (H, W)    bool    geometric edges: silhouette, creases (normal jump > 30 deg),
                                 part boundaries and depth discontinuities of visible geometry
 
-Arrays may be read-only views (copy before writing). Conventions are the contract's (see engine.core.camera): a pixel (u, v) of the output holds the
+Arrays may be read-only views (copy before writing). Conventions are the contract's (see engine.core.camera):
+a pixel (u, v) of the output holds the
 surface point that projects to u = fx X/Z + cx, v = fy Y/Z + cy.
 """
 

@@ -98,7 +98,7 @@ class CompactFit(TemplateById):
     _cache: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_fit(cls, fit: Fit) -> "CompactFit":
+    def from_fit(cls, fit: Fit) -> CompactFit:
         """The fit's albedo averaged onto its template's search mesh at the template's own
         height: a compact fit stores no adapted shape (engine.templates.shape; the same
         triangles), so one made here and one loaded back compare alike."""
@@ -134,7 +134,7 @@ class CompactFit(TemplateById):
         return _MAGIC + struct.pack("<I", len(head)) + head + zlib.compress(raw, 3)
 
     @classmethod
-    def loads(cls, data: bytes, template: Template | None = None) -> "CompactFit":
+    def loads(cls, data: bytes, template: Template | None = None) -> CompactFit:
         if not isinstance(data, (bytes, bytearray, memoryview)) or bytes(data[:4]) != _MAGIC:
             raise InputError("stored compact fit is not a vmatch compact fit")
         data = bytes(data)

@@ -38,7 +38,7 @@ class Perturbation:
     phase: np.ndarray
 
     @classmethod
-    def random(cls, rng: np.random.Generator, B: int, channels: int) -> "Perturbation":
+    def random(cls, rng: np.random.Generator, B: int, channels: int) -> Perturbation:
         sig = np.full((N_PARTS, 1), PART_SIGMA)
         sig[PART_BODY] = BODY_SIGMA
         colour = np.exp(rng.normal(0.0, 1.0, (B, N_PARTS, channels)) * sig[None])

@@ -5,7 +5,8 @@
 100 float32 (engine.retrieval.descriptor.index_vectors) that is 400 MB and one search is one
 pass over them (about 0.1-0.2 s on two cores); exact, so the candidates depend only on the vectors.
 ``add(ids, vectors)`` (N,) int64 and (N, D) float32, ``remove(ids)``, ``search(q, k)`` ->
-(ids (k',), scores (k',)) best first (squared distance up, or inner product down), k' = min(k, size); ``contains(ids)``. ``max_id``
+(ids (k',), scores (k',)) best first (squared distance up, or inner product down), k' = min(k, size);
+``contains(ids)``. ``max_id``
 is the largest id ever added: a caller refreshes from a little below it (ids of transactions
 that committed late) and adds only what ``contains`` says is new; adding a held id is refused.
 """

@@ -2,9 +2,11 @@
 
 ``simulate_gallery_set(out_dir)`` writes the contract's galleries layout
 (``OUT/<vehicle_id>/<vehicle_id>_<k>.png``, ``OUT/spectrum.txt``, ``OUT/manifest.json`` with
-the ground truth, ``OUT/boxes.json`` with each vehicle's box as a detector would give it) for 9 vehicles × 6 images: views all round the vehicle (azimuth
+the ground truth, ``OUT/boxes.json`` with each vehicle's box as a detector would give it) for 9 vehicles × 6
+images: views all round the vehicle (azimuth
 ``offset + 60°·k`` ± 15°, so the set covers the full circle), elevation 5–35°, the vehicle
-spanning 40–75 % of the image width (less head-on: the camera stays 1.6 lengths away), a sun in a random direction with random strength,
+spanning 40–75 % of the image width (less head-on: the camera stays 1.6 lengths away), a sun in a random
+direction with random strength,
 ambient and tint, cluttered or gradient backgrounds, a ground shadow, glossy highlights,
 blur and noise. ``spectrum="nir"`` writes the same vehicles as one-channel near-infrared
 images (paint reflectances in NIR) with ``spectrum.txt`` = nir.
@@ -73,7 +75,8 @@ SILVER, WHITE = (0.52, 0.53, 0.55), (0.78, 0.78, 0.76)
 def paper_vehicles() -> list[SimVehicle]:
     """The 9 vehicles of the default set (confuser groups in ``note``)."""
     return [
-        SimVehicle("v0_sedan_red", "sedan", (0.62, 0.07, 0.06), 0.62, note="colour confuser of v1; roof confuser of v2"),
+        SimVehicle("v0_sedan_red", "sedan", (0.62, 0.07, 0.06), 0.62,
+                   note="colour confuser of v1; roof confuser of v2"),
         SimVehicle("v1_sedan_blue", "sedan", (0.07, 0.14, 0.55), 0.40, note="same template as v0, other colour"),
         SimVehicle("v2_sedan_red_white_roof", "sedan", (0.62, 0.07, 0.06), 0.62, WHITE, 0.85,
                    note="two-tone: v0's body colour with a white roof"),

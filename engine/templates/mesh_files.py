@@ -138,7 +138,8 @@ def _mesh_path(jp: Path, spec: dict, where: str) -> Path:
     else:
         cands = [jp.with_suffix(s) for s in MESH_SUFFIXES if jp.with_suffix(s).is_file()]
         if not cands:
-            raise InputError(f"{where}: no mesh beside it ({', '.join(jp.stem + s for s in MESH_SUFFIXES)}) and no 'file'")
+            beside = ", ".join(jp.stem + s for s in MESH_SUFFIXES)
+            raise InputError(f"{where}: no mesh beside it ({beside}) and no 'file'")
         p = cands[0]
     if p.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{where}: mesh file must be one of {', '.join(MESH_SUFFIXES)}")

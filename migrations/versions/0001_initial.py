@@ -6,9 +6,8 @@ Create Date: 2026-12-13 15:00:38.227302
 """
 from __future__ import annotations
 
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = '0001'
 down_revision = None

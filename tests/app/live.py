@@ -33,7 +33,7 @@ class ThreadServer:
                                                     timeout_graceful_shutdown=5))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
-    def __enter__(self) -> "ThreadServer":
+    def __enter__(self) -> ThreadServer:
         self.thread.start()
         t_end = time.monotonic() + 30
         while not self.server.started:

@@ -44,7 +44,8 @@ def _geometry(page, img):
     loc.wait_for(state="visible")
     page.wait_for_function("i => i.complete && i.naturalWidth > 0", arg=loc.element_handle())
     return loc.evaluate("i => { const r = i.getBoundingClientRect();"
-                        " return {x: r.left, y: r.top, w: r.width, h: r.height, nw: i.naturalWidth, nh: i.naturalHeight}; }")
+                        " return {x: r.left, y: r.top, w: r.width, h: r.height,"
+                        " nw: i.naturalWidth, nh: i.naturalHeight}; }")
 
 
 def _expected(g, a, b):
@@ -96,7 +97,8 @@ def test_drag_on_match_reference_fills_the_box_in_natural_pixels(page, images):
     img, field = "#match-reference-preview", "[name=reference_bbox]"
     g = _geometry(page, img)
     assert (g["nw"], g["nh"]) == (W, H) and g["w"] < W / 2  # shown scaled down
-    assert "Drag on the image to draw the vehicle's box (optional)" in page.locator("#match-form .hint").first.inner_text()
+    hint = page.locator("#match-form .hint").first.inner_text()
+    assert "Drag on the image to draw the vehicle's box (optional)" in hint
 
     want = _drag(page, img, (0.3, 0.25), (0.7, 0.75))
     got = _box(page.input_value(field))

@@ -85,7 +85,7 @@ def test_an_unsure_answer_says_why(page, photos):
     and the sentence asks for the vehicle's box."""
     import json
 
-    pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="
+    pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="  # noqa: E501
 
     def fit(confidence):
         return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],

@@ -126,7 +126,7 @@ def test_an_uncertain_fit_asks_for_a_box(page, photos):
     shape is the contract's, its previews one-pixel data URLs."""
     import json
 
-    pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="
+    pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="  # noqa: E501
 
     def fit(confidence, height_scale=1.0):
         return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],

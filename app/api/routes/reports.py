@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import os
 import re
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated
 
@@ -99,7 +99,7 @@ def list_reports(root: ReportsDir):
         kind, methods = _experiment(folder)
         mtime = max(p.stat().st_mtime for p in folder.iterdir())
         out.append(ReportOut(name=folder.name, experiment=kind, url=f"/reports/{folder.name}/",
-                             modified_at=datetime.fromtimestamp(mtime, timezone.utc).isoformat(timespec="seconds"),
+                             modified_at=datetime.fromtimestamp(mtime, UTC).isoformat(timespec="seconds"),
                              files=sum(1 for p in folder.rglob("*") if p.is_file()), methods=methods))
     out.sort(key=lambda r: r.modified_at, reverse=True)
     return out

@@ -59,7 +59,8 @@ def test_recognize_ranks_the_right_gallery_first(client, shot, shot2):
     # top_k cuts the list; the NIR spectrum has nothing enrolled.
     r1 = client.post("/v1/recognize", files=[shot2.part("probe")], data={**known_pose_fields(shot2), "top_k": "1"})
     assert [m["gallery_name"] for m in r1.json()["matches"]] == ["red"]
-    nir = client.post("/v1/recognize", files=[shot2.part("probe")], data={**known_pose_fields(shot2), "spectrum": "nir"})
+    nir = client.post("/v1/recognize", files=[shot2.part("probe")],
+                      data={**known_pose_fields(shot2), "spectrum": "nir"})
     assert nir.status_code == 404 and "nir" in nir.json()["detail"]
 
 
@@ -108,7 +109,7 @@ def test_searched_fits_compare_under_every_car_template(client_factory, shot, sh
 
 
 def _box(s) -> str:
-    ys, xs = np.nonzero((np.abs(s.image - s.image[0, 0]).sum(-1) > 0.1))
+    ys, xs = np.nonzero(np.abs(s.image - s.image[0, 0]).sum(-1) > 0.1)
     return f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}"
 
 

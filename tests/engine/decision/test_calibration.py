@@ -44,7 +44,8 @@ def _draw(model: MethodCalibration, n: int, seed: int):
 def test_answer_has_a_probability_and_a_decision():
     cal = parse_calibration(_record())
     a = cal.answer(0.05, 0.99, 0.99, "full")
-    assert set(a) == {"p_same", "decision"} and 0 <= a["p_same"] <= 1 and a["decision"] in ("same", "different", "unsure")
+    assert set(a) == {"p_same", "decision"} and 0 <= a["p_same"] <= 1
+    assert a["decision"] in ("same", "different", "unsure")
     assert cal.summary()["spectrum"] == "visible" and cal.summary()["data"] == "test"
 
 

@@ -43,7 +43,7 @@ def test_cycles_dev_tunnel_every_method(shared_data, tmp_path):
     res = evaluate_handover(shared_data / "cycles-dev" / "tunnel", tmp_path)
     m = res["methods"]
     assert set(m) == set(METHODS)
-    for name, v in m.items():
+    for v in m.values():
         assert 0.0 <= v["accuracy"] <= 1.0 and v["ms_per_pair"] > 0
     # Measured: signatures_4 0.633, signatures_2 0.667, sift 0.533, eigenimages 0.533,
     # correlation_2d 0.40 (toy proportions, glossy paint, sun/sky: harder than the simulation).

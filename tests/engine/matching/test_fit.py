@@ -18,8 +18,8 @@ from engine.matching.work_view import FIT_MAX_SIDE, WORK_LONG_SIDE, parse_bbox
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 
-FIT_KEYS = {"model", "category", "shape", "confidence", "candidates", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
-            "bbox", "timings_ms", "template_views"}
+FIT_KEYS = {"model", "category", "shape", "confidence", "candidates", "model_scores", "pose", "intrinsics",
+            "chamfer_px", "albedo", "sh", "spectrum", "bbox", "timings_ms", "template_views"}
 
 
 def _synth(model="sedan", size=(320, 240), albedo=(0.6, 0.2, 0.1), light=(30, 40), ambient=0.25,

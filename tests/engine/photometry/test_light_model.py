@@ -34,7 +34,8 @@ def _full_residual(B, I, w, p):
     g = B @ light_weights(d)
     u, v = linear_fit(g, I, w)
     sw = np.sqrt(w)[:, None]
-    return np.concatenate([(sw * (I - u[None] - g[:, None] * v[None])).ravel(), _penalty_of(u, v, len(I), I.mean(0), d)])
+    return np.concatenate([(sw * (I - u[None] - g[:, None] * v[None])).ravel(),
+                           _penalty_of(u, v, len(I), I.mean(0), d)])
 
 
 class TestCardinality:

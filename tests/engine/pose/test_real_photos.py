@@ -1,6 +1,7 @@
 """Pose recovery on vehicles whose shape is not one of our templates (read in place from
 ../shared/data): Kenney toy meshes drawn by our renderer, path-traced Cycles renders of
-them, real KITTI photos and the real vehicle-rear traffic-camera frames. The azimuth error is what is measured (the template cannot
+them, real KITTI photos and the real vehicle-rear traffic-camera frames. The azimuth error is what is
+measured (the template cannot
 be right: these shapes are not ours).
 
 KITTI conventions: ``engine.evaluation.kitti``.

@@ -91,7 +91,7 @@ def test_two_stage_top1_agrees_with_exhaustive_on_a_perturbed_gallery():
     ix = VectorIndex(vecs[0].shape[1] + N_CELLS + 1, metric="ip")
     ix.add(np.arange(len(owner)), index_vectors(np.concatenate(vecs)))
     agree = 0
-    for trial in range(24):
+    for _trial in range(24):
         b = int(rng.integers(len(bases)))
         key = bases[b].model + str(b)
         model, tex, mean, p = stacks[key]

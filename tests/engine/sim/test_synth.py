@@ -137,7 +137,10 @@ def test_shadow_darkens_the_ground_only(sedan, pose, sh3):
 def test_blur_softens_the_silhouette(sedan, pose, sh3):
     a = render_image(sedan, pose, K, [0.6, 0.1, 0.1], sh3, background="grey").image
     b = render_image(sedan, pose, K, [0.6, 0.1, 0.1], sh3, background="grey", blur_px=2.0).image
-    grad = lambda im: np.abs(np.diff(im.mean(2), axis=1)).max()
+
+    def grad(im):
+        return np.abs(np.diff(im.mean(2), axis=1)).max()
+
     assert grad(b) < 0.6 * grad(a)
 
 
