@@ -17,7 +17,7 @@ from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 from engine.templates.shape import stretched
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def vmatch(*args, timeout=180):

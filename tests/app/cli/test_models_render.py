@@ -15,7 +15,7 @@ from app.cli import main
 from engine.core.camera import Intrinsics, Pose, project
 from engine.templates.registry import CATEGORIES, get_template
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(autouse=True)
