@@ -23,9 +23,11 @@ log, "nats"), the sum of independent terms:
 * **re-ranking evidence** (stage 2, only for close calls): the difference of the crops'
   log aspect ratio (height / width: the vehicle's shape, which distance does not change), of
   their log mean grey level (the paint seen through two cameras' lighting: the same-vehicle
-  offset is the pair's relative exposure, learned) and, where both crops are colour, of their
-  chromaticities; each a 1-D Student-t with 4 degrees of freedom (``EXTRA_NU``: a crop cut by
-  the frame edge or a lane change is no rare event), same versus different.
+  offset is the pair's relative exposure, learned), their grey-level distributions once the
+  camera pair's learned photometric response is removed (``grey_map``, engine.handover.
+  photometric) and, where both crops are colour, of their chromaticities; each a 1-D
+  Student-t with 4 degrees of freedom (``EXTRA_NU``: a crop cut by the frame edge or a lane
+  change is no rare event), same versus different.
 
 Every distribution is learned from the data: "different" from all gated pairs seen, "same"
 from the confident matches of this camera pair, each starting from a wide prior worth
@@ -53,15 +55,16 @@ import numpy as np
 
 from engine.core.errors import InputError
 
-PRIOR_WEIGHT = 2.0  # pseudo-vehicles behind every "same vehicle" prior
+from .densities import SIGMA_FLOOR, Gaussian1, GaussianN
+from .photometric import GreyMap
+
 TIMING_PRIOR_SIGMA = 0.3  # the paper's +-30 % speed window, as one standard deviation of log time
 TIMING_PRIOR_WEIGHT = 0.5
-SIGMA_FLOOR = 0.005
 Z_CLIP = 0.995  # correlations are clipped to +-0.995 before atanh (|z| <= 2.99)
 SAME_Z_PRIOR = (math.atanh(0.8), 0.6)  # prior mean and spread of a same pair's Fisher z
 OUTLIER = 0.05  # share of same-vehicle pairs whose appearance looks like a different vehicle's
-EXTRA_FEATURES = ("aspect", "level", "grey_shape", "chroma_rg", "chroma_bg")
-EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_shape": (math.log(0.2), 1.0),
+EXTRA_FEATURES = ("aspect", "level", "grey_map", "chroma_rg", "chroma_bg")
+EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_map": (math.log(0.2), 1.0),
                "chroma_rg": (0.0, 0.5), "chroma_bg": (0.0, 0.5)}  # (mean, sigma) of a same pair
 EXTRA_NU = 4.0  # Student-t tails for the crop measurements: a crop cut by the frame edge is no rare event
 GATE_TOLERANCE_S = 1e-3  # timestamps are rounded: the absolute gate's bounds get a millisecond
@@ -75,115 +78,6 @@ def _check_number(v, what: str) -> float:
     return float(v)
 
 
-@dataclass
-class Gaussian1:
-    """A 1-D Gaussian learned from weighted samples on top of a prior worth ``n0`` samples."""
-
-    mu0: float
-    sigma0: float
-    n0: float = PRIOR_WEIGHT
-    n: float = 0.0
-    s1: float = 0.0
-    s2: float = 0.0
-
-    @property
-    def mu(self) -> float:
-        return (self.n0 * self.mu0 + self.s1) / (self.n0 + self.n)
-
-    @property
-    def sigma(self) -> float:
-        """The spread, blended in log scale: log sigma = (2 n0 log sigma0 + 2 (n - 1) log s) /
-        (2 n0 + 2 (n - 1)) with s the samples' unbiased spread (2 (n - 1): the precision of
-        log s from n samples; one sample says nothing about a spread). A prior sigma0 = 0.3
-        worth n0 = 0.5 and 5 samples of spread 0.04 give exp((1 * log 0.3 + 8 * log 0.04) / 9)
-        = 0.050: wide at first, the data's after a few."""
-        dof = self.n - 1.0
-        if dof <= 1e-9:
-            return max(SIGMA_FLOOR, self.sigma0)
-        m = self.s1 / self.n
-        s2 = max((self.s2 / self.n - m * m) * self.n / dof, SIGMA_FLOOR ** 2)
-        k0, k = 2 * self.n0, 2 * dof
-        return max(SIGMA_FLOOR, math.exp((k0 * math.log(self.sigma0) + k * 0.5 * math.log(s2)) / (k0 + k)))
-
-    @property
-    def dof(self) -> float:
-        """Degrees of freedom behind ``sigma``: the prior's n0 plus n - 1 from the samples."""
-        return self.n0 + max(self.n - 1.0, 0.0)
-
-    @property
-    def sigma_upper(self) -> float:
-        """A spread the data cannot rule out: two standard errors of log sigma above it
-        (sigma * exp(2 / sqrt(2 dof))): 0.04 learned from 5 samples (dof 4.5) gives 0.078,
-        from 50 samples 0.049."""
-        return self.sigma * math.exp(2.0 / math.sqrt(2.0 * self.dof))
-
-    def add(self, x, w=None) -> None:
-        x = np.asarray(x, float).ravel()
-        w = np.ones_like(x) if w is None else np.asarray(w, float).ravel()
-        self.n += float(w.sum())
-        self.s1 += float((w * x).sum())
-        self.s2 += float((w * x * x).sum())
-
-    def logpdf_t(self, x, nu: float | None = None) -> np.ndarray:
-        """The Student-t with ``nu`` (default ``dof``) degrees of freedom and scale ``sigma``: a
-        spread learned from few samples is uncertain itself, so its tails are heavier. With
-        sigma = 0.02 from 4 samples and n0 = 0.5 (dof 3.5), a residual of 3.5 sigma costs
-        6.1 nats below the peak as a Gaussian, 3.4 as this t."""
-        s, nu = self.sigma, self.dof if nu is None else nu
-        u = (np.asarray(x, float) - self.mu) / s
-        c = math.lgamma((nu + 1) / 2) - math.lgamma(nu / 2) - 0.5 * math.log(nu * math.pi) - math.log(s)
-        return c - 0.5 * (nu + 1) * np.log1p(u * u / nu)
-
-    def to_dict(self) -> dict:
-        return {"mu0": self.mu0, "sigma0": self.sigma0, "n0": self.n0, "n": self.n, "s1": self.s1, "s2": self.s2}
-
-
-@dataclass
-class GaussianN:
-    """A D-dimensional Gaussian (full covariance) learned on top of an isotropic prior."""
-
-    mu0: np.ndarray
-    sigma0: float
-    n0: float = PRIOR_WEIGHT
-    n: float = 0.0
-    s1: np.ndarray | None = None
-    s2: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        self.mu0 = np.asarray(self.mu0, float)
-        d = len(self.mu0)
-        self.s1 = np.zeros(d) if self.s1 is None else np.asarray(self.s1, float)
-        self.s2 = np.zeros((d, d)) if self.s2 is None else np.asarray(self.s2, float)
-
-    def params(self) -> tuple[np.ndarray, np.ndarray]:
-        d = len(self.mu0)
-        tot = self.n0 + self.n
-        m = (self.n0 * self.mu0 + self.s1) / tot
-        dm = self.mu0 - m
-        scatter = self.s2 - np.outer(m, self.s1) - np.outer(self.s1, m) + self.n * np.outer(m, m)
-        cov = (self.n0 * (self.sigma0 ** 2 * np.eye(d) + np.outer(dm, dm)) + scatter) / tot
-        return m, cov + SIGMA_FLOOR ** 2 * np.eye(d)
-
-    def add(self, X, w=None) -> None:
-        X = np.asarray(X, float).reshape(-1, len(self.mu0))
-        w = np.ones(len(X)) if w is None else np.asarray(w, float).ravel()
-        self.n += float(w.sum())
-        self.s1 = self.s1 + (w[:, None] * X).sum(0)
-        self.s2 = self.s2 + (w[:, None, None] * X[:, :, None] * X[:, None, :]).sum(0)
-
-    def logpdf(self, X) -> np.ndarray:
-        m, cov = self.params()
-        X = np.asarray(X, float)
-        L = np.linalg.cholesky(cov)
-        z = np.linalg.solve(L, (X - m).reshape(-1, len(m)).T).T
-        ll = -0.5 * (z * z).sum(1) - np.log(np.diag(L)).sum() - 0.5 * len(m) * math.log(2 * math.pi)
-        return ll.reshape(X.shape[:-1])
-
-    def to_dict(self) -> dict:
-        return {"mu0": self.mu0.tolist(), "sigma0": self.sigma0, "n0": self.n0, "n": self.n,
-                "s1": self.s1.tolist(), "s2": self.s2.tolist()}
-
-
 def robust(llr: np.ndarray) -> np.ndarray:
     """log((1 - e) * LR + e): the appearance ratio of a same-vehicle model in which a share
     e = ``OUTLIER`` of same pairs looks like different ones (a lane change, glare), so the
@@ -193,13 +87,15 @@ def robust(llr: np.ndarray) -> np.ndarray:
     return np.logaddexp(a + x, e) - np.logaddexp(a, e + x)
 
 
-def pair_extras(a: dict, b: dict) -> dict[str, float]:
+def pair_extras(a: dict, b: dict, grey_map: GreyMap | None = None) -> dict[str, float]:
     """Stage-2 differences of a template's measurements ``a`` and a candidate's ``b`` (NaN where
-    either lacks one): aspect, level and chromaticities as differences; ``grey_shape`` = log of
-    the RMS difference of the two log grey-quantile vectors after removing their mean offset
-    (the shape of the grey-level distribution, whatever the exposure)."""
-    out = {f: a.get(f, math.nan) - b.get(f, math.nan) for f in EXTRA_FEATURES if f != "grey_shape"}
+    either lacks one): aspect, level and chromaticities as differences; ``grey_map`` = log RMS of
+    the log grey-quantile vectors' difference less the camera pair's learned offset (a fresh
+    ``GreyMap`` when none is given); ``grey_shape`` = the same after removing the pair's own mean
+    offset instead (the distribution's shape whatever the exposure; reported, not a model term)."""
+    out = {f: a.get(f, math.nan) - b.get(f, math.nan) for f in EXTRA_FEATURES if f != "grey_map"}
     qa, qb = a.get("quantiles"), b.get("quantiles")
+    out["grey_map"] = (grey_map or GreyMap()).distance(qa, qb)
     out["grey_shape"] = math.nan
     if qa is not None and qb is not None and len(qa) == len(qb):
         d = np.asarray(qa, float) - np.asarray(qb, float)
@@ -257,6 +153,7 @@ class PairModel:
         self.same_x = {f: Gaussian1(*EXTRA_PRIOR[f]) for f in EXTRA_FEATURES}
         self.diff_x = {f: Gaussian1(EXTRA_PRIOR[f][0], 2 * EXTRA_PRIOR[f][1], n0=1.0) for f in EXTRA_FEATURES}
         self.matched, self.finalized = PI_PRIOR
+        self.grey_map = GreyMap()
         if state:
             self._load(state)
 
@@ -265,14 +162,16 @@ class PairModel:
         return {"directions": self.directions, "timing": self.timing.to_dict(), "same_z": self.same_z.to_dict(),
                 "diff_z": self.diff_z.to_dict(), "same_x": {k: v.to_dict() for k, v in self.same_x.items()},
                 "diff_x": {k: v.to_dict() for k, v in self.diff_x.items()},
-                "matched": self.matched, "finalized": self.finalized}
+                "matched": self.matched, "finalized": self.finalized, "grey_map": self.grey_map.to_dict()}
 
     def _load(self, s: dict) -> None:
         self.timing = Gaussian1(**s["timing"])
         self.same_z = GaussianN(**s["same_z"])
         self.diff_z = GaussianN(**s["diff_z"])
-        self.same_x = {k: Gaussian1(**v) for k, v in s["same_x"].items()}
-        self.diff_x = {k: Gaussian1(**v) for k, v in s["diff_x"].items()}
+        # a state stored before a measurement existed keeps that measurement's prior
+        self.same_x.update({k: Gaussian1(**v) for k, v in s["same_x"].items() if k in EXTRA_FEATURES})
+        self.diff_x.update({k: Gaussian1(**v) for k, v in s["diff_x"].items() if k in EXTRA_FEATURES})
+        self.grey_map = GreyMap(s.get("grey_map"))
         self.matched, self.finalized = float(s["matched"]), float(s["finalized"])
 
     # -- evidence -----------------------------------------------------------------------

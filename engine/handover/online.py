@@ -39,17 +39,19 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from engine.core.errors import InputError
 
 from .fused import EXTRA_FEATURES, GATE_TOLERANCE_S, Limits, PairModel, fisher_z, pair_extras, robust
 from .signatures import correlation_matrix
+from .window import FORBIDDEN
+from .window import confidence as _confidence
+from .window import margins as _margins
+from .window import solve as _solve
 
 CLOSE_CALL_NATS = math.log(20.0)  # best and second-best options within a factor 20 of odds
 LEARN_CONFIDENCE = 0.5
 EM_ITERS = 4  # solve, refit on the window's tentative matches, solve again ...
-FORBIDDEN = 1e9
 
 
 @dataclass
@@ -216,7 +218,8 @@ class PairMatcher:
         return 0.5 * math.erfc(-u / math.sqrt(2.0))
 
     def _extras(self, tpl: Sighting, cand: Sighting) -> dict[str, float]:
-        return pair_extras(tpl.extras, cand.extras)
+        x = pair_extras(tpl.extras, cand.extras, self.model.grey_map)
+        return {f: x[f] for f in EXTRA_FEATURES}
 
     def _solve_window(self, m: PairModel, Z, R, X, feas, n_gated, cover):
         """Stage 1 (timing + signatures) over the window, then stage 2 for the close calls."""
@@ -234,13 +237,16 @@ class PairMatcher:
         pick1 = _solve(cost1, c0)
         close = (_margins(cost1, c0, pick1) < CLOSE_CALL_NATS) & self.rerank
         cost, pick = cost1, pick1
-        if close.any() and feas.any():
+        if self.rerank and feas.any():
+            # every row takes the stage-2 evidence (it is measured for every pair anyway): a
+            # pick decisive on timing and signatures alone can still be contradicted by it, and
+            # its rival then needs the re-ranked cost too; a row it moved counts as a close call
             extra = np.zeros((nT, nC))
             for f in EXTRA_FEATURES:
                 extra += np.where(feas, m.extra_llr(f, np.where(feas, X[f], np.nan)), 0.0)
-            cost2 = np.where(feas, -(tim + robust(sig + extra)), FORBIDDEN)
-            cost = np.where(close[:, None], cost2, cost1)
+            cost = np.where(feas, -(tim + robust(sig + extra)), FORBIDDEN)
             pick = _solve(cost, c0)
+            close = close | (pick != pick1)
         return cost1, cost, c0, pick1, pick, close
 
     def step(self) -> list[Decision]:
@@ -324,6 +330,8 @@ class PairMatcher:
             if k >= 0:
                 others[k] = False
             diff.append((i, others))
+            self.model.grey_map.add_template(tpl.extras.get("quantiles"), [
+                C[j].extras["quantiles"] for j in np.flatnonzero(feas[i]) if "quantiles" in C[j].extras])
             del self.templates[tpl.id]
             self._rows.pop(tpl.id, None)
         if decisions:
@@ -339,46 +347,3 @@ class PairMatcher:
         self.stats["steps"] += 1
         return decisions
 
-
-def _solve(cost: np.ndarray, c0: np.ndarray) -> np.ndarray:
-    """Hungarian over [cost | diag(c0)]: the chosen column per row, -1 = no match."""
-    nT, nC = cost.shape
-    if nT == 0:
-        return np.zeros(0, int)
-    full = np.full((nT, nC + nT), FORBIDDEN)
-    full[:, :nC] = cost
-    full[np.arange(nT), nC + np.arange(nT)] = c0
-    rows, cols = linear_sum_assignment(full)
-    pick = np.full(nT, -1)
-    for r, c in zip(rows, cols):
-        if c < nC and cost[r, c] < FORBIDDEN:
-            pick[r] = c
-    return pick
-
-
-def _margins(cost: np.ndarray, c0: np.ndarray, pick: np.ndarray) -> np.ndarray:
-    """Per row: cost of the second-best option minus the best (options: pairs and no match)."""
-    opts = np.concatenate([cost, c0[:, None]], axis=1)
-    if opts.shape[1] < 2:
-        return np.full(len(c0), np.inf)
-    part = np.sort(opts, axis=1)[:, :2]
-    return part[:, 1] - part[:, 0]
-
-
-def _confidence(cost, c0, pick, feas) -> tuple[np.ndarray, np.ndarray]:
-    """Posterior of each row's chosen option: the softmax of -cost over the row's options (its
-    pairs and no match), and for a pair also over the column's rival templates; the smaller.
-    Also each row's posterior of "no match"."""
-    nT, nC = cost.shape
-    out, none = np.zeros(nT), np.zeros(nT)
-    for i in range(nT):
-        opts = np.concatenate([cost[i][feas[i]], [c0[i]]])
-        own = cost[i, pick[i]] if pick[i] >= 0 else c0[i]
-        p_row = 1.0 / np.exp(own - opts).sum()
-        none[i] = 1.0 / np.exp(c0[i] - opts).sum()
-        if pick[i] >= 0:
-            col = cost[:, pick[i]][feas[:, pick[i]]]
-            p_col = 1.0 / np.exp(own - col).sum()
-            p_row = min(p_row, p_col)
-        out[i] = p_row
-    return out, none
