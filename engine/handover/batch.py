@@ -6,8 +6,12 @@ pair has taught it - exactly what a stream of the same events gives. The output 
 contract's ``{"assignments": [{"template", "candidate", "score"}], "unmatched": [ids]}``
 (``score`` = the paper's signature score of the pair, so it reads as before), each assignment
 also carrying ``cost`` (negated log-likelihood ratio, nats), ``confidence`` (posterior of the
-pair, 0-1) and ``stage`` (1 = timing and signatures decided, 2 = a re-ranked close call); a
-``"fused"`` block reports how often each stage decided and the learned timing spread.
+pair, 0-1), ``stage`` (1 = timing and signatures decided, 2 = a close call or one the re-rank
+moved) and ``evidence`` (engine.handover.evidence: timing residual and z, nats of timing,
+signatures and each stage-2 measurement, the margin to the runner-up; e.g. ``{"timing_z":
+0.98, "signature_nats": 1.6, "rerank": {"grey_map": 1.2}, "margin_nats": 4.1, ...}``); a
+``"fused"`` block reports how often each stage decided, the learned timing spread and the
+unmatched templates' evidence (their best declined pair).
 
 Stage-2 measurements of a crop (``crop_extras``): ``aspect`` = log(height / width), e.g. a
 120 x 96 px crop (w x h) gives log(0.8) = -0.223; ``level`` = log of the mean of the vertical
@@ -76,13 +80,15 @@ def fused_handover(templates: list[Sighting], candidates: list[Sighting], limits
     n = max(len(decisions), 1)
     return {
         "assignments": [{"template": d.template, "candidate": d.candidate, "score": round(d.score, 6),
-                         "cost": round(d.cost, 4), "confidence": round(d.confidence, 4), "stage": d.stage}
+                         "cost": round(d.cost, 4), "confidence": round(d.confidence, 4), "stage": d.stage,
+                         "evidence": d.evidence}
                         for d in decisions if d.candidate is not None],
         "unmatched": [d.template for d in decisions if d.candidate is None],
         "fused": {"order": [d.template for d in decisions],
                   "stages": {"stage1": pm.stats["stage1"], "stage2": pm.stats["stage2"],
                              "stage2_changed": pm.stats["stage2_changed"],
                              "stage1_share": round(pm.stats["stage1"] / n, 4)},
+                  "unmatched_evidence": {d.template: d.evidence for d in decisions if d.candidate is None},
                   "model": pm.model.summary()},
     }
 

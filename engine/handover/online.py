@@ -13,12 +13,15 @@ and every candidate it could take have arrived. The step then
    model on the window's tentative matches a few times (hard EM; the first tentative matches
    take no "no match" unless the template's partner may predate the upstream camera, or a cold
    window under the wide prior would match and learn nothing);
-2. re-ranks the close calls: templates whose best and second-best options lie within
-   ``CLOSE_CALL_NATS`` get the stage-2 evidence (shape, grey level, colour) and the window is
-   solved again;
+2. re-ranks: every pair also gets the stage-2 evidence (shape, grey level, the grey map
+   through the pair's learned photometric response, colour) and the window is solved again;
+   templates whose stage-1 best and second-best options lie within ``CLOSE_CALL_NATS``, or
+   whose pick the re-rank moved, are the close calls (``stage`` 2);
 3. makes final the templates with ``t < b`` (their match, or "no match"); those after b only
-   gave context (the look-ahead ``lag``, 4 timing standard deviations of the slowest travel
-   time, at least one step and at most the gate's width; the deviation is the largest the
+   gave context (the look-ahead ``lag``, ``LAG_SIGMAS`` = 8 timing standard deviations of the
+   slowest travel time: a template's candidates lie within 4 either side of its prediction,
+   and a rival template of one of them reaches 4 further, so conflicts chain two deep; at
+   least one step and at most the gate's width; the deviation is the largest the
    learned samples cannot rule out, ``Gaussian1.sigma_upper``, so a fresh pair whose spread
    rests on a few vehicles looks further ahead and decides with more context);
 4. learns from the finalized rows: confident matches (confidence >= ``LEARN_CONFIDENCE``)
@@ -26,8 +29,8 @@ and every candidate it could take have arrived. The step then
 5. expires candidates older than ``b - t_max`` (no later template can reach them).
 
 Worked number: step 1 s, sigma 0.04 learned from 50 vehicles (upper 0.04 * exp(2 / sqrt(99))
-= 0.0489), 500 m and 40 km/h (t_max = 45 s): lag = 4 * 0.0489 * 45 = 8.8 s, so the template
-that entered at 100.4 s is final once the downstream camera has reported 109.8 s (step
+= 0.0489), 500 m and 40 km/h (t_max = 45 s): lag = 8 * 0.0489 * 45 = 17.6 s, so the template
+that entered at 100.4 s is final once the downstream camera has reported 118.6 s (step
 b = 101). Every decision depends only on the events and never on
 when they arrived, so a batch run, a stream and a stream restarted from its stored events
 give the same assignments.
@@ -42,6 +45,7 @@ import numpy as np
 
 from engine.core.errors import InputError
 
+from .evidence import decision_evidence
 from .fused import EXTRA_FEATURES, GATE_TOLERANCE_S, Limits, PairModel, fisher_z, pair_extras, robust
 from .signatures import correlation_matrix
 from .window import FORBIDDEN
@@ -51,6 +55,7 @@ from .window import solve as _solve
 
 CLOSE_CALL_NATS = math.log(20.0)  # best and second-best options within a factor 20 of odds
 LEARN_CONFIDENCE = 0.5
+LAG_SIGMAS = 8.0  # look-ahead in timing standard deviations of the slowest travel time (step 3)
 EM_ITERS = 4  # solve, refit on the window's tentative matches, solve again ...
 
 
@@ -81,6 +86,7 @@ class Decision:
     changed: bool  # stage 2 picked another option than stage 1
     step: float  # the step boundary that made it final
     window_end: float  # the downstream clock it waited for: max of b + lag over this and earlier steps
+    evidence: dict = field(default_factory=dict)  # engine.handover.evidence: timing z, nats per term
 
 
 class PairMatcher:
@@ -144,7 +150,7 @@ class PairMatcher:
     @property
     def lag(self) -> float:
         lim = self.limits
-        return min(lim.t_max - lim.t_min, max(self.step_s, 4.0 * self.model.timing.sigma_upper * lim.t_max))
+        return min(lim.t_max - lim.t_min, max(self.step_s, LAG_SIGMAS * self.model.timing.sigma_upper * lim.t_max))
 
     def next_step(self) -> float | None:
         """The next step boundary, or None while no template waits."""
@@ -221,6 +227,9 @@ class PairMatcher:
         x = pair_extras(tpl.extras, cand.extras, self.model.grey_map)
         return {f: x[f] for f in EXTRA_FEATURES}
 
+    def _evidence(self, i, k, C, R, S, cost, c0, feas) -> dict:
+        return decision_evidence(i, k, [c.id for c in C], self._terms, R, S, cost, c0, feas)
+
     def _solve_window(self, m: PairModel, Z, R, X, feas, n_gated, cover):
         """Stage 1 (timing + signatures) over the window, then stage 2 for the close calls."""
         nT, nC = R.shape
@@ -241,12 +250,12 @@ class PairMatcher:
             # every row takes the stage-2 evidence (it is measured for every pair anyway): a
             # pick decisive on timing and signatures alone can still be contradicted by it, and
             # its rival then needs the re-ranked cost too; a row it moved counts as a close call
-            extra = np.zeros((nT, nC))
-            for f in EXTRA_FEATURES:
-                extra += np.where(feas, m.extra_llr(f, np.where(feas, X[f], np.nan)), 0.0)
+            per = {f: np.where(feas, m.extra_llr(f, np.where(feas, X[f], np.nan)), 0.0) for f in EXTRA_FEATURES}
+            extra = sum(per.values())
             cost = np.where(feas, -(tim + robust(sig + extra)), FORBIDDEN)
             pick = _solve(cost, c0)
             close = close | (pick != pick1)
+        self._terms = {"model": m, "timing": tim, "signature": sig, "rerank": per if self.rerank and feas.any() else {}}
         return cost1, cost, c0, pick1, pick, close
 
     def step(self) -> list[Decision]:
@@ -314,7 +323,7 @@ class PairMatcher:
                 self.taken.add(cand.id)
                 score = float(S[i, k])
                 decisions.append(Decision(tpl.id, cand.id, tpl.t, float(cost[i, k]), float(conf[i]), score, stage,
-                                          changed, b, self.clock_needed))
+                                          changed, b, self.clock_needed, self._evidence(i, k, C, R, S, cost, c0, feas)))
                 if conf[i] >= LEARN_CONFIDENCE:
                     same["r"].append(R[i, k])
                     same["z"].append(Z[i, k])
@@ -323,7 +332,7 @@ class PairMatcher:
                         same[f].append(X[f][i, k])
             else:
                 decisions.append(Decision(tpl.id, None, tpl.t, float(c0[i]), float(conf[i]), 0.0, stage, changed,
-                                          b, self.clock_needed))
+                                          b, self.clock_needed, self._evidence(i, k, C, R, S, cost, c0, feas)))
             p_matched += 1.0 - float(p_none[i])
             n_cover += float(cover[i])
             others = feas[i].copy()

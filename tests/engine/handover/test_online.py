@@ -46,8 +46,8 @@ def test_lag_worked_number_of_the_docstring():
     pm = PairMatcher(Limits(500, 40, 130), step_s=1.0)
     pm.model.timing = Gaussian1(0.0, 0.04, n0=49.5)  # as if learned from 50 vehicles
     assert pm.model.timing.sigma_upper == pytest.approx(0.0489, abs=1e-4)
-    assert pm.lag == pytest.approx(4 * 0.04 * math.exp(2 / math.sqrt(99)) * 45)
-    assert pm.lag == pytest.approx(8.8, abs=0.01)
+    assert pm.lag == pytest.approx(8 * 0.04 * math.exp(2 / math.sqrt(99)) * 45)
+    assert pm.lag == pytest.approx(17.6, abs=0.01)
     pm.model.timing = Gaussian1(0.0, 0.04, n0=4.5)  # the same spread from 5 vehicles: look further
     assert pm.lag > 13
     pm.model.timing = Gaussian1(0.0, 0.5, n0=49.5)
