@@ -1,7 +1,7 @@
 """A small cluster on one machine: 50 concurrent recognitions against two API processes and
 two queue workers sharing one database and one store.
 
-    .venv/bin/python bench/bench_cluster.py [--requests 50] [--galleries 6] [--database-url URL]
+    .venv/bin/python -m bench.bench_cluster [--requests 50] [--galleries 6] [--database-url URL]
 
 Setup: a throw-away Redis (Debian's ``redis-server``), two ``vmatch serve`` processes (ports
 A and B) and two ``vmatch worker`` processes, all with ``VMATCH_JOB_BACKEND=celery`` on one
@@ -16,7 +16,6 @@ that a gallery deleted through A is no longer returned by B.
 
 from __future__ import annotations
 
-import argparse
 import random
 import statistics
 import subprocess
@@ -29,13 +28,8 @@ from pathlib import Path
 import httpx
 from sqlalchemy import String
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from bench_jobs import COLOURS, MODELS, start_redis, start_workers, stop_all  # noqa: E402
-
-from tests.app.live import free_port, start_serve  # noqa: E402
+from bench.common import COLOURS, MODELS, parser, run, start_redis, start_workers, stop_all
+from tests.app.live import free_port, start_serve
 
 
 def _views(i: int):
@@ -104,7 +98,7 @@ def recognize(url: str, probe) -> tuple[int, float, str | None]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--requests", type=int, default=50, help="concurrent recognitions (default 50)")
     ap.add_argument("--galleries", type=int, default=6, help="galleries enrolled first (default 6)")
     ap.add_argument("--database-url", default=None, help="shared database (default: SQLite in a temp folder)")
@@ -169,4 +163,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

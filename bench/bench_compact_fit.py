@@ -1,9 +1,9 @@
 """Compact enrolled fits rank as well as full ones: real development galleries, side by side.
 
-    VMATCH_SHARED_DATA=../shared/data .venv/bin/python bench/bench_compact_fit.py [--cache DIR]
+    VMATCH_SHARED_DATA=../shared/data .venv/bin/python -m bench.bench_compact_fit [--cache DIR]
 
 Every image of the Cycles and Apollo development galleries is fitted once at its known pose
-(``bench_methods_cycles.fit_cases``; ``--cache`` keeps the fits). Then, per gallery, the
+(``bench.common.fit_cases``; ``--cache`` keeps the fits). Then, per gallery, the
 "full" NMD matrix ``D[target i, reference j]`` with the references as full fits
 (``nmd_against_many``) and as compact fits (``engine.retrieval.compact.CompactFit``: match
 albedo on the search mesh, float16, compressed; scored by ``engine.retrieval.rerank``), and:
@@ -18,29 +18,22 @@ albedo on the search mesh, float16, compressed; scored by ``engine.retrieval.rer
 
 from __future__ import annotations
 
-import argparse
 import statistics
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from bench.common import distance_matrix, fit_cases, load_cases, nearest_neighbour_rate, parser, run, shared_data
+from engine.evaluation.recognition_eval import recognition_rates
+from engine.matching.match import nmd_against_many
+from engine.retrieval.compact import CompactFit
+from engine.retrieval.rerank import compact_nmd_many
 
-from bench_methods_cycles import distance_matrix, fit_cases, load_cases, nearest_neighbour_rate  # noqa: E402
-
-from engine.evaluation.recognition_eval import recognition_rates  # noqa: E402
-from engine.matching.match import nmd_against_many  # noqa: E402
-from engine.retrieval.compact import CompactFit  # noqa: E402
-from engine.retrieval.rerank import compact_nmd_many  # noqa: E402
-
-DATA = ROOT.parent / "shared" / "data"
+DATA = shared_data()
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--cache", type=Path, default=None, help="folder for <set>_fits/ (Fit.dumps per image)")
     ap.add_argument("--sets", default="cycles-dev,apollo-dev")
     a = ap.parse_args()
@@ -71,4 +64,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,6 +1,6 @@
 """Calibrate and check the fit's ``confidence`` (engine.pose.confidence) on data that is not ours.
 
-    .venv/bin/python bench/bench_confidence.py bench/results/real_fit.json [--sets apollo,cycles]
+    .venv/bin/python -m bench.bench_confidence bench/results/bench_real_fit.json [--sets apollo,cycles]
 
 Reads the rows ``bench/bench_real_fit.py --json`` wrote (each fit's azimuth error and its
 evidence: ``choice_cost``, ``rival_cost``), splits them by image into two halves (even and
@@ -14,19 +14,15 @@ holds. The confidence the rows were fitted with is reported beside them.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.pose.confidence import confidence_features  # noqa: E402
+from bench.common import parser, run
+from engine.pose.confidence import confidence_features
 
 BINS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0001)
 RIGHT_DEG = 20.0
@@ -65,7 +61,7 @@ def show(label: str, p: np.ndarray, y: np.ndarray) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("results", type=Path)
     ap.add_argument("--sets", default="apollo,cycles")
     ap.add_argument("--modes", default="box,jitter,nobox")
@@ -97,4 +93,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

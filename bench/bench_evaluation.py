@@ -1,6 +1,6 @@
 """Benchmark of the recognition experiment's costs, measured side by side in one run.
 
-    .venv/bin/python bench/bench_evaluation.py [--data DIR] [--images 6] [--known-pose] [--repeat 3]
+    .venv/bin/python -m bench.bench_evaluation [--data DIR] [--images 6] [--known-pose] [--repeat 3]
 
 Tables (medians):
   1. fit per image: the pipeline (cold) against a fit-cache hit (``FitCache.get_fit``);
@@ -13,42 +13,21 @@ The data is the synthetic paper set (engine.sim.galleries, generated once into `
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.core.imageio import read_image  # noqa: E402
-from engine.evaluation import recognition_eval as rec  # noqa: E402
-from engine.matching import match as engine_match  # noqa: E402
-from engine.matching.fit import fit_image  # noqa: E402
-from engine.sim.galleries import simulate_gallery_set  # noqa: E402
-
-
-def _median_ms(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(times)
-
-
-def _table(title: str, head: list[str], rows: list[list[str]]) -> None:
-    print(f"\n{title}")
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
-    print("  ".join(h.ljust(w) for h, w in zip(head, widths)))
-    for r in rows:
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths)))
+from bench.common import median_ms, parser, run, table
+from engine.core.imageio import read_image
+from engine.evaluation import recognition_eval as rec
+from engine.matching import match as engine_match
+from engine.matching.fit import fit_image
+from engine.sim.galleries import simulate_gallery_set
 
 
 def monte_carlo_rank1(D: np.ndarray, labels: np.ndarray, k: int, draws: int, rng) -> float:
@@ -68,7 +47,7 @@ def monte_carlo_rank1(D: np.ndarray, labels: np.ndarray, k: int, draws: int, rng
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--data", default=str(Path(tempfile.gettempdir()) / "vmatch-bench-galleries"))
     ap.add_argument("--images", type=int, default=6)
     ap.add_argument("--known-pose", action="store_true")
@@ -98,9 +77,9 @@ def main() -> int:
             cold.append(1e3 * (time.perf_counter() - t0))
             key = cache.key(g.paths[i].read_bytes(), g.spectrum)
             cache.put_fit(key, f)
-            hit.append(_median_ms(lambda: cache.get_fit(key), a.repeat))
+            hit.append(median_ms(lambda: cache.get_fit(key), a.repeat))
     c, h = statistics.median(cold), statistics.median(hit)
-    _table(f"1. fit per image ({'known pose' if a.known_pose else 'pose search'}; {len(cold)} images)",
+    table(f"1. fit per image ({'known pose' if a.known_pose else 'pose search'}; {len(cold)} images)",
            ["path", "median ms", "ratio"], [["fit_image (cold)", f"{c:.1f}", "1.0"],
                                             ["FitCache hit", f"{h:.2f}", f"{c / h:.0f}x faster"]])
 
@@ -110,13 +89,13 @@ def main() -> int:
     target, refs = fits[0], fits[1:]
     for m in rec.METHODS:
         engine_match.nmd_against_many(target, refs, m)  # warm the target's view caches once
-        b = _median_ms(lambda: engine_match.nmd_against_many(target, refs, m), a.repeat) / len(refs)
-        s = _median_ms(lambda: [engine_match.match_fits(r, target, m) for r in refs], 1) / len(refs)
+        b = median_ms(lambda: engine_match.nmd_against_many(target, refs, m), a.repeat) / len(refs)
+        s = median_ms(lambda: [engine_match.match_fits(r, target, m) for r in refs], 1) / len(refs)
         rows.append([m, f"{b:.3f}", f"{s:.3f}", f"{s / b:.1f}x"])
         t0 = time.perf_counter()
         matrices[m] = rec.distance_matrix(g.n_images, rec.engine_distances(fits, m))
         rows[-1].append(f"{time.perf_counter() - t0:.2f}")
-    _table(f"2. NMD per pair ({len(refs)} references per target)",
+    table(f"2. NMD per pair ({len(refs)} references per target)",
            ["method", "batched ms/pair", "match_fits ms/pair", "ratio", f"whole {g.n_images}x{g.n_images} s"], rows)
 
     # 3. protocol: exact against sampled.
@@ -124,7 +103,7 @@ def main() -> int:
     rows = []
     for m in ("full", "no_illumination"):
         D, labels = matrices[m], g.labels
-        t_exact = _median_ms(lambda: rec.recognition_rates(D, labels), a.repeat)
+        t_exact = median_ms(lambda: rec.recognition_rates(D, labels), a.repeat)
         exact = rec.recognition_rates(D, labels).rank1_by_gallery_size
         for draws in (20, 200):
             t0 = time.perf_counter()
@@ -132,7 +111,7 @@ def main() -> int:
             t_mc = 1e3 * (time.perf_counter() - t0)
             err = max(abs(sampled[k] - exact[k]) for k in exact)
             rows.append([m, f"{t_exact:.1f}", f"{draws}", f"{t_mc:.1f}", f"{t_mc / t_exact:.1f}x", f"{err:.4f}"])
-    _table("3. rates for every k (exact closed form against Monte-Carlo galleries)",
+    table("3. rates for every k (exact closed form against Monte-Carlo galleries)",
            ["method", "exact ms", "draws/probe", "sampled ms", "ratio", "max |error|"], rows)
     digest = hashlib.sha256(np.nan_to_num(matrices["full"], posinf=9).tobytes()).hexdigest()[:8]
     print(f"\nset: {g.n_images} images, {len(g.vehicle_ids)} vehicles; full NMD matrix digest {digest}")
@@ -140,4 +119,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run(main))

@@ -1,6 +1,6 @@
 """The fit of one image: time per stage and accuracy on synthetic 640x480 images.
 
-    .venv/bin/python bench/bench_fit.py [--n 100] [--size 640x480] [--seed 0] [--no-locate]
+    .venv/bin/python -m bench.bench_fit [--n 100] [--size 640x480] [--seed 0] [--no-locate]
 
 For ``n`` random cases (``engine.sim.pose_cases.random_case``: one of the five templates over
 clutter, noise, random SH light, full azimuth circle, elevation 5-35 deg, 35-80 % of the
@@ -15,20 +15,17 @@ libraries, built or read from the disk cache) is timed apart.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from engine.matching.fit import fit_image  # noqa: E402
-from engine.pose import make_work_frame, recover_pose  # noqa: E402
-from engine.pose.locate import locate_vehicle  # noqa: E402
-from engine.sim.pose_cases import angle_error_deg, random_case  # noqa: E402
-from engine.templates.registry import list_templates  # noqa: E402
+from bench.common import parser, run
+from engine.matching.fit import fit_image
+from engine.pose import make_work_frame, recover_pose
+from engine.pose.locate import locate_vehicle
+from engine.sim.pose_cases import angle_error_deg, random_case
+from engine.templates.registry import list_templates
 
 TARGET_MS = 1000.0
 
@@ -42,7 +39,7 @@ def _progress(it, total):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--seed", type=int, default=0)
@@ -112,4 +109,4 @@ def _errors(est, c):
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,6 +1,6 @@
 """What the fit can reach on real cars: the ceilings behind #11's class and recognition targets.
 
-    .venv/bin/python bench/bench_fit_ceiling.py [--data ../shared/data] [--skip-recognition]
+    .venv/bin/python -m bench.bench_fit_ceiling [--data ../shared/data] [--skip-recognition]
 
 Two tables on apollo-dev (ApolloCar3D CAD cars, Cycles renders; read in place, never copied):
 
@@ -25,31 +25,27 @@ Two tables on apollo-dev (ApolloCar3D CAD cars, Cycles renders; read in place, n
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.core.camera import Intrinsics, Pose  # noqa: E402
-from engine.core.imageio import read_image  # noqa: E402
-from engine.core.mesh import Template  # noqa: E402
-from engine.evaluation.fit_cache import FitCache  # noqa: E402
-from engine.evaluation.gallery_folder import load_galleries, load_known_views  # noqa: E402
-from engine.evaluation.rates import recognition_rates  # noqa: E402
-from engine.evaluation.recognition_eval import distance_matrix, engine_distances, fit_gallery  # noqa: E402
-from engine.matching.fit import fit_image  # noqa: E402
-from engine.pose.choice import choice_cost, prior_factor  # noqa: E402
-from engine.pose.coarse import Candidate  # noqa: E402
-from engine.pose.local_search import refine_candidate  # noqa: E402
-from engine.pose.search import recover_pose  # noqa: E402
-from engine.pose.work_frame import make_work_frame  # noqa: E402
-from engine.templates.registry import get_template  # noqa: E402
+from bench.common import parser, run, shared_data
+from engine.core.camera import Intrinsics, Pose
+from engine.core.imageio import read_image
+from engine.core.mesh import Template
+from engine.evaluation.fit_cache import FitCache
+from engine.evaluation.gallery_folder import load_galleries, load_known_views
+from engine.evaluation.rates import recognition_rates
+from engine.evaluation.recognition_eval import distance_matrix, engine_distances, fit_gallery
+from engine.matching.fit import fit_image
+from engine.pose.choice import choice_cost, prior_factor
+from engine.pose.coarse import Candidate
+from engine.pose.local_search import refine_candidate
+from engine.pose.search import recover_pose
+from engine.pose.work_frame import make_work_frame
+from engine.templates.registry import get_template
 
 CAR_TEMPLATES = ("compact", "sedan", "suv", "pickup")
 MIRROR_M = 0.2  # ApolloCar3D's width is mirror to mirror; the body is about this much narrower
@@ -119,8 +115,8 @@ def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
+    ap = parser(__doc__)
+    ap.add_argument("--data", default=str(shared_data()))
     ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
                     or str(Path("~/.cache/vmatch/fits").expanduser()))
     ap.add_argument("--skip-recognition", action="store_true")
@@ -147,4 +143,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -9,24 +9,21 @@ Measures, in one run, medians of:
     16 templates against their candidates) + Hungarian (target <= 20 ms); also without the
     gated blocks for comparison.
 Crop contents are random vehicle-like images (timing does not depend on content).
-Run: ``.venv/bin/python bench/bench_handover.py [--repeat 7]``.
+Run: ``.venv/bin/python -m bench.bench_handover [--repeat 7]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from engine.handover.assignment import Gate, assign  # noqa: E402
-from engine.handover.signatures import (  # noqa: E402
+from bench.common import parser, run
+from engine.handover.assignment import Gate, assign
+from engine.handover.signatures import (
     compute_signatures,
     correlation_matrix,
     correlations_reference,
@@ -60,7 +57,7 @@ def _crops(n: int, rng) -> list[np.ndarray]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--loop-pairs", type=int, default=40, help="pairs the per-pair loop is timed on")
     args = ap.parse_args()
@@ -120,4 +117,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

@@ -1,6 +1,6 @@
 """Handover accuracy: the paper's method against the fused score, side by side (issue 13).
 
-    .venv/bin/python bench/bench_handover_fused.py [--sim-vehicles 300] [--sim-seed 0]
+    .venv/bin/python -m bench.bench_handover_fused [--sim-vehicles 300] [--sim-seed 0]
 
 Data: ``../shared/data/cycles-dev/tunnel`` (30 path-traced vehicles, not our renderer; set
 ``VMATCH_SHARED_DATA``) and the simulated tunnel of engine.sim.tunnel (300 vehicles, seed 0,
@@ -22,19 +22,16 @@ the default >= 0.97 on both sets.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.handover.assignment import load_handover_dir  # noqa: E402
-from engine.handover.batch import handover_folder  # noqa: E402
-from engine.sim.tunnel import cached_tunnel  # noqa: E402
+from bench.common import parser, run, shared_data
+from engine.handover.assignment import load_handover_dir
+from engine.handover.batch import handover_folder
+from engine.sim.tunnel import cached_tunnel
 
 TARGET = 0.97
 
@@ -47,12 +44,12 @@ def _score(res: dict, truth: dict, order: list[str]) -> tuple[float, float, floa
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--sim-vehicles", type=int, default=300)
     ap.add_argument("--sim-seed", type=int, default=0)
     ap.add_argument("--subsets", type=int, default=40, help="random cycles-dev subsets for the stability line")
     args = ap.parse_args()
-    shared = Path(os.environ.get("VMATCH_SHARED_DATA", ROOT.parent / "shared" / "data"))
+    shared = shared_data()
     sets = {}
     cyc = shared / "cycles-dev" / "tunnel"
     if cyc.is_dir():
@@ -123,4 +120,4 @@ def _stability(root: Path, n: int, drop: int = 3) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

@@ -1,7 +1,7 @@
 """Enrollment throughput (fits per second) through the job queue against the embedded runner,
 measured side by side in one run.
 
-    .venv/bin/python bench/bench_jobs.py [--jobs 4] [--images 3] [--rounds 3] [--search]
+    .venv/bin/python -m bench.bench_jobs [--jobs 4] [--images 3] [--rounds 3] [--search]
 
 Setup: a throw-away Redis (Debian's ``redis-server``) and SQLite database in a temporary
 folder; two ``vmatch worker`` processes, started before this process makes any GL context:
@@ -20,64 +20,15 @@ only several jobs in flight can use several workers. The first round warms every
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-COLOURS = [(0.7, 0.12, 0.1), (0.12, 0.25, 0.7), (0.8, 0.8, 0.78), (0.15, 0.15, 0.16), (0.2, 0.55, 0.25)]
-MODELS = ["compact", "sedan", "pickup", "suv", "truck"]
-
-
-def start_redis(folder: Path) -> tuple[subprocess.Popen, str]:
-    """A throw-away redis-server on a free port (no persistence); returns it and its URL."""
-    from tests.app.live import free_port
-
-    if shutil.which("redis-server") is None:
-        sys.exit("bench_jobs: redis-server is missing (apt-get install redis-server)")
-    port = free_port()
-    proc = subprocess.Popen(["redis-server", "--port", str(port), "--bind", "127.0.0.1", "--save", "",
-                             "--appendonly", "no", "--dir", str(folder)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    import redis
-
-    client = redis.Redis(port=port)
-    for _ in range(100):
-        try:
-            client.ping()
-            return proc, f"redis://127.0.0.1:{port}/0"
-        except redis.ConnectionError:
-            time.sleep(0.05)
-    sys.exit("bench_jobs: redis-server did not start")
-
-
-def start_workers(env: dict, folder: Path) -> list[subprocess.Popen]:
-    procs = []
-    for name, queues in (("w1", "one,two"), ("w2", "two")):
-        log = open(folder / f"{name}.log", "ab")
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "app", "worker", "--name", f"{name}@bench", "--also-queues", queues,
-             "--log-level", "warning"], cwd=ROOT, env={**os.environ, **env}, stdout=log, stderr=subprocess.STDOUT))
-        log.close()
-    return procs
-
-
-def stop_all(procs: list[subprocess.Popen]) -> None:
-    """SIGTERM each process (in order: the broker last), then wait; kill what does not end."""
-    for p in procs:
-        p.terminate()
-        try:
-            p.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            p.kill()
+from bench.common import COLOURS, MODELS, parser, run, start_redis, start_workers, stop_all
 
 
 def make_shots(n: int):
@@ -116,7 +67,7 @@ def run_round(client, shots, jobs: int, per_job: int, search: bool, tag: str) ->
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--jobs", type=int, default=4, help="jobs in flight per round (default 4)")
     ap.add_argument("--images", type=int, default=3, help="images per job (default 3)")
     ap.add_argument("--rounds", type=int, default=3, help="timed rounds per mode (default 3)")
@@ -175,4 +126,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,6 +1,6 @@
 """Recognition ranking speed: one fitted probe against 1,000 enrolled fits, side by side.
 
-    .venv/bin/python bench/bench_recognition.py [--references 1000] [--repeat 5]
+    .venv/bin/python -m bench.bench_recognition [--references 1000] [--repeat 5]
 
 Enrolled fits: 10 synthetic vehicles (5 templates x 2 colours, fitted once with a known pose),
 replicated to ``--references`` fits whose albedo maps (raw and regularised), raw texels and
@@ -17,26 +17,21 @@ About 6 GB of memory at 1,000 references.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.core.camera import Intrinsics, look_at  # noqa: E402
-from engine.core.sh import direction_from_angles, sh_from_light  # noqa: E402
-from engine.matching.fit import Fit, fit_image  # noqa: E402
-from engine.matching.match import METHODS, match_fits, nmd_against_many  # noqa: E402
-from engine.matching.template_views import SHARED_TEMPLATES  # noqa: E402
-from engine.sim.synth import render_image  # noqa: E402
-from engine.templates.registry import CATEGORIES, get_template  # noqa: E402
+from bench.common import parser, run
+from engine.core.camera import Intrinsics, look_at
+from engine.core.sh import direction_from_angles, sh_from_light
+from engine.matching.fit import Fit, fit_image
+from engine.matching.match import METHODS, match_fits, nmd_against_many
+from engine.matching.template_views import SHARED_TEMPLATES
+from engine.sim.synth import render_image
+from engine.templates.registry import CATEGORIES, get_template
 
 K = Intrinsics.default(320, 240)
 
@@ -79,7 +74,7 @@ def _scale(f: Fit, k) -> Fit:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--references", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
@@ -145,4 +140,4 @@ def _fresh(v: Fit) -> Fit:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,6 +1,6 @@
 """Reflectance cost per frame (uniform albedo, SH lighting, per-texel albedo map), side by side.
 
-    .venv/bin/python bench/bench_reflectance.py [--repeat 7]
+    .venv/bin/python -m bench.bench_reflectance [--repeat 7]
 
 For synthetic frames of 320x240 and 640x480 (sedan and SUV, clutter, noise, a highlight)
 it prints medians in ms of: the work view (crop + G-buffer render; above FIT_MAX_SIDE also
@@ -13,40 +13,23 @@ the match crop and scores Eq. 1.1 of the pose), plus the albedo error of each fr
 
 from __future__ import annotations
 
-import argparse
-import statistics
-import sys
-import time
-from pathlib import Path
-
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.core.camera import Intrinsics, look_at  # noqa: E402
-from engine.core.sh import direction_from_angles, sh_from_light  # noqa: E402
-from engine.matching.fit import fit_image  # noqa: E402
-from engine.matching.work_view import projected_box, work_view  # noqa: E402
-from engine.photometry.albedo_map import estimate_albedo_map, raw_texel_colours, regularised_albedo  # noqa: E402
-from engine.photometry.lighting import estimate_lighting  # noqa: E402
-from engine.photometry.reflectance import estimate_albedo_from_render  # noqa: E402
-from engine.render.renderer import get_renderer  # noqa: E402
-from engine.sim.synth import render_image  # noqa: E402
-from engine.templates.registry import get_template  # noqa: E402
-
-
-def timed(fn, repeat):
-    out, times = None, []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(1e3 * (time.perf_counter() - t0))
-    return out, statistics.median(times)
+from bench.common import parser, run, timed
+from engine.core.camera import Intrinsics, look_at
+from engine.core.sh import direction_from_angles, sh_from_light
+from engine.matching.fit import fit_image
+from engine.matching.work_view import projected_box, work_view
+from engine.photometry.albedo_map import estimate_albedo_map, raw_texel_colours, regularised_albedo
+from engine.photometry.lighting import estimate_lighting
+from engine.photometry.reflectance import estimate_albedo_from_render
+from engine.render.renderer import get_renderer
+from engine.sim.synth import render_image
+from engine.templates.registry import get_template
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--repeat", type=int, default=7)
     a = ap.parse_args()
     print(f"renderer: {get_renderer().gl_renderer}")
@@ -77,4 +60,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -6,25 +6,21 @@ the time to build all five built-in templates. A second table times the geometri
 (``RenderOutput.edges``) on the same G-buffers against the old whole-frame numpy version kept in
 tests/engine/render/test_renderer.py, side by side, for that sweep and for close-ups where the vehicle
 fills the frame, and counts the pixels where the two disagree (should be 0).
-Run: ``.venv/bin/python bench/bench_render.py``.
+Run: ``.venv/bin/python -m bench.bench_render``.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.engine.test_renderer import _geometric_edges_reference  # noqa: E402
-
-from engine.core.camera import Intrinsics, look_at  # noqa: E402
-from engine.render.renderer import geometric_edges, get_renderer  # noqa: E402
-from engine.templates.registry import CATEGORIES, build_builtin, get_template  # noqa: E402
+from bench.common import parser, run
+from engine.core.camera import Intrinsics, look_at
+from engine.render.renderer import geometric_edges, get_renderer
+from engine.templates.registry import CATEGORIES, build_builtin, get_template
+from tests.engine.render.test_renderer import _geometric_edges_reference
 
 SIZES = ((320, 240), (640, 480))
 
@@ -90,7 +86,7 @@ def edge_table(renderer, frames: int) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--edges", action="store_true", help="include the edge map in each frame's time")
     args = ap.parse_args(argv)
@@ -124,4 +120,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

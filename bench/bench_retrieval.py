@@ -1,6 +1,6 @@
 """Recognition at scale: two-stage (FAISS descriptor search -> NMD re-rank) at 1k/100k/1M.
 
-    VMATCH_SHARED_DATA=../shared/data .venv/bin/python bench/bench_retrieval.py \\
+    VMATCH_SHARED_DATA=../shared/data .venv/bin/python -m bench.bench_retrieval \\
         [--sizes 1000,100000,1000000] [--work /tmp/vmatch-scale] [--agreement-at 100000]
 
 The gallery (bench/gallery_scale.py) grows in the service's own SQLite database through the
@@ -23,30 +23,24 @@ side in one run:
 
 from __future__ import annotations
 
-import argparse
 import os
 import resource
 import shutil
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from gallery_scale import Gallery, load_bases  # noqa: E402
-
-from app.core.config import Settings  # noqa: E402
-from app.services.container import Services  # noqa: E402
-from app.services.fitting import FitOptions  # noqa: E402
-from app.services.matching import recognize_upload, two_stage_rank  # noqa: E402
-from app.services.retrieval import Retrieval, retrieval_for  # noqa: E402
-from app.services.uploads import check_upload  # noqa: E402
-from engine.retrieval.descriptor import query_vector  # noqa: E402
-from engine.retrieval.rerank import score_stack  # noqa: E402
+from app.core.config import Settings
+from app.services.container import Services
+from app.services.fitting import FitOptions
+from app.services.matching import recognize_upload, two_stage_rank
+from app.services.retrieval import Retrieval, retrieval_for
+from app.services.uploads import check_upload
+from bench.common import parser, run
+from bench.gallery_scale import Gallery, load_bases
+from engine.retrieval.descriptor import query_vector
+from engine.retrieval.rerank import score_stack
 
 
 def pct(xs, q):
@@ -72,7 +66,7 @@ def seq_of(services, image_id: str) -> int:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--sizes", default="1000,100000,1000000")
     ap.add_argument("--work", type=Path, default=Path("/tmp/vmatch-scale"))
     ap.add_argument("--fit-cache", type=Path, default=Path("/tmp/vmatch-scale-fits"))
@@ -162,4 +156,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,7 +1,7 @@
 """Recognition speed of the service, measured side by side in one run (target: ranking a fitted
 probe against 1,000 enrolled images <= 1 s).
 
-    .venv/bin/python bench/bench_service.py [--enrolled 1000] [--distinct 20] [--repeat 5]
+    .venv/bin/python -m bench.bench_service [--enrolled 1000] [--distinct 20] [--repeat 5]
 
 Setup: ``--distinct`` synthetic vehicles (the five templates, several colours, poses and lights)
 are fitted with their known model and pose and enrolled through the service's own storage;
@@ -20,45 +20,24 @@ Tables (medians over ``--repeat``):
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from app.core.config import Settings  # noqa: E402
-from app.db.models import Gallery, Image  # noqa: E402
-from app.services.container import Services  # noqa: E402
-from app.services.enrollment import enrolled_ids  # noqa: E402
-from app.services.matching import load_fits, rank  # noqa: E402
-from tests.app.conftest import render_shot  # noqa: E402
+from app.core.config import Settings
+from app.db.models import Gallery, Image
+from app.services.container import Services
+from app.services.enrollment import enrolled_ids
+from app.services.matching import load_fits, rank
+from bench.common import median_ms, parser, run, table, timed
+from tests.app.conftest import render_shot
 
 COLOURS = [(0.7, 0.12, 0.1), (0.12, 0.25, 0.7), (0.8, 0.8, 0.78), (0.15, 0.15, 0.16), (0.2, 0.55, 0.25)]
 MODELS = ["compact", "sedan", "pickup", "suv", "truck"]
-
-
-def _median_ms(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(times), out
-
-
-def _table(title: str, head: list[str], rows: list[list[str]]) -> None:
-    print(f"\n{title}")
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
-    print("  ".join(h.ljust(w) for h, w in zip(head, widths)))
-    for r in rows:
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths)))
 
 
 def build(services: Services, n_enrolled: int, n_distinct: int) -> None:
@@ -94,7 +73,7 @@ def build(services: Services, n_enrolled: int, n_distinct: int) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--enrolled", type=int, default=1000)
     ap.add_argument("--distinct", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=5)
@@ -134,7 +113,7 @@ def main() -> None:
             fits = services.fit_cache.get_many(ids, lambda m: load_fits(services, m))
             return rank(probe, cands, fits)
 
-        cold_ms, (load_s, ranked_cold) = _median_ms(cold, args.repeat)
+        (load_s, ranked_cold), cold_ms = timed(cold, args.repeat)
 
         def after_preload():  # what the first recognition after a restart costs
             services.fit_cache.clear()
@@ -143,10 +122,10 @@ def main() -> None:
             warm()
             return 1e3 * (time.perf_counter() - t)
 
-        preload_ms, first_ms = _median_ms(after_preload, max(1, args.repeat // 2))
-        warm_ms, ranked_warm = _median_ms(warm, args.repeat)
+        first_ms, preload_ms = timed(after_preload, max(1, args.repeat // 2))
+        ranked_warm, warm_ms = timed(warm, args.repeat)
         assert [m["gallery_id"] for m in ranked_cold] == [m["gallery_id"] for m in ranked_warm]
-        _table(f"1. ranking a fitted probe against {len(ids)} enrolled images (median of {args.repeat})",
+        table(f"1. ranking a fitted probe against {len(ids)} enrolled images (median of {args.repeat})",
                ["path", "ms", "vs 1 s target"],
                [["cold: load + Fit.loads + rank", f"{cold_ms:.0f}", f"{cold_ms / 1000:.2f}x"],
                 ["  of which load + Fit.loads", f"{1e3 * load_s:.0f}", ""],
@@ -161,12 +140,12 @@ def main() -> None:
 
         fits = services.fit_cache.get_many(ids, lambda m: load_fits(services, m))
         sample = fits[: args.loop_sample]
-        loop_ms, _ = _median_ms(lambda: [match_fits(f, probe) for f in sample], max(1, args.repeat // 2))
+        loop_ms = median_ms(lambda: [match_fits(f, probe) for f in sample], max(1, args.repeat // 2))
         loop_scaled = loop_ms * len(ids) / len(sample)
         from engine.matching.match import nmd_against_many
 
-        batch_ms, _ = _median_ms(lambda: nmd_against_many(probe, fits), args.repeat)
-        _table(f"2. NMD of the probe against {len(ids)} fits",
+        batch_ms = median_ms(lambda: nmd_against_many(probe, fits), args.repeat)
+        table(f"2. NMD of the probe against {len(ids)} fits",
                ["method", "ms", "ratio"],
                [["nmd_against_many (batched)", f"{batch_ms:.0f}", "1.0x"],
                 [f"match_fits loop (scaled from {len(sample)})", f"{loop_scaled:.0f}",
@@ -191,9 +170,9 @@ def main() -> None:
                 assert r.status_code == 200, r.text
                 return r.json()
 
-            api_ms, body = _median_ms(call, args.repeat)
+            body, api_ms = timed(call, args.repeat)
         t = body["timings_ms"]
-        _table("3. POST /v1/recognize, warm cache (probe fit with known pose, top-5 relit previews)",
+        table("3. POST /v1/recognize, warm cache (probe fit with known pose, top-5 relit previews)",
                ["part", "ms"],
                [["whole request (median)", f"{api_ms:.0f}"], ["last call: probe fit", f"{t['probe_fit']:.0f}"],
                 ["last call: load (cache)", f"{t['load']:.0f}"], ["last call: rank", f"{t['rank']:.0f}"],
@@ -204,4 +183,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -1,6 +1,6 @@
 """Streaming handover under load, over HTTP, against a real ``vmatch serve`` process (issue 13).
 
-    .venv/bin/python bench/bench_streaming.py [--cameras 20] [--rate 20] [--minutes 5] [--batch-s 1]
+    .venv/bin/python -m bench.bench_streaming [--cameras 20] [--rate 20] [--minutes 5] [--batch-s 1]
 
 Traffic (engine.sim.tunnel_stream): a chain of ``--cameras`` cameras 500 m apart and ``--rate``
 detections per second in total over the chain (20 cameras at 20 per second: 1 vehicle per
@@ -27,7 +27,6 @@ with ``Last-Event-ID``):
 
 from __future__ import annotations
 
-import argparse
 import base64
 import json
 import os
@@ -42,14 +41,12 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.handover.batch import crop_extras  # noqa: E402
-from engine.handover.fused import Limits  # noqa: E402
-from engine.handover.online import PairMatcher, Sighting  # noqa: E402
-from engine.sim.tunnel_stream import camera_names, simulate_chain  # noqa: E402
-from tests.app.live import free_port, start_serve  # noqa: E402
+from bench.common import parser, run
+from engine.handover.batch import crop_extras
+from engine.handover.fused import Limits
+from engine.handover.online import PairMatcher, Sighting
+from engine.sim.tunnel_stream import camera_names, simulate_chain
+from tests.app.live import free_port, start_serve
 
 SPACING = 500.0
 
@@ -209,7 +206,7 @@ def run_once(events, cams, batch_s: float, kill_at: float | None, workdir: Path)
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--cameras", type=int, default=20)
     ap.add_argument("--rate", type=float, default=20.0, help="detections per second over the whole chain")
     ap.add_argument("--minutes", type=float, default=5.0)
@@ -261,4 +258,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main))

@@ -1,6 +1,6 @@
 """Recognition when both images of a comparison share a template: the schemes side by side.
 
-    .venv/bin/python bench/bench_template_sharing.py [--data ../shared/data] [--sets apollo,cycles]
+    .venv/bin/python -m bench.bench_template_sharing [--data ../shared/data] [--sets apollo,cycles]
 
 Today every image is fitted with the template its own search chooses, and a comparison relights
 the reference's template into the target: two images of one car fitted as "compact" and "suv"
@@ -26,23 +26,19 @@ evaluation's fit cache, ``--cache-dir``). ``--quick``: only the own choice and t
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.core.imageio import read_image  # noqa: E402
-from engine.evaluation.fit_cache import FitCache  # noqa: E402
-from engine.evaluation.gallery_folder import load_galleries  # noqa: E402
-from engine.evaluation.rates import recognition_rates  # noqa: E402
-from engine.evaluation.recognition_eval import distance_matrix, engine_distances, fit_gallery  # noqa: E402
-from engine.matching.fit import fit_image  # noqa: E402
-from engine.templates.registry import CATEGORIES  # noqa: E402
+from bench.common import parser, run, shared_data
+from engine.core.imageio import read_image
+from engine.evaluation.fit_cache import FitCache
+from engine.evaluation.gallery_folder import load_galleries
+from engine.evaluation.rates import recognition_rates
+from engine.evaluation.recognition_eval import distance_matrix, engine_distances, fit_gallery
+from engine.matching.fit import fit_image
+from engine.templates.registry import CATEGORIES
 
 CARS = ("compact", "sedan", "suv", "pickup")
 
@@ -55,7 +51,7 @@ def schemes(root: Path, cache: FitCache, quick: bool = False) -> dict[str, float
     def rank1(M):
         return recognition_rates(M, labels, [1]).rank1_by_gallery_size[1]
 
-    built = fit_gallery(g, cache, boxes={}, template_views=True).fits
+    built = fit_gallery(g, cache, boxes={}).fits  # the default recipe: template views on
     # Each image's own search is the built fit without its views (one search, not two).
     own = [None if f is None else f.without_views() for f in built]
     out = {"own choice": rank1(distance_matrix(n, engine_distances(own, "full"))),
@@ -81,8 +77,8 @@ def schemes(root: Path, cache: FitCache, quick: bool = False) -> dict[str, float
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
+    ap = parser(__doc__)
+    ap.add_argument("--data", default=str(shared_data()))
     ap.add_argument("--sets", default="apollo,cycles")
     ap.add_argument("--quick", action="store_true", help="only the own choice and the built template views")
     ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
@@ -101,4 +97,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

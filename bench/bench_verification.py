@@ -1,6 +1,6 @@
 """Decision quality: verification per method, calibration across sets, open-set recognition.
 
-    .venv/bin/python bench/bench_verification.py [--data ../shared/data] [--work /tmp/vmatch-bench-ver]
+    .venv/bin/python -m bench.bench_verification [--data ../shared/data] [--work /tmp/vmatch-bench-ver]
                                                  [--json OUT.json]
 
 Sets (each fitted once, cached under ``--work``/``$VMATCH_CACHE_DIR``): the synthetic 9 x 6
@@ -23,23 +23,19 @@ ablation without pose-search errors). Printed:
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from engine.evaluation.decision_metrics import balanced_ece  # noqa: E402
-from engine.evaluation.fit_cache import FitCache  # noqa: E402
-from engine.evaluation.gallery_folder import load_boxes, load_galleries  # noqa: E402
-from engine.evaluation.recognition_eval import METHODS, distance_matrices, engine_distances, fit_gallery  # noqa: E402
-from engine.evaluation.verification_eval import open_set_rates, run_verification  # noqa: E402
+from bench.common import parser, shared_data
+from engine.evaluation.decision_metrics import balanced_ece
+from engine.evaluation.fit_cache import FitCache
+from engine.evaluation.gallery_folder import load_boxes, load_galleries
+from engine.evaluation.recognition_eval import METHODS, distance_matrices, engine_distances, fit_gallery
+from engine.evaluation.verification_eval import open_set_rates, run_verification
 
 
 def _sets(data: Path, work: Path) -> dict[str, Path]:
@@ -93,12 +89,11 @@ def _pct(x) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=os.environ.get("VMATCH_SHARED_DATA") or str(ROOT.parent / "shared" / "data"))
+    ap = parser(__doc__)
+    ap.add_argument("--data", default=str(shared_data()))
     ap.add_argument("--work", default="/tmp/vmatch-bench-ver")
     ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
                     or str(Path("~/.cache/vmatch/fits").expanduser()))
-    ap.add_argument("--json", default=None, help="write every number here")
     a = ap.parse_args()
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)

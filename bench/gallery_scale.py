@@ -1,7 +1,7 @@
 """Bulk writing of large honest galleries into the service's own database (bench helper).
 
 Base fits: every image of the Cycles and Apollo development galleries fitted at its known pose
-(``bench_methods_cycles.fit_cases``, cached). Each vehicle's first ``GALLERY_VIEWS`` views make
+(``bench.common.fit_cases``, cached). Each vehicle's first ``GALLERY_VIEWS`` views make
 the gallery; its last view is held out for probes. Gallery vehicle v copies base vehicle
 ``v % n_bases`` under its own ``engine.retrieval.gallery_sim.Perturbation`` (colour per part,
 pattern), each of its images one real view's compact fit times that change times image noise.
@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.common import fit_cases, load_cases, shared_data
 from engine.matching.fit import Fit
 from engine.retrieval.compact import CompactFit
 from engine.retrieval.descriptor import describe_many
 from engine.retrieval.gallery_sim import Perturbation, noisy
 
 GALLERY_VIEWS = 4
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 @dataclass
@@ -43,11 +43,9 @@ class Base:
 
 
 def load_bases(cache_root: Path, datasets=("cycles-dev", "apollo-dev")) -> list[Base]:
-    from bench_methods_cycles import fit_cases, load_cases
-
     bases = []
     for ds in datasets:
-        cases = load_cases(DATA / ds / "galleries")
+        cases = load_cases(shared_data() / ds / "galleries")
         fits = fit_cases(cases, cache_root / f"{ds}_fits")
         by: dict[str, list] = {}
         for c, f in zip(cases, fits):
