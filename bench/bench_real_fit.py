@@ -24,8 +24,8 @@ within 20 deg (and 30 deg for
 ``rear``), median elevation error, right class, median / p90 whole-fit time and the median
 of each stage; for ``jitter`` also the median per-image spread (the largest angular
 distance between an image's five azimuths). Errors are angular distances on the circle.
-``--adapt-shape``: the fit also tries the leading templates stretched in height
-(engine.templates.shape), its ``shape`` stage printed. ``--views``: each fit also gets its template views
+``--adapted-shape``: the fit also tries the leading templates stretched in height
+(engine.templates.shape), its ``shape`` stage printed. ``--template-views``: each fit also gets its template views
 (engine.matching.template_views), printed as
 the ``views`` stage beside the fit's own time.
 """
@@ -48,8 +48,7 @@ from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
 from engine.evaluation.kitti import kitti_vehicles  # noqa: E402
 from engine.evaluation.vehicle_rear import REAR_AZIMUTH_DEG, REAR_CATEGORY, rear_frames  # noqa: E402
-from engine.matching.fit import fit_image  # noqa: E402
-from engine.matching.template_views import with_template_views  # noqa: E402
+from engine.matching.recipe import FitRecipe  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
@@ -95,17 +94,16 @@ def jittered(box, rng, W: int, H: int) -> list[float]:
     return [x0, y0, x1 - x0, y1 - y0]
 
 
-def fit_one(case: dict, img: np.ndarray, bbox, views: bool = False, stretch: bool = False) -> dict:
+def fit_one(case: dict, img: np.ndarray, bbox, recipe: FitRecipe) -> dict:
     H, W = img.shape[:2]
     K = None if case["K"] is None else Intrinsics(*case["K"], W, H)
     t0 = time.perf_counter()
     try:
-        fit = fit_image(img, "visible", bbox=bbox, intrinsics=K, stretch=stretch)
+        fit = recipe.without_views().fit(img, "visible", bbox=bbox, intrinsics=K)
     except VmatchError as exc:
         return {"name": case["name"], "error": str(exc), "ms": 1e3 * (time.perf_counter() - t0)}
     fit_ms = 1e3 * (time.perf_counter() - t0)
-    if views:  # what match, recognize and enrollment add (engine.matching.template_views)
-        with_template_views(img, fit)
+    recipe.add_views(img, fit)  # what match, recognize and enrollment add (engine.matching.template_views)
     j = fit.to_json()
     out = {"name": case["name"], "model": j["model"], "category": j.get("category", j["model"]),
            "az": j["pose"]["azimuth_deg"], "el": j["pose"]["elevation_deg"],
@@ -169,12 +167,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="write every row and summary here")
     ap.add_argument("-v", "--verbose", action="store_true", help="one line per fit")
-    ap.add_argument("--views", action="store_true",
+    ap.add_argument("--template-views", "--views", action="store_true",
                     help="also make each fit's template views (as match, recognize and enrollment do); their "
                          "time is the 'views' stage, the fit's time stays the fit alone")
-    ap.add_argument("--adapt-shape", action="store_true",
+    ap.add_argument("--adapted-shape", action="store_true",
                     help="fit with the adapted shape (engine.templates.shape: stretched heights tried too)")
+    ap.add_argument("--adapt-shape", dest="adapted_shape", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    recipe = FitRecipe(adapted_shape=a.adapted_shape, template_views=a.template_views)
     loaders = {"apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
                "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
                "rear": rear_cases, "kitti": kitti_cases}
@@ -196,9 +196,9 @@ def main() -> None:
                          "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)]}[mode]
                 if mode == "fill":
                     crop, moved = filled(img, c)
-                    got = [fit_one(moved, crop, None, stretch=a.adapt_shape)]
+                    got = [fit_one(moved, crop, None, recipe.without_views())]
                 else:
-                    got = [fit_one(c, img, b, a.views, a.adapt_shape) for b in boxes]
+                    got = [fit_one(c, img, b, recipe) for b in boxes]
                 rows += got
                 if mode == "jitter":
                     spreads.append(spread_deg([r["az"] for r in got if "az" in r]))

@@ -45,20 +45,17 @@ def add_fit_options(p) -> None:
                    help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
     p.add_argument("--no-boxes", action="store_true",
                    help="ignore DIR/boxes.json and locate every vehicle without a box")
-    p.add_argument("--own-template", action="store_true",
-                   help="compare each pair under the reference's own template only (the paper's scheme), "
-                        "not averaged over every car template (engine.matching.template_views)")
-    from app.cli.fit_cmd import ADAPT_HELP
+    from app.cli.fit_cmd import add_recipe_options
 
-    p.add_argument("--adapt-shape", action="store_true", help=ADAPT_HELP + " (VMATCH_ADAPTED_SHAPE in the service)")
+    add_recipe_options(p)
 
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False,
-                       adapt_shape: bool = False) -> Path:
+                       adapted_shape: bool = False) -> Path:
     base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
     name = Path(gallery_dir).resolve().name or "galleries"
     suffix = "-known-poses" if known_poses else "-no-boxes" if no_boxes else ""
-    return base / f"recognition-{name}{suffix}{'-adapted-shape' if adapt_shape and not known_poses else ''}"
+    return base / f"recognition-{name}{suffix}{'-adapted-shape' if adapted_shape and not known_poses else ''}"
 
 
 def cache_dir(args) -> Path | None:
@@ -69,12 +66,12 @@ def cache_dir(args) -> Path | None:
 
 def run(args) -> dict:
     from app.cli import parse_methods
+    from app.cli.fit_cmd import recipe_of
     from engine.evaluation.recognition_eval import METHODS, run_recognition
 
     methods = parse_methods(args.methods, METHODS, "evaluate recognition")
     out = (Path(args.out) if args.out
-           else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapt_shape))
+           else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapted_shape))
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                            progress=sys.stderr.isatty(), known_poses=args.known_poses,
-                           use_boxes=not args.no_boxes, template_views=not args.own_template,
-                           adapt_shape=args.adapt_shape)
+                           use_boxes=not args.no_boxes, recipe=recipe_of(args))

@@ -48,6 +48,7 @@ def register(sub) -> None:
 def run(args) -> dict:
     from app.cli import parse_methods
     from app.cli.evaluate_recognition import cache_dir
+    from app.cli.fit_cmd import recipe_of
     from engine.decision.calibration import load_calibration
     from engine.evaluation.recognition_eval import METHODS
     from engine.evaluation.verification_eval import run_verification
@@ -64,13 +65,12 @@ def run(args) -> dict:
     else:
         base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
         suffix = "-known-poses" if args.known_poses else "-no-boxes" if args.no_boxes else ""
-        suffix += "-adapted-shape" if args.adapt_shape and not args.known_poses else ""
+        suffix += "-adapted-shape" if args.adapted_shape and not args.known_poses else ""
         out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{suffix}"
     result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
                               progress=sys.stderr.isatty(), use_boxes=not args.no_boxes, calibration=calibration,
                               seed=args.seed, thresholds=(args.different_at, args.same_at),
-                              known_poses=args.known_poses, template_views=not args.own_template,
-                              adapt_shape=args.adapt_shape)
+                              known_poses=args.known_poses, recipe=recipe_of(args))
     made = result.pop("made_calibration")
     if save is not None:
         if made is None:

@@ -15,6 +15,7 @@ residual.png (the heat map of the residual on the relit reference).
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -22,7 +23,30 @@ from engine.core.imageio import read_image, write_png
 
 SPECTRA = ("visible", "nir")
 ADAPT_HELP = ("also try the leading templates stretched 1.2x and 1.4x in height; the fit's shape says "
-              "which height won (engine.templates.shape)")
+              "which height won (engine.templates.shape; VMATCH_ADAPTED_SHAPE in the service)")
+VIEWS_HELP = ("also fit each searched image under every car template and compare pairs under each, averaged "
+              "(engine.matching.template_views; VMATCH_TEMPLATE_VIEWS in the service; default on). "
+              "--no-template-views compares under the reference's own template only (the paper's scheme, "
+              "one fit an image)")
+
+
+def add_recipe_options(p, template_views: bool = True) -> None:
+    """The fit recipe's flags (engine.matching.recipe.FitRecipe): ``--adapted-shape`` and, where
+    pairs are compared, ``--template-views`` / ``--no-template-views``. Deprecated spellings
+    still accepted: ``--adapt-shape`` (hidden) and ``--own-template`` (= --no-template-views)."""
+    p.add_argument("--adapted-shape", action="store_true", help=ADAPT_HELP)
+    p.add_argument("--adapt-shape", dest="adapted_shape", action="store_true", help=argparse.SUPPRESS)
+    if template_views:
+        p.add_argument("--template-views", action=argparse.BooleanOptionalAction, default=True, help=VIEWS_HELP)
+        p.add_argument("--own-template", dest="template_views", action="store_false",
+                       help="deprecated: the same as --no-template-views")
+
+
+def recipe_of(args):
+    """The FitRecipe the parsed flags of ``add_recipe_options`` ask for."""
+    from engine.matching.recipe import FitRecipe
+
+    return FitRecipe(adapted_shape=args.adapted_shape, template_views=getattr(args, "template_views", False))
 
 
 def _add_fit_options(p, prefix: str = "", who: str = "the image") -> None:
@@ -41,7 +65,7 @@ def register(sub) -> None:
     p.add_argument("--spectrum", choices=SPECTRA, default="visible")
     _add_fit_options(p)
     p.add_argument("--out", default=None, metavar="DIR", help="write overlay.png, rerendered.png, albedo.png")
-    p.add_argument("--adapt-shape", action="store_true", help=ADAPT_HELP)
+    add_recipe_options(p, template_views=False)
     p.set_defaults(func=run_fit)
 
     m = sub.add_parser("match", help="compare two vehicle images by relighting (NMD, lower = more alike)")
@@ -60,31 +84,20 @@ def register(sub) -> None:
     m.add_argument("--calibration", default=None, metavar="FILE",
                    help="calibration for p_same and the decision (default: the packaged one of the spectrum)")
     m.add_argument("--out", default=None, metavar="DIR", help="write relit.png, target_rerendered.png, residual.png")
-    m.add_argument("--own-template", action="store_true",
-                   help="compare under the reference's own template only, not averaged over every car "
-                        "template (faster: one fit per image)")
-    m.add_argument("--adapt-shape", action="store_true", help=ADAPT_HELP)
+    add_recipe_options(m)
     m.set_defaults(func=run_match)
 
 
-def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, template_views: bool = False,
-              adapt_shape: bool = False):
-    from engine.matching.fit import fit_image
-    from engine.matching.template_views import with_template_views
-
+def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, recipe):
     image = read_image(path, spectrum)
-    fit = fit_image(image, spectrum=spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose,
-                    stretch=adapt_shape)
-    if template_views:
-        with_template_views(image, fit)
-    return image, fit
+    return image, recipe.fit(image, spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
 
 
 def run_fit(args) -> dict:
     from engine.matching.previews import preview_albedo, preview_overlay, preview_rerendered
 
     image, fit = _fit_file(args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose,
-                           adapt_shape=args.adapt_shape)
+                           recipe_of(args))
     if args.out:
         out = Path(args.out)
         write_png(out / "overlay.png", preview_overlay(fit, image))
@@ -105,8 +118,7 @@ def run_match(args) -> dict:
     for name in ("reference", "target"):
         g = lambda k: getattr(args, f"{name}_{k}")  # noqa: E731
         side[name] = _fit_file(getattr(args, name), args.spectrum, g("bbox"),
-                               g("intrinsics") or args.intrinsics, g("model"), g("pose"),
-                               template_views=not args.own_template, adapt_shape=args.adapt_shape)[1]
+                               g("intrinsics") or args.intrinsics, g("model"), g("pose"), recipe_of(args))[1]
     res = match_fits(side["reference"], side["target"], args.method, args.compare)
     nmd = res.nmd if math.isfinite(res.nmd) else None
     parts = part_residuals(res, side["reference"], side["target"], args.compare)

@@ -1,6 +1,6 @@
 """Fitting uploads with the engine, and the fit's preview PNGs.
 
-One place turns API form fields into ``engine.matching.fit.fit_image`` calls, so the routers, the
+One place turns API form fields into ``engine.matching.recipe.FitRecipe`` fits, so the routers, the
 enrollment jobs and recognition fit alike. Previews are drawn at most ``PREVIEW_LONG_SIDE``
 pixels on the long side (a 6000 x 4000 photo previews at 1280 x 853) so a large upload never
 makes the renderer draw a huge frame.
@@ -17,10 +17,13 @@ import numpy as np
 
 from app.services.previews import PreviewStore
 from app.services.uploads import Upload
-from engine.core.errors import InputError
-from engine.matching.fit import Fit
+from engine.core.camera import Intrinsics, Pose
+from engine.core.errors import InputError, VmatchError
+from engine.matching.fit import Fit, resolve_template
+from engine.matching.frame import box_into, fit_out_of, intrinsics_into, rescaled
 from engine.matching.previews import preview_overlay, preview_rerendered
 from engine.matching.recipe import FitRecipe
+from engine.matching.work_view import parse_bbox
 
 PREVIEW_LONG_SIDE = 1280
 
@@ -51,16 +54,66 @@ def fit_recipe(settings) -> FitRecipe:
     return FitRecipe(adapted_shape=settings.adapted_shape, template_views=settings.template_views)
 
 
-def fit_upload(upload: Upload, opts: FitOptions, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
-    """Decode and fit one upload with the service's recipe (``fit_recipe(settings)``); returns
-    (fit, decoded image). Engine errors pass through. ``with_views`` False leaves the template
-    views out even when the settings ask for them (a probe gets them later, only when the
-    enrolled fits have them: ``fit_recipe(settings).add_views``)."""
-    image = upload.decode(opts.spectrum)
+@dataclass(frozen=True)
+class PreparedImage:
+    """An upload decoded for fitting with its options checked: nothing is left to refuse it
+    but the fit itself. ``scale`` is the decoded image's size over the file's (1.0 unless
+    larger than ``fit_max_side``, engine.matching.frame)."""
+
+    upload: Upload
+    opts: FitOptions
+    image: np.ndarray
+    scale: float
+
+
+def prepare_upload(upload: Upload, opts: FitOptions, settings) -> PreparedImage:
+    """Decode the upload (reduced when large) and check its box, intrinsics, model and pose, so
+    a request with several images refuses a bad one before fitting any. InputError naming the
+    part ("target 'b.png': bbox must be ...")."""
+    image, s = upload.decode_for_fit(opts.spectrum, settings.fit_max_side)
+    W, H = upload.info.width, upload.info.height
+    try:
+        parse_bbox(_blank(opts.bbox), W, H)
+        if _blank(opts.intrinsics):
+            Intrinsics.parse(opts.intrinsics, W, H)
+        if _blank(opts.model):
+            resolve_template(opts.model)
+        if _blank(opts.pose):
+            Pose.parse(opts.pose)
+    except VmatchError as exc:
+        raise type(exc)(f"{upload.label}: {exc}") from None
+    return PreparedImage(upload, opts, image, s)
+
+
+def fit_prepared(p: PreparedImage, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
+    """Fit a prepared upload with the service's recipe (``fit_recipe(settings)``); returns (fit,
+    decoded image). ``with_views`` False leaves the template views out even when the settings
+    ask for them (a probe gets them later, only when the enrolled fits have them: ``add_views``).
+    A reduced image is fitted in its own frame and the fit told in the file's pixels."""
+    opts, s = p.opts, p.scale
+    W, H = p.upload.info.width, p.upload.info.height
     recipe = fit_recipe(settings) if with_views else fit_recipe(settings).without_views()
-    fit = recipe.fit(image, opts.spectrum, bbox=_blank(opts.bbox), intrinsics=_blank(opts.intrinsics),
+    fit = recipe.fit(p.image, opts.spectrum, bbox=box_into(_blank(opts.bbox), s),
+                     intrinsics=intrinsics_into(_blank(opts.intrinsics), s, W, H),
                      model=_blank(opts.model), pose=_blank(opts.pose))
-    return fit, image
+    return fit_out_of(fit, s, W, H), p.image
+
+
+def fit_upload(upload: Upload, opts: FitOptions, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
+    """``prepare_upload`` then ``fit_prepared``: decode, check and fit one upload."""
+    return fit_prepared(prepare_upload(upload, opts, settings), settings, with_views)
+
+
+def add_views(recipe, image: np.ndarray, fit: Fit) -> Fit:
+    """``recipe.add_views`` for a fit from ``fit_upload`` and its (maybe reduced) image: the views
+    are searched in the image's frame and told in the fit's. In place, returned."""
+    k = image.shape[1] / fit.intrinsics.width
+    if k == 1.0:
+        return recipe.add_views(image, fit)
+    inner = recipe.add_views(image, rescaled(fit, k, image.shape[1], image.shape[0]))
+    fit.template_views = {t: rescaled(v, 1.0 / k, fit.intrinsics.width, fit.intrinsics.height)
+                          for t, v in inner.template_views.items()}
+    return fit
 
 
 def fit_json(fit: Fit) -> dict:
@@ -81,11 +134,10 @@ def finite(obj):
 def preview_scale(fit: Fit, image: np.ndarray) -> tuple[Fit, np.ndarray]:
     """The fit and image scaled so the long side is at most PREVIEW_LONG_SIDE (same object if
     already small enough)."""
-    H, W = image.shape[:2]
-    s = PREVIEW_LONG_SIDE / max(H, W)
-    if s >= 1:
+    s = min(1.0, PREVIEW_LONG_SIDE / max(fit.intrinsics.width, fit.intrinsics.height))
+    if s == 1.0 and image.shape[:2] == (fit.intrinsics.height, fit.intrinsics.width):
         return fit, image
-    K = fit.intrinsics.scaled(s)
+    K = fit.intrinsics.scaled(s)  # the image may be a reduced decode of the fit's (fit_upload)
     small = cv2.resize(image, (K.width, K.height), interpolation=cv2.INTER_AREA)
     if small.ndim == 2:
         small = small[..., None]

@@ -30,7 +30,16 @@ from sqlalchemy import select
 
 from app.db.models import FitDescriptor, Image
 from app.services.enrollment import enrolled_ids
-from app.services.fitting import FitOptions, fit_json, fit_recipe, fit_upload, overlay_preview
+from app.services.fitting import (
+    FitOptions,
+    PreparedImage,
+    add_views,
+    fit_json,
+    fit_prepared,
+    fit_recipe,
+    overlay_preview,
+    prepare_upload,
+)
 from app.services.retrieval import retrieval_for
 from app.services.uploads import Upload
 from engine.core.errors import NotFoundError
@@ -49,8 +58,17 @@ def _nmd_or_none(x) -> float | None:
 
 def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOptions, tgt_opts: FitOptions,
                   method: str = "full") -> dict:
-    ref_fit, ref_img = fit_upload(reference, ref_opts, services.settings, with_views=True)
-    tgt_fit, tgt_img = fit_upload(target, tgt_opts, services.settings, with_views=True)
+    """Both uploads decoded and checked before either is fitted, then fitted and compared in one
+    slot of the fit gate (app.services.fit_gate: arrival order, 503 when the queue is full)."""
+    ref_p = prepare_upload(reference, ref_opts, services.settings)
+    tgt_p = prepare_upload(target, tgt_opts, services.settings)
+    with services.fit_gate.slot():
+        return _match_prepared(services, ref_p, tgt_p, ref_opts, method)
+
+
+def _match_prepared(services, ref_p: PreparedImage, tgt_p: PreparedImage, ref_opts: FitOptions, method: str) -> dict:
+    ref_fit, ref_img = fit_prepared(ref_p, services.settings, with_views=True)
+    tgt_fit, tgt_img = fit_prepared(tgt_p, services.settings, with_views=True)
     res = match_fits(ref_fit, tgt_fit, method=method)
     cal = services.calibrations.get(ref_opts.spectrum)
     answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)
@@ -124,21 +142,29 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     """Exhaustive below ``VMATCH_RETRIEVAL_MIN_IMAGES`` enrolled images of the spectrum (and for
     no_illumination, which needs full fits); two-stage at and above it (``recognize_two_stage``)."""
     t0 = time.perf_counter()
+    prepared = prepare_upload(probe_upload, opts, services.settings)  # a bad probe is told so first
     if (method in COMPACT_METHODS
             and retrieval_for(services).at_least(opts.spectrum, max(1, services.settings.retrieval_min_images))):
-        return recognize_two_stage(services, probe_upload, opts, top_k, method, t0)
+        with services.fit_gate.slot():
+            return recognize_two_stage(services, prepared, opts, top_k, method, t0)
     with services.sessions() as s:
         candidates = enrolled_ids(s, opts.spectrum)
     if not candidates:
         raise NotFoundError(f"no gallery holds enrolled {opts.spectrum} images yet; enroll some first")
-    probe, image = fit_upload(probe_upload, opts, services.settings)
+    with services.fit_gate.slot():
+        return _recognize_exhaustive(services, prepared, candidates, opts, top_k, method, t0)
+
+
+def _recognize_exhaustive(services, prepared: PreparedImage, candidates: list, opts: FitOptions, top_k: int,
+                          method: str, t0: float) -> dict:
+    probe, image = fit_prepared(prepared, services.settings)
     t_fit = time.perf_counter()
     fits = services.fit_cache.get_many([c[0] for c in candidates], lambda ids: load_fits(services, ids))
     t_load = time.perf_counter()
     # The probe's template views only help against enrolled fits that have them (not those
     # enrolled before views existed, nor compact fits): about 2 s saved otherwise.
     if any(getattr(f, "template_views", None) for f in fits):
-        fit_recipe(services.settings).add_views(image, probe)
+        add_views(fit_recipe(services.settings), image, probe)
     t2 = time.perf_counter()
     probe_ms, load_ms = 1e3 * ((t_fit - t0) + (t2 - t_load)), 1e3 * (t_load - t_fit)  # views count as fitting
     ranked = rank(probe, candidates, fits, method)
@@ -182,12 +208,12 @@ def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dic
     return ranked, {c.image_id: c.fit for c in found}, ms
 
 
-def recognize_two_stage(services, probe_upload: Upload, opts: FitOptions, top_k: int, method: str,
+def recognize_two_stage(services, prepared: PreparedImage, opts: FitOptions, top_k: int, method: str,
                         t0: float) -> dict:
     """The probe's descriptor searched in the index (app.services.retrieval) for the
     ``VMATCH_RETRIEVAL_CANDIDATES`` nearest enrolled fits, read from the database on demand and
     re-ranked by the NMD of ``method`` against their compact fits."""
-    probe, _ = fit_upload(probe_upload, opts, services.settings)  # compact fits hold no template views
+    probe, _ = fit_prepared(prepared, services.settings)  # compact fits hold no template views
     t1 = time.perf_counter()
     ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.core.errors import InputError, VmatchError
+from engine.matching.recipe import DEFAULT_RECIPE, FitRecipe
 
 from .decision_metrics import matrix_pairs, mean_average_precision, verification_rates
 from .fit_cache import FitCache, engine_version_tag
@@ -155,20 +156,16 @@ class FitOutcome:
 
 def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
                 fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None,
-                boxes: dict[str, tuple] | None = None, template_views: bool = True,
-                adapt_shape: bool = False) -> FitOutcome:
+                boxes: dict[str, tuple] | None = None, recipe: FitRecipe = DEFAULT_RECIPE) -> FitOutcome:
     """Fit every image (cache first). Every file is checked (readable, spectrum rule, its box
     inside it) before any fitting starts, so bad input fails at once with InputError. An
     image the pipeline cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts
     as never matching. ``known`` (``load_known_views``) fits with the true model and pose
     instead of searching; ``boxes`` (``load_boxes``) fits the listed images inside their box.
-    ``template_views``: a searched fit also gets its views under every shared car template
-    (engine.matching.template_views), as the service's do, and comparisons use them.
-    ``adapt_shape``: searched fits try stretched heights too (``fit_image(stretch=True)``)."""
-    from engine.matching.template_views import with_template_views
-
-    if fit_fn is None:
-        from engine.matching.fit import fit_image as fit_fn
+    ``recipe`` (engine.matching.recipe): how a searched fit is made (default the service's:
+    template views on, adapted shape off); its ``cache_tag`` joins the cache key. Known-pose
+    fits search nothing, so neither option applies to them. ``fit_fn`` replaces ``fit_image``."""
+    recipe = recipe.searched(known is None)
     t0 = time.perf_counter()
     out = FitOutcome([], [])
     names = gallery.image_names()
@@ -179,11 +176,7 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
         if name in boxes:
             check_box(name, boxes[name], image.shape[1], image.shape[0])
             variant += "|box:" + ",".join(f"{v:.2f}" for v in boxes[name])
-        if template_views and known is None:
-            variant += "|views"
-        if adapt_shape and known is None:
-            variant += "|shape"
-        out.keys.append(cache.key(data, variant))
+        out.keys.append(cache.key(data, variant + recipe.cache_tag))
     for i, path in enumerate(_progress(gallery.paths, progress, "fitting", total=gallery.n_images)):
         fit = cache.get_fit(out.keys[i])
         failed_before = cache.get_error(out.keys[i]) if fit is None else None
@@ -197,12 +190,8 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
             kwargs = {} if known is None else known[names[i]].fit_kwargs(image.shape[1], image.shape[0])
             if names[i] in boxes:
                 kwargs["bbox"] = boxes[names[i]]
-            if adapt_shape and known is None:
-                kwargs["stretch"] = True
             try:
-                fit = fit_fn(image, gallery.spectrum, **kwargs)
-                if template_views and known is None:
-                    with_template_views(image, fit)
+                fit = recipe.fit(image, gallery.spectrum, fit_fn=fit_fn, **kwargs)
             except VmatchError as exc:  # this image fails, the experiment goes on
                 out.errors[i] = str(exc)
                 cache.put_error(out.keys[i], str(exc))
@@ -238,16 +227,16 @@ def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownV
 
 def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
                     out_dir: str | Path | None = None, progress: bool = False, known_poses: bool = False,
-                    use_boxes: bool = True, template_views: bool = True, adapt_shape: bool = False) -> dict:
+                    use_boxes: bool = True, recipe: FitRecipe = DEFAULT_RECIPE) -> dict:
     """Run the experiment on a galleries folder; write the report when ``out_dir`` is given.
 
     Returns the contract's JSON (``methods`` → rates) plus n_vehicles, n_images, spectrum,
     poses ("searched" or "known": the manifest's, see ``load_known_views``), boxes ("given":
     every image has one in ``DIR/boxes.json``, "located": none used, or "given for N of M";
     ``use_boxes`` False ignores the file), timings, failed fits and the report path.
-    ``template_views`` False compares every pair under the reference's own template (the
-    paper's scheme) instead of averaging over the shared car templates; ``adapt_shape`` fits
-    with the adapted shape (engine.templates.shape).
+    ``recipe`` (engine.matching.recipe.FitRecipe): ``template_views`` False compares every pair
+    under the reference's own template (the paper's scheme) instead of averaging over the
+    shared car templates; ``adapted_shape`` fits with the adapted shape (engine.templates.shape).
     """
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
@@ -256,8 +245,7 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, template_views=template_views,
-                       adapt_shape=adapt_shape)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe)
     n = gallery.n_images
     matrices, method_seconds = {}, {}
     for method in methods:
@@ -285,8 +273,7 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
         "poses": "known" if known_poses else "searched",
         "boxes": ("located" if not boxes else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}"),
-        "templates": "shared" if template_views and not known_poses else "own",
-        "shape": "adapted" if adapt_shape and not known_poses else "template",
+        **recipe.searched(not known_poses).describe(),  # "templates" and "shape"
         "protocol": "every image is the probe once; rates averaged exactly over every choice of "
                     "k gallery images per vehicle (the probe never in a gallery)",
         "failed_fits": {gallery.image_names()[i]: msg for i, msg in fits.errors.items()},

@@ -38,6 +38,7 @@ from engine.decision.calibration import (
     fit_method_calibration,
     now_iso,
 )
+from engine.matching.recipe import DEFAULT_RECIPE, FitRecipe
 
 from .decision_metrics import (
     decision_rates,
@@ -127,13 +128,13 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
                      out_dir: str | Path | None = None, progress: bool = False, use_boxes: bool = True,
                      calibration: Calibration | None = None, seed: int = DEFAULT_SEED, known_poses: bool = False,
                      thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT),
-                     template_views: bool = True, adapt_shape: bool = False) -> dict:
+                     recipe: FitRecipe = DEFAULT_RECIPE) -> dict:
     """Run the protocol on a galleries folder; returns the contract's JSON plus detail, and
     under ``"made_calibration"`` the Calibration made from this folder (a Python object, for
     the caller to save; not JSON). ``known_poses``: fit with the manifest's model and pose
     (``load_known_views``; no pose search), which tells pose errors from matching errors.
-    ``template_views`` and ``adapt_shape`` as ``run_recognition`` (False: each pair under the
-    reference's own template; True: fits with the adapted shape)."""
+    ``recipe`` as ``run_recognition`` (engine.matching.recipe.FitRecipe: template views,
+    adapted shape)."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise InputError(f"unknown method {unknown[0] if unknown else '(none)'}; choose among {', '.join(METHODS)}")
@@ -148,8 +149,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, template_views=template_views,
-                       adapt_shape=adapt_shape)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe)
     pairs = sample_pairs(gallery.labels, seed)
     c_ref, c_tgt = _confidences(fits.fits, pairs.ref), _confidences(fits.fits, pairs.tgt)
     t0 = time.perf_counter()
@@ -169,8 +169,8 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     boxes_text = ("known poses" if known_poses else "located" if not boxes
                   else "given" if len(boxes) == len(gallery.paths)
                   else f"given for {len(boxes)} of {len(gallery.paths)}")
-    templates_text = "shared" if template_views and not known_poses else "own"
-    shape_text = "adapted" if adapt_shape and not known_poses else "template"
+    said = recipe.searched(not known_poses).describe()
+    templates_text, shape_text = said["templates"], said["shape"]
     made_cal = None
     if made:
         made_cal = Calibration(gallery.spectrum, made, thresholds[1], thresholds[0], now_iso(), {

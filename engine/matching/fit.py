@@ -1,11 +1,11 @@
 """The fit pipeline: template + pose -> uniform albedo, SH lighting and per-texel albedo.
 
-``fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch)``:
+``fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape)``:
   1. Model and pose: given (``model`` id and ``pose``) or found by ``engine.pose.search``
-     (with ``stretch``, the template's adapted height too: engine.templates.shape).
+     (with ``adapted_shape``, the template's adapted height too: engine.templates.shape).
      With both given the search is skipped; ``model_scores`` is then empty and
-     ``chamfer_px`` is Eq. 1.1 of the given pose (``pose_search.score_pose``; null where
-     that module is missing).
+     ``chamfer_px`` is Eq. 1.1 of the given pose (``engine.pose.scoring.score_pose``).
+     ``engine.matching.recipe.FitRecipe`` says which options a caller's fit uses.
   2. Work view (``engine.matching.work_view``): the projected template's box plus an 8 % margin, at native
      resolution up to ``FIT_MAX_SIDE`` (400 px; larger crops are area-downsampled together with the harmonic
      basis images, see WorkView, so the image model stays exact).
@@ -33,7 +33,7 @@ import numpy as np
 
 from engine.core.blas import single_thread_blas
 from engine.core.camera import Intrinsics, Pose
-from engine.core.errors import InputError, NotFoundError
+from engine.core.errors import InputError
 from engine.core.imageio import channels_of
 from engine.core.mesh import Template
 from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texel_colours, regularised_albedo
@@ -51,10 +51,8 @@ def resolve_template(model) -> Template:
         return model
     if not isinstance(model, str) or not model:
         raise InputError("model must be a template id such as 'sedan'")
-    try:
-        from engine.templates.registry import get_template
-    except ImportError:  # pragma: no cover - templates module missing in this checkout
-        raise NotFoundError(f"unknown model {model!r}: no templates are installed") from None
+    from engine.templates.registry import get_template
+
     return get_template(model)
 
 
@@ -284,33 +282,31 @@ def _pose_of(pose) -> Pose:
     return Pose.from_dict(pose)
 
 
-def _chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float | None:
-    """Eq. 1.1 of a given pose (engine.pose.search.score_pose); None if that is unavailable."""
-    try:
-        from engine.pose.scoring import score_pose
-    except ImportError:
-        return None
+def _chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
+    """Eq. 1.1 of a given pose (engine.pose.scoring.score_pose)."""
+    from engine.pose.scoring import score_pose
+
     return float(score_pose(img, template, pose, K).plain)
 
 
 def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsics=None,
-              model=None, pose=None, stretch: bool = False) -> Fit:
+              model=None, pose=None, adapted_shape: bool = False) -> Fit:
     """Fit one vehicle image (engine.core.imageio float (H, W, C)); see the module docstring.
 
     ``model``: template id (or a Template); ``pose``: Pose, dict or JSON text. Both given:
     no search. ``model`` alone: pose search restricted to that template. Unknown model id:
     NotFoundError; a pose that leaves the vehicle behind the camera or outside the image:
-    InputError. ``stretch`` True: the search also tries the leading templates stretched in
+    InputError. ``adapted_shape`` True: the search also tries the leading templates stretched in
     height (the adapted shape, engine.templates.shape; off by default, see that module's
     figures). With ``model`` and ``pose`` given there is no search and the template keeps its
     own height (a stretched fit's pose with its model id is not that fit). BLAS runs on one
     thread meanwhile (engine.core.blas: thousands of small products).
     """
     with single_thread_blas():
-        return _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch)
+        return _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape)
 
 
-def _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch) -> Fit:
+def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) -> Fit:
     t0 = time.perf_counter()
     img = _check_image(image, spectrum)
     H, W = img.shape[:2]
@@ -323,11 +319,10 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, stretch) -> Fit:
         raise InputError("a pose needs a model: give the template id the pose belongs to")
     if pose is None:
         template_list = None if model is None else [resolve_template(model)]
-        try:
-            from engine.pose.search import recover_pose
-        except ImportError:
-            raise InputError("pose search is not available in this build; give both a model and a pose") from None
-        est = recover_pose(img, K, bbox=user_box, templates=template_list, spectrum=spectrum, stretch=stretch)
+        from engine.pose.search import PoseSearchSettings, recover_pose
+
+        est = recover_pose(img, K, bbox=user_box, templates=template_list,
+                           settings=PoseSearchSettings(adapted_shape=adapted_shape))
         # The winner's template: stretched when its adapted shape won (engine.templates.shape).
         template = est.template or resolve_template(model if model is not None else est.model)
         the_pose, chamfer_px, scores = est.pose, est.chamfer_px, dict(est.model_scores)

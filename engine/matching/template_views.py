@@ -23,7 +23,7 @@ distance is 0.75 x 0.12 + 0.25 x 0.20 = 0.14. A fit made with the caller's model
 views (w = 0): its pairs compare under the own template as before.
 
 Measured (rank-1 at gallery size 1, full method; own template -> this rule; ``vmatch evaluate
-recognition`` with and without ``--own-template``, and bench_template_sharing ``--quick`` for
+recognition`` with and without ``--no-template-views``, and bench_template_sharing ``--quick`` for
 the located rows): synthetic visible 94.8 -> 95.1 %, synthetic nir 77.2 -> 78.7 %, cycles-dev
 with boxes 59.2 -> 71.3 %, apollo-dev with boxes 51.8 -> 65.4 %, apollo-dev located 51.4 ->
 60.2 %, cycles-dev located 51.7 -> 53.3 %. Averaging over the car templates alone (lam = 1) gave
@@ -78,7 +78,8 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
             # view is compared triangle for triangle with other images' views of its template,
             # and one height keeps each triangle on the same part of every vehicle. (Stretched
             # views, scratch run with boxes: apollo-dev 68.1 -> 65.2 %, cycles-dev 64.5 -> 66.1 %.)
-            views[t] = fit_image(img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t, stretch=False)
+            views[t] = fit_image(img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t,
+                                 adapted_shape=False)
         except VmatchError:  # this template finds nothing there: the image compares under its own
             continue
     return views

@@ -40,6 +40,24 @@ STRETCH_LEADING = 2
 MAX_PLACEMENTS = 4  # coarse placements kept per template when a truncated box has several hypotheses
 
 
+@dataclass(frozen=True)
+class PoseSearchSettings:
+    """The pose search's options (one value, passed through ``recover_pose``, the box-less and
+    the in-box search alike). ``adapted_shape``: the ``STRETCH_LEADING`` leading templates also
+    try their stretched heights (engine.templates.shape; off by default). ``n_refine_templates``
+    (``N_REFINE``) templates are refined fully from their ``n_refine_each`` best quick results;
+    ``flip_check``: the refined templates' flips are searched in the joint choice
+    (engine.pose.choice). The defaults are the measured ones (constants above)."""
+
+    adapted_shape: bool = False
+    n_refine_templates: int = N_REFINE
+    n_refine_each: int = 1
+    flip_check: bool = True
+
+
+DEFAULT_SEARCH = PoseSearchSettings()  # the measured defaults (a shared frozen value)
+
+
 @dataclass
 class PoseEstimate:
     """Result of ``recover_pose`` (distances in pixels of the caller's image).
@@ -64,12 +82,12 @@ class PoseEstimate:
 
 
 def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template],
-                   n_refine_templates: int = N_REFINE, n_refine_each: int = 1, flip_check: bool = True,
-                   stretch: bool = False) -> PoseEstimate:
+                   settings: PoseSearchSettings = DEFAULT_SEARCH) -> PoseEstimate:
     """Choose the template and recover its pose inside ``box`` [x, y, w, h] (caller px).
 
     ``img`` (H, W, C) float32, ``K`` sized to it, ``box`` and ``templates`` already checked
-    by ``engine.pose.search.recover_pose``. Raises NoVehicleFound when nothing fits.
+    by ``engine.pose.search.recover_pose``; ``settings`` the search's options. Raises
+    NoVehicleFound when nothing fits.
     """
     t0 = time.perf_counter()
     # Coarse search of every template in the box.
@@ -85,7 +103,7 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     tq = time.perf_counter()
     # Adapted shape: the leading templates' stretched variants (engine.templates.shape) join
     # from the same coarse-and-quick start; one that fits better wins on the same terms.
-    if stretch:
+    if settings.adapted_shape:
         leading = _leaders(quick)[:STRETCH_LEADING]
         variants = [v for k in leading for v in height_variants(quick[k][0].template)]
         if variants:
@@ -96,11 +114,11 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
     # re-rendered), from their best quick results.
     ranked = _leaders(quick)
     refined: list[Candidate] = []
-    for k in ranked[:n_refine_templates]:
-        tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][:n_refine_each]]
+    for k in ranked[:settings.n_refine_templates]:
+        tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][:settings.n_refine_each]]
         refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
     tr = time.perf_counter()
-    win, choice_scores, win_cost, rival_cost = joint_choice(img, K, wf, refined, quick, flips=flip_check)
+    win, choice_scores, win_cost, rival_cost = joint_choice(img, K, wf, refined, quick, flips=settings.flip_check)
     tp = time.perf_counter()
     win = polish(win, wf)
     t2 = time.perf_counter()

@@ -10,7 +10,7 @@ from engine.templates.shape import height_variants
 
 from .choice import projected_box
 from .coarse import template_candidates
-from .in_box import N_REFINE, PoseEstimate, recover_in_box
+from .in_box import DEFAULT_SEARCH, PoseEstimate, PoseSearchSettings, recover_in_box
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
 from .locate import box_iou, locate_vehicle
 from .work_frame import make_work_frame
@@ -41,8 +41,7 @@ PART_AREA = 2.0
 PART_COST = 1.1
 
 
-def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine_each=1, flip_check=True,
-                        stretch: bool = False) -> PoseEstimate:
+def recover_without_box(img, K, templates, settings: PoseSearchSettings = DEFAULT_SEARCH) -> PoseEstimate:
     """No bbox: rough poses in the located boxes give tight boxes, then the bbox search.
 
     The located boxes (``engine.pose.locate``) are rough (median IoU with the true box 0.66 on
@@ -62,7 +61,7 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
         raise NoVehicleFound("no vehicle found in the image")
     tried = []
     for loc in located:
-        tried += rough_placements(make_work_frame(img, K, loc.bbox), templates, stretch)
+        tried += rough_placements(make_work_frame(img, K, loc.bbox), templates, settings.adapted_shape)
     tried.sort(key=lambda c: c.score.robust)
     boxes: list[list[float]] = []
     rough: list = []  # the quick result each box came from
@@ -79,8 +78,7 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
     results: list = []  # (estimate, choice_cost, rough box, its index) of every full search
     for i, b in enumerate(boxes[:BOX_FITS]):  # the rest are only reported (candidates)
         try:
-            est = recover_in_box(img, K, tuple(float(v) for v in b), templates, n_refine_templates, n_refine_each,
-                                 flip_check, stretch)
+            est = recover_in_box(img, K, tuple(float(v) for v in b), templates, settings)
         except NoVehicleFound:
             continue
         cost = est.details["choice_cost"]
@@ -102,10 +100,10 @@ def recover_without_box(img, K, templates, n_refine_templates=N_REFINE, n_refine
     return best
 
 
-def rough_placements(wf, templates, stretch: bool = False) -> list:
+def rough_placements(wf, templates, adapted_shape: bool = False) -> list:
     """The rough step in one work frame: a lighter coarse search of every template, then a
     quick search of the ``ROUGH_KEEP`` best placements (their refined candidates). With
-    ``stretch`` the coarse leader's stretched variants (engine.templates.shape) are placed too:
+    ``adapted_shape`` the coarse leader's stretched variants (engine.templates.shape) are placed too:
     a tall cabin over a car's body (cycles-dev g0, a toy sedan) is otherwise bounded at the
     body's top, and the box search that follows is squeezed into that box."""
     def coarse(tpls):
@@ -113,7 +111,7 @@ def rough_placements(wf, templates, stretch: bool = False) -> list:
                                                                 n_fine_views=ROUGH_VIEWS[1])]
 
     cands = sorted(coarse(templates), key=lambda c: c.coarse)
-    if stretch and cands:
+    if adapted_shape and cands:
         cands = sorted(cands + coarse(height_variants(cands[0].template)), key=lambda c: c.coarse)
     return [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
                              rerender=False) for c in cands[:ROUGH_KEEP]]

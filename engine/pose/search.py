@@ -19,11 +19,12 @@ Pipeline of ``recover_pose``:
    distance, all at once in numpy (layouts re-projected at the distance the box implies).
    Per template the two best distinct placements, plus the front/rear and mirror
    alternatives of the best (azimuth 180 - a, a + 180 and -a), become 3D poses.
-   **Adapted shape** (``stretch``, off by default; ``engine.templates.shape``): the two templates best after their quick
-   search (step 3's first part) are also placed and quick-searched stretched in height by 1.2
-   and 1.4 (a tall cabin: an MPV's, a toy's); a stretched variant is one template with
-   another height, so it takes no refinement slot from the runner-up template and wins only
-   on the same terms (choice cost, with a mild prior against stretching,
+   **Adapted shape** (``PoseSearchSettings.adapted_shape``, off by default; ``engine.templates.shape``): the
+   two templates best after their quick search (step 3's first part) are also placed and
+   quick-searched stretched in height by 1.2 and 1.4 (a tall cabin: an MPV's, a toy's); a
+   stretched variant is one template with another height, so it takes no refinement slot
+   from the runner-up template and wins only on the same terms (choice cost, with a mild
+   prior against stretching,
    ``engine.pose.choice.SHAPE_WEIGHT``). The fit's ``shape`` reports the height that won.
 3. **Pose** (local search, the paper's; ``engine.pose.local_search``): every candidate gets a quick search on the coarse
    level first (ranking unrefined placements is unreliable); then from the best result of
@@ -59,10 +60,10 @@ import numpy as np
 from engine.core.camera import Intrinsics
 from engine.core.errors import InputError
 
-from .in_box import N_REFINE, PoseEstimate, recover_in_box
+from .in_box import DEFAULT_SEARCH, PoseEstimate, PoseSearchSettings, recover_in_box
 from .no_box import recover_without_box
 
-__all__ = ["PoseEstimate", "recover_pose", "check_inputs"]
+__all__ = ["PoseEstimate", "PoseSearchSettings", "recover_pose", "check_inputs"]
 
 
 def check_inputs(image: np.ndarray, bbox):
@@ -89,16 +90,15 @@ def check_inputs(image: np.ndarray, bbox):
 
 
 def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
-                 spectrum: str = "visible", n_refine_templates: int = N_REFINE, n_refine_each: int = 1,
-                 flip_check: bool = True, stretch: bool = False) -> PoseEstimate:
+                 settings: PoseSearchSettings = DEFAULT_SEARCH) -> PoseEstimate:
     """Choose the template and recover its pose from one image (see module docstring).
 
     ``image``: engine float image (H, W, C) in [0, 1]; ``K``: the camera (its width/height
     are taken from the image); ``bbox`` [x, y, w, h] of the vehicle when known; ``templates``
-    a list of ``engine.core.mesh.Template`` (default: all of ``engine.templates.registry``). ``spectrum``
-    only selects how the image is turned to grey (edges do not depend on colour).
-    ``stretch``: also try the leading templates' stretched heights (the adapted shape, step 2;
-    ``PoseEstimate.template`` is then the winner's, stretched or not).
+    a list of ``engine.core.mesh.Template`` (default: all of ``engine.templates.registry``);
+    ``settings`` the search's options (``PoseSearchSettings``): with ``adapted_shape`` the
+    leading templates' stretched heights are tried too (step 2; ``PoseEstimate.template`` is
+    then the winner's, stretched or not).
     Raises InputError for a bad image/bbox and NoVehicleFound when nothing fits.
     """
     box = check_inputs(image, bbox)
@@ -115,5 +115,5 @@ def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
     if not templates:
         raise InputError("no templates to fit")
     if box is None:
-        return recover_without_box(img, K, templates, n_refine_templates, n_refine_each, flip_check, stretch)
-    return recover_in_box(img, K, box, templates, n_refine_templates, n_refine_each, flip_check, stretch)
+        return recover_without_box(img, K, templates, settings)
+    return recover_in_box(img, K, box, templates, settings)

@@ -9,6 +9,7 @@ import pytest
 
 from engine.core.errors import InputError
 from engine.evaluation import recognition_eval as rec
+from engine.matching.recipe import FitRecipe
 
 NAN, INF = np.nan, np.inf
 
@@ -138,6 +139,7 @@ def _known_pose_fit_fn(root):
     return fit_fn, calls, rec.load_known_views(rec.load_galleries(root))
 
 
+@pytest.mark.slow
 def test_fit_gallery_caches_by_content(tiny_set, tmp_path):
     g = rec.load_galleries(tiny_set)
     fit_fn, calls, known = _known_pose_fit_fn(tiny_set)
@@ -257,25 +259,28 @@ def test_retrieval_metrics_of_the_hand_matrix():
     assert p["map"] == 1.0 and p["auc"] == 1.0 and p["eer"] == 0.0
 
 
+@pytest.mark.slow
 def test_template_views_are_made_cached_apart_and_reported(tiny_set, tmp_path):
     """Searched fits get template views unless asked not to; the two are different cache
     entries, and the report says which comparison ran."""
     g = rec.load_galleries(tiny_set)
     boxes = rec.load_boxes(g)
     cache = rec.FitCache(tmp_path / "cache", version="test-views")
-    own = rec.fit_gallery(g, cache, boxes=boxes, template_views=False)
-    shared = rec.fit_gallery(g, cache, boxes=boxes, template_views=True)
+    own = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(template_views=False))
+    shared = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(template_views=True))
     assert not set(own.keys) & set(shared.keys)
     assert all(f.template_views == {} for f in own.fits)
     assert all(set(f.template_views) == {"compact", "sedan", "suv", "pickup"} for f in shared.fits)
-    again = rec.fit_gallery(g, cache, boxes=boxes, template_views=True)
+    again = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(template_views=True))
     assert again.cached == 4 and all(len(f.template_views) == 4 for f in again.fits)
-    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache", template_views=False)
+    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
+                            recipe=FitRecipe(template_views=False))
     assert r["templates"] == "own"
 
 
+@pytest.mark.slow
 def test_adapted_shape_fits_are_cached_apart_and_reported(tiny_set, tmp_path):
-    """``adapt_shape`` fits are other cache entries than the default ones (a fit made either way
+    """``adapted_shape`` fits are other cache entries than the default ones (a fit made either way
     is never served for the other), and the report says which shape ran."""
     from engine.matching.fit import fit_image
 
@@ -285,16 +290,17 @@ def test_adapted_shape_fits_are_cached_apart_and_reported(tiny_set, tmp_path):
     asked = []
 
     def spy(image, spectrum, **kw):
-        asked.append(kw.get("stretch", False))
+        asked.append(kw.get("adapted_shape", False))
         return fit_image(image, spectrum, **kw)
 
-    plain = rec.fit_gallery(g, cache, boxes=boxes, template_views=False, fit_fn=spy)
-    shaped = rec.fit_gallery(g, cache, boxes=boxes, template_views=False, adapt_shape=True, fit_fn=spy)
+    plain = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(template_views=False), fit_fn=spy)
+    shaped = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(adapted_shape=True, template_views=False),
+                             fit_fn=spy)
     assert not set(plain.keys) & set(shaped.keys) and shaped.cached == 0
     assert asked == [False] * g.n_images + [True] * g.n_images  # the search was asked to stretch
     assert all(f.height_scale == 1.0 for f in plain.fits)
-    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache", template_views=False,
-                            adapt_shape=True)
+    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
+                            recipe=FitRecipe(adapted_shape=True, template_views=False))
     assert r["shape"] == "adapted"
     assert rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
-                               template_views=False)["shape"] == "template"
+                               recipe=FitRecipe(template_views=False))["shape"] == "template"

@@ -82,7 +82,7 @@ def tall_sedan_fit():
     pose = look_at(40, 12, 9.0)
     sh = np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.25), 3, axis=0)
     s = render_image(truth, pose, K, (0.6, 0.2, 0.1), sh, background="clutter", noise_std=0.003)
-    return s, pose, fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=K, model="sedan", stretch=True)
+    return s, pose, fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=K, model="sedan", adapted_shape=True)
 
 
 def test_round_trip_recovers_the_height(tall_sedan_fit):
@@ -104,6 +104,7 @@ def test_stored_fit_keeps_its_shape(tall_sedan_fit):
     assert again.template.dimensions_m == pytest.approx(fit.template.dimensions_m)
 
 
+@pytest.mark.slow
 def test_without_stretch_no_variant_is_tried(tall_sedan_fit, monkeypatch):
     """The default search (stretch off) never asks for a stretched variant, with a box or
     without one, so its fits are the templates' own heights whatever the vehicle."""
@@ -122,9 +123,10 @@ def test_without_stretch_no_variant_is_tried(tall_sedan_fit, monkeypatch):
     assert boxed.height_scale == located.height_scale == 1.0
 
 
+@pytest.mark.slow
 def test_without_a_box_the_height_is_found_too(tall_sedan_fit):
     s, _, _ = tall_sedan_fit
-    fit = fit_image(s.image, "visible", intrinsics=Intrinsics.default(320, 240), model="sedan", stretch=True)
+    fit = fit_image(s.image, "visible", intrinsics=Intrinsics.default(320, 240), model="sedan", adapted_shape=True)
     assert fit.height_scale == pytest.approx(1.4)
     assert angle_error_deg(fit.pose.azimuth_deg, 40.0) < 10.0
 
@@ -161,7 +163,7 @@ def test_unstretched_sedan_keeps_its_height():
     pose = look_at(40, 12, 9.0)
     sh = np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.25), 3, axis=0)
     s = render_image(get_template("sedan"), pose, K, (0.6, 0.2, 0.1), sh, background="clutter", noise_std=0.003)
-    fit = fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=K, model="sedan", stretch=True)
+    fit = fit_image(s.image, "visible", bbox=s.gbuf.bbox, intrinsics=K, model="sedan", adapted_shape=True)
     assert fit.height_scale == 1.0
 
 
