@@ -38,7 +38,8 @@ standard deviation), so a fresh deployment starts wide and tightens as vehicles 
 coverage`` (pi learned as the mean posterior of being matched among templates whose partner
 was observable; coverage, the chance that the partner left the upstream camera after it began
 reporting, is 1 once a pair has run a while) and that partner is any of its N gated
-candidates alike, so the odds of "i is j" against "i has none" are (q / N) / (1 - q) times the
+candidates still open alike (not those earlier templates took: with 16 gated and 8 taken,
+N = 8, and "no match" is log 2 = 0.7 nats less attractive than over all 16), so the odds of "i is j" against "i has none" are (q / N) / (1 - q) times the
 pair's likelihood ratio: pairing beats "no match" when the log-likelihood ratio exceeds
 ``log(N) + log((1 - q) / q)``, and the cost of "no match" is minus that. Worked number: N = 20,
 q = 0.95: a pair needs more than log 20 + log(0.05 / 0.95) = 3.00 - 2.94 = +0.05 nats; at
@@ -207,7 +208,7 @@ class PairModel:
         return np.where(ok, out, 0.0)
 
     def no_match_cost(self, n_gated: np.ndarray, coverage=1.0) -> np.ndarray:
-        """Cost of leaving a template with N gated candidates unmatched: -(log N + log((1 - q) / q))
+        """Cost of leaving a template with N open gated candidates unmatched: -(log N + log((1 - q) / q))
         with q = pi * coverage, the chance its partner passed the upstream camera while that
         camera was reporting (``coverage`` 1 once the pair has run a while; at a recording's
         start a vehicle may have left the upstream camera before it began). A pair of cost c

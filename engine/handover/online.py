@@ -276,10 +276,8 @@ class PairMatcher:
         S = np.zeros((nT, nC))
         R = np.full((nT, nC), np.nan)
         X = {f: np.full((nT, nC), np.nan) for f in EXTRA_FEATURES}
-        n_gated = np.zeros(nT)
         for i, tpl in enumerate(T):
             row = self._row(tpl)
-            n_gated[i] = len(row)
             for cid, (z, score) in row.items():
                 k = cidx.get(cid)
                 if k is None:
@@ -290,6 +288,9 @@ class PairMatcher:
                 for f, x in self._extras(tpl, C[k]).items():
                     X[f][i, k] = x
         feas = np.isfinite(R)
+        # a partner still to be found is one of the gated candidates not yet taken: the prior of
+        # "no match" spreads over those, not over the ones earlier templates took
+        n_gated = feas.sum(1).astype(float)
         m = self.model
         for it in range(EM_ITERS):
             cover = np.array([self._coverage(tpl, m) for tpl in T])
