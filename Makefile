@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: run worker test test-queue setup system-deps test-deps lint bench bench-full bench-cluster clean
+.PHONY: run worker test test-queue setup system-deps test-deps lint test-fast bench bench-full bench-cluster clean
 
 # System packages: Mesa's EGL for headless rendering (installed only when missing).
 system-deps:
@@ -38,6 +38,10 @@ test-queue: setup
 # ruff check, ruff format --check and mypy (scripts/lint.sh; configured in pyproject.toml).
 lint: setup
 	PYTHON=$(BIN)/python bash scripts/lint.sh
+
+# The quick loop: every test not marked slow (nor browser), under a minute on 2 cores.
+test-fast: setup
+	$(BIN)/python -m pytest -n 2 -q -m "not slow and not browser" tests
 
 test: setup test-deps
 	VMATCH_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -n 2 -q tests

@@ -42,6 +42,7 @@ def test_bad_images_answer_400_on_every_image_endpoint(client, case):
     assert client.get("/healthz").status_code == 200  # still up
 
 
+@pytest.mark.slow
 def test_missing_parts_and_bad_fields_are_422(client, shot):
     r = client.post("/v1/fit", data={"spectrum": "visible"})
     assert r.status_code == 422 and "image" in _sentence(r)
@@ -84,6 +85,7 @@ def test_body_cap_by_content_length(client_factory, shot):
     assert r.status_code == 200  # below the cap: fine
 
 
+@pytest.mark.slow
 def test_body_cap_counts_streamed_bytes(client_factory):
     c = client_factory(max_body_mb=0.05)
 

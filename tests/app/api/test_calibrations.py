@@ -50,6 +50,7 @@ def test_match_answers_a_decision_next_to_the_nmd(client, shot, shot2):
 # --------------------------------------------------------------------------- feature
 
 
+@pytest.mark.slow
 def test_an_uploaded_calibration_is_in_force_and_survives_a_restart(client_factory, shot, shot2):
     other = render_shot(azimuth=60.0, elevation=15.0, light=(-0.4, -0.5, -0.75), albedo=(0.15, 0.35, 0.75), seed=1)
     c = client_factory()

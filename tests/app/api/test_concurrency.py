@@ -6,11 +6,13 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
+import pytest
 
 from tests.app.conftest import known_pose_fields
 from tests.app.live import ThreadServer
 
 
+@pytest.mark.slow
 def test_sixteen_concurrent_match_and_enroll_requests(settings, shot, shot2):
     from app.main import create_app
 

@@ -10,6 +10,8 @@ import pytest
 
 from tests.app.conftest import render_shot
 
+pytestmark = pytest.mark.slow
+
 # (gallery, template, body colour); two enrolled views each and one held-back probe.
 VEHICLES = [
     ("red sedan", "sedan", (0.72, 0.1, 0.08)),

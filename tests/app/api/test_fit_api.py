@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from tests.app.conftest import known_pose_fields, render_shot
 
@@ -54,6 +55,7 @@ def test_fit_bad_pose_is_a_sentence(client, shot):
         assert "pose" in r.json()["detail"].lower()
 
 
+@pytest.mark.slow
 def test_previews_of_a_large_image_are_drawn_at_most_1280_wide(client):
     big = render_shot(size=(1600, 1200), distance=7.0)
     r = client.post("/v1/fit", files=[big.part()], data=known_pose_fields(big))
@@ -66,6 +68,7 @@ def test_previews_of_a_large_image_are_drawn_at_most_1280_wide(client):
         assert (img[..., 1] > 200).sum() > 200 if kind == "overlay" else img.mean() > 10
 
 
+@pytest.mark.slow
 def test_grey_alpha_16bit_and_other_formats_are_accepted(client, shot):
     bgr = np.ascontiguousarray(shot.image[..., ::-1])
     variants = {
@@ -92,6 +95,7 @@ def test_grey_alpha_16bit_and_other_formats_are_accepted(client, shot):
     assert np.ptp(grey) < 0.02 * grey.mean()  # grey repeated into RGB: no colour left
 
 
+@pytest.mark.slow
 def test_adapted_shape_setting_reports_the_fitted_height(client_factory):
     """VMATCH_ADAPTED_SHAPE on: a sedan drawn 1.4x its height is fitted as the sedan stretched
     so, and the answer's shape says it; off (the default): the template keeps its height."""

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from tests.app.conftest import known_pose_fields
 
 
@@ -98,6 +100,7 @@ def test_restart_marks_unfinished_jobs_failed(client_factory, settings):
     assert c2.get(f"/v1/galleries/{g['id']}").json()["name"] == "kept"
 
 
+@pytest.mark.slow
 def test_graceful_shutdown_ends_a_running_job_as_failed(client_factory, shot):
     c = client_factory()
     g = c.post("/v1/galleries", json={"name": "stopped"}).json()

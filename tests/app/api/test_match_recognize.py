@@ -38,6 +38,7 @@ def test_match_refuses_an_unknown_method(client, shot):
     assert r.status_code == 422 and "method" in r.json()["detail"]
 
 
+@pytest.mark.slow
 def test_recognize_ranks_the_right_gallery_first(client, shot, shot2):
     blue = render_shot(azimuth=40.0, albedo=(0.1, 0.25, 0.7), light=(0.5, -0.5, -0.7), seed=3)
     ids = {}
@@ -64,6 +65,7 @@ def test_recognize_ranks_the_right_gallery_first(client, shot, shot2):
     assert nir.status_code == 404 and "nir" in nir.json()["detail"]
 
 
+@pytest.mark.slow
 def test_recognition_never_mixes_spectra(client, shot):
     nir_shot = render_shot(spectrum="nir", seed=5)
     vis = client.post("/v1/galleries", json={"name": "vis"}).json()
@@ -79,6 +81,7 @@ def test_recognition_never_mixes_spectra(client, shot):
         assert [m["gallery_name"] for m in r.json()["matches"]] == [name] and r.json()["compared"] == 1
 
 
+@pytest.mark.slow
 def test_searched_fits_compare_under_every_car_template(client_factory, shot, shot2):
     """Without a caller's pose both sides get template views (engine.matching.template_views):
     the answer's nmd blends in the shared-template distance by ``shared_weight``,
@@ -113,6 +116,7 @@ def _box(s) -> str:
     return f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}"
 
 
+@pytest.mark.slow
 def test_a_probe_gets_no_views_when_no_enrolled_image_has_them(client, shot, shot2):
     """Enrolled with the caller's pose (no views): recognizing a searched probe skips its views."""
     g = client.post("/v1/galleries", json={"name": "known"}).json()

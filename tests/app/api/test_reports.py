@@ -50,6 +50,7 @@ def client(base):
     return TestClient(app)
 
 
+@pytest.mark.slow
 def test_list_reports(client):
     r = client.get("/v1/reports")
     assert r.status_code == 200

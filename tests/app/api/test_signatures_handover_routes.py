@@ -178,6 +178,7 @@ def test_bad_signature_uploads_are_400(api):
     _assert_4xx(api.post("/v1/signatures"))
 
 
+@pytest.mark.slow
 def test_routers_are_in_the_full_app_with_schemas(client):
     spec = client.get("/openapi.json").json()
     assert "/v1/signatures" in spec["paths"] and "/v1/handover" in spec["paths"]

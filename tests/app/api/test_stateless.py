@@ -4,7 +4,11 @@ other answers correctly."""
 
 from __future__ import annotations
 
+import pytest
+
 from tests.app.conftest import known_pose_fields, render_shot
+
+pytestmark = pytest.mark.slow
 
 
 def _recognize(client, probe) -> list[str]:

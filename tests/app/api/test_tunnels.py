@@ -56,6 +56,7 @@ def client(settings):
 
 # --- smoke ----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_post_detections_and_read_final_matches_and_tracks(client):
     tid = _tunnel(client)
     evs = _events()
@@ -117,6 +118,7 @@ def _one(**kw):
     _one(speed_kmh=-5),
     {"heartbeats": [{"camera": "nope", "t": 3.0}]},
 ])
+@pytest.mark.slow
 def test_bad_events_are_4xx_and_store_nothing(client, body):
     tid = _tunnel(client)
     r = client.post(f"/v1/tunnels/{tid}/events", content=json.dumps(body),  # NaN written as NaN
@@ -145,6 +147,7 @@ def test_unknown_tunnel_is_404(client):
 
 # --- cardinality ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_resent_batches_are_duplicates_not_new_detections(client):
     tid = _tunnel(client)
     evs = _events(duration=60.0)
@@ -156,6 +159,7 @@ def test_resent_batches_are_duplicates_not_new_detections(client):
 
 # --- features -------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_restart_resumes_from_the_database_with_the_same_matches(settings, tmp_path):
     evs = _events(seed=2)
     half = len(evs) // 2
@@ -176,6 +180,7 @@ def test_restart_resumes_from_the_database_with_the_same_matches(settings, tmp_p
     assert sorted(resumed) == sorted(straight)
 
 
+@pytest.mark.slow
 def test_the_stream_sends_each_final_match_once(settings):
     app = create_app(settings)
     with ThreadServer(app) as srv:
@@ -218,6 +223,7 @@ def test_the_stream_sends_each_final_match_once(settings):
                     break
 
 
+@pytest.mark.slow
 def test_a_cameras_start_is_its_first_post_and_survives_a_restart(settings):
     evs = [e for e in _events(seed=3, duration=90.0) if e.t >= 5.0]
     with TestClient(create_app(settings)) as c:

@@ -16,6 +16,8 @@ from app.cli import main
 from engine.evaluation.recognition_eval import METHODS
 from engine.sim.galleries import paper_vehicles, simulate_gallery_set
 
+pytestmark = pytest.mark.slow
+
 # Confusers: same template in red / blue / red with a white roof, same silver on two templates.
 SMALL_IDS = ("v0", "v1", "v2", "v3", "v4")
 IMAGES = 3

@@ -12,6 +12,8 @@ from engine.decision.calibration import load_calibration
 from engine.evaluation.recognition_eval import METHODS
 from engine.sim.galleries import paper_vehicles, simulate_gallery_set
 
+pytestmark = pytest.mark.slow
+
 IDS = ("v0", "v1", "v3")
 IMAGES = 3
 

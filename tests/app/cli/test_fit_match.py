@@ -60,6 +60,7 @@ def _one_line_error(r):
     return lines[0]
 
 
+@pytest.mark.slow
 def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_path):
     d, poses = scene
     r = vmatch("fit", d / "ref.png", "--model", "sedan", "--pose", poses["ref"], "--out", tmp_path)
@@ -74,6 +75,7 @@ def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_p
         assert (tmp_path / name).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_fit_adapt_shape_finds_the_height(scene):
     d, poses = scene
     r = vmatch("fit", d / "tall.png", "--model", "sedan", "--bbox", poses["tall_bbox"], "--adapt-shape")
@@ -81,6 +83,7 @@ def test_fit_adapt_shape_finds_the_height(scene):
     assert json.loads(r.stdout)["shape"]["params"]["height_scale"] == 1.4
 
 
+@pytest.mark.slow
 def test_fit_nir_with_intrinsics(scene):
     d, poses = scene
     r = vmatch("fit", d / "nir.png", "--spectrum", "nir", "--model", "sedan", "--pose", poses["nir"],
@@ -91,6 +94,7 @@ def test_fit_nir_with_intrinsics(scene):
     assert j["albedo"][0] == pytest.approx(0.5, rel=0.03)
 
 
+@pytest.mark.slow
 def test_match_prints_nmd_and_both_fits(scene, tmp_path):
     d, poses = scene
     r = vmatch("match", d / "ref.png", d / "tgt.png", "--reference-model", "sedan", "--reference-pose",
@@ -110,6 +114,7 @@ def test_match_prints_nmd_and_both_fits(scene, tmp_path):
         assert (tmp_path / name).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_match_with_a_calibration_file(scene, tmp_path):
     d, poses = scene
     cal = {"spectrum": "visible", "methods": {"full": {"a": -8.0, "b": -4.0, "gamma": 1.0, "prior": 0.5}},
@@ -151,12 +156,14 @@ def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
     (["fit", "{d}/ref.png", "--bbox", "400,300,40,30"], "outside"),
     (["fit", "{d}/tiny.png"], "pixels"),
 ])
+@pytest.mark.slow
 def test_user_mistakes_are_one_line_exit_2(scene, args, needle):
     d, poses = scene
     r = vmatch(*[a.format(d=d, ref=poses["ref"]) for a in args])
     assert needle in _one_line_error(r)
 
 
+@pytest.mark.slow
 def test_match_end_to_end_without_models_or_poses(scene):
     """Model choice and pose search (engine.pose.search) on both images, then relighting."""
     d, _ = scene

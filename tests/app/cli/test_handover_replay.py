@@ -17,6 +17,7 @@ def _run(capsys, *argv):
     return rc, out, err
 
 
+@pytest.mark.slow
 def test_replay_streams_the_folder_and_the_server_matches_it(settings, shared_data, capsys):
     root = shared_data / "cycles-dev" / "tunnel"
     with ThreadServer(create_app(settings)) as srv:

@@ -160,6 +160,7 @@ def test_vehicle_outside_the_image_exit_2(capsys, tmp_path):
     assert code == 2 and "not in the image" in err
 
 
+@pytest.mark.slow
 def test_subprocess_errors_have_no_traceback(tmp_path):
     exe = ROOT / ".venv" / "bin" / "vmatch"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "app"]

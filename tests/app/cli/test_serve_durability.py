@@ -8,11 +8,13 @@ import sqlite3
 import time
 
 import httpx
+import pytest
 
 from tests.app.conftest import known_pose_fields
 from tests.app.live import free_port, start_serve
 
 
+@pytest.mark.slow
 def test_kill_during_enrollment_then_restart(tmp_path, shot):
     data = tmp_path / "data"
     port = free_port()

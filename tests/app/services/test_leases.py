@@ -35,6 +35,7 @@ def _get(sessions, job_id) -> Job:
         return s.get(Job, job_id)
 
 
+@pytest.mark.slow
 def test_first_claim_wins_and_a_second_is_busy(sessions):
     jid = _job(sessions)
     assert claim(sessions, jid, "worker:a", 30, 3).status == "claimed"
@@ -60,6 +61,7 @@ def test_a_job_claimed_max_attempts_times_is_exhausted(sessions):
     assert _get(sessions, jid).worker == "worker:dead"  # nothing was changed
 
 
+@pytest.mark.slow
 def test_finished_and_missing_jobs_are_not_claimed(sessions):
     jid = _job(sessions, state="done")
     assert claim(sessions, jid, "worker:a", 30, 3).status == "ended"
@@ -83,6 +85,7 @@ def test_release_hands_the_job_back_at_once_without_counting_the_attempt(session
     assert (c.status, c.attempt) == ("claimed", 1)
 
 
+@pytest.mark.slow
 def test_heartbeat_keeps_the_lease_alive_and_notices_a_takeover(sessions):
     jid = _job(sessions)
     claim(sessions, jid, "worker:a", 1.5, 3)

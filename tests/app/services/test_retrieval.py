@@ -37,6 +37,7 @@ def _recognize(client, s, **extra):
 # ----------------------------------------------------------------------------- smoke
 
 
+@pytest.mark.slow
 def test_two_stage_answers_like_the_exhaustive_ranking(client_factory, shots, probe):
     scale = client_factory(retrieval_min_images=1)
     exhaustive = client_factory(retrieval_min_images=1000)
@@ -54,6 +55,7 @@ def test_two_stage_answers_like_the_exhaustive_ranking(client_factory, shots, pr
 # ----------------------------------------------------------------------------- exception
 
 
+@pytest.mark.slow
 def test_no_illumination_and_an_empty_spectrum_take_the_exhaustive_path(client_factory, shots, probe):
     scale = client_factory(retrieval_min_images=1)
     _enroll(scale, "red", shots["red"])
@@ -66,6 +68,7 @@ def test_no_illumination_and_an_empty_spectrum_take_the_exhaustive_path(client_f
 # ----------------------------------------------------------------------------- feature
 
 
+@pytest.mark.slow
 def test_an_image_deleted_through_another_process_is_never_returned(client_factory, shots, probe):
     a = client_factory(retrieval_min_images=1)
     other = client_factory()
@@ -77,6 +80,7 @@ def test_an_image_deleted_through_another_process_is_never_returned(client_facto
     assert r["retrieval"]["indexed"] == 2 and r["compared"] == 2
 
 
+@pytest.mark.slow
 def test_an_image_enrolled_through_another_process_is_found_next_time(client_factory, shots, probe):
     a = client_factory(retrieval_min_images=1)
     other = client_factory()
@@ -87,6 +91,7 @@ def test_an_image_enrolled_through_another_process_is_found_next_time(client_fac
     assert r["retrieval"]["indexed"] == 2 and r["matches"][0]["gallery_name"] == "red"
 
 
+@pytest.mark.slow
 def test_a_process_takes_the_two_stage_path_once_others_enrolled_enough(client_factory, shots, probe):
     """The path check refreshes an index below the threshold (galleries grow elsewhere)."""
     a = client_factory(retrieval_min_images=2)
@@ -98,6 +103,7 @@ def test_a_process_takes_the_two_stage_path_once_others_enrolled_enough(client_f
     assert r["retrieval"] == {"two_stage": True, "candidates": 2, "indexed": 2}
 
 
+@pytest.mark.slow
 def test_images_enrolled_before_the_descriptors_get_them_on_the_first_search(client_factory, database_url,
                                                                                 shots, probe):
     first = client_factory()
@@ -114,6 +120,7 @@ def test_images_enrolled_before_the_descriptors_get_them_on_the_first_search(cli
     eng.dispose()
 
 
+@pytest.mark.slow
 def test_without_full_fits_every_ranking_uses_the_compact_ones(client_factory, database_url, shots, probe):
     small = client_factory(store_full_fits=False)
     for name, s in shots.items():

@@ -36,6 +36,7 @@ def fits():
 # --------------------------------------------------------------------------- smoke
 
 
+@pytest.mark.slow
 def test_answer_lists_every_region(fits):
     res = match_fits(fits["red_a"], fits["red_b"])
     out = part_residuals(res, fits["red_a"], fits["red_b"])

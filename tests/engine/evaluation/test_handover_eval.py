@@ -20,6 +20,7 @@ def tunnel300() -> Path:
     return cached_tunnel(CACHE, n_vehicles=300, seed=0)
 
 
+@pytest.mark.slow
 def test_simulated_tunnel_meets_the_papers_accuracy(tunnel300, tmp_path):
     res = evaluate_handover(tunnel300, tmp_path / "report")
     m = res["methods"]
@@ -39,6 +40,7 @@ def test_simulated_tunnel_meets_the_papers_accuracy(tunnel300, tmp_path):
     assert json.loads((tmp_path / "report" / "results.json").read_text())["methods"] == m
 
 
+@pytest.mark.slow
 def test_cycles_dev_tunnel_every_method(shared_data, tmp_path):
     res = evaluate_handover(shared_data / "cycles-dev" / "tunnel", tmp_path)
     m = res["methods"]

@@ -23,6 +23,7 @@ def test_pairs_of_the_worked_number():
     assert np.all(p.ref < p.tgt)
 
 
+@pytest.mark.slow
 def test_run_on_a_tiny_set(tiny_set, tmp_path):
     out = ver.run_verification(tiny_set, cache_dir=tmp_path / "cache", out_dir=tmp_path / "rep")
     assert out["pairs"] == {"same": 2, "different": 2}

@@ -32,6 +32,7 @@ def _truth(up, down):
 
 # --- smoke ----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_simulated_pair_is_matched():
     up, down = _pair_events()
     res = fused_handover([_s(e) for e in down], [_s(e) for e in up], Limits(500))
@@ -69,6 +70,7 @@ def test_unknown_method_is_an_input_error(tmp_path):
 
 # --- cardinality ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_each_candidate_taken_once_each_template_decided_once():
     up, down = _pair_events(flow=2.0, duration=120.0, seed=3)
     pm = PairMatcher(Limits(500))
@@ -83,6 +85,7 @@ def test_each_candidate_taken_once_each_template_decided_once():
     assert all(0.0 <= d.confidence <= 1.0 for d in dec)
 
 
+@pytest.mark.slow
 def test_a_vehicle_seen_only_downstream_gets_no_match():
     up, down = _pair_events(seed=4)
     truth = _truth(up, down)
@@ -104,6 +107,7 @@ def test_nothing_inside_the_gate_is_unmatched_not_an_error():
 
 # --- features -------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_same_decisions_streamed_in_pieces_restored_midway_or_at_once():
     up, down = _pair_events(flow=1.5, duration=200.0, seed=5)
     lim = Limits(500)

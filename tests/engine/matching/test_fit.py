@@ -71,6 +71,7 @@ def test_fit_json_names_category_shape_and_confidence(sedan_fit):
     assert back.confidence == 1.0 and back.to_json()["category"] == "sedan"
 
 
+@pytest.mark.slow
 def test_a_fit_without_a_box_lists_its_candidates_and_stores_them():
     s, pose, sh = _synth(az=120, el=20)
     fit = fit_image(s.image, "visible")

@@ -74,6 +74,7 @@ def grid():
 
 @pytest.mark.parametrize("method,compare", [("full", "rerendered"), ("uniform_albedo", "rerendered"),
                                             ("full", "image"), ("uniform_albedo", "image")])
+@pytest.mark.slow
 def test_same_vehicle_is_clearly_nearer_than_every_confuser(grid, method, compare):
     ref, cases = grid
     for key, targets in cases.items():
@@ -91,6 +92,7 @@ def test_relighting_beats_raw_colours_across_light_changes(grid):
     assert np.median(raw) > 3 * np.median(full)
 
 
+@pytest.mark.slow
 def test_batched_scores_equal_one_by_one(grid):
     ref, cases = grid
     target = cases[(75, (150, 30))]["same"]
@@ -184,6 +186,7 @@ def _nearest_neighbour_rate(fits, labels, method, **options):
     return float(np.mean(hits))
 
 
+@pytest.mark.slow
 def test_full_wins_on_cycles_renders_with_known_poses(shared_data):
     """Path-traced Kenney cars (glossy paint, templates that do not fit them): with 3 images
     per vehicle (24), nearest-neighbour rates measured: full 1.00 (its pattern term alone

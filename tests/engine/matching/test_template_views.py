@@ -55,6 +55,7 @@ def trio():
 # --------------------------------------------------------------------------- smoke / cardinality
 
 
+@pytest.mark.slow
 def test_one_view_per_shared_template(trio):
     f = trio[0]
     assert tuple(f.template_views) == SHARED_TEMPLATES

@@ -143,6 +143,7 @@ def _two_tone_sample(az, el, sun_az, sun_el, seed=0):
 
 
 @pytest.mark.parametrize("az,el,sun_az,sun_el", [(40, 15, 120, 40), (230, 25, 300, 55)])
+@pytest.mark.slow
 def test_two_tone_body_gives_the_dominant_tone(az, el, sun_az, sun_el):
     """Yellow body, black roof: without the vehicle's up and the tone split a light from
     below explains both tones and the albedo came out several times too bright."""

@@ -34,6 +34,7 @@ def test_boxes_are_inside_the_image_and_ranked(templates):
         assert f.template in {t.id for t in templates}
 
 
+@pytest.mark.slow
 def test_finds_the_vehicle_on_cluttered_backgrounds(templates):
     """12 cluttered, noisy renders: one of the three boxes overlaps the vehicle (IoU > 0.5)
     in most of them; the best box in at least half (measured: 90 % and 65 % on 20)."""
@@ -48,6 +49,7 @@ def test_finds_the_vehicle_on_cluttered_backgrounds(templates):
     assert np.mean(top_hit) >= 0.5
 
 
+@pytest.mark.slow
 def test_recover_pose_without_bbox_on_plain_backgrounds(templates):
     """No bbox, gradient backgrounds: the fitted vehicle's box and azimuth are right in most
     cases (measured: 3 of these 4, the fourth has the right azimuth and IoU 0.53)."""
@@ -60,6 +62,7 @@ def test_recover_pose_without_bbox_on_plain_backgrounds(templates):
     assert hits >= 3
 
 
+@pytest.mark.slow
 def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templates):
     """No bbox, cluttered backgrounds: up to BOX_FITS located boxes are fitted until one is
     confident (``choice_cost`` below ``CONFIDENT_COST``). Measured on these 8: 5 right (IoU
@@ -80,6 +83,7 @@ def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templ
     assert confident_misses == 0
 
 
+@pytest.mark.slow
 def test_two_vehicles_are_both_reported_as_candidates(templates):
     """Two of our renders side by side, no box: the candidates list (the fit first, every box
     distinct) covers both vehicles in most scenes (measured on these three, the best IoU with

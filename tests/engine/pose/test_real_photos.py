@@ -26,6 +26,8 @@ from engine.pose.search import recover_pose
 from engine.sim.pose_cases import angle_error_deg, random_case
 from engine.templates.registry import list_templates
 
+pytestmark = pytest.mark.slow
+
 # Plausible real lengths per Kenney model (the Cycles set's choice for its eight).
 KENNEY_LENGTH = {"sedan": 4.7, "sedan-sports": 4.5, "hatchback-sports": 4.0, "taxi": 4.7, "police": 4.7,
                  "suv": 4.7, "suv-luxury": 4.8, "van": 5.0, "truck": 5.3, "truck-flat": 5.3,

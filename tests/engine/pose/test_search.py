@@ -43,6 +43,7 @@ def test_bad_bbox_is_an_input_error(case, bbox):
         recover_pose(case.image, case.K, bbox=bbox)
 
 
+@pytest.mark.slow
 def test_blank_image_has_no_vehicle(templates):
     img = np.full((120, 160, 3), 0.4, np.float32)
     with pytest.raises(NoVehicleFound, match="no vehicle found"):
@@ -160,6 +161,7 @@ def test_polish_never_worsens_and_closes_in(case):
     assert again.score.robust <= out.score.robust
 
 
+@pytest.mark.slow
 def test_synthetic_accuracy(templates):
     """20 random cluttered, noisy, randomly lit 320x240 renders (full azimuth circle,
     elevation 5-35 deg, 35-80 % of the width, off-centre), bbox given: template and pose.
@@ -188,6 +190,7 @@ def gallery_set(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["v0_sedan_red/v0_sedan_red_0.png", "v8_suv_green/v8_suv_green_2.png"])
+@pytest.mark.slow
 def test_dark_paint_beside_saturated_clutter(gallery_set, name):
     """Two synthetic gallery images (a small red sedan, a dark green SUV) where, with Canny's
     usual budget (strong fraction 0.11), the clutter's strong edges pushed the body's window

@@ -75,6 +75,7 @@ def test_the_frame_without_reach_is_unchanged():
     assert a.image_rect[0] <= 0 and a.image_rect[1] <= 0
 
 
+@pytest.mark.slow
 def test_vehicles_cut_at_the_top_border_keep_their_pose():
     """Our renders with the top 35 % of the vehicle cut off by the image border (a close
     traffic camera's crop): the box of the visible part touches the top, and the fit finds

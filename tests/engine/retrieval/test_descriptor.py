@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from engine.retrieval.compact import CompactFit
 from engine.retrieval.descriptor import (
@@ -47,6 +48,7 @@ def test_unknown_cells_count_as_zero_not_nan():
 # ----------------------------------------------------------------------------- feature
 
 
+@pytest.mark.slow
 def test_brightness_does_not_move_a_descriptor_but_paint_does():
     c = CompactFit.from_fit(gallery_fits()[0][2])
     tex = c.search_albedo.astype(np.float32)[None]
@@ -56,6 +58,7 @@ def test_brightness_does_not_move_a_descriptor_but_paint_does():
     assert np.linalg.norm(red - blue) > 0.3
 
 
+@pytest.mark.slow
 def test_the_inner_product_of_query_and_index_vectors_is_the_weighted_distance():
     _, _, probe = probe_fits()[0]
     y = np.stack([describe(f) for _, _, f in gallery_fits()])
@@ -74,6 +77,7 @@ def test_the_same_vehicle_seen_from_elsewhere_is_nearest():
         assert np.argmin(np.linalg.norm(gal - describe(probe), axis=1)) == i
 
 
+@pytest.mark.slow
 def test_two_stage_top1_agrees_with_exhaustive_on_a_perturbed_gallery():
     """1,800 compact fits (6 fitted renders x 300 vehicle changes); 24 probes (held-out view,
     other light) of random enrolled vehicles: the 100 nearest descriptors re-ranked by NMD give

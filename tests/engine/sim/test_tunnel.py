@@ -18,6 +18,7 @@ def small_tunnel(tmp_path_factory):
     return simulate_tunnel(tmp_path_factory.mktemp("tunnel"), n_vehicles=10, seed=5, unpaired=4)
 
 
+@pytest.mark.slow
 def test_layout_ids_and_truth(small_tunnel):
     root = small_tunnel
     cam1 = sorted(p.stem for p in (root / "cam1").glob("*.png"))
