@@ -17,6 +17,7 @@ from fastapi.staticfiles import StaticFiles
 
 from app.core.config import VERSION, Settings, get_settings
 from app.core.errors import install_error_handlers
+from app.core.guards import TrustedHosts, UnexpectedErrors
 from app.core.limits import BodySizeLimitMiddleware
 from app.services.container import Services
 from app.services.jobs import JobRunner
@@ -113,6 +114,9 @@ def create_app(settings: Settings | None = None, runner: JobRunner | None = None
             return FileResponse(page, media_type="text/html")
         return RedirectResponse("/docs")
 
+    # Innermost first: an unexpected error answers one logged 500 and keeps the connection.
+    app.add_middleware(UnexpectedErrors)
+    app.add_middleware(TrustedHosts, allowed=settings.trusted_hosts)
     # Outermost: the body cap runs before anything reads the body.
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     return app

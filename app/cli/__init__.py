@@ -13,6 +13,7 @@ import importlib
 import json
 import sys
 
+import app.core.config  # noqa: F401  (first: it caps OpenCV's decoder before cv2 is imported)
 from engine.core.errors import VmatchError
 
 # Command modules, in help order. Each owns its commands (see module docstrings).
@@ -67,15 +68,33 @@ def emit(obj) -> None:
     sys.stdout.flush()
 
 
+def configure_engine_from_settings() -> None:
+    """Hand the engine the folders the ``VMATCH_`` settings name (app.core.config.configure_engine:
+    user templates, the pose library's cache); a bad setting is one line, as any user mistake."""
+    from pydantic import ValidationError
+
+    from app.core.config import Settings, configure_engine
+
+    try:
+        settings = Settings()
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise CliError(f"setting VMATCH_{str(err['loc'][0]).upper()}: {err['msg']}") from None
+    configure_engine(settings)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        configure_engine_from_settings()
         result = args.func(args)
         if result is not None:
             emit(result)
         return 0
     except VmatchError as exc:
-        print(f"vmatch: error: {exc}", file=sys.stderr)
+        from app.core.errors import bounded
+
+        print(f"vmatch: error: {bounded(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vmatch: interrupted", file=sys.stderr)

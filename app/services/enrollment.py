@@ -24,7 +24,7 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
-from app.services.fitting import FitOptions, fit_json, fit_upload, thumbnail_png
+from app.services.fitting import FitOptions, fit_json, fit_prepared, fit_upload, prepare_upload, thumbnail_png
 from app.services.leases import Heartbeat, claim, hold, release
 from app.services.retrieval import descriptor_row
 from app.services.uploads import Upload, check_upload
@@ -75,8 +75,11 @@ def _ranked_form(services, fit: Fit, row: Image):
 
 
 def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> dict:
-    """Fit one upload and commit it; returns ``{"id", "fit"}``."""
-    fit, image = fit_upload(upload, opts, services.settings, with_views=True)
+    """Fit one upload (in a slot of the fit gate, app.services.fit_gate) and commit it; returns
+    ``{"id", "fit"}``."""
+    prepared = prepare_upload(upload, opts, services.settings)
+    with services.fit_gate.slot():
+        fit, image = fit_prepared(prepared, services.settings, with_views=True)
     row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")
     try:

@@ -37,6 +37,7 @@ from app.db.models import Tunnel, TunnelCamera, TunnelEvent, TunnelMatch, Tunnel
 from engine.core.errors import InputError, NotFoundError
 from engine.handover.fused import Limits
 from engine.handover.online import PairMatcher, Sighting
+from engine.handover.times import check_time
 
 
 @dataclass
@@ -72,7 +73,10 @@ class TunnelService:
 
     def __init__(self, sessions: sessionmaker[Session]) -> None:
         self.sessions = sessions
-        self._lock = threading.RLock()
+        # One lock per tunnel: a tunnel whose matching is slow never holds up another's posts or
+        # reads. ``_guard`` covers only the dict of locks.
+        self._guard = threading.Lock()
+        self._locks: dict[str, threading.RLock] = {}
         self._matchers: dict[str, dict[str, PairMatcher]] = {}
         self._cams: dict[str, list[TunnelCamera]] = {}
         self.versions: dict[str, int] = {}  # bumped when a tunnel gets new matches or events
@@ -108,7 +112,7 @@ class TunnelService:
                                      .where(TunnelEvent.tunnel_id == tunnel_id))
             out["matches"] = s.scalar(select(func.count()).select_from(TunnelMatch)
                                       .where(TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_label.is_not(None)))
-        with self._lock:
+        with self._lock(tunnel_id):
             out["pairs"] = [{"upstream": up, **pm.model.summary(), "last_step": pm.last_step}
                             for up, pm in self._matchers.get(tunnel_id, {}).items()]
         return out
@@ -174,26 +178,32 @@ class TunnelService:
         self._cams[tunnel_id] = cams
         return out
 
+    def _lock(self, tunnel_id: str) -> threading.RLock:
+        """The tunnel's own lock (made on first use)."""
+        with self._guard:
+            return self._locks.setdefault(tunnel_id, threading.RLock())
+
     def forget(self, tunnel_id: str | None = None) -> None:
         """Drop matchers from memory (the next call rebuilds them from the database)."""
-        with self._lock:
-            if tunnel_id is None:
-                self._matchers.clear()
-            else:
-                self._matchers.pop(tunnel_id, None)
+        for tid in list(self._matchers) if tunnel_id is None else [tunnel_id]:
+            with self._lock(tid):
+                self._matchers.pop(tid, None)
 
     # -- events -----------------------------------------------------------------------------
     def post_events(self, tunnel_id: str, detections: list[Detection], heartbeats: list[tuple[str, float]]) -> dict:
         now = time.time()
-        with self._lock:
+        with self._lock(tunnel_id):
             with self.sessions() as s:
                 _, cams = self._tunnel(s, tunnel_id)
                 known = {c.camera: c for c in cams}
                 for d in [*detections, *heartbeats]:
-                    cam = d.camera if isinstance(d, Detection) else d[0]
+                    cam, t = (d.camera, d.t) if isinstance(d, Detection) else d
                     if cam not in known:
                         raise InputError(f"camera {cam!r} is not one of this tunnel's cameras "
                                          f"({', '.join(known)})")
+                    check_time(t, f"time of detection {d.label!r}" if isinstance(d, Detection) else "heartbeat time")
+                # the matchers first: a stored state they refuse refuses the batch, nothing stored
+                pms = self._load(s, tunnel_id)
                 labels = {}
                 for d in detections:
                     key = (d.camera, d.label)
@@ -223,7 +233,6 @@ class TunnelService:
                     if c.started_t is None:  # the camera's first post: when it began reporting
                         c.started_t = starts[cam] = firsts[cam]
                 s.commit()
-                pms = self._load(s, tunnel_id)
             order = [c.camera for c in self._cams[tunnel_id]]
             for cam, tt in starts.items():  # matchers held in memory learn a new start before its detections
                 if order.index(cam) + 1 < len(order):

@@ -16,10 +16,12 @@ import hashlib
 import struct
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from engine.core.errors import InputError
 from engine.core.imageio import MIN_SIDE, decode_image
+from engine.matching.frame import reduced_size
 
 MEDIA_TYPES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp", "bmp": "image/bmp"}
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
@@ -51,13 +53,36 @@ class Upload:
     data: bytes
     filename: str
     info: ImageInfo
+    name: str = ""  # how errors name it: "target 'b.png'" (the part's label and file name)
+
+    @property
+    def label(self) -> str:
+        return self.name or self.filename
 
     @property
     def sha256(self) -> str:
         return hashlib.sha256(self.data).hexdigest()
 
     def decode(self, spectrum: str) -> np.ndarray:
-        return decode_image(self.data, spectrum, name=self.filename)
+        return decode_image(self.data, spectrum, name=self.label)
+
+    def decode_for_fit(self, spectrum: str, max_side: int) -> tuple[np.ndarray, float]:
+        """(image, s): the image with its long side at most ``max_side`` px, s = its size over
+        the file's (1.0 when not reduced). A large JPEG is decoded reduced (1/2, 1/4 or 1/8 from
+        its DCT, never whole), other formats decoded at 8 bit and reduced at once; then
+        area-resized to exactly the size ``engine.matching.frame.reduced_size`` gives, so memory
+        follows ``max_side``, not the upload's pixel count."""
+        W, H = self.info.width, self.info.height
+        s, w, h = reduced_size(W, H, max_side, MIN_SIDE)
+        if s == 1.0:
+            return self.decode(spectrum), 1.0
+        factor = next((f for f in (8, 4, 2) if -(-max(W, H) // f) >= max(w, h) and -(-min(W, H) // f) >= min(w, h)), 1)
+        img = decode_image(self.data, spectrum, name=self.label, min_side=1, reduce=factor)
+        if img.shape[:2] != (h, w):
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+            if img.ndim == 2:
+                img = img[:, :, None]
+        return np.ascontiguousarray(img, dtype=np.float32), w / W
 
 
 def sniff_image(data: bytes, name: str = "image") -> ImageInfo:
@@ -161,6 +186,8 @@ def _bmp(data: bytes, name: str) -> ImageInfo:
 def check_upload(data: bytes, filename: str | None, max_pixels: int, label: str = "image") -> Upload:
     """Header checks: known type, complete file, MIN_SIDE to MAX_SIDE pixels a side, at most
     ``max_pixels`` pixels. Returns the Upload, or raises InputError naming the part."""
+    if filename and len(filename) > 80:  # never echo an unbounded name
+        filename = filename[:60] + "..." + filename[-17:]
     name = f"{label} {filename!r}" if filename else label
     info = sniff_image(data, name)
     if info.width < MIN_SIDE or info.height < MIN_SIDE:
@@ -172,7 +199,7 @@ def check_upload(data: bytes, filename: str | None, max_pixels: int, label: str 
     if max(info.width, info.height) > MAX_SIDE:
         raise InputError(f"{name} is {info.width}x{info.height} pixels; "
                          f"vmatch takes at most {MAX_SIDE} pixels on a side")
-    return Upload(data=data, filename=filename or label, info=info)
+    return Upload(data=data, filename=filename or label, info=info, name=name)
 
 
 def read_upload(file, max_pixels: int, label: str = "image") -> Upload:

@@ -28,6 +28,12 @@ import numpy as np
 
 from .errors import InputError
 
+# Bounds on the numbers a caller may give: no vehicle is photographed from 10 km, and no real
+# camera has a focal length or principal point a million pixels out.
+MAX_DISTANCE_M = 1e4
+MAX_PIXELS_COORD = 1e6
+MAX_POSE_TEXT = 10_000
+
 __all__ = [
     "Intrinsics",
     "Pose",
@@ -69,6 +75,8 @@ class Intrinsics:
             raise InputError(f"intrinsics must be four finite numbers 'fx,fy,cx,cy', got {text!r}")
         if vals[0] <= 0 or vals[1] <= 0:
             raise InputError("intrinsics fx and fy must be positive")
+        if max(abs(v) for v in vals) > MAX_PIXELS_COORD:
+            raise InputError(f"intrinsics must lie within {MAX_PIXELS_COORD:g} pixels")
         return cls(vals[0], vals[1], vals[2], vals[3], int(width), int(height))
 
     @property
@@ -156,6 +164,8 @@ class Pose:
                 raise InputError("pose 'R' must be 3x3 and 't' must hold 3 numbers")
             if not (np.isfinite(R).all() and np.isfinite(t).all()):
                 raise InputError("pose holds a non-finite number")
+            if np.abs(t).max() > MAX_DISTANCE_M:
+                raise InputError(f"pose 't' must lie within {MAX_DISTANCE_M:g} m of the camera")
             if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0:
                 raise InputError("pose 'R' is not a rotation matrix (R @ R.T must be the identity, det +1)")
             # Re-orthonormalise so that rounding in JSON does not accumulate.
@@ -167,17 +177,32 @@ class Pose:
                 a, e, r = (float(d[k]) for k in keys)
             except (TypeError, ValueError):
                 raise InputError("pose azimuth_deg, elevation_deg and distance_m must be numbers") from None
-            return look_at(a, e, r, target=d.get("target", (0.0, 0.0, 0.0)))
+            return look_at(a, e, r, target=_target(d.get("target", (0.0, 0.0, 0.0))))
         raise InputError("pose must hold 'R' and 't', or azimuth_deg, elevation_deg and distance_m")
 
     @classmethod
     def parse(cls, text: str) -> Pose:
         """Parse pose JSON text (see ``from_dict``); malformed JSON raises InputError."""
+        if isinstance(text, str) and len(text) > MAX_POSE_TEXT:
+            raise InputError(f"pose is longer than {MAX_POSE_TEXT} characters")
         try:
             d = json.loads(text)
         except (json.JSONDecodeError, TypeError):
             raise InputError("pose is not valid JSON") from None
+        except RecursionError:  # e.g. 100,000 nested '['
+            raise InputError("pose is nested too deeply to be a pose") from None
         return cls.from_dict(d)
+
+
+def _target(value) -> tuple[float, float, float]:
+    """A pose's ``target`` (3 finite numbers within MAX_DISTANCE_M metres); InputError otherwise."""
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (3,) or not np.isfinite(v).all() or np.abs(v).max() > MAX_DISTANCE_M:
+        raise InputError(f"pose 'target' must be a list of 3 numbers (metres, within {MAX_DISTANCE_M:g})")
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def look_at(azimuth_deg: float, elevation_deg: float, distance_m: float,
@@ -195,8 +220,10 @@ def look_at(azimuth_deg: float, elevation_deg: float, distance_m: float,
     vals = (azimuth_deg, elevation_deg, distance_m)
     if not all(math.isfinite(float(v)) for v in vals):
         raise InputError("azimuth, elevation and distance must be finite numbers")
-    if distance_m <= 0:
-        raise InputError("distance must be positive")
+    if not 0 < distance_m <= MAX_DISTANCE_M:
+        raise InputError(f"distance must lie in (0, {MAX_DISTANCE_M:g}] metres")
+    if abs(azimuth_deg) > 3600:
+        raise InputError("azimuth must lie between -3600 and 3600 degrees")
     if not -89.9 <= elevation_deg <= 89.9:
         raise InputError("elevation must lie between -89.9 and 89.9 degrees")
     a, e = math.radians(azimuth_deg), math.radians(elevation_deg)

@@ -109,6 +109,13 @@ def fisher_z(per_direction: np.ndarray) -> np.ndarray:
     return np.arctanh(np.clip(np.asarray(per_direction, float), -Z_CLIP, Z_CLIP))
 
 
+# The gate's numbers stay where travel times are finite and steps resolvable: 1,000 km at
+# 0.1 km/h is 3.6e7 s (over a year), far inside the times the online matcher accepts.
+MAX_DISTANCE_M = 1e6
+MIN_SPEED_KMH = 0.1
+MAX_SPEED_KMH = 1000.0
+
+
 @dataclass
 class Limits:
     """The absolute gate (kept hard): camera distance in metres, speeds in km/h."""
@@ -120,10 +127,10 @@ class Limits:
     def __post_init__(self) -> None:
         for name in ("distance_m", "v_min_kmh", "v_max_kmh"):
             _check_number(getattr(self, name), name.replace("_", " "))
-        if self.distance_m <= 0:
-            raise InputError("camera distance must be positive")
-        if self.v_min_kmh <= 0 or self.v_max_kmh <= self.v_min_kmh:
-            raise InputError("speed limits must satisfy 0 < v_min < v_max")
+        if not 0 < self.distance_m <= MAX_DISTANCE_M:
+            raise InputError(f"camera distance must lie in (0, {MAX_DISTANCE_M:g}] metres, got {self.distance_m:g}")
+        if not (MIN_SPEED_KMH <= self.v_min_kmh < self.v_max_kmh <= MAX_SPEED_KMH):
+            raise InputError(f"speed limits must satisfy {MIN_SPEED_KMH:g} <= v_min < v_max <= {MAX_SPEED_KMH:g} km/h")
 
     @property
     def t_min(self) -> float:

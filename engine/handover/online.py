@@ -48,6 +48,8 @@ from engine.core.errors import InputError
 from .evidence import decision_evidence
 from .fused import EXTRA_FEATURES, GATE_TOLERANCE_S, Limits, PairModel, fisher_z, pair_extras, robust
 from .signatures import correlation_matrix
+from .times import UNSET as _UNSET
+from .times import check_time, next_boundary, stored_time
 from .window import FORBIDDEN
 from .window import confidence as _confidence
 from .window import margins as _margins
@@ -99,13 +101,13 @@ class PairMatcher:
         self.limits, self.directions, self.step_s, self.rerank = limits, directions, float(step_s), rerank
         state = state or {}
         self.model = PairModel(directions, state.get("model"))
-        self.last_step: float | None = state.get("last_step")
-        self.up_clock = float(state.get("up_clock", -math.inf))
-        self.down_clock = float(state.get("down_clock", -math.inf))
-        self.clock_needed = float(state.get("clock_needed", -1e18))
+        self.last_step: float | None = stored_time(state, "last_step", None)
+        self.up_clock = float(stored_time(state, "up_clock", -math.inf))
+        self.down_clock = float(stored_time(state, "down_clock", -math.inf))
+        self.clock_needed = float(stored_time(state, "clock_needed", _UNSET))
         # when the upstream camera began reporting (``begin_upstream``, else its first
         # detection): a partner that passed before it was never seen
-        self.up_start = float(state.get("up_start", -1e18))
+        self.up_start = float(stored_time(state, "up_start", _UNSET))
         self.templates: dict[str, Sighting] = {}
         self.candidates: dict[str, Sighting] = {}
         self.taken: set[str] = set()
@@ -121,6 +123,7 @@ class PairMatcher:
 
     # -- input ----------------------------------------------------------------------------
     def add_candidate(self, s: Sighting, taken: bool = False) -> None:
+        check_time(s.t, f"time of detection {s.id!r}")
         self.candidates[s.id] = s
         self.begin_upstream(s.t)  # without a known start, the first detection stands for it
         if taken:
@@ -128,6 +131,7 @@ class PairMatcher:
         self.up_clock = max(self.up_clock, s.t)
 
     def add_template(self, s: Sighting) -> None:
+        check_time(s.t, f"time of detection {s.id!r}")
         if self.last_step is not None and s.t < self.last_step:
             return  # already final (a restart re-adding stored events)
         self.templates[s.id] = s
@@ -137,14 +141,14 @@ class PairMatcher:
         """The upstream camera began reporting at ``t`` (its first detection or heartbeat, as the
         caller has stored it): no partner that left it earlier was seen. Kept once set."""
         if self.up_start <= -1e17:
-            self.up_start = float(t)
+            self.up_start = check_time(t, "the upstream camera's start")
 
     def heartbeat(self, up: float | None = None, down: float | None = None) -> None:
         """A camera reports it has sent everything up to this time (no traffic is news too)."""
         if up is not None:
-            self.up_clock = max(self.up_clock, float(up))
+            self.up_clock = max(self.up_clock, check_time(up, "heartbeat time"))
         if down is not None:
-            self.down_clock = max(self.down_clock, float(down))
+            self.down_clock = max(self.down_clock, check_time(down, "heartbeat time"))
 
     # -- stepping -------------------------------------------------------------------------
     @property
@@ -153,13 +157,10 @@ class PairMatcher:
         return min(lim.t_max - lim.t_min, max(self.step_s, LAG_SIGMAS * self.model.timing.sigma_upper * lim.t_max))
 
     def next_step(self) -> float | None:
-        """The next step boundary, or None while no template waits."""
-        if self.last_step is not None:
-            return self.last_step + self.step_s
+        """The next step boundary (``next_boundary``), or None while no template waits."""
         if not self.templates:
             return None
-        t0 = min(s.t for s in self.templates.values())
-        return (math.floor(t0 / self.step_s) + 1) * self.step_s
+        return next_boundary(self.last_step, self.step_s, min(s.t for s in self.templates.values()))
 
     def ready(self) -> bool:
         b = self.next_step()
@@ -259,9 +260,15 @@ class PairMatcher:
         return cost1, cost, c0, pick1, pick, close
 
     def step(self) -> list[Decision]:
+        """One window step at the next boundary (phases 1-5 above); its final decisions."""
         b = self.next_step()
         if b is None:
             return []
+        if self.last_step is not None:
+            if not b > self.last_step:  # cannot happen within MAX_ABS_TIME_S
+                raise InputError(f"the step after {self.last_step:g} s does not advance; recreate the tunnel")
+            if b > self.last_step + 1.5 * self.step_s:  # skipped steps: expire as the last of them would have
+                self._expire(b - self.step_s)
         lag = self.lag
         end = b + lag
         # steps run in order, so a decision also waited for every earlier step's window
@@ -350,10 +357,15 @@ class PairMatcher:
             # pi = matched / covered; a partner found where coverage said unlikely still counts whole
             self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx},
                              max(n_cover, p_matched), p_matched)
-        for cid in [c.id for c in self.candidates.values() if c.t < b - lim.t_max - GATE_TOLERANCE_S]:
-            del self.candidates[cid]
-            self.taken.discard(cid)
+        self._expire(b)
         self.last_step = b
         self.stats["steps"] += 1
         return decisions
+
+
+    def _expire(self, b: float) -> None:
+        """Drop candidates no template after boundary ``b`` can reach (older than b - t_max)."""
+        for cid in [c.id for c in self.candidates.values() if c.t < b - self.limits.t_max - GATE_TOLERANCE_S]:
+            del self.candidates[cid]
+            self.taken.discard(cid)
 

@@ -23,6 +23,7 @@ WORK_LONG_SIDE = 192  # the stored crop that matching compares at
 FIT_MAX_SIDE = 400  # reflectance runs on the native crop up to this long side
 CROP_MARGIN = 0.08
 NEAR_M = 0.1
+MAX_BBOX_COORD = 1e5  # images are at most 8192 px a side; anything far beyond is a mistake, not a box
 
 
 def parse_bbox(bbox, width: int, height: int) -> tuple[int, int, int, int] | None:
@@ -41,13 +42,15 @@ def parse_bbox(bbox, width: int, height: int) -> tuple[int, int, int, int] | Non
             raise InputError("bbox must be four numbers x, y, w, h") from None
     if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
         raise InputError("bbox must be four finite numbers x, y, w, h")
+    if max(abs(v) for v in vals) > MAX_BBOX_COORD:
+        raise InputError(f"bbox numbers must lie within +-{MAX_BBOX_COORD:g} pixels")
     x, y, w, h = vals
     if w <= 0 or h <= 0:
         raise InputError("bbox width and height must be positive")
     x0, y0 = max(0, int(round(x))), max(0, int(round(y)))
     x1, y1 = min(width, int(round(x + w))), min(height, int(round(y + h)))
     if x1 - x0 < 4 or y1 - y0 < 4:
-        raise InputError(f"bbox {bbox} lies outside the {width}x{height} image")
+        raise InputError(f"bbox {[round(v, 1) for v in vals]} lies outside the {width}x{height} image")
     return (x0, y0, x1 - x0, y1 - y0)
 
 

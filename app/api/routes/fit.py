@@ -6,7 +6,7 @@ from fastapi import APIRouter, File, Form, UploadFile
 
 from app.api.deps import ServicesDep
 from app.schemas import FitResponse, Spectrum, error_responses
-from app.services.fitting import FitOptions, fit_json, fit_previews, fit_upload
+from app.services.fitting import FitOptions, fit_json, fit_prepared, fit_previews, prepare_upload
 from app.services.uploads import read_upload
 
 router = APIRouter(prefix="/v1", tags=["fit"])
@@ -32,5 +32,7 @@ def fit(
     pose: PoseField = None,
 ):
     upload = read_upload(image, services.settings.max_pixels, "image")
-    result, decoded = fit_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
-    return {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}
+    prepared = prepare_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
+    with services.fit_gate.slot():
+        result, decoded = fit_prepared(prepared, services.settings)
+        return {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}

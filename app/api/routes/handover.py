@@ -18,6 +18,7 @@ import numpy as np
 from fastapi import APIRouter
 from pydantic import BaseModel, Field, model_validator
 
+from app.api.numbers import Metres, Seconds, Speed
 from app.api.routes.signatures import decode_crop
 from engine.core.errors import InputError
 from engine.handover.assignment import Gate, Vehicle, match_handover
@@ -56,20 +57,21 @@ class _VehicleIn(OneSource):
 
 
 class TemplateIn(_VehicleIn):
-    t_enter: float = Field(..., description="time it entered cam2, seconds")
-    speed_kmh: float = Field(..., gt=0, description="speed measured at cam2, km/h")
+    t_enter: Seconds = Field(..., description="time it entered cam2, seconds")
+    speed_kmh: Speed = Field(..., description="speed measured at cam2, km/h")
 
 
 class CandidateIn(_VehicleIn):
-    t_exit: float = Field(..., description="time it left cam1, seconds")
+    t_exit: Seconds = Field(..., description="time it left cam1, seconds")
 
 
 class HandoverIn(BaseModel):
     method: Literal["fused", "jelaca"] = Field("fused", description="fused (default) or the paper's jelaca")
-    camera_distance_m: float = Field(500.0, gt=0, description="metres between the cameras")
-    v_min_kmh: float = Field(40.0, gt=0, description="lowest plausible speed")
-    v_max_kmh: float = Field(130.0, gt=0, description="highest plausible speed")
-    speed_tolerance: float = Field(0.3, ge=0, lt=10, description="0.3 = +-30 % of the measured speed; 0 = off")
+    camera_distance_m: Metres = Field(500.0, description="metres between the cameras")
+    v_min_kmh: Speed = Field(40.0, description="lowest plausible speed")
+    v_max_kmh: Speed = Field(130.0, description="highest plausible speed")
+    speed_tolerance: float = Field(0.3, ge=0, lt=10, allow_inf_nan=False,
+                                   description="0.3 = +-30 % of the measured speed; 0 = off")
     directions: Literal[2, 4] = Field(4, description="2 = vertical + horizontal, 4 = also both diagonals")
     templates: list[TemplateIn] = Field(..., max_length=MAX_VEHICLES)
     candidates: list[CandidateIn] = Field(..., max_length=MAX_VEHICLES)

@@ -24,6 +24,7 @@ from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel, Field, model_validator
 
 from app.api.deps import ApiKeyDep, ServicesDep
+from app.api.numbers import MAX_CURSOR, Cursor, Pixels, Position, Seconds, Speed
 from app.api.routes.handover import OneSource, SignatureIn, decode_b64_crop, signature_array
 from app.services.tunnels import Detection, TunnelService
 from engine.core.errors import InputError
@@ -49,14 +50,14 @@ TunnelsDep = Annotated[TunnelService, Depends(get_tunnels)]
 
 class CameraIn(BaseModel):
     id: str = Field(..., min_length=1, max_length=100, description="the camera's label, e.g. 'cam1'")
-    position_m: float = Field(..., description="place along the road, metres (traffic flows to larger values)")
+    position_m: Position = Field(..., description="place along the road, metres (traffic flows to larger values)")
 
 
 class TunnelIn(BaseModel):
     name: str = Field(..., min_length=1, max_length=200)
     cameras: list[CameraIn] = Field(..., min_length=2, max_length=200)
-    v_min_kmh: float = Field(40.0, gt=0, description="lowest plausible speed (absolute gate)")
-    v_max_kmh: float = Field(130.0, gt=0, description="highest plausible speed (absolute gate)")
+    v_min_kmh: Speed = Field(40.0, description="lowest plausible speed (absolute gate)")
+    v_max_kmh: Speed = Field(130.0, description="highest plausible speed (absolute gate)")
     directions: int = Field(4, description="signatures used: 2 or 4")
     step_s: float = Field(1.0, ge=0.05, le=60, description="step of the sliding windows, seconds")
 
@@ -95,21 +96,21 @@ class TunnelOut(BaseModel):
 class EventIn(OneSource):
     camera: str = Field(..., min_length=1, max_length=100)
     id: str = Field(..., min_length=1, max_length=200, description="the camera's own label of the vehicle")
-    t: float = Field(..., description="time the vehicle left (or entered) the camera's view, seconds")
-    speed_kmh: float | None = Field(None, gt=0, description="speed measured by this camera")
+    t: Seconds = Field(..., description="time the vehicle left (or entered) the camera's view, seconds")
+    speed_kmh: Speed | None = Field(None, description="speed measured by this camera")
     signature: SignatureIn | list[list[float]] | str | None = Field(
         None, description="signatures: as POST /v1/signatures answers, D lists of N numbers, or base64 float32 D x N")
     image_b64: str | None = Field(None, description="the grey crop, base64 PNG or JPEG (instead of signatures)")
-    size_px: list[int] | None = Field(None, min_length=2, max_length=2,
+    size_px: list[Pixels] | None = Field(None, min_length=2, max_length=2,
                                       description="the crop's [width, height] when only signatures are sent")
-    grey_quantiles: list[float] | None = Field(None, min_length=10, max_length=10,
-                                               description="optional: log(q + 0.01) of the crop's grey levels")
+    grey_quantiles: list[Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)]] | None = Field(
+        None, min_length=10, max_length=10, description="optional: log(q + 0.01) of the crop's grey levels")
 
 
 
 class HeartbeatIn(BaseModel):
     camera: str = Field(..., min_length=1, max_length=100)
-    t: float = Field(..., description="the camera has sent every detection before this time")
+    t: Seconds = Field(..., description="the camera has sent every detection before this time")
 
 
 class EventsIn(BaseModel):
@@ -235,7 +236,7 @@ def post_events(tunnel_id: str, body: EventsIn, tunnels: TunnelsDep):
 
 @router.get("/{tunnel_id}/matches", response_model=list[MatchOut], response_model_by_alias=True,
             responses={404: {"description": "no such tunnel"}})
-def list_matches(tunnel_id: str, tunnels: TunnelsDep, since: Annotated[int, Query(ge=0)] = 0,
+def list_matches(tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0,
                  limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
                  unmatched: Annotated[bool, Query(description="also the detections decided 'no match'")] = False):
     return tunnels.matches(tunnel_id, since, limit, unmatched)
@@ -247,7 +248,7 @@ def list_tracks(tunnel_id: str, tunnels: TunnelsDep, limit: Annotated[int, Query
 
 
 @router.get("/{tunnel_id}/events", responses={404: {"description": "no such tunnel"}})
-def list_events(tunnel_id: str, tunnels: TunnelsDep, since: Annotated[int, Query(ge=0)] = 0,
+def list_events(tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0,
                 limit: Annotated[int, Query(ge=1, le=10000)] = 1000) -> list[dict]:
     """Detections in the order they were stored: ``[{"seq", "camera", "id", "t", "speed_kmh", "has_crop"}]``."""
     return tunnels.events(tunnel_id, since, limit)
@@ -263,15 +264,15 @@ def get_crop(tunnel_id: str, camera: str, label: str, tunnels: TunnelsDep):
 
 @router.get("/{tunnel_id}/stream", responses={200: {"content": {"text/event-stream": {}}},
                                               404: {"description": "no such tunnel"}})
-async def stream(tunnel_id: str, request: Request, tunnels: TunnelsDep, since: Annotated[int, Query(ge=0)] = 0,
+async def stream(tunnel_id: str, request: Request, tunnels: TunnelsDep, since: Cursor = 0,
                  last_event_id: Annotated[str | None, Header()] = None):
     """The final matches as server-sent events (``event: match``, ``id:`` = seq, ``data:`` = the
     record of ``/matches``), from ``since`` (or the ``Last-Event-ID`` a reconnecting client sends)."""
     from starlette.concurrency import run_in_threadpool
 
     await run_in_threadpool(tunnels.options, tunnel_id)  # 404 before the stream starts
-    if last_event_id and last_event_id.isdigit():
-        since = max(since, int(last_event_id))
+    if last_event_id and last_event_id.isdigit() and len(last_event_id) <= 19:
+        since = max(since, min(int(last_event_id), MAX_CURSOR))
 
     async def gen():
         last, seen, idle = since, -1, 0.0

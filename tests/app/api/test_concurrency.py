@@ -1,5 +1,6 @@
-"""16 concurrent match and enroll requests against a real uvicorn server all succeed (the
-engine's render thread serialises the GL work; SQLite WAL serialises the writes)."""
+"""16 concurrent match and enroll requests against a real uvicorn server all succeed when the
+fit gate's queue holds them (the engine's render thread serialises the GL work; SQLite WAL
+serialises the writes); tests/app/services/test_fit_gate.py covers the 503 past the queue."""
 
 from __future__ import annotations
 
@@ -13,10 +14,10 @@ from tests.app.live import ThreadServer
 
 
 @pytest.mark.slow
-def test_sixteen_concurrent_match_and_enroll_requests(settings, shot, shot2):
+def test_sixteen_concurrent_match_and_enroll_requests(settings_factory, shot, shot2):
     from app.main import create_app
 
-    with ThreadServer(create_app(settings)) as srv:
+    with ThreadServer(create_app(settings_factory(fit_queue_depth=16))) as srv:
         gid = httpx.post(f"{srv.url}/v1/galleries", json={"name": "busy"}).json()["id"]
 
         def match(i):

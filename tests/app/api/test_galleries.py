@@ -40,8 +40,9 @@ def test_bad_gallery_bodies_are_422_sentences(client):
         r = client.post("/v1/galleries", json=body)
         assert r.status_code == 422, body
         assert isinstance(r.json()["detail"], str) and r.json()["detail"].endswith(".")
+    # a body that is no JSON at all is a bad request (400), as the docs say; bad fields are 422
     r = client.post("/v1/galleries", content=b"{not json", headers={"content-type": "application/json"})
-    assert r.status_code == 422 and isinstance(r.json()["detail"], str)
+    assert r.status_code == 400 and r.json()["detail"] == "The request body is not valid JSON."
 
 
 def test_enroll_one_image_list_thumbnail_delete(client, shot):
