@@ -27,10 +27,10 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, Protocol
 
-from sqlalchemy import delete, select, update
+from sqlalchemy import delete, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.models import Job, JobInput, utcnow
+from app.db.models import Image, Job, JobInput, utcnow
 from engine.core.errors import NotFoundError
 
 log = logging.getLogger("vmatch.jobs")
@@ -112,15 +112,19 @@ def fail_interrupted_jobs(session_factory: sessionmaker[Session]) -> int:
     with session_factory.begin() as s:
         jobs = s.scalars(select(Job).where(Job.state.in_(ACTIVE_STATES), Job.backend == "thread")).all()
         for job in jobs:
+            # what the job had done when it was cut off: the images it enrolled (in input order),
+            # the per-image errors it kept, and the inputs it never got to
+            rows = s.execute(select(Image.id, Image.filename, Image.job_position).where(Image.job_id == job.id)
+                             .order_by(Image.job_position)).all()
+            left = s.scalars(select(JobInput.position).where(JobInput.job_id == job.id)
+                             .order_by(JobInput.position)).all()
+            job.result = {"images": [{"id": i, "filename": f, "index": k} for i, f, k in rows],
+                          "errors": list((job.result or {}).get("errors", [])), "not_processed": list(left)}
             job.state = "failed"
-            job.error = (f"The server stopped before this job finished ({job.done} of {job.total} "
-                         f"images were enrolled); send the remaining images again.")
+            job.error = (f"The server stopped before this job finished: {len(rows)} of {job.total} images were "
+                         f"enrolled ({job.done} processed); send the {len(left)} not processed (result."
+                         f"not_processed) again.")
             job.updated_at = utcnow()
         if jobs:
             s.execute(delete(JobInput).where(JobInput.job_id.in_([j.id for j in jobs])))
     return len(jobs)
-
-
-def set_state(session_factory: sessionmaker[Session], job_id: str, **values: Any) -> None:
-    with session_factory.begin() as s:
-        s.execute(update(Job).where(Job.id == job_id).values(updated_at=utcnow(), **values))
