@@ -15,7 +15,6 @@ See engine.evaluation.recognition_eval for the protocol and the folder rules.
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -52,16 +51,27 @@ def add_fit_options(p) -> None:
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False,
                        adapted_shape: bool = False) -> Path:
-    base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
+    base = reports_base()
     name = Path(gallery_dir).resolve().name or "galleries"
     suffix = "-known-poses" if known_poses else "-no-boxes" if no_boxes else ""
     return base / f"recognition-{name}{suffix}{'-adapted-shape' if adapted_shape and not known_poses else ''}"
 
 
+def reports_base() -> Path:
+    """Where reports go by default: the ``reports_dir`` setting (``VMATCH_REPORTS_DIR``, ./reports)."""
+    from app.core.config import Settings
+
+    return Path(Settings().reports_dir)
+
+
 def cache_dir(args) -> Path | None:
+    """The fit cache folder: ``--cache-dir``, else the ``cache_dir`` setting (``VMATCH_CACHE_DIR``),
+    else ``~/.cache/vmatch/fits``; None with ``--no-cache``."""
     if args.no_cache:
         return None
-    return Path(args.cache_dir or os.environ.get("VMATCH_CACHE_DIR") or DEFAULT_CACHE).expanduser()
+    from app.core.config import Settings
+
+    return Path(args.cache_dir or Settings().cache_dir or DEFAULT_CACHE).expanduser()
 
 
 def run(args) -> dict:

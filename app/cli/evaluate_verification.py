@@ -13,7 +13,6 @@ writes the calibration made from this folder (serve it with ``VMATCH_CALIBRATION
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -47,7 +46,7 @@ def register(sub) -> None:
 
 def run(args) -> dict:
     from app.cli import parse_methods
-    from app.cli.evaluate_recognition import cache_dir
+    from app.cli.evaluate_recognition import cache_dir, reports_base
     from app.cli.fit_cmd import recipe_of
     from engine.decision.calibration import load_calibration
     from engine.evaluation.recognition_eval import METHODS
@@ -63,7 +62,7 @@ def run(args) -> dict:
     if args.out:
         out = Path(args.out)
     else:
-        base = Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
+        base = reports_base()
         suffix = "-known-poses" if args.known_poses else "-no-boxes" if args.no_boxes else ""
         suffix += "-adapted-shape" if args.adapted_shape and not args.known_poses else ""
         out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{suffix}"

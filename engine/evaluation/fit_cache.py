@@ -13,16 +13,19 @@ from pathlib import Path
 import numpy as np
 
 
-def engine_version_tag() -> str:
+def engine_version_tag(templates_dir: str | None = None) -> str:
     """The engine version plus a hash of the engine's source files and of the user template
-    folder (``$VMATCH_TEMPLATES_DIR``, which the pose search also tries): any change to the
+    folder (``templates_dir``; default the one in force, ``engine.templates.registry.templates_dir``,
+    which the pose search also tries): any change to the
     vision code or the templates invalidates cached fits and distances; changes to the
     evaluation code and to engine.decision (which turns an NMD into an answer, and never
     changes a fit or a distance) do not. The sources are hashed once per process (the code that runs is
     the code imported at start)."""
     import os
 
-    folder = os.environ.get("VMATCH_TEMPLATES_DIR", "").strip()
+    from engine.templates.registry import templates_dir as folder_in_force
+
+    folder = (folder_in_force() if templates_dir is None else templates_dir.strip()) or ""
     sig = ""
     if folder:
         from engine.templates.mesh_files import folder_signature

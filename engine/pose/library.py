@@ -15,7 +15,8 @@ half the width. A view's 3D pose for an image box of size ``s_img`` px under foc
 the reference pose moved to ``distance = d_ref * (f / f_ref) * (s_ref / s_img)``.
 
 Built once per process per geometry and cached on disk under
-``$VMATCH_CACHE_DIR/pose_library`` (default ``~/.cache/vmatch``), keyed by the geometry hash.
+``<cache>/pose_library`` (``set_cache_dir``: the app's ``VMATCH_CACHE_DIR``, default
+``~/.cache/vmatch``), keyed by the geometry hash.
 """
 
 from __future__ import annotations
@@ -151,9 +152,20 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + Kx + Kx @ Kx * ((1 - c) / (s * s))
 
 
+_cache_root: Path | None = None  # set_cache_dir (None: ~/.cache/vmatch)
+
+
+def set_cache_dir(folder: str | os.PathLike | None) -> None:
+    """Keep built libraries under ``folder``/pose_library from now on (the app passes its
+    ``VMATCH_CACHE_DIR`` setting; None or blank: ``~/.cache/vmatch``)."""
+    global _cache_root
+    text = "" if folder is None else str(folder).strip()
+    _cache_root = Path(text) if text else None
+
+
 def cache_dir() -> Path:
-    base = os.environ.get("VMATCH_CACHE_DIR")
-    return Path(base) if base else Path.home() / ".cache" / "vmatch"
+    """The disk cache root in force (``set_cache_dir``; default ``~/.cache/vmatch``)."""
+    return _cache_root if _cache_root is not None else Path.home() / ".cache" / "vmatch"
 
 
 _libs: dict[str, ViewLibrary] = {}

@@ -8,8 +8,9 @@ Their shapes come from ``engine.templates.builtin_shapes``; each has a render me
 same silhouette) for pose search. Frame: the contract's vehicle frame (metres, origin on
 the ground under the centre, +x forward, +y left, +z up; wheels touch z = 0).
 
-User templates come from the folder named by ``VMATCH_TEMPLATES_DIR`` (see
-``engine.templates.mesh_files``). Everything is built once per process and cached.
+User templates come from the folder given to ``set_templates_dir`` (the app passes its
+``VMATCH_TEMPLATES_DIR`` setting: app.core.config.configure_engine; the engine never reads the
+environment; see ``engine.templates.mesh_files``). Everything is built once per process and cached.
 """
 
 from __future__ import annotations
@@ -30,6 +31,19 @@ SHAPES_VERSION = 1  # bump when the generators change: renderer caches meshes by
 _lock = threading.Lock()
 _builtins: list[Template] | None = None
 _user_cache: dict[str, list[Template]] = {}
+_templates_dir: str | None = None  # set_templates_dir: the user template folder (None: built-ins only)
+
+
+def set_templates_dir(folder: str | os.PathLike | None) -> None:
+    """Read user templates from ``folder`` from now on (None or blank: built-ins only)."""
+    global _templates_dir
+    text = "" if folder is None else str(folder).strip()
+    _templates_dir = text or None
+
+
+def templates_dir() -> str | None:
+    """The user template folder in force (``set_templates_dir``), None without one."""
+    return _templates_dir
 
 
 def build_builtin(template_id: str) -> Template:
@@ -53,8 +67,8 @@ def builtin_templates() -> list[Template]:
 
 
 def user_templates() -> list[Template]:
-    """Templates from ``$VMATCH_TEMPLATES_DIR`` (empty when unset); cached per folder state."""
-    folder = os.environ.get("VMATCH_TEMPLATES_DIR", "").strip()
+    """Templates from the folder of ``set_templates_dir`` (empty without one); cached per folder state."""
+    folder = _templates_dir
     if not folder:
         return []
     key = f"{os.path.abspath(folder)}|{folder_signature(folder)}"

@@ -2,7 +2,8 @@
 serves their files (index.html, PNG plots, results.json) read-only.
 
 The reports directory is ``app.state.reports_dir`` when the app sets one, else the settings'
-``reports_dir`` when present, else ``$VMATCH_REPORTS_DIR``, else ``./reports`` — the folder
+``reports_dir`` when present, else those of ``get_settings()`` (``VMATCH_REPORTS_DIR``, default
+``./reports``) — the folder
 ``vmatch evaluate recognition|handover`` writes into by default. A report is a sub-folder
 holding ``index.html``, ``table.html`` or ``results.json``. Paths are checked component by
 component (letters, digits, ``._-``, no leading dot) and must resolve inside the report
@@ -12,7 +13,6 @@ folder, so ``..``, hidden files and symlinks out of it answer 404.
 from __future__ import annotations
 
 import json
-import os
 import re
 from datetime import UTC, datetime
 from pathlib import Path
@@ -53,7 +53,9 @@ def get_reports_dir(request: Request) -> Path:
     configured = getattr(getattr(services, "settings", None), "reports_dir", None)
     if configured is not None:
         return Path(configured)
-    return Path(os.environ.get("VMATCH_REPORTS_DIR") or "reports")
+    from app.core.config import get_settings
+
+    return Path(get_settings().reports_dir)
 
 
 ReportsDir = Annotated[Path, Depends(get_reports_dir)]

@@ -48,11 +48,14 @@ def test_corrupt_entries_are_recomputed_not_fatal(tmp_path):
 
 
 def test_engine_version_tag_tracks_engine_sources(monkeypatch, tmp_path):
-    monkeypatch.delenv("VMATCH_TEMPLATES_DIR", raising=False)
+    from engine.templates import registry
+
+    monkeypatch.setattr(registry, "_templates_dir", None)
     tag = fc.engine_version_tag()
-    monkeypatch.setenv("VMATCH_TEMPLATES_DIR", str(tmp_path))
-    assert fc.engine_version_tag() != tag  # user templates take part in the pose search
-    monkeypatch.delenv("VMATCH_TEMPLATES_DIR")
+    assert fc.engine_version_tag(str(tmp_path)) != tag  # user templates take part in the pose search
+    registry.set_templates_dir(tmp_path)
+    assert fc.engine_version_tag() == fc.engine_version_tag(str(tmp_path))
+    registry.set_templates_dir(None)
     from engine import __version__
 
     assert tag.split("+")[0] == __version__ and len(tag.split("+")[1]) == 12 and tag == fc.engine_version_tag()

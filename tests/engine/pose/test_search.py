@@ -101,7 +101,8 @@ def test_box_shows_nine_of_its_twelve_edges():
 def test_view_library_cache_round_trip(tmp_path, monkeypatch):
     from engine.pose import library as pose_library
 
-    monkeypatch.setenv("VMATCH_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(pose_library, "_cache_root", None)  # set_cache_dir, undone after the test
+    pose_library.set_cache_dir(tmp_path)
     mesh = get_template("compact").search
     monkeypatch.setattr(pose_library, "_libs", {})
     built = view_library(mesh)

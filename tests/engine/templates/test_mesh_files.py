@@ -12,6 +12,7 @@ from engine.core.errors import InputError, NotFoundError
 from engine.core.mesh import PART_BODY, PART_LIGHT, PART_WHEEL
 from engine.render.renderer import get_renderer
 from engine.templates import mesh_files as ct
+from engine.templates import registry
 from engine.templates.loft import signed_volume
 from engine.templates.registry import CATEGORIES, get_template, list_templates
 
@@ -116,14 +117,15 @@ def test_vertex_clustering_fallback_keeps_parts_and_budget(sedan_json):
 
 
 def test_mesh_files_join_the_list_and_render(sedan_json, monkeypatch):
-    monkeypatch.setenv("VMATCH_TEMPLATES_DIR", str(sedan_json.parent))
+    monkeypatch.setattr(registry, "_templates_dir", None)  # undone after the test
+    registry.set_templates_dir(sedan_json.parent)
     ids = [t.id for t in list_templates()]
     assert ids[:5] == list(CATEGORIES) and "kenney-sedan" in ids
     t = get_template("kenney-sedan")
     assert list_templates()[-1] is t  # cached while the folder is unchanged
     g = get_renderer().render(t.search, look_at(40, 15, 14, target=(0, 0, 1.0)), Intrinsics.default(160, 120))
     assert g.mask.sum() > 500 and (g.part[g.mask] == PART_WHEEL).any()
-    monkeypatch.delenv("VMATCH_TEMPLATES_DIR")
+    registry.set_templates_dir(None)
     with pytest.raises(NotFoundError):
         get_template("kenney-sedan")
 
@@ -193,6 +195,7 @@ def test_folder_errors(tmp_path, kenney, monkeypatch):
     with pytest.raises(InputError, match="not a folder"):
         ct.load_folder(str(tmp_path / "missing"))
     _write(tmp_path, "sedan", {"category": "sedan", "file": str(kenney / "obj" / "sedan.obj")})
-    monkeypatch.setenv("VMATCH_TEMPLATES_DIR", str(tmp_path))
+    monkeypatch.setattr(registry, "_templates_dir", None)
+    registry.set_templates_dir(tmp_path)
     with pytest.raises(InputError, match="taken by a built-in"):
         list_templates()

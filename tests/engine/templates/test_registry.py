@@ -25,7 +25,9 @@ STATED_DIMS = {
 
 @pytest.fixture(scope="module", autouse=True)
 def _no_user_templates(monkeypatch_module):
-    monkeypatch_module.delenv("VMATCH_TEMPLATES_DIR", raising=False)
+    from engine.templates import registry
+
+    monkeypatch_module.setattr(registry, "_templates_dir", None)
 
 
 @pytest.fixture(scope="module")
