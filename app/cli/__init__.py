@@ -92,7 +92,9 @@ def main(argv: list[str] | None = None) -> int:
             emit(result)
         return 0
     except VmatchError as exc:
-        print(f"vmatch: error: {exc}", file=sys.stderr)
+        from app.core.errors import bounded
+
+        print(f"vmatch: error: {bounded(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vmatch: interrupted", file=sys.stderr)

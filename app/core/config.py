@@ -15,6 +15,7 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.core.guards import LOOPBACK_HOSTS
 from engine import __version__ as _engine_version  # noqa: F401  (re-exported below)
 
 VERSION = _engine_version
@@ -83,6 +84,25 @@ class Settings(BaseSettings):
                                       "the five built-ins only")
     cache_dir: str | None = Field(None, description="`vmatch evaluate`'s fit cache (default ~/.cache/vmatch/fits) "
                                   "and the pose library's disk cache (<dir>/pose_library; default ~/.cache/vmatch)")
+
+    allowed_hosts: str | None = Field(
+        None, max_length=4000, description="comma-separated Host names the server answers to ('*' = any, "
+        "'*.example.org' = its subdomains); default: the loopback names (localhost, 127.0.0.1, ::1) when no "
+        "API key is set, any host when one is. Guards a local server against DNS rebinding")
+    fit_workers: int = Field(2, ge=1, le=64, description="requests that fit images at once (fit, match, "
+                             "recognize, one-image enrolment); the others wait in arrival order")
+    fit_queue_depth: int = Field(8, ge=0, le=1000, description="requests that may wait for a fit slot; past it "
+                                 "the service answers 503 with Retry-After")
+    fit_max_side: int = Field(1600, ge=256, le=8192, description="images longer than this (px) are decoded "
+                              "reduced and fitted at this long side; results are reported in the image's "
+                              "own pixels (bounds memory: a 40 MP photo fits in about 0.3 GB)")
+
+    @property
+    def trusted_hosts(self) -> list[str]:
+        """The Host names served (``allowed_hosts``, or its default)."""
+        if self.allowed_hosts and self.allowed_hosts.strip():
+            return [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
+        return ["*"] if self.api_key else list(LOOPBACK_HOSTS)
 
     @property
     def resolved_database_url(self) -> str:

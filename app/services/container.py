@@ -14,6 +14,7 @@ from app.db.migrate import upgrade_to_head
 from app.db.session import make_engine, make_session_factory
 from app.services.calibrations import CalibrationStore
 from app.services.fit_cache import FitCache
+from app.services.fit_gate import FitGate
 from app.services.jobs import JobRunner, ThreadJobRunner, fail_interrupted_jobs
 from app.services.previews import PreviewStore
 from engine.core.errors import VmatchError
@@ -44,6 +45,7 @@ class Services:
     interrupted_jobs: int = 0
     calibrations: CalibrationStore | None = None
     extras: dict = field(default_factory=dict)
+    fit_gate: FitGate = field(default_factory=lambda: FitGate(2, 8))
 
     @classmethod
     def start(cls, settings: Settings, runner: JobRunner | None = None) -> Services:
@@ -60,7 +62,8 @@ class Services:
         services = cls(settings=settings, engine=engine, sessions=sessions,
                        previews=PreviewStore(settings.previews_dir, settings.max_previews),
                        fit_cache=FitCache(settings.fit_cache_size), runner=runner,
-                       interrupted_jobs=interrupted, calibrations=CalibrationStore(sessions, settings))
+                       interrupted_jobs=interrupted, calibrations=CalibrationStore(sessions, settings),
+                       fit_gate=FitGate(settings.fit_workers, settings.fit_queue_depth))
         services.calibrations.load()
         if settings.preload_fits and settings.fit_cache_size > 0:
             threading.Thread(target=services.preload_fits, name="vmatch-preload", daemon=True).start()

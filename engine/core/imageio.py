@@ -33,15 +33,27 @@ def channels_of(spectrum: str) -> int:
     raise InputError(f"spectrum must be 'visible' or 'nir', got {spectrum!r}")
 
 
+_REDUCED = {("visible", 2): cv2.IMREAD_REDUCED_COLOR_2, ("visible", 4): cv2.IMREAD_REDUCED_COLOR_4,
+            ("visible", 8): cv2.IMREAD_REDUCED_COLOR_8, ("nir", 2): cv2.IMREAD_REDUCED_GRAYSCALE_2,
+            ("nir", 4): cv2.IMREAD_REDUCED_GRAYSCALE_4, ("nir", 8): cv2.IMREAD_REDUCED_GRAYSCALE_8}
+
+
 def decode_image(data: bytes, spectrum: str = "visible", name: str = "image",
-                 min_side: int = MIN_SIDE) -> np.ndarray:
-    """Decode encoded bytes (PNG, JPEG, WebP, BMP, ...) into the in-memory convention."""
+                 min_side: int = MIN_SIDE, reduce: int = 1) -> np.ndarray:
+    """Decode encoded bytes (PNG, JPEG, WebP, BMP, ...) into the in-memory convention.
+
+    ``reduce`` 2, 4 or 8 decodes at 1/reduce of the size (each side rounded up), 8-bit: a JPEG
+    is then decoded from its DCT at that scale without ever holding the full image (a
+    7300 x 5475 JPEG at 4 is 1825 x 1369, 7.5 MB of pixels instead of 120 MB).
+    """
     channels = channels_of(spectrum)
     if not data:
         raise InputError(f"{name} is empty")
+    if reduce != 1 and (spectrum, reduce) not in _REDUCED:
+        raise InputError(f"reduce must be 1, 2, 4 or 8, got {reduce!r}")
     buf = np.frombuffer(data, dtype=np.uint8)
     try:
-        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED if reduce == 1 else _REDUCED[(spectrum, reduce)])
     except cv2.error:
         img = None
     if img is None or img.size == 0:
