@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, UploadFile
 from pydantic import BaseModel, Field
 
+from app.services.uploads import sniff_image
 from engine.core.errors import InputError
 from engine.core.imageio import decode_image
 from engine.handover.signatures import MIN_CROP_SIDE, compute_signatures, signatures_dict, to_grey
@@ -14,6 +15,9 @@ from engine.handover.signatures import MIN_CROP_SIDE, compute_signatures, signat
 router = APIRouter(prefix="/v1", tags=["handover"])
 
 MAX_CROP_BYTES = 20_000_000
+# A vehicle crop is a few hundred pixels a side; 4 MP (2000 x 2000) leaves room for any real one
+# and bounds the memory a signature costs (16 MB of float grey).
+MAX_CROP_PIXELS = 4_000_000
 
 
 class SignaturesOut(BaseModel):
@@ -31,6 +35,10 @@ def decode_crop(data: bytes, name: str = "image"):
     """Encoded bytes -> grey float32 crop; InputError (-> 400) when unreadable or under 8 px."""
     if len(data) > MAX_CROP_BYTES:
         raise InputError(f"{name} is larger than {MAX_CROP_BYTES // 1_000_000} MB")
+    info = sniff_image(data, name)  # the size from the header, before any pixel is decoded
+    if info.pixels > MAX_CROP_PIXELS:
+        raise InputError(f"{name} is {info.width}x{info.height} pixels; a vehicle crop may hold at most "
+                         f"{MAX_CROP_PIXELS / 1e6:g} MP (crop the vehicle first)")
     return to_grey(decode_image(data, "nir", name=name, min_side=MIN_CROP_SIDE))
 
 

@@ -244,3 +244,17 @@ def test_a_large_image_is_fitted_reduced_and_answered_in_its_pixels(settings_fac
         assert fit["intrinsics"]["fx"] == pytest.approx(1.2 * 1024)
         assert np.allclose(fit["bbox"], [4 * v for v in small["bbox"]], atol=6)
         assert c.get(fit["previews"]["overlay"]).status_code == 200
+
+
+def test_crops_over_the_crop_cap_are_told_so(client):
+    import base64
+
+    import cv2
+
+    big = cv2.imencode(".png", np.zeros((2100, 2000), np.uint8))[1].tobytes()
+    r = client.post("/v1/signatures", files=[("image", ("crop.png", big, "image/png"))])
+    assert "at most 4 MP" in _sentence(r, 400)
+    tid = _tunnel(client)
+    r = client.post(f"/v1/tunnels/{tid}/events", json={"events": [
+        {"camera": "c1", "id": "a", "t": 1.0, "image_b64": base64.b64encode(big).decode()}]})
+    assert "at most 4 MP" in _sentence(r, 400)

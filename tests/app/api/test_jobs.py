@@ -96,7 +96,7 @@ def test_restart_marks_unfinished_jobs_failed(client_factory, settings):
         job = c2.get(f"/v1/jobs/{jid}").json()
         assert job["state"] == "failed"
         assert job["error"].startswith("The server stopped before this job finished")
-        assert f"{done} of" in job["error"]
+        assert f"({done} processed)" in job["error"] and job["result"]["images"] == []
     assert c2.get(f"/v1/galleries/{g['id']}").json()["name"] == "kept"
 
 

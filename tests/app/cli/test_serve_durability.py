@@ -62,7 +62,10 @@ def test_kill_during_enrollment_then_restart(tmp_path, shot):
         job = httpx.get(f"{url}/v1/jobs/{job_id}").json()
         assert job["state"] == "failed"
         assert job["error"].startswith("The server stopped before this job finished")
-        assert f"({done} of {n} images were enrolled)" in job["error"]
+        assert f"{done} of {n} images were enrolled ({done} processed)" in job["error"]
+        # the result says which inputs were enrolled and which never ran
+        assert [x["index"] for x in job["result"]["images"]] == list(range(done))
+        assert job["result"]["not_processed"] == list(range(done, n)) and job["result"]["errors"] == []
         names = sorted(x["name"] for x in httpx.get(f"{url}/v1/galleries").json())
         assert names == ["bystander", "survivor"]
         assert httpx.get(f"{url}/v1/galleries/{g['id']}").json()["image_count"] == 1 + done
