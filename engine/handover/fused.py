@@ -39,11 +39,13 @@ coverage`` (pi learned as the mean posterior of being matched among templates wh
 was observable; coverage, the chance that the partner left the upstream camera after it began
 reporting, is 1 once a pair has run a while) and that partner is any of its N gated
 candidates still open alike (not those earlier templates took: with 16 gated and 8 taken,
-N = 8, and "no match" is log 2 = 0.7 nats less attractive than over all 16), so the odds of "i is j" against "i has none" are (q / N) / (1 - q) times the
-pair's likelihood ratio: pairing beats "no match" when the log-likelihood ratio exceeds
-``log(N) + log((1 - q) / q)``, and the cost of "no match" is minus that. Worked number: N = 20,
-q = 0.95: a pair needs more than log 20 + log(0.05 / 0.95) = 3.00 - 2.94 = +0.05 nats; at
-q = 0.5 (a recording's first vehicles) +3.0. Costs are negated log-likelihood ratios; the
+N = 8, and "no match" is log 2 = 0.7 nats less attractive than over all 16), so the odds of
+"i is j" against "i has none" are (pi / N) / (1 - q) times the pair's likelihood ratio (the
+partners that passed unseen count for "no match" only): pairing beats "no match" when the
+log-likelihood ratio exceeds ``log(N) + log((1 - q) / pi)``, and the cost of "no match" is
+minus that. Worked number: N = 20, q = pi = 0.95: a pair needs more than log 20 + log(0.05 /
+0.95) = 3.00 - 2.94 = +0.05 nats; at coverage 0.5 (a vehicle predicted at the upstream
+camera's start) +2.4. Costs are negated log-likelihood ratios; the
 Hungarian method minimises their sum.
 """
 
@@ -215,14 +217,20 @@ class PairModel:
         return np.where(ok, out, 0.0)
 
     def no_match_cost(self, n_gated: np.ndarray, coverage=1.0) -> np.ndarray:
-        """Cost of leaving a template with N open gated candidates unmatched: -(log N + log((1 - q) / q))
-        with q = pi * coverage, the chance its partner passed the upstream camera while that
-        camera was reporting (``coverage`` 1 once the pair has run a while; at a recording's
-        start a vehicle may have left the upstream camera before it began). A pair of cost c
-        (its negated log-likelihood ratio) is taken over "no match" when c is below this."""
+        """Cost of leaving a template with N open gated candidates unmatched: -(log N + log((1 -
+        q) / pi)) with q = pi * coverage, the chance its partner passed the upstream camera while
+        that camera was reporting (``coverage`` 1 once the pair has run a while; at a recording's
+        start a vehicle may have left the upstream camera before it began). Only "no match"
+        takes the share pi * (1 - coverage) of partners that passed unseen: a candidate that was
+        seen left while the camera reported, and how likely its departure time is for this
+        template is the timing term's already, so each pair keeps the prior pi / N. A pair of
+        cost c (its negated log-likelihood ratio) is taken over "no match" when c is below this.
+        Worked number: pi 0.95, N = 2, coverage 0.26 (a partner predicted 0.55 s before the
+        upstream camera's first detection, 0.86 s timing spread): -(log 2 + log(0.753 / 0.95))
+        = -0.46 nats; with the coverage in the pairs' prior too it would be -1.81."""
         n = np.maximum(np.asarray(n_gated, float), 1.0)
         q = np.clip(self.pi * np.asarray(coverage, float), 1e-3, 1 - 1e-3)
-        return -(np.log(n) + np.log((1 - q) / q))
+        return -(np.log(n) + np.log((1 - q) / self.pi))
 
     # -- learning -----------------------------------------------------------------------
     def learn(self, same: dict, different: dict, n_final: float, p_matched: float) -> None:

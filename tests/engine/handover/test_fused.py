@@ -148,9 +148,14 @@ def test_no_match_cost_worked_number_and_coverage():
     m.matched, m.finalized = 95.0, 100.0  # pi 0.95
     assert float(m.no_match_cost(np.array([20]))[0]) == pytest.approx(-(math.log(20) + math.log(0.05 / 0.95)))
     assert -float(m.no_match_cost(np.array([20]))[0]) == pytest.approx(0.05, abs=0.01)  # the docstring
-    # a template whose partner may have left before the upstream camera began: q = 0.95 * 0.53
+    # a template whose partner may have left before the upstream camera began: q = 0.95 * 0.53;
+    # only "no match" takes the unseen share, each seen candidate keeps the prior pi / N
     half = float(m.no_match_cost(np.array([20]), np.array([0.5 / 0.95]))[0])
-    assert -half == pytest.approx(math.log(20), abs=1e-9)  # q 0.5: log 20 = +3.0 nats needed
+    assert -half == pytest.approx(math.log(20) + math.log(0.5 / 0.95), abs=1e-9)  # +2.4 nats needed
+    cov = float(m.no_match_cost(np.array([20]), np.array([0.5]))[0])
+    assert -cov == pytest.approx(2.40, abs=0.01)  # the module docstring's coverage 0.5
+    early = float(m.no_match_cost(np.array([2]), np.array([0.26]))[0])
+    assert early == pytest.approx(-0.46, abs=0.01)  # the method's worked number (-1.81 before)
 
 
 def test_gaussian_n_learns_the_covariance():

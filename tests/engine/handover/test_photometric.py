@@ -63,9 +63,9 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
     """apollo-dev/tunnel (120 look-alike cars, another lamp, sensor and gamma at cam2): the
     offset learned from all gated pairs matches the true pairs' mean difference, and grey_map
     tells true pairs from gated others better than grey_shape does (measured AUC 0.81 against
-    0.77). The default method gives 116 of 120 with 2 unmatched (104 and 6 before issue 25; 113
+    0.77). The default method gives 115 of 120 with 1 unmatched (104 and 6 before issue 25; 113
     and 4 with grey_map and the re-rank of all rows but "no match" priced over every gated
-    candidate, the taken ones too)."""
+    candidate, the taken ones too; 116 and 2 with the coverage in the pairs' prior as well)."""
     root = shared_data / "apollo-dev" / "tunnel"
     hs = load_handover_dir(root)
     templates, candidates = folder_sightings(hs)
@@ -92,4 +92,4 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
     assert auc(0) > auc(1) + 0.01 and auc(0) > 0.78
     res = fused_handover(templates, candidates, lim)
     right = sum(a["candidate"] == hs.truth[a["template"]] for a in res["assignments"])
-    assert right >= 114 and len(res["unmatched"]) <= 3  # measured 116 and 2; room for another BLAS
+    assert right >= 113 and len(res["unmatched"]) <= 3  # measured 115 and 1; room for another BLAS
