@@ -31,6 +31,10 @@ def fit(
     model: ModelField = None,
     pose: PoseField = None,
 ):
+    """Fit one image: template, pose, albedo and SH lighting (the contract's fit JSON) plus preview
+    URLs (overlay, rerendered). ``bbox`` is the vehicle's box (without one the vehicle is located
+    and every vehicle seen is listed in ``candidates``); ``model`` with ``pose`` skips the pose
+    search and estimates only albedo and lighting."""
     upload = read_upload(image, services.settings.max_pixels, "image")
     prepared = prepare_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
     with services.fit_gate.slot():

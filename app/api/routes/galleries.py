@@ -20,28 +20,33 @@ router = APIRouter(prefix="/v1/galleries", tags=["galleries"])
 @router.post("", status_code=201, response_model=GalleryOut, dependencies=[ApiKeyDep],
              responses=error_responses(401, 409))
 def create_gallery(body: GalleryCreate, session: SessionDep):
+    """Create an empty gallery of one spectrum (201); a name already taken answers 409."""
     return galleries.create_gallery(session, body.name, body.spectrum)
 
 
 @router.get("", response_model=list[GalleryOut])
 def list_galleries(session: SessionDep):
+    """Every gallery, with its spectrum and image count."""
     return galleries.list_galleries(session)
 
 
 @router.get("/{gallery_id}", response_model=GalleryOut, responses=error_responses(404))
 def get_gallery(gallery_id: str, session: SessionDep):
+    """One gallery by id."""
     return galleries.gallery_out(session, gallery_id)
 
 
 @router.delete("/{gallery_id}", status_code=204, response_class=Response, dependencies=[ApiKeyDep],
                responses=error_responses(401, 404))
 def delete_gallery(gallery_id: str, session: SessionDep, services: ServicesDep):
+    """Delete a gallery with its images (a running enrolment job of it ends); 204."""
     galleries.delete_gallery(session, gallery_id, services.fit_cache)
     return Response(status_code=204)
 
 
 @router.get("/{gallery_id}/images", response_model=list[ImageOut], responses=error_responses(404))
 def list_images(gallery_id: str, session: SessionDep):
+    """The images enrolled in a gallery, each with its fit."""
     return galleries.list_images(session, gallery_id)
 
 
@@ -62,6 +67,10 @@ def enroll_images(
     pose: Annotated[str | None, Form(description="pose JSON {R, t} or {azimuth_deg, ...}: "
                                                  "skip pose search (needs model)")] = None,
 ):
+    """Enrol one or more images into a gallery. One image is fitted now (201: its id and fit);
+    several run as an enrolment job (202 with the job id: poll ``GET /v1/jobs/{job_id}``).
+    ``bbox`` is one box for every image or one per image in order; ``spectrum``, when given,
+    must be the gallery's."""
     gallery = galleries.get_gallery(session, gallery_id)
     session.close()  # no transaction stays open during the fit (enrollment uses its own sessions)
     uploads = read_uploads(image, services.settings, label="image",

@@ -142,6 +142,9 @@ def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: l
 @router.post("/handover", response_model=HandoverOut, response_model_exclude_none=True,
              responses={400: {"description": "bad timing, speeds, signatures or images"}})
 def handover(body: HandoverIn):
+    """Match cam2 vehicles (templates) to cam1 vehicles (candidates) from their signatures or
+    crops and their timing, as ``vmatch handover``: the fused method (default) or the paper's
+    (``method=jelaca``, the speed gate, signature score and Hungarian assignment)."""
     ndir = len(directions_for(body.directions))
     gate = Gate(_finite(body.camera_distance_m, "camera_distance_m"), _finite(body.v_min_kmh, "v_min_kmh"),
                 _finite(body.v_max_kmh, "v_max_kmh"), _finite(body.speed_tolerance, "speed_tolerance"))

@@ -13,6 +13,8 @@ router = APIRouter(tags=["health"])
 
 @router.get("/healthz", response_model=HealthOut, responses=error_responses(503))
 def healthz():
+    """Liveness: ``status``, the OpenGL renderer in use and the version; 503 when headless
+    OpenGL is unavailable (nothing can be fitted)."""
     try:
         renderer = get_renderer().gl_renderer
     except RendererUnavailable as exc:

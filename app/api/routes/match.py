@@ -29,6 +29,9 @@ def match(
     target_pose: PoseField = None,
     method: Annotated[MatchMethod, Form(description="comparison method (the paper's variants)")] = "full",
 ):
+    """Compare two vehicle images by relighting: both are fitted and the reference is relit into
+    the target's pose and lighting. Answers the NMD (lower = more alike), the calibrated
+    ``decision`` and ``p_same``, both fits and preview URLs (relit, target re-rendered)."""
     ref = read_upload(reference, services.settings.max_pixels, "reference")
     tgt = read_upload(target, services.settings.max_pixels, "target")
     return match_uploads(services, ref, tgt,

@@ -10,4 +10,5 @@ router = APIRouter(prefix="/v1", tags=["models"])
 
 @router.get("/models", response_model=list[ModelOut])
 def models():
+    """The vehicle templates: id, category, triangles and dimensions (length, width, height, m)."""
     return [t.describe() for t in list_templates()]

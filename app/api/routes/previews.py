@@ -13,5 +13,6 @@ router = APIRouter(tags=["previews"])
     200: {"content": {"image/png": {}}, "description": "the preview PNG"}, **error_responses(404)})
 def preview(name: str, services: ServicesDep):
     # PreviewStore.path refuses any name outside its strict pattern (no '/', '..', ...).
+    """A preview PNG written by fit, match or recognize (their answers give the URLs)."""
     return FileResponse(services.previews.path(name), media_type="image/png",
                         headers={"Cache-Control": "private, max-age=3600"})

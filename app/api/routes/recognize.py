@@ -26,6 +26,10 @@ def recognize(
     top_k: Annotated[int, Form(ge=1, le=100, description="how many galleries to return")] = 5,
     method: Annotated[MatchMethod, Form(description="comparison method (the paper's variants)")] = "full",
 ):
+    """Recognise a probe image among the galleries of its spectrum: the probe is fitted, the
+    galleries are ranked by their best NMD (lowest first; the first ``top_k`` with relit
+    previews), each with the calibrated decision, and ``open_set`` says whether the probe's
+    vehicle is enrolled at all."""
     upload = read_upload(probe, services.settings.max_pixels, "probe")
     return recognize_upload(services, upload, FitOptions(spectrum, bbox, intrinsics, model, pose), top_k,
                             method)

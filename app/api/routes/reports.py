@@ -109,6 +109,7 @@ def list_reports(root: ReportsDir):
 
 @router.get("/reports/{name}", include_in_schema=False)
 def report_root(name: str, root: ReportsDir):
+    """Redirect to the report's page (``/reports/{name}/``, which links its plots relatively)."""
     _report_folder(root, name)
     # The page links its plots relatively: it must be served from a URL ending in '/'.
     return RedirectResponse(f"/reports/{name}/", status_code=307)

@@ -49,5 +49,7 @@ def signatures(
     length: Annotated[int, Form(description="samples per signature (16-4096)")] = 150,
     interpolation: Annotated[str, Form(description="'nearest' (the paper) or 'linear'")] = "nearest",
 ):
+    """The four projection-profile signatures (vertical, horizontal, diagonal, antidiagonal) of
+    a vehicle crop, as ``vmatch signature``."""
     crop = decode_crop(image.file.read(), "image")
     return signatures_dict(compute_signatures(crop, length, interpolation))

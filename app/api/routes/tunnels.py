@@ -196,6 +196,8 @@ def _clean(extras: dict) -> dict:
 @router.post("", response_model=TunnelOut, status_code=201, dependencies=[ApiKeyDep],
              responses={400: {"description": "fewer than two cameras, repeated ids or positions"}})
 def create_tunnel(body: TunnelIn, tunnels: TunnelsDep):
+    """Create a tunnel: a chain of cameras along one road (ids, positions in metres), its speed
+    limits and decision step; 201."""
     opts = {"v_min_kmh": body.v_min_kmh, "v_max_kmh": body.v_max_kmh, "directions": body.directions,
             "step_s": body.step_s}
     return tunnels.create(body.name, [(c.id, c.position_m) for c in body.cameras], opts)
@@ -209,6 +211,7 @@ def list_tunnels(tunnels: TunnelsDep, limit: Annotated[int, Query(ge=1, le=1000)
 
 @router.get("/{tunnel_id}", response_model=TunnelOut, responses={404: {"description": "no such tunnel"}})
 def get_tunnel(tunnel_id: str, tunnels: TunnelsDep):
+    """One tunnel: its cameras and settings, with counts of events, matches and camera pairs."""
     return tunnels.get(tunnel_id)
 
 
@@ -216,6 +219,9 @@ def get_tunnel(tunnel_id: str, tunnels: TunnelsDep):
              responses={400: {"description": "unknown camera, bad time, speed, signature or image"},
                         404: {"description": "no such tunnel"}})
 def post_events(tunnel_id: str, body: EventsIn, tunnels: TunnelsDep):
+    """Post detections (and camera heartbeats) in time order; 202 once they are committed. The
+    windows they close are decided: final matches go to ``/matches`` and to the stream. A resent
+    batch is counted as duplicates, never as new detections."""
     n_dir = int(tunnels.options(tunnel_id)["directions"])
     dets = []
     for e in body.events:
@@ -239,11 +245,14 @@ def post_events(tunnel_id: str, body: EventsIn, tunnels: TunnelsDep):
 def list_matches(tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0,
                  limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
                  unmatched: Annotated[bool, Query(description="also the detections decided 'no match'")] = False):
+    """The tunnel's final matches after ``since`` (a match's ``seq``), oldest first;
+    ``unmatched=true`` also lists the detections decided 'no match'."""
     return tunnels.matches(tunnel_id, since, limit, unmatched)
 
 
 @router.get("/{tunnel_id}/tracks", response_model=list[TrackOut], responses={404: {"description": "no such tunnel"}})
 def list_tracks(tunnel_id: str, tunnels: TunnelsDep, limit: Annotated[int, Query(ge=1, le=100000)] = 1000):
+    """Each vehicle's chain of sightings along the cameras, built from the final matches."""
     return tunnels.tracks(tunnel_id, limit)
 
 
@@ -257,6 +266,7 @@ def list_events(tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0,
 @router.get("/{tunnel_id}/cameras/{camera}/crops/{label}", response_class=Response,
             responses={200: {"content": {"image/png": {}}}, 404: {"description": "no crop stored"}})
 def get_crop(tunnel_id: str, camera: str, label: str, tunnels: TunnelsDep):
+    """The crop of one detection (PNG), where it was posted with ``image_b64``."""
     data = tunnels.crop(tunnel_id, camera, label)
     media = "image/jpeg" if data[:2] == b"\xff\xd8" else "image/png"
     return Response(data, media_type=media, headers={"Cache-Control": "max-age=3600"})
