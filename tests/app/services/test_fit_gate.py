@@ -12,7 +12,6 @@ from fastapi.testclient import TestClient
 from app.services.fit_gate import FitGate, ServiceBusy
 from tests.app.conftest import known_pose_fields
 
-
 # --- smoke ----------------------------------------------------------------------------------
 
 def test_one_caller_goes_straight_through():

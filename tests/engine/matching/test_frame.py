@@ -12,7 +12,6 @@ import pytest
 from engine.core.camera import Intrinsics
 from engine.matching.frame import box_into, fit_out_of, intrinsics_into, reduced_size, rescaled
 
-
 # --- smoke ----------------------------------------------------------------------------------
 
 def test_reduced_size_worked_numbers():
