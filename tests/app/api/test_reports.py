@@ -15,6 +15,8 @@ from engine.evaluation.recognition_eval import load_galleries, recognition_rates
 from engine.evaluation.report import write_recognition_report
 from engine.sim.galleries import paper_vehicles, simulate_gallery_set
 
+pytestmark = pytest.mark.slow
+
 
 def make_report(root, name="recognition-demo"):
     """A real recognition report folder from a small synthetic set and made-up NMD matrices."""

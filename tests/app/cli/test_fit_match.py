@@ -131,6 +131,7 @@ def test_match_with_a_calibration_file(scene, tmp_path):
 @pytest.mark.parametrize("content,needle", [(None, "not found"), ("{oops", "not valid JSON"),
                                             ('{"spectrum": "nir", "methods": {"full": {"a": 0, "b": -1}}}',
                                              "made for nir images, not visible")])
+@pytest.mark.slow
 def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
     d, _ = scene
     path = tmp_path / "cal.json"

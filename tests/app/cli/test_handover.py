@@ -72,6 +72,7 @@ def test_tight_gates_leave_templates_unmatched(shared_data, capsys):
     assert len(res["unmatched"]) >= 25  # speeds are 60-110 km/h: almost nothing implies 125-130
 
 
+@pytest.mark.slow
 def test_evaluate_handover_writes_the_report(shared_data, tmp_path, capsys):
     root = shared_data / "cycles-dev" / "tunnel"
     rc, out, _ = _run(capsys, "evaluate", "handover", str(root), "--out", str(tmp_path),

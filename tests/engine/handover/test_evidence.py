@@ -47,6 +47,7 @@ def test_each_assignment_reports_the_terms_its_cost_is_made_of(shared_data):
     assert right >= 29  # measured 30
 
 
+@pytest.mark.slow
 def test_the_simulated_tunnel_gains_from_the_re_rank_of_every_row():
     """Seed 0 of the simulated tunnel (300 vehicles): 300 right with the re-rank of every row
     and the 8-sigma look-ahead, 296 with close calls only and 4 sigma (before issue 25)."""

@@ -84,6 +84,7 @@ def test_same_vehicle_is_clearly_nearer_than_every_confuser(grid, method, compar
         assert d["same"] < 0.5 * others, (method, key, d)
 
 
+@pytest.mark.slow
 def test_relighting_beats_raw_colours_across_light_changes(grid):
     """Without illumination handling the same car under another light drifts much further."""
     ref, cases = grid
@@ -103,6 +104,7 @@ def test_batched_scores_equal_one_by_one(grid):
         assert np.allclose(batch, single, rtol=1e-5), (method, compare, batch, single)
 
 
+@pytest.mark.slow
 def test_match_result_images(grid):
     ref, cases = grid
     target = cases[(75, (150, 30))]["same"]
@@ -145,6 +147,7 @@ def test_nir_fits_match_and_spectra_do_not_mix():
         match_fits(vis, b)
 
 
+@pytest.mark.slow
 def test_full_is_the_pattern_distance_combined_with_the_colour_distance(grid):
     ref, cases = grid
     target = cases[(150, (300, 60))]["same"]
@@ -199,6 +202,7 @@ def test_full_wins_on_cycles_renders_with_known_poses(shared_data):
     assert rates["full"] >= max(rates.values()), rates
 
 
+@pytest.mark.slow
 def test_unknown_method_is_an_input_error(grid):
     ref, cases = grid
     with pytest.raises(InputError, match="method"):

@@ -30,6 +30,8 @@ from engine.matching.template_views import (
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 
+pytestmark = pytest.mark.slow
+
 K = Intrinsics.default(320, 240)
 RED, BLUE = (0.6, 0.15, 0.1), (0.12, 0.2, 0.55)
 

@@ -46,6 +46,7 @@ def test_a_foreign_blob_is_refused():
         CompactFit.loads(None)
 
 
+@pytest.mark.slow
 def test_no_illumination_needs_the_full_fit():
     _, _, ref = gallery_fits()[0]
     with pytest.raises(InputError, match="no_illumination"):
