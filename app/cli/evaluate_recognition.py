@@ -15,6 +15,7 @@ See engine.evaluation.recognition_eval for the protocol and the folder rules.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -47,6 +48,24 @@ def add_fit_options(p) -> None:
     from app.cli.fit_cmd import add_recipe_options
 
     add_recipe_options(p)
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes fitting images at once (default: every core, here "
+                        f"{os.cpu_count() or 1}); 1 fits in this process")
+
+
+def workers_of(args) -> int:
+    """``--workers``, default every core; CliError below 1."""
+    from app.cli import CliError
+
+    n = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise CliError("--workers must be 1 or more")
+    return n
+
+
+def progress_mode() -> str:
+    """A tqdm bar on a terminal, else periodic log lines with the time left (engine.evaluation.parallel)."""
+    return "bar" if sys.stderr.isatty() else "log"
 
 
 def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False,
@@ -83,5 +102,5 @@ def run(args) -> dict:
     out = (Path(args.out) if args.out
            else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapted_shape))
     return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
-                           progress=sys.stderr.isatty(), known_poses=args.known_poses,
-                           use_boxes=not args.no_boxes, recipe=recipe_of(args))
+                           progress=progress_mode(), known_poses=args.known_poses,
+                           use_boxes=not args.no_boxes, recipe=recipe_of(args), workers=workers_of(args))

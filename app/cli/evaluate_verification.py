@@ -13,7 +13,6 @@ writes the calibration made from this folder (serve it with ``VMATCH_CALIBRATION
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from engine.core.errors import InputError
@@ -46,7 +45,7 @@ def register(sub) -> None:
 
 def run(args) -> dict:
     from app.cli import parse_methods
-    from app.cli.evaluate_recognition import cache_dir, reports_base
+    from app.cli.evaluate_recognition import cache_dir, progress_mode, reports_base, workers_of
     from app.cli.fit_cmd import recipe_of
     from engine.decision.calibration import load_calibration
     from engine.evaluation.recognition_eval import METHODS
@@ -67,9 +66,9 @@ def run(args) -> dict:
         suffix += "-adapted-shape" if args.adapted_shape and not args.known_poses else ""
         out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{suffix}"
     result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
-                              progress=sys.stderr.isatty(), use_boxes=not args.no_boxes, calibration=calibration,
+                              progress=progress_mode(), use_boxes=not args.no_boxes, calibration=calibration,
                               seed=args.seed, thresholds=(args.different_at, args.same_at),
-                              known_poses=args.known_poses, recipe=recipe_of(args))
+                              known_poses=args.known_poses, recipe=recipe_of(args), workers=workers_of(args))
     made = result.pop("made_calibration")
     if save is not None:
         if made is None:

@@ -31,7 +31,6 @@ engine.evaluation.fit_cache.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -54,6 +53,7 @@ from .gallery_folder import (
     load_known_views,
     read_gallery_image,
 )
+from .parallel import fit_images, progress_iter
 from .rates import (
     CMC_RANKS,
     DistancesTo,
@@ -134,12 +134,13 @@ def engine_distances(fits: Sequence, method: str) -> DistancesTo:
     return distances_to
 
 
-def _progress(it, enabled: bool, desc: str, total: int | None = None):
-    if not enabled:
-        return it
-    from tqdm import tqdm
+def _mode(progress) -> str | None:
+    """``progress`` as a mode of engine.evaluation.parallel: True -> "bar", False -> None."""
+    return "bar" if progress is True else (progress or None)
 
-    return tqdm(it, desc=desc, total=total, file=sys.stderr, leave=False)
+
+def _progress(it, progress, desc: str, total: int):
+    return progress_iter(it, _mode(progress), desc, total)
 
 
 # --------------------------------------------------------------------------- the experiment
@@ -156,7 +157,8 @@ class FitOutcome:
 
 def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
                 fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None,
-                boxes: dict[str, tuple] | None = None, recipe: FitRecipe = DEFAULT_RECIPE) -> FitOutcome:
+                boxes: dict[str, tuple] | None = None, recipe: FitRecipe = DEFAULT_RECIPE,
+                workers: int = 1) -> FitOutcome:
     """Fit every image (cache first). Every file is checked (readable, spectrum rule, its box
     inside it) before any fitting starts, so bad input fails at once with InputError. An
     image the pipeline cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts
@@ -164,41 +166,50 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
     instead of searching; ``boxes`` (``load_boxes``) fits the listed images inside their box.
     ``recipe`` (engine.matching.recipe): how a searched fit is made (default the service's:
     template views on, adapted shape off); its ``cache_tag`` joins the cache key. Known-pose
-    fits search nothing, so neither option applies to them. ``fit_fn`` replaces ``fit_image``."""
+    fits search nothing, so neither option applies to them. ``fit_fn`` replaces ``fit_image``.
+    ``workers`` > 1 fits the uncached images in a spawn process pool (engine.evaluation.parallel;
+    same fits, in input order); ``progress`` True / "bar", "log" or False (the same module)."""
     recipe = recipe.searched(known is None)
     t0 = time.perf_counter()
     out = FitOutcome([], [])
     names = gallery.image_names()
     boxes = {} if known is not None else dict(boxes or {})
+    sizes = []
     for name, path in zip(names, gallery.paths):
         image, data = read_gallery_image(path, gallery.spectrum)
+        sizes.append((image.shape[1], image.shape[0]))
         variant = gallery.spectrum if known is None else f"{gallery.spectrum}|known:{known[name].tag()}"
         if name in boxes:
             check_box(name, boxes[name], image.shape[1], image.shape[0])
             variant += "|box:" + ",".join(f"{v:.2f}" for v in boxes[name])
         out.keys.append(cache.key(data, variant + recipe.cache_tag))
-    for i, path in enumerate(_progress(gallery.paths, progress, "fitting", total=gallery.n_images)):
+    out.fits = [None] * len(gallery.paths)
+    tasks = []  # (index, path, fit kwargs) of the images to fit
+    for i, path in enumerate(gallery.paths):
         fit = cache.get_fit(out.keys[i])
         failed_before = cache.get_error(out.keys[i]) if fit is None else None
         if fit is not None:
             out.cached += 1
+            out.fits[i] = fit
         elif failed_before is not None:
             out.cached += 1
             out.errors[i] = failed_before
         else:
-            image, _ = read_gallery_image(path, gallery.spectrum)
-            kwargs = {} if known is None else known[names[i]].fit_kwargs(image.shape[1], image.shape[0])
+            kwargs = {} if known is None else known[names[i]].fit_kwargs(*sizes[i])
             if names[i] in boxes:
                 kwargs["bbox"] = boxes[names[i]]
-            try:
-                fit = recipe.fit(image, gallery.spectrum, fit_fn=fit_fn, **kwargs)
-            except VmatchError as exc:  # this image fails, the experiment goes on
-                out.errors[i] = str(exc)
-                cache.put_error(out.keys[i], str(exc))
-                fit = None
-            else:
-                cache.put_fit(out.keys[i], fit)
-        out.fits.append(fit)
+            tasks.append((i, path, kwargs))
+
+    def store(i: int, fit, error: str | None) -> None:  # as each fit ends, so an interrupted run keeps it
+        if fit is None:
+            out.errors[i] = error or "not fitted"
+            cache.put_error(out.keys[i], out.errors[i])
+        else:
+            out.fits[i] = fit
+            cache.put_fit(out.keys[i], fit)
+
+    fit_images(tasks, gallery.spectrum, recipe, workers, _mode(progress), fit_fn, on_result=store)
+    out.errors = dict(sorted(out.errors.items()))
     out.seconds = time.perf_counter() - t0
     return out
 
@@ -227,7 +238,7 @@ def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownV
 
 def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
                     out_dir: str | Path | None = None, progress: bool = False, known_poses: bool = False,
-                    use_boxes: bool = True, recipe: FitRecipe = DEFAULT_RECIPE) -> dict:
+                    use_boxes: bool = True, recipe: FitRecipe = DEFAULT_RECIPE, workers: int = 1) -> dict:
     """Run the experiment on a galleries folder; write the report when ``out_dir`` is given.
 
     Returns the contract's JSON (``methods`` → rates) plus n_vehicles, n_images, spectrum,
@@ -245,7 +256,7 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe, workers=workers)
     n = gallery.n_images
     matrices, method_seconds = {}, {}
     for method in methods:

@@ -128,13 +128,13 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
                      out_dir: str | Path | None = None, progress: bool = False, use_boxes: bool = True,
                      calibration: Calibration | None = None, seed: int = DEFAULT_SEED, known_poses: bool = False,
                      thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT),
-                     recipe: FitRecipe = DEFAULT_RECIPE) -> dict:
+                     recipe: FitRecipe = DEFAULT_RECIPE, workers: int = 1) -> dict:
     """Run the protocol on a galleries folder; returns the contract's JSON plus detail, and
     under ``"made_calibration"`` the Calibration made from this folder (a Python object, for
     the caller to save; not JSON). ``known_poses``: fit with the manifest's model and pose
     (``load_known_views``; no pose search), which tells pose errors from matching errors.
     ``recipe`` as ``run_recognition`` (engine.matching.recipe.FitRecipe: template views,
-    adapted shape)."""
+    adapted shape); ``workers`` the fitting processes (engine.evaluation.parallel)."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise InputError(f"unknown method {unknown[0] if unknown else '(none)'}; choose among {', '.join(METHODS)}")
@@ -149,7 +149,7 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe)
+    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe, workers=workers)
     pairs = sample_pairs(gallery.labels, seed)
     c_ref, c_tgt = _confidences(fits.fits, pairs.ref), _confidences(fits.fits, pairs.tgt)
     t0 = time.perf_counter()

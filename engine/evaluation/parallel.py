@@ -1,0 +1,153 @@
+"""Fitting a folder's images on every core, and telling the user how far it got.
+
+``fit_images`` fits the images ``fit_gallery`` found no cached fit for: in this process with
+one worker (or a caller's ``fit_fn``), else in a *spawn* process pool (never fork: a forked
+child would inherit the parent's GL context and renderer thread, engine.render.renderer; each
+spawned worker opens its own, one GL context per process). Results come back in input order
+whatever order the workers finish in, and a worker returns the whole Fit (its arrays exactly,
+not ``Fit.dumps``'s 16-bit crop), so 1 and N workers give the same fits and the same report
+digits. Workers get the parent's engine folders (user templates, pose library cache), since
+the engine reads no environment.
+
+``progress``: ``"bar"`` (a tqdm bar on stderr, for a terminal), ``"log"`` (a line on stderr every
+``LOG_EVERY_S`` seconds and at the end: done / total, elapsed, estimated time left), or
+None / False (quiet). ``True`` means ``"bar"`` (the old boolean).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+from pathlib import Path
+
+from engine.core.errors import VmatchError
+from engine.matching.recipe import FitRecipe
+
+LOG_EVERY_S = 10.0
+
+
+class ProgressLog:
+    """Periodic ``desc: done/total (pct), elapsed, ETA`` lines on stderr (``"log"`` mode)."""
+
+    def __init__(self, desc: str, total: int, every_s: float = LOG_EVERY_S, stream=None) -> None:
+        self.desc, self.total, self.every_s = desc, total, every_s
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = self.last = time.perf_counter()
+        self.done = 0
+
+    def update(self, n: int = 1) -> None:
+        """Count ``n`` more done; write a line when ``every_s`` passed or all are done."""
+        self.done += n
+        now = time.perf_counter()
+        if now - self.last >= self.every_s or self.done >= self.total:
+            self.last = now
+            self.stream.write(self.line(now - self.t0) + "\n")
+            self.stream.flush()
+
+    def line(self, elapsed: float) -> str:
+        """The progress line after ``elapsed`` seconds.
+
+        >>> p = ProgressLog("fitting", 50); p.done = 10; p.line(30.0)
+        'fitting: 10/50 (20 %), 30 s elapsed, about 2 min 0 s left'
+        """
+        pct = 100 * self.done / max(1, self.total)
+        left = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
+        eta = "unknown" if left != left else _duration(left)
+        return f"{self.desc}: {self.done}/{self.total} ({pct:.0f} %), {_duration(elapsed)} elapsed, about {eta} left"
+
+
+def _duration(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 60} min {s % 60} s" if s >= 60 else f"{s} s"
+
+
+def progress_iter(it: Iterable, mode, desc: str, total: int) -> Iterable:
+    """``it`` reporting its progress as ``mode`` says (module docstring)."""
+    if not mode:
+        return it
+    if mode == "log":
+        return _logged(it, ProgressLog(desc, total))
+    from tqdm import tqdm
+
+    return tqdm(it, desc=desc, total=total, file=sys.stderr, leave=False)
+
+
+def _logged(it: Iterable, log: ProgressLog):
+    for x in it:
+        yield x
+        log.update()
+
+
+def portable(fit):
+    """``fit`` without what is per process (its looked-up template, its render cache), views
+    likewise, so it pickles small and exactly; the template is looked up again on use."""
+    views = {t: replace(v, _template=None, _cache={}) for t, v in fit.template_views.items()}
+    return replace(fit, _template=None, _cache={}, template_views=views)
+
+
+def _init_worker(templates_dir: str | None, cache_root: str | None) -> None:
+    from engine.pose.library import set_cache_dir
+    from engine.templates.registry import set_templates_dir
+
+    set_templates_dir(templates_dir)
+    set_cache_dir(cache_root)
+
+
+def _fit_one(path: Path, spectrum: str, kwargs: dict, recipe: FitRecipe, fit_fn=None):
+    """(fit, None) or (None, the message of the VmatchError that stopped it)."""
+    from .gallery_folder import read_gallery_image
+
+    image, _ = read_gallery_image(path, spectrum)
+    try:
+        return recipe.fit(image, spectrum, fit_fn=fit_fn, **kwargs), None
+    except VmatchError as exc:  # this image fails, the experiment goes on
+        return None, str(exc)
+
+
+def _fit_portable(path: Path, spectrum: str, kwargs: dict, recipe: FitRecipe):
+    fit, err = _fit_one(path, spectrum, kwargs, recipe)
+    return (None if fit is None else portable(fit)), err
+
+
+def fit_images(tasks: Sequence[tuple[int, Path, dict]], spectrum: str, recipe: FitRecipe, workers: int = 1,
+               progress=None, fit_fn: Callable | None = None, on_result: Callable | None = None) -> dict:
+    """Fit each ``(index, path, fit kwargs)`` of ``tasks``; returns {index: (fit or None, error
+    or None)}. ``on_result(index, fit, error)`` is called as each finishes (the cache stores it
+    at once). ``workers`` > 1 (and no ``fit_fn``, which need not pickle): a spawn pool."""
+    out: dict = {}
+    bar = ProgressLog("fitting", len(tasks)) if progress == "log" else None
+    if workers <= 1 or fit_fn is not None or len(tasks) <= 1:
+        for i, path, kw in progress_iter(tasks, progress, "fitting", len(tasks)):
+            out[i] = _fit_one(path, spectrum, kw, recipe, fit_fn)
+            if on_result is not None:
+                on_result(i, *out[i])
+        return out
+    from engine.pose.library import cache_dir
+    from engine.templates.registry import templates_dir
+
+    ctx = multiprocessing.get_context("spawn")
+    init = (templates_dir(), str(cache_dir()))
+    tqdm_bar = None
+    if progress and progress != "log":
+        from tqdm import tqdm
+
+        tqdm_bar = tqdm(total=len(tasks), desc="fitting", file=sys.stderr, leave=False)
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker,
+                             initargs=init) as pool:
+        futures = {pool.submit(_fit_portable, path, spectrum, kw, recipe): i for i, path, kw in tasks}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            out[i] = fut.result()
+            if on_result is not None:
+                on_result(i, *out[i])
+            if bar is not None:
+                bar.update()
+            if tqdm_bar is not None:
+                tqdm_bar.update()
+    if tqdm_bar is not None:
+        tqdm_bar.close()
+    return dict(sorted(out.items()))
