@@ -5,8 +5,8 @@ albedo map (``albedo_map``), relighting (Eq. 1.9) and the normalised matching di
 
 from .albedo_map import TexelMap, estimate_albedo_map, regularised_albedo
 from .lighting import estimate_lighting
-from .reflectance import AlbedoEstimate, estimate_albedo, estimate_albedo_from_render
+from .reflectance import AlbedoEstimate, AlbedoSettings, estimate_albedo, estimate_albedo_from_render
 from .relight import nmd, relight_texels
 
 __all__ = ["TexelMap", "estimate_albedo_map", "regularised_albedo", "estimate_lighting", "AlbedoEstimate",
-           "estimate_albedo", "estimate_albedo_from_render", "nmd", "relight_texels"]
+           "AlbedoSettings", "estimate_albedo", "estimate_albedo_from_render", "nmd", "relight_texels"]

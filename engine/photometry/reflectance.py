@@ -54,7 +54,7 @@ body) is refitted on the bright mode.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -78,6 +78,30 @@ from .paint_tones import bright_cluster, dominant_tone
 
 SATURATED = 0.995  # clipped pixels say nothing about albedo
 MIN_LIGHT_UP = -0.1  # lowest light allowed when the vehicle's up is known (s . up, ~6 deg below horizon)
+
+
+@dataclass(frozen=True)
+class AlbedoSettings:
+    """The robust albedo fit's tuning (``estimate_albedo``; module docstring for each rule):
+    ``n_rounds`` trimming rounds, residuals above ``k_bright`` / below ``-k_dark`` robust sigmas
+    dropped, ``min_cos`` the lowest n . s kept (-1: attached shadows kept), ``bright_tail`` the
+    brightest share of lit pixels dropped, ``max_search_pixels`` samples for the direction
+    search, ``min_up`` the lowest light when the vehicle's up is known, ``two_tone`` fit a
+    two-hue body on its dominant tone, ``bimodal`` refit a half-shadowed body on its bright
+    mode. The defaults are the measured ones every fit uses."""
+
+    n_rounds: int = 4
+    k_bright: float = 2.5
+    k_dark: float = 3.0
+    min_cos: float = -1.0
+    bright_tail: float = 0.02
+    max_search_pixels: int = 2000
+    min_up: float = MIN_LIGHT_UP
+    two_tone: bool = True
+    bimodal: bool = True
+
+
+DEFAULT_ALBEDO = AlbedoSettings()
 
 
 @dataclass
@@ -156,14 +180,12 @@ def as_basis(normals_or_basis: np.ndarray) -> np.ndarray:
     return a if a.shape[-1] == 9 else sh_basis(a.reshape(-1, 3))
 
 
-def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, n_rounds: int = 4,
-                    k_bright: float = 2.5, k_dark: float = 3.0, min_cos: float = -1.0,
-                    bright_tail: float = 0.02, max_search_pixels: int = 2000,
-                    up: np.ndarray | None = None, min_up: float = MIN_LIGHT_UP,
-                    two_tone: bool = True, bimodal: bool = True, up_hard: bool = False) -> AlbedoEstimate:
+def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, up: np.ndarray | None = None,
+                    settings: AlbedoSettings = DEFAULT_ALBEDO, up_hard: bool = False) -> AlbedoEstimate:
     """Robust uniform albedo from body samples: values (M, C) and unit normals (M, 3) or
-    their harmonic basis (M, 9). The direction search uses at most ``max_search_pixels``
-    (a fixed-seed subset; the linear fits use every sample).
+    their harmonic basis (M, 9), tuned by ``settings`` (``AlbedoSettings``). The direction
+    search uses at most ``max_search_pixels`` (a fixed-seed subset; the linear fits use every
+    sample).
 
     ``up`` (3,): the vehicle's +z axis in the camera frame (``pose.R[:, 2]``). Given, a light
     from below (``s . up < min_up``, default -0.1, 6 deg under the horizon) is replaced by
@@ -179,6 +201,9 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, n_rounds: int = 
 
     Raises InputError when fewer than ``MIN_BODY_PIXELS`` usable samples remain.
     """
+    n_rounds, k_bright, k_dark = settings.n_rounds, settings.k_bright, settings.k_dark
+    min_cos, bright_tail, min_up = settings.min_cos, settings.bright_tail, settings.min_up
+    max_search_pixels = settings.max_search_pixels
     I = np.asarray(values, dtype=np.float64)
     if I.ndim == 1:
         I = I[:, None]
@@ -190,23 +215,19 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, n_rounds: int = 
     if up is not None and not up_hard:
         # Prefer a light above the horizon only where the data hardly tell: fit freely, and
         # refit with the light held above only when the free one comes from below.
-        kw = dict(n_rounds=n_rounds, k_bright=k_bright, k_dark=k_dark, min_cos=min_cos, bright_tail=bright_tail,
-                  max_search_pixels=max_search_pixels, two_tone=two_tone, bimodal=bimodal)
         u_ = np.asarray(up, dtype=np.float64).reshape(3)
         u_ = u_ / max(np.linalg.norm(u_), 1e-12)
-        free = estimate_albedo(I, B, **kw)
+        free = estimate_albedo(I, B, settings=settings)
         if free.light_dir @ u_ >= min_up:
             return free
-        held = estimate_albedo(I, B, up=u_, min_up=min_up, up_hard=True, **kw)
+        held = estimate_albedo(I, B, up=u_, settings=settings, up_hard=True)
         as_good = (held.inlier_fraction >= 0.85 * free.inlier_fraction
                    and held.rms_residual <= 1.5 * free.rms_residual + 1.0 / 255.0)
         return held if as_good else free
-    if two_tone:
+    if settings.two_tone:
         tone = dominant_tone(I)
         if not tone.all():
-            return _refit_subset(I, B, tone, n_rounds=n_rounds, k_bright=k_bright, k_dark=k_dark,
-                                 min_cos=min_cos, bright_tail=bright_tail, max_search_pixels=max_search_pixels,
-                                 up=up, min_up=min_up, bimodal=bimodal)
+            return _refit_subset(I, B, tone, up, settings)
     # Mean normal per sample from the first-order block (exact for unit normals).
     nrm = B[:, [3, 1, 2]] / (FIRST_ORDER_TO_RHO_S / 2.0)
     rng = np.random.default_rng(0)
@@ -265,20 +286,18 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, n_rounds: int = 
     res = I[keep] - u[None] - g[keep][:, None] * v[None]
     est = AlbedoEstimate(albedo=rho, light_dir=s, ambient=u / rho, inliers=keep,
                          rho_s=rho[:, None] * s[None], rms_residual=float(np.sqrt((res ** 2).mean())))
-    if bimodal:
+    if settings.bimodal:
         bright = bright_cluster(I, u[None] + g[:, None] * v[None])
         if bright is not None:
-            return _refit_subset(I, B, bright, n_rounds=n_rounds, k_bright=k_bright, k_dark=k_dark,
-                                 min_cos=min_cos, bright_tail=bright_tail, max_search_pixels=max_search_pixels,
-                                 up=up, min_up=min_up, bimodal=False)
+            return _refit_subset(I, B, bright, up, replace(settings, bimodal=False))
     return est
 
 
-def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, **kw) -> AlbedoEstimate:
+def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, up, settings: AlbedoSettings) -> AlbedoEstimate:
     """Fit only the samples in boolean ``subset`` (one paint tone, the sunlit mode) and express
     the inliers over all samples again. The light stays held above the horizon if ``up`` is
     given, and the subset is not split a second time."""
-    est = estimate_albedo(I[subset], B[subset], two_tone=False, up_hard=True, **kw)
+    est = estimate_albedo(I[subset], B[subset], up=up, settings=replace(settings, two_tone=False), up_hard=True)
     inl = np.zeros(len(I), bool)
     inl[np.flatnonzero(subset)[est.inliers]] = True
     est.inliers = inl
@@ -286,8 +305,9 @@ def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, **kw) -> Alb
 
 
 def estimate_albedo_from_render(image: np.ndarray, gbuf: RenderOutput, basis: np.ndarray | None = None,
-                                valid: np.ndarray | None = None, max_pixels: int = 10000,
-                                **kw) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:
+                                valid: np.ndarray | None = None, max_pixels: int = 10000, up: np.ndarray | None = None,
+                                settings: AlbedoSettings = DEFAULT_ALBEDO,
+                                ) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:
     """``estimate_albedo`` over the body pixels of ``image`` seen through ``gbuf``.
 
     Returns (estimate, values, basis rows, flat pixel indices) so the lighting fit can reuse
@@ -298,4 +318,4 @@ def estimate_albedo_from_render(image: np.ndarray, gbuf: RenderOutput, basis: np
     if len(idx) > max_pixels:
         pick = np.sort(np.random.default_rng(0).permutation(len(idx))[:max_pixels])
         vals, B, idx = vals[pick], B[pick], idx[pick]
-    return estimate_albedo(vals, B, **kw), vals, B, idx
+    return estimate_albedo(vals, B, up=up, settings=settings), vals, B, idx

@@ -11,7 +11,7 @@ from engine.core.sh import direction_from_angles, sh_from_light, shading
 from engine.photometry.light_model import FIRST_ORDER_TO_RHO_S, kernel, rho_s_from_coeffs
 from engine.photometry.lighting import estimate_lighting
 from engine.photometry.paint_tones import dominant_tone
-from engine.photometry.reflectance import body_samples, estimate_albedo, estimate_albedo_from_render
+from engine.photometry.reflectance import AlbedoSettings, body_samples, estimate_albedo, estimate_albedo_from_render
 from engine.render.renderer import get_renderer
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
@@ -76,7 +76,8 @@ def test_shadows_and_highlights_keep_albedo_within_5_percent(light, highlight):
     s, _ = _render("sedan", 35, 20, albedo, light, 0.2, highlight=highlight, shadow=True,
                    background="clutter", noise_std=0.005)
     assert s.highlight_mask.any()
-    plain = estimate_albedo_from_render(s.image, s.gbuf, bright_tail=0, k_bright=1e9, k_dark=1e9)[0]
+    plain = estimate_albedo_from_render(s.image, s.gbuf,
+                                        settings=AlbedoSettings(bright_tail=0, k_bright=1e9, k_dark=1e9))[0]
     est = estimate_albedo_from_render(s.image, s.gbuf)[0]
     assert np.all(np.abs(est.albedo / np.array(albedo) - 1) < 0.05), est.albedo
     # The trimming is what holds it: highlight pixels are dropped from the inliers.
