@@ -188,17 +188,32 @@ def _thumbnails(out: Path, gallery) -> str:
 
 def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[str, np.ndarray],
                              rates: Mapping, fits: Sequence | None = None) -> Path:
-    """Write the recognition report folder; return the path of its index.html."""
+    """Write the recognition report folder; return the path of its index.html. Phases: the
+    plots, the tables (rates, per vehicle, hardest probes), index.html, table.md, results.json."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     methods = list(matrices)
-    names = gallery.image_names()
     title = f"Recognition: {gallery.root.name}"
     sub = (f"{result['n_vehicles']} vehicles, {result['n_images']} images ({result['spectrum']}), "
            f"gallery sizes 1–{max(1, result['images_per_vehicle'] - 1)}"
            + (", known poses (manifest; no pose search)" if result.get("poses") == "known" else
               f", vehicle boxes {result['boxes']}" if result.get("boxes") else ""))
+    pngs = _recognition_plots(out, gallery, result, matrices, rates)
+    head, rows = _rates_table(result, matrices, rates)
+    vrows = [[vid] + [pct(rates[m].vehicle_rank1_k1[v]) for m in methods] for v, vid in enumerate(gallery.vehicle_ids)]
+    hard = _hardest_probes(gallery, matrices[methods[0]], rates[methods[0]])
+    body = _recognition_body(out, gallery, result, methods, sub, pngs, (head, rows), vrows, hard)
+    write_page(out / "index.html", title, "\n".join(body))
+    md = [f"# {title}", "", sub, "", markdown_table(head, rows), "", markdown_table(["vehicle"] + methods, vrows)]
+    (out / "table.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    full = _recognition_results(gallery, result, matrices, rates, fits)
+    (out / "results.json").write_text(json.dumps(full, indent=1), encoding="utf-8")
+    return out / "index.html"
 
+
+def _recognition_plots(out: Path, gallery, result: dict, matrices: Mapping, rates: Mapping) -> dict[str, str]:
+    """The similarity matrices, rate against gallery size, CMC and ROC plots; {method: matrix png}."""
+    methods = list(matrices)
     pngs = {}
     for m in methods:
         pngs[m] = f"similarity_{m}.png"
@@ -212,7 +227,12 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
     plot_cmc(out / "cmc_k1.png", {m: rates[m].cmc_k1 for m in methods}, "CMC at gallery size 1")
     plot_roc(out / "roc.png", {m: matrix_pairs(matrices[m], gallery.labels) for m in methods},
              "ROC of every (probe, gallery image) pair")
+    return pngs
 
+
+def _rates_table(result: dict, matrices: Mapping, rates: Mapping) -> tuple[list, list]:
+    """Head and rows of the rates table: rank-1 per k, CMC, mAP, AUC, EER, TAR, comparable pairs."""
+    methods = list(matrices)
     ks = sorted(next(iter(rates.values())).rank1_by_gallery_size)
     head = (["method"] + [f"k={k}" for k in ks]
             + [f"rank-{r} (k=1)" for r in range(1, len(rates[methods[0]].cmc_k1) + 1)]
@@ -222,19 +242,28 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
             + ([pct(mj[m]["map"]), f"{mj[m]['auc']:.3f}", pct(mj[m]["eer"]), pct(mj[m]["tar_at_far"]["0.01"])]
                if "map" in mj.get(m, {}) else ["n/a"] * 4)
             + [pct(comparable_fraction(matrices[m]))] for m in methods]
-    vrows = [[vid] + [pct(rates[m].vehicle_rank1_k1[v]) for m in methods] for v, vid in enumerate(gallery.vehicle_ids)]
+    return head, rows
 
-    # Per probe, for the first method: its rank-1 rate and the rival vehicle closest to it.
-    ref = methods[0]
-    D = matrices[ref]
+
+def _hardest_probes(gallery, D: np.ndarray, rate, n: int = 10) -> list[list]:
+    """The ``n`` probes of lowest rank-1 rate (one method's ``D`` and rates): each with its best
+    own NMD and the rival vehicle's image closest to it."""
+    names = gallery.image_names()
     hard = []
-    for i in np.argsort(rates[ref].probe_rank1_k1, kind="stable")[:10]:
+    for i in np.argsort(rate.probe_rank1_k1, kind="stable")[:n]:
         rivals = np.flatnonzero(gallery.labels != gallery.labels[i])
         row = nan_as_inf(D[i, rivals])
         own = nan_as_inf(D[i, (gallery.labels == gallery.labels[i]) & (np.arange(len(names)) != i)])
         j = rivals[int(np.argmin(row))]
-        hard.append([names[i], pct(rates[ref].probe_rank1_k1[i]), f"{own.min():.4g}", names[j], f"{row.min():.4g}"])
+        hard.append([names[i], pct(rate.probe_rank1_k1[i]), f"{own.min():.4g}", names[j], f"{row.min():.4g}"])
+    return hard
 
+
+def _recognition_body(out: Path, gallery, result: dict, methods: list, sub: str, pngs: dict, table: tuple,
+                      vrows: list, hard: list) -> list[str]:
+    """index.html's sections, in order."""
+    head, rows = table
+    ref = methods[0]
     failed = result.get("failed_fits") or {}
     pc = result.get("pose_check")
     pose_line = "" if not pc else (
@@ -267,10 +296,14 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
     t = result.get("timings_s", {})
     body.append(f"<p>Timings (s): {html.escape(json.dumps(t))}. All numbers: <a href='results.json'>results.json</a>."
                 "</p>")
-    write_page(out / "index.html", title, "\n".join(body))
+    return body
 
-    md = [f"# {title}", "", sub, "", markdown_table(head, rows), "", markdown_table(["vehicle"] + methods, vrows)]
-    (out / "table.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+
+def _recognition_results(gallery, result: dict, matrices: Mapping, rates: Mapping, fits: Sequence | None) -> dict:
+    """results.json: the result plus the images, labels, per-vehicle and per-probe rates, the
+    matrices (null where not finite) and the fits' JSON."""
+    methods = list(matrices)
+    names = gallery.image_names()
     full = {**result, "experiment": "recognition", "images": names, "vehicle_ids": list(gallery.vehicle_ids),
             "labels": gallery.labels.tolist(),
             "per_vehicle_rank1_k1": {m: dict(zip(gallery.vehicle_ids, rates[m].vehicle_rank1_k1.tolist()))
@@ -280,5 +313,4 @@ def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[s
                     for m in methods}}
     if fits is not None:
         full["fits"] = {n: (None if f is None else f.to_json()) for n, f in zip(names, fits)}
-    (out / "results.json").write_text(json.dumps(full, indent=1), encoding="utf-8")
-    return out / "index.html"
+    return full

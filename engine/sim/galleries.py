@@ -204,17 +204,9 @@ def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicle
               "images_per_vehicle": images_per_vehicle, "size": list(size), "seed": seed,
               "azimuth_span_deg": azimuth_span_deg}
     phash = _params_hash(params)
-    manifest_path = out / "manifest.json"
-    if manifest_path.is_file():
-        try:
-            old = json.loads(manifest_path.read_text())
-            if old.get("params_hash") == phash and (out / "boxes.json").is_file() \
-                    and all((out / r["file"]).is_file() for r in old["images"]):
-                return out
-        except (ValueError, KeyError):
-            pass
-    W, H = size
-    K = Intrinsics.default(W, H)
+    if _already_written(out, phash):
+        return out
+    K = Intrinsics.default(*size)
     records = []
     for vi, veh in enumerate(vehicles):
         template = get_template(veh.template)
@@ -229,29 +221,58 @@ def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicle
             else:  # evenly over the arc, jittered by a tenth of the step
                 step = azimuth_span_deg / max(images_per_vehicle - 1, 1)
                 az = (offset + step * k + rng.uniform(-0.1, 0.1) * step) % 360
-            el = rng.uniform(*ELEVATION_DEG)
-            frac = rng.uniform(*WIDTH_FRACTION)
-            jitter = np.r_[rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.15, 0.15)]
-            pose = frame_vehicle(template, az, el, K, frac, jitter)
-            light = random_light(rng, spectrum)
-            sh = light.sh(pose)
-            background = "clutter" if rng.uniform() < 0.75 else "gradient"
-            highlight = float(rng.choice([0.0, 0.1, 0.25]))
-            noise = float(rng.uniform(0.008, 0.02))
-            img, bbox = render_vehicle(template, albedo, pose, K, sh, rng, background=background,
-                                       noise_std=noise, highlight=highlight, shadow=True,
-                                       blur_px=float(rng.uniform(0.0, 0.7)))
-            name = f"{veh.vehicle_id}/{veh.vehicle_id}_{k}.png"
-            write_png(out / name, img)
-            records.append({
-                "file": name, "vehicle_id": veh.vehicle_id, "template": veh.template,
-                "pose": pose.to_dict(), "intrinsics": {**K.to_dict(), "width": W, "height": H},
-                "bbox": list(bbox),
-                "light": {"direction_vehicle": light.direction_vehicle.tolist(),
-                          "direction_camera": (pose.R @ light.direction_vehicle).tolist(),
-                          "intensity": light.intensity.tolist(), "ambient": light.ambient.tolist()},
-                "sh": sh.tolist(), "background": background, "highlight": highlight, "noise_std": noise,
-            })
+            records.append(_render_view(out, veh, k, template, albedo, az, K, spectrum, rng))
+    _write_manifest(out, spectrum, vehicles, phash, seed, records)
+    return out
+
+
+def _already_written(out: Path, phash: str) -> bool:
+    """A folder written before with the same parameters (hash) and all its files present."""
+    manifest_path = out / "manifest.json"
+    if manifest_path.is_file():
+        try:
+            old = json.loads(manifest_path.read_text())
+            if old.get("params_hash") == phash and (out / "boxes.json").is_file() \
+                    and all((out / r["file"]).is_file() for r in old["images"]):
+                return True
+        except (ValueError, KeyError):
+            pass
+    return False
+
+
+def _render_view(out: Path, veh: SimVehicle, k: int, template, albedo, az: float, K: Intrinsics, spectrum: str,
+                 rng: np.random.Generator) -> dict:
+    """Render and write view ``k`` of ``veh`` at azimuth ``az`` (elevation, size, light,
+    background, highlight and noise drawn from ``rng`` in this order); its manifest record."""
+    W, H = K.width, K.height
+    el = rng.uniform(*ELEVATION_DEG)
+    frac = rng.uniform(*WIDTH_FRACTION)
+    jitter = np.r_[rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.15, 0.15)]
+    pose = frame_vehicle(template, az, el, K, frac, jitter)
+    light = random_light(rng, spectrum)
+    sh = light.sh(pose)
+    background = "clutter" if rng.uniform() < 0.75 else "gradient"
+    highlight = float(rng.choice([0.0, 0.1, 0.25]))
+    noise = float(rng.uniform(0.008, 0.02))
+    img, bbox = render_vehicle(template, albedo, pose, K, sh, rng, background=background,
+                               noise_std=noise, highlight=highlight, shadow=True,
+                               blur_px=float(rng.uniform(0.0, 0.7)))
+    name = f"{veh.vehicle_id}/{veh.vehicle_id}_{k}.png"
+    write_png(out / name, img)
+    return {
+        "file": name, "vehicle_id": veh.vehicle_id, "template": veh.template,
+        "pose": pose.to_dict(), "intrinsics": {**K.to_dict(), "width": W, "height": H},
+        "bbox": list(bbox),
+        "light": {"direction_vehicle": light.direction_vehicle.tolist(),
+                  "direction_camera": (pose.R @ light.direction_vehicle).tolist(),
+                  "intensity": light.intensity.tolist(), "ambient": light.ambient.tolist()},
+        "sh": sh.tolist(), "background": background, "highlight": highlight, "noise_std": noise,
+    }
+
+
+def _write_manifest(out: Path, spectrum: str, vehicles: list, phash: str, seed: int, records: list) -> None:
+    """spectrum.txt, manifest.json (the parameters' hash, vehicles, every image's record) and boxes.json."""
+    manifest_path = out / "manifest.json"
     (out / "spectrum.txt").write_text(spectrum + "\n")
     manifest = {
         "protocol": "galleries", "generator": GENERATOR, "params_hash": phash, "seed": seed,
@@ -267,7 +288,6 @@ def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicle
     # layout's optional boxes.json; evaluate recognition --no-boxes ignores them.
     (out / "boxes.json").write_text(json.dumps({r["file"]: r["bbox"] for r in records}, indent=1))
     manifest_path.write_text(json.dumps(manifest, indent=1))
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
