@@ -7,7 +7,7 @@ import hmac
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, Security
+from fastapi import Depends, HTTPException, Request, Response, Security
 from fastapi.security import APIKeyHeader
 from sqlalchemy.orm import Session
 
@@ -52,3 +52,12 @@ def require_api_key(settings: SettingsDep, key: Annotated[str | None, Security(a
 
 
 ApiKeyDep = Depends(require_api_key)
+
+
+def queue_wait_header(response: Response, services: Services, answer):
+    """Put how long this request waited for a fit slot (app.services.fit_gate) in the
+    ``X-Queue-Wait-Ms`` header; returns ``answer``. A request that waited behind 4 others of
+    7 s each on 2 slots shows about 14000."""
+    response.headers["X-Queue-Wait-Ms"] = f"{1e3 * services.fit_gate.last_wait_s():.0f}"
+    services.fit_gate.reset_wait()
+    return answer

@@ -2,9 +2,9 @@
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, UploadFile
+from fastapi import APIRouter, File, Form, Response, UploadFile
 
-from app.api.deps import ServicesDep
+from app.api.deps import ServicesDep, queue_wait_header
 from app.schemas import FitResponse, Spectrum, error_responses
 from app.services.fitting import FitOptions, fit_json, fit_prepared, fit_previews, prepare_upload
 from app.services.uploads import read_upload
@@ -24,6 +24,7 @@ PoseField = Annotated[str | None, Form(description="pose JSON {R, t} or {azimuth
 @router.post("/fit", response_model=FitResponse, responses=error_responses(400, 404, 413, 422))
 def fit(
     services: ServicesDep,
+    response: Response,
     image: Annotated[UploadFile, File(description="PNG, JPEG, WebP or BMP")],
     spectrum: SpectrumField = "visible",
     bbox: BboxField = None,
@@ -35,8 +36,10 @@ def fit(
     URLs (overlay, rerendered). ``bbox`` is the vehicle's box (without one the vehicle is located
     and every vehicle seen is listed in ``candidates``); ``model`` with ``pose`` skips the pose
     search and estimates only albedo and lighting."""
-    upload = read_upload(image, services.settings.max_pixels, "image")
-    prepared = prepare_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
-    with services.fit_gate.slot():
-        result, decoded = fit_prepared(prepared, services.settings)
-        return {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}
+    with services.fit_gate.reserve():  # its place in line: served in arrival order
+        upload = read_upload(image, services.settings.max_pixels, "image")
+        prepared = prepare_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
+        with services.fit_gate.slot():
+            result, decoded = fit_prepared(prepared, services.settings)
+            answer = {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}
+    return queue_wait_header(response, services, answer)

@@ -2,9 +2,9 @@
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, UploadFile
+from fastapi import APIRouter, File, Form, Response, UploadFile
 
-from app.api.deps import ServicesDep
+from app.api.deps import ServicesDep, queue_wait_header
 from app.api.routes.fit import BboxField, IntrinsicsField, ModelField, PoseField, SpectrumField
 from app.schemas import MatchMethod, MatchResponse, error_responses
 from app.services.fitting import FitOptions
@@ -16,6 +16,7 @@ router = APIRouter(prefix="/v1", tags=["match"])
 @router.post("/match", response_model=MatchResponse, responses=error_responses(400, 404, 413, 422))
 def match(
     services: ServicesDep,
+    response: Response,
     reference: Annotated[UploadFile, File(description="reference image")],
     target: Annotated[UploadFile, File(description="target image")],
     spectrum: SpectrumField = "visible",
@@ -32,9 +33,10 @@ def match(
     """Compare two vehicle images by relighting: both are fitted and the reference is relit into
     the target's pose and lighting. Answers the NMD (lower = more alike), the calibrated
     ``decision`` and ``p_same``, both fits and preview URLs (relit, target re-rendered)."""
-    ref = read_upload(reference, services.settings.max_pixels, "reference")
-    tgt = read_upload(target, services.settings.max_pixels, "target")
-    return match_uploads(services, ref, tgt,
-                         FitOptions(spectrum, reference_bbox, reference_intrinsics, reference_model, reference_pose),
-                         FitOptions(spectrum, target_bbox, target_intrinsics, target_model, target_pose),
-                         method=method)
+    with services.fit_gate.reserve():  # its place in line: served in arrival order
+        ref = read_upload(reference, services.settings.max_pixels, "reference")
+        tgt = read_upload(target, services.settings.max_pixels, "target")
+        ref_opts = FitOptions(spectrum, reference_bbox, reference_intrinsics, reference_model, reference_pose)
+        tgt_opts = FitOptions(spectrum, target_bbox, target_intrinsics, target_model, target_pose)
+        answer = match_uploads(services, ref, tgt, ref_opts, tgt_opts, method=method)
+    return queue_wait_header(response, services, answer)

@@ -2,9 +2,9 @@
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, UploadFile
+from fastapi import APIRouter, File, Form, Response, UploadFile
 
-from app.api.deps import ServicesDep
+from app.api.deps import ServicesDep, queue_wait_header
 from app.api.routes.fit import BboxField, IntrinsicsField, ModelField, PoseField, SpectrumField
 from app.schemas import MatchMethod, RecognizeResponse, error_responses
 from app.services.fitting import FitOptions
@@ -17,6 +17,7 @@ router = APIRouter(prefix="/v1", tags=["recognize"])
 @router.post("/recognize", response_model=RecognizeResponse, responses=error_responses(400, 404, 413, 422))
 def recognize(
     services: ServicesDep,
+    response: Response,
     probe: Annotated[UploadFile, File(description="the image to recognise")],
     spectrum: SpectrumField = "visible",
     bbox: BboxField = None,
@@ -30,6 +31,7 @@ def recognize(
     galleries are ranked by their best NMD (lowest first; the first ``top_k`` with relit
     previews), each with the calibrated decision, and ``open_set`` says whether the probe's
     vehicle is enrolled at all."""
-    upload = read_upload(probe, services.settings.max_pixels, "probe")
-    return recognize_upload(services, upload, FitOptions(spectrum, bbox, intrinsics, model, pose), top_k,
-                            method)
+    with services.fit_gate.reserve():  # its place in line: served in arrival order
+        upload = read_upload(probe, services.settings.max_pixels, "probe")
+        answer = recognize_upload(services, upload, FitOptions(spectrum, bbox, intrinsics, model, pose), top_k, method)
+    return queue_wait_header(response, services, answer)

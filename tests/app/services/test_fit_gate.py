@@ -91,6 +91,53 @@ def test_callers_are_served_in_arrival_order():
     assert order == list(range(8))
 
 
+def test_a_reserved_place_is_kept_while_the_request_prepares():
+    gate = FitGate(1, 4)
+    order, inside, release = [], threading.Event(), threading.Event()
+    reserved = threading.Event()
+
+    def first():
+        with gate.slot():
+            inside.set()
+            release.wait(5)
+
+    def slow_to_prepare():  # arrives first, decodes long
+        with gate.reserve():
+            reserved.set()
+            time.sleep(0.3)
+            with gate.slot():
+                order.append("early")
+
+    def quick():  # arrives later, ready at once
+        with gate.slot():
+            order.append("late")
+
+    t0 = threading.Thread(target=first)
+    t0.start()
+    inside.wait(5)
+    a = threading.Thread(target=slow_to_prepare)
+    a.start()
+    reserved.wait(5)
+    b = threading.Thread(target=quick)
+    b.start()
+    while gate.waiting < 2:
+        time.sleep(0.002)
+    release.set()
+    for th in (t0, a, b):
+        th.join()
+    assert order == ["early", "late"]
+
+
+def test_an_unused_reservation_gives_its_place_back():
+    gate = FitGate(1, 1)
+    with pytest.raises(ValueError):
+        with gate.reserve():
+            raise ValueError("a bad upload")
+    assert gate.waiting == 0 and gate.running == 0
+    with gate.slot():
+        pass
+
+
 def test_the_service_answers_503_with_retry_after_when_full(settings_factory, shot, monkeypatch):
     import app.api.routes.fit as fit_route
     from app.main import create_app
@@ -115,4 +162,4 @@ def test_the_service_answers_503_with_retry_after_when_full(settings_factory, sh
         assert "busy" in r.json()["detail"]
         release.set()
         th.join()
-        assert first["r"].status_code == 200
+        assert first["r"].status_code == 200 and int(first["r"].headers["x-queue-wait-ms"]) >= 0
