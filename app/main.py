@@ -14,6 +14,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 
 from app.core.config import VERSION, Settings, get_settings
 from app.core.errors import install_error_handlers
@@ -93,7 +94,11 @@ def create_app(settings: Settings | None = None, runner: JobRunner | None = None
         finally:
             services.close()
 
-    app = FastAPI(
+    # The API page (/docs, /redoc) from Swagger UI and ReDoc as installed with fastapi-offline:
+    # no CDN, so it renders where no internet is reachable.
+    app = FastAPIOffline(
+        static_url="/static-docs",
+        favicon_url="/static/favicon.svg",
         title="vmatch",
         version=VERSION,
         description="Vehicle matching and recognition: 3D model-driven relighting (Hou et al.). "
@@ -113,6 +118,10 @@ def create_app(settings: Settings | None = None, runner: JobRunner | None = None
         if page.is_file():
             return FileResponse(page, media_type="text/html")
         return RedirectResponse("/docs")
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon():
+        return RedirectResponse("/static/favicon.svg", status_code=308)
 
     # Innermost first: an unexpected error answers one logged 500 and keeps the connection.
     app.add_middleware(UnexpectedErrors)
