@@ -281,6 +281,9 @@ class TunnelMatch(Base):
     stage: Mapped[int] = mapped_column(Integer, nullable=False)
     window_end: Mapped[float] = mapped_column(Float, nullable=False)
     decided_at: Mapped[float] = mapped_column(Float, nullable=False)
+    # engine.handover.evidence of the decision (timing z, nats per term, margin); NULL for
+    # matches stored before revision 0007
+    evidence: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
     __table_args__ = (UniqueConstraint("tunnel_id", "down_camera", "down_label", name="uq_tunnel_matches_down"),
                       UniqueConstraint("tunnel_id", "up_camera", "up_label", name="uq_tunnel_matches_up"),

@@ -65,7 +65,7 @@ def match_json(m: TunnelMatch) -> dict:
     return {"seq": m.seq, "from": {"camera": m.up_camera, "id": m.up_label},
             "to": {"camera": m.down_camera, "id": m.down_label}, "t": m.t, "cost": round(m.cost, 4),
             "confidence": round(m.confidence, 4), "score": round(m.score, 5), "stage": m.stage,
-            "window_end_t": m.window_end, "decided_at": m.decided_at}
+            "window_end_t": m.window_end, "decided_at": m.decided_at, "evidence": m.evidence}
 
 
 class TunnelService:
@@ -274,7 +274,7 @@ class TunnelService:
                         s.add(TunnelMatch(tunnel_id=tunnel_id, up_camera=up, up_label=d.candidate,
                                           down_camera=order[k + 1], down_label=d.template, t=d.t, cost=d.cost,
                                           confidence=d.confidence, score=d.score, stage=d.stage,
-                                          window_end=d.window_end, decided_at=now))
+                                          window_end=d.window_end, decided_at=now, evidence=d.evidence))
                     row = s.get(TunnelPair, (tunnel_id, up))
                     if row is None:
                         s.add(TunnelPair(tunnel_id=tunnel_id, upstream=up, downstream=order[k + 1],

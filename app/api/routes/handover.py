@@ -4,7 +4,9 @@ Each vehicle brings either its ``signature`` (as ``POST /v1/signatures`` answers
 as ``image_b64`` (base64 PNG/JPEG). ``method`` = ``fused`` (default: learned timing likelihood and
 appearance, close calls re-ranked; engine.handover.batch) or ``jelaca`` (the paper's gate and
 score, unchanged; engine.handover.assignment). Both answer the same shape; fused assignments also
-carry ``cost``, ``confidence`` and ``stage``.
+carry ``cost``, ``confidence``, ``stage`` and ``evidence`` (timing z, signature score, re-rank nats,
+the margin to the runner-up), and ``fused.unmatched_evidence`` the declined best pair of each
+template left unmatched.
 """
 
 from __future__ import annotations
@@ -84,12 +86,17 @@ class AssignmentOut(BaseModel):
     cost: float | None = Field(None, description="fused: negated log-likelihood ratio of the pair, nats")
     confidence: float | None = Field(None, description="fused: posterior probability of the pair, 0-1")
     stage: int | None = Field(None, description="fused: 1 = timing + signatures decided, 2 = re-ranked close call")
+    evidence: dict | None = Field(None, description="fused: the decision's evidence (engine.handover.evidence): "
+                                  "timing_r, timing_z, timing_nats, signature_score, signature_nats, rerank "
+                                  "(nats per stage-2 measurement), rerank_nats, no_match_nats, margin_nats, "
+                                  "runner_up")
 
 
 class HandoverOut(BaseModel):
     assignments: list[AssignmentOut]
     unmatched: list[str] = Field(..., description="template ids left without a candidate")
-    fused: dict | None = Field(None, description="fused: how often each stage decided, the learned timing model")
+    fused: dict | None = Field(None, description="fused: how often each stage decided, the learned timing model, "
+                              "unmatched_evidence (each unmatched template's declined best pair)")
 
 
 def _finite(v: float, what: str) -> float:

@@ -141,6 +141,12 @@ class MatchOut(BaseModel):
     stage: int = Field(..., description="1 = timing + signatures decided, 2 = re-ranked close call")
     window_end_t: float = Field(..., description="downstream clock the decision waited for")
     decided_at: float = Field(..., description="server wall clock when it became final (Unix seconds)")
+    evidence: dict | None = Field(None, description=(
+        "the decision's evidence (engine.handover.evidence), e.g. {\"pair\": \"a17\", \"timing_r\": 0.039, "
+        "\"timing_z\": 0.98, \"timing_nats\": 1.93, \"signature_score\": 1.91, \"signature_nats\": 1.6, "
+        "\"rerank\": {\"grey_map\": 1.2, \"level\": 0.9}, \"rerank_nats\": 2.1, \"no_match_nats\": -0.05, "
+        "\"margin_nats\": 4.1, \"runner_up\": \"a18\"}; for a 'no match' the best pair it declined "
+        "(runner_up null = 'no match'); null for matches stored before it was kept"))
 
     model_config = {"populate_by_name": True}
 

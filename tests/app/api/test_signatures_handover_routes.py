@@ -116,6 +116,29 @@ def test_two_direction_signatures_may_omit_the_diagonals(api):
     _assert_4xx(api.post("/v1/handover", json=body), 400)
 
 
+def test_fused_answers_carry_each_decisions_evidence(api):
+    """Issue 25: every fused assignment names its evidence; an unmatched template its declined pair."""
+    rng = np.random.default_rng(1)
+    sig = {d: rng.random(40).tolist() for d in ("vertical", "horizontal", "diagonal", "antidiagonal")}
+    other = {d: rng.random(40).tolist() for d in sig}
+    body = {"templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig},
+                          {"id": "u", "t_enter": 60.0, "speed_kmh": 80.0, "signature": other}],
+            "candidates": [{"id": "c", "t_exit": 7.5, "signature": sig}]}
+    r = api.post("/v1/handover", json=body)
+    assert r.status_code == 200, r.text
+    res = r.json()
+    (a,) = res["assignments"]
+    ev = a["evidence"]
+    assert (a["template"], a["candidate"], ev["pair"]) == ("t", "c", "c")
+    assert {"timing_r", "timing_z", "timing_nats", "signature_score", "signature_nats", "rerank", "rerank_nats",
+            "no_match_nats", "margin_nats", "runner_up"} <= set(ev)
+    assert abs(ev["timing_z"]) < 0.1 and ev["signature_score"] == pytest.approx(2.0, abs=1e-3)
+    assert ev["runner_up"] is None and ev["margin_nats"] > 0  # "no match" was the only rival
+    assert res["unmatched"] == ["u"] and "no_match_nats" in res["fused"]["unmatched_evidence"]["u"]
+    body["method"] = "jelaca"  # the paper's method has no evidence to report
+    assert "evidence" not in api.post("/v1/handover", json=body).json()["assignments"][0]
+
+
 def test_everything_gated_out_is_unmatched_not_an_error(api):
     sig = {d: list(np.linspace(0, 1, 40)) for d in ("vertical", "horizontal", "diagonal", "antidiagonal")}
     body = {"templates": [{"id": "t", "t_enter": 10.0, "speed_kmh": 80.0, "signature": sig}],

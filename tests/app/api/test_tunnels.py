@@ -214,6 +214,7 @@ def test_the_stream_sends_each_final_match_once(settings):
         while len(got) < len(ms) and time.monotonic() < t_end:
             time.sleep(0.05)
         assert [m["seq"] for m in got] == [m["seq"] for m in ms]
+        assert [m["evidence"] for m in got] == [m["evidence"] for m in ms]  # issue 25: the stream's too
         # a reconnecting client resumes after the last id it saw
         with httpx.stream("GET", f"{srv.url}/v1/tunnels/{tid}/stream",
                           headers={"Last-Event-ID": str(ms[-2]["seq"])}, timeout=30) as r:
@@ -242,3 +243,22 @@ def _starts(c, tid) -> dict:
     """Each pair's upstream start as its matcher holds it."""
     svc = c.app.state.services.extras["tunnels"]
     return {up: pm.up_start for up, pm in svc._matchers[tid].items()}
+
+
+def test_each_match_record_carries_its_decisions_evidence(client):
+    """Issue 25: /matches (and so the stream, which sends the same records) names each
+    decision's evidence: timing z, signature score, re-rank nats, the margin to the runner-up."""
+    tid = _tunnel(client)
+    evs = _events(seed=4, duration=30.0)
+    assert client.post(f"/v1/tunnels/{tid}/events", json=_payload(evs)).status_code == 202
+    _flush(client, tid)
+    ms = client.get(f"/v1/tunnels/{tid}/matches", params={"unmatched": True}).json()
+    matched = [m for m in ms if m["from"]["id"] is not None]
+    assert matched
+    for m in matched:
+        ev = m["evidence"]
+        assert ev["pair"] == m["from"]["id"]
+        assert {"timing_r", "timing_z", "timing_nats", "signature_score", "signature_nats", "rerank",
+                "rerank_nats", "no_match_nats", "margin_nats"} <= set(ev)
+        assert ev["signature_score"] == pytest.approx(m["score"], abs=1e-3)
+    assert all("no_match_nats" in m["evidence"] for m in ms if m["from"]["id"] is None)

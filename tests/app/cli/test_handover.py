@@ -52,6 +52,9 @@ def test_default_fused_method_beats_the_paper_on_cycles_dev(shared_data, capsys)
     paper = sum(a["template"] == a["candidate"] for a in json.loads(out)["assignments"])
     assert fused > paper  # measured 24 against 19 of 30
     assert all(0 <= a["confidence"] <= 1 and a["stage"] in (1, 2) for a in res["assignments"])
+    # issue 25: each decision's evidence, so a wrong one can be traced
+    assert all({"timing_z", "signature_score", "rerank_nats", "margin_nats"} <= set(a["evidence"])
+               for a in res["assignments"])
     st = res["fused"]["stages"]
     assert st["stage1"] + st["stage2"] == 30
     candidates = [a["candidate"] for a in res["assignments"]]

@@ -38,7 +38,7 @@ def test_upgrade_of_empty_database_matches_models(database_url):
     assert diff == [], diff
     assert {"galleries", "images", "jobs", "job_inputs", "calibrations", "tunnels", "tunnel_events",
             "tunnel_matches", "fit_descriptors"} <= tables
-    assert version == "0006_camera_start"
+    assert version == "0007_match_evidence"
 
 
 def test_upgrade_is_idempotent(database_url):
@@ -60,19 +60,33 @@ def test_sqlite_runs_in_wal_mode_with_foreign_keys(tmp_path):
     assert (tmp_path / "sub" / "v.db").exists()
 
 
-def test_camera_start_is_backfilled_from_the_first_stored_detection(database_url):
-    """0006 gives cameras stored before it the time of their first detection (NULL without one)."""
+def _at_revision(database_url, revision):
+    """An engine on a database upgraded to ``revision``, holding one tunnel 't1', and an open
+    transaction (yielded) to store rows of that revision in before the caller upgrades to head."""
+    from contextlib import contextmanager
+
     from alembic import command
 
     from app.db.migrate import alembic_config
 
+    @contextmanager
+    def rows():
+        with engine.begin() as conn:
+            cfg.attributes["connection"] = conn
+            command.upgrade(cfg, revision)
+            conn.execute(text("INSERT INTO tunnels (id, name, options, created_at) "
+                              "VALUES ('t1', 'A1', '{}', '2026-12-17 00:00:00')"))
+            yield conn
+
     engine = make_engine(database_url)
     cfg = alembic_config(engine)
-    with engine.begin() as conn:
-        cfg.attributes["connection"] = conn
-        command.upgrade(cfg, "0005_fit_descriptors")
-        conn.execute(text("INSERT INTO tunnels (id, name, options, created_at) "
-                          "VALUES ('t1', 'A1', '{}', '2026-12-17 00:00:00')"))
+    return engine, rows()
+
+
+def test_camera_start_is_backfilled_from_the_first_stored_detection(database_url):
+    """0006 gives cameras stored before it the time of their first detection (NULL without one)."""
+    engine, rows = _at_revision(database_url, "0005_fit_descriptors")
+    with rows as conn:
         for cam, pos in (("cam1", 0.0), ("cam2", 500.0), ("cam3", 1000.0)):
             conn.execute(text("INSERT INTO tunnel_cameras (tunnel_id, camera, position_m, clock) "
                               "VALUES ('t1', :c, :p, 50.0)"), {"c": cam, "p": pos})
@@ -85,3 +99,17 @@ def test_camera_start_is_backfilled_from_the_first_stored_detection(database_url
         got = dict(conn.execute(text("SELECT camera, started_t FROM tunnel_cameras ORDER BY camera")).all())
     engine.dispose()
     assert got == {"cam1": 3.25, "cam2": 30.0, "cam3": None}
+
+
+def test_matches_stored_before_0007_keep_a_null_evidence(database_url):
+    """0007 adds ``tunnel_matches.evidence``; matches decided before it keep NULL."""
+    engine, rows = _at_revision(database_url, "0006_camera_start")
+    with rows as conn:
+        conn.execute(text("INSERT INTO tunnel_matches (tunnel_id, up_camera, up_label, down_camera, down_label, t, "
+                          "cost, confidence, score, stage, window_end, decided_at) "
+                          "VALUES ('t1', 'cam1', 'a', 'cam2', 'b', 30.0, -4.0, 0.99, 1.9, 1, 48.0, 0.0)"))
+    upgrade_to_head(engine)
+    with engine.connect() as conn:
+        got = conn.execute(text("SELECT down_label, evidence FROM tunnel_matches")).all()
+    engine.dispose()
+    assert [tuple(r) for r in got] == [("b", None)]
