@@ -162,6 +162,7 @@ function showTab(name) {
   document.querySelectorAll(".tab[data-tab]").forEach((t) => t.classList.toggle("active", t.dataset.tab === name));
   document.querySelectorAll(".panel").forEach((p) => p.classList.toggle("active", p.id === `panel-${name}`));
   if (name === "galleries") loadGalleries();
+  if (name === "reports") loadReports(); // static/reports.js
   history.replaceState(null, "", `#${name}`);
 }
 
@@ -415,7 +416,7 @@ function init() {
   $("#recognize-form").addEventListener("submit", onRecognize);
   const fromHash = () => {
     const name = location.hash.slice(1);
-    showTab(["match", "galleries", "recognize"].includes(name) ? name : "match");
+    showTab(["match", "galleries", "recognize", "reports"].includes(name) ? name : "match");
   };
   window.addEventListener("hashchange", fromHash);
   fromHash();

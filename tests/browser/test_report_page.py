@@ -52,3 +52,29 @@ def test_report_page_shows_its_plots(browser, report_server):
         screenshot(page, "recognition-report")
     finally:
         ctx.close()
+
+
+def test_reports_tab_lists_and_opens_the_report(browser, report_server):
+    """The viewer's Reports tab lists the folder `vmatch evaluate` wrote (the same report writer),
+    shows its plots (loaded), and its link opens the report page."""
+    ctx = browser.new_context(viewport={"width": 1200, "height": 900}, base_url=report_server.url)
+    page = ctx.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.goto("/#reports")
+        page.wait_for_selector("#panel-reports.active .report[data-name=recognition-browser]")
+        assert page.locator("#reports-empty").is_hidden()
+        card = page.locator(".report[data-name=recognition-browser]")
+        assert "recognition" in card.inner_text()
+        page.wait_for_function("Array.from(document.querySelectorAll('.report-plots img'))"
+                               ".every(i => i.complete && i.naturalWidth > 0)")
+        names = card.locator(".report-plots img").evaluate_all("els => els.map(e => e.alt)")
+        assert "cmc_k1.png" in names and "recognition_vs_gallery_size.png" in names, names
+        screenshot(page, "reports-tab")
+        card.locator("a.report-open").click()
+        page.wait_for_url("**/reports/recognition-browser/")
+        assert page.locator("table.rates tr").count() == 3
+        assert not errors, errors
+    finally:
+        ctx.close()

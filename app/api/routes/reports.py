@@ -42,6 +42,7 @@ class ReportOut(BaseModel):
     modified_at: str
     files: int
     methods: list[str]
+    plots: list[str] = []  # the report's PNG plots (top level, not thumbnails), as URLs
 
 
 def get_reports_dir(request: Request) -> Path:
@@ -102,7 +103,9 @@ def list_reports(root: ReportsDir):
         mtime = max(p.stat().st_mtime for p in folder.iterdir())
         out.append(ReportOut(name=folder.name, experiment=kind, url=f"/reports/{folder.name}/",
                              modified_at=datetime.fromtimestamp(mtime, UTC).isoformat(timespec="seconds"),
-                             files=sum(1 for p in folder.rglob("*") if p.is_file()), methods=methods))
+                             files=sum(1 for p in folder.rglob("*") if p.is_file()), methods=methods,
+                             plots=[f"/reports/{folder.name}/{p.name}" for p in sorted(folder.glob("*.png"))
+                                    if _COMPONENT.match(p.name)]))
     out.sort(key=lambda r: r.modified_at, reverse=True)
     return out
 
