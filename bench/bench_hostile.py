@@ -58,7 +58,8 @@ class Server:
     def __enter__(self) -> Server:
         self.tmp = tempfile.TemporaryDirectory(prefix="vmatch-bench-")
         self.port = free_port()
-        self.proc = start_serve(Path(self.tmp.name), self.port, self.env)
+        self.proc = start_serve(Path(self.tmp.name) / "data", self.port, self.env,
+                                log_path=Path(self.tmp.name) / "server.log")
         self.url = f"http://127.0.0.1:{self.port}"
         return self
 

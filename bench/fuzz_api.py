@@ -192,7 +192,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="vmatch-fuzz-") as tmp:
         port = free_port()
         log = Path(tmp) / "server.log"
-        proc = start_serve(Path(tmp) / "data", port, {"VMATCH_PRELOAD_FITS": "false"})
+        proc = start_serve(Path(tmp) / "data", port, {"VMATCH_PRELOAD_FITS": "false"}, log_path=log)
         url = f"http://127.0.0.1:{port}"
         try:
             schema = httpx.get(f"{url}/openapi.json").json()
@@ -206,9 +206,12 @@ def main() -> int:
                 counts = cases_per_operation(report)
         finally:
             proc.terminate()
-            out = proc.communicate(timeout=60)[0].decode(errors="replace")
-            log.write_text(out)
+            proc.wait(timeout=60)
+            out = log.read_text(errors="replace")
+            keep = Path(tempfile.gettempdir()) / "vmatch-fuzz-server.log"
+            keep.write_text(out)
         tracebacks = out.count("Traceback (most recent call last)")
+        print(f"server log: {keep} ({len(out.splitlines())} lines)")
     table("edge sweep", ["figure", "value"],
           [["requests", str(sw.n)], ["5xx or no answer", str(len(sw.bad))], ["over 30 s", str(len(sw.slow))],
            ["slowest s", f"{sw.max_s:.2f}"], ["wall s", f"{sweep_s:.0f}"], ["server tracebacks", str(tracebacks)]])

@@ -34,8 +34,9 @@ LEVEL_EPS = 1e-3
 
 
 def signature_level(signature: np.ndarray) -> float:
-    """log(mean of the vertical signature + 0.001): the crop's mean grey in log units."""
-    return float(math.log(float(np.mean(signature[0])) + LEVEL_EPS))
+    """log(mean of the vertical signature + 0.001): the crop's mean grey in log units (a
+    signature of grey means lies in [0, 1]; one below 0, not a grey mean, counts as black)."""
+    return float(math.log(max(float(np.mean(signature[0])), 0.0) + LEVEL_EPS))
 
 
 QUANTILES = np.linspace(0.05, 0.95, 10)

@@ -47,17 +47,26 @@ class ThreadServer:
         self.thread.join(timeout=15)
 
 
-def start_serve(data_dir: Path, port: int, extra_env: dict | None = None) -> subprocess.Popen:
-    """``vmatch serve`` in a fresh process (nothing forked from this one) on ``data_dir``."""
+def start_serve(data_dir: Path, port: int, extra_env: dict | None = None,
+                log_path: Path | None = None) -> subprocess.Popen:
+    """``vmatch serve`` in a fresh process (nothing forked from this one) on ``data_dir``. Its
+    output goes to a pipe (read it with ``communicate``), or to ``log_path`` for a long run
+    (a pipe nobody reads fills at 64 kB and then blocks the server)."""
     env = {**os.environ, "VMATCH_DATA_DIR": str(data_dir), "VMATCH_DATABASE_URL": "", **(extra_env or {})}
     env.pop("VMATCH_API_KEY", None)
-    proc = subprocess.Popen([sys.executable, "-m", "app", "serve", "--port", str(port), "--log-level", "warning"],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    out = open(log_path, "ab") if log_path else subprocess.PIPE
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "app", "serve", "--port", str(port), "--log-level", "warning"],
+                                cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+    finally:
+        if log_path:
+            out.close()
     url = f"http://127.0.0.1:{port}"
     t_end = time.monotonic() + 60
     while time.monotonic() < t_end:
         if proc.poll() is not None:
-            raise RuntimeError(f"vmatch serve exited: {proc.stdout.read().decode()[-2000:]}")
+            text = proc.stdout.read().decode() if proc.stdout else Path(log_path).read_text()
+            raise RuntimeError(f"vmatch serve exited: {text[-2000:]}")
         try:
             if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
                 return proc

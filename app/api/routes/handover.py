@@ -30,6 +30,7 @@ from engine.handover.signatures import DIRECTIONS, compute_signatures, direction
 
 router = APIRouter(prefix="/v1", tags=["handover"])
 MAX_VEHICLES = 2000
+MAX_SIGNATURE_VALUE = 1e3  # signatures are grey means in [0, 1]; far outside is no signature
 
 
 class SignatureIn(BaseModel):
@@ -124,10 +125,11 @@ def signature_array(s: SignatureIn, ndir: int, where: str, min_length: int | Non
     if any(len(r) != n for r in rows) or (min_length is not None and n < min_length):
         at_least = "" if min_length is None else f" of at least {min_length}"
         raise InputError(f"{where}: the signatures must all have one length{at_least}")
-    arr = np.array(rows, np.float32)
-    if not np.isfinite(arr).all():
-        raise InputError(f"{where}: the signature holds a non-finite number")
-    return arr
+    arr = np.array(rows, np.float64)
+    if not np.isfinite(arr).all() or np.abs(arr).max(initial=0.0) > MAX_SIGNATURE_VALUE:
+        raise InputError(f"{where}: signature values must be finite numbers within +-{MAX_SIGNATURE_VALUE:g} "
+                         f"(grey means lie in [0, 1])")
+    return arr.astype(np.float32)
 
 
 def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: list | None = None) -> np.ndarray:
