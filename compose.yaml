@@ -9,7 +9,9 @@
 # interchangeable: to run several, put a load balancer in front (the port below serves one).
 # Redis carries only job ids; it needs no persistence (a lost message is sent again by a
 # worker's reaper, VMATCH_JOB_REQUEUE_S). Set VMATCH_API_KEY in an .env file for write access
-# control, and change the PostgreSQL password before exposing anything.
+# control, and change the PostgreSQL password before exposing anything. Without an API key the
+# server answers only Host names of the loopback (localhost, 127.0.0.1): to reach it by another
+# name, set VMATCH_ALLOWED_HOSTS (comma-separated) or an API key.
 
 x-vmatch-env: &vmatch-env
   VMATCH_DATABASE_URL: postgresql+psycopg://vmatch:${POSTGRES_PASSWORD:-vmatch}@postgres:5432/vmatch
@@ -18,6 +20,7 @@ x-vmatch-env: &vmatch-env
   VMATCH_STORE_DIR: /store
   VMATCH_DATA_DIR: /data
   VMATCH_API_KEY: ${VMATCH_API_KEY:-}
+  VMATCH_ALLOWED_HOSTS: ${VMATCH_ALLOWED_HOSTS:-}
 
 x-vmatch-depends: &vmatch-depends
   postgres:
