@@ -344,7 +344,9 @@ async function enroll(ev, g, node) {
     return "Enrolled 1 image.";
   });
   bar.hidden = true;
-  text.textContent = "";
+  // The error is written on the card too, where the user is looking (the card may be far below the status line).
+  text.textContent = ok ? "" : $("#status").textContent;
+  text.classList.toggle("error-inline", !ok);
   if (ok) {
     input.value = "";
     input.dispatchEvent(new Event("change")); // hide the preview of the enrolled files

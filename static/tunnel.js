@@ -91,12 +91,40 @@
         o.value = t.id; o.textContent = `${t.name} (${t.cameras.length} cameras)`;
         sel.append(o);
       }
-      if (!list.length) { status("No tunnel yet: create one with POST /v1/tunnels or vmatch handover replay."); return; }
+      if (!list.length) { status("No tunnel yet: create one below (or POST /v1/tunnels, or vmatch handover replay)."); return; }
       sel.value = want;
       if (sel.value !== state.id) open(sel.value);
     } catch (err) { status(err.message); }
   }
 
+  // "cam1:0, cam2:500" -> [{id: "cam1", position_m: 0}, ...]; a sentence when it does not parse.
+  function parseCameras(text) {
+    const cams = text.split(",").map((s) => s.trim()).filter(Boolean).map((s) => {
+      const m = s.match(/^([^:\s]+)\s*:\s*(-?[0-9]+(?:\.[0-9]+)?)$/);
+      if (!m) throw new Error(`Camera “${s}” should read id:position, e.g. cam1:0.`);
+      return { id: m[1], position_m: Number(m[2]) };
+    });
+    if (cams.length < 2) throw new Error("A tunnel needs two or more cameras, e.g. cam1:0, cam2:500.");
+    return cams;
+  }
+
+  async function create(ev) {
+    ev.preventDefault();
+    const err = $("create-error");
+    err.textContent = "";
+    try {
+      const body = { name: $("create-name").value.trim(), cameras: parseCameras($("create-cameras").value),
+        v_min_kmh: Number($("create-vmin").value), v_max_kmh: Number($("create-vmax").value) };
+      const r = await fetch("/v1/tunnels", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
+      const out = await r.json().catch(() => ({}));
+      if (!r.ok) throw new Error(typeof out.detail === "string" ? out.detail : `The server answered ${r.status}.`);
+      history.replaceState(null, "", `?id=${encodeURIComponent(out.id)}`);
+      await refresh();
+      status(`Created tunnel “${out.name}”; live: tunnel ${out.id}`);
+    } catch (e) { err.textContent = e.message; }
+  }
+
+  $("create-form").addEventListener("submit", create);
   $("tunnel").addEventListener("change", (e) => open(e.target.value));
   $("refresh").addEventListener("click", refresh);
   refresh();

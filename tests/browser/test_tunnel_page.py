@@ -46,3 +46,23 @@ def test_live_tunnel_page_shows_detections_and_matches(page, live, shared_data):
     assert "%" in row.text_content()
     assert f"16 detections, {n} final matches" in page.text_content("#counts")
     screenshot(page, "tunnel")
+
+
+def test_create_tunnel_form(page, live):
+    """The page offers a form instead of "POST one": a bad camera list is refused in place, a
+    good one creates the tunnel, selects it and goes live."""
+    page.goto("/static/tunnel.html")
+    page.fill("#create-name", "form tunnel")
+    page.fill("#create-cameras", "cam1:0")
+    page.click("#create-button")
+    page.wait_for_function("document.getElementById('create-error').textContent.includes('two or more')")
+    page.fill("#create-cameras", "west:0, east:750.5")
+    page.click("#create-button")
+    page.wait_for_function("document.getElementById('status').textContent.includes('tunnel')"
+                           " && document.getElementById('create-error').textContent === ''")
+    made = [t for t in httpx.get(f"{live.url}/v1/tunnels").json() if t["name"] == "form tunnel"]
+    assert len(made) == 1
+    assert [(c["id"], c["position_m"]) for c in made[0]["cameras"]] == [("west", 0), ("east", 750.5)]
+    page.wait_for_function(f"document.getElementById('tunnel').value === '{made[0]['id']}'")
+    assert "form tunnel (2 cameras)" in page.inner_text("#tunnel")
+    assert page.url.endswith(f"?id={made[0]['id']}")
