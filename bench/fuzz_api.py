@@ -40,7 +40,8 @@ BODIES = {
                                "directions": 4,
                                "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": SIGD}],
                                "candidates": [{"id": "c", "t_exit": 8.0, "signature": SIGD}]},
-    ("post", "/v1/tunnels"): {"name": "fuzz", "cameras": [{"id": "c1", "position_m": 0}, {"id": "c2", "position_m": 500}],
+    ("post", "/v1/tunnels"): {"name": "fuzz",
+                              "cameras": [{"id": "c1", "position_m": 0}, {"id": "c2", "position_m": 500}],
                               "v_min_kmh": 40, "v_max_kmh": 130, "directions": 4, "step_s": 1.0},
     ("post", "/v1/tunnels/{tunnel_id}/events"): {
         "events": [{"camera": "c1", "id": "a", "t": 10.0, "signature": SIG, "size_px": [60, 40],

@@ -264,12 +264,12 @@ def test_crops_over_the_crop_cap_are_told_so(client):
 def test_signature_values_far_from_grey_means_are_refused_or_safe(client, value):
     # found by bench/fuzz_api.py's edge sweep: a negative mean crashed the level's logarithm (500)
     row = "[" + ", ".join([value] + ["0.5"] * 19) + "]"
-    odd = '{"vertical": %s, "horizontal": %s, "diagonal": %s, "antidiagonal": %s}' % (row, row, row, row)
-    body = ('{"templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": %s}], '
-            '"candidates": [{"id": "c", "t_exit": 8.0, "signature": %s}]}' % (odd, json.dumps(SIG)))
+    odd = f'{{"vertical": {row}, "horizontal": {row}, "diagonal": {row}, "antidiagonal": {row}}}'
+    body = (f'{{"templates": [{{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": {odd}}}], '
+            f'"candidates": [{{"id": "c", "t_exit": 8.0, "signature": {json.dumps(SIG)}}}]}}')
     r = client.post("/v1/handover", content=body, headers={"Content-Type": "application/json"})
     assert r.status_code == (200 if value == "-1" else 400), r.text
     tid = _tunnel(client)
-    ev = '{"events": [{"camera": "c1", "id": "a", "t": 1.0, "signature": [%s, %s, %s, %s]}]}' % (row, row, row, row)
+    ev = f'{{"events": [{{"camera": "c1", "id": "a", "t": 1.0, "signature": [{row}, {row}, {row}, {row}]}}]}}'
     r = client.post(f"/v1/tunnels/{tid}/events", content=ev, headers={"Content-Type": "application/json"})
     assert r.status_code == (202 if value == "-1" else 400), r.text
