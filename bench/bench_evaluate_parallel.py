@@ -1,4 +1,4 @@
-"""``vmatch evaluate recognition`` with 1 and 2 fitting processes, side by side.
+"""``vmatch evaluate recognition`` with 1 and 2 worker processes, side by side.
 
     .venv/bin/python bench/bench_evaluate_parallel.py [--data DIR] [--workers 2] [--json OUT]
 
@@ -7,7 +7,8 @@ boxes.json boxes), each with ``--no-cache`` (every image fitted, template views 
 its own report folder, first ``--workers 1`` then ``--workers N``; prints both wall times,
 their ratio (the parallel run's over the serial one's; the target on 2 cores is <= 0.6) and
 whether the reports' figures are identical (every method's rates, mAP, ROC numbers and failed
-fits: the printed JSON less its timings and report path). About 4 minutes on 2 cores.
+fits: the printed JSON less its timings and report path). About 2 minutes on 2 idle cores;
+``--repeat R`` alternates R pairs and keeps each side's fastest.
 """
 
 from __future__ import annotations
@@ -46,10 +47,16 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=DATA / "apollo-dev" / "galleries")
     ap.add_argument("--workers", type=int, default=2, help="processes of the parallel run (default 2)")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run the pair this many times, alternating, and keep each side's fastest (a machine "
+                         "shared with other work times noisily)")
     a = ap.parse_args()
+    t1 = tn = float("inf")
     with tempfile.TemporaryDirectory() as tmp:
-        t1, r1 = run(a.data, 1, Path(tmp) / "w1")
-        tn, rn = run(a.data, a.workers, Path(tmp) / f"w{a.workers}")
+        for k in range(a.repeat):
+            s1, r1 = run(a.data, 1, Path(tmp) / f"w1-{k}")
+            sn, rn = run(a.data, a.workers, Path(tmp) / f"w{a.workers}-{k}")
+            t1, tn = min(t1, s1), min(tn, sn)
     same = json.dumps(figures(r1), sort_keys=True) == json.dumps(figures(rn), sort_keys=True)
     ratio = tn / t1
     rank1 = {m: v["rank1_by_gallery_size"]["1"] for m, v in r1["methods"].items()}

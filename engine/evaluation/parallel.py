@@ -1,6 +1,8 @@
 """Fitting a folder's images on every core, and telling the user how far it got.
 
-``fit_images`` fits the images ``fit_gallery`` found no cached fit for: in this process with
+``fit_images`` fits the images ``fit_gallery`` found no cached fit for, and ``compare_in_pool``
+computes the NMD matrices row by row in the same workers (``worker_pool``: they start once;
+each loads the fits once, from one pickle file the parent writes). Fitting runs in this process with
 one worker (or a caller's ``fit_fn``), else in a *spawn* process pool (never fork: a forked
 child would inherit the parent's GL context and renderer thread, engine.render.renderer; each
 spawned worker opens its own, one GL context per process). Results come back in input order
@@ -16,8 +18,11 @@ None / False (quiet). ``True`` means ``"bar"`` (the old boolean).
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import pickle
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -113,41 +118,113 @@ def _fit_portable(path: Path, spectrum: str, kwargs: dict, recipe: FitRecipe):
     return (None if fit is None else portable(fit)), err
 
 
+@contextlib.contextmanager
+def worker_pool(workers: int):
+    """A spawn ProcessPoolExecutor of ``workers`` processes with this process's engine folders
+    (None for fewer than two: work stays in this process). Shared by the fitting and the
+    comparing of one experiment, so the workers start (imports, GL context) once."""
+    if workers <= 1:
+        yield None
+        return
+    from engine.pose.library import cache_dir
+    from engine.templates.registry import templates_dir
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_init_worker, initargs=(templates_dir(), str(cache_dir()))) as pool:
+        yield pool
+
+
+def _completed(futures: dict, progress, desc: str):
+    """(key, result) of each future as it finishes, counted on a bar or in log lines."""
+    log = ProgressLog(desc, len(futures)) if progress == "log" else None
+    bar = None
+    if progress and progress != "log":
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(futures), desc=desc, file=sys.stderr, leave=False)
+    for fut in as_completed(futures):
+        yield futures[fut], fut.result()
+        if log is not None:
+            log.update()
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
+
+
 def fit_images(tasks: Sequence[tuple[int, Path, dict]], spectrum: str, recipe: FitRecipe, workers: int = 1,
-               progress=None, fit_fn: Callable | None = None, on_result: Callable | None = None) -> dict:
+               progress=None, fit_fn: Callable | None = None, on_result: Callable | None = None,
+               pool=None) -> dict:
     """Fit each ``(index, path, fit kwargs)`` of ``tasks``; returns {index: (fit or None, error
     or None)}. ``on_result(index, fit, error)`` is called as each finishes (the cache stores it
-    at once). ``workers`` > 1 (and no ``fit_fn``, which need not pickle): a spawn pool."""
+    at once). ``pool`` (``worker_pool``), or ``workers`` > 1 for one of its own, fits in worker
+    processes; a caller's ``fit_fn`` (which need not pickle) always fits here."""
     out: dict = {}
-    bar = ProgressLog("fitting", len(tasks)) if progress == "log" else None
-    if workers <= 1 or fit_fn is not None or len(tasks) <= 1:
+    if fit_fn is not None or len(tasks) <= 1 or (pool is None and workers <= 1):
         for i, path, kw in progress_iter(tasks, progress, "fitting", len(tasks)):
             out[i] = _fit_one(path, spectrum, kw, recipe, fit_fn)
             if on_result is not None:
                 on_result(i, *out[i])
         return out
-    from engine.pose.library import cache_dir
-    from engine.templates.registry import templates_dir
-
-    ctx = multiprocessing.get_context("spawn")
-    init = (templates_dir(), str(cache_dir()))
-    tqdm_bar = None
-    if progress and progress != "log":
-        from tqdm import tqdm
-
-        tqdm_bar = tqdm(total=len(tasks), desc="fitting", file=sys.stderr, leave=False)
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker,
-                             initargs=init) as pool:
+    with contextlib.ExitStack() as stack:
+        if pool is None:
+            pool = stack.enter_context(worker_pool(min(workers, len(tasks))))
         futures = {pool.submit(_fit_portable, path, spectrum, kw, recipe): i for i, path, kw in tasks}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            out[i] = fut.result()
+        for i, res in _completed(futures, progress, "fitting"):
+            out[i] = res
             if on_result is not None:
-                on_result(i, *out[i])
-            if bar is not None:
-                bar.update()
-            if tqdm_bar is not None:
-                tqdm_bar.update()
-    if tqdm_bar is not None:
-        tqdm_bar.close()
+                on_result(i, *res)
     return dict(sorted(out.items()))
+
+
+_shared_fits: dict = {}  # per worker process: the fits file it loaded (path -> fits)
+
+
+def _compare_rows(fits_path: str, methods: Sequence[str], rows: Sequence[int]):
+    """In a worker: rows ``rows`` of every method's matrix (``distance_matrices`` of the rows)."""
+    import numpy as np
+
+    from engine.matching.match import drop_rendered_views
+
+    from .recognition_eval import engine_distances
+
+    if fits_path not in _shared_fits:
+        _shared_fits.clear()
+        with open(fits_path, "rb") as f:
+            _shared_fits[fits_path] = pickle.load(f)
+    fits = _shared_fits[fits_path]
+    n = len(fits)
+    fns = {m: engine_distances(fits, m) for m in methods}
+    out = {m: {} for m in methods}
+    seconds = dict.fromkeys(methods, 0.0)
+    for i in rows:
+        js = np.array([j for j in range(n) if j != i], dtype=np.int64)
+        for m, fn in fns.items():
+            t0 = time.perf_counter()
+            out[m][i] = np.asarray(fn(i, js), dtype=np.float64).reshape(len(js)) if len(js) else js * 0.0
+            seconds[m] += time.perf_counter() - t0
+        drop_rendered_views(fits[i])
+    return out, seconds
+
+
+def compare_in_pool(pool, fits: Sequence, methods: Sequence[str], progress=None, chunk: int = 2):
+    """Every method's ``D[i, j]`` (i != j; NaN diagonal) computed by the pool's workers, rows in
+    chunks of ``chunk``; the same numbers ``distance_matrices`` gives. Returns (matrices, the
+    workers' seconds per method)."""
+    import numpy as np
+
+    n = len(fits)
+    mats = {m: np.full((n, n), np.nan) for m in methods}
+    seconds = dict.fromkeys(methods, 0.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = str(Path(tmp) / "fits.pickle")
+        with open(path, "wb") as f:
+            pickle.dump([None if fit is None else portable(fit) for fit in fits], f, protocol=pickle.HIGHEST_PROTOCOL)
+        chunks = [list(range(a, min(a + chunk, n))) for a in range(0, n, chunk)]
+        futures = {pool.submit(_compare_rows, path, list(methods), rows): k for k, rows in enumerate(chunks)}
+        for _, (rows_out, secs) in _completed(futures, progress, "comparing"):
+            for m in methods:
+                for i, vals in rows_out[m].items():
+                    mats[m][i, [j for j in range(n) if j != i]] = vals
+                seconds[m] += secs[m]
+    return mats, seconds

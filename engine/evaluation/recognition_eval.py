@@ -53,7 +53,7 @@ from .gallery_folder import (
     load_known_views,
     read_gallery_image,
 )
-from .parallel import fit_images, progress_iter
+from .parallel import compare_in_pool, fit_images, progress_iter, worker_pool
 from .rates import (
     CMC_RANKS,
     DistancesTo,
@@ -158,7 +158,7 @@ class FitOutcome:
 def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
                 fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None,
                 boxes: dict[str, tuple] | None = None, recipe: FitRecipe = DEFAULT_RECIPE,
-                workers: int = 1) -> FitOutcome:
+                workers: int = 1, pool=None) -> FitOutcome:
     """Fit every image (cache first). Every file is checked (readable, spectrum rule, its box
     inside it) before any fitting starts, so bad input fails at once with InputError. An
     image the pipeline cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts
@@ -168,7 +168,8 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
     template views on, adapted shape off); its ``cache_tag`` joins the cache key. Known-pose
     fits search nothing, so neither option applies to them. ``fit_fn`` replaces ``fit_image``.
     ``workers`` > 1 fits the uncached images in a spawn process pool (engine.evaluation.parallel;
-    same fits, in input order); ``progress`` True / "bar", "log" or False (the same module)."""
+    same fits, in input order; or ``pool``, a ``worker_pool``); ``progress`` True / "bar", "log"
+    or False (the same module)."""
     recipe = recipe.searched(known is None)
     t0 = time.perf_counter()
     out = FitOutcome([], [])
@@ -208,10 +209,34 @@ def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
             out.fits[i] = fit
             cache.put_fit(out.keys[i], fit)
 
-    fit_images(tasks, gallery.spectrum, recipe, workers, _mode(progress), fit_fn, on_result=store)
+    fit_images(tasks, gallery.spectrum, recipe, workers, _mode(progress), fit_fn, on_result=store, pool=pool)
     out.errors = dict(sorted(out.errors.items()))
     out.seconds = time.perf_counter() - t0
     return out
+
+
+def _matrices(fits: FitOutcome, cache: FitCache, methods: Sequence[str], n: int, progress, pool=None):
+    """Every method's NMD matrix (cached ones read, the rest computed and stored: in ``pool``'s
+    workers when given, else here), in ``methods`` order, and the seconds spent per method."""
+    matrices, method_seconds = {}, {}
+    for method in methods:
+        D = cache.get_matrix(cache.matrix_key(method, fits.keys))
+        if D is not None and D.shape == (n, n):
+            matrices[method], method_seconds[method] = D, 0.0
+    pending = [m for m in methods if m not in matrices]
+    if pending and pool is not None:
+        computed, secs = compare_in_pool(pool, fits.fits, pending, _mode(progress))
+    elif pending:
+        from engine.matching.match import drop_rendered_views  # a row done: its target's renders go
+
+        computed, secs = distance_matrices(n, {m: engine_distances(fits.fits, m) for m in pending}, progress,
+                                           after_row=lambda i: drop_rendered_views(fits.fits[i]))
+    if pending:
+        for m, D in computed.items():
+            cache.put_matrix(cache.matrix_key(m, fits.keys), D)
+        matrices.update(computed)
+        method_seconds.update(secs)
+    return {m: matrices[m] for m in methods}, method_seconds
 
 
 def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownView]) -> dict:
@@ -256,23 +281,10 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
-    fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe, workers=workers)
+    with worker_pool(workers) as pool:  # the workers fit, then compare
+        fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe, pool=pool)
+        matrices, method_seconds = _matrices(fits, cache, methods, gallery.n_images, progress, pool)
     n = gallery.n_images
-    matrices, method_seconds = {}, {}
-    for method in methods:
-        D = cache.get_matrix(cache.matrix_key(method, fits.keys))
-        if D is not None and D.shape == (n, n):
-            matrices[method], method_seconds[method] = D, 0.0
-    pending = {m: engine_distances(fits.fits, m) for m in methods if m not in matrices}
-    if pending:
-        from engine.matching.match import drop_rendered_views  # a row done: its target's renders go
-
-        computed, secs = distance_matrices(n, pending, progress, after_row=lambda i: drop_rendered_views(fits.fits[i]))
-        for m, D in computed.items():
-            cache.put_matrix(cache.matrix_key(m, fits.keys), D)
-        matrices.update(computed)
-        method_seconds.update(secs)
-    matrices = {m: matrices[m] for m in methods}
     rates = {m: recognition_rates(matrices[m], gallery.labels) for m in methods}
     result = {
         "methods": {m: {**rates[m].to_json(), **retrieval_metrics(matrices[m], gallery.labels),

@@ -36,3 +36,11 @@ def test_log_mode_writes_lines_with_the_time_left():
     lines = out.getvalue().splitlines()
     assert len(lines) == 4 and lines[-1].startswith("fitting: 4/4 (100 %)") and lines[0].endswith("left")
     assert list(progress_iter(range(3), None, "x", 3)) == [0, 1, 2]
+
+
+def test_run_recognition_with_two_workers_reports_the_same_figures(tiny_set):
+    """Fitting and comparing in the pool (compare_in_pool) gives the serial run's numbers."""
+    kw = dict(methods=("full", "average_texture"), cache_dir=None, recipe=FitRecipe(template_views=False))
+    one = rec.run_recognition(tiny_set, workers=1, **kw)
+    two = rec.run_recognition(tiny_set, workers=2, **kw)
+    assert one["methods"] == two["methods"] and one["failed_fits"] == two["failed_fits"]
