@@ -12,6 +12,33 @@ from fastapi.testclient import TestClient
 from app.services.fit_gate import FitGate, ServiceBusy
 from tests.app.conftest import known_pose_fields
 
+
+def hold_the_slot(gate: FitGate) -> tuple[threading.Thread, threading.Event]:
+    """A thread holding one slot until the returned event is set (started, slot taken)."""
+    inside, release = threading.Event(), threading.Event()
+
+    def hold():
+        with gate.slot():
+            inside.set()
+            release.wait(5)
+
+    th = threading.Thread(target=hold)
+    th.start()
+    assert inside.wait(5)
+    return th, release
+
+
+def start(fn, *args) -> threading.Thread:
+    th = threading.Thread(target=fn, args=args)
+    th.start()
+    return th
+
+
+def wait_until(cond) -> None:
+    while not cond():
+        time.sleep(0.002)
+
+
 # --- smoke ----------------------------------------------------------------------------------
 
 def test_one_caller_goes_straight_through():
@@ -25,24 +52,14 @@ def test_one_caller_goes_straight_through():
 
 def test_past_the_queue_depth_callers_are_told_to_come_back():
     gate = FitGate(1, 1)
-    inside, release = threading.Event(), threading.Event()
-
-    def hold():
-        with gate.slot():
-            inside.set()
-            release.wait(5)
+    a, release = hold_the_slot(gate)
 
     def wait_in_line():
         with gate.slot():
             pass
 
-    a = threading.Thread(target=hold)
-    a.start()
-    inside.wait(5)
-    b = threading.Thread(target=wait_in_line)
-    b.start()
-    while gate.waiting < 1:
-        time.sleep(0.01)
+    b = start(wait_in_line)
+    wait_until(lambda: gate.waiting >= 1)
     with pytest.raises(ServiceBusy) as err:
         with gate.slot():
             pass
@@ -63,28 +80,18 @@ def test_bad_sizes_are_refused(workers, depth):
 
 def test_callers_are_served_in_arrival_order():
     gate = FitGate(1, 16)
-    order, inside, release = [], threading.Event(), threading.Event()
-
-    def first():
-        with gate.slot():
-            inside.set()
-            release.wait(5)
+    order = []
+    t0, release = hold_the_slot(gate)
 
     def later(i):
         with gate.slot():
             order.append(i)
             time.sleep(0.005)
 
-    t0 = threading.Thread(target=first)
-    t0.start()
-    inside.wait(5)
     threads = []
     for i in range(8):
-        th = threading.Thread(target=later, args=(i,))
-        th.start()
-        while gate.waiting < i + 1:  # queued in this order
-            time.sleep(0.002)
-        threads.append(th)
+        threads.append(start(later, i))
+        wait_until(lambda i=i: gate.waiting >= i + 1)  # queued in this order
     release.set()
     for th in [t0, *threads]:
         th.join()
@@ -93,13 +100,8 @@ def test_callers_are_served_in_arrival_order():
 
 def test_a_reserved_place_is_kept_while_the_request_prepares():
     gate = FitGate(1, 4)
-    order, inside, release = [], threading.Event(), threading.Event()
-    reserved = threading.Event()
-
-    def first():
-        with gate.slot():
-            inside.set()
-            release.wait(5)
+    order, reserved = [], threading.Event()
+    t0, release = hold_the_slot(gate)
 
     def slow_to_prepare():  # arrives first, decodes long
         with gate.reserve():
@@ -112,16 +114,10 @@ def test_a_reserved_place_is_kept_while_the_request_prepares():
         with gate.slot():
             order.append("late")
 
-    t0 = threading.Thread(target=first)
-    t0.start()
-    inside.wait(5)
-    a = threading.Thread(target=slow_to_prepare)
-    a.start()
+    a = start(slow_to_prepare)
     reserved.wait(5)
-    b = threading.Thread(target=quick)
-    b.start()
-    while gate.waiting < 2:
-        time.sleep(0.002)
+    b = start(quick)
+    wait_until(lambda: gate.waiting >= 2)
     release.set()
     for th in (t0, a, b):
         th.join()
