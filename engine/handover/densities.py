@@ -124,3 +124,50 @@ class GaussianN:
     def to_dict(self) -> dict:
         return {"mu0": self.mu0.tolist(), "sigma0": self.sigma0, "n0": self.n0, "n": self.n,
                 "s1": self.s1.tolist(), "s2": self.s2.tolist()}
+
+
+SPEED_TREND_PRIOR = 0.4  # ridge on the slope: 10 pseudo-vehicles of log-speed spread 0.2 at slope 0
+
+
+@dataclass
+class SpeedTrend:
+    """How the timing residual r = log(observed / predicted travel time) of a same vehicle
+    depends on its measured log speed x: r ~ b * (x - c) + noise. A measured speed is one
+    moment's; over the road a vehicle's speed lies nearer the traffic's, so a fast reading
+    predicts too short a time (r > 0) and a slow one too long. Weighted least squares on
+    the confident matches, the slope shrunk to 0 by ``SPEED_TREND_PRIOR``; ``trend(x)`` is
+    what the timing term removes. Worked number: 100 matches of log-speed spread 0.2 (sum of
+    squares 4.0) with sum (x - c)(r - rbar) = 0.26 give b = 0.26 / (4.0 + 0.4) = 0.059; at
+    114 km/h against c = log(88) the trend is 0.059 * log(114 / 88) = +0.015."""
+
+    n: float = 0.0
+    sx: float = 0.0
+    sr: float = 0.0
+    sxx: float = 0.0
+    sxr: float = 0.0
+
+    @property
+    def slope(self) -> float:
+        if self.n <= 0:
+            return 0.0
+        vxx = self.sxx - self.sx * self.sx / self.n
+        return (self.sxr - self.sx * self.sr / self.n) / (max(vxx, 0.0) + SPEED_TREND_PRIOR)
+
+    def trend(self, x) -> np.ndarray | float:
+        """b * (x - c), 0 before any match."""
+        if self.n <= 0:
+            return 0.0 * np.asarray(x, float)
+        return self.slope * (np.asarray(x, float) - self.sx / self.n)
+
+    def add(self, x, r, w) -> None:
+        x, r, w = (np.asarray(a, float).ravel() for a in (x, r, w))
+        ok = np.isfinite(x) & np.isfinite(r)
+        x, r, w = x[ok], r[ok], w[ok]
+        self.n += float(w.sum())
+        self.sx += float((w * x).sum())
+        self.sr += float((w * r).sum())
+        self.sxx += float((w * x * x).sum())
+        self.sxr += float((w * x * r).sum())
+
+    def to_dict(self) -> dict:
+        return {"n": self.n, "sx": self.sx, "sr": self.sr, "sxx": self.sxx, "sxr": self.sxr}

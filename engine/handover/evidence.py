@@ -6,8 +6,9 @@ terms it summed: ``timing`` (nats), ``signature`` (nats, before ``robust``) and 
 rerank)). ``decision_evidence`` reports them for the decided pair (for a "no match", for the
 best pair it declined), with
 
-* ``timing_r``: log(observed / predicted travel time); ``timing_z``: (r - mu) / sigma of the
-  learned timing model, e.g. r = 0.039 with mu = 0, sigma = 0.04 is z = +0.975;
+* ``timing_r``: log(observed / predicted travel time) less the learned trend with the measured
+  speed (engine.handover.fused); ``timing_z``: (r - mu) / sigma of the learned timing model,
+  e.g. r = 0.039 with mu = 0, sigma = 0.04 is z = +0.975;
 * ``signature_score``: the paper's score (norm of the per-direction correlations);
 * ``rerank``: each stage-2 measurement's nats, e.g. {"grey_map": +1.2, "level": +0.9, ...};
 * ``no_match_nats``: the cost of "no match" for the row (the pair is taken when its cost is

@@ -15,7 +15,12 @@ log, "nats"), the sum of independent terms:
   mu = 0, sigma = 0.04 the Gaussian term is -0.5*(0.039/0.04)^2 - log(0.04*sqrt(2 pi))
   + log(log(130/40)) = -0.48 + 2.30 + 0.17 = +1.99 nats, +1.97 as a t with 30 degrees, and
   log(0.95 * exp(1.97) + 0.05) = +1.93 once 5 % of vehicles may take any time
-  (``TIMING_OUTLIER``: one braked or queued), so timing never counts below -3.0 nats.
+  (``TIMING_OUTLIER``: one braked or queued), so timing never counts below -3.0 nats. A
+  measured speed is one moment's: over the road a fast reading's vehicle drifts towards the
+  traffic's speed and takes longer than predicted, a slow one's shorter, so ``r`` is taken
+  less its learned trend with the log speed (engine.handover.densities.SpeedTrend, fitted on
+  the confident matches; e.g. slope 0.06: at 114 km/h against a traffic mean of 88 km/h the
+  residual expected is +0.015).
 * **signatures** (stage 1): the D per-direction correlations, Fisher-z transformed
   (``atanh``), are Gaussian with one mean and covariance for same vehicles and another for
   different ones; a direction above the same mean counts as the mean (evidence never falls
@@ -58,7 +63,7 @@ import numpy as np
 
 from engine.core.errors import InputError
 
-from .densities import SIGMA_FLOOR, Gaussian1, GaussianN
+from .densities import SIGMA_FLOOR, Gaussian1, GaussianN, SpeedTrend
 from .photometric import GreyMap
 
 TIMING_PRIOR_SIGMA = 0.3  # the paper's +-30 % speed window, as one standard deviation of log time
@@ -164,6 +169,7 @@ class PairModel:
         self.diff_x = {f: Gaussian1(EXTRA_PRIOR[f][0], 2 * EXTRA_PRIOR[f][1], n0=1.0) for f in EXTRA_FEATURES}
         self.matched, self.finalized = PI_PRIOR
         self.grey_map = GreyMap()
+        self.speed = SpeedTrend()  # the timing residual's trend with the measured speed
         if state:
             self._load(state)
 
@@ -172,7 +178,8 @@ class PairModel:
         return {"directions": self.directions, "timing": self.timing.to_dict(), "same_z": self.same_z.to_dict(),
                 "diff_z": self.diff_z.to_dict(), "same_x": {k: v.to_dict() for k, v in self.same_x.items()},
                 "diff_x": {k: v.to_dict() for k, v in self.diff_x.items()},
-                "matched": self.matched, "finalized": self.finalized, "grey_map": self.grey_map.to_dict()}
+                "matched": self.matched, "finalized": self.finalized, "grey_map": self.grey_map.to_dict(),
+                "speed": self.speed.to_dict()}
 
     def _load(self, s: dict) -> None:
         self.timing = Gaussian1(**s["timing"])
@@ -182,6 +189,7 @@ class PairModel:
         self.same_x.update({k: Gaussian1(**v) for k, v in s["same_x"].items() if k in EXTRA_FEATURES})
         self.diff_x.update({k: Gaussian1(**v) for k, v in s["diff_x"].items() if k in EXTRA_FEATURES})
         self.grey_map = GreyMap(s.get("grey_map"))
+        self.speed = SpeedTrend(**s.get("speed", {}))
         self.matched, self.finalized = float(s["matched"]), float(s["finalized"])
 
     # -- evidence -----------------------------------------------------------------------
@@ -239,6 +247,8 @@ class PairModel:
         (their summed coverage: pi is the partner rate of templates whose partner was observable)."""
         w = np.asarray(same.get("w", []), float)
         if len(w):
+            if "x" in same:  # the residuals less the trend they were measured with, and the raw ones
+                self.speed.add(same["x"], np.asarray(same["r"], float) + self.speed.trend(same["x"]), w)
             self.timing.add(same["r"], w)
             self.same_z.add(same["z"], w)
             for f in EXTRA_FEATURES:
@@ -295,4 +305,4 @@ class PairModel:
         """The learned figures in plain units, for reports and the API."""
         return {"timing_mu": round(self.timing.mu, 5), "timing_sigma": round(self.timing.sigma, 5),
                 "pi": round(self.pi, 4), "confident_matches": round(self.timing.n, 2),
-                "level_offset": round(self.same_x["level"].mu, 4)}
+                "level_offset": round(self.same_x["level"].mu, 4), "timing_speed_slope": round(self.speed.slope, 4)}

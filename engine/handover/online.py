@@ -205,10 +205,15 @@ class PairMatcher:
             self._rows[tpl.id] = row
         return row
 
-    def _timing(self, tpl: Sighting, cand: Sighting) -> float:
+    def _speed(self, tpl: Sighting, cand: Sighting) -> float:
         v = [x for x in (tpl.speed_kmh, cand.speed_kmh) if math.isfinite(x) and x > 0]
-        vm = sum(v) / len(v) if v else 3.6 * self.limits.distance_m / (0.5 * (self.limits.t_min + self.limits.t_max))
-        return math.log((tpl.t - cand.t) * vm / (3.6 * self.limits.distance_m))
+        return sum(v) / len(v) if v else 3.6 * self.limits.distance_m / (0.5 * (self.limits.t_min + self.limits.t_max))
+
+    def _timing(self, tpl: Sighting, cand: Sighting) -> float:
+        """log(observed / predicted travel time) less the learned trend with the measured speed."""
+        vm = self._speed(tpl, cand)
+        r = math.log((tpl.t - cand.t) * vm / (3.6 * self.limits.distance_m))
+        return r - float(self.model.speed.trend(math.log(vm)))
 
     def _coverage(self, tpl: Sighting, m) -> float:
         """Chance that the template's partner left the upstream camera after it began reporting:
@@ -316,7 +321,7 @@ class PairMatcher:
             m = self.model.with_window(R[rows, cols], Z[rows, cols], {f: X[f][rows, cols] for f in EXTRA_FEATURES},
                                        Z[others], {f: X[f][others] for f in EXTRA_FEATURES})
         conf, p_none = _confidence(cost, c0, pick, feas)
-        decisions, same, diff = [], {"r": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}, []
+        decisions, same, diff = [], {"r": [], "x": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}, []
         p_matched = n_cover = 0.0
         for i, tpl in enumerate(T):
             if tpl.t >= b:
@@ -334,6 +339,7 @@ class PairMatcher:
                                           changed, b, self.clock_needed, self._evidence(i, k, C, R, S, cost, c0, feas)))
                 if conf[i] >= LEARN_CONFIDENCE:
                     same["r"].append(R[i, k])
+                    same["x"].append(math.log(self._speed(tpl, cand)))
                     same["z"].append(Z[i, k])
                     same["w"].append(float(conf[i]))
                     for f in EXTRA_FEATURES:

@@ -119,6 +119,27 @@ def test_state_round_trip_keeps_every_ratio():
     assert m.signature_llr(np.full((1, 4), 1.5))[0] > 0 > m.signature_llr(np.full((1, 4), 0.3))[0]
 
 
+def test_the_timing_trend_with_speed_is_learned_from_matches_and_kept_in_the_state():
+    """Issue 25: fast readings take longer than predicted, slow ones shorter (r = b (x - c))."""
+    rng = np.random.default_rng(2)
+    x = np.log(rng.uniform(60, 125, 200))
+    r = 0.06 * (x - x.mean()) + rng.normal(0, 0.02, 200)
+    m = PairModel()
+    assert m.speed.slope == 0.0 and m.speed.trend(math.log(100.0)) == 0.0  # nothing learned: no trend
+    m.learn({"r": r, "x": x, "z": np.full((200, 4), 1.5), "w": np.ones(200)}, {}, 200, 200.0)
+    vxx = float(((x - x.mean()) ** 2).sum())
+    assert m.speed.slope == pytest.approx(0.06 * vxx / (vxx + 0.4), abs=0.01)  # shrunk by the ridge
+    assert m.speed.trend(x.mean()) == pytest.approx(0.0, abs=1e-9)
+    assert m.timing.sigma > 0.02  # the timing model took the residuals as measured (with no trend yet)
+    m.learn({"r": r - m.speed.trend(x), "x": x, "z": np.full((200, 4), 1.5), "w": np.ones(200)}, {}, 200, 200.0)
+    assert m.speed.slope == pytest.approx(0.06 * 2 * vxx / (2 * vxx + 0.4), abs=0.01)  # raw r restored
+    m2 = PairModel(4, m.to_dict())
+    assert m2.speed.slope == m.speed.slope and m2.summary() == m.summary()
+    state = m.to_dict()
+    del state["speed"]  # a state stored before the trend existed starts without one
+    assert PairModel(4, state).speed.slope == 0.0
+
+
 def test_signature_evidence_never_falls_as_the_likeness_rises():
     rng = np.random.default_rng(2)
     m = PairModel()
