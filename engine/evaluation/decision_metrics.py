@@ -102,6 +102,7 @@ class Reliability:
     observed: np.ndarray
 
     def to_json(self) -> dict:
+        """The bins as JSON (non-finite values null)."""
         def nz(a):
             return [None if not np.isfinite(v) else round(float(v), 4) for v in a]
 

@@ -63,6 +63,7 @@ class FitCache:
         self.version = version or engine_version_tag()
 
     def key(self, data: bytes, spectrum: str) -> str:
+        """The cache key of image bytes ``data`` fitted as ``spectrum`` (with its variant tags)."""
         h = hashlib.sha256(data)
         h.update(b"\0" + spectrum.encode() + b"\0" + self.version.encode())
         return h.hexdigest()
@@ -71,6 +72,7 @@ class FitCache:
         return self.root / key[:2] / f"{key}.fit"
 
     def get_fit(self, key: str):
+        """The cached Fit of ``key``, None when absent, disabled or unreadable."""
         if self.root is None:
             return None
         p = self._fit_path(key)
@@ -84,6 +86,7 @@ class FitCache:
             return None
 
     def put_fit(self, key: str, fit) -> None:
+        """Store ``fit`` under ``key`` (atomic write; nothing when disabled)."""
         if self.root is None:
             return
         blob = fit.dumps()
@@ -97,16 +100,19 @@ class FitCache:
         return p.read_text(encoding="utf-8") if p.is_file() else None
 
     def put_error(self, key: str, message: str) -> None:
+        """Remember that ``key``'s image could not be fitted, with the message."""
         if self.root is not None:
             _atomic_write(self._fit_path(key).with_suffix(".err"), message.encode())
 
     def matrix_key(self, method: str, fit_keys: Sequence[str]) -> str:
+        """The key of one method's NMD matrix over the ordered fit keys."""
         h = hashlib.sha256(f"{method}\0{self.version}".encode())
         for k in fit_keys:
             h.update(k.encode())
         return h.hexdigest()
 
     def get_matrix(self, key: str) -> np.ndarray | None:
+        """The cached matrix of ``key``, None when absent or unreadable."""
         if self.root is None:
             return None
         p = self.root / "nmd" / f"{key}.npy"
@@ -116,6 +122,7 @@ class FitCache:
             return None
 
     def put_matrix(self, key: str, D: np.ndarray) -> None:
+        """Store matrix ``D`` under ``key`` (atomic write)."""
         if self.root is None:
             return
         buf = io.BytesIO()

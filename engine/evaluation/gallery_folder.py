@@ -48,10 +48,12 @@ class GallerySet:
 
     @property
     def n_images(self) -> int:
+        """Images in the folder."""
         return len(self.paths)
 
     @property
     def counts(self) -> np.ndarray:
+        """Images per vehicle, in ``vehicle_ids`` order."""
         return np.bincount(self.labels, minlength=len(self.vehicle_ids))
 
     @property
@@ -60,6 +62,7 @@ class GallerySet:
         return int(self.counts.min())
 
     def image_names(self) -> list[str]:
+        """``<vehicle_id>/<file>`` of each image, in folder order."""
         return [f"{p.parent.name}/{p.name}" for p in self.paths]
 
 
@@ -199,12 +202,14 @@ class KnownView:
     intrinsics: tuple[float, float, float, float] | None
 
     def fit_kwargs(self, width: int, height: int) -> dict:
+        """``fit_image`` keyword arguments for this view (model, pose, intrinsics sized to the image)."""
         from engine.core.camera import Intrinsics
 
         K = None if self.intrinsics is None else Intrinsics(*self.intrinsics, width, height)
         return {"model": self.model, "pose": self.pose, "intrinsics": K}
 
     def tag(self) -> str:
+        """A short hash of model, pose and intrinsics (part of the cache key)."""
         return hashlib.sha256(json.dumps([self.model, self.pose, self.intrinsics], sort_keys=True,
                                          default=str).encode()).hexdigest()[:16]
 

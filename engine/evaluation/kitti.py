@@ -23,6 +23,7 @@ VEHICLE_TYPES = ("Car", "Van", "Truck")
 
 @dataclass(frozen=True)
 class KittiVehicle:
+    """One labelled KITTI vehicle: its frame, camera, box and true azimuth."""
     name: str  # "<frame id>:<type>"
     image: Path
     K: tuple[float, float, float, float]  # fx, fy, cx, cy of the colour camera

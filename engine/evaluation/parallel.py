@@ -29,8 +29,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from engine.core.errors import VmatchError
 from engine.matching.recipe import FitRecipe
+
+from .rates import DistancesTo
 
 LOG_EVERY_S = 10.0
 
@@ -177,16 +181,37 @@ def fit_images(tasks: Sequence[tuple[int, Path, dict]], spectrum: str, recipe: F
     return dict(sorted(out.items()))
 
 
+def engine_distances(fits: Sequence, method: str) -> DistancesTo:
+    """The engine's NMD between fits as a ``DistancesTo`` (None fits give NaN)."""
+    from engine.matching import match as engine_match
+
+    batched = getattr(engine_match, "nmd_against_many", None)
+
+    def distances_to(i: int, js: np.ndarray) -> np.ndarray:
+        out = np.full(len(js), np.nan)
+        target = fits[i]
+        if target is None:
+            return out
+        ok = [t for t, j in enumerate(js) if fits[j] is not None]
+        refs = [fits[js[t]] for t in ok]
+        if not refs:
+            return out
+        if batched is not None:
+            vals = batched(target, refs, method)
+        else:
+            vals = [engine_match.match_fits(r, target, method).nmd for r in refs]
+        out[ok] = np.asarray([float(v) for v in vals])
+        return out
+
+    return distances_to
+
+
 _shared_fits: dict = {}  # per worker process: the fits file it loaded (path -> fits)
 
 
 def _compare_rows(fits_path: str, methods: Sequence[str], rows: Sequence[int]):
     """In a worker: rows ``rows`` of every method's matrix (``distance_matrices`` of the rows)."""
-    import numpy as np
-
     from engine.matching.match import drop_rendered_views
-
-    from .recognition_eval import engine_distances
 
     if fits_path not in _shared_fits:
         _shared_fits.clear()
@@ -211,8 +236,6 @@ def compare_in_pool(pool, fits: Sequence, methods: Sequence[str], progress=None,
     """Every method's ``D[i, j]`` (i != j; NaN diagonal) computed by the pool's workers, rows in
     chunks of ``chunk``; the same numbers ``distance_matrices`` gives. Returns (matrices, the
     workers' seconds per method)."""
-    import numpy as np
-
     n = len(fits)
     mats = {m: np.full((n, n), np.nan) for m in methods}
     seconds = dict.fromkeys(methods, 0.0)

@@ -89,6 +89,7 @@ class RecognitionRates:
     vehicle_rank1_k1: np.ndarray  # (V,) mean over each vehicle's probes
 
     def to_json(self) -> dict:
+        """Rank-1 per gallery size and the CMC at k = 1, as JSON."""
         return {
             "rank1_by_gallery_size": {str(k): float(v) for k, v in self.rank1_by_gallery_size.items()},
             "cmc_k1": [float(x) for x in self.cmc_k1],

@@ -53,7 +53,7 @@ from .gallery_folder import (
     load_known_views,
     read_gallery_image,
 )
-from .parallel import compare_in_pool, fit_images, progress_iter, worker_pool
+from .parallel import compare_in_pool, engine_distances, fit_images, progress_iter, worker_pool
 from .rates import (
     CMC_RANKS,
     DistancesTo,
@@ -109,31 +109,6 @@ def retrieval_metrics(D: np.ndarray, labels: np.ndarray) -> dict:
     return {"map": mean_average_precision(D, labels), **verification_rates(d, same)}
 
 
-def engine_distances(fits: Sequence, method: str) -> DistancesTo:
-    """The engine's NMD between fits as a ``DistancesTo`` (None fits give NaN)."""
-    from engine.matching import match as engine_match
-
-    batched = getattr(engine_match, "nmd_against_many", None)
-
-    def distances_to(i: int, js: np.ndarray) -> np.ndarray:
-        out = np.full(len(js), np.nan)
-        target = fits[i]
-        if target is None:
-            return out
-        ok = [t for t, j in enumerate(js) if fits[j] is not None]
-        refs = [fits[js[t]] for t in ok]
-        if not refs:
-            return out
-        if batched is not None:
-            vals = batched(target, refs, method)
-        else:
-            vals = [engine_match.match_fits(r, target, method).nmd for r in refs]
-        out[ok] = np.asarray([float(v) for v in vals])
-        return out
-
-    return distances_to
-
-
 def _mode(progress) -> str | None:
     """``progress`` as a mode of engine.evaluation.parallel: True -> "bar", False -> None."""
     return "bar" if progress is True else (progress or None)
@@ -148,6 +123,7 @@ def _progress(it, progress, desc: str, total: int):
 
 @dataclass
 class FitOutcome:
+    """What ``fit_gallery`` made: a fit (or None) and cache key per image, the failures, the cache hits, seconds."""
     fits: list  # Fit or None per image
     keys: list[str]
     errors: dict[int, str] = field(default_factory=dict)

@@ -149,22 +149,26 @@ def html_table(head: Sequence[str], rows: Sequence[Sequence[str]], cls: str = ""
 
 
 def markdown_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table."""
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     return "\n".join(lines + ["| " + " | ".join(str(c) for c in r) + " |" for r in rows])
 
 
 def figure(src: str, caption: str) -> str:
+    """An HTML figure linking its image, with a caption."""
     return (f"<figure><a href='{html.escape(src)}'><img src='{html.escape(src)}' alt='{html.escape(caption)}'>"
             f"</a><figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
 def write_page(path: Path, title: str, body: str) -> None:
+    """Write one self-contained HTML page."""
     path.write_text(f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}"
                     f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>\n{body}\n"
                     "</body></html>\n", encoding="utf-8")
 
 
 def pct(x: float) -> str:
+    """``x`` as a percentage with one decimal."""
     return f"{100 * x:.1f}%"
 
 

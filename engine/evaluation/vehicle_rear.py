@@ -21,6 +21,7 @@ REAR_BOXES = {"car1_1.png": (10, 0, 490, 275), "car1_2.png": (15, 0, 483, 275), 
 
 @dataclass(frozen=True)
 class RearFrame:
+    """One vehicle-rear frame and the box drawn around the car."""
     name: str
     image: Path
     bbox: tuple[int, int, int, int]

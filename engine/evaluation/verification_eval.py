@@ -64,6 +64,7 @@ class PairSet:
 
     @property
     def counts(self) -> dict:
+        """Same and different pairs."""
         return {"same": int(self.same.sum()), "different": int((~self.same).sum())}
 
 

@@ -68,6 +68,7 @@ def _num(x, fmt=pct) -> str:
 
 
 def metric_rows(methods: Mapping[str, dict]) -> tuple[list[str], list[list[str]]]:
+    """Head and rows of the per-method metrics table."""
     head = ["method", "AUC", "EER", "TAR@FAR 1%", "TAR@FAR 0.1%", "ECE", "decision error", "error (decided)",
             "unsure"]
     rows = [[m, _num(v["auc"], lambda x: f"{x:.3f}"), _num(v["eer"]), _num(v["tar_at_far"]["0.01"]),
@@ -79,6 +80,7 @@ def metric_rows(methods: Mapping[str, dict]) -> tuple[list[str], list[list[str]]
 
 def write_verification_report(out_dir, gallery, result: dict, pairs, nmds: Mapping[str, np.ndarray],
                               probs: Mapping[str, np.ndarray | None], c_ref, c_tgt, calibration) -> Path:
+    """Write the verification report folder; return the path of its index.html."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     methods = list(nmds)

@@ -66,6 +66,7 @@ class TemplateById:
 
     @property
     def template(self) -> Template:
+        """The Template, stretched to ``height_scale``; looked up on first use."""
         if self._template is None:
             self._template = stretched(resolve_template(self.model), self.height_scale)
         return self._template
@@ -122,10 +123,12 @@ class Fit(TemplateById):
 
     @property
     def channels(self) -> int:
+        """Channels of the image fitted: 3 visible, 1 nir."""
         return int(len(self.albedo))
 
     @property
     def texel_map(self) -> TexelMap:
+        """The per-texel albedo map with its pixel counts."""
         return TexelMap(self.albedo_map, self.albedo_count)
 
     def comparable_albedo(self) -> np.ndarray:

@@ -81,6 +81,7 @@ class MatchResult:
 
     @property
     def common_pixels(self) -> int:
+        """Pixels compared (known in both the relit reference and the target)."""
         return int(self.mask.sum())
 
     def template_fields(self) -> dict:

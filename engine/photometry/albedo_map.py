@@ -39,6 +39,7 @@ class TexelMap:
 
     @property
     def known(self) -> np.ndarray:
+        """Texels at least one pixel saw."""
         return self.count > 0
 
     @property

@@ -132,6 +132,7 @@ class AlbedoEstimate:
 
     @property
     def inlier_fraction(self) -> float:
+        """The share of samples kept as inliers."""
         return float(self.inliers.mean()) if len(self.inliers) else 0.0
 
 

@@ -46,6 +46,7 @@ class ChamferScore:
 
     @property
     def robust(self) -> float:
+        """The robust distance: ``M2I_WEIGHT`` m2i plus the rest i2m."""
         return M2I_WEIGHT * self.m2i + (1.0 - M2I_WEIGHT) * self.i2m
 
     def scaled(self, s: float) -> ChamferScore:

@@ -59,6 +59,7 @@ def coarse_scores(lib: ViewLibrary, em: EdgeMap, box, jit: np.ndarray, views=Non
 
 @dataclass
 class Candidate:
+    """A template placed in the work frame: its pose, fine-level score and coarse m2i."""
     template: Template
     pose: Pose
     score: ChamferScore | None  # robust score at the fine level (None: not scored yet)
@@ -152,8 +153,10 @@ def views_near(azimuth: np.ndarray, elevation: np.ndarray, az: float, el: float)
 
 
 def angle_diff(a: float, b: float) -> float:
+    """Distance of two angles on the circle, degrees in [0, 180]."""
     return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 def angle_diff_many(a: np.ndarray, b: float) -> np.ndarray:
+    """``angle_diff`` of each of ``a`` against ``b``."""
     return np.abs((a - b + 180.0) % 360.0 - 180.0)

@@ -53,6 +53,7 @@ class EdgeMap:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(H, W) of the edge image."""
         return self.edges.shape
 
     @cached_property

@@ -65,6 +65,7 @@ class ViewLibrary:
 
     @property
     def n_views(self) -> int:
+        """Viewpoints in the library (azimuths x elevations)."""
         return int(len(self.azimuth))
 
 
@@ -79,6 +80,7 @@ class PlacedViews:
     target_offset: np.ndarray  # (V, 2) (target pixel - box centre) / box_size
 
     def pose_for_box(self, lib: ViewLibrary, view: int, centre_uv, size_px: float, K: Intrinsics) -> Pose:
+        """The pose that puts library ``view`` at ``centre_uv`` with the box ``size_px`` across."""
         d = float(self.distance[view]) * float(self.box_size[view]) / max(float(size_px), 1e-6)
         tgt_uv = np.asarray(centre_uv, float) + float(size_px) * self.target_offset[view]
         return aimed_pose(float(lib.azimuth[view]), float(lib.elevation[view]), d, lib.target, K, tgt_uv)

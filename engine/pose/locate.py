@@ -41,6 +41,7 @@ FINE_KEEP = 40  # placements re-scored on the fine level
 
 @dataclass
 class LocatedBox:
+    """A candidate vehicle box without a caller's box: its score, template and azimuth."""
     bbox: tuple[float, float, float, float]  # [x, y, w, h] in the caller's pixels
     score: float  # truncated oriented m2i / tau (0 perfect, 1 nothing fits)
     template: str
@@ -143,6 +144,7 @@ def locate_vehicle(image: np.ndarray, templates: list[Template], max_candidates:
 
 
 def box_iou(a, b) -> float:
+    """Intersection over union of two [x, y, w, h] boxes."""
     ax1, ay1 = a[0] + a[2], a[1] + a[3]
     bx1, by1 = b[0] + b[2], b[1] + b[3]
     iw = max(0.0, min(ax1, bx1) - max(a[0], b[0]))

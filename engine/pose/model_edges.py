@@ -47,6 +47,7 @@ class ModelEdges:
 
     @property
     def n_points(self) -> int:
+        """Sampled model edge points."""
         return int(len(self.points))
 
     def candidates(self, camera_center: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ class PoseScorer:
         self.region = region  # i2m region in this level's px (None: the projected box)
 
     def visible(self, pose: Pose) -> np.ndarray:
+        """Indices of the model edge points visible at ``pose`` (depth test at reduced size)."""
         from engine.render.renderer import get_renderer
 
         # Visibility at reduced size: occlusion is a coarse property.
@@ -54,6 +55,7 @@ class PoseScorer:
         return d.mean(-1)
 
     def full(self, pose: Pose, idx: np.ndarray | None = None) -> ChamferScore:
+        """The chamfer score of ``pose`` over the points ``idx`` (default: those visible)."""
         if idx is None:
             idx = self.visible(pose)
         if len(idx) == 0:

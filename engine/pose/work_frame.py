@@ -72,6 +72,7 @@ class WorkFrame:
 
     @property
     def fine(self) -> tuple[EdgeMap, Intrinsics, float]:
+        """The finest pyramid level: (edge map, intrinsics, tau)."""
         return self.levels[-1]
 
 
@@ -187,5 +188,6 @@ def _mark_unseen(em: EdgeMap, seen: np.ndarray, cost: float) -> None:
 
 
 def grow_box(box, frac):
+    """``box`` [x, y, w, h] grown by ``frac`` of its size on every side."""
     x, y, w, h = box
     return (x - frac * w, y - frac * h, w * (1 + 2 * frac), h * (1 + 2 * frac))

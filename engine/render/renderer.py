@@ -82,10 +82,12 @@ class RenderOutput:
 
     @property
     def mask(self) -> np.ndarray:
+        """Pixels the mesh covers."""
         return self.tri >= 0
 
     @cached_property
     def edges(self) -> np.ndarray:
+        """Silhouette, crease and part-boundary pixels (``geometric_edges``)."""
         return geometric_edges(self.normals, self.depth, self.part, self.tri >= 0)
 
     @property
@@ -278,6 +280,7 @@ class Renderer:
         )
 
     def close(self) -> None:
+        """Release the GL context and its thread."""
         self._gl.close()
 
 

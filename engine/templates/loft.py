@@ -68,10 +68,12 @@ class Loft:
 
     # ---- profile functions -------------------------------------------------------------
     def z_top(self, x):
+        """Height of the roof line at ``x``."""
         p = np.asarray(self.top, float)
         return np.interp(x, p[::-1, 0], p[::-1, 1])
 
     def z_bottom(self, x):
+        """Height of the underside at ``x`` (wheel arches cut in)."""
         p = np.asarray(self.bottom, float)
         z = np.interp(x, p[::-1, 0], p[::-1, 1])
         for xa, r in self.arches:
@@ -82,6 +84,7 @@ class Loft:
         return z
 
     def z_shoulder(self, x):
+        """Height of the belt line at ``x`` (below the roof by ``min_upper`` without one)."""
         zt = self.z_top(x)
         if self.belt is None:
             return zt - self.min_upper
@@ -241,6 +244,7 @@ def _merge_close(xs: np.ndarray, tol: float, keep=frozenset()) -> np.ndarray:
 
 
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
+    """Signed volume of a closed triangle mesh (positive for outward faces)."""
     v = V[F]
     return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
 
