@@ -75,30 +75,7 @@ function esc(text) {
   return String(text).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 }
 
-const UNSURE_FIT = 0.5; // below this confidence the viewer asks for a box
-
-function fitSummary(title, fit) {
-  const p = fit.pose;
-  const conf = typeof fit.confidence === "number" ? fit.confidence : null;
-  const sure = conf === null ? "" : `, confidence ${Math.round(100 * conf)} %`;
-  const warn = conf !== null && conf < UNSURE_FIT
-    ? ` <span class="unsure">Uncertain fit: draw the vehicle's box on the ${esc(title.toLowerCase())} image and try again.</span>`
-    : "";
-  // Without a box the search reports every vehicle it saw (the fitted one first).
-  const others = (fit.candidates || []).slice(1);
-  const seen = others.length
-    ? ` <span class="candidates">Also seen: ${others.map((c) => `${esc(c.model)} at ${c.bbox.map((v) => Math.round(v)).join(",")}`).join("; ")}` +
-      ` (draw its box to fit another one).</span>`
-    : "";
-  // The adapted shape: the template stretched in height when that fitted better.
-  const h = fit.shape && fit.shape.params ? fit.shape.params.height_scale : 1;
-  const dims = fit.shape && fit.shape.dimensions_m ? fit.shape.dimensions_m.map((v) => v.toFixed(2)).join(" × ") : "";
-  const shape = h && Math.abs(h - 1) > 1e-6
-    ? ` <span class="shape">(${h.toFixed(1)}× its height: ${dims} m)</span>` : "";
-  return `<b>${title}</b>: model <b>${esc(fit.model)}</b>${shape}, azimuth ${p.azimuth_deg.toFixed(0)}°, ` +
-    `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, albedo ${swatch(fit.albedo)} ` +
-    `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${warn}${seen}`;
-}
+// fitSummary, fitWarning, showParts, the confidence floor: static/advice.js.
 
 // Show the first chosen file in `img` (and its .boxdraw block: box overlay, hint, Clear button).
 function previewOnChange(input, img) {
@@ -115,21 +92,20 @@ function previewOnChange(input, img) {
 // ---------------------------------------------------------------- decisions
 
 const VERDICT = { same: "Same vehicle", different: "Different vehicles", unsure: "Unsure" };
-const PART_LABEL = { body: "body", roof: "roof", bonnet_boot: "bonnet / boot", sides: "sides",
-  ends: "front and rear", glass_wheels_lights: "glass, wheels, lights" };
-
 function fmtP(p) {
   return p === null || p === undefined ? "n/a" : p.toFixed(3);
 }
 
 // Why the answer is what it is, in one or two sentences.
 function whyText(m) {
-  const confs = [["reference", m.reference.confidence], ["target", m.target.confidence]]
-    .filter(([, c]) => typeof c === "number" && c < UNSURE_FIT).map(([w]) => w);
+  const confs = [["reference", m.reference], ["target", m.target]]
+    .filter(([, f]) => typeof f.confidence === "number" && f.confidence < fitFloor(f)).map(([w]) => w);
   const parts = [];
   if (m.nmd === null) parts.push("The two views share too few pixels to compare.");
   if (m.decision === "unsure" && confs.length) {
-    parts.push(`The fit of the ${confs.join(" and the ")} is uncertain, so the NMD says little; draw the vehicle's box and try again.`);
+    const noBox = confs.filter((w) => !m.boxes[w]);
+    parts.push(`The fit of the ${confs.join(" and the ")} is uncertain, so the NMD says little` +
+      (noBox.length ? `; draw the vehicle's box on the ${noBox.join(" and the ")} and try again.` : " (with the box given: check the overlays)."));
   } else if (m.decision === "unsure") {
     parts.push("The NMD lies between what same and different vehicles usually give.");
   }
@@ -137,23 +113,9 @@ function whyText(m) {
   if (worst && !(m.residuals.regions[worst] && typeof m.residuals.regions[worst].value === "number")) return parts.join(" ");
   if (worst) {
     const r = m.residuals.regions[worst];
-    parts.push(`They differ most at the ${PART_LABEL[worst] || worst} (${r.value.toFixed(2)}; the whole body ${fmtNmd(m.residuals.regions.body.value)}).`);
+    parts.push(`They differ most at the ${PART_LABEL[worst] || worst} (${r.value.toFixed(2)}).`);
   }
   return parts.join(" ");
-}
-
-function showParts(table, residuals) {
-  const body = $("tbody", table);
-  body.replaceChildren();
-  if (!residuals) { table.hidden = true; return; }
-  table.hidden = false;
-  for (const [name, r] of Object.entries(residuals.regions)) {
-    const tr = document.createElement("tr");
-    if (name === residuals.most_different) tr.classList.add("worst");
-    tr.innerHTML = `<td></td><td class="num">${fmtNmd(r.value)}</td><td class="num">${Math.round(100 * r.share)} %</td>`;
-    tr.firstElementChild.textContent = PART_LABEL[name] || name;
-    body.appendChild(tr);
-  }
 }
 
 // ---------------------------------------------------------------- tabs
@@ -171,11 +133,10 @@ function showTab(name) {
 async function onMatch(ev) {
   ev.preventDefault();
   const form = ev.target;
-  const fd = new FormData(form);
-  setStatus("Fitting both images and relighting the reference…");
-  const res = await busy($("#match-button"), "Matching…", () => api("POST", "/v1/match", fd));
-  if (!res) return;
-  const m = res.data;
+  const m = await postForm(form, "/v1/match", $("#match-button"), "Matching…",
+    "Fitting both images and relighting the reference…");
+  if (!m) return;
+  m.boxes = { reference: boxGiven(form, "reference_bbox"), target: boxGiven(form, "target_bbox") };
   $("#match-result").hidden = false;
   const verdict = VERDICT[m.decision] || ""; // an answer without a decision (older server): NMD only
   $("#match-verdict").hidden = !verdict;
@@ -201,8 +162,8 @@ async function onMatch(ev) {
   $("#match-tgt-rerendered").src = m.previews.target_rerendered;
   $("#match-ref-overlay").src = m.previews.reference_overlay || "";
   $("#match-tgt-overlay").src = m.previews.target_overlay || "";
-  $("#match-ref-fit").innerHTML = fitSummary("Reference", m.reference);
-  $("#match-tgt-fit").innerHTML = fitSummary("Target", m.target);
+  $("#match-ref-fit").innerHTML = fitSummary("Reference", m.reference, m.boxes.reference);
+  $("#match-tgt-fit").innerHTML = fitSummary("Target", m.target, m.boxes.target);
   setStatus(verdict ? `Matched: ${verdict.toLowerCase()} (p_same ${fmtP(m.p_same)}, NMD ${fmtNmd(m.nmd)}).`
     : `Matched: NMD ${fmtNmd(m.nmd)} (lower means more alike).`, "ok");
 }
@@ -355,50 +316,7 @@ async function enroll(ev, g, node) {
   }
 }
 
-// ---------------------------------------------------------------- recognize
-
-async function onRecognize(ev) {
-  ev.preventDefault();
-  const fd = new FormData(ev.target);
-  setStatus("Fitting the probe and comparing it with every enrolled image…");
-  const res = await busy($("#recognize-button"), "Recognizing…", () => api("POST", "/v1/recognize", fd));
-  if (!res) return;
-  const r = res.data;
-  $("#recognize-result").hidden = false;
-  $("#recognize-summary").innerHTML = `${fitSummary("Probe", r.probe)}. Compared with ${r.compared} enrolled ` +
-    `image${r.compared === 1 ? "" : "s"} in ${r.timings_ms.rank.toFixed(0)} ms.`;
-  const os = r.open_set;
-  const osEl = $("#recognize-openset");
-  if (os) {
-    const name = os.gallery_name ? `“${os.gallery_name}”` : "no gallery";
-    osEl.className = `verdict ${os.enrolled ? "same" : os.decision === "unsure" ? "unsure" : "different"}`;
-    osEl.textContent = os.enrolled
-      ? `Enrolled: this is ${name} (p_same ${fmtP(os.p_same)}).`
-      : os.decision === "unsure"
-        ? `Not enrolled, as far as we can tell: even the best gallery, ${name}, is not a confident match (p_same ${fmtP(os.p_same)}). The nearest galleries are listed below.`
-        : `Not enrolled: even the best gallery, ${name}, is a different vehicle (p_same ${fmtP(os.p_same)}). The nearest galleries are listed below.`;
-  } else {
-    osEl.textContent = "";
-  }
-  const list = $("#recognize-list");
-  list.replaceChildren();
-  r.matches.forEach((m, i) => {
-    const li = document.createElement("li");
-    if (i === 0) li.classList.add("best");
-    li.innerHTML = `<span class="rank">${i + 1}</span>
-      <div class="who"><b></b><span class="muted">NMD ${fmtNmd(m.nmd)}, p_same ${fmtP(m.p_same)}</span><div class="bar"><div class="bar-fill"></div></div></div>
-      <img class="thumb-img" alt="best enrolled image">
-      <img class="relit" alt="enrolled image relit in the probe's pose">`;
-    $(".who b", li).textContent = m.gallery_name;
-    paintBar($(".bar-fill", li), m.nmd);
-    $(".thumb-img", li).src = `/v1/images/${m.image_id}/thumbnail.png`;
-    const relit = $(".relit", li);
-    if (m.previews.relit) relit.src = m.previews.relit; else relit.remove();
-    list.appendChild(li);
-  });
-  const enrolled = !os || os.enrolled ? "" : " Not enrolled.";
-  setStatus(r.matches.length ? `Best match: “${r.matches[0].gallery_name}” (NMD ${fmtNmd(r.matches[0].nmd)}).${enrolled}` : "No comparable gallery.", "ok");
-}
+// Recognize: static/recognize.js (onRecognize).
 
 // ---------------------------------------------------------------- start
 

@@ -117,8 +117,8 @@ def _heat_colour(x: np.ndarray) -> np.ndarray:
 
 def preview_residual(result: MatchResult, target: Fit, residuals: dict) -> np.ndarray:
     """The relit reference (``preview_relit``) with each region of the common pixels coloured
-    by its value (blue 0 to red ``HEAT_MAX`` and above), half transparent, the region where the
-    two differ most outlined in white; RGB at the target's crop resolution."""
+    by its value (blue 0 to red ``HEAT_MAX`` and above, opaque: the legend's colours), the region
+    where the two differ most outlined in white; RGB at the target's crop resolution."""
     base = preview_relit(result, target).astype(np.float32)
     r, codes = residuals["map"], residuals["codes"]
     ok = np.isfinite(r)
@@ -131,9 +131,10 @@ def preview_residual(result: MatchResult, target: Fit, residuals: dict) -> np.nd
             continue
         heat[sel] = _heat_colour(np.array([val / HEAT_MAX]))[0]
         shown |= sel
-    lum = base.mean(axis=-1, keepdims=True)
+    # Each part in its heat colour exactly (no blend with the grey relit image, which turned the
+    # scale into greys and olives): the viewer's legend and part chips draw these same colours.
     out = base.copy()
-    out[shown] = 0.4 * lum[shown] + 0.6 * heat[shown]
+    out[shown] = heat[shown]
     worst = residuals.get("most_different")
     if worst is not None:
         import cv2

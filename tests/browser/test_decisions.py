@@ -47,7 +47,7 @@ def test_same_and_different_verdicts_with_p_same_and_heat_map(page, photos):
     same = _match(page, photos["red_a"], photos["red_probe"])
     assert same["decision"] == "Same vehicle" and "same" in same["verdict_class"]
     assert same["p_same"] >= 0.9
-    assert same["parts"] == 6 and same["worst"] == 1
+    assert same["parts"] == 5 and same["worst"] == 1  # the disjoint parts (body is their union)
     screenshot(page, "decision-same")
     diff = _match(page, photos["red_a"], photos["blue_a"])
     assert diff["decision"] == "Different vehicles" and "different" in diff["verdict_class"]
@@ -57,6 +57,16 @@ def test_same_and_different_verdicts_with_p_same_and_heat_map(page, photos):
     for sel in ("#match-relit", "#match-tgt-rerendered", "#match-ref-overlay", "#match-tgt-overlay"):
         page.wait_for_function(f"document.querySelector('{sel}').naturalWidth > 32")
     assert "/previews/" in page.get_attribute("#match-residual", "src")
+    # The legend tells the truth: each scored part's chip colour is drawn in the heat map.
+    chips = page.eval_on_selector_all("#match-parts .chip", "els => els.map(e => getComputedStyle(e).backgroundColor)")
+    assert chips
+    drawn = page.evaluate("""cols => { const i = document.querySelector('#match-residual');
+      const c = document.createElement('canvas'); c.width = i.naturalWidth; c.height = i.naturalHeight;
+      const g = c.getContext('2d'); g.drawImage(i, 0, 0); const d = g.getImageData(0, 0, c.width, c.height).data;
+      return cols.map(col => { const [r, gg, b] = col.match(/\\d+/g).map(Number); let n = 0;
+        for (let k = 0; k < d.length; k += 4) if (Math.abs(d[k] - r) <= 2 && Math.abs(d[k + 1] - gg) <= 2
+          && Math.abs(d[k + 2] - b) <= 2) n++; return n; }); }""", chips)
+    assert all(n > 0 for n in drawn), (chips, drawn)
     assert "p_same" in page.text_content("#status")
     screenshot(page, "decision-different")
 

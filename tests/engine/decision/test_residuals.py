@@ -92,3 +92,27 @@ def test_the_heat_map_is_red_where_the_roof_differs(fits):
     ok = np.isfinite(out["map"])
     redness = img[..., 0] - img[..., 2]
     assert redness[roof & ok].mean() > redness[sides & ok].mean() + 0.1
+
+
+def test_the_heat_map_draws_each_part_in_its_legend_colour(fits):
+    """The viewer's legend and part chips draw _heat_colour(value / HEAT_MAX): the map must show
+    exactly those colours on the scored parts (no blend that turns them grey or olive)."""
+    from engine.decision.residuals import HEAT_MAX, _heat_colour
+
+    ref, tgt = fits["red_a"], fits["white_roof"]
+    res = match_fits(ref, tgt)
+    out = part_residuals(res, ref, tgt)
+    img = preview_residual(res, tgt, out)
+    ok = np.isfinite(out["map"])
+    checked = 0
+    for name in LEAF_REGIONS:
+        val = out["regions"][name]["value"]
+        sel = ok & (out["codes"] == LEAF_REGIONS.index(name))
+        if val is None or not sel.any():
+            continue
+        want = _heat_colour(np.array([val / HEAT_MAX]))[0]
+        near = np.abs(img[sel] - want).max(axis=-1) < 1e-6
+        outline = (img[sel] == 1.0).all(axis=-1)  # the white outline of the worst part
+        assert (near | outline).all() and near.mean() > 0.5, (name, near.mean())
+        checked += 1
+    assert checked >= 3
