@@ -327,16 +327,18 @@ function init() {
   document.querySelectorAll(".tab[data-tab]").forEach((t) => t.addEventListener("click", () => showTab(t.dataset.tab)));
   for (const [file, preview, box] of [["#match-reference", "#match-reference-preview", "[name=reference_bbox]"],
     ["#match-target", "#match-target-preview", "[name=target_bbox]"],
-    ["#recognize-probe", "#recognize-probe-preview", "#recognize-form [name=bbox]"]]) {
+    ["#recognize-probe", "#recognize-probe-preview", "#recognize-form [name=bbox]"],
+    ["#fit-image", "#fit-image-preview", "#fit-bbox"]]) {
     previewOnChange($(file), $(preview));
     attachBoxDrawing($(preview), $(box));
   }
   $("#match-form").addEventListener("submit", onMatch);
   $("#gallery-form").addEventListener("submit", createGallery);
   $("#recognize-form").addEventListener("submit", onRecognize);
+  $("#fit-form").addEventListener("submit", onFit); // static/fit.js
   const fromHash = () => {
     const name = location.hash.slice(1);
-    showTab(["match", "galleries", "recognize", "reports"].includes(name) ? name : "match");
+    showTab(["match", "fit", "galleries", "recognize", "reports"].includes(name) ? name : "match");
   };
   window.addEventListener("hashchange", fromHash);
   fromHash();
