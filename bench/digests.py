@@ -3,7 +3,7 @@
     .venv/bin/python bench/digests.py [--json OUT]
 
 Fits (the service's default path, ``app.services.fitting.fit_upload`` with default Settings and
-``with_views=True`` as match and enrollment call it: template views on, adapted shape off):
+``template_views=True`` as match and enrollment call it: template views on, adapted shape off):
 two apollo-dev/galleries images with their boxes.json box, one apollo-dev/pose image with its
 manifest box and intrinsics, one cycles-dev/galleries image with its manifest box, and one
 apollo-dev/galleries image without a box (the vehicle located). Each prints the sha256 of its
@@ -71,7 +71,7 @@ def main() -> None:
     out = {}
     for name, path, fields in cases():
         upload = check_upload(path.read_bytes(), path.name, settings.max_pixels)
-        fit, _ = fit_upload(upload, FitOptions(**fields), settings, with_views=True)
+        fit, _ = fit_upload(upload, FitOptions(**fields), settings, template_views=True)
         h = hashlib.sha256(_digest(_strip_timings(fit_json(fit))).encode())
         for f in (fit, *fit.template_views.values()):  # and the maps a match compares
             h.update(f.comparable_albedo().tobytes())

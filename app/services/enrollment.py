@@ -79,7 +79,7 @@ def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> d
     ``{"id", "fit"}``."""
     prepared = prepare_upload(upload, opts, services.settings)
     with services.fit_gate.slot():
-        fit, image = fit_prepared(prepared, services.settings, with_views=True)
+        fit, image = fit_prepared(prepared, services.settings, template_views=True)
     row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")
     try:
@@ -180,7 +180,7 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
         try:
             upload = check_upload(data, filename, services.settings.max_pixels)
             opts = FitOptions(**options)
-            fit, image = fit_upload(upload, opts, services.settings, with_views=True)
+            fit, image = fit_upload(upload, opts, services.settings, template_views=True)
             row = _image_row(gallery_id, upload, fit, image, services.settings)
             row.job_id, row.job_position = job_id, position
         except VmatchError as exc:

@@ -85,23 +85,23 @@ def prepare_upload(upload: Upload, opts: FitOptions, settings) -> PreparedImage:
     return PreparedImage(upload, opts, image, s)
 
 
-def fit_prepared(p: PreparedImage, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
+def fit_prepared(p: PreparedImage, settings, template_views: bool = False) -> tuple[Fit, np.ndarray]:
     """Fit a prepared upload with the service's recipe (``fit_recipe(settings)``); returns (fit,
-    decoded image). ``with_views`` False leaves the template views out even when the settings
+    decoded image). ``template_views`` False leaves the template views out even when the settings
     ask for them (a probe gets them later, only when the enrolled fits have them: ``add_views``).
     A reduced image is fitted in its own frame and the fit told in the file's pixels."""
     opts, s = p.opts, p.scale
     W, H = p.upload.info.width, p.upload.info.height
-    recipe = fit_recipe(settings) if with_views else fit_recipe(settings).without_views()
+    recipe = fit_recipe(settings) if template_views else fit_recipe(settings).without_views()
     fit = recipe.fit(p.image, opts.spectrum, bbox=box_into(_blank(opts.bbox), s),
                      intrinsics=intrinsics_into(_blank(opts.intrinsics), s, W, H),
                      model=_blank(opts.model), pose=_blank(opts.pose))
     return fit_out_of(fit, s, W, H), p.image
 
 
-def fit_upload(upload: Upload, opts: FitOptions, settings, with_views: bool = False) -> tuple[Fit, np.ndarray]:
+def fit_upload(upload: Upload, opts: FitOptions, settings, template_views: bool = False) -> tuple[Fit, np.ndarray]:
     """``prepare_upload`` then ``fit_prepared``: decode, check and fit one upload."""
-    return fit_prepared(prepare_upload(upload, opts, settings), settings, with_views)
+    return fit_prepared(prepare_upload(upload, opts, settings), settings, template_views)
 
 
 def add_views(recipe, image: np.ndarray, fit: Fit) -> Fit:

@@ -67,8 +67,8 @@ def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOpti
 
 
 def _match_prepared(services, ref_p: PreparedImage, tgt_p: PreparedImage, ref_opts: FitOptions, method: str) -> dict:
-    ref_fit, ref_img = fit_prepared(ref_p, services.settings, with_views=True)
-    tgt_fit, tgt_img = fit_prepared(tgt_p, services.settings, with_views=True)
+    ref_fit, ref_img = fit_prepared(ref_p, services.settings, template_views=True)
+    tgt_fit, tgt_img = fit_prepared(tgt_p, services.settings, template_views=True)
     res = match_fits(ref_fit, tgt_fit, method=method)
     cal = services.calibrations.get(ref_opts.spectrum)
     answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)

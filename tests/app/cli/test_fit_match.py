@@ -76,9 +76,9 @@ def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_p
 
 
 @pytest.mark.slow
-def test_fit_adapt_shape_finds_the_height(scene):
+def test_fit_adapted_shape_finds_the_height(scene):
     d, poses = scene
-    r = vmatch("fit", d / "tall.png", "--model", "sedan", "--bbox", poses["tall_bbox"], "--adapt-shape")
+    r = vmatch("fit", d / "tall.png", "--model", "sedan", "--bbox", poses["tall_bbox"], "--adapted-shape")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["shape"]["params"]["height_scale"] == 1.4
 
