@@ -80,6 +80,10 @@ class TunnelService:
         self._matchers: dict[str, dict[str, PairMatcher]] = {}
         self._cams: dict[str, list[TunnelCamera]] = {}
         self.versions: dict[str, int] = {}  # bumped when a tunnel gets new matches or events
+        # The largest sequence number the database can hold: a cursor past it is clamped (no row
+        # is newer), so 2^63 - 1 answers [] on PostgreSQL's 32-bit serial columns too, not 500.
+        bind = sessions.kw.get("bind")
+        self.max_seq = 2**31 - 1 if bind is not None and bind.dialect.name == "postgresql" else 2**63 - 1
 
     # -- tunnels --------------------------------------------------------------------------
     def create(self, name: str, cameras: list[tuple[str, float]], options: dict) -> dict:
@@ -293,6 +297,7 @@ class TunnelService:
 
     # -- reading ----------------------------------------------------------------------------
     def matches(self, tunnel_id: str, since: int = 0, limit: int = 1000, unmatched: bool = False) -> list[dict]:
+        since = min(since, self.max_seq)
         with self.sessions() as s:
             self._tunnel(s, tunnel_id)
             q = select(TunnelMatch).where(TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.seq > since)
@@ -301,6 +306,7 @@ class TunnelService:
             return [match_json(m) for m in s.scalars(q.order_by(TunnelMatch.seq).limit(limit))]
 
     def events(self, tunnel_id: str, since: int = 0, limit: int = 1000) -> list[dict]:
+        since = min(since, self.max_seq)
         with self.sessions() as s:
             self._tunnel(s, tunnel_id)
             rows = s.execute(select(TunnelEvent.seq, TunnelEvent.camera, TunnelEvent.label, TunnelEvent.t,
