@@ -206,12 +206,22 @@ class EnrolledImage(BaseModel):
     fit: FitOut
 
 
+class RefusedImage(BaseModel):
+    index: int = Field(..., description="the part's position among the request's images (from 0)")
+    filename: str
+    detail: str = Field(..., description="why it was refused, a sentence")
+
+
 class EnrollResponse(BaseModel):
     images: list[EnrolledImage]
+    refused: list[RefusedImage] = Field(default_factory=list, description="images of a mixed batch that were not "
+                                        "images vmatch can read (the others were enrolled)")
 
 
 class JobAccepted(BaseModel):
     job: str = Field(..., description="id to poll at /v1/jobs/{id}")
+    refused: list[RefusedImage] = Field(default_factory=list, description="images of the batch refused before the "
+                                        "job started (unreadable); the job enrols the others")
 
 
 class JobOut(BaseModel):

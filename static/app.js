@@ -192,9 +192,7 @@ function galleryCard(g) {
   showCount(node, g.image_count);
   $(".g-delete", node).addEventListener("click", () => deleteGallery(g));
   $(".enroll", node).addEventListener("submit", (ev) => enroll(ev, g, node));
-  const files = $(".enroll input[type=file]", node), preview = $(".enroll-preview", node);
-  previewOnChange(files, preview);
-  attachBoxDrawing(preview, $(".enroll input.bbox", node));
+  enrolPreviews(node); // static/enrol.js: one preview and one box per chosen file
   loadThumbs(g, node);
   return node;
 }
@@ -219,27 +217,16 @@ async function loadThumbs(g, node) {
   const box = $(".thumbs", node);
   try {
     const res = await api("GET", `/v1/galleries/${g.id}/images`);
+    await confidenceFloor(g.spectrum); // the flag on low-confidence fits
     box.replaceChildren();
     for (const img of res.data) {
-      const wrap = document.createElement("div");
-      wrap.className = "thumb";
-      const el = document.createElement("img");
-      el.src = img.thumbnail;
-      el.alt = img.filename;
-      el.title = `${img.filename}: ${img.fit.model}, azimuth ${img.fit.pose.azimuth_deg.toFixed(0)}°`;
-      const del = document.createElement("button");
-      del.type = "button";
-      del.textContent = "×";
-      del.title = "Remove this image";
-      del.addEventListener("click", async () => {
+      box.appendChild(enrolledThumb(img, async () => {
         try {
           await api("DELETE", `/v1/images/${img.id}`);
           setStatus(`Removed ${img.filename}.`, "ok");
           refreshCard(g, node);
         } catch (e) { setStatus(e.message, "error"); }
-      });
-      wrap.append(el, del);
-      box.appendChild(wrap);
+      }));
     }
   } catch (e) {
     setStatus(e.message, "error");
@@ -276,8 +263,10 @@ async function enroll(ev, g, node) {
   if (!input.files.length) { setStatus("Choose one or more images to enroll first.", "error"); return; }
   const fd = new FormData();
   for (const f of input.files) fd.append("image", f, f.name);
-  const box = $("input.bbox", ev.target).value.trim();
-  if (box) fd.append("bbox", box);
+  for (const b of enrolBoxes(node, input.files.length)) fd.append("bbox", b);
+  await confidenceFloor(g.spectrum);
+  const started = Date.now();
+  let refused = [];
   const bar = $(".g-progress", node);
   const text = $(".g-progress-text", node);
   bar.hidden = false;
@@ -288,21 +277,26 @@ async function enroll(ev, g, node) {
   const button = $("button[type=submit]", ev.target);
   const ok = await busy(button, "Enrolling…", async () => {
     const res = await api("POST", `/v1/galleries/${g.id}/images`, fd);
+    refused = res.data.refused || []; // a mixed batch: the unreadable files, with their reasons
+    const total = input.files.length;
     if (res.status === 202) {
       for (;;) {
         const job = (await api("GET", `/v1/jobs/${res.data.job}`)).data;
-        bar.value = job.done;
-        text.textContent = `fitted ${job.done} of ${job.total}`;
+        bar.value = job.done + refused.length;
+        const left = job.done ? Math.round(((Date.now() - started) / 1000 / job.done) * (job.total - job.done)) : null;
+        text.textContent = `fitted ${job.done} of ${job.total}` + (left && job.done < job.total ? `, about ${left} s left` : "");
         if (job.state === "done" || job.state === "failed") {
-          const errors = (job.result && job.result.errors) || [];
+          const problems = [...refused, ...((job.result && job.result.errors) || [])];
+          showRefused(node, problems);
           if (job.state === "failed") throw new Error(job.error);
-          return errors.length ? `Enrolled ${job.total - errors.length} of ${job.total}; ${errors[0].filename}: ${errors[0].detail}` : `Enrolled ${job.total} images.`;
+          return enrolOutcome(total, job.total - problems.length + refused.length, problems);
         }
         await sleep(300);
       }
     }
     bar.value = bar.max;
-    return "Enrolled 1 image.";
+    showRefused(node, refused);
+    return enrolOutcome(total, 1, refused);
   });
   bar.hidden = true;
   // The error is written on the card too, where the user is looking (the card may be far below the status line).

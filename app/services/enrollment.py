@@ -43,11 +43,16 @@ class EnrollOptions:
     @classmethod
     def build(cls, gallery: Gallery, uploads: list[Upload], *, bboxes: list[str] | None, spectrum: str | None,
               intrinsics: str | None, model: str | None, pose: str | None) -> EnrollOptions:
-        """Per-image fit options; one bbox serves every image, else one per image in order."""
+        """Per-image fit options; one bbox serves every image, else one per image in order (a
+        blank one in that list: that image is fitted without a box)."""
         if spectrum is not None and spectrum != gallery.spectrum:
             raise InputError(f"gallery {gallery.name!r} holds {gallery.spectrum} images; "
                              f"a {spectrum} image cannot be enrolled in it")
-        boxes = [b for b in (bboxes or []) if b is not None and b.strip()]
+        given = list(bboxes or [])
+        if len(uploads) > 1 and len(given) == len(uploads):  # one per image: a blank one means "no box"
+            boxes: list[str | None] = [b if b is not None and b.strip() else None for b in given]
+        else:
+            boxes = [b for b in given if b is not None and b.strip()]
         if len(boxes) not in (0, 1, len(uploads)):
             raise InputError(f"send one bbox for all images or one per image: got {len(boxes)} "
                              f"for {len(uploads)} images")

@@ -208,6 +208,33 @@ def read_upload(file, max_pixels: int, label: str = "image") -> Upload:
     return check_upload(data, getattr(file, "filename", None), max_pixels, label)
 
 
+def read_some_uploads(files, settings, label: str = "image",
+                      max_count: int = 64) -> tuple[list[Upload], list[int], list[dict]]:
+    """A mixed batch: (the readable uploads, their indices, the refused as ``{"index", "filename",
+    "detail"}``). When none is readable the first problem is raised (InputError), as
+    ``read_uploads`` does."""
+    files = list(files or [])
+    if not files:
+        raise InputError(f"send at least one '{label}' part")
+    if len(files) > max_count:
+        raise InputError(f"at most {max_count} images per request, got {len(files)}")
+    good: list[Upload] = []
+    kept: list[int] = []
+    refused: list[dict] = []
+    first: InputError | None = None
+    for i, f in enumerate(files):
+        try:
+            good.append(read_upload(f, settings.max_pixels, label))
+            kept.append(i)
+        except InputError as exc:
+            first = first or exc
+            refused.append({"index": i, "filename": str(getattr(f, "filename", None) or label)[:80],
+                            "detail": str(exc)})
+    if not good and first is not None:
+        raise first
+    return good, kept, refused
+
+
 def read_uploads(files, settings, label: str = "image", max_count: int = 64) -> list[Upload]:
     """All image parts of a request, each checked; InputError names the first bad one."""
     files = list(files or [])

@@ -179,11 +179,12 @@ def test_drag_on_enrolment_preview_and_the_box_is_sent(page, images):
     card = page.locator(".gallery", has=page.locator(".g-name", has_text="Box test"))
     card.wait_for()
     card.locator("input[type=file]").set_input_files([images["big"], images["small"]])
-    img = card.locator(".enroll-preview")
+    assert card.locator(".enroll-preview").count() == 2  # one preview (and one box) per file
+    img = card.locator(".enroll-preview").first
     g = _geometry(page, img)
     assert (g["nw"], g["nh"]) == (W, H)  # the first selected file
     want = _drag(page, img, (0.2, 0.3), (0.8, 0.7))
-    got = _box(card.locator("input.bbox").input_value())
+    got = _box(card.locator(".per-box").first.input_value())
     _assert_close(got, want)
     _assert_close(_overlay_in_pixels(page, img), got)
     screenshot(page, "box-enroll")
@@ -203,13 +204,17 @@ def test_drag_on_enrolment_preview_and_the_box_is_sent(page, images):
     card.locator("button[type=submit]").click()
     _wait_status(page, "Enrolled 2", timeout_ms=20_000)
     assert len(sent) == 1
+    # One box per image, in order: the drawn one, then a blank one (the second image: no box).
     assert b'name="bbox"\r\n\r\n' + ",".join(map(str, got)).encode() + b"\r\n" in sent[0]
+    assert b'name="bbox"\r\n\r\n\r\n' in sent[0] and sent[0].count(b'name="bbox"') == 2
     assert sent[0].count(b'name="image"') == 2
-    assert card.locator(".boxdraw").is_hidden()  # files enrolled: the preview goes
+    assert card.locator(".enroll-preview").count() == 0  # files enrolled: the previews go
 
     card.locator("input[type=file]").set_input_files([images["small"]])
+    _drag(page, card.locator(".enroll-preview").first, (0.2, 0.3), (0.8, 0.7))
+    assert card.locator(".per-box").first.input_value() != ""
     card.locator(".box-clear").click()
-    assert card.locator("input.bbox").input_value() == ""
+    assert card.locator(".per-box").first.input_value() == ""
 
 
 def test_match_sends_the_dragged_box(page, images):

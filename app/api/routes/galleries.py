@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse
 from app.api.deps import ApiKeyDep, ServicesDep, SessionDep
 from app.schemas import EnrollResponse, GalleryCreate, GalleryOut, ImageOut, JobAccepted, Spectrum, error_responses
 from app.services import enrollment, galleries
-from app.services.uploads import read_uploads
+from app.services.uploads import read_some_uploads
 
 router = APIRouter(prefix="/v1/galleries", tags=["galleries"])
 
@@ -70,16 +70,20 @@ def enroll_images(
     """Enrol one or more images into a gallery. One image is fitted now (201: its id and fit);
     several run as an enrolment job (202 with the job id: poll ``GET /v1/jobs/{job_id}``).
     ``bbox`` is one box for every image or one per image in order; ``spectrum``, when given,
-    must be the gallery's."""
+    must be the gallery's. In a mixed batch the unreadable images are listed in ``refused``
+    (index, filename, reason) and the others enrolled; when none is readable the answer is 400."""
     gallery = galleries.get_gallery(session, gallery_id)
     session.close()  # no transaction stays open during the fit (enrollment uses its own sessions)
-    uploads = read_uploads(image, services.settings, label="image",
-                           max_count=services.settings.max_images_per_request)
+    # A mixed batch enrols the readable images and lists the refused ones (all unreadable: 400).
+    uploads, kept, refused = read_some_uploads(image, services.settings, label="image",
+                                               max_count=services.settings.max_images_per_request)
+    if bbox and len(bbox) == len(image) > 1 and refused:
+        bbox = [bbox[i] for i in kept]  # one box per image: the kept images keep theirs
     opts = enrollment.EnrollOptions.build(gallery, uploads, bboxes=bbox, spectrum=spectrum,
                                           intrinsics=intrinsics, model=model, pose=pose)
     if len(uploads) == 1:
         record = enrollment.enroll_one(services, gallery.id, uploads[0], opts.per_image[0])
-        return {"images": [record]}
+        return {"images": [record], "refused": refused}
     job_id = enrollment.start_job(services, gallery.id, uploads, opts)
-    return JSONResponse({"job": job_id}, status_code=status.HTTP_202_ACCEPTED,
+    return JSONResponse({"job": job_id, "refused": refused}, status_code=status.HTTP_202_ACCEPTED,
                         headers={"Location": f"/v1/jobs/{job_id}"})

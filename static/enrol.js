@@ -1,0 +1,94 @@
+// Enrolment a person can check: one preview per chosen file, each with its own drawn box; each
+// enrolled image's card shows the fitted box, model, pose and confidence, low-confidence fits
+// flagged; a mixed batch lists the refused files with their reasons. Uses app.js's and
+// advice.js's helpers (and boxdraw.js's attachBoxDrawing).
+"use strict";
+
+// One .boxdraw block per chosen file, each with its own hidden box input (class per-box).
+function enrolPreviews(node) {
+  const input = $(".enroll input[type=file]", node);
+  const holder = $(".enroll-previews", node);
+  input.addEventListener("change", () => {
+    for (const img of holder.querySelectorAll("img")) URL.revokeObjectURL(img.src);
+    holder.replaceChildren();
+    [...input.files].forEach((f, i) => {
+      const block = document.createElement("div");
+      block.className = "boxdraw per-image";
+      block.innerHTML = `<div class="boxframe" tabindex="0"><img class="upload-preview enroll-preview" draggable="false">` +
+        `<div class="box" hidden></div></div><input class="per-box" hidden><p class="hint"><span class="fname"></span> ` +
+        `<button type="button" class="box-clear">Clear box</button></p>`;
+      const img = $("img", block);
+      img.alt = `image ${i + 1} to enroll: ${f.name}`;
+      img.src = URL.createObjectURL(f);
+      $(".fname", block).textContent = f.name;
+      holder.appendChild(block);
+      attachBoxDrawing(img, $(".per-box", block));
+    });
+    holder.hidden = !input.files.length;
+  });
+}
+
+// The bbox form fields to send: one per image when any image has its own box (the typed box, or
+// none, for the others), else the typed box for all (or nothing).
+function enrolBoxes(node, n) {
+  const typed = $(".enroll input.bbox", node).value.trim();
+  const own = [...node.querySelectorAll(".enroll-previews .per-box")].map((el) => el.value.trim());
+  if (own.length === n && own.some(Boolean)) return own.map((b) => b || typed);
+  return typed ? [typed] : [];
+}
+
+// "Enrolled 1 of 2; refused: notes.png: not an image." from the errors and refused lists.
+function enrolOutcome(total, enrolled, problems) {
+  const head = problems.length ? `Enrolled ${enrolled} of ${total}` : `Enrolled ${enrolled} image${enrolled === 1 ? "" : "s"}`;
+  if (!problems.length) return `${head}.`;
+  return `${head}; refused: ${problems.map((p) => `${p.filename}: ${p.detail}`).join("; ")}`;
+}
+
+function showRefused(node, problems) {
+  const list = $(".g-refused", node);
+  list.replaceChildren();
+  for (const p of problems) {
+    const li = document.createElement("li");
+    li.textContent = `${p.filename}: ${p.detail}`;
+    list.appendChild(li);
+  }
+  list.hidden = !problems.length;
+}
+
+// One enrolled image: its thumbnail with the fitted box drawn, model, pose and confidence.
+function enrolledThumb(img, onDelete) {
+  const fit = img.fit;
+  const wrap = document.createElement("figure");
+  wrap.className = "thumb";
+  wrap.dataset.image = img.id;
+  const frame = document.createElement("div");
+  frame.className = "thumb-frame";
+  const el = document.createElement("img");
+  el.src = img.thumbnail;
+  el.alt = img.filename;
+  frame.appendChild(el);
+  if (fit.bbox && img.width && img.height) {
+    const [x, y, w, h] = fit.bbox;
+    const box = document.createElement("div");
+    box.className = "fit-box";
+    Object.assign(box.style, { left: `${(100 * x) / img.width}%`, top: `${(100 * y) / img.height}%`,
+      width: `${(100 * w) / img.width}%`, height: `${(100 * h) / img.height}%` });
+    frame.appendChild(box);
+  }
+  const conf = typeof fit.confidence === "number" ? fit.confidence : null;
+  const low = conf !== null && conf < fitFloor(fit);
+  if (low) wrap.classList.add("low-confidence");
+  const cap = document.createElement("figcaption");
+  cap.innerHTML = `<b></b> ${azimuth(fit.pose.azimuth_deg)}°<br>${conf === null ? "confidence n/a"
+    : `confidence ${Math.round(100 * conf)} %`}${low ? ' <span class="unsure">uncertain: check it, or remove and enrol it again with a box</span>' : ""}`;
+  $("b", cap).textContent = fit.category || fit.model;
+  cap.title = `${img.filename}: ${fit.model}, azimuth ${azimuth(fit.pose.azimuth_deg)}°, elevation ` +
+    `${fit.pose.elevation_deg.toFixed(0)}°${conf === null ? "" : `, confidence ${Math.round(100 * conf)} %`}`;
+  const del = document.createElement("button");
+  del.type = "button";
+  del.textContent = "×";
+  del.title = "Remove this image";
+  del.addEventListener("click", onDelete);
+  wrap.append(frame, cap, del);
+  return wrap;
+}
