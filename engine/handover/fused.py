@@ -28,9 +28,11 @@ log, "nats"), the sum of independent terms:
 * **re-ranking evidence** (stage 2, only for close calls): the difference of the crops'
   log aspect ratio (height / width: the vehicle's shape, which distance does not change), of
   their log mean grey level (the paint seen through two cameras' lighting: the same-vehicle
-  offset is the pair's relative exposure, learned), their grey-level distributions once the
-  camera pair's learned photometric response is removed (``grey_map``, engine.handover.
-  photometric) and, where both crops are colour, of their chromaticities; each a 1-D
+  offset is the pair's relative exposure, learned), their grey-level distributions weighed
+  by the camera pair's learned photometric response (``grey_map``, engine.handover.
+  photometric: the 10-D quantile difference under same- and different-pair Gaussians, nats
+  against the pair; one-sided, like the signatures: below a typical same pair's it counts as
+  one) and, where both crops are colour, of their chromaticities; each a 1-D
   Student-t with 4 degrees of freedom (``EXTRA_NU``: a crop cut by the frame edge or a lane
   change is no rare event), same versus different.
 
@@ -72,8 +74,10 @@ Z_CLIP = 0.995  # correlations are clipped to +-0.995 before atanh (|z| <= 2.99)
 SAME_Z_PRIOR = (math.atanh(0.8), 0.6)  # prior mean and spread of a same pair's Fisher z
 OUTLIER = 0.05  # share of same-vehicle pairs whose appearance looks like a different vehicle's
 EXTRA_FEATURES = ("aspect", "level", "grey_map", "chroma_rg", "chroma_bg")
-EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_map": (math.log(0.2), 1.0),
+EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_map": (-1.6, 1.0),
                "chroma_rg": (0.0, 0.5), "chroma_bg": (0.0, 0.5)}  # (mean, sigma) of a same pair
+# grey_map's: 1.6 nats for the pair (a same pair's quantiles 5 times likelier as same than as not)
+ONE_SIDED = ("grey_map",)  # divergences (smaller = more alike), not signed differences
 EXTRA_NU = 4.0  # Student-t tails for the crop measurements: a crop cut by the frame edge is no rare event
 GATE_TOLERANCE_S = 1e-3  # timestamps are rounded: the absolute gate's bounds get a millisecond
 TIMING_OUTLIER = 0.05  # share of same vehicles whose travel time the measured speed does not predict
@@ -97,13 +101,14 @@ def robust(llr: np.ndarray) -> np.ndarray:
 
 def pair_extras(a: dict, b: dict, grey_map: GreyMap | None = None) -> dict[str, float]:
     """Stage-2 differences of a template's measurements ``a`` and a candidate's ``b`` (NaN where
-    either lacks one): aspect, level and chromaticities as differences; ``grey_map`` = log RMS of
-    the log grey-quantile vectors' difference less the camera pair's learned offset (a fresh
-    ``GreyMap`` when none is given); ``grey_shape`` = the same after removing the pair's own mean
-    offset instead (the distribution's shape whatever the exposure; reported, not a model term)."""
+    either lacks one): aspect, level and chromaticities as differences; ``grey_map`` = the
+    camera pair's ``GreyMap.divergence`` of the log grey-quantile vectors (nats against the
+    pair; a fresh ``GreyMap`` when none is given); ``grey_shape`` = log RMS of their difference
+    less its own mean (the distribution's shape whatever the exposure; reported, not a model
+    term)."""
     out = {f: a.get(f, math.nan) - b.get(f, math.nan) for f in EXTRA_FEATURES if f != "grey_map"}
     qa, qb = a.get("quantiles"), b.get("quantiles")
-    out["grey_map"] = (grey_map or GreyMap()).distance(qa, qb)
+    out["grey_map"] = (grey_map or GreyMap()).divergence(qa, qb)
     out["grey_shape"] = math.nan
     if qa is not None and qb is not None and len(qa) == len(qb):
         d = np.asarray(qa, float) - np.asarray(qb, float)
@@ -221,6 +226,8 @@ class PairModel:
         x = np.asarray(x, float)
         ok = np.isfinite(x)
         x = np.where(ok, x, 0.0)
+        if name in ONE_SIDED:  # a distance below a typical same pair's counts as a typical same pair
+            x = np.maximum(x, self.same_x[name].mu)
         out = self.same_x[name].logpdf_t(x, EXTRA_NU) - self.diff_x[name].logpdf_t(x, EXTRA_NU)
         return np.where(ok, out, 0.0)
 

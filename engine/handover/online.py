@@ -342,6 +342,8 @@ class PairMatcher:
                     same["x"].append(math.log(self._speed(tpl, cand)))
                     same["z"].append(Z[i, k])
                     same["w"].append(float(conf[i]))
+                    self.model.grey_map.add_match(tpl.extras.get("quantiles"), cand.extras.get("quantiles"),
+                                                  float(conf[i]))
                     for f in EXTRA_FEATURES:
                         same[f].append(X[f][i, k])
             else:

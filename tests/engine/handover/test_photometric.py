@@ -52,20 +52,42 @@ def test_grey_map_keeps_the_level_that_grey_shape_forgets():
     brighter = [x + 0.4 for x in q]  # the same distribution 0.4 log units brighter
     ex = pair_extras({"quantiles": brighter}, {"quantiles": q})
     assert ex["grey_shape"] == pytest.approx(math.log(1e-4))  # its own offset removed: identical
-    assert ex["grey_map"] == pytest.approx(math.log(0.4))  # no camera offset learned: 0.4 apart
+    # fresh priors (same: 0.3 per quantile, different: 0.6): 0.4 apart is -0.27 nats, 0 apart -7.0
+    assert ex["grey_map"] == pytest.approx(0.5 * 10 * (0.4 / 0.3) ** 2 * (1 - 0.25) - 10 * math.log(2), abs=0.05)
+    assert GreyMap().divergence(q, q) == pytest.approx(-10 * math.log(2), abs=0.05)
+    assert ex["grey_map"] == pytest.approx(GreyMap().divergence(brighter, q))
     g = GreyMap()
-    for _ in range(1000):
-        g.add_template(brighter, [q])  # a camera pair whose downstream side is 0.4 brighter
-    assert pair_extras({"quantiles": brighter}, {"quantiles": q}, g)["grey_map"] < math.log(0.01)
+    rng = np.random.default_rng(0)
+    for _ in range(200):  # a camera pair whose downstream side is 0.4 brighter, other vehicles +-0.5
+        g.add_match(np.add(brighter, rng.normal(0, 0.02, 10)), q, 1.0)
+        g.add_template(brighter, [np.add(q, rng.normal(0, 0.5, 10))])
+    assert pair_extras({"quantiles": brighter}, {"quantiles": q}, g)["grey_map"] < -10  # for the pair
+    assert g.divergence(q, q) > 10  # the level the cameras do not give: against it
+    assert math.isnan(g.divergence(None, q)) and math.isnan(g.divergence(q, q[:9]))
+
+
+def test_the_grey_gaussians_travel_with_the_state_and_missing_ones_teach_nothing():
+    g = GreyMap()
+    g.add_match(np.full(10, 0.3), np.zeros(10), 0.8)
+    g.add_match(np.full(10, np.nan), np.zeros(10), 1.0)
+    g.add_match(None, np.zeros(10), 1.0)
+    g.add_template(np.full(10, 0.1), np.zeros((3, 10)))
+    assert g.same.n == pytest.approx(0.8) and g.diff.n == 3
+    again = GreyMap(g.to_dict())
+    q = np.linspace(-2, 0, 10)
+    assert again.divergence(q + 0.2, q) == g.divergence(q + 0.2, q)
+    old = g.to_dict()
+    del old["same"], old["diff"]  # stored before the Gaussians existed
+    assert GreyMap(old).same.n == 0 and GreyMap(old).n == g.n
 
 
 def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates_them(shared_data):
     """apollo-dev/tunnel (120 look-alike cars, another lamp, sensor and gamma at cam2): the
     offset learned from all gated pairs matches the true pairs' mean difference, and grey_map
-    tells true pairs from gated others better than grey_shape does (measured AUC 0.81 against
-    0.77). The default method gives 115 of 120 with 1 unmatched (104 and 6 before issue 25; 113
-    and 4 with grey_map and the re-rank of all rows but "no match" priced over every gated
-    candidate, the taken ones too; 116 and 2 with the coverage in the pairs' prior as well)."""
+    (the "same" Gaussian taught the true pairs here) tells true pairs from gated others better
+    than the RMS distance and grey_shape do (measured AUC 0.89 against 0.81 and 0.77). The
+    default method gives 116 of 120 with none unmatched (104 and 6 before issue 25; 115 and 1
+    with the RMS distance as grey_map, before the timing's trend with the speed)."""
     root = shared_data / "apollo-dev" / "tunnel"
     hs = load_handover_dir(root)
     templates, candidates = folder_sightings(hs)
@@ -76,6 +98,7 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
     for t in templates:
         gated = [c for c in candidates if lim.admits(t.t - c.t)]
         g.add_template(t.extras["quantiles"], [c.extras["quantiles"] for c in gated])
+        g.add_match(t.extras["quantiles"], up[hs.truth[t.id]].extras["quantiles"], 1.0)
     true_off = np.mean([np.subtract(t.extras["quantiles"], up[hs.truth[t.id]].extras["quantiles"])
                         for t in templates], axis=0)
     assert np.abs(g.offset - true_off).max() < 0.03
@@ -83,13 +106,14 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
         for c in candidates:
             if lim.admits(t.t - c.t):
                 x = pair_extras(t.extras, c.extras, g)
-                (same if hs.truth[t.id] == c.id else diff).append((x["grey_map"], x["grey_shape"]))
+                rms = g.distance(t.extras["quantiles"], c.extras["quantiles"])
+                (same if hs.truth[t.id] == c.id else diff).append((x["grey_map"], rms, x["grey_shape"]))
     s, d = np.asarray(same), np.asarray(diff)
 
     def auc(k):
         return float((s[:, k][:, None] < d[:, k][None, :]).mean())
 
-    assert auc(0) > auc(1) + 0.01 and auc(0) > 0.78
+    assert auc(0) > auc(1) + 0.05 and auc(1) > auc(2) + 0.01 and auc(0) > 0.86
     res = fused_handover(templates, candidates, lim)
     right = sum(a["candidate"] == hs.truth[a["template"]] for a in res["assignments"])
-    assert right >= 113 and len(res["unmatched"]) <= 3  # measured 115 and 1; room for another BLAS
+    assert right >= 114 and len(res["unmatched"]) <= 2  # measured 116 and 0; room for another BLAS
