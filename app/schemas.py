@@ -89,6 +89,10 @@ class FitOut(BaseModel):
     intrinsics: IntrinsicsOut
     chamfer_px: float | None
     albedo: list[float | None] = Field(..., description="uniform body albedo per channel")
+    paint: list[float | None] | None = Field(
+        None, description="the swatch colour a person sees, sRGB 0-1: the body as photographed (its sunlit side), "
+                          "white-balanced by the fitted light (engine.photometry.paint); albedo is on the light's "
+                          "free scale and is no colour to show")
     sh: list[list[float]] = Field(..., description="per channel, 9 SH coefficients in contract order")
     spectrum: Spectrum
     bbox: list[float] | None = Field(None, description="[x, y, w, h] in pixels")

@@ -67,7 +67,7 @@ def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_p
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
     assert set(j) == {"model", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
-                      "bbox", "timings_ms", "category", "shape", "confidence", "candidates", "template_views"}
+                      "bbox", "timings_ms", "category", "shape", "confidence", "candidates", "template_views", "paint"}
     assert j["category"] == "sedan" and len(j["shape"]["dimensions_m"]) == 3
     assert j["model"] == "sedan" and j["model_scores"] == {}
     assert np.allclose(j["albedo"], [0.6, 0.15, 0.1], rtol=0.02)

@@ -19,7 +19,7 @@ from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 
 FIT_KEYS = {"model", "category", "shape", "confidence", "candidates", "model_scores", "pose", "intrinsics",
-            "chamfer_px", "albedo", "sh", "spectrum", "bbox", "timings_ms", "template_views"}
+            "chamfer_px", "albedo", "paint", "sh", "spectrum", "bbox", "timings_ms", "template_views"}
 
 
 def _synth(model="sedan", size=(320, 240), albedo=(0.6, 0.2, 0.1), light=(30, 40), ambient=0.25,
@@ -49,6 +49,7 @@ def test_fit_json_is_the_contract(sedan_fit):
     assert j["pose"]["azimuth_deg"] == pytest.approx(35.0)
     assert j["intrinsics"] == {"fx": 384.0, "fy": 384.0, "cx": 159.5, "cy": 119.5}
     assert len(j["albedo"]) == 3 and np.array(j["sh"]).shape == (3, 9)
+    assert len(j["paint"]) == 3 and all(0 <= v <= 1 for v in j["paint"])  # the swatch, sRGB
     assert set(j["timings_ms"]) == {"model_selection", "pose", "albedo", "lighting", "total"}
     assert j["timings_ms"]["total"] >= j["timings_ms"]["albedo"] > 0
     x, y, w, h = j["bbox"]

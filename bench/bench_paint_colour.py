@@ -1,0 +1,160 @@
+"""Paint colour: the swatch each fit shows (the contract's ``paint``) against the true body colour.
+
+    .venv/bin/python -m bench.bench_paint_colour [--sets apollo,cycles] [--workers 2] [--cache DIR] [--json OUT]
+
+Sets (read in place from ../shared/data, never copied): ``apollo`` = apollo-dev/galleries (10
+ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5).
+Each image is fitted as the service fits an upload with its box (FitRecipe without template
+views, the manifest's box and intrinsics; pose and template searched), and its ``paint`` (sRGB,
+0-1) is compared with the manifest's ``body_colour.srgb`` by CIEDE2000 (CIELAB under D65).
+
+Printed: the Delta E 2000 distribution per set and over both (median, p90, max, the share
+<= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images), a row per vehicle (true colour,
+median paint, median Delta E), and the lightness check: white and silver cars never get a dark
+swatch (L* < 50), black cars never a light one (L* > 50). Exit 1 when a must-show fails.
+Fits are cached as ``Fit.dumps`` under ``--cache`` (default: a folder in the system's temp
+directory), so re-runs compare in seconds; first run ~4 min on 2 cores.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bench.common import parser, record, run, shared_data, table
+
+SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries"}
+LIGHT_NAMES = ("white", "silver")
+DARK_NAMES = ("black",)
+
+
+def srgb_to_lab(rgb) -> np.ndarray:
+    """sRGB (0-1, ..., 3) -> CIELAB (D65)."""
+    c = np.clip(np.asarray(rgb, np.float64), 0, 1)
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750],
+                  [0.0193339, 0.1191920, 0.9503041]])
+    xyz = lin @ M.T / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
+
+
+def delta_e2000(lab1, lab2) -> np.ndarray:
+    """CIEDE2000 colour difference (Sharma et al. 2005), kL = kC = kH = 1."""
+    L1, a1, b1 = np.moveaxis(np.asarray(lab1, np.float64), -1, 0)
+    L2, a2, b2 = np.moveaxis(np.asarray(lab2, np.float64), -1, 0)
+    Cbar = (np.hypot(a1, b1) + np.hypot(a2, b2)) / 2
+    G = 0.5 * (1 - np.sqrt(Cbar ** 7 / (Cbar ** 7 + 25.0 ** 7)))
+    a1p, a2p = (1 + G) * a1, (1 + G) * a2
+    C1p, C2p = np.hypot(a1p, b1), np.hypot(a2p, b2)
+    h1p = np.degrees(np.arctan2(b1, a1p)) % 360
+    h2p = np.degrees(np.arctan2(b2, a2p)) % 360
+    dLp, dCp = L2 - L1, C2p - C1p
+    dh = h2p - h1p
+    dh = np.where(C1p * C2p == 0, 0, np.where(dh > 180, dh - 360, np.where(dh < -180, dh + 360, dh)))
+    dHp = 2 * np.sqrt(C1p * C2p) * np.sin(np.radians(dh / 2))
+    Lbp, Cbp = (L1 + L2) / 2, (C1p + C2p) / 2
+    hsum = h1p + h2p
+    wrapped = np.where(hsum < 360, (hsum + 360) / 2, (hsum - 360) / 2)
+    hbp = np.where(C1p * C2p == 0, hsum, np.where(np.abs(h1p - h2p) <= 180, hsum / 2, wrapped))
+    T = (1 - 0.17 * np.cos(np.radians(hbp - 30)) + 0.24 * np.cos(np.radians(2 * hbp))
+         + 0.32 * np.cos(np.radians(3 * hbp + 6)) - 0.20 * np.cos(np.radians(4 * hbp - 63)))
+    dtheta = 30 * np.exp(-(((hbp - 275) / 25) ** 2))
+    Rc = 2 * np.sqrt(Cbp ** 7 / (Cbp ** 7 + 25.0 ** 7))
+    Sl = 1 + 0.015 * (Lbp - 50) ** 2 / np.sqrt(20 + (Lbp - 50) ** 2)
+    Sc, Sh = 1 + 0.045 * Cbp, 1 + 0.015 * Cbp * T
+    Rt = -np.sin(np.radians(2 * dtheta)) * Rc
+    return np.sqrt((dLp / Sl) ** 2 + (dCp / Sc) ** 2 + (dHp / Sh) ** 2 + Rt * (dCp / Sc) * (dHp / Sh))
+
+
+def cases(root: Path) -> list[dict]:
+    man = json.loads((root / "manifest.json").read_text())
+    colour = {v["vehicle_id"]: v["body_colour"] for v in man["vehicles"]}
+    out = []
+    for rec in man["images"]:
+        k = rec["intrinsics"]
+        out.append({"file": str(root / rec["file"]), "vehicle": rec["vehicle_id"], "bbox": rec["bbox"],
+                    "K": [k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"]],
+                    "name": colour[rec["vehicle_id"]]["name"], "srgb": colour[rec["vehicle_id"]]["srgb"]})
+    return out
+
+
+def fit_one(args: tuple[dict, str]) -> dict:
+    """Fit one case (cached as Fit.dumps); its contract JSON's paint."""
+    case, cache = args
+    from engine.core.camera import Intrinsics
+    from engine.core.imageio import read_image
+    from engine.matching.fit import Fit
+    from engine.matching.recipe import FitRecipe
+
+    path = Path(cache) / (Path(case["file"]).parent.name + "_" + Path(case["file"]).stem + ".npz")
+    if path.exists():
+        fit = Fit.loads(path.read_bytes())
+    else:
+        img = read_image(case["file"], "visible")
+        fit = FitRecipe(template_views=False).fit(img, "visible", bbox=case["bbox"], intrinsics=Intrinsics(*case["K"]))
+        path.write_bytes(fit.dumps())
+    return {**case, "paint": fit.to_json()["paint"], "model": fit.model}
+
+
+def main() -> int:
+    ap = parser(__doc__)
+    ap.add_argument("--sets", default="apollo,cycles")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "vmatch-bench-paint")
+    args = ap.parse_args()
+    args.cache.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    for name in args.sets.split(","):
+        todo = [(c, str(args.cache)) for c in cases(shared_data() / SETS[name])]
+        with mp.get_context("spawn").Pool(max(1, args.workers)) as pool:
+            for r in pool.imap(fit_one, todo):
+                rows.append({**r, "set": name})
+    true_lab = srgb_to_lab([r["srgb"] for r in rows])
+    paint_lab = srgb_to_lab([r["paint"] for r in rows])
+    de = delta_e2000(true_lab, paint_lab)
+    for r, d, lab in zip(rows, de, paint_lab):
+        r["de2000"], r["paint_L"] = float(d), float(lab[0])
+
+    def dist(sel: list[dict]) -> list[str]:
+        d = np.array([r["de2000"] for r in sel])
+        return [str(len(d)), f"{np.median(d):.1f}", f"{np.percentile(d, 90):.1f}", f"{d.max():.1f}",
+                f"{100 * np.mean(d <= 10):.0f} %", f"{100 * np.mean(d <= 15):.0f} %"]
+
+    sets = sorted({r["set"] for r in rows})
+    table("Delta E 2000, paint swatch vs the manifest's body colour",
+          ["set", "images", "median", "p90", "max", "<= 10", "<= 15"],
+          [[s, *dist([r for r in rows if r["set"] == s])] for s in sets] + [["all", *dist(rows)]])
+    per = []
+    for vid in dict.fromkeys(r["vehicle"] for r in rows):
+        sel = [r for r in rows if r["vehicle"] == vid]
+        med = np.median([r["paint"] for r in sel], axis=0)
+        rgb = ",".join(f"{v:.2f}" for v in sel[0]["srgb"])
+        per.append([vid, sel[0]["name"], rgb, ",".join(f"{v:.2f}" for v in med),
+                    f"{np.median([r['de2000'] for r in sel]):.1f}", f"{max(r['de2000'] for r in sel):.1f}",
+                    f"{min(r['paint_L'] for r in sel):.0f}-{max(r['paint_L'] for r in sel):.0f}"])
+    table("Per vehicle (sRGB; L* range of its swatches)",
+          ["vehicle", "colour", "true sRGB", "median paint", "median dE", "max dE", "paint L*"], per)
+    light = [r for r in rows if r["name"] in LIGHT_NAMES]
+    dark = [r for r in rows if r["name"] in DARK_NAMES]
+    light_dark = [r["file"] for r in light if r["paint_L"] < 50]
+    dark_light = [r["file"] for r in dark if r["paint_L"] > 50]
+    share15 = float(np.mean(de <= 15))
+    print(f"\nwhite/silver swatches with L* < 50: {len(light_dark)} of {len(light)}; "
+          f"black swatches with L* > 50: {len(dark_light)} of {len(dark)}")
+    ok = share15 >= 0.9 and not light_dark and not dark_light
+    print(f"must-show (dE2000 <= 15 for >= 90 %, no dark white/silver, no light black): {'PASS' if ok else 'FAIL'} "
+          f"({100 * share15:.0f} % <= 15)")
+    record(share_le15=share15, median=float(np.median(de)), p90=float(np.percentile(de, 90)),
+           light_dark=light_dark, dark_light=dark_light,
+           rows=[{k: r[k] for k in ("set", "file", "name", "srgb", "paint", "de2000", "model")} for r in rows])
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(run(main))
