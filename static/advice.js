@@ -103,6 +103,17 @@ function fitSummary(title, fit, hadBox = false) {
     `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${fitWarning(title, fit, hadBox)}${seen}`;
 }
 
+// Under the relit preview: the grey checker is the target's vehicle where the reference shows
+// nothing; a fit below the floor makes the whole picture doubtful, and the note says so.
+function relitNote(m) {
+  const doubtful = [["reference", m.reference], ["target", m.target]]
+    .filter(([, f]) => typeof f.confidence === "number" && f.confidence < fitFloor(f)).map(([w]) => w);
+  const checker = "Grey checker: parts of the target the reference image does not show (not compared).";
+  return doubtful.length
+    ? `<span class="unsure">The ${doubtful.join(" and ")} fit is uncertain: this picture may not show the car as it is.</span> ${checker}`
+    : checker;
+}
+
 // ---------------------------------------------------------------- parts table and legend
 
 const PART_LABEL = { body: "body", roof: "roof", bonnet_boot: "bonnet / boot", sides: "sides",

@@ -159,6 +159,7 @@ async function onMatch(ev) {
       : `Both templates were clear choices: compared under the reference's own template (${m.reference.model}); ` +
         `each car template (${views}) was fitted too, for close calls.`;
   $("#match-relit").src = m.previews.relit;
+  $("#match-relit-note").innerHTML = relitNote(m); // advice.js: what the checker means, when to distrust it
   $("#match-tgt-rerendered").src = m.previews.target_rerendered;
   $("#match-ref-overlay").src = m.previews.reference_overlay || "";
   $("#match-tgt-overlay").src = m.previews.target_overlay || "";

@@ -69,6 +69,8 @@ def test_box_warning_only_without_a_box(page, photo):
     assert "box was given" in ref and "draw the vehicle's box" not in why
     ref, _, why = _match(page, photo, 0.3, 0.95, box_on_ref=False)
     assert "draw the vehicle's box on the reference image" in ref
+    note = page.text_content("#match-relit-note")  # the relit preview says it may mislead
+    assert "reference fit is uncertain" in note and "Grey checker" in note
     assert "draw the vehicle's box on the reference" in why
 
 
