@@ -120,9 +120,13 @@ function whyText(m) {
 
 // ---------------------------------------------------------------- tabs
 
+let currentTab = null;
+
 function showTab(name) {
   document.querySelectorAll(".tab[data-tab]").forEach((t) => t.classList.toggle("active", t.dataset.tab === name));
   document.querySelectorAll(".panel").forEach((p) => p.classList.toggle("active", p.id === `panel-${name}`));
+  if (currentTab !== null && currentTab !== name) setStatus(""); // another tab's news is not about this one
+  currentTab = name;
   if (name === "galleries") loadGalleries();
   if (name === "reports") loadReports(); // static/reports.js
   history.replaceState(null, "", `#${name}`);

@@ -89,6 +89,7 @@ function enrolledThumb(img, onDelete) {
   del.textContent = "×";
   del.title = "Remove this image";
   del.addEventListener("click", onDelete);
-  wrap.append(frame, cap, del);
+  frame.appendChild(del); // on the image's corner, whatever the caption's width
+  wrap.append(frame, cap);
   return wrap;
 }
