@@ -37,13 +37,26 @@ function fitFloor(fit) {
   return FIT_FLOOR[fit.spectrum || "visible"] ?? FIT_FLOOR_DEFAULT;
 }
 
-// Post `form` to `url` with `button` busy; the answer's data (null on an error, already shown),
-// with the calibrated floor of the form's spectrum loaded for the advice that follows.
+// Post `form` to `url` with `button` busy, the seconds elapsed ticking in the status line beside
+// how long the last such request took (kept in localStorage); the answer's data (null on an
+// error, already shown), with the calibrated floor of the form's spectrum loaded.
 async function postForm(form, url, button, label, waiting) {
   const fd = new FormData(form);
-  setStatus(waiting);
-  const res = await busy(button, label, () => api("POST", url, fd));
+  const key = `vmatch-took-${url}`;
+  const last = Number(localStorage.getItem(key)) || 0;
+  const t0 = Date.now();
+  const tick = () => setStatus(`${waiting} ${Math.round((Date.now() - t0) / 1000)} s elapsed` +
+    (last ? ` (the last one took ${Math.round(last)} s; a busy server takes longer).` : " (usually 5-80 s)."));
+  tick();
+  const timer = setInterval(tick, 1000);
+  let res;
+  try {
+    res = await busy(button, label, () => api("POST", url, fd));
+  } finally {
+    clearInterval(timer);
+  }
   if (!res) return null;
+  localStorage.setItem(key, String((Date.now() - t0) / 1000));
   await confidenceFloor(fd.get("spectrum") || "visible");
   return res.data;
 }

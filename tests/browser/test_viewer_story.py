@@ -134,3 +134,30 @@ def test_recognize_tells_one_story(page, photo):
 
     head, status, _ = _recognize(page, photo, [("different", 0.03)])
     assert head.startswith("Not enrolled") and status.endswith("Not enrolled.")
+
+
+def test_waiting_shows_seconds_and_the_last_duration(page, photo):
+    """While a match runs the status ticks the seconds elapsed; the next one names how long the
+    last one took."""
+    import time
+
+    answer = {"nmd": 0.2, "decision": "same", "p_same": 0.95, "reference": _fit(0.95), "target": _fit(0.95),
+              "previews": {k: PIXEL for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")}}
+
+    def slow(route):
+        time.sleep(2.5)
+        route.fulfill(status=200, content_type="application/json", body=json.dumps(answer))
+
+    page.route("**/v1/match", slow)
+    page.goto("/")
+    page.evaluate("""() => { window.__seen = []; new MutationObserver(() => window.__seen.push(
+        document.querySelector('#status').textContent)).observe(document.querySelector('#status'),
+        {childList: true, characterData: true, subtree: true}); }""")
+    for _ in range(2):
+        page.set_input_files("#match-reference", photo)
+        page.set_input_files("#match-target", photo)
+        page.click("#match-button")
+        _wait_status(page, "Matched")
+    seen = page.evaluate("window.__seen")
+    assert any(re.search(r"[12] s elapsed", t) for t in seen), seen
+    assert any("the last one took 3 s" in t or "the last one took 2 s" in t for t in seen), seen
