@@ -23,7 +23,10 @@ and every candidate it could take have arrived. The step then
    and a rival template of one of them reaches 4 further, so conflicts chain two deep; at
    least one step and at most the gate's width; the deviation is the largest the
    learned samples cannot rule out, ``Gaussian1.sigma_upper``, so a fresh pair whose spread
-   rests on a few vehicles looks further ahead and decides with more context);
+   rests on a few vehicles looks further ahead and decides with more context; while the
+   pair has learned from fewer than ``COLD_MATCHES`` confident matches the window also
+   reaches the ``COLD_TEMPLATES``-th template from b: the cold start's first decisions wait
+   for the vehicles its first fit needs, a bounded look-back of at most ``COLD_MAX_S``);
 4. learns from the finalized rows: confident matches (confidence >= ``LEARN_CONFIDENCE``)
    feed the "same vehicle" models, their other gated pairs the "different" models;
 5. expires candidates older than ``b - t_max`` (no later template can reach them).
@@ -59,6 +62,9 @@ CLOSE_CALL_NATS = math.log(20.0)  # best and second-best options within a factor
 LEARN_CONFIDENCE = 0.5
 LAG_SIGMAS = 8.0  # look-ahead in timing standard deviations of the slowest travel time (step 3)
 EM_ITERS = 4  # solve, refit on the window's tentative matches, solve again ...
+COLD_MATCHES = 10.0  # a pair that has learned from fewer confident matches (weights) is cold:
+COLD_TEMPLATES = 18  # its window reaches this many templates past the boundary,
+COLD_MAX_S = 120.0  # at most this far (seconds)
 
 
 @dataclass
@@ -156,6 +162,18 @@ class PairMatcher:
         lim = self.limits
         return min(lim.t_max - lim.t_min, max(self.step_s, LAG_SIGMAS * self.model.timing.sigma_upper * lim.t_max))
 
+    def _end(self, b: float) -> float:
+        """The window's end for boundary ``b``: ``b + lag``; while the pair is cold, at least to
+        the ``COLD_TEMPLATES``-th template from ``b`` (its first decisions wait for the context
+        its first fit needs), at most ``b + COLD_MAX_S``. Templates arrive in time order, so
+        the end is known once that template (or the downstream clock past the cap) is."""
+        end = b + self.lag
+        if self.model.timing.n >= COLD_MATCHES:
+            return end
+        ts = sorted(s.t for s in self.templates.values() if s.t >= b)
+        reach = ts[COLD_TEMPLATES - 1] + GATE_TOLERANCE_S if len(ts) >= COLD_TEMPLATES else math.inf
+        return max(end, min(reach, b + COLD_MAX_S))
+
     def next_step(self) -> float | None:
         """The next step boundary (``next_boundary``), or None while no template waits."""
         if not self.templates:
@@ -166,7 +184,7 @@ class PairMatcher:
         b = self.next_step()
         if b is None or not self.templates:
             return False
-        end = b + self.lag
+        end = self._end(b)
         return self.down_clock >= end and self.up_clock >= end - self.limits.t_min
 
     def run(self, max_steps: int | None = None) -> list[Decision]:
@@ -274,8 +292,7 @@ class PairMatcher:
                 raise InputError(f"the step after {self.last_step:g} s does not advance; recreate the tunnel")
             if b > self.last_step + 1.5 * self.step_s:  # skipped steps: expire as the last of them would have
                 self._expire(b - self.step_s)
-        lag = self.lag
-        end = b + lag
+        end = self._end(b)
         # steps run in order, so a decision also waited for every earlier step's window
         self.clock_needed = max(self.clock_needed, end)
         lim = self.limits

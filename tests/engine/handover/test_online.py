@@ -55,6 +55,20 @@ def test_lag_worked_number_of_the_docstring():
     assert pm.lag == pytest.approx(45 - 3.6 * 500 / 130)  # at most the gate's width
 
 
+def test_a_cold_pairs_window_reaches_its_18th_template_a_warm_ones_only_the_lag():
+    """Issue 25: the cold start's first decisions wait for the vehicles the first fit needs."""
+    pm = PairMatcher(Limits(500, 40, 130), step_s=1.0)
+    pm.model.timing = Gaussian1(0.0, 0.04, n0=49.5)  # a settled spread: lag 17.6 s, but no match learned yet
+    sig = np.ones((4, 40), np.float32)
+    for k in range(20):
+        pm.add_template(Sighting(f"t{k}", 100.0 + 3.0 * k, 80.0, sig))
+    assert pm._end(101.0) == pytest.approx(154.0 + 1e-3)  # t1..t18 from 101 s: t18 = 154 s, past 101 + 17.6
+    pm.templates.pop("t19"), pm.templates.pop("t18"), pm.templates.pop("t17")
+    assert pm._end(101.0) == 101.0 + 120.0  # the 18th not yet seen: at most 120 s further
+    pm.model.timing.add(np.zeros(10))  # 10 confident matches learned: warm
+    assert pm._end(101.0) == pytest.approx(101.0 + pm.lag)
+
+
 # --- exceptions -----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("step", [0.0, 100.0, "1"])

@@ -86,8 +86,8 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
     offset learned from all gated pairs matches the true pairs' mean difference, and grey_map
     (the "same" Gaussian taught the true pairs here) tells true pairs from gated others better
     than the RMS distance and grey_shape do (measured AUC 0.89 against 0.81 and 0.77). The
-    default method gives 116 of 120 with none unmatched (104 and 6 before issue 25; 115 and 1
-    with the RMS distance as grey_map, before the timing's trend with the speed)."""
+    default method gives 118 of 120 with none unmatched (104 and 6 before issue 25; 115 and 1
+    with the RMS distance as grey_map, before the speed trend; 116 before the cold look-back)."""
     root = shared_data / "apollo-dev" / "tunnel"
     hs = load_handover_dir(root)
     templates, candidates = folder_sightings(hs)
@@ -116,4 +116,4 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
     assert auc(0) > auc(1) + 0.05 and auc(1) > auc(2) + 0.01 and auc(0) > 0.86
     res = fused_handover(templates, candidates, lim)
     right = sum(a["candidate"] == hs.truth[a["template"]] for a in res["assignments"])
-    assert right >= 114 and len(res["unmatched"]) <= 2  # measured 116 and 0; room for another BLAS
+    assert right >= 114 and len(res["unmatched"]) <= 2  # measured 118 and 0; room for another BLAS
