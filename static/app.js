@@ -231,7 +231,7 @@ async function loadThumbs(g, node) {
           setStatus(`Removed ${img.filename}.`, "ok");
           refreshCard(g, node);
         } catch (e) { setStatus(e.message, "error"); }
-      }));
+      }, () => openRefit(g, node, img, () => refreshCard(g, node)))); // static/enrol.js
     }
   } catch (e) {
     setStatus(e.message, "error");

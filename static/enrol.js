@@ -56,7 +56,7 @@ function showRefused(node, problems) {
 }
 
 // One enrolled image: its thumbnail with the fitted box drawn, model, pose and confidence.
-function enrolledThumb(img, onDelete) {
+function enrolledThumb(img, onDelete, onRefit) {
   const fit = img.fit;
   const wrap = document.createElement("figure");
   wrap.className = "thumb";
@@ -90,6 +90,51 @@ function enrolledThumb(img, onDelete) {
   del.title = "Remove this image";
   del.addEventListener("click", onDelete);
   frame.appendChild(del); // on the image's corner, whatever the caption's width
-  wrap.append(frame, cap);
+  const refit = document.createElement("button");
+  refit.type = "button";
+  refit.className = `refit-open${low ? " primary" : ""}`;
+  refit.textContent = "Refit with a box";
+  refit.addEventListener("click", onRefit);
+  wrap.append(frame, cap, refit);
   return wrap;
+}
+
+// Refit one enrolled image with a drawn box: its original shown in the card to draw on; Refit
+// enrols the original again with that box, then removes the old image (the gallery keeps one).
+function openRefit(g, node, img, done) {
+  const old = $(".refit", node);
+  if (old) old.remove();
+  const block = document.createElement("div");
+  block.className = "refit boxdraw";
+  block.dataset.image = img.id;
+  block.innerHTML = `<p class="hint">Draw the vehicle's box on <b></b>, then refit it.</p>` +
+    `<div class="boxframe" tabindex="0"><img class="upload-preview refit-preview" draggable="false"><div class="box" hidden></div></div>` +
+    `<input class="refit-box" hidden> <button type="button" class="primary refit-go">Refit with this box</button> ` +
+    `<button type="button" class="box-clear">Clear box</button> <button type="button" class="refit-cancel">Cancel</button>`;
+  $("b", block).textContent = img.filename;
+  const pic = $("img", block);
+  pic.alt = `${img.filename}, to draw its box on`;
+  pic.src = `/v1/images/${img.id}/original`;
+  attachBoxDrawing(pic, $(".refit-box", block));
+  $(".refit-cancel", block).addEventListener("click", () => block.remove());
+  $(".refit-go", block).addEventListener("click", async () => {
+    const box = $(".refit-box", block).value.trim();
+    if (!box) { setStatus("Draw the vehicle's box first.", "error"); return; }
+    const ok = await busy($(".refit-go", block), "Refitting…", async () => {
+      const blob = await (await fetch(pic.src)).blob();
+      const fd = new FormData();
+      fd.append("image", blob, img.filename);
+      fd.append("bbox", box);
+      const res = await api("POST", `/v1/galleries/${g.id}/images`, fd);
+      await api("DELETE", `/v1/images/${img.id}`);
+      return res.data.images[0];
+    });
+    if (!ok) return;
+    block.remove();
+    const c = ok.fit.confidence;
+    setStatus(`Refitted ${img.filename} with the box: ${ok.fit.category || ok.fit.model}, azimuth ` +
+      `${azimuth(ok.fit.pose.azimuth_deg)}°${typeof c === "number" ? `, confidence ${Math.round(100 * c)} %` : ""}.`, "ok");
+    done();
+  });
+  $(".thumbs", node).after(block);
 }

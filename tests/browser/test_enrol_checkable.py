@@ -73,3 +73,25 @@ def test_low_confidence_enrolled_fit_is_flagged(page, live):
     assert low.count() == 1 and low.get_attribute("data-image") == "img0"
     assert "truck" in low.text_content() and "88°" in low.text_content() and "uncertain" in low.text_content()
     assert "uncertain" not in card.locator(".thumb[data-image=img1]").text_content()
+
+
+def test_refit_an_enrolled_image_with_a_drawn_box(page, live, files):
+    """One click on an enrolled image opens its original to draw on; the refit replaces the
+    image with one fitted in that box (the gallery keeps one image)."""
+    gid = httpx.post(f"{live.url}/v1/galleries", json={"name": "Refit", "spectrum": "visible"}).json()["id"]
+    with open(files["red"], "rb") as fh:
+        assert httpx.post(f"{live.url}/v1/galleries/{gid}/images", files={"image": ("red.png", fh, "image/png")},
+                          timeout=300).status_code == 201
+    page.goto("/#galleries")
+    card = page.locator(f".gallery[data-id='{gid}']")
+    card.locator(".thumb .refit-open").click()
+    pic = card.locator(".refit .refit-preview")
+    pic.evaluate("i => i.complete && i.naturalWidth || new Promise(r => i.onload = r)")
+    _drag(page, pic, (0.15, 0.2), (0.85, 0.85))
+    drawn = _box(card.locator(".refit-box").input_value())
+    card.locator(".refit-go").click()
+    _wait_status(page, "Refitted red.png with the box")
+    page.wait_for_function(f"document.querySelectorAll(\".gallery[data-id='{gid}'] .thumb\").length === 1")
+    assert card.locator(".refit").count() == 0
+    imgs = httpx.get(f"{live.url}/v1/galleries/{gid}/images").json()
+    assert len(imgs) == 1 and [round(v) for v in imgs[0]["fit"]["bbox"]] == drawn
