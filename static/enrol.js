@@ -64,8 +64,10 @@ function enrolledThumb(img, onDelete, onRefit) {
   const frame = document.createElement("div");
   frame.className = "thumb-frame";
   const el = document.createElement("img");
-  el.src = img.thumbnail;
-  el.alt = img.filename;
+  el.src = `/v1/images/${img.id}/overlay.png`; // the fitted template's edges over the image
+  el.onerror = () => { el.onerror = null; el.src = img.thumbnail; }; // no full fit stored: the plain thumbnail
+  el.loading = "lazy";
+  el.alt = `${img.filename} with its fitted template`;
   frame.appendChild(el);
   if (fit.bbox && img.width && img.height) {
     const [x, y, w, h] = fit.bbox;

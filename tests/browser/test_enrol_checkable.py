@@ -52,6 +52,9 @@ def test_mixed_batch_with_a_box_per_image(page, live, files):
         cap = thumb.locator("figcaption").text_content()
         assert "°" in cap and "confidence" in cap, cap
         assert thumb.locator(".fit-box").count() == 1
+        pic = thumb.locator("img")
+        assert "/overlay.png" in pic.get_attribute("src")  # the fitted template's edges over the image
+        assert pic.evaluate("i => i.complete && i.naturalWidth || new Promise(r => i.onload = () => r(i.naturalWidth))")
 
 
 def test_low_confidence_enrolled_fit_is_flagged(page, live):

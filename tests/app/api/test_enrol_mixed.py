@@ -4,6 +4,9 @@ in ``refused`` with their reasons (one good file: 201; several: a job); all unre
 
 from __future__ import annotations
 
+import cv2
+import numpy as np
+
 from tests.app.api.test_jobs import wait_job
 from tests.app.conftest import known_pose_fields
 
@@ -45,3 +48,16 @@ def test_per_image_boxes_reach_the_fits_in_a_mixed_job(client, shot, shot2):
     imgs = {i["filename"]: i["fit"] for i in client.get(f"/v1/galleries/{gid}/images").json()}
     assert imgs["a.png"]["bbox"] == [40.0, 50.0, 150.0, 90.0]
     assert imgs["b.png"]["bbox"] != imgs["a.png"]["bbox"]  # its box was blank: none given
+
+
+def test_an_enrolled_image_has_its_overlay(client, shot):
+    gid = _gallery(client, "overlay")
+    r = client.post(f"/v1/galleries/{gid}/images", files=[shot.part()], data=known_pose_fields(shot))
+    image_id = r.json()["images"][0]["id"]
+    o = client.get(f"/v1/images/{image_id}/overlay.png")
+    assert o.status_code == 200 and o.headers["content-type"] == "image/png" and o.content[:4] == b"\x89PNG"
+    pic = cv2.imdecode(np.frombuffer(o.content, np.uint8), cv2.IMREAD_COLOR)
+    assert pic.shape[:2] == (192, 256)  # the shot's size (under the 480 px cap)
+    green = (pic[..., 1] > 200) & (pic[..., 0] < 80) & (pic[..., 2] < 80)
+    assert green.sum() > 100  # the template's edges
+    assert client.get(f"/v1/images/{'0' * 32}/overlay.png").status_code == 404
