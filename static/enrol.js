@@ -82,7 +82,7 @@ function enrolledThumb(img, onDelete, onRefit) {
   if (low) wrap.classList.add("low-confidence");
   const cap = document.createElement("figcaption");
   cap.innerHTML = `<b></b> ${azimuth(fit.pose.azimuth_deg)}°<br>${conf === null ? "confidence n/a"
-    : `confidence ${Math.round(100 * conf)} %`}${low ? ' <span class="unsure">uncertain: check it, or remove and enrol it again with a box</span>' : ""}`;
+    : `confidence ${Math.round(100 * conf)} %`}${low ? ' <span class="unsure">uncertain: check the overlay, or refit it with a box</span>' : ""}`;
   $("b", cap).textContent = fit.category || fit.model;
   cap.title = `${img.filename}: ${fit.model}, azimuth ${azimuth(fit.pose.azimuth_deg)}°, elevation ` +
     `${fit.pose.elevation_deg.toFixed(0)}°${conf === null ? "" : `, confidence ${Math.round(100 * conf)} %`}`;
