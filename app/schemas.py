@@ -76,6 +76,11 @@ class TemplateViewOut(BaseModel):
     confidence: float | None = None
 
 
+class PaintOut(BaseModel):
+    lab: list[float | None] = Field(..., description="CIELAB under D65 (L* 0-100, a*, b*)")
+    name: str | None = Field(None, description="a plain colour name: white, silver, grey, black, red, blue, ...")
+
+
 class FitOut(BaseModel):
     """The contract's fit result."""
 
@@ -89,8 +94,8 @@ class FitOut(BaseModel):
     intrinsics: IntrinsicsOut
     chamfer_px: float | None
     albedo: list[float | None] = Field(..., description="uniform body albedo per channel")
-    paint: list[float | None] | None = Field(
-        None, description="the swatch colour a person sees, sRGB 0-1: the body as photographed (its sunlit side), "
+    paint: PaintOut | None = Field(
+        None, description="the body colour a person sees: the body as photographed (its sunlit side), "
                           "white-balanced by the fitted light (engine.photometry.paint); albedo is on the light's "
                           "free scale and is no colour to show")
     sh: list[list[float]] = Field(..., description="per channel, 9 SH coefficients in contract order")

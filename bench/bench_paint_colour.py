@@ -6,7 +6,8 @@ Sets (read in place from ../shared/data, never copied): ``apollo`` = apollo-dev/
 ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5).
 Each image is fitted as the service fits an upload with its box (FitRecipe without template
 views, the manifest's box and intrinsics; pose and template searched), and its ``paint`` (sRGB,
-0-1) is compared with the manifest's ``body_colour.srgb`` by CIEDE2000 (CIELAB under D65).
+``lab``: CIELAB under D65) is compared with the manifest's ``body_colour.srgb`` (in CIELAB) by
+CIEDE2000, and its ``name`` with the manifest's colour name.
 
 Printed: the Delta E 2000 distribution per set and over both (median, p90, max, the share
 <= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images), a row per vehicle (true colour,
@@ -27,21 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import parser, record, run, shared_data, table
+from engine.photometry.paint import srgb_to_lab
 
 SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries"}
 LIGHT_NAMES = ("white", "silver")
 DARK_NAMES = ("black",)
-
-
-def srgb_to_lab(rgb) -> np.ndarray:
-    """sRGB (0-1, ..., 3) -> CIELAB (D65)."""
-    c = np.clip(np.asarray(rgb, np.float64), 0, 1)
-    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750],
-                  [0.0193339, 0.1191920, 0.9503041]])
-    xyz = lin @ M.T / np.array([0.95047, 1.0, 1.08883])
-    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
-    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
 
 
 def delta_e2000(lab1, lab2) -> np.ndarray:
@@ -99,7 +90,8 @@ def fit_one(args: tuple[dict, str]) -> dict:
         img = read_image(case["file"], "visible")
         fit = FitRecipe(template_views=False).fit(img, "visible", bbox=case["bbox"], intrinsics=Intrinsics(*case["K"]))
         path.write_bytes(fit.dumps())
-    return {**case, "paint": fit.to_json()["paint"], "model": fit.model}
+    paint = fit.to_json()["paint"]
+    return {**case, "paint": paint["lab"], "paint_name": paint["name"], "model": fit.model}
 
 
 def main() -> int:
@@ -116,7 +108,7 @@ def main() -> int:
             for r in pool.imap(fit_one, todo):
                 rows.append({**r, "set": name})
     true_lab = srgb_to_lab([r["srgb"] for r in rows])
-    paint_lab = srgb_to_lab([r["paint"] for r in rows])
+    paint_lab = np.array([r["paint"] for r in rows], np.float64)
     de = delta_e2000(true_lab, paint_lab)
     for r, d, lab in zip(rows, de, paint_lab):
         r["de2000"], r["paint_L"] = float(d), float(lab[0])
@@ -134,25 +126,29 @@ def main() -> int:
     for vid in dict.fromkeys(r["vehicle"] for r in rows):
         sel = [r for r in rows if r["vehicle"] == vid]
         med = np.median([r["paint"] for r in sel], axis=0)
-        rgb = ",".join(f"{v:.2f}" for v in sel[0]["srgb"])
-        per.append([vid, sel[0]["name"], rgb, ",".join(f"{v:.2f}" for v in med),
+        names = ",".join(sorted({str(r["paint_name"]) for r in sel}))
+        lab = ",".join(f"{v:.0f}" for v in srgb_to_lab(sel[0]["srgb"]))
+        per.append([vid, sel[0]["name"], lab, ",".join(f"{v:.0f}" for v in med), names,
                     f"{np.median([r['de2000'] for r in sel]):.1f}", f"{max(r['de2000'] for r in sel):.1f}",
                     f"{min(r['paint_L'] for r in sel):.0f}-{max(r['paint_L'] for r in sel):.0f}"])
-    table("Per vehicle (sRGB; L* range of its swatches)",
-          ["vehicle", "colour", "true sRGB", "median paint", "median dE", "max dE", "paint L*"], per)
+    table("Per vehicle (CIELAB; the names its swatches got; L* range of its swatches)",
+          ["vehicle", "colour", "true Lab", "median paint Lab", "names", "median dE", "max dE", "paint L*"], per)
     light = [r for r in rows if r["name"] in LIGHT_NAMES]
     dark = [r for r in rows if r["name"] in DARK_NAMES]
     light_dark = [r["file"] for r in light if r["paint_L"] < 50]
     dark_light = [r["file"] for r in dark if r["paint_L"] > 50]
     share15 = float(np.mean(de <= 15))
+    named = float(np.mean([r["paint_name"] == r["name"].replace("dark_", "") for r in rows]))
+    print(f"\nnamed as the manifest names the colour (dark_grey/dark_blue as grey/blue): {100 * named:.0f} %")
     print(f"\nwhite/silver swatches with L* < 50: {len(light_dark)} of {len(light)}; "
           f"black swatches with L* > 50: {len(dark_light)} of {len(dark)}")
     ok = share15 >= 0.9 and not light_dark and not dark_light
     print(f"must-show (dE2000 <= 15 for >= 90 %, no dark white/silver, no light black): {'PASS' if ok else 'FAIL'} "
           f"({100 * share15:.0f} % <= 15)")
-    record(share_le15=share15, median=float(np.median(de)), p90=float(np.percentile(de, 90)),
+    record(share_le15=share15, named=named, median=float(np.median(de)), p90=float(np.percentile(de, 90)),
            light_dark=light_dark, dark_light=dark_light,
-           rows=[{k: r[k] for k in ("set", "file", "name", "srgb", "paint", "de2000", "model")} for r in rows])
+           rows=[{k: r[k] for k in ("set", "file", "name", "srgb", "paint", "paint_name", "de2000", "model")}
+                 for r in rows])
     return 0 if ok else 1
 
 

@@ -67,6 +67,33 @@ function boxGiven(form, name) {
   return !!(el && el.value.trim());
 }
 
+// ---------------------------------------------------------------- the paint swatch
+
+// CIELAB (D65) -> sRGB 0-255, the inverse of engine/photometry/paint.py's srgb_to_lab.
+function labToRgb([L, a, b]) {
+  const fy = (L + 16) / 116, fx = fy + a / 500, fz = fy - b / 200;
+  const inv = (t) => (t > 6 / 29 ? t ** 3 : 3 * (6 / 29) ** 2 * (t - 4 / 29));
+  const [X, Y, Z] = [0.95047 * inv(fx), inv(fy), 1.08883 * inv(fz)];
+  const lin = [3.2404542 * X - 1.5371385 * Y - 0.4985314 * Z, -0.969266 * X + 1.8760108 * Y + 0.041556 * Z,
+    0.0556434 * X - 0.2040259 * Y + 1.0572252 * Z];
+  return lin.map((c) => {
+    const v = Math.max(0, Math.min(1, c));
+    return Math.round(255 * (v <= 0.0031308 ? 12.92 * v : 1.055 * v ** (1 / 2.4) - 0.055));
+  });
+}
+
+// The fit's paint as a swatch with its name (the contract's {lab, name}); an older fit without
+// one: its albedo, which says little about the colour seen.
+function paintSwatch(fit) {
+  const p = fit.paint;
+  if (p && p.lab && p.lab.every((v) => typeof v === "number")) {
+    const rgb = labToRgb(p.lab);
+    return `<span class="swatch" data-rgb="${rgb.join(",")}" title="L* ${p.lab[0].toFixed(0)}, a* ${p.lab[1].toFixed(0)}, ` +
+      `b* ${p.lab[2].toFixed(0)}" style="background: rgb(${rgb.join(",")})"></span> ${esc(p.name || "")}`;
+  }
+  return `${swatch(fit.albedo)} (albedo)`;
+}
+
 // ---------------------------------------------------------------- one fit in words
 
 // A plain reading of a calibrated confidence: about c of such fits have the azimuth within 20°.
@@ -112,7 +139,7 @@ function fitSummary(title, fit, hadBox = false) {
   const shape = h && Math.abs(h - 1) > 1e-6
     ? ` <span class="shape">(${h.toFixed(1)}× its height: ${dims} m)</span>` : "";
   return `<b>${title}</b>: model <b>${esc(fit.model)}</b>${shape}, azimuth ${azimuth(p.azimuth_deg)}°, ` +
-    `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, paint ${swatch(fit.paint || fit.albedo)} ` +
+    `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, paint ${paintSwatch(fit)} ` +
     `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${fitWarning(title, fit, hadBox)}${seen}`;
 }
 

@@ -39,8 +39,9 @@ async function onFit(ev) {
   const conf = typeof f.confidence === "number" ? f.confidence : null;
   $("#fit-confidence").innerHTML = conf === null ? "not known"
     : `${Math.round(100 * conf)} %: ${esc(confidenceReading(conf, fitFloor(f)))}.${fitWarning("this", f, hadBox)}`;
-  $("#fit-paint").innerHTML = `${swatch(f.paint || f.albedo)} <span class="muted">${f.paint ? "the paint as photographed " +
-    "under a neutral light" : "the fitted albedo"}${f.candidates && f.candidates.length > 1
+  $("#fit-paint").innerHTML = `${paintSwatch(f)} <span class="muted">${f.paint ? "— the body as photographed " +
+    "(its sunlit side), white-balanced; CIELAB " + f.paint.lab.map((v) => (v === null ? "–" : v.toFixed(0))).join(", ")
+    : ""}${f.candidates && f.candidates.length > 1
     ? `; ${f.candidates.length - 1} other vehicle(s) seen: draw a box to fit another` : ""}</span>`;
   $("#fit-json").textContent = JSON.stringify(Object.fromEntries(Object.entries(f).filter(([k]) => k !== "previews")), null, 1);
   setStatus(`Fitted: ${f.category || f.model}, azimuth ${azimuth(p.azimuth_deg)}°, confidence ` +

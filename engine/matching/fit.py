@@ -38,7 +38,7 @@ from engine.core.imageio import channels_of
 from engine.core.mesh import Template
 from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texel_colours, regularised_albedo
 from engine.photometry.lighting import estimate_lighting
-from engine.photometry.paint import paint_colour
+from engine.photometry.paint import paint_json
 from engine.photometry.reflectance import estimate_albedo_from_render
 from engine.render.renderer import RenderOutput, get_renderer
 from engine.templates.shape import height_scale_of, shape_params, stretched
@@ -164,8 +164,8 @@ class Fit(TemplateById):
             "intrinsics": self.intrinsics.to_dict(),
             "chamfer_px": None if self.chamfer_px is None else float(self.chamfer_px),
             "albedo": [float(a) for a in self.albedo],
-            # The swatch a person sees: the body as photographed, lit side, white-balanced (engine.photometry.paint).
-            "paint": paint_colour(self.raw_texels, self.raw_count, self.template.render.face_parts, self.sh),
+            # The swatch a person sees, CIELAB + name: the body as photographed (engine.photometry.paint).
+            "paint": paint_json(self.raw_texels, self.raw_count, self.template.render.face_parts, self.sh),
             "sh": [[float(v) for v in row] for row in np.asarray(self.sh).reshape(-1, 9)],
             "spectrum": self.spectrum,
             "bbox": [int(v) for v in self.bbox],

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
+from engine.photometry.paint import srgb_to_lab
 from tests.browser.conftest import screenshot
 from tests.browser.test_viewer import _wait_status
 
@@ -39,6 +41,10 @@ def test_fit_tab_on_an_apollo_image(page, shared_data):
     assert "m (length × width × height)" in page.text_content("#fit-shape")
     assert page.locator("#fit-paint .swatch").count() == 1
     fit = json.loads(page.text_content("#fit-json"))
+    # The swatch is drawn in the colour of the contract's paint (CIELAB -> sRGB in the page), with its name.
+    rgb = [int(v) / 255 for v in page.get_attribute("#fit-paint .swatch", "data-rgb").split(",")]
+    assert np.allclose(srgb_to_lab(rgb), fit["paint"]["lab"], atol=1.5), (rgb, fit["paint"])
+    assert fit["paint"]["name"] and fit["paint"]["name"] in page.text_content("#fit-paint")
     assert fit["model"] in page.text_content("#fit-category") and "previews" not in fit
     assert [round(v) for v in fit["bbox"]] == [round(v) for v in box] or abs(fit["bbox"][0] - box[0]) < 2
     page.click("#fit-copy")

@@ -49,7 +49,7 @@ def test_fit_json_is_the_contract(sedan_fit):
     assert j["pose"]["azimuth_deg"] == pytest.approx(35.0)
     assert j["intrinsics"] == {"fx": 384.0, "fy": 384.0, "cx": 159.5, "cy": 119.5}
     assert len(j["albedo"]) == 3 and np.array(j["sh"]).shape == (3, 9)
-    assert len(j["paint"]) == 3 and all(0 <= v <= 1 for v in j["paint"])  # the swatch, sRGB
+    assert set(j["paint"]) == {"lab", "name"} and 0 <= j["paint"]["lab"][0] <= 100  # the swatch, CIELAB
     assert set(j["timings_ms"]) == {"model_selection", "pose", "albedo", "lighting", "total"}
     assert j["timings_ms"]["total"] >= j["timings_ms"]["albedo"] > 0
     x, y, w, h = j["bbox"]

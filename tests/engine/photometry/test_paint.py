@@ -1,6 +1,7 @@
-"""The swatch colour (engine.photometry.paint): the body as photographed, lit side, white-balanced.
-Known-pose fits of synthetic renders: a white car gets a light swatch and a black one a dark
-one (the albedo, on the light's free scale, drew both in any shade), a red car a red one."""
+"""The contract's paint (engine.photometry.paint): the body as photographed, lit side,
+white-balanced, in CIELAB with a name. Known-pose fits of synthetic renders: a white car gets a
+light swatch and a black one a dark one (the albedo, on the light's free scale, drew both in
+any shade), a red car a red one."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 from engine.core.mesh import PART_BODY
 from engine.matching.fit import fit_image
-from engine.photometry.paint import paint_colour
+from engine.photometry.paint import colour_name, paint_colour, srgb_to_lab
 from tests.app.conftest import render_shot
 
 
@@ -21,15 +22,25 @@ def _paint(albedo):
     return fit.to_json()["paint"], fit
 
 
-@pytest.mark.parametrize(("albedo", "check"), [
-    ((0.85, 0.85, 0.85), lambda c: min(c) > 0.5),
-    ((0.04, 0.04, 0.04), lambda c: max(c) < 0.25),
-    ((0.7, 0.1, 0.1), lambda c: c[0] > 2 * c[1] and c[0] > 2 * c[2]),
+@pytest.mark.parametrize(("albedo", "lightness", "name"), [
+    ((0.85, 0.85, 0.85), (60, 100), ("white", "silver")),
+    ((0.04, 0.04, 0.04), (0, 30), ("black",)),
+    ((0.7, 0.1, 0.1), (20, 70), ("red",)),
 ])
-def test_paint_reads_as_the_car(albedo, check):
+def test_paint_reads_as_the_car(albedo, lightness, name):
     paint, _ = _paint(albedo)
-    assert len(paint) == 3 and all(0 <= v <= 1 for v in paint)
-    assert check(paint), paint
+    assert set(paint) == {"lab", "name"} and len(paint["lab"]) == 3
+    assert lightness[0] <= paint["lab"][0] <= lightness[1], paint
+    assert paint["name"] in name, paint
+
+
+def test_lab_and_names():
+    assert np.allclose(srgb_to_lab([1, 1, 1]), [100, 0, 0], atol=1e-3)
+    assert np.allclose(srgb_to_lab([0.5, 0.5, 0.5]), [53.39, 0, 0], atol=0.01)
+    for rgb, name in (((0.92, 0.92, 0.9), "white"), ((0.66, 0.68, 0.67), "silver"), ((0.2, 0.21, 0.22), "grey"),
+                      ((0.04, 0.04, 0.04), "black"), ((0.68, 0.05, 0.05), "red"), ((0.07, 0.19, 0.57), "blue"),
+                      ((0.89, 0.76, 0.08), "yellow"), ((0.08, 0.34, 0.15), "green")):
+        assert colour_name(srgb_to_lab(rgb)) == name, (rgb, srgb_to_lab(rgb))
 
 
 def test_lit_band_and_white_balance():
