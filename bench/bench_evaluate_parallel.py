@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -52,10 +53,13 @@ def main() -> None:
                          "shared with other work times noisily)")
     a = ap.parse_args()
     t1 = tn = float("inf")
+    load = []  # 1-minute load average after each run: other work on the machine skews the times
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(a.repeat):
             s1, r1 = run(a.data, 1, Path(tmp) / f"w1-{k}")
+            load.append(os.getloadavg()[0])
             sn, rn = run(a.data, a.workers, Path(tmp) / f"w{a.workers}-{k}")
+            load.append(os.getloadavg()[0])
             t1, tn = min(t1, s1), min(tn, sn)
     same = json.dumps(figures(r1), sort_keys=True) == json.dumps(figures(rn), sort_keys=True)
     ratio = tn / t1
@@ -64,13 +68,14 @@ def main() -> None:
     print(f"{1:>8d} {t1:8.1f} {r1['timings_s']['fits']:8.1f}")
     print(f"{a.workers:>8d} {tn:8.1f} {rn['timings_s']['fits']:8.1f}")
     print(f"ratio {ratio:.3f} ({'<=' if ratio <= 0.6 else '>'} 0.6); report figures identical: {same}")
+    print(f"load average after each run: {', '.join(f'{x:.1f}' for x in load)} ({os.cpu_count()} cores)")
     print(f"{r1['n_images']} images; rank-1 at k=1: " + ", ".join(f"{m} {v:.4f}" for m, v in rank1.items()))
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         w = str(a.workers)
         a.json.write_text(json.dumps({"data": str(a.data), "images": r1["n_images"], "wall_s": {"1": t1, w: tn},
                                       "fits_s": {"1": r1["timings_s"]["fits"], w: rn["timings_s"]["fits"]},
-                                      "ratio": ratio, "identical": same, "rank1_k1": rank1}, indent=1))
+                                      "ratio": ratio, "identical": same, "rank1_k1": rank1, "load": load}, indent=1))
 
 
 if __name__ == "__main__":
