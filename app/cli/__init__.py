@@ -69,18 +69,19 @@ def emit(obj) -> None:
 
 
 def configure_engine_from_settings() -> None:
-    """Hand the engine the folders the ``VMATCH_`` settings name (app.core.config.configure_engine:
-    user templates, the pose library's cache); a bad setting is one line, as any user mistake."""
-    from pydantic import ValidationError
+    """Hand the engine the folders the settings name (``VMATCH_TEMPLATES_DIR``,
+    ``VMATCH_CACHE_DIR``; app.core.config.configure_engine). Only these two are read here, so
+    every command still reports its own bad settings in its own words (serve, worker)."""
+    from pydantic_settings import BaseSettings, SettingsConfigDict
 
-    from app.core.config import Settings, configure_engine
+    from app.core.config import configure_engine
 
-    try:
-        settings = Settings()
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        raise CliError(f"setting VMATCH_{str(err['loc'][0]).upper()}: {err['msg']}") from None
-    configure_engine(settings)
+    class EngineFolders(BaseSettings):
+        model_config = SettingsConfigDict(env_prefix="VMATCH_", extra="ignore")
+        templates_dir: str | None = None
+        cache_dir: str | None = None
+
+    configure_engine(EngineFolders())  # type: ignore[arg-type]  (the two fields it reads)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -76,11 +76,23 @@ def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bo
     return base / f"recognition-{name}{suffix}{'-adapted-shape' if adapted_shape and not known_poses else ''}"
 
 
-def reports_base() -> Path:
-    """Where reports go by default: the ``reports_dir`` setting (``VMATCH_REPORTS_DIR``, ./reports)."""
+def _settings():
+    """The ``VMATCH_`` settings; a bad one is one line (CliError), as any user mistake."""
+    from pydantic import ValidationError
+
+    from app.cli import CliError
     from app.core.config import Settings
 
-    return Path(Settings().reports_dir)
+    try:
+        return Settings()
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise CliError(f"bad setting: {err['loc'][0]}: {err['msg']}") from None
+
+
+def reports_base() -> Path:
+    """Where reports go by default: the ``reports_dir`` setting (``VMATCH_REPORTS_DIR``, ./reports)."""
+    return Path(_settings().reports_dir)
 
 
 def cache_dir(args) -> Path | None:
@@ -88,9 +100,7 @@ def cache_dir(args) -> Path | None:
     else ``~/.cache/vmatch/fits``; None with ``--no-cache``."""
     if args.no_cache:
         return None
-    from app.core.config import Settings
-
-    return Path(args.cache_dir or Settings().cache_dir or DEFAULT_CACHE).expanduser()
+    return Path(args.cache_dir or _settings().cache_dir or DEFAULT_CACHE).expanduser()
 
 
 def run(args) -> dict:
