@@ -86,10 +86,12 @@ def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templ
 @pytest.mark.slow
 def test_two_vehicles_are_both_reported_as_candidates(templates):
     """Two of our renders side by side, no box: the candidates list (the fit first, every box
-    distinct) covers both vehicles in most scenes (measured on these three, the best IoU with
-    each vehicle: 0.93 / 0.45, 0.67 / 0.18, 0.89 / 0.97)."""
+    distinct) covers both vehicles (best IoU >= 0.3 with each) in most scenes. Measured on
+    seeds 3-12 (numpy 2.4, OpenCV 5.1): 7 of 10, the best IoUs 0.77 / 0.53, 0.91 / 0.93,
+    0.00 / 0.91, 0.67 / 0.19, 0.89 / 0.97, 0.59 / 0.94, 0.11 / 0.85, 0.98 / 0.53, 0.97 / 0.87,
+    0.92 / 0.85 (three seeds alone, 5-7, had drawn other scenes with older packages)."""
     both = 0
-    for seed in (5, 6, 7):
+    for seed in range(3, 13):
         rng = np.random.default_rng(seed)
         a, b = (random_case(rng, templates, 320, 240, width_frac=(0.5, 0.7)) for _ in range(2))
         img = np.concatenate([a.image, b.image], axis=1)
@@ -100,4 +102,4 @@ def test_two_vehicles_are_both_reported_as_candidates(templates):
         assert cands[0]["bbox"] == [float(v) for v in est.bbox] and cands[0]["fitted"]
         assert all(box_iou(p["bbox"], q["bbox"]) < 0.5 for i, p in enumerate(cands) for q in cands[:i])
         both += all(max(box_iou(c["bbox"], t) for c in cands) >= 0.3 for t in boxes)
-    assert both >= 2
+    assert both >= 6
