@@ -7,7 +7,8 @@ Fits (the service's default path, ``app.services.fitting.fit_upload`` with defau
 two apollo-dev/galleries images with their boxes.json box, one apollo-dev/pose image with its
 manifest box and intrinsics, one cycles-dev/galleries image with its manifest box, and one
 apollo-dev/galleries image without a box (the vehicle located). Each prints the sha256 of its
-``fit_json`` (sorted keys) with ``timings_ms`` dropped (wall times), then of its own and its
+``fit_json`` (sorted keys) with ``timings_ms`` (wall times) and ``paint`` (added later, see
+``IGNORED``) dropped, then of its own and its
 template views' match albedo and crop arrays; floats as they are (the
 fit is deterministic: two runs print the same digests). The signature is ``vmatch
 signature``'s default (150 samples, nearest) of one apollo-dev/tunnel crop. Takes ~1 min.
@@ -24,9 +25,14 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
 
 
+# Left out of the digest: wall times, and ``paint`` (added to the fit JSON by 69bd96c / a04d028,
+# after the digests were first taken; derived from the albedo map, which the digest covers).
+IGNORED = ("timings_ms", "paint")
+
+
 def _strip_timings(obj):
     if isinstance(obj, dict):
-        return {k: _strip_timings(v) for k, v in obj.items() if k != "timings_ms"}
+        return {k: _strip_timings(v) for k, v in obj.items() if k not in IGNORED}
     if isinstance(obj, list):
         return [_strip_timings(v) for v in obj]
     return obj
