@@ -9,6 +9,10 @@ their ratio (the parallel run's over the serial one's; the target on 2 cores is 
 whether the reports' figures are identical (every method's rates, mAP, ROC numbers and failed
 fits: the printed JSON less its timings and report path). About 2 minutes on 2 idle cores;
 ``--repeat R`` alternates R pairs and keeps each side's fastest.
+
+Measured at 9b0d3c4+ (2 cores, load average 1.1 / 2.3 after the runs): 68.2 s with one
+process, 39.6 s with two (ratio 0.580; fits 57.7 -> 32.0 s), report figures identical (full
+rank-1 at k = 1 0.6591). Runs beside other sessions' work gave 0.74-1.16: the ratio needs idle cores.
 """
 
 from __future__ import annotations
