@@ -27,8 +27,7 @@ log = logging.getLogger("vmatch.api")
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 # Our routers, then the ones another module owns (included when present in this checkout).
-_ROUTERS = ("health", "models", "fit", "match", "galleries", "images", "jobs", "recognize", "previews",
-            "calibrations")
+_ROUTERS = ("health", "models", "fit", "match", "galleries", "images", "jobs", "recognize", "previews", "calibrations")
 _OPTIONAL_ROUTERS = ("signatures", "handover", "reports", "tunnels")
 
 
@@ -55,11 +54,13 @@ def _openapi_with_sentence_errors(app: FastAPI):
     def openapi():
         if app.openapi_schema:
             return app.openapi_schema
-        schema = get_openapi(title=app.title, version=app.version, description=app.description,
-                             routes=app.routes)
+        schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+
         def error(description: str) -> dict:
-            return {"description": description,
-                    "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorOut"}}}}
+            return {
+                "description": description,
+                "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorOut"}}},
+            }
 
         for path_item in schema.get("paths", {}).values():
             for op in path_item.values():
@@ -102,7 +103,7 @@ def create_app(settings: Settings | None = None, runner: JobRunner | None = None
         title="vmatch",
         version=VERSION,
         description="Vehicle matching and recognition: 3D model-driven relighting (Hou et al.). "
-                    "Errors answer `{\"detail\": sentence}`.",
+        'Errors answer `{"detail": sentence}`.',
         lifespan=lifespan,
     )
     install_error_handlers(app)

@@ -17,8 +17,7 @@ MatchMethod = Literal["full", "uniform_albedo", "average_texture", "no_illuminat
 
 
 class ErrorOut(BaseModel):
-    detail: str = Field(..., description="one sentence a user understands",
-                        examples=["gallery 'a1b2' does not exist"])
+    detail: str = Field(..., description="one sentence a user understands", examples=["gallery 'a1b2' does not exist"])
 
 
 class HealthOut(BaseModel):
@@ -87,17 +86,21 @@ class FitOut(BaseModel):
     model_config = ConfigDict(extra="allow")
     model: str
     model_scores: dict[str, float | None] = Field(
-        ..., description="per template, the robust average closest-point distance in pixels of its best pose, "
-                         "weighted by how well one albedo x SH explains its body (lower is better; the chosen "
-                         "model has the lowest)")
+        ...,
+        description="per template, the robust average closest-point distance in pixels of its best pose, "
+        "weighted by how well one albedo x SH explains its body (lower is better; the chosen "
+        "model has the lowest)",
+    )
     pose: PoseOut
     intrinsics: IntrinsicsOut
     chamfer_px: float | None
     albedo: list[float | None] = Field(..., description="uniform body albedo per channel")
     paint: PaintOut | None = Field(
-        None, description="the body colour a person sees: the body as photographed (its sunlit side), "
-                          "white-balanced by the fitted light (engine.photometry.paint); albedo is on the light's "
-                          "free scale and is no colour to show")
+        None,
+        description="the body colour a person sees: the body as photographed (its sunlit side), "
+        "white-balanced by the fitted light (engine.photometry.paint); albedo is on the light's "
+        "free scale and is no colour to show",
+    )
     sh: list[list[float]] = Field(..., description="per channel, 9 SH coefficients in contract order")
     spectrum: Spectrum
     bbox: list[float] | None = Field(None, description="[x, y, w, h] in pixels")
@@ -105,15 +108,23 @@ class FitOut(BaseModel):
     category: str | None = Field(None, description="the template's class (compact, sedan, pickup, suv, truck)")
     shape: ShapeOut | None = Field(None, description="the template's shape as fitted to this vehicle")
     confidence: float | None = Field(
-        None, ge=0.0, le=1.0, description="how far the fit can be trusted: among fits of confidence c about a "
-                                          "fraction c has the azimuth within 20 deg (1.0 for a pose the caller gave)")
+        None,
+        ge=0.0,
+        le=1.0,
+        description="how far the fit can be trusted: among fits of confidence c about a "
+        "fraction c has the azimuth within 20 deg (1.0 for a pose the caller gave)",
+    )
     candidates: list[CandidateOut] = Field(
-        default_factory=list, description="without a box: every distinct vehicle the search saw, the fitted one first "
-                                          "(fit another one by giving its bbox); empty when a box was given")
+        default_factory=list,
+        description="without a box: every distinct vehicle the search saw, the fitted one first "
+        "(fit another one by giving its bbox); empty when a box was given",
+    )
     template_views: dict[str, TemplateViewOut] = Field(
-        default_factory=dict, description="match, recognize and enrollment: the image fitted under each car template "
-                                          "(compact, sedan, suv, pickup), its pose searched for that template alone; "
-                                          "empty for a pose the caller gave or with VMATCH_TEMPLATE_VIEWS=false")
+        default_factory=dict,
+        description="match, recognize and enrollment: the image fitted under each car template "
+        "(compact, sedan, suv, pickup), its pose searched for that template alone; "
+        "empty for a pose the caller gave or with VMATCH_TEMPLATE_VIEWS=false",
+    )
 
 
 class FitPreviews(BaseModel):
@@ -130,9 +141,12 @@ class MatchPreviews(BaseModel):
     target_rerendered: str = Field(..., description="URL of a PNG: the target re-rendered from its own fit")
     reference_overlay: str | None = Field(None, description="URL of a PNG: fitted template edges on the reference")
     target_overlay: str | None = Field(None, description="URL of a PNG: fitted template edges on the target")
-    residual: str | None = Field(None, description="URL of a PNG: the relit reference with each part coloured by "
-                                                   "how much the two differ there (blue none, red NMD 0.4 and more; "
-                                                   "the part that differs most outlined in white)")
+    residual: str | None = Field(
+        None,
+        description="URL of a PNG: the relit reference with each part coloured by "
+        "how much the two differ there (blue none, red NMD 0.4 and more; "
+        "the part that differs most outlined in white)",
+    )
 
 
 Decision = Literal["same", "different", "unsure"]
@@ -142,40 +156,64 @@ class CalibrationSummary(BaseModel):
     model_config = ConfigDict(extra="allow")
     spectrum: Spectrum
     created_at: str = Field(..., description="when the calibration was made (ISO 8601, UTC)")
-    thresholds: dict[str, float] = Field(..., description="p_same at or above 'same' is same, at or below "
-                                                          "'different' is different, unsure between")
+    thresholds: dict[str, float] = Field(
+        ..., description="p_same at or above 'same' is same, at or below 'different' is different, unsure between"
+    )
     data: str | None = Field(None, description="the galleries folder the calibration was made on")
 
 
 class RegionResidual(BaseModel):
-    value: float | None = Field(..., description="the NMD the pair would have if the whole vehicle differed as "
-                                                 "this region does (null: too few shared pixels)")
+    value: float | None = Field(
+        ...,
+        description="the NMD the pair would have if the whole vehicle differed as "
+        "this region does (null: too few shared pixels)",
+    )
     pixels: int = Field(..., description="shared pixels in the region (at the target's working crop)")
     share: float = Field(..., description="the region's share of the squared distance")
 
 
 class Residuals(BaseModel):
     regions: dict[str, RegionResidual] = Field(
-        ..., description="body, roof, bonnet_boot, sides, ends (front and rear faces), glass_wheels_lights")
+        ..., description="body, roof, bonnet_boot, sides, ends (front and rear faces), glass_wheels_lights"
+    )
     most_different: str | None = Field(None, description="the region (other than body as a whole) that differs most")
 
 
 class MatchResponse(BaseModel):
-    nmd: float | None = Field(..., description="normalized matching distance (lower = more alike); "
-                                                "null when the two views share too few pixels. With template "
-                                                "views on both sides: blended with the mean over the car templates "
-                                                "(shared_weight)")
-    own_template_nmd: float | None = Field(None, description="the NMD under the reference's own template (what "
-                                                             "the previews show; equals nmd without template views)")
+    nmd: float | None = Field(
+        ...,
+        description="normalized matching distance (lower = more alike); "
+        "null when the two views share too few pixels. With template "
+        "views on both sides: blended with the mean over the car templates "
+        "(shared_weight)",
+    )
+    own_template_nmd: float | None = Field(
+        None,
+        description="the NMD under the reference's own template (what "
+        "the previews show; equals nmd without template views)",
+    )
     template_views: bool = Field(False, description="true: both images were fitted under every car template too")
-    shared_weight: float = Field(0.0, ge=0.0, le=1.0, description=(
-        "the weight of the distance averaged over the car templates in nmd (the rest is own_template_nmd): "
-        "1 where both fits' templates were guesses (the runner-up template's score at most 10.5 % above the "
-        "winner's, ln ratio 0.10), 0 where both were clear (16 % or more apart, ln ratio 0.15)"))
-    decision: Decision = Field(..., description="same / different vehicle, or unsure (the fits are uncertain or "
-                                                "the NMD lies between the two thresholds)")
-    p_same: float = Field(..., ge=0.0, le=1.0, description="calibrated probability that the two show one vehicle "
-                                                           "(for as many same as different pairs)")
+    shared_weight: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "the weight of the distance averaged over the car templates in nmd (the rest is own_template_nmd): "
+            "1 where both fits' templates were guesses (the runner-up template's score at most 10.5 % above the "
+            "winner's, ln ratio 0.10), 0 where both were clear (16 % or more apart, ln ratio 0.15)"
+        ),
+    )
+    decision: Decision = Field(
+        ...,
+        description="same / different vehicle, or unsure (the fits are uncertain or "
+        "the NMD lies between the two thresholds)",
+    )
+    p_same: float = Field(
+        ...,
+        ge=0.0,
+        le=1.0,
+        description="calibrated probability that the two show one vehicle (for as many same as different pairs)",
+    )
     calibration: CalibrationSummary | None = None
     residuals: Residuals | None = None
     method: str = "full"
@@ -223,14 +261,18 @@ class RefusedImage(BaseModel):
 
 class EnrollResponse(BaseModel):
     images: list[EnrolledImage]
-    refused: list[RefusedImage] = Field(default_factory=list, description="images of a mixed batch that were not "
-                                        "images vmatch can read (the others were enrolled)")
+    refused: list[RefusedImage] = Field(
+        default_factory=list,
+        description="images of a mixed batch that were not images vmatch can read (the others were enrolled)",
+    )
 
 
 class JobAccepted(BaseModel):
     job: str = Field(..., description="id to poll at /v1/jobs/{id}")
-    refused: list[RefusedImage] = Field(default_factory=list, description="images of the batch refused before the "
-                                        "job started (unreadable); the job enrols the others")
+    refused: list[RefusedImage] = Field(
+        default_factory=list,
+        description="images of the batch refused before the job started (unreadable); the job enrols the others",
+    )
 
 
 class JobOut(BaseModel):
@@ -242,15 +284,21 @@ class JobOut(BaseModel):
     gallery_id: str | None = None
     result: dict | None = None
     error: str | None = None
-    attempts: int = Field(0, description="how many times a runner took the job up (above 1: a queue worker "
-                                         "stopped and another went on where the last commit ended)")
+    attempts: int = Field(
+        0,
+        description="how many times a runner took the job up (above 1: a queue worker "
+        "stopped and another went on where the last commit ended)",
+    )
     created_at: datetime
     updated_at: datetime
 
 
 class RecognizeMatchPreviews(BaseModel):
-    relit: str | None = Field(None, description="URL of a PNG: the enrolled image relit in the probe's "
-                                                "pose and lighting (only for the top_k matches)")
+    relit: str | None = Field(
+        None,
+        description="URL of a PNG: the enrolled image relit in the probe's "
+        "pose and lighting (only for the top_k matches)",
+    )
 
 
 class RecognizeMatch(BaseModel):
@@ -258,15 +306,19 @@ class RecognizeMatch(BaseModel):
     gallery_name: str
     nmd: float | None = Field(..., description="best NMD over the gallery's images (null: nothing comparable)")
     image_id: str = Field(..., description="the enrolled image that gave the best NMD")
-    p_same: float | None = Field(None, ge=0.0, le=1.0, description="calibrated probability that the probe is this "
-                                                                    "gallery's vehicle")
+    p_same: float | None = Field(
+        None, ge=0.0, le=1.0, description="calibrated probability that the probe is this gallery's vehicle"
+    )
     decision: Decision | None = None
     previews: RecognizeMatchPreviews
 
 
 class OpenSet(BaseModel):
-    enrolled: bool = Field(..., description="false: even the best gallery is not a confident match, so the "
-                                            "probe's vehicle is answered 'not enrolled'")
+    enrolled: bool = Field(
+        ...,
+        description="false: even the best gallery is not a confident match, so the "
+        "probe's vehicle is answered 'not enrolled'",
+    )
     decision: Decision = Field(..., description="the best gallery's decision (enrolled only when 'same')")
     p_same: float | None = None
     gallery_id: str | None = None
@@ -311,9 +363,12 @@ class CalibrationIn(BaseModel):
 
     model_config = ConfigDict(extra="allow")
     spectrum: Spectrum
-    methods: dict[str, dict] = Field(..., description="per method {'a', 'b', 'gamma', 'prior'}: "
-                                                      "p_same = w sigmoid(a + b ln nmd) + (1 - w) prior, "
-                                                      "w = (confidence_ref confidence_target)^gamma")
+    methods: dict[str, dict] = Field(
+        ...,
+        description="per method {'a', 'b', 'gamma', 'prior'}: "
+        "p_same = w sigmoid(a + b ln nmd) + (1 - w) prior, "
+        "w = (confidence_ref confidence_target)^gamma",
+    )
     thresholds: dict[str, float] | None = Field(None, description="{'same': p, 'different': p}")
     created_at: str | None = None
     source: dict | None = Field(None, description="the data it was made on")

@@ -36,8 +36,10 @@ def _views(i: int):
     from tests.app.conftest import render_shot
 
     model, colour = MODELS[i % 5], COLOURS[(i * 2) % 5]
-    return [render_shot(model=model, albedo=colour, azimuth=az, elevation=12.0, seed=10 * i + k)
-            for k, az in enumerate((30.0, 40.0, 35.0))]  # two enrolled, the third is the probe
+    return [
+        render_shot(model=model, albedo=colour, azimuth=az, elevation=12.0, seed=10 * i + k)
+        for k, az in enumerate((30.0, 40.0, 35.0))
+    ]  # two enrolled, the third is the probe
 
 
 def enrol(url: str, n: int, views) -> dict[str, str]:
@@ -50,12 +52,20 @@ def enrol(url: str, n: int, views) -> dict[str, str]:
         a, b = views[i][:2]
         # Each image carries its own known pose: one request per image, then a two-image job
         # with the first view's pose (both views share model; the job exercises the workers).
-        r = httpx.post(f"{url}/v1/galleries/{g['id']}/images", files=[a.part(filename="a.png"),
-                       a.part(filename="a2.png")], data={"model": a.model, "pose": a.pose_json}, timeout=60)
+        r = httpx.post(
+            f"{url}/v1/galleries/{g['id']}/images",
+            files=[a.part(filename="a.png"), a.part(filename="a2.png")],
+            data={"model": a.model, "pose": a.pose_json},
+            timeout=60,
+        )
         assert r.status_code == 202, r.text
         jobs.append(r.json()["job"])
-        r = httpx.post(f"{url}/v1/galleries/{g['id']}/images", files=[b.part(filename="b.png")],
-                       data={"model": b.model, "pose": b.pose_json}, timeout=120)
+        r = httpx.post(
+            f"{url}/v1/galleries/{g['id']}/images",
+            files=[b.part(filename="b.png")],
+            data={"model": b.model, "pose": b.pose_json},
+            timeout=120,
+        )
         assert r.status_code == 201, r.text
     t_end = time.monotonic() + 600
     while jobs and time.monotonic() < t_end:
@@ -89,8 +99,12 @@ def stored_bytes(db: str) -> dict[str, float]:
 def recognize(url: str, probe) -> tuple[int, float, str | None]:
     t0 = time.perf_counter()
     try:
-        r = httpx.post(f"{url}/v1/recognize", files=[probe.part("probe")],
-                       data={"model": probe.model, "pose": probe.pose_json, "top_k": "3"}, timeout=600)
+        r = httpx.post(
+            f"{url}/v1/recognize",
+            files=[probe.part("probe")],
+            data={"model": probe.model, "pose": probe.pose_json, "top_k": "3"},
+            timeout=600,
+        )
     except httpx.HTTPError as exc:
         return 599, time.perf_counter() - t0, type(exc).__name__
     top = r.json()["matches"][0]["gallery_name"] if r.status_code == 200 and r.json().get("matches") else None
@@ -108,9 +122,14 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="vmatch-bench-cluster-"))
     redis_proc, broker = start_redis(tmp)
     db = args.database_url or f"sqlite:///{tmp / 'data' / 'vmatch.db'}"
-    env = {"VMATCH_JOB_BACKEND": "celery", "VMATCH_BROKER_URL": broker, "VMATCH_DATABASE_URL": db,
-           "VMATCH_DATA_DIR": str(tmp / "data"), "VMATCH_STORE_DIR": str(tmp / "store"),
-           "VMATCH_JOB_QUEUE": "two"}  # the queue both bench workers take (bench_jobs.start_workers)
+    env = {
+        "VMATCH_JOB_BACKEND": "celery",
+        "VMATCH_BROKER_URL": broker,
+        "VMATCH_DATABASE_URL": db,
+        "VMATCH_DATA_DIR": str(tmp / "data"),
+        "VMATCH_STORE_DIR": str(tmp / "store"),
+        "VMATCH_JOB_QUEUE": "two",
+    }  # the queue both bench workers take (bench_jobs.start_workers)
     procs: list[subprocess.Popen] = []
     try:
         ports = [free_port(), free_port()]
@@ -122,8 +141,11 @@ def main() -> None:
         views = [_views(i) for i in range(args.galleries)]
         t0 = time.perf_counter()
         ids = enrol(urls[0], args.galleries, views)
-        print(f"enrolled {len(ids)} galleries ({3 * len(ids)} images, {2 * len(ids)} via jobs) in "
-              f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        print(
+            f"enrolled {len(ids)} galleries ({3 * len(ids)} images, {2 * len(ids)} via jobs) in "
+            f"{time.perf_counter() - t0:.1f} s",
+            file=sys.stderr,
+        )
 
         per_image = stored_bytes(db)
         rng = random.Random(args.seed)
@@ -142,24 +164,37 @@ def main() -> None:
 
         gone = "vehicle-0"
         deleted = httpx.delete(f"{urls[0]}/v1/galleries/{ids[gone]}").status_code
-        r = httpx.post(f"{urls[1]}/v1/recognize", files=[views[0][2].part("probe")],
-                       data={"model": views[0][2].model, "pose": views[0][2].pose_json, "top_k": "50"}, timeout=600)
+        r = httpx.post(
+            f"{urls[1]}/v1/recognize",
+            files=[views[0][2].part("probe")],
+            data={"model": views[0][2].model, "pose": views[0][2].pose_json, "top_k": "50"},
+            timeout=600,
+        )
         names = [m["gallery_name"] for m in r.json().get("matches", [])]
         b_get = httpx.get(f"{urls[1]}/v1/galleries/{ids[gone]}").status_code
     finally:
         stop_all([*procs, redis_proc])
 
-    print(f"\n{args.requests} concurrent POST /v1/recognize on 2 API processes + 2 workers "
-          f"({args.galleries} galleries, {3 * args.galleries} images enrolled)")
+    print(
+        f"\n{args.requests} concurrent POST /v1/recognize on 2 API processes + 2 workers "
+        f"({args.galleries} galleries, {3 * args.galleries} images enrolled)"
+    )
     print(f"answers by status: {dict(sorted(codes.items()))}; 5xx: {sum(n for c, n in codes.items() if c >= 500)}")
-    print(f"latency p50 {statistics.median(lat):.2f} s, p95 {p95:.2f} s, max {lat[-1]:.2f} s; "
-          f"wall {wall:.1f} s = {args.requests / wall:.2f} recognitions/s")
+    print(
+        f"latency p50 {statistics.median(lat):.2f} s, p95 {p95:.2f} s, max {lat[-1]:.2f} s; "
+        f"wall {wall:.1f} s = {args.requests / wall:.2f} recognitions/s"
+    )
     print(f"right gallery first: {right} of {args.requests}")
     total = sum(per_image.values())
-    print("stored per enrolled image: " + ", ".join(f"{k} {v / 1e3:.0f} kB" for k, v in per_image.items())
-          + f"; total {total / 1e3:.0f} kB = {1e9 / total:.0f} images per GB of database")
-    print(f"deleted {gone} through A ({deleted}); B: GET {b_get}, recognize lists it: {gone in names} "
-          f"(answer {r.status_code}, {len(names)} galleries)")
+    print(
+        "stored per enrolled image: "
+        + ", ".join(f"{k} {v / 1e3:.0f} kB" for k, v in per_image.items())
+        + f"; total {total / 1e3:.0f} kB = {1e9 / total:.0f} images per GB of database"
+    )
+    print(
+        f"deleted {gone} through A ({deleted}); B: GET {b_get}, recognize lists it: {gone in names} "
+        f"(answer {r.status_code}, {len(names)} galleries)"
+    )
 
 
 if __name__ == "__main__":

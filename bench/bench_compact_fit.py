@@ -37,8 +37,10 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None, help="folder for <set>_fits/ (Fit.dumps per image)")
     ap.add_argument("--sets", default="cycles-dev,apollo-dev")
     a = ap.parse_args()
-    print("| gallery | refs | nn | rank1 k=1 | rank1 k=4 | top1 agree | |dNMD| med / max | KB full / compact "
-          "| ms/target |")
+    print(
+        "| gallery | refs | nn | rank1 k=1 | rank1 k=4 | top1 agree | |dNMD| med / max | KB full / compact "
+        "| ms/target |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name in a.sets.split(","):
         cases = load_cases(DATA / name / "galleries")
@@ -53,14 +55,18 @@ def main() -> None:
         Dc, ms_c = distance_matrix(fits, "full", references=compact, score=compact_nmd_many)
         fin = np.isfinite(Df) & np.isfinite(Dc)
         dd = np.abs(Dc - Df)[fin]
-        top = np.mean(np.nanargmin(np.where(np.isfinite(Df), Df, np.inf), 1)
-                      == np.nanargmin(np.where(np.isfinite(Dc), Dc, np.inf), 1))
+        top = np.mean(
+            np.nanargmin(np.where(np.isfinite(Df), Df, np.inf), 1)
+            == np.nanargmin(np.where(np.isfinite(Dc), Dc, np.inf), 1)
+        )
         for label, D, ms in (("full", Df, ms_f), ("compact", Dc, ms_c)):
             r = recognition_rates(D, labels, gallery_sizes=[1, 4])
-            print(f"| {name} | {label} | {nearest_neighbour_rate(D, list(labels)):.3f} "
-                  f"| {r.rank1_by_gallery_size[1]:.3f} | {r.rank1_by_gallery_size[4]:.3f} | {top:.3f} "
-                  f"| {np.median(dd):.4f} / {dd.max():.3f} | {kb_full if label == 'full' else kb_comp:.1f} "
-                  f"| {ms:.1f} |")
+            print(
+                f"| {name} | {label} | {nearest_neighbour_rate(D, list(labels)):.3f} "
+                f"| {r.rank1_by_gallery_size[1]:.3f} | {r.rank1_by_gallery_size[4]:.3f} | {top:.3f} "
+                f"| {np.median(dd):.4f} / {dd.max():.3f} | {kb_full if label == 'full' else kb_comp:.1f} "
+                f"| {ms:.1f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -30,9 +30,17 @@ RIGHT_DEG = 20.0
 
 def features(rows: list[dict]) -> np.ndarray:
     """(N, 3): 1 and engine.pose.confidence's two features per row (a null rival: none)."""
-    return np.array([(1.0, *confidence_features(float(r["choice_cost"]),
-                                                math.inf if r["rival_cost"] is None else float(r["rival_cost"])))
-                     for r in rows])
+    return np.array(
+        [
+            (
+                1.0,
+                *confidence_features(
+                    float(r["choice_cost"]), math.inf if r["rival_cost"] is None else float(r["rival_cost"])
+                ),
+            )
+            for r in rows
+        ]
+    )
 
 
 def fit_logistic(X: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -85,8 +93,11 @@ def main() -> None:
     for train in (0, 1):
         w = fit_logistic(X[half == train], y[half == train])
         test = half != train
-        show(f"fitted on half {train}, judged on half {1 - train} (A, B, C = {w.round(3).tolist()})",
-             1.0 / (1.0 + np.exp(-(X[test] @ w))), y[test])
+        show(
+            f"fitted on half {train}, judged on half {1 - train} (A, B, C = {w.round(3).tolist()})",
+            1.0 / (1.0 + np.exp(-(X[test] @ w))),
+            y[test],
+        )
     w = fit_logistic(X, y)
     show(f"fitted on all (A, B, C = {w.round(3).tolist()})", 1.0 / (1.0 + np.exp(-(X @ w))), y)
     show("as the rows were fitted (engine.pose.confidence at the time)", stored, y)

@@ -32,8 +32,19 @@ DATA = ROOT.parent / "shared" / "data"
 
 def run(folder: Path, workers: int, out: Path) -> tuple[float, dict]:
     """Wall seconds and the printed JSON of one ``vmatch evaluate recognition`` run."""
-    cmd = [sys.executable, "-m", "app", "evaluate", "recognition", str(folder), "--no-cache",
-           "--workers", str(workers), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "app",
+        "evaluate",
+        "recognition",
+        str(folder),
+        "--no-cache",
+        "--workers",
+        str(workers),
+        "--out",
+        str(out),
+    ]
     t0 = time.perf_counter()
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
@@ -52,9 +63,13 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=DATA / "apollo-dev" / "galleries")
     ap.add_argument("--workers", type=int, default=2, help="processes of the parallel run (default 2)")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
-    ap.add_argument("--repeat", type=int, default=1,
-                    help="run the pair this many times, alternating, and keep each side's fastest (a machine "
-                         "shared with other work times noisily)")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="run the pair this many times, alternating, and keep each side's fastest (a machine "
+        "shared with other work times noisily)",
+    )
     a = ap.parse_args()
     t1 = tn = float("inf")
     load = []  # 1-minute load average after each run: other work on the machine skews the times
@@ -77,9 +92,21 @@ def main() -> None:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         w = str(a.workers)
-        a.json.write_text(json.dumps({"data": str(a.data), "images": r1["n_images"], "wall_s": {"1": t1, w: tn},
-                                      "fits_s": {"1": r1["timings_s"]["fits"], w: rn["timings_s"]["fits"]},
-                                      "ratio": ratio, "identical": same, "rank1_k1": rank1, "load": load}, indent=1))
+        a.json.write_text(
+            json.dumps(
+                {
+                    "data": str(a.data),
+                    "images": r1["n_images"],
+                    "wall_s": {"1": t1, w: tn},
+                    "fits_s": {"1": r1["timings_s"]["fits"], w: rn["timings_s"]["fits"]},
+                    "ratio": ratio,
+                    "identical": same,
+                    "rank1_k1": rank1,
+                    "load": load,
+                },
+                indent=1,
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -79,9 +79,11 @@ def main() -> int:
             cache.put_fit(key, f)
             hit.append(median_ms(lambda: cache.get_fit(key), a.repeat))
     c, h = statistics.median(cold), statistics.median(hit)
-    table(f"1. fit per image ({'known pose' if a.known_pose else 'pose search'}; {len(cold)} images)",
-           ["path", "median ms", "ratio"], [["fit_image (cold)", f"{c:.1f}", "1.0"],
-                                            ["FitCache hit", f"{h:.2f}", f"{c / h:.0f}x faster"]])
+    table(
+        f"1. fit per image ({'known pose' if a.known_pose else 'pose search'}; {len(cold)} images)",
+        ["path", "median ms", "ratio"],
+        [["fit_image (cold)", f"{c:.1f}", "1.0"], ["FitCache hit", f"{h:.2f}", f"{c / h:.0f}x faster"]],
+    )
 
     # 2. NMD per pair, every image fitted once.
     fits = [fit_one(i) for i in range(g.n_images)]
@@ -95,8 +97,11 @@ def main() -> int:
         t0 = time.perf_counter()
         matrices[m] = rec.distance_matrix(g.n_images, rec.engine_distances(fits, m))
         rows[-1].append(f"{time.perf_counter() - t0:.2f}")
-    table(f"2. NMD per pair ({len(refs)} references per target)",
-           ["method", "batched ms/pair", "match_fits ms/pair", "ratio", f"whole {g.n_images}x{g.n_images} s"], rows)
+    table(
+        f"2. NMD per pair ({len(refs)} references per target)",
+        ["method", "batched ms/pair", "match_fits ms/pair", "ratio", f"whole {g.n_images}x{g.n_images} s"],
+        rows,
+    )
 
     # 3. protocol: exact against sampled.
     rng = np.random.default_rng(0)
@@ -111,8 +116,11 @@ def main() -> int:
             t_mc = 1e3 * (time.perf_counter() - t0)
             err = max(abs(sampled[k] - exact[k]) for k in exact)
             rows.append([m, f"{t_exact:.1f}", f"{draws}", f"{t_mc:.1f}", f"{t_mc / t_exact:.1f}x", f"{err:.4f}"])
-    table("3. rates for every k (exact closed form against Monte-Carlo galleries)",
-           ["method", "exact ms", "draws/probe", "sampled ms", "ratio", "max |error|"], rows)
+    table(
+        "3. rates for every k (exact closed form against Monte-Carlo galleries)",
+        ["method", "exact ms", "draws/probe", "sampled ms", "ratio", "max |error|"],
+        rows,
+    )
     digest = hashlib.sha256(np.nan_to_num(matrices["full"], posinf=9).tobytes()).hexdigest()[:8]
     print(f"\nset: {g.n_images} images, {len(g.vehicle_ids)} vehicles; full NMD matrix digest {digest}")
     return 0

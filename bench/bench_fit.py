@@ -54,8 +54,20 @@ def main() -> None:
     recover_pose(cases[0].image, cases[0].K, bbox=cases[0].bbox, templates=templates)
     first_ms = (time.perf_counter() - t) * 1000
 
-    rows = {k: [] for k in ("edges", "model_selection", "pose", "total_bbox", "albedo", "lighting", "whole_fit",
-                            "locate", "total_no_bbox")}
+    rows = {
+        k: []
+        for k in (
+            "edges",
+            "model_selection",
+            "pose",
+            "total_bbox",
+            "albedo",
+            "lighting",
+            "whole_fit",
+            "locate",
+            "total_no_bbox",
+        )
+    }
     acc = {"bbox": [], "no_bbox": []}
     for c in _progress(cases, len(cases)):
         t = time.perf_counter()
@@ -80,14 +92,22 @@ def main() -> None:
                 acc["no_bbox"].append((False, 180.0, 90.0))
             rows["total_no_bbox"].append((time.perf_counter() - t) * 1000)
 
-    print(f"the fit of one image, {W}x{H}, {a.n} synthetic images, 5 templates "
-          f"(first call incl. viewpoint libraries: {first_ms:.0f} ms)")
+    print(
+        f"the fit of one image, {W}x{H}, {a.n} synthetic images, 5 templates "
+        f"(first call incl. viewpoint libraries: {first_ms:.0f} ms)"
+    )
     print(f"{'stage':34s} {'median ms':>10s} {'p90 ms':>8s} {'/ 1 s target':>13s}")
-    labels = {"edges": "edges (work frame, 2 levels)", "model_selection": "model selection (5 templates)",
-              "pose": "pose refinement (3 templates)", "total_bbox": "whole pose part, bbox given",
-              "albedo": "albedo (uniform + texel map)", "lighting": "lighting (9 SH / channel)",
-              "whole_fit": "whole fit (fit_image), bbox given",
-              "locate": "locate (no bbox)", "total_no_bbox": "whole pose part, no bbox"}
+    labels = {
+        "edges": "edges (work frame, 2 levels)",
+        "model_selection": "model selection (5 templates)",
+        "pose": "pose refinement (3 templates)",
+        "total_bbox": "whole pose part, bbox given",
+        "albedo": "albedo (uniform + texel map)",
+        "lighting": "lighting (9 SH / channel)",
+        "whole_fit": "whole fit (fit_image), bbox given",
+        "locate": "locate (no bbox)",
+        "total_no_bbox": "whole pose part, no bbox",
+    }
     for k, v in rows.items():
         if v:
             print(f"{labels[k]:34s} {np.median(v):10.0f} {np.percentile(v, 90):8.0f} {np.median(v) / TARGET_MS:13.2f}")
@@ -99,13 +119,18 @@ def main() -> None:
         ok = np.array([x[0] for x in v])
         az = np.array([x[1] for x in v])
         el = np.array([x[2] for x in v])
-        print(f"{k:12s} {ok.mean():9.0%} {np.median(az):7.1f} {np.mean(az <= 15):7.0%} {np.mean(az <= 5):6.0%} "
-              f"{np.median(el):7.1f}")
+        print(
+            f"{k:12s} {ok.mean():9.0%} {np.median(az):7.1f} {np.mean(az <= 15):7.0%} {np.mean(az <= 5):6.0%} "
+            f"{np.median(el):7.1f}"
+        )
 
 
 def _errors(est, c):
-    return (est.model == c.template.id, angle_error_deg(est.pose.azimuth_deg, c.pose.azimuth_deg),
-            abs(est.pose.elevation_deg - c.pose.elevation_deg))
+    return (
+        est.model == c.template.id,
+        angle_error_deg(est.pose.azimuth_deg, c.pose.azimuth_deg),
+        abs(est.pose.elevation_deg - c.pose.elevation_deg),
+    )
 
 
 if __name__ == "__main__":

@@ -56,8 +56,14 @@ def true_shape(template, dims_lwh, tag: str):
     L, W, H = template.dimensions_m
     s = np.array([dims_lwh[0] / L, (dims_lwh[1] - MIRROR_M) / W, dims_lwh[2] / H])
 
-    return Template(template.id, template.category, template.render.scaled(s, f"{template.render.key}:true-{tag}"),
-                    template.search.scaled(s, f"{template.search.key}:true-{tag}"), template.source, template.meta)
+    return Template(
+        template.id,
+        template.category,
+        template.render.scaled(s, f"{template.render.key}:true-{tag}"),
+        template.search.scaled(s, f"{template.search.key}:true-{tag}"),
+        template.source,
+        template.meta,
+    )
 
 
 def class_at_truth(root: Path) -> list[dict]:
@@ -80,8 +86,14 @@ def class_at_truth(root: Path) -> list[dict]:
             got = refine_candidate(Candidate(tpl, start, None, 0.0), wf, levels=(0, 1))
             costs[tid] = choice_cost(img, K, got) * prior_factor(got, wf)
         searched = recover_pose(img, K, bbox=rec["bbox"]).model
-        rows.append({"category": veh["category"], "at_truth": min(costs, key=costs.get), "searched": searched,
-                     "lh": veh["dims_lwh_m"][0] / veh["dims_lwh_m"][2]})
+        rows.append(
+            {
+                "category": veh["category"],
+                "at_truth": min(costs, key=costs.get),
+                "searched": searched,
+                "lh": veh["dims_lwh_m"][0] / veh["dims_lwh_m"][2],
+            }
+        )
     return rows
 
 
@@ -100,41 +112,51 @@ def recognition_ceiling(root: Path, cache_dir: str) -> dict[str, float]:
         kw = known[g.image_names()[i]].fit_kwargs(images[i].shape[1], images[i].shape[0])
         return fit_image(images[i], g.spectrum, **{**kw, "model": model})
 
-    fits = {"(a) searched": fit_gallery(g, cache, boxes={}).fits,
-            "(b) searched, category template": [fit_image(im, g.spectrum, model=vehicles[v]["category"])
-                                                for im, v in zip(images, vid)],
-            "(c) searched, true-shape template": [fit_image(im, g.spectrum, model=shaped[v])
-                                                  for im, v in zip(images, vid)],
-            "(d) true pose, category template": fit_gallery(g, cache, known=known, boxes={}).fits,
-            "(e) true pose, true-shape template": [at_truth(i, shaped[v]) for i, v in enumerate(vid)]}
+    fits = {
+        "(a) searched": fit_gallery(g, cache, boxes={}).fits,
+        "(b) searched, category template": [
+            fit_image(im, g.spectrum, model=vehicles[v]["category"]) for im, v in zip(images, vid)
+        ],
+        "(c) searched, true-shape template": [fit_image(im, g.spectrum, model=shaped[v]) for im, v in zip(images, vid)],
+        "(d) true pose, category template": fit_gallery(g, cache, known=known, boxes={}).fits,
+        "(e) true pose, true-shape template": [at_truth(i, shaped[v]) for i, v in enumerate(vid)],
+    }
     out = {}
     for name, fs in fits.items():
-        out[name] = recognition_rates(distance_matrix(len(fs), engine_distances(fs, "full")), labels,
-                                      [1]).rank1_by_gallery_size[1]
+        out[name] = recognition_rates(
+            distance_matrix(len(fs), engine_distances(fs, "full")), labels, [1]
+        ).rank1_by_gallery_size[1]
     return out
 
 
 def main() -> None:
     ap = parser(__doc__)
     ap.add_argument("--data", default=str(shared_data()))
-    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
-                    or str(Path("~/.cache/vmatch/fits").expanduser()))
+    ap.add_argument(
+        "--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser())
+    )
     ap.add_argument("--skip-recognition", action="store_true")
     a = ap.parse_args()
     apollo = Path(a.data) / "apollo-dev"
 
     rows = class_at_truth(apollo / "pose")
     print("1. apollo-dev/pose: right class (of the manifest's category), 40 images")
-    print(f"{'category':>9} {'n':>3} {'L/H range':>11} {'search':>7} {'from the true pose':>19}"
-          "   chosen from the true pose")
+    print(
+        f"{'category':>9} {'n':>3} {'L/H range':>11} {'search':>7} {'from the true pose':>19}"
+        "   chosen from the true pose"
+    )
     for cat in sorted({r["category"] for r in rows}):
         rs = [r for r in rows if r["category"] == cat]
         lh = [r["lh"] for r in rs]
         chosen = {t: sum(r["at_truth"] == t for r in rs) for t in CAR_TEMPLATES}
-        print(f"{cat:>9} {len(rs):>3} {min(lh):5.2f}-{max(lh):4.2f} {sum(r['searched'] == cat for r in rs):>7} "
-              f"{sum(r['at_truth'] == cat for r in rs):>19}   " + ", ".join(f"{t} {n}" for t, n in chosen.items() if n))
-    print(f"{'all':>9} {len(rows):>3} {'':>11} {sum(r['searched'] == r['category'] for r in rows):>7} "
-          f"{sum(r['at_truth'] == r['category'] for r in rows):>19}")
+        print(
+            f"{cat:>9} {len(rs):>3} {min(lh):5.2f}-{max(lh):4.2f} {sum(r['searched'] == cat for r in rs):>7} "
+            f"{sum(r['at_truth'] == cat for r in rs):>19}   " + ", ".join(f"{t} {n}" for t, n in chosen.items() if n)
+        )
+    print(
+        f"{'all':>9} {len(rows):>3} {'':>11} {sum(r['searched'] == r['category'] for r in rows):>7} "
+        f"{sum(r['at_truth'] == r['category'] for r in rows):>19}"
+    )
     if a.skip_recognition:
         return
     print("\n2. apollo-dev/galleries: full method, rank-1 at gallery size 1 (located, no boxes)")

@@ -51,7 +51,7 @@ def _crops(n: int, rng) -> list[np.ndarray]:
         w = int(rng.integers(60, 221))
         h = int(w * rng.uniform(0.7, 1.2))
         img = rng.normal(0.3, 0.1, (h, w)).astype(np.float32)
-        img[h // 5:h // 2, w // 5:4 * w // 5] *= 0.3  # a rear window
+        img[h // 5 : h // 2, w // 5 : 4 * w // 5] *= 0.3  # a rear window
         out.append(np.clip(img, 0, 1))
     return out
 
@@ -73,8 +73,9 @@ def main() -> int:
     correlation_matrix(sigs[:10], cand[:10])
     batched = _median_s(lambda: correlation_matrix(sigs, cand), args.repeat, "batched")
     pairs = [(int(rng.integers(300)), int(rng.integers(300))) for _ in range(args.loop_pairs)]
-    loop_pair = statistics.median(_median_s(lambda i=i, j=j: correlations_reference(sigs[i], cand[j]), 1)
-                                  for i, j in pairs)
+    loop_pair = statistics.median(
+        _median_s(lambda i=i, j=j: correlations_reference(sigs[i], cand[j]), 1) for i, j in pairs
+    )
     loop_all = loop_pair * 300 * 300
     # The same numbers from both (checked on the sampled pairs).
     R = correlation_matrix(sigs, cand)
@@ -109,10 +110,14 @@ def main() -> int:
     print(f"{'measure (medians)':52s} {'value':>12s}  {'unit':4s} {'target':>16s}  ok")
     for name, v, unit, target, ok in rows:
         print(f"{name:52s} {v:12.4f}  {unit:4s} {target:>16s}  {'yes' if ok else 'NO'}")
-    print(f"max |batched - loop| over sampled pairs: {err:.2e}; "
-          f"gated candidates per template in the window: {gated_per_template:.1f}")
-    print(f"load average (1 min) at start / end: {load0:.2f} / {os.getloadavg()[0]:.2f} "
-          f"on {os.cpu_count()} CPUs (medians are inflated on a busy machine)")
+    print(
+        f"max |batched - loop| over sampled pairs: {err:.2e}; "
+        f"gated candidates per template in the window: {gated_per_template:.1f}"
+    )
+    print(
+        f"load average (1 min) at start / end: {load0:.2f} / {os.getloadavg()[0]:.2f} "
+        f"on {os.cpu_count()} CPUs (medians are inflated on a busy machine)"
+    )
     return 0 if all(r[4] for r in rows) else 1
 
 

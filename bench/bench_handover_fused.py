@@ -66,21 +66,24 @@ def main() -> int:
     cache = Path(tempfile.gettempdir()) / "vmatch-test-cache"
     for seed in (int(x) for x in args.sim_seeds.split(",") if x.strip()):
         sets[f"simulated tunnel ({args.sim_vehicles}, seed {seed})"] = cached_tunnel(
-            cache, n_vehicles=args.sim_vehicles, seed=seed)
+            cache, n_vehicles=args.sim_vehicles, seed=seed
+        )
     rows, ok_all = [], True
     for name, d in sets.items():
         hs = load_handover_dir(d)
         order = [t.id for t in sorted(hs.templates, key=lambda v: (v.time, v.id))]
-        for label, kw in (("jelaca (paper)", {"method": "jelaca"}),
-                          ("fused, no re-rank", {"method": "fused", "rerank": False}),
-                          ("fused + re-rank (default)", {"method": "fused"})):
+        for label, kw in (
+            ("jelaca (paper)", {"method": "jelaca"}),
+            ("fused, no re-rank", {"method": "fused", "rerank": False}),
+            ("fused + re-rank (default)", {"method": "fused"}),
+        ):
             t0 = time.perf_counter()
             res = handover_folder(d, **kw)
             dt = time.perf_counter() - t0
             acc, first, rest = _score(res, hs.truth, order)
             fused = res.get("fused", {})
             st = fused.get("stages", {})
-            stages = (f"{st['stage1']}/{st['stage2']} ({st['stage2_changed']} changed)" if st else "")
+            stages = f"{st['stage1']}/{st['stage2']} ({st['stage2_changed']} changed)" if st else ""
             sigma = fused.get("model", {}).get("timing_sigma")
             target = ""
             if "default" in label:
@@ -88,11 +91,21 @@ def main() -> int:
                 ok_all &= acc >= TARGET
             if "default" in label and args.show_wrong:
                 _show_wrong(name, res, hs.truth)
-            rows.append([name, label, f"{acc:.4f}", f"{first:.3f}", f"{rest:.3f}", stages,
-                         "" if sigma is None else f"{sigma:.4f}", f"{dt:.1f}", target,
-                         ("yes" if acc >= TARGET else "NO") if target else ""])
-    head = ["data", "method", "accuracy", "first 20", "rest", "stage 1/2 decided", "sigma log t", "s", "target",
-            "ok"]
+            rows.append(
+                [
+                    name,
+                    label,
+                    f"{acc:.4f}",
+                    f"{first:.3f}",
+                    f"{rest:.3f}",
+                    stages,
+                    "" if sigma is None else f"{sigma:.4f}",
+                    f"{dt:.1f}",
+                    target,
+                    ("yes" if acc >= TARGET else "NO") if target else "",
+                ]
+            )
+    head = ["data", "method", "accuracy", "first 20", "rest", "stage 1/2 decided", "sigma log t", "s", "target", "ok"]
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     print("  ".join(h.ljust(w) for h, w in zip(head, widths)))
     for r in rows:
@@ -141,9 +154,11 @@ def _stability(root: Path, n: int, drop: int = 3, target: tuple[float, float] | 
     a = np.asarray(accs)
     ok = target is None or (a.mean() >= target[0] and a.min() >= target[1])
     goal = "" if target is None else f" (target mean >= {target[0]}, min >= {target[1]}: {'yes' if ok else 'NO'})"
-    print(f"\n{root.parent.name}/{root.name} without {drop} random vehicles, {n} subsets, default method: accuracy "
-          f"mean {a.mean():.3f}, median {np.median(a):.3f}, min {a.min():.3f}, "
-          f"subsets >= {TARGET}: {(a >= TARGET).mean():.0%}{goal}")
+    print(
+        f"\n{root.parent.name}/{root.name} without {drop} random vehicles, {n} subsets, default method: accuracy "
+        f"mean {a.mean():.3f}, median {np.median(a):.3f}, min {a.min():.3f}, "
+        f"subsets >= {TARGET}: {(a >= TARGET).mean():.0%}{goal}"
+    )
     return ok
 
 

@@ -58,8 +58,9 @@ class Server:
     def __enter__(self) -> Server:
         self.tmp = tempfile.TemporaryDirectory(prefix="vmatch-bench-")
         self.port = free_port()
-        self.proc = start_serve(Path(self.tmp.name) / "data", self.port, self.env,
-                                log_path=Path(self.tmp.name) / "server.log")
+        self.proc = start_serve(
+            Path(self.tmp.name) / "data", self.port, self.env, log_path=Path(self.tmp.name) / "server.log"
+        )
         self.url = f"http://127.0.0.1:{self.port}"
         return self
 
@@ -89,21 +90,26 @@ def big_jpeg(tmp: Path) -> tuple[bytes, str]:
 
 
 def fit_big(url: str, data: bytes, box: str) -> httpx.Response:
-    return httpx.post(f"{url}/v1/fit", files=[("image", ("big.jpg", data, "image/jpeg"))], data={"bbox": box},
-                      timeout=600)
+    return httpx.post(
+        f"{url}/v1/fit", files=[("image", ("big.jpg", data, "image/jpeg"))], data={"bbox": box}, timeout=600
+    )
 
 
 def memory(rows: list) -> None:
     data, box = big_jpeg(Path(tempfile.gettempdir()))
-    for label, n, env, limit in (("one 40 MP JPEG fit", 1, {}, 1000.0), ("four at once", 4, {}, 2000.0),
-                                 ("one, fitted at full size (FIT_MAX_SIDE 8192)", 1,
-                                  {"VMATCH_FIT_MAX_SIDE": "8192"}, None)):
+    for label, n, env, limit in (
+        ("one 40 MP JPEG fit", 1, {}, 1000.0),
+        ("four at once", 4, {}, 2000.0),
+        ("one, fitted at full size (FIT_MAX_SIDE 8192)", 1, {"VMATCH_FIT_MAX_SIDE": "8192"}, None),
+    ):
         with Server(env) as srv:
             base = rss_mb(srv.proc.pid)
             t0 = time.perf_counter()
             answers: list = [None] * n
-            threads = [threading.Thread(target=lambda k=k: answers.__setitem__(k, fit_big(srv.url, data, box)))
-                       for k in range(n)]
+            threads = [
+                threading.Thread(target=lambda k=k: answers.__setitem__(k, fit_big(srv.url, data, box)))
+                for k in range(n)
+            ]
             for th in threads:
                 th.start()
             for th in threads:
@@ -112,8 +118,17 @@ def memory(rows: list) -> None:
             peak = peak_mb(srv.proc.pid)
             codes = sorted({a.status_code for a in answers})
         verdict = "" if limit is None else ("ok" if peak <= limit else "OVER")
-        rows.append([label, f"{base:.0f}", f"{peak:.0f}", "-" if limit is None else f"{limit:.0f}", verdict,
-                     f"{wall:.1f}", ",".join(map(str, codes))])
+        rows.append(
+            [
+                label,
+                f"{base:.0f}",
+                f"{peak:.0f}",
+                "-" if limit is None else f"{limit:.0f}",
+                verdict,
+                f"{wall:.1f}",
+                ",".join(map(str, codes)),
+            ]
+        )
         record(**{f"memory_peak_mb_{n}_{env.get('VMATCH_FIT_MAX_SIDE', 'default')}": round(peak, 1)})
 
 
@@ -129,8 +144,11 @@ def shots() -> tuple[bytes, bytes]:
 
 def match(url: str, a: bytes, b: bytes) -> tuple[httpx.Response, float, float]:
     t0 = time.perf_counter()
-    r = httpx.post(f"{url}/v1/match", files=[("reference", ("a.png", a, "image/png")),
-                                             ("target", ("b.png", b, "image/png"))], timeout=900)
+    r = httpx.post(
+        f"{url}/v1/match",
+        files=[("reference", ("a.png", a, "image/png")), ("target", ("b.png", b, "image/png"))],
+        timeout=900,
+    )
     return r, t0, time.perf_counter()
 
 
@@ -156,11 +174,16 @@ def load(n: int) -> None:
         res = burst(srv.url, a, b, n)
     codes = [r.status_code for r, _, _ in res]
     busy = [r for r, _, _ in res if r.status_code == 503]
-    table(f"{n} concurrent matches, default server (2 slots, queue 8); one alone {alone:.1f} s",
-          ["answers", "count"],
-          [["200", str(codes.count(200))], ["503 with Retry-After", str(sum("retry-after" in r.headers for r in busy))],
-           ["5xx other than 503", str(sum(c >= 500 and c != 503 for c in codes))],
-           ["other", str(sum(c not in (200, 503) and c < 500 for c in codes))]])
+    table(
+        f"{n} concurrent matches, default server (2 slots, queue 8); one alone {alone:.1f} s",
+        ["answers", "count"],
+        [
+            ["200", str(codes.count(200))],
+            ["503 with Retry-After", str(sum("retry-after" in r.headers for r in busy))],
+            ["5xx other than 503", str(sum(c >= 500 and c != 503 for c in codes))],
+            ["other", str(sum(c not in (200, 503) and c < 500 for c in codes))],
+        ],
+    )
     record(alone_s=round(alone, 2), default_codes=codes)
     with Server({"VMATCH_FIT_QUEUE_DEPTH": str(n)}) as srv:
         match(srv.url, a, b)
@@ -169,20 +192,37 @@ def load(n: int) -> None:
     rows, finish = [], []
     for k, (r, t0, t1) in enumerate(res):
         wait = float(r.headers.get("x-queue-wait-ms", "nan")) / 1e3
-        rows.append([str(k), str(r.status_code), f"{t0 - t_first_sent:.2f}", f"{wait:.1f}", f"{t1 - t0 - wait:.1f}",
-                     f"{t1 - t0:.1f}"])
+        rows.append(
+            [
+                str(k),
+                str(r.status_code),
+                f"{t0 - t_first_sent:.2f}",
+                f"{wait:.1f}",
+                f"{t1 - t0 - wait:.1f}",
+                f"{t1 - t0:.1f}",
+            ]
+        )
         finish.append(t1)
     order = [k for k, _ in sorted(enumerate(finish), key=lambda kv: kv[1])]
     first = min(t1 - t0 for _, t0, t1 in res)
-    table(f"{n} matches, 2 slots, queue {n}: wait and service per request, in arrival order",
-          ["arrival", "status", "sent at s", "queue wait s", "service s", "total s"], rows)
-    in_order = all(finish[order[i]] <= finish[order[i + 1]] for i in range(len(order) - 1)) and \
-        all(order[i] // 2 <= order[i + 1] // 2 for i in range(len(order) - 1))
-    table("fairness", ["figure", "value", "target"],
-          [["first answer / one alone", f"{first / alone:.2f}", "<= 2.0"],
-           ["answer order (by finish time)", " ".join(map(str, order)), "arrival order, two at a time"],
-           ["median total s", f"{statistics.median(t1 - t0 for _, t0, t1 in res):.1f}", ""],
-           ["all 200", str(all(r.status_code == 200 for r, _, _ in res)), "True"]])
+    table(
+        f"{n} matches, 2 slots, queue {n}: wait and service per request, in arrival order",
+        ["arrival", "status", "sent at s", "queue wait s", "service s", "total s"],
+        rows,
+    )
+    in_order = all(finish[order[i]] <= finish[order[i + 1]] for i in range(len(order) - 1)) and all(
+        order[i] // 2 <= order[i + 1] // 2 for i in range(len(order) - 1)
+    )
+    table(
+        "fairness",
+        ["figure", "value", "target"],
+        [
+            ["first answer / one alone", f"{first / alone:.2f}", "<= 2.0"],
+            ["answer order (by finish time)", " ".join(map(str, order)), "arrival order, two at a time"],
+            ["median total s", f"{statistics.median(t1 - t0 for _, t0, t1 in res):.1f}", ""],
+            ["all 200", str(all(r.status_code == 200 for r, _, _ in res)), "True"],
+        ],
+    )
     record(first_over_alone=round(first / alone, 3), order=order, in_order=in_order)
 
 
@@ -195,8 +235,11 @@ def main() -> int:
     if not args.skip_memory:
         rows: list = []
         memory(rows)
-        table("peak resident memory of the server (MB)", ["scenario", "at start", "peak", "limit", "", "wall s",
-                                                           "answers"], rows)
+        table(
+            "peak resident memory of the server (MB)",
+            ["scenario", "at start", "peak", "limit", "", "wall s", "answers"],
+            rows,
+        )
     if not args.skip_load:
         load(args.n)
     return 0

@@ -34,8 +34,16 @@ from bench.common import COLOURS, MODELS, parser, run, start_redis, start_worker
 def make_shots(n: int):
     from tests.app.conftest import render_shot
 
-    return [render_shot(model=MODELS[i % 5], azimuth=20.0 + 37.0 * i % 140, elevation=8.0 + (i % 3) * 4,
-                        albedo=COLOURS[(i // 5) % 5], seed=i) for i in range(n)]
+    return [
+        render_shot(
+            model=MODELS[i % 5],
+            azimuth=20.0 + 37.0 * i % 140,
+            elevation=8.0 + (i % 3) * 4,
+            albedo=COLOURS[(i // 5) % 5],
+            seed=i,
+        )
+        for i in range(n)
+    ]
 
 
 def run_round(client, shots, jobs: int, per_job: int, search: bool, tag: str) -> float:
@@ -44,7 +52,7 @@ def run_round(client, shots, jobs: int, per_job: int, search: bool, tag: str) ->
     ids = []
     for j in range(jobs):
         g = client.post("/v1/galleries", json={"name": f"{tag}-{j}-{time.time_ns()}"}).json()
-        part = shots[j * per_job:(j + 1) * per_job]
+        part = shots[j * per_job : (j + 1) * per_job]
         if search:
             files, data = [s.part(filename=f"{k}.png") for k, s in enumerate(part)], {}
         else:  # one model + pose applies to every image of a request: send copies of one shot
@@ -77,8 +85,14 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="vmatch-bench-jobs-"))
     redis_proc, broker = start_redis(tmp)
     db = f"sqlite:///{tmp / 'data' / 'vmatch.db'}"
-    env = {"VMATCH_JOB_BACKEND": "celery", "VMATCH_BROKER_URL": broker, "VMATCH_DATABASE_URL": db,
-           "VMATCH_DATA_DIR": str(tmp / "data"), "VMATCH_JOB_QUEUE": "two", "VMATCH_PRELOAD_FITS": "false"}
+    env = {
+        "VMATCH_JOB_BACKEND": "celery",
+        "VMATCH_BROKER_URL": broker,
+        "VMATCH_DATABASE_URL": db,
+        "VMATCH_DATA_DIR": str(tmp / "data"),
+        "VMATCH_JOB_QUEUE": "two",
+        "VMATCH_PRELOAD_FITS": "false",
+    }
     from app.core.config import Settings
     from app.db.migrate import upgrade_to_head
     from app.db.session import make_engine
@@ -115,8 +129,10 @@ def main() -> None:
     finally:
         stop_all([*workers, redis_proc])
     fit = "pose search" if args.search else "known model and pose"
-    print(f"\nEnrollment throughput, {args.jobs} jobs x {args.images} images per round ({fit}), "
-          f"{os.cpu_count()} CPUs, medians of {args.rounds} rounds")
+    print(
+        f"\nEnrollment throughput, {args.jobs} jobs x {args.images} images per round ({fit}), "
+        f"{os.cpu_count()} CPUs, medians of {args.rounds} rounds"
+    )
     base_t = statistics.median(times["embedded (thread, 2 job threads)"])
     print(f"{'runner':34s}  {'s/round':>8s}  {'fits/s':>7s}  {'vs embedded':>11s}")
     for name, ts in times.items():

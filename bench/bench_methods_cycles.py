@@ -46,8 +46,10 @@ def main() -> None:
     t0 = time.perf_counter()
     fits = fit_cases(cases, a.cache)
     labels = [c["vehicle"] for c in cases]
-    print(f"{len(fits)} images, {len(set(labels))} vehicles, known poses; fitted in "
-          f"{time.perf_counter() - t0:.1f} s; compare = {a.compare}")
+    print(
+        f"{len(fits)} images, {len(set(labels))} vehicles, known poses; fitted in "
+        f"{time.perf_counter() - t0:.1f} s; compare = {a.compare}"
+    )
     print(f"{'method':>16} {'nn':>6} {'rank1 k=1':>10} {'rank1 k=4':>10} {'ms/target':>10}")
     for f in fits:  # render (and cache on each target) its views of every template, untimed
         nmd_against_many(f, fits, "average_texture", a.compare)
@@ -55,8 +57,10 @@ def main() -> None:
     for name, method, options in rows:
         D, ms = distance_matrix(fits, method, a.compare, **options)
         r = recognition_rates(D, np.asarray(labels), gallery_sizes=[1, 4])
-        print(f"{name:>16} {nearest_neighbour_rate(D, labels):6.3f} {r.rank1_by_gallery_size[1]:10.3f} "
-              f"{r.rank1_by_gallery_size[4]:10.3f} {ms:10.1f}")
+        print(
+            f"{name:>16} {nearest_neighbour_rate(D, labels):6.3f} {r.rank1_by_gallery_size[1]:10.3f} "
+            f"{r.rank1_by_gallery_size[4]:10.3f} {ms:10.1f}"
+        )
 
 
 if __name__ == "__main__":

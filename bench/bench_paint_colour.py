@@ -40,7 +40,7 @@ def delta_e2000(lab1, lab2) -> np.ndarray:
     L1, a1, b1 = np.moveaxis(np.asarray(lab1, np.float64), -1, 0)
     L2, a2, b2 = np.moveaxis(np.asarray(lab2, np.float64), -1, 0)
     Cbar = (np.hypot(a1, b1) + np.hypot(a2, b2)) / 2
-    G = 0.5 * (1 - np.sqrt(Cbar ** 7 / (Cbar ** 7 + 25.0 ** 7)))
+    G = 0.5 * (1 - np.sqrt(Cbar**7 / (Cbar**7 + 25.0**7)))
     a1p, a2p = (1 + G) * a1, (1 + G) * a2
     C1p, C2p = np.hypot(a1p, b1), np.hypot(a2p, b2)
     h1p = np.degrees(np.arctan2(b1, a1p)) % 360
@@ -53,10 +53,15 @@ def delta_e2000(lab1, lab2) -> np.ndarray:
     hsum = h1p + h2p
     wrapped = np.where(hsum < 360, (hsum + 360) / 2, (hsum - 360) / 2)
     hbp = np.where(C1p * C2p == 0, hsum, np.where(np.abs(h1p - h2p) <= 180, hsum / 2, wrapped))
-    T = (1 - 0.17 * np.cos(np.radians(hbp - 30)) + 0.24 * np.cos(np.radians(2 * hbp))
-         + 0.32 * np.cos(np.radians(3 * hbp + 6)) - 0.20 * np.cos(np.radians(4 * hbp - 63)))
+    T = (
+        1
+        - 0.17 * np.cos(np.radians(hbp - 30))
+        + 0.24 * np.cos(np.radians(2 * hbp))
+        + 0.32 * np.cos(np.radians(3 * hbp + 6))
+        - 0.20 * np.cos(np.radians(4 * hbp - 63))
+    )
     dtheta = 30 * np.exp(-(((hbp - 275) / 25) ** 2))
-    Rc = 2 * np.sqrt(Cbp ** 7 / (Cbp ** 7 + 25.0 ** 7))
+    Rc = 2 * np.sqrt(Cbp**7 / (Cbp**7 + 25.0**7))
     Sl = 1 + 0.015 * (Lbp - 50) ** 2 / np.sqrt(20 + (Lbp - 50) ** 2)
     Sc, Sh = 1 + 0.045 * Cbp, 1 + 0.015 * Cbp * T
     Rt = -np.sin(np.radians(2 * dtheta)) * Rc
@@ -69,9 +74,16 @@ def cases(root: Path) -> list[dict]:
     out = []
     for rec in man["images"]:
         k = rec["intrinsics"]
-        out.append({"file": str(root / rec["file"]), "vehicle": rec["vehicle_id"], "bbox": rec["bbox"],
-                    "K": [k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"]],
-                    "name": colour[rec["vehicle_id"]]["name"], "srgb": colour[rec["vehicle_id"]]["srgb"]})
+        out.append(
+            {
+                "file": str(root / rec["file"]),
+                "vehicle": rec["vehicle_id"],
+                "bbox": rec["bbox"],
+                "K": [k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"]],
+                "name": colour[rec["vehicle_id"]]["name"],
+                "srgb": colour[rec["vehicle_id"]]["srgb"],
+            }
+        )
     return out
 
 
@@ -115,24 +127,44 @@ def main() -> int:
 
     def dist(sel: list[dict]) -> list[str]:
         d = np.array([r["de2000"] for r in sel])
-        return [str(len(d)), f"{np.median(d):.1f}", f"{np.percentile(d, 90):.1f}", f"{d.max():.1f}",
-                f"{100 * np.mean(d <= 10):.0f} %", f"{100 * np.mean(d <= 15):.0f} %"]
+        return [
+            str(len(d)),
+            f"{np.median(d):.1f}",
+            f"{np.percentile(d, 90):.1f}",
+            f"{d.max():.1f}",
+            f"{100 * np.mean(d <= 10):.0f} %",
+            f"{100 * np.mean(d <= 15):.0f} %",
+        ]
 
     sets = sorted({r["set"] for r in rows})
-    table("Delta E 2000, paint swatch vs the manifest's body colour",
-          ["set", "images", "median", "p90", "max", "<= 10", "<= 15"],
-          [[s, *dist([r for r in rows if r["set"] == s])] for s in sets] + [["all", *dist(rows)]])
+    table(
+        "Delta E 2000, paint swatch vs the manifest's body colour",
+        ["set", "images", "median", "p90", "max", "<= 10", "<= 15"],
+        [[s, *dist([r for r in rows if r["set"] == s])] for s in sets] + [["all", *dist(rows)]],
+    )
     per = []
     for vid in dict.fromkeys(r["vehicle"] for r in rows):
         sel = [r for r in rows if r["vehicle"] == vid]
         med = np.median([r["paint"] for r in sel], axis=0)
         names = ",".join(sorted({str(r["paint_name"]) for r in sel}))
         lab = ",".join(f"{v:.0f}" for v in srgb_to_lab(sel[0]["srgb"]))
-        per.append([vid, sel[0]["name"], lab, ",".join(f"{v:.0f}" for v in med), names,
-                    f"{np.median([r['de2000'] for r in sel]):.1f}", f"{max(r['de2000'] for r in sel):.1f}",
-                    f"{min(r['paint_L'] for r in sel):.0f}-{max(r['paint_L'] for r in sel):.0f}"])
-    table("Per vehicle (CIELAB; the names its swatches got; L* range of its swatches)",
-          ["vehicle", "colour", "true Lab", "median paint Lab", "names", "median dE", "max dE", "paint L*"], per)
+        per.append(
+            [
+                vid,
+                sel[0]["name"],
+                lab,
+                ",".join(f"{v:.0f}" for v in med),
+                names,
+                f"{np.median([r['de2000'] for r in sel]):.1f}",
+                f"{max(r['de2000'] for r in sel):.1f}",
+                f"{min(r['paint_L'] for r in sel):.0f}-{max(r['paint_L'] for r in sel):.0f}",
+            ]
+        )
+    table(
+        "Per vehicle (CIELAB; the names its swatches got; L* range of its swatches)",
+        ["vehicle", "colour", "true Lab", "median paint Lab", "names", "median dE", "max dE", "paint L*"],
+        per,
+    )
     light = [r for r in rows if r["name"] in LIGHT_NAMES]
     dark = [r for r in rows if r["name"] in DARK_NAMES]
     light_dark = [r["file"] for r in light if r["paint_L"] < 50]
@@ -140,15 +172,26 @@ def main() -> int:
     share15 = float(np.mean(de <= 15))
     named = float(np.mean([r["paint_name"] == r["name"].replace("dark_", "") for r in rows]))
     print(f"\nnamed as the manifest names the colour (dark_grey/dark_blue as grey/blue): {100 * named:.0f} %")
-    print(f"\nwhite/silver swatches with L* < 50: {len(light_dark)} of {len(light)}; "
-          f"black swatches with L* > 50: {len(dark_light)} of {len(dark)}")
+    print(
+        f"\nwhite/silver swatches with L* < 50: {len(light_dark)} of {len(light)}; "
+        f"black swatches with L* > 50: {len(dark_light)} of {len(dark)}"
+    )
     ok = share15 >= 0.9 and not light_dark and not dark_light
-    print(f"must-show (dE2000 <= 15 for >= 90 %, no dark white/silver, no light black): {'PASS' if ok else 'FAIL'} "
-          f"({100 * share15:.0f} % <= 15)")
-    record(share_le15=share15, named=named, median=float(np.median(de)), p90=float(np.percentile(de, 90)),
-           light_dark=light_dark, dark_light=dark_light,
-           rows=[{k: r[k] for k in ("set", "file", "name", "srgb", "paint", "paint_name", "de2000", "model")}
-                 for r in rows])
+    print(
+        f"must-show (dE2000 <= 15 for >= 90 %, no dark white/silver, no light black): {'PASS' if ok else 'FAIL'} "
+        f"({100 * share15:.0f} % <= 15)"
+    )
+    record(
+        share_le15=share15,
+        named=named,
+        median=float(np.median(de)),
+        p90=float(np.percentile(de, 90)),
+        light_dark=light_dark,
+        dark_light=dark_light,
+        rows=[
+            {k: r[k] for k in ("set", "file", "name", "srgb", "paint", "paint_name", "de2000", "model")} for r in rows
+        ],
+    )
     return 0 if ok else 1
 
 

@@ -64,22 +64,50 @@ def manifest_cases(root: Path, n: int | None) -> list[dict]:
     out = []
     for rec in man["images"][:n]:
         k = rec["intrinsics"]
-        out.append({"name": rec["file"], "path": root / rec["file"], "bbox": rec["bbox"],
-                    "K": (k["fx"], k["fy"], k["cx"], k["cy"]), "az": rec["pose"]["azimuth_deg"],
-                    "el": rec["pose"]["elevation_deg"], "category": category[rec["vehicle_id"]]})
+        out.append(
+            {
+                "name": rec["file"],
+                "path": root / rec["file"],
+                "bbox": rec["bbox"],
+                "K": (k["fx"], k["fy"], k["cx"], k["cy"]),
+                "az": rec["pose"]["azimuth_deg"],
+                "el": rec["pose"]["elevation_deg"],
+                "category": category[rec["vehicle_id"]],
+            }
+        )
     return out
 
 
 def rear_cases() -> list[dict]:
     """The six frames with their drawn boxes (engine.evaluation.vehicle_rear)."""
-    return [{"name": f.name, "path": f.image, "bbox": list(f.bbox), "K": None, "az": REAR_AZIMUTH_DEG, "el": None,
-             "category": REAR_CATEGORY} for f in rear_frames(DATA / "vehicle-rear")]
+    return [
+        {
+            "name": f.name,
+            "path": f.image,
+            "bbox": list(f.bbox),
+            "K": None,
+            "az": REAR_AZIMUTH_DEG,
+            "el": None,
+            "category": REAR_CATEGORY,
+        }
+        for f in rear_frames(DATA / "vehicle-rear")
+    ]
 
 
 def kitti_cases() -> list[dict]:
     kind_category = {"Car": "sedan", "Van": "suv", "Truck": "truck"}
-    return [{"name": v.name, "path": v.image, "bbox": list(v.bbox), "K": v.K, "az": v.azimuth_deg,
-             "el": v.elevation_deg, "category": kind_category[v.kind]} for v in kitti_vehicles(DATA / "kitti")]
+    return [
+        {
+            "name": v.name,
+            "path": v.image,
+            "bbox": list(v.bbox),
+            "K": v.K,
+            "az": v.azimuth_deg,
+            "el": v.elevation_deg,
+            "category": kind_category[v.kind],
+        }
+        for v in kitti_vehicles(DATA / "kitti")
+    ]
 
 
 def jittered(box, rng, W: int, H: int) -> list[float]:
@@ -105,15 +133,23 @@ def fit_one(case: dict, img: np.ndarray, bbox, recipe: FitRecipe) -> dict:
     fit_ms = 1e3 * (time.perf_counter() - t0)
     recipe.add_views(img, fit)  # what match, recognize and enrollment add (engine.matching.template_views)
     j = fit.to_json()
-    out = {"name": case["name"], "model": j["model"], "category": j.get("category", j["model"]),
-           "az": j["pose"]["azimuth_deg"], "el": j["pose"]["elevation_deg"],
-           "az_err": angle_error_deg(j["pose"]["azimuth_deg"], case["az"]),
-           "el_err": None if case["el"] is None else abs(j["pose"]["elevation_deg"] - case["el"]),
-           "right_class": j.get("category", j["model"]) == case["category"],
-           "height_scale": j["shape"]["params"]["height_scale"], "el_signed": None if case["el"] is None
-           else j["pose"]["elevation_deg"] - case["el"], "confidence": j.get("confidence"), "ms": fit_ms,
-           "choice_cost": fit.evidence.get("choice_cost"), "rival_cost": fit.evidence.get("rival_cost"),
-           "stages": {k: float(v) for k, v in fit.timings_ms.items()}}
+    out = {
+        "name": case["name"],
+        "model": j["model"],
+        "category": j.get("category", j["model"]),
+        "az": j["pose"]["azimuth_deg"],
+        "el": j["pose"]["elevation_deg"],
+        "az_err": angle_error_deg(j["pose"]["azimuth_deg"], case["az"]),
+        "el_err": None if case["el"] is None else abs(j["pose"]["elevation_deg"] - case["el"]),
+        "right_class": j.get("category", j["model"]) == case["category"],
+        "height_scale": j["shape"]["params"]["height_scale"],
+        "el_signed": None if case["el"] is None else j["pose"]["elevation_deg"] - case["el"],
+        "confidence": j.get("confidence"),
+        "ms": fit_ms,
+        "choice_cost": fit.evidence.get("choice_cost"),
+        "rival_cost": fit.evidence.get("rival_cost"),
+        "stages": {k: float(v) for k, v in fit.timings_ms.items()},
+    }
     return out
 
 
@@ -141,10 +177,16 @@ def summary(rows: list[dict], truth_within=(20.0,)) -> dict:
     for r in ok:
         for k, v in r["stages"].items():
             stages.setdefault(k, []).append(v)
-    out = {"n": len(rows), "failed": len(rows) - len(ok), "median_az_err": float(np.median(az)),
-           "median_el_err": float(np.median(el)) if el else None,
-           "right_class": sum(r["right_class"] for r in ok), "median_ms": float(np.median(ms)),
-           "p90_ms": float(np.percentile(ms, 90)), "stages_ms": {k: float(np.median(v)) for k, v in stages.items()}}
+    out = {
+        "n": len(rows),
+        "failed": len(rows) - len(ok),
+        "median_az_err": float(np.median(az)),
+        "median_el_err": float(np.median(el)) if el else None,
+        "right_class": sum(r["right_class"] for r in ok),
+        "median_ms": float(np.median(ms)),
+        "p90_ms": float(np.percentile(ms, 90)),
+        "stages_ms": {k: float(np.median(v)) for k, v in stages.items()},
+    }
     for t in truth_within:
         out[f"within_{t:g}"] = int(np.sum(az <= t))
     return out
@@ -154,8 +196,10 @@ def print_row(label: str, s: dict) -> None:
     within = "  ".join(f"<= {k[7:]} deg {s[k]:3d}/{s['n']}" for k in s if k.startswith("within_"))
     el = "  n/a" if s["median_el_err"] is None else f"{s['median_el_err']:5.1f}"
     extra = f"  spread {s['median_spread']:5.1f}" if "median_spread" in s else ""
-    print(f"{label:16s} az med {s['median_az_err']:6.1f}  {within}  el med {el}  class {s['right_class']:2d}/{s['n']}"
-          f"  failed {s['failed']}  ms med {s['median_ms']:6.0f} p90 {s['p90_ms']:6.0f}{extra}")
+    print(
+        f"{label:16s} az med {s['median_az_err']:6.1f}  {within}  el med {el}  class {s['right_class']:2d}/{s['n']}"
+        f"  failed {s['failed']}  ms med {s['median_ms']:6.0f} p90 {s['p90_ms']:6.0f}{extra}"
+    )
     print(" " * 16 + " stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in s["stages_ms"].items()))
 
 
@@ -167,17 +211,27 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="write every row and summary here")
     ap.add_argument("-v", "--verbose", action="store_true", help="one line per fit")
-    ap.add_argument("--template-views", "--views", action="store_true",
-                    help="also make each fit's template views (as match, recognize and enrollment do); their "
-                         "time is the 'views' stage, the fit's time stays the fit alone")
-    ap.add_argument("--adapted-shape", action="store_true",
-                    help="fit with the adapted shape (engine.templates.shape: stretched heights tried too)")
+    ap.add_argument(
+        "--template-views",
+        "--views",
+        action="store_true",
+        help="also make each fit's template views (as match, recognize and enrollment do); their "
+        "time is the 'views' stage, the fit's time stays the fit alone",
+    )
+    ap.add_argument(
+        "--adapted-shape",
+        action="store_true",
+        help="fit with the adapted shape (engine.templates.shape: stretched heights tried too)",
+    )
     ap.add_argument("--adapt-shape", dest="adapted_shape", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     recipe = FitRecipe(adapted_shape=a.adapted_shape, template_views=a.template_views)
-    loaders = {"apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
-               "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
-               "rear": rear_cases, "kitti": kitti_cases}
+    loaders = {
+        "apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
+        "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
+        "rear": rear_cases,
+        "kitti": kitti_cases,
+    }
     report: dict = {}
     print(f"{'set/mode':16s} (azimuth errors in deg; class = fitted category equals the truth's)")
     for name in a.sets.split(","):
@@ -192,8 +246,12 @@ def main() -> None:
             for c in cases:
                 img = images[c["path"]]
                 H, W = img.shape[:2]
-                boxes = {"box": [c["bbox"]], "nobox": [None], "fill": [None],
-                         "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)]}[mode]
+                boxes = {
+                    "box": [c["bbox"]],
+                    "nobox": [None],
+                    "fill": [None],
+                    "jitter": [jittered(c["bbox"], rng, W, H) for _ in range(JITTER_BOXES)],
+                }[mode]
                 if mode == "fill":
                     crop, moved = filled(img, c)
                     got = [fit_one(moved, crop, None, recipe.without_views())]
@@ -204,8 +262,12 @@ def main() -> None:
                     spreads.append(spread_deg([r["az"] for r in got if "az" in r]))
                 if a.verbose:
                     for r in got:
-                        print("   ", json.dumps({k: (round(v, 1) if isinstance(v, float) else v)
-                                                 for k, v in r.items() if k != "stages"}))
+                        print(
+                            "   ",
+                            json.dumps(
+                                {k: (round(v, 1) if isinstance(v, float) else v) for k, v in r.items() if k != "stages"}
+                            ),
+                        )
             s = summary(rows, within)
             if spreads:
                 s["median_spread"] = float(np.median(spreads))

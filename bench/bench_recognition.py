@@ -79,13 +79,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
     rng = np.random.default_rng(0)
-    bases = [_fit(m, c, az, (20, 50), i) for i, (m, c, az) in enumerate(
-        (m, c, az) for m in CATEGORIES for c, az in (((0.6, 0.15, 0.1), 30), ((0.2, 0.3, 0.6), 140)))]
+    bases = [
+        _fit(m, c, az, (20, 50), i)
+        for i, (m, c, az) in enumerate(
+            (m, c, az) for m in CATEGORIES for c, az in (((0.6, 0.15, 0.1), 30), ((0.2, 0.3, 0.6), 140))
+        )
+    ]
     shared_refs = [_variant(bases[i % len(bases)], rng) for i in range(a.references)]
     shared_probe = _fit("sedan", (0.6, 0.15, 0.1), 75, (150, 30), 99)
     refs, probe = [_bare(r) for r in shared_refs], _bare(shared_probe)
-    print(f"{a.references} references over {len(CATEGORIES)} templates; probe crop "
-          f"{probe.crop.shape[1]}x{probe.crop.shape[0]}")
+    print(
+        f"{a.references} references over {len(CATEGORIES)} templates; probe crop "
+        f"{probe.crop.shape[1]}x{probe.crop.shape[0]}"
+    )
     print(f"{'method':>16} {'cold ms':>9} {'warm ms':>9} {'loop ms (scaled)':>17} {'loop/warm':>10}")
     for method in METHODS:
         cold, warm = [], []
@@ -98,12 +104,16 @@ def main() -> None:
         for r in sample:
             match_fits(r, probe, method)
         loop = 1e3 * (time.perf_counter() - t0) * len(refs) / len(sample)
-        print(f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} {loop:17.0f} "
-              f"{loop / statistics.median(warm):10.1f}")
+        print(
+            f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} {loop:17.0f} "
+            f"{loop / statistics.median(warm):10.1f}"
+        )
     # Template views on both sides (the service's default for searched fits), every pair a
     # close call: compared under the 4 car templates and under the own one.
-    print(f"\nwith template views ({len(SHARED_TEMPLATES)} car templates, every pair shared), beside the own "
-          "template in the same run")
+    print(
+        f"\nwith template views ({len(SHARED_TEMPLATES)} car templates, every pair shared), beside the own "
+        "template in the same run"
+    )
     print(f"{'method':>16} {'cold ms':>9} {'warm ms':>9} {'own cold ms':>12} {'cold / own cold':>16}")
     for method in METHODS:
         cold, warm, own = [], [], []
@@ -112,8 +122,10 @@ def main() -> None:
             cold.append(c)
             warm.append(w)
             own.append(_cold_and_warm(probe, refs, method)[0])
-        print(f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} "
-              f"{statistics.median(own):12.1f} {statistics.median(cold) / statistics.median(own):16.2f}")
+        print(
+            f"{method:>16} {statistics.median(cold):9.1f} {statistics.median(warm):9.1f} "
+            f"{statistics.median(own):12.1f} {statistics.median(cold) / statistics.median(own):16.2f}"
+        )
 
 
 def _cold_and_warm(probe: Fit, refs: list[Fit], method: str) -> tuple[float, float]:

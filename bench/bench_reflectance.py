@@ -33,8 +33,10 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7)
     a = ap.parse_args()
     print(f"renderer: {get_renderer().gl_renderer}")
-    print(f"{'frame':>9} {'model':>6} {'view':>7} {'albedo':>7} {'light':>6} {'map':>6} {'reg':>6} {'a+l+map+reg':>11} "
-          f"{'fit_image':>9} {'albedo err %':>12}")
+    print(
+        f"{'frame':>9} {'model':>6} {'view':>7} {'albedo':>7} {'light':>6} {'map':>6} {'reg':>6} {'a+l+map+reg':>11} "
+        f"{'fit_image':>9} {'albedo err %':>12}"
+    )
     albedo = np.array([0.55, 0.25, 0.15])
     sh = np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.2), 3, axis=0)
     for W, H in ((320, 240), (640, 480)):
@@ -46,17 +48,25 @@ def main() -> None:
             box = projected_box(tpl, pose, K)
             wv, t_view = timed(lambda: work_view(s.image, K, tpl, pose, box), a.repeat)
             (est, vals, B, _), t_alb = timed(
-                lambda: estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure), a.repeat)
+                lambda: estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure), a.repeat
+            )
             l, t_light = timed(lambda: estimate_lighting(vals, B, est.albedo, est.inliers), a.repeat)
             F = tpl.render.n_triangles
             valid = ~wv.gbuf.edges if wv.pure is None else (~wv.gbuf.edges & wv.pure)
-            (tm, _), t_map = timed(lambda: (estimate_albedo_map(wv.image, wv.gbuf, l, F, basis=wv.basis, valid=valid),
-                                            raw_texel_colours(wv.image, wv.gbuf, F)), a.repeat)
+            (tm, _), t_map = timed(
+                lambda: (
+                    estimate_albedo_map(wv.image, wv.gbuf, l, F, basis=wv.basis, valid=valid),
+                    raw_texel_colours(wv.image, wv.gbuf, F),
+                ),
+                a.repeat,
+            )
             _, t_reg = timed(lambda: regularised_albedo(tm, tpl.render, est.albedo), a.repeat)
             fit, t_fit = timed(lambda: fit_image(s.image, "visible", model=model, pose=pose), a.repeat)
             err = 100 * np.abs(fit.albedo / albedo - 1).max()
-            print(f"{W}x{H:<5} {model:>6} {t_view:7.1f} {t_alb:7.1f} {t_light:6.2f} {t_map:6.1f} "
-                  f"{t_reg:6.1f} {t_alb + t_light + t_map + t_reg:11.1f} {t_fit:9.1f} {err:12.2f}")
+            print(
+                f"{W}x{H:<5} {model:>6} {t_view:7.1f} {t_alb:7.1f} {t_light:6.2f} {t_map:6.1f} "
+                f"{t_reg:6.1f} {t_alb + t_light + t_map + t_reg:11.1f} {t_fit:9.1f} {err:12.2f}"
+            )
 
 
 if __name__ == "__main__":

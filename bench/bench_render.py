@@ -40,8 +40,7 @@ def time_frames(renderer, mesh, K, poses, with_edges: bool) -> float:
 def sweep(template, frames: int, distance: float) -> list:
     """Azimuth sweep at 15 degrees elevation, ``distance`` x the template's larger extent."""
     L, _, H = template.dimensions_m
-    return [look_at(360.0 * i / frames, 15, distance * max(L, H), target=(0, 0, H / 2))
-            for i in range(frames)]
+    return [look_at(360.0 * i / frames, 15, distance * max(L, H), target=(0, 0, H / 2)) for i in range(frames)]
 
 
 def time_edges(renderer, mesh, K, poses) -> tuple[float, float, float, int]:
@@ -66,9 +65,11 @@ def time_edges(renderer, mesh, K, poses) -> tuple[float, float, float, int]:
 
 
 def edge_table(renderer, frames: int) -> None:
-    print(f"\nedge map (RenderOutput.edges), render mesh, median ms over {frames} frames: fast vs old "
-          f"whole-frame numpy reference (wall), fast's CPU ms, differing pixels; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(
+        f"\nedge map (RenderOutput.edges), render mesh, median ms over {frames} frames: fast vs old "
+        f"whole-frame numpy reference (wall), fast's CPU ms, differing pixels; "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
     head = f"{'model':8s} {'view':6s}"
     for w, h in SIZES:
         head += f" | {w}x{h}: {'fast':>6s} {'ref':>7s} {'ref/fast':>8s} {'cpu':>5s} {'differ':>6s}"

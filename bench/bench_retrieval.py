@@ -61,6 +61,7 @@ def seq_of(services, image_id: str) -> int:
     from sqlalchemy import select
 
     from app.db.models import FitDescriptor
+
     with services.sessions() as s:
         return int(s.scalar(select(FitDescriptor.seq).where(FitDescriptor.image_id == image_id)))
 
@@ -79,8 +80,9 @@ def main() -> None:
     sizes = [int(s) for s in args.sizes.split(",")]
     shutil.rmtree(args.work, ignore_errors=True)
     args.work.mkdir(parents=True)
-    settings = Settings(data_dir=args.work, api_key=None, job_workers=1, preload_fits=False, fit_cache_size=0,
-                        retrieval_min_images=1)
+    settings = Settings(
+        data_dir=args.work, api_key=None, job_workers=1, preload_fits=False, fit_cache_size=0, retrieval_min_images=1
+    )
     services = Services.start(settings)
     t = time.perf_counter()
     bases = load_bases(args.fit_cache)
@@ -103,7 +105,7 @@ def main() -> None:
                 two_stage_rank(services, probe)
                 lat.append(1e3 * (time.perf_counter() - t))
             full = []
-            for b in bases[:args.fit_probes]:
+            for b in bases[: args.fit_probes]:
                 up = check_upload(b.probe_file.read_bytes(), b.probe_file.name, settings.max_pixels)
                 t = time.perf_counter()
                 recognize_upload(services, up, FitOptions("visible", None, b.probe_intrinsics), 3)
@@ -116,8 +118,9 @@ def main() -> None:
                     probe, _ = gal.probe(rng)
                     seq, d = exhaustive_top1(probe, stacks)
                     ranked, _, _ = two_stage_rank(services, probe)
-                    found, _ = retrieval_for(services).candidates("visible", query_vector(probe),
-                                                                  settings.retrieval_candidates)
+                    found, _ = retrieval_for(services).candidates(
+                        "visible", query_vector(probe), settings.retrieval_candidates
+                    )
                     hit += seq in {c.seq for c in found}
                     ok += seq_of(services, ranked[0]["image_id"]) == seq or abs(ranked[0]["nmd"] - d) < 1e-9
                 agree, recall = ok / args.probes, hit / args.probes
@@ -128,30 +131,54 @@ def main() -> None:
             index = retrieval_for(services).refresh("visible")
             db_bytes = sum(p.stat().st_size for p in args.work.glob("vmatch.db*"))
             import sqlite3
+
             con = sqlite3.connect(args.work / "vmatch.db")
             dv, dc = con.execute("SELECT avg(length(vector)), avg(length(compact)) FROM fit_descriptors").fetchone()
             con.close()
             rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-            rows.append((n, gen_s, refresh_s, cold_s, pct(lat, 50), pct(lat, 95), pct(full, 50), pct(full, 95),
-                         agree, recall, db_bytes / n / 1024, (dv + dc) / 1024, index.memory_bytes / n, rss))
-            print(f"size {n}: gen {gen_s:.0f} s, refresh {refresh_s:.2f} s, cold rebuild {cold_s:.2f} s, "
-                  f"two-stage p50 {pct(lat, 50):.0f} ms p95 {pct(lat, 95):.0f} ms, with fit p50 {pct(full, 50):.0f} "
-                  f"ms p95 {pct(full, 95):.0f} ms, agree {agree}, recall {recall}, "
-                  f"disk {db_bytes / n / 1024:.1f} KB/img (descriptor+compact {(dv + dc) / 1024:.2f} KB), "
-                  f"index {index.memory_bytes / n:.0f} B/img, max RSS {rss:.0f} MB", flush=True)
+            rows.append(
+                (
+                    n,
+                    gen_s,
+                    refresh_s,
+                    cold_s,
+                    pct(lat, 50),
+                    pct(lat, 95),
+                    pct(full, 50),
+                    pct(full, 95),
+                    agree,
+                    recall,
+                    db_bytes / n / 1024,
+                    (dv + dc) / 1024,
+                    index.memory_bytes / n,
+                    rss,
+                )
+            )
+            print(
+                f"size {n}: gen {gen_s:.0f} s, refresh {refresh_s:.2f} s, cold rebuild {cold_s:.2f} s, "
+                f"two-stage p50 {pct(lat, 50):.0f} ms p95 {pct(lat, 95):.0f} ms, with fit p50 {pct(full, 50):.0f} "
+                f"ms p95 {pct(full, 95):.0f} ms, agree {agree}, recall {recall}, "
+                f"disk {db_bytes / n / 1024:.1f} KB/img (descriptor+compact {(dv + dc) / 1024:.2f} KB), "
+                f"index {index.memory_bytes / n:.0f} B/img, max RSS {rss:.0f} MB",
+                flush=True,
+            )
     finally:
         services.close()
         if not args.keep:
             shutil.rmtree(args.work, ignore_errors=True)
-    print("\n| enrolled | two-stage p50 / p95 ms (probe fit excluded) | with probe fit p50 / p95 ms "
-          "| top-1 agreement | recall@candidates | disk KB/img (DB file) | descriptor+compact KB/img "
-          "| index B/img | max RSS MB | generate s | cold index build s |")
+    print(
+        "\n| enrolled | two-stage p50 / p95 ms (probe fit excluded) | with probe fit p50 / p95 ms "
+        "| top-1 agreement | recall@candidates | disk KB/img (DB file) | descriptor+compact KB/img "
+        "| index B/img | max RSS MB | generate s | cold index build s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ag = "-" if r[8] is None else f"{r[8]:.3f}"
         rc = "-" if r[9] is None else f"{r[9]:.3f}"
-        print(f"| {r[0]:,} | {r[4]:.0f} / {r[5]:.0f} | {r[6]:.0f} / {r[7]:.0f} | {ag} | {rc} | {r[10]:.1f} "
-              f"| {r[11]:.2f} | {r[12]:.0f} | {r[13]:.0f} | {r[1]:.0f} | {r[3]:.2f} |")
+        print(
+            f"| {r[0]:,} | {r[4]:.0f} / {r[5]:.0f} | {r[6]:.0f} / {r[7]:.0f} | {ag} | {rc} | {r[10]:.1f} "
+            f"| {r[11]:.2f} | {r[12]:.0f} | {r[13]:.0f} | {r[1]:.0f} | {r[3]:.2f} |"
+        )
     print(f"(cpu count {os.cpu_count()})")
 
 

@@ -51,12 +51,22 @@ def build(services: Services, n_enrolled: int, n_distinct: int) -> None:
         s.add_all(galleries)
     ids = [g.id for g in galleries]
     for i, gid in enumerate(ids):
-        shot = render_shot(MODELS[i % 5], azimuth=float(rng.uniform(0, 360)), elevation=float(rng.uniform(5, 25)),
-                           distance=float(rng.uniform(8, 12)), albedo=COLOURS[(i // 5) % 5],
-                           light=tuple(rng.normal(size=3) * [0.5, 0.3, 0.2] + [0, -0.6, -0.7]), size=(320, 240),
-                           seed=i)
-        enroll_one(services, gid, check_upload(shot.png, f"{i}.png", services.settings.max_pixels),
-                   FitOptions("visible", None, None, shot.model, shot.pose_json))
+        shot = render_shot(
+            MODELS[i % 5],
+            azimuth=float(rng.uniform(0, 360)),
+            elevation=float(rng.uniform(5, 25)),
+            distance=float(rng.uniform(8, 12)),
+            albedo=COLOURS[(i // 5) % 5],
+            light=tuple(rng.normal(size=3) * [0.5, 0.3, 0.2] + [0, -0.6, -0.7]),
+            size=(320, 240),
+            seed=i,
+        )
+        enroll_one(
+            services,
+            gid,
+            check_upload(shot.png, f"{i}.png", services.settings.max_pixels),
+            FitOptions("visible", None, None, shot.model, shot.pose_json),
+        )
     with services.sessions() as s:
         seeds = s.query(Image).all()
         blobs = [(im.gallery_id, im, im.fit_blob) for im in seeds]
@@ -67,9 +77,21 @@ def build(services: Services, n_enrolled: int, n_distinct: int) -> None:
             g = Gallery(name=f"copy {k:05d}", spectrum="visible")
             s.add(g)
             s.flush()
-            s.add(Image(gallery_id=g.id, spectrum="visible", filename=im.filename, media_type=im.media_type,
-                        sha256=im.sha256, width=im.width, height=im.height, fit_json=im.fit_json,
-                        fit_blob=blob, original=b"-", thumbnail=b"-"))
+            s.add(
+                Image(
+                    gallery_id=g.id,
+                    spectrum="visible",
+                    filename=im.filename,
+                    media_type=im.media_type,
+                    sha256=im.sha256,
+                    width=im.width,
+                    height=im.height,
+                    fit_json=im.fit_json,
+                    fit_blob=blob,
+                    original=b"-",
+                    thumbnail=b"-",
+                )
+            )
 
 
 def main() -> None:
@@ -88,8 +110,10 @@ def main() -> None:
         services = Services.start(settings)
         t0 = time.perf_counter()
         build(services, args.enrolled, args.distinct)
-        print(f"setup: {args.distinct} fitted + {args.enrolled - args.distinct} copies enrolled "
-              f"in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"setup: {args.distinct} fitted + {args.enrolled - args.distinct} copies enrolled "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
 
         probe_shot = render_shot("sedan", azimuth=70, elevation=15, albedo=COLOURS[0], size=(320, 240), seed=99)
         probe = fit_image(probe_shot.image, "visible", model="sedan", pose=probe_shot.pose_json)
@@ -125,18 +149,24 @@ def main() -> None:
         first_ms, preload_ms = timed(after_preload, max(1, args.repeat // 2))
         ranked_warm, warm_ms = timed(warm, args.repeat)
         assert [m["gallery_id"] for m in ranked_cold] == [m["gallery_id"] for m in ranked_warm]
-        table(f"1. ranking a fitted probe against {len(ids)} enrolled images (median of {args.repeat})",
-               ["path", "ms", "vs 1 s target"],
-               [["cold: load + Fit.loads + rank", f"{cold_ms:.0f}", f"{cold_ms / 1000:.2f}x"],
+        table(
+            f"1. ranking a fitted probe against {len(ids)} enrolled images (median of {args.repeat})",
+            ["path", "ms", "vs 1 s target"],
+            [
+                ["cold: load + Fit.loads + rank", f"{cold_ms:.0f}", f"{cold_ms / 1000:.2f}x"],
                 ["  of which load + Fit.loads", f"{1e3 * load_s:.0f}", ""],
                 ["preload at start (background)", f"{preload_ms - first_ms:.0f}", ""],
                 ["first ranking after preload", f"{first_ms:.0f}", f"{first_ms / 1000:.2f}x"],
-                ["warm: cached fits + rank", f"{warm_ms:.0f}", f"{warm_ms / 1000:.2f}x"]])
+                ["warm: cached fits + rank", f"{warm_ms:.0f}", f"{warm_ms / 1000:.2f}x"],
+            ],
+        )
         one = services.fit_cache.get_many(ids[:1], lambda m: load_fits(services, m))[0]
         mem = sum(v.nbytes for v in vars(one).values() if isinstance(v, np.ndarray))
-        print(f"   in memory: {mem / 1e6:.2f} MB of arrays per fit; "
-              f"stored fit size: median {statistics.median(blob_sizes) / 1e3:.0f} kB; "
-              f"best match: {ranked_warm[0]['gallery_name']} (NMD {ranked_warm[0]['nmd']:.3f})")
+        print(
+            f"   in memory: {mem / 1e6:.2f} MB of arrays per fit; "
+            f"stored fit size: median {statistics.median(blob_sizes) / 1e3:.0f} kB; "
+            f"best match: {ranked_warm[0]['gallery_name']} (NMD {ranked_warm[0]['nmd']:.3f})"
+        )
 
         fits = services.fit_cache.get_many(ids, lambda m: load_fits(services, m))
         sample = fits[: args.loop_sample]
@@ -145,11 +175,18 @@ def main() -> None:
         from engine.matching.match import nmd_against_many
 
         batch_ms = median_ms(lambda: nmd_against_many(probe, fits), args.repeat)
-        table(f"2. NMD of the probe against {len(ids)} fits",
-               ["method", "ms", "ratio"],
-               [["nmd_against_many (batched)", f"{batch_ms:.0f}", "1.0x"],
-                [f"match_fits loop (scaled from {len(sample)})", f"{loop_scaled:.0f}",
-                 f"{loop_scaled / max(batch_ms, 1e-9):.1f}x slower"]])
+        table(
+            f"2. NMD of the probe against {len(ids)} fits",
+            ["method", "ms", "ratio"],
+            [
+                ["nmd_against_many (batched)", f"{batch_ms:.0f}", "1.0x"],
+                [
+                    f"match_fits loop (scaled from {len(sample)})",
+                    f"{loop_scaled:.0f}",
+                    f"{loop_scaled / max(batch_ms, 1e-9):.1f}x slower",
+                ],
+            ],
+        )
 
         services.close()
         from fastapi.testclient import TestClient
@@ -172,14 +209,29 @@ def main() -> None:
 
             body, api_ms = timed(call, args.repeat)
         t = body["timings_ms"]
-        table("3. POST /v1/recognize, warm cache (probe fit with known pose, top-5 relit previews)",
-               ["part", "ms"],
-               [["whole request (median)", f"{api_ms:.0f}"], ["last call: probe fit", f"{t['probe_fit']:.0f}"],
-                ["last call: load (cache)", f"{t['load']:.0f}"], ["last call: rank", f"{t['rank']:.0f}"],
-                ["last call: previews", f"{t['previews']:.0f}"]])
-        print(json.dumps({"enrolled": len(ids), "rank_cold_ms": round(cold_ms), "rank_warm_ms": round(warm_ms),
-                          "batched_ms": round(batch_ms), "loop_scaled_ms": round(loop_scaled),
-                          "recognize_request_ms": round(api_ms)}))
+        table(
+            "3. POST /v1/recognize, warm cache (probe fit with known pose, top-5 relit previews)",
+            ["part", "ms"],
+            [
+                ["whole request (median)", f"{api_ms:.0f}"],
+                ["last call: probe fit", f"{t['probe_fit']:.0f}"],
+                ["last call: load (cache)", f"{t['load']:.0f}"],
+                ["last call: rank", f"{t['rank']:.0f}"],
+                ["last call: previews", f"{t['previews']:.0f}"],
+            ],
+        )
+        print(
+            json.dumps(
+                {
+                    "enrolled": len(ids),
+                    "rank_cold_ms": round(cold_ms),
+                    "rank_warm_ms": round(warm_ms),
+                    "batched_ms": round(batch_ms),
+                    "loop_scaled_ms": round(loop_scaled),
+                    "recognize_request_ms": round(api_ms),
+                }
+            )
+        )
 
 
 if __name__ == "__main__":

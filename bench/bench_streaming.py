@@ -97,8 +97,18 @@ class Listener(threading.Thread):
 
 
 def _payload(batch) -> dict:
-    return {"events": [{"camera": e.camera, "id": e.id, "t": e.t, "speed_kmh": e.speed_kmh,
-                        "signature": base64.b64encode(e.signature.astype("<f4").tobytes()).decode()} for e in batch]}
+    return {
+        "events": [
+            {
+                "camera": e.camera,
+                "id": e.id,
+                "t": e.t,
+                "speed_kmh": e.speed_kmh,
+                "signature": base64.b64encode(e.signature.astype("<f4").tobytes()).decode(),
+            }
+            for e in batch
+        ]
+    }
 
 
 def run_once(events, cams, batch_s: float, kill_at: float | None, workdir: Path) -> dict:
@@ -107,8 +117,10 @@ def run_once(events, cams, batch_s: float, kill_at: float | None, workdir: Path)
     env = {"VMATCH_PRELOAD_FITS": "false", "VMATCH_MAX_BODY_MB": "50"}
     proc = start_serve(workdir, port, env)
     client = httpx.Client(base_url=url, timeout=60)
-    tid = client.post("/v1/tunnels", json={"name": "bench", "cameras": [
-        {"id": c, "position_m": k * SPACING} for k, c in enumerate(cams)]}).json()["id"]
+    tid = client.post(
+        "/v1/tunnels",
+        json={"name": "bench", "cameras": [{"id": c, "position_m": k * SPACING} for k, c in enumerate(cams)]},
+    ).json()["id"]
     lis = Listener(f"{url}/v1/tunnels/{tid}/stream")
     lis.start()
     lis.connected.wait(10)
@@ -173,8 +185,20 @@ def run_once(events, cams, batch_s: float, kill_at: float | None, workdir: Path)
         if os.environ.get("BENCH_DEBUG"):
             actual = max(k for k, p in enumerate(posts) if p[2] <= m["decided_at"])
             if actual != j:
-                print("match", m["seq"], "expected post", j, "decided in post", actual, "w", w, up, down,
-                      {c: posts[actual - 1][1][c] for c in (up, down)}, {c: posts[j][1][c] for c in (up, down)})
+                print(
+                    "match",
+                    m["seq"],
+                    "expected post",
+                    j,
+                    "decided in post",
+                    actual,
+                    "w",
+                    w,
+                    up,
+                    down,
+                    {c: posts[actual - 1][1][c] for c in (up, down)},
+                    {c: posts[j][1][c] for c in (up, down)},
+                )
         d = t_got - posts[j][0]
         lat.append(d)
         if kill_index is None or not (kill_index - 3 <= j <= kill_index + 3):
@@ -187,15 +211,23 @@ def run_once(events, cams, batch_s: float, kill_at: float | None, workdir: Path)
     matched_down = {d for _, d in got}
     downs = [m["to"]["id"] for m in server]
     return {
-        "events": len(events), "posts": len(batches) + 1, "post_s": post_s,
-        "events_per_s": len(events) / post_s, "restart_s": restart_s,
-        "needing_match": len(need), "assigned": len(need & matched_down),
-        "correct": sum(vehicle[u] == vehicle[d] for u, d in got), "matches": len(got),
-        "same_as_batch": got == expected, "batch_matches": len(expected),
+        "events": len(events),
+        "posts": len(batches) + 1,
+        "post_s": post_s,
+        "events_per_s": len(events) / post_s,
+        "restart_s": restart_s,
+        "needing_match": len(need),
+        "assigned": len(need & matched_down),
+        "correct": sum(vehicle[u] == vehicle[d] for u, d in got),
+        "matches": len(got),
+        "same_as_batch": got == expected,
+        "batch_matches": len(expected),
         "diff_vs_batch": len(got ^ expected),
-        "stream_delivered": len(seen), "stream_duplicates": len(lis.got) - len(seen),
+        "stream_delivered": len(seen),
+        "stream_duplicates": len(lis.got) - len(seen),
         "decided_twice": len(downs) - len(set(downs)),
-        "tracks": len(tracks), "full_tracks": sum(len(t["sightings"]) == len(cams) for t in tracks),
+        "tracks": len(tracks),
+        "full_tracks": sum(len(t["sightings"]) == len(cams) for t in tracks),
         "longest_track": max((len(t["sightings"]) for t in tracks), default=0),
         "lat_median": statistics.median(lat) if lat else float("nan"),
         "lat_p95": float(np.percentile(lat, 95)) if lat else float("nan"),
@@ -216,8 +248,10 @@ def main() -> int:
     args = ap.parse_args()
     cams = camera_names(args.cameras)
     events = simulate_chain(args.cameras, args.rate / args.cameras, args.minutes * 60, SPACING, args.seed)
-    print(f"{len(events)} detections from {args.cameras} cameras over {args.minutes:g} min "
-          f"({len(events) / (args.minutes * 60):.1f} per second in total)")
+    print(
+        f"{len(events)} detections from {args.cameras} cameras over {args.minutes:g} min "
+        f"({len(events) / (args.minutes * 60):.1f} per second in total)"
+    )
     runs = [("clean", None)] + ([] if args.no_kill else [("SIGKILL at 50 % + restart", 0.5)])
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -252,8 +286,16 @@ def main() -> int:
     for t in table:
         print("  ".join(c.ljust(w) for c, w in zip(t, widths)))
     print(f"load average (1 min): {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    ok = all(r["assigned"] == r["needing_match"] and r["same_as_batch"] and r["decided_twice"] == 0
-             and r["lat_p95_steady"] <= 1.0 for r in res.values()) and res["clean"]["lat_p95"] <= 1.0
+    ok = (
+        all(
+            r["assigned"] == r["needing_match"]
+            and r["same_as_batch"]
+            and r["decided_twice"] == 0
+            and r["lat_p95_steady"] <= 1.0
+            for r in res.values()
+        )
+        and res["clean"]["lat_p95"] <= 1.0
+    )
     return 0 if ok else 1
 
 

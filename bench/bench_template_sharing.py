@@ -54,10 +54,14 @@ def schemes(root: Path, cache: FitCache, quick: bool = False) -> dict[str, float
     built = fit_gallery(g, cache, boxes={}).fits  # the default recipe: template views on
     # Each image's own search is the built fit without its views (one search, not two).
     own = [None if f is None else f.without_views() for f in built]
-    out = {"own choice": rank1(distance_matrix(n, engine_distances(own, "full"))),
-           "template views (built)": rank1(distance_matrix(n, engine_distances(built, "full"))),
-           "views: seconds a fit, median": float(np.median([f.timings_ms.get("views", np.nan) for f in built
-                                                           if f is not None])) / 1e3}
+    out = {
+        "own choice": rank1(distance_matrix(n, engine_distances(own, "full"))),
+        "template views (built)": rank1(distance_matrix(n, engine_distances(built, "full"))),
+        "views: seconds a fit, median": float(
+            np.median([f.timings_ms.get("views", np.nan) for f in built if f is not None])
+        )
+        / 1e3,
+    }
     if quick:
         return out
     images = [read_image(p) for p in g.paths]
@@ -81,8 +85,9 @@ def main() -> None:
     ap.add_argument("--data", default=str(shared_data()))
     ap.add_argument("--sets", default="apollo,cycles")
     ap.add_argument("--quick", action="store_true", help="only the own choice and the built template views")
-    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
-                    or str(Path("~/.cache/vmatch/fits").expanduser()))
+    ap.add_argument(
+        "--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser())
+    )
     a = ap.parse_args()
     cache = FitCache(a.cache_dir)
     dirs = {"apollo": Path(a.data) / "apollo-dev" / "galleries", "cycles": Path(a.data) / "cycles-dev" / "galleries"}

@@ -92,8 +92,9 @@ def main() -> None:
     ap = parser(__doc__)
     ap.add_argument("--data", default=str(shared_data()))
     ap.add_argument("--work", default="/tmp/vmatch-bench-ver")
-    ap.add_argument("--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR")
-                    or str(Path("~/.cache/vmatch/fits").expanduser()))
+    ap.add_argument(
+        "--cache-dir", default=os.environ.get("VMATCH_CACHE_DIR") or str(Path("~/.cache/vmatch/fits").expanduser())
+    )
     a = ap.parse_args()
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -109,16 +110,25 @@ def main() -> None:
     print("1. Verification per set (NMD alone): AUC / EER / TAR@FAR 1% / TAR@FAR 0.1%")
     print(f"{'set':>24} {'pairs':>9} " + " ".join(f"{m:>30}" for m in METHODS))
     for name, r in runs.items():
-        cells = [f"{v['auc']:.3f} {_pct(v['eer'])} {_pct(v['tar_at_far']['0.01'])} {_pct(v['tar_at_far']['0.001'])}"
-                 for v in (r["methods"][m] for m in METHODS)]
+        cells = [
+            f"{v['auc']:.3f} {_pct(v['eer'])} {_pct(v['tar_at_far']['0.01'])} {_pct(v['tar_at_far']['0.001'])}"
+            for v in (r["methods"][m] for m in METHODS)
+        ]
         print(f"{name:>24} {r['pairs']['same']:>4}+{r['pairs']['different']:<4} " + " ".join(f"{c:>30}" for c in cells))
         report["sets"][name] = {k: v for k, v in r.items() if k != "made_calibration"}
 
-    pairs = [("synthetic-s0", "synthetic-s1"), ("synthetic-nir-s0", "synthetic-nir-s1"),
-             ("cycles-dev (boxes)", "apollo-dev (boxes)"), ("apollo-dev (boxes)", "cycles-dev (boxes)"),
-             ("synthetic-s0", "apollo-dev (boxes)"), ("cycles-dev (boxes)", "cycles-dev (located)")]
-    print("\n2. Calibrated on one set, measured on another: ECE (a calibrated p's ECE on as many pairs) / "
-          "decision error (all) / error (decided) / unsure")
+    pairs = [
+        ("synthetic-s0", "synthetic-s1"),
+        ("synthetic-nir-s0", "synthetic-nir-s1"),
+        ("cycles-dev (boxes)", "apollo-dev (boxes)"),
+        ("apollo-dev (boxes)", "cycles-dev (boxes)"),
+        ("synthetic-s0", "apollo-dev (boxes)"),
+        ("cycles-dev (boxes)", "cycles-dev (located)"),
+    ]
+    print(
+        "\n2. Calibrated on one set, measured on another: ECE (a calibrated p's ECE on as many pairs) / "
+        "decision error (all) / error (decided) / unsure"
+    )
     print(f"{'calibrated on -> measured on':>48} " + " ".join(f"{m:>30}" for m in METHODS))
     cals = {}
     for src, dst in pairs:
@@ -127,12 +137,19 @@ def main() -> None:
         cal = cals[src] = runs[src]["made_calibration"]
         r = run_verification(sets[dst], cache_dir=a.cache_dir, calibration=cal)
         ms = r["methods"]
-        cells = [f"{ms[m]['ece']:.3f} ({ms[m]['ece_calibrated_floor']:.3f}) {_pct(ms[m]['decision_error'])} "
-                 f"{_pct(ms[m]['decision_error_decided'])} {_pct(ms[m]['unsure_fraction'])}" for m in METHODS]
+        cells = [
+            f"{ms[m]['ece']:.3f} ({ms[m]['ece_calibrated_floor']:.3f}) {_pct(ms[m]['decision_error'])} "
+            f"{_pct(ms[m]['decision_error_decided'])} {_pct(ms[m]['unsure_fraction'])}"
+            for m in METHODS
+        ]
         print(f"{src + ' -> ' + dst:>48} " + " ".join(f"{c:>30}" for c in cells))
-        report["cross"][f"{src} -> {dst}"] = {m: {k: ms[m][k] for k in ("ece", "ece_calibrated_floor", "decision_error",
-                                                                       "decision_error_decided", "unsure_fraction")}
-                                               for m in METHODS}
+        report["cross"][f"{src} -> {dst}"] = {
+            m: {
+                k: ms[m][k]
+                for k in ("ece", "ece_calibrated_floor", "decision_error", "decision_error_decided", "unsure_fraction")
+            }
+            for m in METHODS
+        }
         every = []
         for m in METHODS:  # every pair of the set, weighted back to the calibration's 50/50 mix
             D, labels, conf = _matrix(sets[dst], cache, m)
@@ -143,10 +160,16 @@ def main() -> None:
         print(f"{'  every pair, weighted 50/50: ECE (floor)':>48} " + " ".join(f"{c:>30}" for c in every))
 
     print("\n3. Open set (full method; half the vehicles enrolled, then the other half):")
-    print(f"{'set (calibration)':>48} {'not enrolled -> not enrolled':>29} {'(called different)':>19} "
-          f"{'enrolled -> not enrolled':>25} {'enrolled -> wrong same':>23}")
-    for src, dst in [("synthetic-s0", "synthetic-s1"), ("cycles-dev (boxes)", "apollo-dev (boxes)"),
-                     ("apollo-dev (boxes)", "cycles-dev (boxes)"), ("synthetic-s0", "synthetic-s0")]:
+    print(
+        f"{'set (calibration)':>48} {'not enrolled -> not enrolled':>29} {'(called different)':>19} "
+        f"{'enrolled -> not enrolled':>25} {'enrolled -> wrong same':>23}"
+    )
+    for src, dst in [
+        ("synthetic-s0", "synthetic-s1"),
+        ("cycles-dev (boxes)", "apollo-dev (boxes)"),
+        ("apollo-dev (boxes)", "cycles-dev (boxes)"),
+        ("synthetic-s0", "synthetic-s0"),
+    ]:
         if src not in cals and src in runs:
             cals[src] = runs[src]["made_calibration"]
         if dst not in sets or cals.get(src) is None:
@@ -155,13 +178,15 @@ def main() -> None:
         vehicles = np.unique(labels)
         rng = np.random.default_rng(0)
         order = rng.permutation(vehicles)
-        halves = [order[: len(order) // 2], order[len(order) // 2:]]
+        halves = [order[: len(order) // 2], order[len(order) // 2 :]]
         rs = [open_set_rates(D, labels, conf, cals[src], "full", [int(v) for v in h]) for h in halves]
         keys = [k for k in rs[0] if k != "probes"]
         avg = {k: float(np.mean([r[k] for r in rs])) for k in keys}
-        print(f"{dst + ' (' + src + ')':>48} {_pct(avg['not_enrolled_answered_not_enrolled']):>29} "
-              f"{_pct(avg['not_enrolled_called_different']):>19} {_pct(avg['enrolled_answered_not_enrolled']):>25} "
-              f"{_pct(avg['enrolled_wrong_gallery_same']):>23}")
+        print(
+            f"{dst + ' (' + src + ')':>48} {_pct(avg['not_enrolled_answered_not_enrolled']):>29} "
+            f"{_pct(avg['not_enrolled_called_different']):>19} {_pct(avg['enrolled_answered_not_enrolled']):>25} "
+            f"{_pct(avg['enrolled_wrong_gallery_same']):>23}"
+        )
         report["open_set"][f"{dst} ({src})"] = avg
     if a.json:
         Path(a.json).write_text(json.dumps(report, indent=1, default=str))

@@ -55,8 +55,11 @@ def cases() -> list[tuple[str, Path, dict]]:
     return [
         ("apollo-gallery a0_0 box", gal / "a0/a0_0.png", {"bbox": csv(boxes["a0/a0_0.png"])}),
         ("apollo-gallery a1_2 box", gal / "a1/a1_2.png", {"bbox": csv(boxes["a1/a1_2.png"])}),
-        (f"apollo-pose {rec['file']} box", pose / rec["file"],
-         {"bbox": csv(rec["bbox"]), "intrinsics": csv((k["fx"], k["fy"], k["cx"], k["cy"]))}),
+        (
+            f"apollo-pose {rec['file']} box",
+            pose / rec["file"],
+            {"bbox": csv(rec["bbox"]), "intrinsics": csv((k["fx"], k["fy"], k["cx"], k["cy"]))},
+        ),
         (f"cycles-gallery {crec['file']} box", cyc / crec["file"], {"bbox": csv(crec["bbox"])}),
         ("apollo-gallery a2_0 no box", gal / "a2/a2_0.png", {}),
     ]

@@ -31,11 +31,37 @@ from tests.app.live import free_port, start_serve
 
 
 def schemathesis_run(url: str, examples: int, max_time: int, report: Path) -> tuple[int, str]:
-    cmd = [str(Path(sys.executable).with_name("schemathesis")), "run", f"{url}/openapi.json",
-           "--checks", "not_a_server_error", "--max-examples", str(examples), "--request-timeout", "30",
-           "--max-response-time", "30", "--workers", "1", "--no-shrink", "--mode", "all",
-           "--exclude-path-regex", "/stream$", "--max-time", str(max_time), "--suppress-health-check", "all",
-           "--generation-database", "none", "--report", "ndjson", "--report-ndjson-path", str(report), "--no-color"]
+    cmd = [
+        str(Path(sys.executable).with_name("schemathesis")),
+        "run",
+        f"{url}/openapi.json",
+        "--checks",
+        "not_a_server_error",
+        "--max-examples",
+        str(examples),
+        "--request-timeout",
+        "30",
+        "--max-response-time",
+        "30",
+        "--workers",
+        "1",
+        "--no-shrink",
+        "--mode",
+        "all",
+        "--exclude-path-regex",
+        "/stream$",
+        "--max-time",
+        str(max_time),
+        "--suppress-health-check",
+        "all",
+        "--generation-database",
+        "none",
+        "--report",
+        "ndjson",
+        "--report-ndjson-path",
+        str(report),
+        "--no-color",
+    ]
     p = subprocess.run(cmd, capture_output=True, text=True)
     return p.returncode, p.stdout[-6000:]
 
@@ -89,18 +115,36 @@ def main() -> int:
             keep.write_text(out)
         tracebacks = out.count("Traceback (most recent call last)")
         print(f"server log: {keep} ({len(out.splitlines())} lines)")
-    table("edge sweep", ["figure", "value"],
-          [["requests", str(sw.n)], ["5xx or no answer", str(len(sw.bad))], ["over 30 s", str(len(sw.slow))],
-           ["slowest s", f"{sw.max_s:.2f}"], ["wall s", f"{sweep_s:.0f}"], ["server tracebacks", str(tracebacks)]])
+    table(
+        "edge sweep",
+        ["figure", "value"],
+        [
+            ["requests", str(sw.n)],
+            ["5xx or no answer", str(len(sw.bad))],
+            ["over 30 s", str(len(sw.slow))],
+            ["slowest s", f"{sw.max_s:.2f}"],
+            ["wall s", f"{sweep_s:.0f}"],
+            ["server tracebacks", str(tracebacks)],
+        ],
+    )
     for b in sw.bad[:20]:
         print("  5xx:", *b)
     if not args.skip_schemathesis:
         print(st_out)
         if counts:
-            table("schemathesis cases per operation", ["operation", "cases"],
-                  [[k, str(v)] for k, v in sorted(counts.items())])
-    record(sweep_requests=sw.n, sweep_5xx=len(sw.bad), sweep_over_30s=len(sw.slow), tracebacks=tracebacks,
-           schemathesis_exit=st_rc, cases=counts)
+            table(
+                "schemathesis cases per operation",
+                ["operation", "cases"],
+                [[k, str(v)] for k, v in sorted(counts.items())],
+            )
+    record(
+        sweep_requests=sw.n,
+        sweep_5xx=len(sw.bad),
+        sweep_over_30s=len(sw.slow),
+        tracebacks=tracebacks,
+        schemathesis_exit=st_rc,
+        cases=counts,
+    )
     return 0 if not sw.bad and not sw.slow and tracebacks == 0 and st_rc in (None, 0) else 1
 
 

@@ -53,8 +53,16 @@ def load_bases(cache_root: Path, datasets=("cycles-dev", "apollo-dev")) -> list[
         for vid, items in by.items():
             c_last, f_last = items[-1]
             K = c_last["K"]
-            bases.append(Base(vid, items[0][1].model, [CompactFit.from_fit(f) for _, f in items[:GALLERY_VIEWS]],
-                              f_last, Path(c_last["file"]), f"{K.fx},{K.fy},{K.cx},{K.cy}"))
+            bases.append(
+                Base(
+                    vid,
+                    items[0][1].model,
+                    [CompactFit.from_fit(f) for _, f in items[:GALLERY_VIEWS]],
+                    f_last,
+                    Path(c_last["file"]),
+                    f"{K.fx},{K.fy},{K.cx},{K.cy}",
+                )
+            )
     return bases
 
 
@@ -75,8 +83,11 @@ class Gallery:
     def perturbation(self, vehicles: np.ndarray) -> Perturbation:
         """Vehicle v's change, the same whenever asked (seeded by v)."""
         ps = [Perturbation.random(np.random.default_rng([self.seed, int(v)]), 1, 3) for v in vehicles]
-        return Perturbation(np.concatenate([p.colour for p in ps]), np.concatenate([p.waves for p in ps]),
-                            np.concatenate([p.phase for p in ps]))
+        return Perturbation(
+            np.concatenate([p.colour for p in ps]),
+            np.concatenate([p.waves for p in ps]),
+            np.concatenate([p.phase for p in ps]),
+        )
 
     def grow(self, n_images: int, chunk_vehicles: int = 2500) -> None:
         """Add vehicles until the gallery holds ``n_images`` images (GALLERY_VIEWS each)."""
@@ -112,29 +123,59 @@ class Gallery:
                 mean = view.mean_colour[None] * mfac
                 vec = describe_many(t, tex, mean)
                 seqs = np.arange(len(mine)) + self.images + 1 + len(desc)
-                blobs = self._pool.map(lambda k: CompactFit(base.model, "visible", tex[k], view.albedo * mfac[k],
-                                                            mean[k], view.confidence).dumps(), range(len(mine)))
+                blobs = self._pool.map(
+                    lambda k: CompactFit(
+                        base.model, "visible", tex[k], view.albedo * mfac[k], mean[k], view.confidence
+                    ).dumps(),
+                    range(len(mine)),
+                )
                 fj = json.dumps({"model": base.model})
                 for k, (v, blob) in enumerate(zip(mine, blobs)):
                     iid = uuid.uuid4().hex
-                    img.append((iid, gid[int(v)], "visible", f"v{int(v)}.png", "image/png", "0" * 64, 640, 480,
-                                fj, b"", b"", b"", now))
+                    img.append(
+                        (
+                            iid,
+                            gid[int(v)],
+                            "visible",
+                            f"v{int(v)}.png",
+                            "image/png",
+                            "0" * 64,
+                            640,
+                            480,
+                            fj,
+                            b"",
+                            b"",
+                            b"",
+                            now,
+                        )
+                    )
                     desc.append((int(seqs[k]), iid, "visible", base.model, vec[k].astype("<f4").tobytes(), blob))
                 if self.images + len(desc) <= self.keep_up_to:
                     self.kept.setdefault(base.model, []).append((seqs, tex, mean))
         with con:
             con.executemany("INSERT INTO galleries (id, name, spectrum, created_at) VALUES (?,?,?,?)", gal)
-            con.executemany("INSERT INTO images (id, gallery_id, spectrum, filename, media_type, sha256, width, "
-                            "height, fit_json, fit_blob, original, thumbnail, created_at) "
-                            "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)", img)
-            con.executemany("INSERT INTO fit_descriptors (seq, image_id, spectrum, model, vector, compact) "
-                            "VALUES (?,?,?,?,?,?)", desc)
+            con.executemany(
+                "INSERT INTO images (id, gallery_id, spectrum, filename, media_type, sha256, width, "
+                "height, fit_json, fit_blob, original, thumbnail, created_at) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                img,
+            )
+            con.executemany(
+                "INSERT INTO fit_descriptors (seq, image_id, spectrum, model, vector, compact) VALUES (?,?,?,?,?,?)",
+                desc,
+            )
         self.images += len(desc)
 
     def stacks(self) -> dict:
         """model -> (seqs (N,), texels (N, S, C) float16, mean colours (N, C)) of the kept entries."""
-        return {m: (np.concatenate([a for a, _, _ in parts]), np.concatenate([b for _, b, _ in parts]),
-                    np.concatenate([c for _, _, c in parts])) for m, parts in self.kept.items()}
+        return {
+            m: (
+                np.concatenate([a for a, _, _ in parts]),
+                np.concatenate([b for _, b, _ in parts]),
+                np.concatenate([c for _, _, c in parts]),
+            )
+            for m, parts in self.kept.items()
+        }
 
     def probe(self, rng: np.random.Generator) -> tuple[Fit, int]:
         """A full probe fit of a random enrolled vehicle, seen in its base's held-out view

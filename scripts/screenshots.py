@@ -50,9 +50,12 @@ def save(page, out: Path, name: str, full: bool = False) -> None:
 
 
 def wait_status(page, prefix: str, timeout_ms: int = 240_000) -> None:
-    page.wait_for_function("p => { const s = document.querySelector('#status');"
-                           " return s.classList.contains('error') || s.textContent.startsWith(p); }",
-                           arg=prefix, timeout=timeout_ms)
+    page.wait_for_function(
+        "p => { const s = document.querySelector('#status');"
+        " return s.classList.contains('error') || s.textContent.startsWith(p); }",
+        arg=prefix,
+        timeout=timeout_ms,
+    )
 
 
 def enrol(c: httpx.Client, name: str, files: list[str]) -> None:
@@ -68,8 +71,13 @@ def feed_tunnel(c: httpx.Client) -> str:
     root = DATA / "cycles-dev" / "tunnel"
     timing = json.loads((root / "timing.json").read_text())["vehicles"]
     ids = sorted(timing, key=lambda i: timing[i]["t_exit_cam1"])[:8]
-    tid = c.post("/v1/tunnels", json={"name": "cycles-dev tunnel", "cameras": [
-        {"id": "cam1", "position_m": 0}, {"id": "cam2", "position_m": 500}]}).json()["id"]
+    tid = c.post(
+        "/v1/tunnels",
+        json={
+            "name": "cycles-dev tunnel",
+            "cameras": [{"id": "cam1", "position_m": 0}, {"id": "cam2", "position_m": 500}],
+        },
+    ).json()["id"]
     events = []
     for cam in ("cam1", "cam2"):
         for i in ids:
@@ -93,8 +101,13 @@ def main() -> int:
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as tmp:
-        settings = Settings(data_dir=Path(tmp) / "data", database_url=None, api_key=None, job_workers=1,
-                            reports_dir=args.reports or Path(tmp) / "reports")
+        settings = Settings(
+            data_dir=Path(tmp) / "data",
+            database_url=None,
+            api_key=None,
+            job_workers=1,
+            reports_dir=args.reports or Path(tmp) / "reports",
+        )
         with ThreadServer(create_app(settings)) as srv, sync_playwright() as p:
             c = httpx.Client(base_url=srv.url, timeout=600)
             browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
@@ -113,9 +126,9 @@ def main() -> int:
             page.goto("/")
             for side, rel in (("reference", "a1/a1_0.png"), ("target", "a1/a1_3.png")):
                 page.set_input_files(f"#match-{side}", str(GAL / rel))
-                page.locator(f"#match-form [name={side}_bbox]").evaluate("(el, v) => { el.value = v; "
-                                                                         "el.dispatchEvent(new Event('input')); }",
-                                                                         box(rel))
+                page.locator(f"#match-form [name={side}_bbox]").evaluate(
+                    "(el, v) => { el.value = v; el.dispatchEvent(new Event('input')); }", box(rel)
+                )
             page.click("#match-button")
             wait_status(page, "Matched")
             page.wait_for_timeout(800)
@@ -131,9 +144,9 @@ def main() -> int:
 
             page.goto("/#recognize")
             page.set_input_files("#recognize-probe", str(GAL / "a1" / "a1_4.png"))
-            page.locator("#recognize-form [name=bbox]").evaluate("(el, v) => { el.value = v; "
-                                                                 "el.dispatchEvent(new Event('input')); }",
-                                                                 box("a1/a1_4.png"))
+            page.locator("#recognize-form [name=bbox]").evaluate(
+                "(el, v) => { el.value = v; el.dispatchEvent(new Event('input')); }", box("a1/a1_4.png")
+            )
             page.click("#recognize-button")
             wait_status(page, "Best match")
             page.wait_for_timeout(800)

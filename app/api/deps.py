@@ -37,8 +37,11 @@ def get_session(services: ServicesDep) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 api_key_header = APIKeyHeader(
-    name="X-API-Key", auto_error=False, scheme_name="ApiKey",
-    description="Required on POST/DELETE of galleries and images when the server runs with VMATCH_API_KEY.")
+    name="X-API-Key",
+    auto_error=False,
+    scheme_name="ApiKey",
+    description="Required on POST/DELETE of galleries and images when the server runs with VMATCH_API_KEY.",
+)
 
 
 def require_api_key(settings: SettingsDep, key: Annotated[str | None, Security(api_key_header)] = None) -> None:
@@ -47,8 +50,9 @@ def require_api_key(settings: SettingsDep, key: Annotated[str | None, Security(a
         return
     # compare_digest: the time taken does not tell how much of a guessed key was right.
     if key is None or not hmac.compare_digest(key.encode("utf-8", "replace"), expected.encode("utf-8")):
-        raise HTTPException(status_code=401, detail="This call needs a valid X-API-Key header.",
-                            headers={"WWW-Authenticate": "ApiKey"})
+        raise HTTPException(
+            status_code=401, detail="This call needs a valid X-API-Key header.", headers={"WWW-Authenticate": "ApiKey"}
+        )
 
 
 ApiKeyDep = Depends(require_api_key)

@@ -21,14 +21,37 @@ from engine.handover.times import MAX_ABS_TIME_S
 MAX_CURSOR = 2**63 - 1
 MAX_POSITION_M = 1e7  # a camera's place along a road: within 10,000 km of the origin
 
-Seconds = Annotated[float, Field(ge=-MAX_ABS_TIME_S, le=MAX_ABS_TIME_S, allow_inf_nan=False,
-                                 description=f"seconds of the cameras' common clock, within +-{MAX_ABS_TIME_S:g}")]
-Speed = Annotated[float, Field(ge=MIN_SPEED_KMH, le=MAX_SPEED_KMH, allow_inf_nan=False,
-                               description=f"km/h, {MIN_SPEED_KMH:g} to {MAX_SPEED_KMH:g}")]
-Metres = Annotated[float, Field(gt=0, le=MAX_DISTANCE_M, allow_inf_nan=False,
-                                description=f"metres, above 0 and at most {MAX_DISTANCE_M:g}")]
-Position = Annotated[float, Field(ge=-MAX_POSITION_M, le=MAX_POSITION_M, allow_inf_nan=False,
-                                  description=f"metres along the road, within +-{MAX_POSITION_M:g}")]
+Seconds = Annotated[
+    float,
+    Field(
+        ge=-MAX_ABS_TIME_S,
+        le=MAX_ABS_TIME_S,
+        allow_inf_nan=False,
+        description=f"seconds of the cameras' common clock, within +-{MAX_ABS_TIME_S:g}",
+    ),
+]
+Speed = Annotated[
+    float,
+    Field(
+        ge=MIN_SPEED_KMH,
+        le=MAX_SPEED_KMH,
+        allow_inf_nan=False,
+        description=f"km/h, {MIN_SPEED_KMH:g} to {MAX_SPEED_KMH:g}",
+    ),
+]
+Metres = Annotated[
+    float,
+    Field(gt=0, le=MAX_DISTANCE_M, allow_inf_nan=False, description=f"metres, above 0 and at most {MAX_DISTANCE_M:g}"),
+]
+Position = Annotated[
+    float,
+    Field(
+        ge=-MAX_POSITION_M,
+        le=MAX_POSITION_M,
+        allow_inf_nan=False,
+        description=f"metres along the road, within +-{MAX_POSITION_M:g}",
+    ),
+]
 Pixels = Annotated[int, Field(ge=1, le=100_000, description="pixels, 1 to 100,000")]
 
 

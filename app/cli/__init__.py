@@ -42,8 +42,9 @@ def parse_methods(text: str, known, command: str) -> list[str]:
     methods = [m.strip() for m in text.split(",") if m.strip()]
     bad = [m for m in methods if m not in known]
     if bad or not methods:
-        raise CliError(f"vmatch {command}: unknown method(s) {', '.join(bad) or '(none)'}; "
-                       f"choose from {', '.join(known)}")
+        raise CliError(
+            f"vmatch {command}: unknown method(s) {', '.join(bad) or '(none)'}; choose from {', '.join(known)}"
+        )
     return methods
 
 

@@ -27,10 +27,14 @@ def register(sub) -> None:
 
     p = sub.add_parser("recognition", help="Hou et al.'s recognition experiment on a folder of galleries")
     p.add_argument("dir", help="galleries folder: DIR/<vehicle_id>/<image>.png, optional DIR/spectrum.txt")
-    p.add_argument("--out", default=None,
-                   help="report folder (default $VMATCH_REPORTS_DIR or ./reports, then recognition-<DIR name>)")
-    p.add_argument("--methods", default=",".join(METHODS),
-                   help=f"comma-separated subset of {', '.join(METHODS)} (default all)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="report folder (default $VMATCH_REPORTS_DIR or ./reports, then recognition-<DIR name>)",
+    )
+    p.add_argument(
+        "--methods", default=",".join(METHODS), help=f"comma-separated subset of {', '.join(METHODS)} (default all)"
+    )
     add_fit_options(p)
     p.set_defaults(func=run)
 
@@ -38,19 +42,29 @@ def register(sub) -> None:
 def add_fit_options(p) -> None:
     """How a galleries folder is fitted (shared with ``evaluate verification``): the fit
     cache, and the known-poses / no-boxes ablations."""
-    p.add_argument("--cache-dir", default=None,
-                   help="fit cache folder (default $VMATCH_CACHE_DIR or ~/.cache/vmatch/fits)")
+    p.add_argument(
+        "--cache-dir", default=None, help="fit cache folder (default $VMATCH_CACHE_DIR or ~/.cache/vmatch/fits)"
+    )
     p.add_argument("--no-cache", action="store_true", help="fit every image again and store nothing")
-    p.add_argument("--known-poses", action="store_true",
-                   help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)")
-    p.add_argument("--no-boxes", action="store_true",
-                   help="ignore DIR/boxes.json and locate every vehicle without a box")
+    p.add_argument(
+        "--known-poses",
+        action="store_true",
+        help="ablation: fit with the model and pose of DIR/manifest.json (no pose search)",
+    )
+    p.add_argument(
+        "--no-boxes", action="store_true", help="ignore DIR/boxes.json and locate every vehicle without a box"
+    )
     from app.cli.fit_cmd import add_recipe_options
 
     add_recipe_options(p)
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="processes fitting images at once (default: every core, here "
-                        f"{os.cpu_count() or 1}); 1 fits in this process")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes fitting images at once (default: every core, here "
+        f"{os.cpu_count() or 1}); 1 fits in this process",
+    )
 
 
 def workers_of(args) -> int:
@@ -68,8 +82,9 @@ def progress_mode() -> str:
     return "bar" if sys.stderr.isatty() else "log"
 
 
-def default_report_dir(gallery_dir: str, known_poses: bool = False, no_boxes: bool = False,
-                       adapted_shape: bool = False) -> Path:
+def default_report_dir(
+    gallery_dir: str, known_poses: bool = False, no_boxes: bool = False, adapted_shape: bool = False
+) -> Path:
     base = reports_base()
     name = Path(gallery_dir).resolve().name or "galleries"
     suffix = "-known-poses" if known_poses else "-no-boxes" if no_boxes else ""
@@ -109,8 +124,19 @@ def run(args) -> dict:
     from engine.evaluation.recognition_eval import METHODS, run_recognition
 
     methods = parse_methods(args.methods, METHODS, "evaluate recognition")
-    out = (Path(args.out) if args.out
-           else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapted_shape))
-    return run_recognition(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
-                           progress=progress_mode(), known_poses=args.known_poses,
-                           use_boxes=not args.no_boxes, recipe=recipe_of(args), workers=workers_of(args))
+    out = (
+        Path(args.out)
+        if args.out
+        else default_report_dir(args.dir, args.known_poses, args.no_boxes, args.adapted_shape)
+    )
+    return run_recognition(
+        args.dir,
+        methods=methods,
+        cache_dir=cache_dir(args),
+        out_dir=out,
+        progress=progress_mode(),
+        known_poses=args.known_poses,
+        use_boxes=not args.no_boxes,
+        recipe=recipe_of(args),
+        workers=workers_of(args),
+    )

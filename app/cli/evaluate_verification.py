@@ -25,20 +25,39 @@ def register(sub) -> None:
 
     p = sub.add_parser("verification", help="same/different decisions, ROC, EER, calibration on a folder of galleries")
     p.add_argument("dir", help="galleries folder: DIR/<vehicle_id>/<image>.png, optional DIR/spectrum.txt")
-    p.add_argument("--out", default=None,
-                   help="report folder (default $VMATCH_REPORTS_DIR or ./reports, then verification-<DIR name>)")
-    p.add_argument("--save-calibration", default=None, metavar="FILE",
-                   help="write the calibration made from this folder's pairs (JSON)")
-    p.add_argument("--calibration", default=None, metavar="FILE",
-                   help="measure with this calibration (default: the packaged one of the folder's spectrum)")
-    p.add_argument("--methods", default=",".join(METHODS),
-                   help=f"comma-separated subset of {', '.join(METHODS)} (default all)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="report folder (default $VMATCH_REPORTS_DIR or ./reports, then verification-<DIR name>)",
+    )
+    p.add_argument(
+        "--save-calibration",
+        default=None,
+        metavar="FILE",
+        help="write the calibration made from this folder's pairs (JSON)",
+    )
+    p.add_argument(
+        "--calibration",
+        default=None,
+        metavar="FILE",
+        help="measure with this calibration (default: the packaged one of the folder's spectrum)",
+    )
+    p.add_argument(
+        "--methods", default=",".join(METHODS), help=f"comma-separated subset of {', '.join(METHODS)} (default all)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the different-vehicle pair sample (default 0)")
-    p.add_argument("--same-at", type=float, default=DEFAULT_SAME_AT,
-                   help=f"saved calibration: p_same at or above which a pair is 'same' (default {DEFAULT_SAME_AT})")
-    p.add_argument("--different-at", type=float, default=DEFAULT_DIFFERENT_AT,
-                   help="saved calibration: p_same at or below which a pair is 'different' "
-                        f"(default {DEFAULT_DIFFERENT_AT})")
+    p.add_argument(
+        "--same-at",
+        type=float,
+        default=DEFAULT_SAME_AT,
+        help=f"saved calibration: p_same at or above which a pair is 'same' (default {DEFAULT_SAME_AT})",
+    )
+    p.add_argument(
+        "--different-at",
+        type=float,
+        default=DEFAULT_DIFFERENT_AT,
+        help=f"saved calibration: p_same at or below which a pair is 'different' (default {DEFAULT_DIFFERENT_AT})",
+    )
     add_fit_options(p)
     p.set_defaults(func=run)
 
@@ -65,10 +84,20 @@ def run(args) -> dict:
         suffix = "-known-poses" if args.known_poses else "-no-boxes" if args.no_boxes else ""
         suffix += "-adapted-shape" if args.adapted_shape and not args.known_poses else ""
         out = base / f"verification-{Path(args.dir).resolve().name or 'galleries'}{suffix}"
-    result = run_verification(args.dir, methods=methods, cache_dir=cache_dir(args), out_dir=out,
-                              progress=progress_mode(), use_boxes=not args.no_boxes, calibration=calibration,
-                              seed=args.seed, thresholds=(args.different_at, args.same_at),
-                              known_poses=args.known_poses, recipe=recipe_of(args), workers=workers_of(args))
+    result = run_verification(
+        args.dir,
+        methods=methods,
+        cache_dir=cache_dir(args),
+        out_dir=out,
+        progress=progress_mode(),
+        use_boxes=not args.no_boxes,
+        calibration=calibration,
+        seed=args.seed,
+        thresholds=(args.different_at, args.same_at),
+        known_poses=args.known_poses,
+        recipe=recipe_of(args),
+        workers=workers_of(args),
+    )
     made = result.pop("made_calibration")
     if save is not None:
         if made is None:

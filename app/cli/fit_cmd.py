@@ -22,12 +22,16 @@ from pathlib import Path
 from engine.core.imageio import read_image, write_png
 
 SPECTRA = ("visible", "nir")
-ADAPT_HELP = ("also try the leading templates stretched 1.2x and 1.4x in height; the fit's shape says "
-              "which height won (engine.templates.shape; VMATCH_ADAPTED_SHAPE in the service)")
-VIEWS_HELP = ("also fit each searched image under every car template and compare pairs under each, averaged "
-              "(engine.matching.template_views; VMATCH_TEMPLATE_VIEWS in the service; default on). "
-              "--no-template-views compares under the reference's own template only (the paper's scheme, "
-              "one fit an image)")
+ADAPT_HELP = (
+    "also try the leading templates stretched 1.2x and 1.4x in height; the fit's shape says "
+    "which height won (engine.templates.shape; VMATCH_ADAPTED_SHAPE in the service)"
+)
+VIEWS_HELP = (
+    "also fit each searched image under every car template and compare pairs under each, averaged "
+    "(engine.matching.template_views; VMATCH_TEMPLATE_VIEWS in the service; default on). "
+    "--no-template-views compares under the reference's own template only (the paper's scheme, "
+    "one fit an image)"
+)
 
 
 def add_recipe_options(p, template_views: bool = True) -> None:
@@ -38,8 +42,12 @@ def add_recipe_options(p, template_views: bool = True) -> None:
     p.add_argument("--adapt-shape", dest="adapted_shape", action="store_true", help=argparse.SUPPRESS)
     if template_views:
         p.add_argument("--template-views", action=argparse.BooleanOptionalAction, default=True, help=VIEWS_HELP)
-        p.add_argument("--own-template", dest="template_views", action="store_false",
-                       help="deprecated: the same as --no-template-views")
+        p.add_argument(
+            "--own-template",
+            dest="template_views",
+            action="store_false",
+            help="deprecated: the same as --no-template-views",
+        )
 
 
 def recipe_of(args):
@@ -52,11 +60,19 @@ def recipe_of(args):
 def _add_fit_options(p, prefix: str = "", who: str = "the image") -> None:
     dash = f"--{prefix}" if prefix else "--"
     p.add_argument(f"{dash}bbox", default=None, metavar="x,y,w,h", help=f"vehicle box in {who}")
-    p.add_argument(f"{dash}intrinsics", default=None, metavar="fx,fy,cx,cy",
-                   help="camera intrinsics in pixels (default: fx = fy = 1.2 max(W, H), centred)")
+    p.add_argument(
+        f"{dash}intrinsics",
+        default=None,
+        metavar="fx,fy,cx,cy",
+        help="camera intrinsics in pixels (default: fx = fy = 1.2 max(W, H), centred)",
+    )
     p.add_argument(f"{dash}model", default=None, metavar="ID", help="template id (skips model choice)")
-    p.add_argument(f"{dash}pose", default=None, metavar="JSON",
-                   help='pose JSON {"R", "t"} or {"azimuth_deg", "elevation_deg", "distance_m"} (needs the model)')
+    p.add_argument(
+        f"{dash}pose",
+        default=None,
+        metavar="JSON",
+        help='pose JSON {"R", "t"} or {"azimuth_deg", "elevation_deg", "distance_m"} (needs the model)',
+    )
 
 
 def register(sub) -> None:
@@ -78,11 +94,19 @@ def register(sub) -> None:
     from engine.matching.match import COMPARE, DEFAULT_COMPARE, METHODS
 
     m.add_argument("--method", choices=METHODS, default="full")
-    m.add_argument("--compare", choices=COMPARE, default=DEFAULT_COMPARE,
-                   help="compare the relit reference with the target re-rendered by its own fit (default) "
-                        "or with the target image")
-    m.add_argument("--calibration", default=None, metavar="FILE",
-                   help="calibration for p_same and the decision (default: the packaged one of the spectrum)")
+    m.add_argument(
+        "--compare",
+        choices=COMPARE,
+        default=DEFAULT_COMPARE,
+        help="compare the relit reference with the target re-rendered by its own fit (default) "
+        "or with the target image",
+    )
+    m.add_argument(
+        "--calibration",
+        default=None,
+        metavar="FILE",
+        help="calibration for p_same and the decision (default: the packaged one of the spectrum)",
+    )
     m.add_argument("--out", default=None, metavar="DIR", help="write relit.png, target_rerendered.png, residual.png")
     add_recipe_options(m)
     m.set_defaults(func=run_match)
@@ -96,8 +120,9 @@ def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, recipe):
 def run_fit(args) -> dict:
     from engine.matching.previews import preview_albedo, preview_overlay, preview_rerendered
 
-    image, fit = _fit_file(args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose,
-                           recipe_of(args))
+    image, fit = _fit_file(
+        args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose, recipe_of(args)
+    )
     if args.out:
         out = Path(args.out)
         write_png(out / "overlay.png", preview_overlay(fit, image))
@@ -112,13 +137,19 @@ def run_match(args) -> dict:
     from engine.matching.match import match_fits, preview_relit, preview_target_rerendered
 
     # The calibration first: a bad file is refused before any fitting.
-    cal = (load_calibration(args.calibration, args.spectrum) if args.calibration
-           else default_calibration(args.spectrum))
+    cal = load_calibration(args.calibration, args.spectrum) if args.calibration else default_calibration(args.spectrum)
     side = {}
     for name in ("reference", "target"):
         g = lambda k: getattr(args, f"{name}_{k}")  # noqa: E731
-        side[name] = _fit_file(getattr(args, name), args.spectrum, g("bbox"),
-                               g("intrinsics") or args.intrinsics, g("model"), g("pose"), recipe_of(args))[1]
+        side[name] = _fit_file(
+            getattr(args, name),
+            args.spectrum,
+            g("bbox"),
+            g("intrinsics") or args.intrinsics,
+            g("model"),
+            g("pose"),
+            recipe_of(args),
+        )[1]
     res = match_fits(side["reference"], side["target"], args.method, args.compare)
     nmd = res.nmd if math.isfinite(res.nmd) else None
     parts = part_residuals(res, side["reference"], side["target"], args.compare)

@@ -18,8 +18,9 @@ import time
 
 
 def add_arguments(h) -> None:
-    h.add_argument("--rate", type=float, default=10.0,
-                   help="replay: speed-up over real time (default 10; 0 = as fast as possible)")
+    h.add_argument(
+        "--rate", type=float, default=10.0, help="replay: speed-up over real time (default 10; 0 = as fast as possible)"
+    )
     h.add_argument("--server", default="http://127.0.0.1:8000", help="replay: the vmatch serve URL")
     h.add_argument("--api-key", default=None, help="replay: X-API-Key (default $VMATCH_API_KEY)")
 
@@ -41,17 +42,24 @@ def replay(root, rate: float, server: str, api_key: str | None = None) -> dict:
     events.sort(key=lambda e: (e[0], e[1], e[2].id))
     try:
         client = httpx.Client(base_url=server.rstrip("/"), timeout=60, headers=headers)
-        r = client.post("/v1/tunnels", json={"name": f"replay of {hs.root.name}", "cameras": [
-            {"id": "cam1", "position_m": 0.0}, {"id": "cam2", "position_m": hs.camera_distance_m}]})
+        r = client.post(
+            "/v1/tunnels",
+            json={
+                "name": f"replay of {hs.root.name}",
+                "cameras": [{"id": "cam1", "position_m": 0.0}, {"id": "cam2", "position_m": hs.camera_distance_m}],
+            },
+        )
     except httpx.HTTPError as exc:
-        raise CliError(f"vmatch handover replay: cannot reach {server} ({exc.__class__.__name__}); "
-                       "is `vmatch serve` running?") from None
+        raise CliError(
+            f"vmatch handover replay: cannot reach {server} ({exc.__class__.__name__}); is `vmatch serve` running?"
+        ) from None
     if r.status_code != 201:
         raise CliError(f"vmatch handover replay: {server} answered {r.status_code}: {_detail(r)}")
     tid = r.json()["id"]
     bar = None
     if sys.stderr.isatty():
         from tqdm import tqdm
+
         bar = tqdm(total=len(events), desc="replaying", file=sys.stderr)
     t0_wall, t0 = time.monotonic(), events[0][0] if events else 0.0
     i = 0
@@ -78,8 +86,12 @@ def replay(root, rate: float, server: str, api_key: str | None = None) -> dict:
     if bar is not None:
         bar.close()
     matches = client.get(f"/v1/tunnels/{tid}/matches", params={"limit": 10000}).json()
-    out = {"tunnel": tid, "events": len(events), "matches": len(matches),
-           "viewer": f"{server.rstrip('/')}/static/tunnel.html?id={tid}"}
+    out = {
+        "tunnel": tid,
+        "events": len(events),
+        "matches": len(matches),
+        "viewer": f"{server.rstrip('/')}/static/tunnel.html?id={tid}",
+    }
     if hs.truth:
         out["correct"] = sum(hs.truth.get(m["to"]["id"]) == m["from"]["id"] for m in matches)
     return out

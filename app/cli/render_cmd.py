@@ -39,10 +39,12 @@ def register(sub) -> None:
     p.add_argument("--spectrum", default="visible", choices=("visible", "nir"))
     p.add_argument("--albedo", default=None, help="body albedo R,G,B (nir: one number); default 0.6,0.1,0.1 / 0.5")
     p.add_argument("--sh", default=None, help="lighting as JSON: C lists of 9 SH coefficients")
-    p.add_argument("--light-azimuth", type=float, default=None,
-                   help="degrees in the image, 0 = from the right, 90 = from the top")
-    p.add_argument("--light-elevation", type=float, default=None,
-                   help="degrees towards the camera (90 = from the camera)")
+    p.add_argument(
+        "--light-azimuth", type=float, default=None, help="degrees in the image, 0 = from the right, 90 = from the top"
+    )
+    p.add_argument(
+        "--light-elevation", type=float, default=None, help="degrees towards the camera (90 = from the camera)"
+    )
     p.add_argument("--light-intensity", type=float, default=None)
     p.add_argument("--ambient", type=float, default=None)
     p.add_argument("--background", default="black", choices=("black", "grey", "gradient", "clutter"))
@@ -52,8 +54,11 @@ def register(sub) -> None:
     p.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma in pixels")
     p.add_argument("--seed", type=int, default=0, help="seed of background clutter and noise")
     p.add_argument("--lod", default="render", choices=("render", "search"), help="mesh level of detail")
-    p.add_argument("--gbuffer-out", default=None,
-                   help="folder for mask.png, part.png (part id, 255 outside), edges.png, normals.npy, depth.npy")
+    p.add_argument(
+        "--gbuffer-out",
+        default=None,
+        help="folder for mask.png, part.png (part id, 255 outside), edges.png, normals.npy, depth.npy",
+    )
     p.set_defaults(func=run)
 
 
@@ -87,9 +92,20 @@ def run(args) -> dict:
     sh = _lighting(args, C)
     height = template.dimensions_m[2]
     pose = look_at(args.azimuth % 360.0, args.elevation, args.distance, target=(0.0, 0.0, height / 2))
-    synth = render_image(template, pose, K, albedo, sh, lod=args.lod, background=args.background,
-                         noise_std=args.noise, highlight=args.highlight, shadow=args.shadow,
-                         blur_px=args.blur, seed=args.seed)
+    synth = render_image(
+        template,
+        pose,
+        K,
+        albedo,
+        sh,
+        lod=args.lod,
+        background=args.background,
+        noise_std=args.noise,
+        highlight=args.highlight,
+        shadow=args.shadow,
+        blur_px=args.blur,
+        seed=args.seed,
+    )
     g = synth.gbuf
     if g.bbox is None:
         raise InputError("the vehicle is not in the image at this pose; check --distance and the intrinsics")
@@ -154,8 +170,11 @@ def parse_sh(text: str, channels: int):
         raise InputError("--sh is not valid JSON (expected a list of lists of 9 numbers)") from None
     if isinstance(data, list) and len(data) == 9 and all(_is_number(x) for x in data):
         data = [data]
-    ok = (isinstance(data, list) and len(data) in (1, channels)
-          and all(isinstance(c, list) and len(c) == 9 and all(_is_number(x) for x in c) for c in data))
+    ok = (
+        isinstance(data, list)
+        and len(data) in (1, channels)
+        and all(isinstance(c, list) and len(c) == 9 and all(_is_number(x) for x in c) for c in data)
+    )
     if not ok:
         raise InputError(f"--sh must be {channels} list(s) of 9 numbers (one per channel)")
     sh = np.asarray(data, dtype=np.float64)

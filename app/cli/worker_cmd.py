@@ -20,8 +20,12 @@ def register(sub) -> None:
     p = sub.add_parser("worker", help="run a queue worker for enrollment jobs (VMATCH_JOB_BACKEND=celery)")
     p.add_argument("--data-dir", default=None, help="folder for the database and previews (VMATCH_DATA_DIR)")
     p.add_argument("--name", default=None, help="Celery node name (default celery@<host>); unique per worker")
-    p.add_argument("--also-queues", default="", metavar="Q1,Q2",
-                   help="more queues to take jobs from, besides VMATCH_JOB_QUEUE (comma-separated)")
+    p.add_argument(
+        "--also-queues",
+        default="",
+        metavar="Q1,Q2",
+        help="more queues to take jobs from, besides VMATCH_JOB_QUEUE (comma-separated)",
+    )
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
     p.set_defaults(func=run)
 

@@ -26,76 +26,142 @@ class Settings(BaseSettings):
 
     data_dir: Path = Field(Path("vmatch-data"), description="folder for the SQLite database and previews")
     database_url: str | None = Field(
-        None, description="SQLAlchemy URL; default sqlite:///<data_dir>/vmatch.db "
-                          "(e.g. postgresql+psycopg://user:pw@host/db)")
+        None,
+        description="SQLAlchemy URL; default sqlite:///<data_dir>/vmatch.db "
+        "(e.g. postgresql+psycopg://user:pw@host/db)",
+    )
     api_key: str | None = Field(None, description="when set, POST/DELETE on galleries and images need X-API-Key")
     max_body_mb: float = Field(20.0, gt=0, description="largest accepted request body, in megabytes")
     max_image_megapixels: float = Field(40.0, gt=0, description="largest accepted image, in megapixels")
     max_images_per_request: int = Field(64, ge=1, description="most image parts in one enrollment request")
     job_workers: int = Field(2, ge=1, description="threads running enrollment jobs (job_backend=thread)")
     job_backend: Literal["thread", "celery"] = Field(
-        "thread", description="where enrollment jobs run: 'thread' (in the server process, one server per "
-                              "database) or 'celery' (sent to VMATCH_BROKER_URL, run by `vmatch worker` processes)")
+        "thread",
+        description="where enrollment jobs run: 'thread' (in the server process, one server per "
+        "database) or 'celery' (sent to VMATCH_BROKER_URL, run by `vmatch worker` processes)",
+    )
     broker_url: str = Field("redis://127.0.0.1:6379/0", description="the Celery broker (Redis) for job_backend=celery")
-    job_queue: str = Field("vmatch", pattern=r"^[A-Za-z0-9_.-]{1,64}$",
-                           description="the queue jobs are sent to (deployments sharing one Redis use their own)")
-    job_lease_s: float = Field(30.0, ge=1, description="a queue worker's lease on its job, renewed every third of "
-                                                       "it; a worker silent this long is taken for dead")
+    job_queue: str = Field(
+        "vmatch",
+        pattern=r"^[A-Za-z0-9_.-]{1,64}$",
+        description="the queue jobs are sent to (deployments sharing one Redis use their own)",
+    )
+    job_lease_s: float = Field(
+        30.0,
+        ge=1,
+        description="a queue worker's lease on its job, renewed every third of "
+        "it; a worker silent this long is taken for dead",
+    )
     job_max_attempts: int = Field(3, ge=1, description="workers that may take a job up before it ends failed")
-    job_requeue_s: float = Field(600.0, ge=1, description="a queued job unchanged this long is sent again (a "
-                                                          "message the broker lost)")
-    job_visibility_s: float = Field(3600.0, ge=10, description="Redis hands an unacknowledged job message to "
-                                                               "another worker after this (a backstop: leases "
-                                                               "recover faster)")
-    store_dir: Path | None = Field(None, description="root of the file store every process shares (previews); "
-                                                     "default: the data folder")
-    calibration_ttl_s: float = Field(1.0, ge=0, description="how long a process trusts its calibration before "
-                                                            "checking the database for one another process put")
-    fit_cache_size: int = Field(2000, ge=0, description="deserialised fits kept in memory, by image id "
-                                                        "(about 1.1 MB each, 5.6 MB with template views)")
-    preload_fits: bool = Field(True, description="at start, load the stored fits into the cache in the "
-                                                 "background so the first recognition is fast")
-    retrieval_candidates: int = Field(300, ge=1, description="recognition at scale: enrolled fits the "
-                                      "descriptor index hands to the full NMD re-rank")
-    retrieval_min_images: int = Field(2000, ge=0, description="below this many enrolled images of a spectrum, "
-                                      "recognition ranks every one exhaustively (the reference path)")
-    store_full_fits: bool = Field(True, description="keep each enrolled image's full Fit.dumps() (~380 KB, "
-                                  "~1.8 MB with template views); "
-                                  "false keeps only its compact fit (~6 KB), which every ranking then uses "
-                                  "(method no_illumination needs full fits)")
-    template_views: bool = Field(True, description="match, recognize and enrollment also fit every searched image "
-                                 "under each car template; pairs whose templates were close calls are compared "
-                                 "under all of them (engine.matching.template_views; about 2 s more a fit)")
-    adapted_shape: bool = Field(False, description="the pose search also tries the two leading templates "
-                                "stretched 1.2x and 1.4x in height, and the fit reports the height that won "
-                                "(engine.templates.shape; off: measured, it fits vehicles unlike our templates "
-                                "better and ranks located ones better, but costs ranking with boxes on two sets)")
+    job_requeue_s: float = Field(
+        600.0, ge=1, description="a queued job unchanged this long is sent again (a message the broker lost)"
+    )
+    job_visibility_s: float = Field(
+        3600.0,
+        ge=10,
+        description="Redis hands an unacknowledged job message to "
+        "another worker after this (a backstop: leases "
+        "recover faster)",
+    )
+    store_dir: Path | None = Field(
+        None, description="root of the file store every process shares (previews); default: the data folder"
+    )
+    calibration_ttl_s: float = Field(
+        1.0,
+        ge=0,
+        description="how long a process trusts its calibration before "
+        "checking the database for one another process put",
+    )
+    fit_cache_size: int = Field(
+        2000,
+        ge=0,
+        description="deserialised fits kept in memory, by image id (about 1.1 MB each, 5.6 MB with template views)",
+    )
+    preload_fits: bool = Field(
+        True,
+        description="at start, load the stored fits into the cache in the background so the first recognition is fast",
+    )
+    retrieval_candidates: int = Field(
+        300, ge=1, description="recognition at scale: enrolled fits the descriptor index hands to the full NMD re-rank"
+    )
+    retrieval_min_images: int = Field(
+        2000,
+        ge=0,
+        description="below this many enrolled images of a spectrum, "
+        "recognition ranks every one exhaustively (the reference path)",
+    )
+    store_full_fits: bool = Field(
+        True,
+        description="keep each enrolled image's full Fit.dumps() (~380 KB, "
+        "~1.8 MB with template views); "
+        "false keeps only its compact fit (~6 KB), which every ranking then uses "
+        "(method no_illumination needs full fits)",
+    )
+    template_views: bool = Field(
+        True,
+        description="match, recognize and enrollment also fit every searched image "
+        "under each car template; pairs whose templates were close calls are compared "
+        "under all of them (engine.matching.template_views; about 2 s more a fit)",
+    )
+    adapted_shape: bool = Field(
+        False,
+        description="the pose search also tries the two leading templates "
+        "stretched 1.2x and 1.4x in height, and the fit reports the height that won "
+        "(engine.templates.shape; off: measured, it fits vehicles unlike our templates "
+        "better and ranks located ones better, but costs ranking with boxes on two sets)",
+    )
     max_previews: int = Field(2000, ge=10, description="preview PNGs kept on disk; the oldest go first")
     thumbnail_px: int = Field(160, ge=32, le=1024, description="longest side of gallery thumbnails")
     calibration_file: Path | None = Field(
-        None, description="calibration (JSON, as `vmatch evaluate verification --save-calibration` writes) for "
-                          "visible images; default: the packaged one. An upload (PUT /v1/calibrations/visible) "
-                          "takes precedence")
+        None,
+        description="calibration (JSON, as `vmatch evaluate verification --save-calibration` writes) for "
+        "visible images; default: the packaged one. An upload (PUT /v1/calibrations/visible) "
+        "takes precedence",
+    )
     nir_calibration_file: Path | None = Field(None, description="the same for nir images")
-    reports_dir: Path = Field(Path("reports"), description="evaluation reports served at /reports/ "
-                                                         "(what `vmatch evaluate` writes)")
-    templates_dir: str | None = Field(None, description="extra vehicle templates (OBJ/GLB/PLY + JSON, "
-                                      "engine.templates.mesh_files) the pose search also tries; unset: "
-                                      "the five built-ins only")
-    cache_dir: str | None = Field(None, description="`vmatch evaluate`'s fit cache (default ~/.cache/vmatch/fits) "
-                                  "and the pose library's disk cache (<dir>/pose_library; default ~/.cache/vmatch)")
+    reports_dir: Path = Field(
+        Path("reports"), description="evaluation reports served at /reports/ (what `vmatch evaluate` writes)"
+    )
+    templates_dir: str | None = Field(
+        None,
+        description="extra vehicle templates (OBJ/GLB/PLY + JSON, "
+        "engine.templates.mesh_files) the pose search also tries; unset: "
+        "the five built-ins only",
+    )
+    cache_dir: str | None = Field(
+        None,
+        description="`vmatch evaluate`'s fit cache (default ~/.cache/vmatch/fits) "
+        "and the pose library's disk cache (<dir>/pose_library; default ~/.cache/vmatch)",
+    )
 
     allowed_hosts: str | None = Field(
-        None, max_length=4000, description="comma-separated Host names the server answers to ('*' = any, "
+        None,
+        max_length=4000,
+        description="comma-separated Host names the server answers to ('*' = any, "
         "'*.example.org' = its subdomains); default: the loopback names (localhost, 127.0.0.1, ::1) when no "
-        "API key is set, any host when one is. Guards a local server against DNS rebinding")
-    fit_workers: int = Field(2, ge=1, le=64, description="requests that fit images at once (fit, match, "
-                             "recognize, one-image enrolment); the others wait in arrival order")
-    fit_queue_depth: int = Field(8, ge=0, le=1000, description="requests that may wait for a fit slot; past it "
-                                 "the service answers 503 with Retry-After")
-    fit_max_side: int = Field(1600, ge=256, le=8192, description="images longer than this (px) are decoded "
-                              "reduced and fitted at this long side; results are reported in the image's "
-                              "own pixels (bounds memory: a 40 MP photo fits in about 0.3 GB)")
+        "API key is set, any host when one is. Guards a local server against DNS rebinding",
+    )
+    fit_workers: int = Field(
+        2,
+        ge=1,
+        le=64,
+        description="requests that fit images at once (fit, match, "
+        "recognize, one-image enrolment); the others wait in arrival order",
+    )
+    fit_queue_depth: int = Field(
+        8,
+        ge=0,
+        le=1000,
+        description="requests that may wait for a fit slot; past it the service answers 503 with Retry-After",
+    )
+    fit_max_side: int = Field(
+        1600,
+        ge=256,
+        le=8192,
+        description="images longer than this (px) are decoded "
+        "reduced and fitted at this long side; results are reported in the image's "
+        "own pixels (bounds memory: a 40 MP photo fits in about 0.3 GB)",
+    )
 
     @property
     def trusted_hosts(self) -> list[str]:

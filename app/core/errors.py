@@ -50,7 +50,7 @@ def _short(word: str) -> str:
 def bounded(text: str) -> str:
     """One line with no echo of unbounded input (see the module docstring); the CLI's errors too."""
     text = " ".join(_short(w) for w in str(text).split())
-    return text if len(text) <= MAX_DETAIL else text[:MAX_DETAIL - 3] + "..."
+    return text if len(text) <= MAX_DETAIL else text[: MAX_DETAIL - 3] + "..."
 
 
 def _sentence(text: str) -> str:
@@ -91,5 +91,6 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_request: Request, exc: StarletteHTTPException):
         detail = exc.detail if isinstance(exc.detail, str) else "The request could not be handled."
-        return JSONResponse({"detail": _sentence(detail)}, status_code=exc.status_code,
-                            headers=getattr(exc, "headers", None))
+        return JSONResponse(
+            {"detail": _sentence(detail)}, status_code=exc.status_code, headers=getattr(exc, "headers", None)
+        )

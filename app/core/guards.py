@@ -27,9 +27,17 @@ LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1", "[::1]")
 
 async def _send_json(send, status: int, detail: str) -> None:
     body = json.dumps({"detail": detail}).encode()
-    await send({"type": "http.response.start", "status": status,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
-                            (b"x-content-type-options", b"nosniff")]})
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                (b"x-content-type-options", b"nosniff"),
+            ],
+        }
+    )
     await send({"type": "http.response.body", "body": body})
 
 
@@ -58,8 +66,9 @@ class UnexpectedErrors:
         except Exception:
             log.exception("unexpected error on %s %s", scope.get("method"), scope.get("path"))
             if not started:
-                await _send_json(send, 500, "The server hit an unexpected error; it is logged and the server "
-                                            "keeps running.")
+                await _send_json(
+                    send, 500, "The server hit an unexpected error; it is logged and the server keeps running."
+                )
 
 
 def host_of(headers) -> str:
@@ -68,7 +77,7 @@ def host_of(headers) -> str:
         if key == b"host":
             host = value.decode("latin-1").strip().lower()
             if host.startswith("["):
-                return host[:host.find("]") + 1] if "]" in host else host
+                return host[: host.find("]") + 1] if "]" in host else host
             return host.rsplit(":", 1)[0] if host.count(":") == 1 else host
     return ""
 
@@ -93,8 +102,12 @@ class TrustedHosts:
         host = host_of(scope.get("headers", []))
         if not self._ok(host):
             shown = host if len(host) <= 60 else host[:60] + "..."
-            await _send_json(send, 400, f"Host {shown!r} is not served here; the server answers to "
-                                        f"{', '.join(sorted(self.allowed))} (set VMATCH_ALLOWED_HOSTS).")
+            await _send_json(
+                send,
+                400,
+                f"Host {shown!r} is not served here; the server answers to "
+                f"{', '.join(sorted(self.allowed))} (set VMATCH_ALLOWED_HOSTS).",
+            )
             return
 
         async def nosniff_send(message):

@@ -47,7 +47,7 @@ def upgrade_to_head(engine: Engine) -> None:
     database), so one applies the migrations and the others then find nothing to do."""
     cfg = alembic_config(engine)
     sqlite = engine.url.get_backend_name() == "sqlite"
-    with (_file_lock(engine) if sqlite else nullcontext()), engine.begin() as conn:
+    with _file_lock(engine) if sqlite else nullcontext(), engine.begin() as conn:
         if engine.url.get_backend_name() == "postgresql":
             conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
         cfg.attributes["connection"] = conn

@@ -79,8 +79,9 @@ class Gallery(Base):
     spectrum: Mapped[str] = mapped_column(String(16), nullable=False)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
 
-    images: Mapped[list[Image]] = relationship(back_populates="gallery", cascade="all, delete-orphan",
-                                                 passive_deletes=True)
+    images: Mapped[list[Image]] = relationship(
+        back_populates="gallery", cascade="all, delete-orphan", passive_deletes=True
+    )
 
     __table_args__ = (UniqueConstraint("name"),)
 
@@ -111,8 +112,9 @@ class Image(Base):
     job_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
     gallery: Mapped[Gallery] = relationship(back_populates="images")
-    descriptor: Mapped[FitDescriptor | None] = relationship(cascade="all, delete-orphan", passive_deletes=True,
-                                                              uselist=False)
+    descriptor: Mapped[FitDescriptor | None] = relationship(
+        cascade="all, delete-orphan", passive_deletes=True, uselist=False
+    )
 
     __table_args__ = (
         Index("ix_images_gallery_id", "gallery_id"),
@@ -136,9 +138,11 @@ class FitDescriptor(Base):
     vector: Mapped[bytes] = mapped_column(LargeBinary, nullable=False)
     compact: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
 
-    __table_args__ = (UniqueConstraint("image_id", name="uq_fit_descriptors_image_id"),
-                      Index("ix_fit_descriptors_spectrum_seq", "spectrum", "seq"),
-                      {"sqlite_autoincrement": True})
+    __table_args__ = (
+        UniqueConstraint("image_id", name="uq_fit_descriptors_image_id"),
+        Index("ix_fit_descriptors_spectrum_seq", "spectrum", "seq"),
+        {"sqlite_autoincrement": True},
+    )
 
 
 class Job(Base):
@@ -155,22 +159,21 @@ class Job(Base):
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
     kind: Mapped[str] = mapped_column(String(32), nullable=False)
     state: Mapped[str] = mapped_column(String(16), nullable=False, default="queued")
-    gallery_id: Mapped[str | None] = mapped_column(ForeignKey("galleries.id", ondelete="SET NULL"),
-                                                   nullable=True)
+    gallery_id: Mapped[str | None] = mapped_column(ForeignKey("galleries.id", ondelete="SET NULL"), nullable=True)
     done: Mapped[int] = mapped_column(Integer, nullable=False, default=0)
     total: Mapped[int] = mapped_column(Integer, nullable=False, default=0)
     result: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
-    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow,
-                                                 onupdate=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow, onupdate=utcnow)
     backend: Mapped[str] = mapped_column(String(16), nullable=False, default="thread", server_default="thread")
     worker: Mapped[str | None] = mapped_column(String(200), nullable=True)
     lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
     attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=0, server_default="0")
 
-    inputs: Mapped[list[JobInput]] = relationship(cascade="all, delete-orphan", passive_deletes=True,
-                                                    order_by="JobInput.position")
+    inputs: Mapped[list[JobInput]] = relationship(
+        cascade="all, delete-orphan", passive_deletes=True, order_by="JobInput.position"
+    )
 
     __table_args__ = (Index("ix_jobs_state", "state"),)
 
@@ -246,8 +249,10 @@ class TunnelEvent(Base):
     crop: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
     received_at: Mapped[float] = mapped_column(Float, nullable=False)
 
-    __table_args__ = (UniqueConstraint("tunnel_id", "camera", "label", name="uq_tunnel_events_label"),
-                      Index("ix_tunnel_events_camera_t", "tunnel_id", "camera", "t"))
+    __table_args__ = (
+        UniqueConstraint("tunnel_id", "camera", "label", name="uq_tunnel_events_label"),
+        Index("ix_tunnel_events_camera_t", "tunnel_id", "camera", "t"),
+    )
 
 
 class TunnelPair(Base):
@@ -285,6 +290,8 @@ class TunnelMatch(Base):
     # matches stored before revision 0007
     evidence: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
-    __table_args__ = (UniqueConstraint("tunnel_id", "down_camera", "down_label", name="uq_tunnel_matches_down"),
-                      UniqueConstraint("tunnel_id", "up_camera", "up_label", name="uq_tunnel_matches_up"),
-                      Index("ix_tunnel_matches_tunnel_seq", "tunnel_id", "seq"))
+    __table_args__ = (
+        UniqueConstraint("tunnel_id", "down_camera", "down_label", name="uq_tunnel_matches_down"),
+        UniqueConstraint("tunnel_id", "up_camera", "up_label", name="uq_tunnel_matches_up"),
+        Index("ix_tunnel_matches_tunnel_seq", "tunnel_id", "seq"),
+    )

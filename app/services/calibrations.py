@@ -53,7 +53,7 @@ class CalibrationStore:
         self.problems: list[str] = []
 
     def _file_setting(self, spectrum: str):
-        return (self._settings.calibration_file if spectrum == "visible" else self._settings.nir_calibration_file)
+        return self._settings.calibration_file if spectrum == "visible" else self._settings.nir_calibration_file
 
     def _fallback(self, spectrum: str) -> Active:
         """The settings file's calibration, else the packaged default (a bad file is a problem)."""
@@ -69,8 +69,12 @@ class CalibrationStore:
         return Active(default_calibration(spectrum), "default")
 
     def _newest(self, s, spectrum: str):
-        return s.scalars(select(CalibrationRecord).where(CalibrationRecord.spectrum == spectrum)
-                         .order_by(CalibrationRecord.created_at.desc()).limit(1)).first()
+        return s.scalars(
+            select(CalibrationRecord)
+            .where(CalibrationRecord.spectrum == spectrum)
+            .order_by(CalibrationRecord.created_at.desc())
+            .limit(1)
+        ).first()
 
     def _install(self, spectrum: str, row) -> None:
         active = None
@@ -102,8 +106,12 @@ class CalibrationStore:
         if fresh:
             return
         with self._sessions() as s:
-            newest = s.scalars(select(CalibrationRecord.id).where(CalibrationRecord.spectrum == spectrum)
-                               .order_by(CalibrationRecord.created_at.desc()).limit(1)).first()
+            newest = s.scalars(
+                select(CalibrationRecord.id)
+                .where(CalibrationRecord.spectrum == spectrum)
+                .order_by(CalibrationRecord.created_at.desc())
+                .limit(1)
+            ).first()
             if newest == known:
                 with self._lock:
                     self._checked[spectrum] = time.monotonic()

@@ -59,11 +59,17 @@ class Services:
         runner = runner or make_runner(settings)
         # Only the embedded runner's jobs die with a process; queue jobs belong to the workers.
         interrupted = fail_interrupted_jobs(sessions) if runner.backend == "thread" else 0
-        services = cls(settings=settings, engine=engine, sessions=sessions,
-                       previews=PreviewStore(settings.previews_dir, settings.max_previews),
-                       fit_cache=FitCache(settings.fit_cache_size), runner=runner,
-                       interrupted_jobs=interrupted, calibrations=CalibrationStore(sessions, settings),
-                       fit_gate=FitGate(settings.fit_workers, settings.fit_queue_depth))
+        services = cls(
+            settings=settings,
+            engine=engine,
+            sessions=sessions,
+            previews=PreviewStore(settings.previews_dir, settings.max_previews),
+            fit_cache=FitCache(settings.fit_cache_size),
+            runner=runner,
+            interrupted_jobs=interrupted,
+            calibrations=CalibrationStore(sessions, settings),
+            fit_gate=FitGate(settings.fit_workers, settings.fit_queue_depth),
+        )
         services.calibrations.load()
         if settings.preload_fits and settings.fit_cache_size > 0:
             threading.Thread(target=services.preload_fits, name="vmatch-preload", daemon=True).start()
@@ -80,14 +86,15 @@ class Services:
 
         try:
             with self.sessions() as s:
-                ids = s.scalars(select(Image.id).order_by(Image.created_at.desc())
-                                .limit(self.settings.fit_cache_size)).all()
+                ids = s.scalars(
+                    select(Image.id).order_by(Image.created_at.desc()).limit(self.settings.fit_cache_size)
+                ).all()
             loaded = 0
             for i in range(0, len(ids), 200):
                 if self.runner.stopping:
                     break
-                self.fit_cache.get_many(list(ids[i:i + 200]), lambda m: load_fits(self, m))
-                loaded += len(ids[i:i + 200])
+                self.fit_cache.get_many(list(ids[i : i + 200]), lambda m: load_fits(self, m))
+                loaded += len(ids[i : i + 200])
             return loaded
         except Exception:  # a closed database at shutdown, or a bad blob: recognition loads lazily
             log.warning("preloading the fit cache stopped early", exc_info=True)

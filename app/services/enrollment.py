@@ -41,21 +41,32 @@ class EnrollOptions:
     per_image: list[FitOptions]
 
     @classmethod
-    def build(cls, gallery: Gallery, uploads: list[Upload], *, bboxes: list[str] | None, spectrum: str | None,
-              intrinsics: str | None, model: str | None, pose: str | None) -> EnrollOptions:
+    def build(
+        cls,
+        gallery: Gallery,
+        uploads: list[Upload],
+        *,
+        bboxes: list[str] | None,
+        spectrum: str | None,
+        intrinsics: str | None,
+        model: str | None,
+        pose: str | None,
+    ) -> EnrollOptions:
         """Per-image fit options; one bbox serves every image, else one per image in order (a
         blank one in that list: that image is fitted without a box)."""
         if spectrum is not None and spectrum != gallery.spectrum:
-            raise InputError(f"gallery {gallery.name!r} holds {gallery.spectrum} images; "
-                             f"a {spectrum} image cannot be enrolled in it")
+            raise InputError(
+                f"gallery {gallery.name!r} holds {gallery.spectrum} images; a {spectrum} image cannot be enrolled in it"
+            )
         given = list(bboxes or [])
         if len(uploads) > 1 and len(given) == len(uploads):  # one per image: a blank one means "no box"
             boxes: list[str | None] = [b if b is not None and b.strip() else None for b in given]
         else:
             boxes = [b for b in given if b is not None and b.strip()]
         if len(boxes) not in (0, 1, len(uploads)):
-            raise InputError(f"send one bbox for all images or one per image: got {len(boxes)} "
-                             f"for {len(uploads)} images")
+            raise InputError(
+                f"send one bbox for all images or one per image: got {len(boxes)} for {len(uploads)} images"
+            )
         if len(boxes) <= 1:
             boxes = [boxes[0] if boxes else None] * len(uploads)
         for b, u in zip(boxes, uploads):  # refuse a bad box now, not inside a job
@@ -66,12 +77,20 @@ class EnrollOptions:
 def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, settings) -> Image:
     """The Image row with its FitDescriptor (app.services.retrieval), committed together; the
     full fit blob is empty under ``VMATCH_STORE_FULL_FITS=false`` (the compact fit stands in)."""
-    return Image(gallery_id=gallery_id, spectrum=fit.spectrum, filename=upload.filename[:255],
-                 media_type=upload.info.media_type, sha256=upload.sha256,
-                 width=upload.info.width, height=upload.info.height, fit_json=fit_json(fit),
-                 fit_blob=fit.dumps() if settings.store_full_fits else b"", original=upload.data,
-                 thumbnail=thumbnail_png(image, settings.thumbnail_px),
-                 descriptor=descriptor_row(fit))
+    return Image(
+        gallery_id=gallery_id,
+        spectrum=fit.spectrum,
+        filename=upload.filename[:255],
+        media_type=upload.info.media_type,
+        sha256=upload.sha256,
+        width=upload.info.width,
+        height=upload.info.height,
+        fit_json=fit_json(fit),
+        fit_blob=fit.dumps() if settings.store_full_fits else b"",
+        original=upload.data,
+        thumbnail=thumbnail_png(image, settings.thumbnail_px),
+        descriptor=descriptor_row(fit),
+    )
 
 
 def _ranked_form(services, fit: Fit, row: Image):
@@ -102,14 +121,32 @@ def start_job(services, gallery_id: str, uploads: list[Upload], opts: EnrollOpti
     """Stage the uploads, record a queued job, hand it to the runner; returns the job id."""
     try:
         with services.sessions.begin() as s:
-            job = Job(kind="enroll", state="queued", gallery_id=gallery_id, done=0, total=len(uploads),
-                      backend=services.runner.backend)
+            job = Job(
+                kind="enroll",
+                state="queued",
+                gallery_id=gallery_id,
+                done=0,
+                total=len(uploads),
+                backend=services.runner.backend,
+            )
             s.add(job)
             s.flush()
             for i, (u, o) in enumerate(zip(uploads, opts.per_image)):
-                s.add(JobInput(job_id=job.id, position=i, filename=u.filename[:255], data=u.data,
-                               options={"spectrum": o.spectrum, "bbox": o.bbox, "intrinsics": o.intrinsics,
-                                        "model": o.model, "pose": o.pose}))
+                s.add(
+                    JobInput(
+                        job_id=job.id,
+                        position=i,
+                        filename=u.filename[:255],
+                        data=u.data,
+                        options={
+                            "spectrum": o.spectrum,
+                            "bbox": o.bbox,
+                            "intrinsics": o.intrinsics,
+                            "model": o.model,
+                            "pose": o.pose,
+                        },
+                    )
+                )
             job_id = job.id
     except IntegrityError:  # the gallery was deleted since the request read it
         raise NotFoundError(f"gallery {gallery_id!r} does not exist") from None
@@ -129,11 +166,17 @@ def run_enrollment_job(services, job_id: str) -> None:
         # owner be (the embedded runner's process owns all its jobs, claimed or not yet).
         with services.sessions.begin() as s:
             if services.runner.lease_s is None or hold(s, job_id, services.runner.worker_id):
-                n = s.execute(update(Job).where(Job.id == job_id, Job.state.in_(("queued", "running")))
-                              .values(state="failed", lease_until=None, updated_at=utcnow(),
-                                      error=f"The job stopped on an internal error ({type(exc).__name__}); "
-                                            "it is logged.")
-                              .execution_options(synchronize_session=False)).rowcount
+                n = s.execute(
+                    update(Job)
+                    .where(Job.id == job_id, Job.state.in_(("queued", "running")))
+                    .values(
+                        state="failed",
+                        lease_until=None,
+                        updated_at=utcnow(),
+                        error=f"The job stopped on an internal error ({type(exc).__name__}); it is logged.",
+                    )
+                    .execution_options(synchronize_session=False)
+                ).rowcount
                 if n:
                     s.execute(delete(JobInput).where(JobInput.job_id == job_id))
 
@@ -173,9 +216,13 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
                     runner.submit(run_enrollment_job, services, job_id)
                 return
             n = _enrolled_count(services, job_id)
-            _finish(services, job_id, "failed",
-                    f"The server was stopped after {position} of {total} images "
-                    f"({n} enrolled); send the remaining images again.")
+            _finish(
+                services,
+                job_id,
+                "failed",
+                f"The server was stopped after {position} of {total} images "
+                f"({n} enrolled); send the remaining images again.",
+            )
             return
         with services.sessions() as s:
             item = s.get(JobInput, (job_id, position))
@@ -229,8 +276,7 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
         _finish(services, job_id, "done", None)
     else:
         first = result["errors"][0]["detail"] if result["errors"] else "no images"
-        _finish(services, job_id, "failed",
-                f"None of the {total} images could be enrolled; the first problem: {first}")
+        _finish(services, job_id, "failed", f"None of the {total} images could be enrolled; the first problem: {first}")
 
 
 def _enrolled_count(services, job_id: str) -> int:
@@ -243,8 +289,9 @@ def _result(services, job_id: str) -> dict:
     with services.sessions() as s:
         job = s.get(Job, job_id)
         errors = list((job.result or {}).get("errors", [])) if job is not None else []
-        rows = s.execute(select(Image.id, Image.filename, Image.fit_json).where(Image.job_id == job_id)
-                         .order_by(Image.job_position)).all()
+        rows = s.execute(
+            select(Image.id, Image.filename, Image.fit_json).where(Image.job_id == job_id).order_by(Image.job_position)
+        ).all()
     return {"images": [{"id": i, "filename": f, "fit": j} for i, f, j in rows], "errors": errors}
 
 
@@ -255,10 +302,15 @@ def fail_exhausted(services, job_id: str) -> None:
         if job is None:
             return
         done, total, attempts = job.done, job.total, job.attempts
-    _finish(services, job_id, "failed",
-            f"The job's worker stopped before it finished, {attempts} time(s), the most allowed "
-            f"(VMATCH_JOB_MAX_ATTEMPTS); {done} of {total} images were processed; "
-            f"send the remaining images again.", owner=None)
+    _finish(
+        services,
+        job_id,
+        "failed",
+        f"The job's worker stopped before it finished, {attempts} time(s), the most allowed "
+        f"(VMATCH_JOB_MAX_ATTEMPTS); {done} of {total} images were processed; "
+        f"send the remaining images again.",
+        owner=None,
+    )
 
 
 def _finish(services, job_id: str, state: str, error: str | None, owner: str | None = "runner") -> None:
@@ -281,6 +333,10 @@ def _finish(services, job_id: str, state: str, error: str | None, owner: str | N
 
 def enrolled_ids(session, spectrum: str) -> list[tuple[str, str, str]]:
     """(image id, gallery id, gallery name) of every enrolled image of ``spectrum``."""
-    q = (select(Image.id, Image.gallery_id, Gallery.name).join(Gallery, Gallery.id == Image.gallery_id)
-         .where(Image.spectrum == spectrum).order_by(Image.gallery_id, Image.id))
+    q = (
+        select(Image.id, Image.gallery_id, Gallery.name)
+        .join(Gallery, Gallery.id == Image.gallery_id)
+        .where(Image.spectrum == spectrum)
+        .order_by(Image.gallery_id, Image.id)
+    )
     return [tuple(r) for r in session.execute(q).all()]

@@ -67,9 +67,11 @@ class FitGate:
         """A place at the end of the line; ServiceBusy when ``workers + depth`` are admitted."""
         with self._cond:
             if self._running + len(self._queue) >= self.workers + self.depth:
-                raise ServiceBusy(f"The server is busy: {self._running} requests are being fitted and "
-                                  f"{len(self._queue)} are waiting; try again in {self.retry_after_s()} s.",
-                                  self.retry_after_s())
+                raise ServiceBusy(
+                    f"The server is busy: {self._running} requests are being fitted and "
+                    f"{len(self._queue)} are waiting; try again in {self.retry_after_s()} s.",
+                    self.retry_after_s(),
+                )
             ticket = object()
             self._queue.append(ticket)
             return ticket

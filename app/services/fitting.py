@@ -93,9 +93,14 @@ def fit_prepared(p: PreparedImage, settings, template_views: bool = False) -> tu
     opts, s = p.opts, p.scale
     W, H = p.upload.info.width, p.upload.info.height
     recipe = fit_recipe(settings) if template_views else fit_recipe(settings).without_views()
-    fit = recipe.fit(p.image, opts.spectrum, bbox=box_into(_blank(opts.bbox), s),
-                     intrinsics=intrinsics_into(_blank(opts.intrinsics), s, W, H),
-                     model=_blank(opts.model), pose=_blank(opts.pose))
+    fit = recipe.fit(
+        p.image,
+        opts.spectrum,
+        bbox=box_into(_blank(opts.bbox), s),
+        intrinsics=intrinsics_into(_blank(opts.intrinsics), s, W, H),
+        model=_blank(opts.model),
+        pose=_blank(opts.pose),
+    )
     return fit_out_of(fit, s, W, H), p.image
 
 
@@ -111,8 +116,9 @@ def add_views(recipe, image: np.ndarray, fit: Fit) -> Fit:
     if k == 1.0:
         return recipe.add_views(image, fit)
     inner = recipe.add_views(image, rescaled(fit, k, image.shape[1], image.shape[0]))
-    fit.template_views = {t: rescaled(v, 1.0 / k, fit.intrinsics.width, fit.intrinsics.height)
-                          for t, v in inner.template_views.items()}
+    fit.template_views = {
+        t: rescaled(v, 1.0 / k, fit.intrinsics.width, fit.intrinsics.height) for t, v in inner.template_views.items()
+    }
     return fit
 
 
@@ -147,8 +153,10 @@ def preview_scale(fit: Fit, image: np.ndarray) -> tuple[Fit, np.ndarray]:
 def fit_previews(fit: Fit, image: np.ndarray, store: PreviewStore) -> dict:
     """Write the overlay and re-rendered previews; returns their URLs."""
     f, img = preview_scale(fit, image)
-    return {"overlay": store.save("overlay", preview_overlay(f, img)),
-            "rerendered": store.save("rerendered", preview_rerendered(f, img))}
+    return {
+        "overlay": store.save("overlay", preview_overlay(f, img)),
+        "rerendered": store.save("rerendered", preview_rerendered(f, img)),
+    }
 
 
 def overlay_preview(fit: Fit, image: np.ndarray, store: PreviewStore) -> str:

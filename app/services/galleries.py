@@ -13,14 +13,20 @@ from engine.core.errors import NotFoundError
 
 
 def gallery_record(g: Gallery, image_count: int) -> dict:
-    return {"id": g.id, "name": g.name, "spectrum": g.spectrum, "image_count": image_count,
-            "created_at": g.created_at}
+    return {"id": g.id, "name": g.name, "spectrum": g.spectrum, "image_count": image_count, "created_at": g.created_at}
 
 
 def image_record(img: Image) -> dict:
-    return {"id": img.id, "gallery_id": img.gallery_id, "fit": img.fit_json, "filename": img.filename,
-            "width": img.width, "height": img.height, "created_at": img.created_at,
-            "thumbnail": f"/v1/images/{img.id}/thumbnail.png"}
+    return {
+        "id": img.id,
+        "gallery_id": img.gallery_id,
+        "fit": img.fit_json,
+        "filename": img.filename,
+        "width": img.width,
+        "height": img.height,
+        "created_at": img.created_at,
+        "thumbnail": f"/v1/images/{img.id}/thumbnail.png",
+    }
 
 
 def _count(session: Session, gallery_id: str) -> int:
@@ -69,8 +75,9 @@ def delete_gallery(session: Session, gallery_id: str, cache: FitCache) -> None:
 
 def list_images(session: Session, gallery_id: str) -> list[dict]:
     get_gallery(session, gallery_id)
-    rows = session.scalars(select(Image).where(Image.gallery_id == gallery_id)
-                           .order_by(Image.created_at, Image.id)).all()
+    rows = session.scalars(
+        select(Image).where(Image.gallery_id == gallery_id).order_by(Image.created_at, Image.id)
+    ).all()
     return [image_record(i) for i in rows]
 
 

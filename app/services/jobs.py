@@ -89,9 +89,17 @@ def _log_failure(fut: Future) -> None:
 
 
 def job_record(job: Job) -> dict:
-    out = {"id": job.id, "kind": job.kind, "state": job.state, "done": job.done, "total": job.total,
-           "gallery_id": job.gallery_id, "attempts": job.attempts, "created_at": job.created_at,
-           "updated_at": job.updated_at}
+    out = {
+        "id": job.id,
+        "kind": job.kind,
+        "state": job.state,
+        "done": job.done,
+        "total": job.total,
+        "gallery_id": job.gallery_id,
+        "attempts": job.attempts,
+        "created_at": job.created_at,
+        "updated_at": job.updated_at,
+    }
     if job.result is not None:
         out["result"] = job.result
     if job.error is not None:
@@ -114,16 +122,25 @@ def fail_interrupted_jobs(session_factory: sessionmaker[Session]) -> int:
         for job in jobs:
             # what the job had done when it was cut off: the images it enrolled (in input order),
             # the per-image errors it kept, and the inputs it never got to
-            rows = s.execute(select(Image.id, Image.filename, Image.job_position).where(Image.job_id == job.id)
-                             .order_by(Image.job_position)).all()
-            left = s.scalars(select(JobInput.position).where(JobInput.job_id == job.id)
-                             .order_by(JobInput.position)).all()
-            job.result = {"images": [{"id": i, "filename": f, "index": k} for i, f, k in rows],
-                          "errors": list((job.result or {}).get("errors", [])), "not_processed": list(left)}
+            rows = s.execute(
+                select(Image.id, Image.filename, Image.job_position)
+                .where(Image.job_id == job.id)
+                .order_by(Image.job_position)
+            ).all()
+            left = s.scalars(
+                select(JobInput.position).where(JobInput.job_id == job.id).order_by(JobInput.position)
+            ).all()
+            job.result = {
+                "images": [{"id": i, "filename": f, "index": k} for i, f, k in rows],
+                "errors": list((job.result or {}).get("errors", [])),
+                "not_processed": list(left),
+            }
             job.state = "failed"
-            job.error = (f"The server stopped before this job finished: {len(rows)} of {job.total} images were "
-                         f"enrolled ({job.done} processed); send the {len(left)} not processed (result."
-                         f"not_processed) again.")
+            job.error = (
+                f"The server stopped before this job finished: {len(rows)} of {job.total} images were "
+                f"enrolled ({job.done} processed); send the {len(left)} not processed (result."
+                f"not_processed) again."
+            )
             job.updated_at = utcnow()
         if jobs:
             s.execute(delete(JobInput).where(JobInput.job_id.in_([j.id for j in jobs])))

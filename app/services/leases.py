@@ -48,16 +48,17 @@ def _claimable(now, max_attempts: int):
     return and_(or_(Job.state == "queued", expired), Job.attempts < max_attempts)
 
 
-def claim(sessions: sessionmaker[Session], job_id: str, worker: str, lease_s: float | None,
-          max_attempts: int) -> Claim:
+def claim(sessions: sessionmaker[Session], job_id: str, worker: str, lease_s: float | None, max_attempts: int) -> Claim:
     """Take ``job_id`` for ``worker`` if nobody live holds it (one atomic UPDATE)."""
     now = utcnow()
     until = None if lease_s is None else now + timedelta(seconds=lease_s)
     with sessions.begin() as s:
-        n = s.execute(update(Job).where(Job.id == job_id, _claimable(now, max_attempts))
-                      .values(state="running", worker=worker[:200], lease_until=until,
-                              attempts=Job.attempts + 1, updated_at=now)
-                      .execution_options(synchronize_session=False)).rowcount
+        n = s.execute(
+            update(Job)
+            .where(Job.id == job_id, _claimable(now, max_attempts))
+            .values(state="running", worker=worker[:200], lease_until=until, attempts=Job.attempts + 1, updated_at=now)
+            .execution_options(synchronize_session=False)
+        ).rowcount
         job = s.get(Job, job_id, populate_existing=True)
         if job is None or job.state in ("done", "failed"):
             return Claim("ended")
@@ -70,9 +71,12 @@ def claim(sessions: sessionmaker[Session], job_id: str, worker: str, lease_s: fl
 def renew(sessions: sessionmaker[Session], job_id: str, worker: str, lease_s: float) -> bool:
     """Push the lease forward; False when ``worker`` no longer owns the running job."""
     with sessions.begin() as s:
-        n = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
-                      .values(lease_until=utcnow() + timedelta(seconds=lease_s))
-                      .execution_options(synchronize_session=False)).rowcount
+        n = s.execute(
+            update(Job)
+            .where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
+            .values(lease_until=utcnow() + timedelta(seconds=lease_s))
+            .execution_options(synchronize_session=False)
+        ).rowcount
     return n == 1
 
 
@@ -81,10 +85,12 @@ def release(sessions: sessionmaker[Session], job_id: str, worker: str) -> bool:
     at once, and the claim it had is not counted (a graceful stop is no failed attempt).
     False when ``worker`` did not own it (nothing changed)."""
     with sessions.begin() as s:
-        n = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
-                      .values(state="queued", worker=None, lease_until=None, attempts=Job.attempts - 1,
-                              updated_at=utcnow())
-                      .execution_options(synchronize_session=False)).rowcount
+        n = s.execute(
+            update(Job)
+            .where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
+            .values(state="queued", worker=None, lease_until=None, attempts=Job.attempts - 1, updated_at=utcnow())
+            .execution_options(synchronize_session=False)
+        ).rowcount
     return n == 1
 
 
@@ -99,8 +105,12 @@ def hold(session: Session, job_id: str, worker: str) -> bool:
     row, so it takes the row's write lock (PostgreSQL) or the database's (SQLite) before any
     read: a claim by another worker waits for this commit, or has already made the UPDATE
     match nothing. A plain read (``owns``) would let a claim land between check and write."""
-    n = session.execute(update(Job).where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
-                        .values(updated_at=utcnow()).execution_options(synchronize_session=False)).rowcount
+    n = session.execute(
+        update(Job)
+        .where(Job.id == job_id, Job.worker == worker[:200], Job.state == "running")
+        .values(updated_at=utcnow())
+        .execution_options(synchronize_session=False)
+    ).rowcount
     return n == 1
 
 
@@ -109,9 +119,13 @@ def expired_jobs(session: Session, backend: str, idle_s: float) -> list[Job]:
     with no change for ``idle_s`` seconds (a message the broker lost)."""
     now = utcnow()
     quiet = now - timedelta(seconds=idle_s)
-    q = select(Job).where(Job.backend == backend, or_(
-        and_(Job.state == "running", Job.lease_until.is_not(None), Job.lease_until < now),
-        and_(Job.state == "queued", Job.updated_at < quiet)))
+    q = select(Job).where(
+        Job.backend == backend,
+        or_(
+            and_(Job.state == "running", Job.lease_until.is_not(None), Job.lease_until < now),
+            and_(Job.state == "queued", Job.updated_at < quiet),
+        ),
+    )
     return list(session.scalars(q).all())
 
 

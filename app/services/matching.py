@@ -56,8 +56,9 @@ def _nmd_or_none(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def match_uploads(services, reference: Upload, target: Upload, ref_opts: FitOptions, tgt_opts: FitOptions,
-                  method: str = "full") -> dict:
+def match_uploads(
+    services, reference: Upload, target: Upload, ref_opts: FitOptions, tgt_opts: FitOptions, method: str = "full"
+) -> dict:
     """Both uploads decoded and checked before either is fitted, then fitted and compared in one
     slot of the fit gate (app.services.fit_gate: arrival order, 503 when the queue is full)."""
     ref_p = prepare_upload(reference, ref_opts, services.settings)
@@ -83,12 +84,13 @@ def _match_prepared(services, ref_p: PreparedImage, tgt_p: PreparedImage, ref_op
         "target": fit_json(tgt_fit),
         "method": method,
         "common_pixels": res.common_pixels,
-        "previews": {"relit": services.previews.save("relit", preview_relit(res, tgt_fit)),
-                     "target_rerendered": services.previews.save("target_rerendered",
-                                                                 preview_target_rerendered(res, tgt_fit)),
-                     "reference_overlay": overlay_preview(ref_fit, ref_img, services.previews),
-                     "target_overlay": overlay_preview(tgt_fit, tgt_img, services.previews),
-                     "residual": services.previews.save("residual", preview_residual(res, tgt_fit, parts))},
+        "previews": {
+            "relit": services.previews.save("relit", preview_relit(res, tgt_fit)),
+            "target_rerendered": services.previews.save("target_rerendered", preview_target_rerendered(res, tgt_fit)),
+            "reference_overlay": overlay_preview(ref_fit, ref_img, services.previews),
+            "target_overlay": overlay_preview(tgt_fit, tgt_img, services.previews),
+            "residual": services.previews.save("residual", preview_residual(res, tgt_fit, parts)),
+        },
     }
 
 
@@ -98,15 +100,19 @@ def load_fits(services, ids: list[str]) -> dict[str, Fit | CompactFit]:
     out: dict[str, Fit | CompactFit] = {}
     with services.sessions() as s:
         for i in range(0, len(ids), 500):
-            rows = s.execute(select(Image.id, Image.fit_blob, FitDescriptor.compact).outerjoin(FitDescriptor)
-                             .where(Image.id.in_(ids[i:i + 500]))).all()
+            rows = s.execute(
+                select(Image.id, Image.fit_blob, FitDescriptor.compact)
+                .outerjoin(FitDescriptor)
+                .where(Image.id.in_(ids[i : i + 500]))
+            ).all()
             for image_id, blob, compact in rows:
                 out[image_id] = Fit.loads(blob) if blob or compact is None else CompactFit.loads(compact)
     return out
 
 
-def rank(probe: Fit, candidates: list[tuple[str, str, str]], fits: list[Fit | None],
-         method: str = "full") -> list[dict]:
+def rank(
+    probe: Fit, candidates: list[tuple[str, str, str]], fits: list[Fit | None], method: str = "full"
+) -> list[dict]:
     """Galleries ranked by their best NMD (lowest first; not comparable = last)."""
     keep = [(c, f) for c, f in zip(candidates, fits) if f is not None]
     if not keep:
@@ -122,8 +128,12 @@ def rank_scores(candidates: list[tuple[str, str, str]], scores) -> list[dict]:
         s = float(score) if math.isfinite(score) else math.inf
         cur = best.get(gallery_id)
         if cur is None or s < cur["_score"]:
-            best[gallery_id] = {"gallery_id": gallery_id, "gallery_name": gallery_name, "image_id": image_id,
-                                "_score": s}
+            best[gallery_id] = {
+                "gallery_id": gallery_id,
+                "gallery_name": gallery_name,
+                "image_id": image_id,
+                "_score": s,
+            }
     ranked = sorted(best.values(), key=lambda m: (m["_score"], m["gallery_name"]))
     for m in ranked:
         m["nmd"] = _nmd_or_none(m.pop("_score"))
@@ -134,8 +144,14 @@ def open_set(ranked: list[dict], cal) -> dict:
     """Is the probe's vehicle enrolled at all? The best gallery's p_same and decision under the
     calibration in force: ``enrolled`` only when that decision is "same"."""
     best = ranked[0] if ranked else {"decision": "unsure", "p_same": None, "gallery_id": None, "gallery_name": None}
-    return {"enrolled": best["decision"] == "same", "decision": best["decision"], "p_same": best["p_same"],
-            "gallery_id": best["gallery_id"], "gallery_name": best["gallery_name"], "calibration": cal.summary()}
+    return {
+        "enrolled": best["decision"] == "same",
+        "decision": best["decision"],
+        "p_same": best["p_same"],
+        "gallery_id": best["gallery_id"],
+        "gallery_name": best["gallery_name"],
+        "calibration": cal.summary(),
+    }
 
 
 def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: int, method: str = "full") -> dict:
@@ -143,8 +159,9 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
     no_illumination, which needs full fits); two-stage at and above it (``recognize_two_stage``)."""
     t0 = time.perf_counter()
     prepared = prepare_upload(probe_upload, opts, services.settings)  # a bad probe is told so first
-    if (method in COMPACT_METHODS
-            and retrieval_for(services).at_least(opts.spectrum, max(1, services.settings.retrieval_min_images))):
+    if method in COMPACT_METHODS and retrieval_for(services).at_least(
+        opts.spectrum, max(1, services.settings.retrieval_min_images)
+    ):
         with services.fit_gate.slot():
             return recognize_two_stage(services, prepared, opts, top_k, method, t0)
     with services.sessions() as s:
@@ -155,8 +172,9 @@ def recognize_upload(services, probe_upload: Upload, opts: FitOptions, top_k: in
         return _recognize_exhaustive(services, prepared, candidates, opts, top_k, method, t0)
 
 
-def _recognize_exhaustive(services, prepared: PreparedImage, candidates: list, opts: FitOptions, top_k: int,
-                          method: str, t0: float) -> dict:
+def _recognize_exhaustive(
+    services, prepared: PreparedImage, candidates: list, opts: FitOptions, top_k: int, method: str, t0: float
+) -> dict:
     probe, image = fit_prepared(prepared, services.settings)
     t_fit = time.perf_counter()
     fits = services.fit_cache.get_many([c[0] for c in candidates], lambda ids: load_fits(services, ids))
@@ -175,10 +193,20 @@ def _recognize_exhaustive(services, prepared: PreparedImage, candidates: list, o
         m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
-    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method,
-            "compared": sum(f is not None for f in fits),
-            "timings_ms": {"probe_fit": probe_ms, "load": load_ms, "rank": 1e3 * (t3 - t2),
-                           "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
+    return {
+        "probe": fit_json(probe),
+        "matches": matches,
+        "open_set": open_set(ranked, cal),
+        "method": method,
+        "compared": sum(f is not None for f in fits),
+        "timings_ms": {
+            "probe_fit": probe_ms,
+            "load": load_ms,
+            "rank": 1e3 * (t3 - t2),
+            "previews": 1e3 * (t4 - t3),
+            "total": 1e3 * (t4 - t0),
+        },
+    }
 
 
 def _with_previews(services, probe: Fit, ranked: list[dict], by_id: dict, top_k: int, method: str) -> list[dict]:
@@ -195,8 +223,9 @@ def _with_previews(services, probe: Fit, ranked: list[dict], by_id: dict, top_k:
 def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dict], dict, dict]:
     """Galleries ranked for a fitted probe through the index: (ranked, {image id: CompactFit},
     timings ms ``{"search", "load", "rank"}`` plus ``indexed``)."""
-    found, ms = retrieval_for(services).candidates(probe.spectrum, query_vector(probe),
-                                                   services.settings.retrieval_candidates)
+    found, ms = retrieval_for(services).candidates(
+        probe.spectrum, query_vector(probe), services.settings.retrieval_candidates
+    )
     if not found:
         raise NotFoundError(f"no gallery holds enrolled {probe.spectrum} images yet; enroll some first")
     t0 = time.perf_counter()
@@ -208,8 +237,9 @@ def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dic
     return ranked, {c.image_id: c.fit for c in found}, ms
 
 
-def recognize_two_stage(services, prepared: PreparedImage, opts: FitOptions, top_k: int, method: str,
-                        t0: float) -> dict:
+def recognize_two_stage(
+    services, prepared: PreparedImage, opts: FitOptions, top_k: int, method: str, t0: float
+) -> dict:
     """The probe's descriptor searched in the index (app.services.retrieval) for the
     ``VMATCH_RETRIEVAL_CANDIDATES`` nearest enrolled fits, read from the database on demand and
     re-ranked by the NMD of ``method`` against their compact fits."""
@@ -222,8 +252,19 @@ def recognize_two_stage(services, prepared: PreparedImage, opts: FitOptions, top
         m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
-    return {"probe": fit_json(probe), "matches": matches, "open_set": open_set(ranked, cal), "method": method,
-            "compared": ms["candidates"],
-            "retrieval": {"two_stage": True, "candidates": ms["candidates"], "indexed": ms["indexed"]},
-            "timings_ms": {"probe_fit": 1e3 * (t1 - t0), "search": ms["search"], "load": ms["load"],
-                           "rank": ms["rank"], "previews": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}}
+    return {
+        "probe": fit_json(probe),
+        "matches": matches,
+        "open_set": open_set(ranked, cal),
+        "method": method,
+        "compared": ms["candidates"],
+        "retrieval": {"two_stage": True, "candidates": ms["candidates"], "indexed": ms["indexed"]},
+        "timings_ms": {
+            "probe_fit": 1e3 * (t1 - t0),
+            "search": ms["search"],
+            "load": ms["load"],
+            "rank": ms["rank"],
+            "previews": 1e3 * (t4 - t3),
+            "total": 1e3 * (t4 - t0),
+        },
+    }

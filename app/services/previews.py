@@ -63,7 +63,7 @@ class PreviewStore:
             except FileNotFoundError:  # deleted by a concurrent prune
                 continue
         files = [p for _, p in sorted(stamped)]
-        extra = files[:-self.max_files] if len(files) > self.max_files else []
+        extra = files[: -self.max_files] if len(files) > self.max_files else []
         for p in extra:
             p.unlink(missing_ok=True)
         return len(extra)

@@ -60,10 +60,16 @@ def make_celery(settings) -> Celery:
     """The Celery app of ``settings`` (broker ``VMATCH_BROKER_URL``), with the one task."""
     app = Celery("vmatch", broker=settings.broker_url, set_as_current=False)
     app.conf.update(
-        task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,
-        task_ignore_result=True, task_default_queue=settings.job_queue, task_serializer="json", accept_content=["json"],
+        task_acks_late=True,
+        task_reject_on_worker_lost=True,
+        worker_prefetch_multiplier=1,
+        task_ignore_result=True,
+        task_default_queue=settings.job_queue,
+        task_serializer="json",
+        accept_content=["json"],
         broker_transport_options={"visibility_timeout": settings.job_visibility_s},
-        broker_connection_retry_on_startup=True, worker_hijack_root_logger=False,
+        broker_connection_retry_on_startup=True,
+        worker_hijack_root_logger=False,
         worker_cancel_long_running_tasks_on_connection_loss=False,
     )
     app.task(name=TASK, ignore_result=True)(_run_job)
@@ -99,8 +105,13 @@ class CeleryJobRunner:
         away is logged; the job stays queued and a worker's reaper sends it again later."""
         _services, job_id = args
         try:
-            self.celery.send_task(TASK, args=[function_name(fn), job_id], queue=self.queue,
-                                  retry=True, retry_policy={"max_retries": 2, "interval_start": 0.2})
+            self.celery.send_task(
+                TASK,
+                args=[function_name(fn), job_id],
+                queue=self.queue,
+                retry=True,
+                retry_policy={"max_retries": 2, "interval_start": 0.2},
+            )
         except Exception:
             log.exception("could not send job %s to the queue; a worker will send it again", job_id)
 
@@ -147,8 +158,10 @@ class Reaper:
 
         svc, runner = self.services, self.services.runner
         with svc.sessions() as s:
-            jobs = [(j.id, j.state, j.attempts, j.updated_at)
-                    for j in expired_jobs(s, runner.backend, svc.settings.job_requeue_s)]
+            jobs = [
+                (j.id, j.state, j.attempts, j.updated_at)
+                for j in expired_jobs(s, runner.backend, svc.settings.job_requeue_s)
+            ]
         acted = 0
         quiet = utcnow() - timedelta(seconds=runner.lease_s)
         for job_id, state, attempts, updated_at in jobs:
@@ -159,9 +172,15 @@ class Reaper:
                 acted += 1
                 continue
             with svc.sessions.begin() as s:  # only one reaper wins this job's re-send
-                won = s.execute(update(Job).where(Job.id == job_id, Job.updated_at == updated_at)
-                                .values(updated_at=utcnow())
-                                .execution_options(synchronize_session=False)).rowcount == 1
+                won = (
+                    s.execute(
+                        update(Job)
+                        .where(Job.id == job_id, Job.updated_at == updated_at)
+                        .values(updated_at=utcnow())
+                        .execution_options(synchronize_session=False)
+                    ).rowcount
+                    == 1
+                )
             if won:
                 log.warning("job %s (%s, %d attempts) is not being run: sending it again", job_id, state, attempts)
                 runner.submit(run_enrollment_job, svc, job_id)

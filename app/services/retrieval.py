@@ -55,8 +55,9 @@ class Candidate:
 def descriptor_row(fit: Fit | CompactFit) -> FitDescriptor:
     """The FitDescriptor of a fit (image_id set by the Image relationship)."""
     c = fit if isinstance(fit, CompactFit) else CompactFit.from_fit(fit)
-    return FitDescriptor(spectrum=c.spectrum, model=c.model, vector=describe(c).astype("<f4").tobytes(),
-                         compact=c.dumps())
+    return FitDescriptor(
+        spectrum=c.spectrum, model=c.model, vector=describe(c).astype("<f4").tobytes(), compact=c.dumps()
+    )
 
 
 def backfill(sessions, spectrum: str, batch: int = 200) -> int:
@@ -65,9 +66,12 @@ def backfill(sessions, spectrum: str, batch: int = 200) -> int:
     done = 0
     while True:
         with sessions() as s:
-            rows = s.execute(select(Image.id, Image.fit_blob).outerjoin(FitDescriptor)
-                             .where(Image.spectrum == spectrum, FitDescriptor.seq.is_(None), Image.fit_blob != b"")
-                             .limit(batch)).all()
+            rows = s.execute(
+                select(Image.id, Image.fit_blob)
+                .outerjoin(FitDescriptor)
+                .where(Image.spectrum == spectrum, FitDescriptor.seq.is_(None), Image.fit_blob != b"")
+                .limit(batch)
+            ).all()
         if not rows:
             return done
         new = []
@@ -83,8 +87,15 @@ def backfill(sessions, spectrum: str, batch: int = 200) -> int:
             for d in new:
                 try:
                     with sessions.begin() as s:
-                        s.add(FitDescriptor(image_id=d.image_id, spectrum=d.spectrum, model=d.model,
-                                            vector=d.vector, compact=d.compact))
+                        s.add(
+                            FitDescriptor(
+                                image_id=d.image_id,
+                                spectrum=d.spectrum,
+                                model=d.model,
+                                vector=d.vector,
+                                compact=d.compact,
+                            )
+                        )
                     done += 1
                 except IntegrityError:
                     pass
@@ -118,9 +129,12 @@ class Retrieval:
                     log.info("wrote the descriptors of %d %s images enrolled before them", n, spectrum)
             after = -1 if index is None else index.max_id - self._lookback
             with self.sessions() as s:
-                q = (select(FitDescriptor.seq, FitDescriptor.vector)
-                     .where(FitDescriptor.spectrum == spectrum, FitDescriptor.seq > after)
-                     .order_by(FitDescriptor.seq).execution_options(yield_per=READ_BATCH))
+                q = (
+                    select(FitDescriptor.seq, FitDescriptor.vector)
+                    .where(FitDescriptor.spectrum == spectrum, FitDescriptor.seq > after)
+                    .order_by(FitDescriptor.seq)
+                    .execution_options(yield_per=READ_BATCH)
+                )
                 for part in s.execute(q).partitions():
                     seqs = np.fromiter((r[0] for r in part), np.int64, len(part))
                     vecs = np.frombuffer(b"".join(r[1] for r in part), "<f4").reshape(len(part), -1)
@@ -175,10 +189,14 @@ class Retrieval:
         seqs = [int(i) for i in ids]
         with self.sessions() as s:
             for i in range(0, len(seqs), 500):
-                q = (select(FitDescriptor.seq, FitDescriptor.image_id, Image.gallery_id, Gallery.name,
-                            FitDescriptor.compact)
-                     .join(Image, Image.id == FitDescriptor.image_id).join(Gallery, Gallery.id == Image.gallery_id)
-                     .where(FitDescriptor.seq.in_(seqs[i:i + 500])))
+                q = (
+                    select(
+                        FitDescriptor.seq, FitDescriptor.image_id, Image.gallery_id, Gallery.name, FitDescriptor.compact
+                    )
+                    .join(Image, Image.id == FitDescriptor.image_id)
+                    .join(Gallery, Gallery.id == Image.gallery_id)
+                    .where(FitDescriptor.seq.in_(seqs[i : i + 500]))
+                )
                 for seq, image_id, gallery_id, name, blob in s.execute(q):
                     out[seq] = Candidate(seq, image_id, gallery_id, name, CompactFit.loads(blob))
         return out

@@ -55,17 +55,31 @@ class Detection:
 
 
 def tunnel_json(t: Tunnel, cams: list[TunnelCamera]) -> dict:
-    return {"id": t.id, "name": t.name, "cameras": [{"id": c.camera, "position_m": c.position_m, "clock": c.clock,
-                                             "started_t": c.started_t}
-                                                    for c in cams],
-            **t.options, "created_at": t.created_at.isoformat()}
+    return {
+        "id": t.id,
+        "name": t.name,
+        "cameras": [
+            {"id": c.camera, "position_m": c.position_m, "clock": c.clock, "started_t": c.started_t} for c in cams
+        ],
+        **t.options,
+        "created_at": t.created_at.isoformat(),
+    }
 
 
 def match_json(m: TunnelMatch) -> dict:
-    return {"seq": m.seq, "from": {"camera": m.up_camera, "id": m.up_label},
-            "to": {"camera": m.down_camera, "id": m.down_label}, "t": m.t, "cost": round(m.cost, 4),
-            "confidence": round(m.confidence, 4), "score": round(m.score, 5), "stage": m.stage,
-            "window_end_t": m.window_end, "decided_at": m.decided_at, "evidence": m.evidence}
+    return {
+        "seq": m.seq,
+        "from": {"camera": m.up_camera, "id": m.up_label},
+        "to": {"camera": m.down_camera, "id": m.down_label},
+        "t": m.t,
+        "cost": round(m.cost, 4),
+        "confidence": round(m.confidence, 4),
+        "score": round(m.score, 5),
+        "stage": m.stage,
+        "window_end_t": m.window_end,
+        "decided_at": m.decided_at,
+        "evidence": m.evidence,
+    }
 
 
 class TunnelService:
@@ -109,16 +123,23 @@ class TunnelService:
             t = s.get(Tunnel, tunnel_id)
             if t is None:
                 raise NotFoundError(f"tunnel {tunnel_id!r} does not exist")
-            cams = s.scalars(select(TunnelCamera).where(TunnelCamera.tunnel_id == tunnel_id)
-                             .order_by(TunnelCamera.position_m)).all()
+            cams = s.scalars(
+                select(TunnelCamera).where(TunnelCamera.tunnel_id == tunnel_id).order_by(TunnelCamera.position_m)
+            ).all()
             out = tunnel_json(t, list(cams))
-            out["events"] = s.scalar(select(func.count()).select_from(TunnelEvent)
-                                     .where(TunnelEvent.tunnel_id == tunnel_id))
-            out["matches"] = s.scalar(select(func.count()).select_from(TunnelMatch)
-                                      .where(TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_label.is_not(None)))
+            out["events"] = s.scalar(
+                select(func.count()).select_from(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id)
+            )
+            out["matches"] = s.scalar(
+                select(func.count())
+                .select_from(TunnelMatch)
+                .where(TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_label.is_not(None))
+            )
         with self._lock(tunnel_id):
-            out["pairs"] = [{"upstream": up, **pm.model.summary(), "last_step": pm.last_step}
-                            for up, pm in self._matchers.get(tunnel_id, {}).items()]
+            out["pairs"] = [
+                {"upstream": up, **pm.model.summary(), "last_step": pm.last_step}
+                for up, pm in self._matchers.get(tunnel_id, {}).items()
+            ]
         return out
 
     def list(self, limit: int = 100) -> list[dict]:
@@ -127,8 +148,9 @@ class TunnelService:
             ts = s.scalars(select(Tunnel).order_by(Tunnel.created_at.desc()).limit(limit)).all()
             out = []
             for t in ts:
-                cams = s.scalars(select(TunnelCamera).where(TunnelCamera.tunnel_id == t.id)
-                                 .order_by(TunnelCamera.position_m)).all()
+                cams = s.scalars(
+                    select(TunnelCamera).where(TunnelCamera.tunnel_id == t.id).order_by(TunnelCamera.position_m)
+                ).all()
                 out.append(tunnel_json(t, list(cams)))
         return out
 
@@ -144,8 +166,11 @@ class TunnelService:
         t = s.get(Tunnel, tunnel_id)
         if t is None:
             raise NotFoundError(f"tunnel {tunnel_id!r} does not exist")
-        cams = list(s.scalars(select(TunnelCamera).where(TunnelCamera.tunnel_id == tunnel_id)
-                              .order_by(TunnelCamera.position_m)).all())
+        cams = list(
+            s.scalars(
+                select(TunnelCamera).where(TunnelCamera.tunnel_id == tunnel_id).order_by(TunnelCamera.position_m)
+            ).all()
+        )
         return t, cams
 
     # -- matchers ---------------------------------------------------------------------------
@@ -163,18 +188,30 @@ class TunnelService:
             if a.started_t is not None:
                 pm.begin_upstream(a.started_t)
             last = pm.last_step if pm.last_step is not None else -math.inf
-            taken = set(s.scalars(select(TunnelMatch.up_label).where(
-                TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_camera == a.camera,
-                TunnelMatch.up_label.is_not(None))).all())
-            for e in s.scalars(select(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id,
-                                                          TunnelEvent.camera == a.camera,
-                                                          TunnelEvent.t >= last - lim.t_max - pm.step_s)
-                               .order_by(TunnelEvent.t, TunnelEvent.label)):
+            taken = set(
+                s.scalars(
+                    select(TunnelMatch.up_label).where(
+                        TunnelMatch.tunnel_id == tunnel_id,
+                        TunnelMatch.up_camera == a.camera,
+                        TunnelMatch.up_label.is_not(None),
+                    )
+                ).all()
+            )
+            for e in s.scalars(
+                select(TunnelEvent)
+                .where(
+                    TunnelEvent.tunnel_id == tunnel_id,
+                    TunnelEvent.camera == a.camera,
+                    TunnelEvent.t >= last - lim.t_max - pm.step_s,
+                )
+                .order_by(TunnelEvent.t, TunnelEvent.label)
+            ):
                 pm.add_candidate(_sighting(e), taken=e.label in taken)
-            for e in s.scalars(select(TunnelEvent).where(TunnelEvent.tunnel_id == tunnel_id,
-                                                          TunnelEvent.camera == b.camera,
-                                                          TunnelEvent.t >= last)
-                               .order_by(TunnelEvent.t, TunnelEvent.label)):
+            for e in s.scalars(
+                select(TunnelEvent)
+                .where(TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.camera == b.camera, TunnelEvent.t >= last)
+                .order_by(TunnelEvent.t, TunnelEvent.label)
+            ):
                 pm.add_template(_sighting(e))
             pm.heartbeat(up=a.clock, down=b.clock)
             out[a.camera] = pm
@@ -203,8 +240,7 @@ class TunnelService:
                 for d in [*detections, *heartbeats]:
                     cam, t = (d.camera, d.t) if isinstance(d, Detection) else d
                     if cam not in known:
-                        raise InputError(f"camera {cam!r} is not one of this tunnel's cameras "
-                                         f"({', '.join(known)})")
+                        raise InputError(f"camera {cam!r} is not one of this tunnel's cameras ({', '.join(known)})")
                     check_time(t, f"time of detection {d.label!r}" if isinstance(d, Detection) else "heartbeat time")
                 # the matchers first: a stored state they refuse refuses the batch, nothing stored
                 pms = self._load(s, tunnel_id)
@@ -218,15 +254,32 @@ class TunnelService:
                 for cam in {d.camera for d in detections}:
                     want = [d.label for d in detections if d.camera == cam]
                     for i in range(0, len(want), 500):
-                        existing |= {(cam, x) for x in s.scalars(select(TunnelEvent.label).where(
-                            TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.camera == cam,
-                            TunnelEvent.label.in_(want[i:i + 500])))}
+                        existing |= {
+                            (cam, x)
+                            for x in s.scalars(
+                                select(TunnelEvent.label).where(
+                                    TunnelEvent.tunnel_id == tunnel_id,
+                                    TunnelEvent.camera == cam,
+                                    TunnelEvent.label.in_(want[i : i + 500]),
+                                )
+                            )
+                        }
                 new = [d for d in detections if (d.camera, d.label) not in existing]
                 for d in new:
-                    s.add(TunnelEvent(tunnel_id=tunnel_id, camera=d.camera, label=d.label, t=d.t,
-                                      speed_kmh=d.speed_kmh, signature=d.signature.astype("<f4").tobytes(),
-                                      sig_shape=list(d.signature.shape), extras=d.extras, crop=d.crop,
-                                      received_at=now))
+                    s.add(
+                        TunnelEvent(
+                            tunnel_id=tunnel_id,
+                            camera=d.camera,
+                            label=d.label,
+                            t=d.t,
+                            speed_kmh=d.speed_kmh,
+                            signature=d.signature.astype("<f4").tobytes(),
+                            sig_shape=list(d.signature.shape),
+                            extras=d.extras,
+                            crop=d.crop,
+                            received_at=now,
+                        )
+                    )
                 clocks, firsts, starts = {}, {}, {}
                 for cam, tt in [*((d.camera, d.t) for d in new), *heartbeats]:
                     clocks[cam] = max(clocks.get(cam, -math.inf), tt)
@@ -244,8 +297,9 @@ class TunnelService:
             late = 0
             for d in sorted(new, key=lambda d: (d.t, d.label)):
                 k = order.index(d.camera)
-                sight = Sighting(d.label, d.t, math.nan if d.speed_kmh is None else d.speed_kmh,
-                                 d.signature, dict(d.extras))
+                sight = Sighting(
+                    d.label, d.t, math.nan if d.speed_kmh is None else d.speed_kmh, d.signature, dict(d.extras)
+                )
                 if k + 1 < len(order):
                     pms[d.camera].add_candidate(sight)
                 if k > 0:
@@ -275,14 +329,28 @@ class TunnelService:
             try:
                 with self.sessions() as s, s.begin():
                     for d in decisions:
-                        s.add(TunnelMatch(tunnel_id=tunnel_id, up_camera=up, up_label=d.candidate,
-                                          down_camera=order[k + 1], down_label=d.template, t=d.t, cost=d.cost,
-                                          confidence=d.confidence, score=d.score, stage=d.stage,
-                                          window_end=d.window_end, decided_at=now, evidence=d.evidence))
+                        s.add(
+                            TunnelMatch(
+                                tunnel_id=tunnel_id,
+                                up_camera=up,
+                                up_label=d.candidate,
+                                down_camera=order[k + 1],
+                                down_label=d.template,
+                                t=d.t,
+                                cost=d.cost,
+                                confidence=d.confidence,
+                                score=d.score,
+                                stage=d.stage,
+                                window_end=d.window_end,
+                                decided_at=now,
+                                evidence=d.evidence,
+                            )
+                        )
                     row = s.get(TunnelPair, (tunnel_id, up))
                     if row is None:
-                        s.add(TunnelPair(tunnel_id=tunnel_id, upstream=up, downstream=order[k + 1],
-                                         state=pm.state_dict()))
+                        s.add(
+                            TunnelPair(tunnel_id=tunnel_id, upstream=up, downstream=order[k + 1], state=pm.state_dict())
+                        )
                     else:
                         row.state = pm.state_dict()
             except IntegrityError:
@@ -309,17 +377,31 @@ class TunnelService:
         since = min(since, self.max_seq)
         with self.sessions() as s:
             self._tunnel(s, tunnel_id)
-            rows = s.execute(select(TunnelEvent.seq, TunnelEvent.camera, TunnelEvent.label, TunnelEvent.t,
-                                    TunnelEvent.speed_kmh, TunnelEvent.crop.is_not(None))
-                             .where(TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.seq > since)
-                             .order_by(TunnelEvent.seq).limit(limit)).all()
-        return [{"seq": r[0], "camera": r[1], "id": r[2], "t": r[3], "speed_kmh": r[4], "has_crop": bool(r[5])}
-                for r in rows]
+            rows = s.execute(
+                select(
+                    TunnelEvent.seq,
+                    TunnelEvent.camera,
+                    TunnelEvent.label,
+                    TunnelEvent.t,
+                    TunnelEvent.speed_kmh,
+                    TunnelEvent.crop.is_not(None),
+                )
+                .where(TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.seq > since)
+                .order_by(TunnelEvent.seq)
+                .limit(limit)
+            ).all()
+        return [
+            {"seq": r[0], "camera": r[1], "id": r[2], "t": r[3], "speed_kmh": r[4], "has_crop": bool(r[5])}
+            for r in rows
+        ]
 
     def crop(self, tunnel_id: str, camera: str, label: str) -> bytes:
         with self.sessions() as s:
-            data = s.scalar(select(TunnelEvent.crop).where(TunnelEvent.tunnel_id == tunnel_id,
-                                                           TunnelEvent.camera == camera, TunnelEvent.label == label))
+            data = s.scalar(
+                select(TunnelEvent.crop).where(
+                    TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.camera == camera, TunnelEvent.label == label
+                )
+            )
         if data is None:
             raise NotFoundError(f"no crop stored for detection {label!r} of camera {camera!r}")
         return data
@@ -328,8 +410,9 @@ class TunnelService:
         """Each vehicle's chain of detections cam1 -> cam2 -> ..., joined from the matches."""
         with self.sessions() as s:
             _, cams = self._tunnel(s, tunnel_id)
-            ms = s.scalars(select(TunnelMatch).where(TunnelMatch.tunnel_id == tunnel_id,
-                                                     TunnelMatch.up_label.is_not(None))).all()
+            ms = s.scalars(
+                select(TunnelMatch).where(TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_label.is_not(None))
+            ).all()
         nxt = {(m.up_camera, m.up_label): m for m in ms}
         downs = {(m.down_camera, m.down_label) for m in ms}
         tracks = []

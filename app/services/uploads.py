@@ -128,13 +128,13 @@ def _jpeg(data: bytes, name: str) -> ImageInfo:
             continue
         if marker in (0xD9, 0xDA):  # end of image / start of scan: no size seen
             break
-        (length,) = struct.unpack(">H", data[i + 2:i + 4])
+        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
         if length < 2:
             raise _truncated(name)
         if marker in _SOF:
             if i + 9 > n:
                 raise _truncated(name)
-            h, w = struct.unpack(">HH", data[i + 5:i + 9])
+            h, w = struct.unpack(">HH", data[i + 5 : i + 9])
             size = (w, h)
             break
         i += 2 + length
@@ -191,14 +191,18 @@ def check_upload(data: bytes, filename: str | None, max_pixels: int, label: str 
     name = f"{label} {filename!r}" if filename else label
     info = sniff_image(data, name)
     if info.width < MIN_SIDE or info.height < MIN_SIDE:
-        raise InputError(f"{name} is {info.width}x{info.height} pixels; "
-                         f"vmatch needs at least {MIN_SIDE} pixels on each side")
+        raise InputError(
+            f"{name} is {info.width}x{info.height} pixels; vmatch needs at least {MIN_SIDE} pixels on each side"
+        )
     if info.pixels > max_pixels:
-        raise InputError(f"{name} is {info.width}x{info.height} pixels "
-                         f"({info.pixels / 1e6:.1f} MP); the limit is {max_pixels / 1e6:.1f} MP")
+        raise InputError(
+            f"{name} is {info.width}x{info.height} pixels "
+            f"({info.pixels / 1e6:.1f} MP); the limit is {max_pixels / 1e6:.1f} MP"
+        )
     if max(info.width, info.height) > MAX_SIDE:
-        raise InputError(f"{name} is {info.width}x{info.height} pixels; "
-                         f"vmatch takes at most {MAX_SIDE} pixels on a side")
+        raise InputError(
+            f"{name} is {info.width}x{info.height} pixels; vmatch takes at most {MAX_SIDE} pixels on a side"
+        )
     return Upload(data=data, filename=filename or label, info=info, name=name)
 
 
@@ -208,8 +212,9 @@ def read_upload(file, max_pixels: int, label: str = "image") -> Upload:
     return check_upload(data, getattr(file, "filename", None), max_pixels, label)
 
 
-def read_some_uploads(files, settings, label: str = "image",
-                      max_count: int = 64) -> tuple[list[Upload], list[int], list[dict]]:
+def read_some_uploads(
+    files, settings, label: str = "image", max_count: int = 64
+) -> tuple[list[Upload], list[int], list[dict]]:
     """A mixed batch: (the readable uploads, their indices, the refused as ``{"index", "filename",
     "detail"}``). When none is readable the first problem is raised (InputError), as
     ``read_uploads`` does."""
@@ -228,8 +233,9 @@ def read_some_uploads(files, settings, label: str = "image",
             kept.append(i)
         except InputError as exc:
             first = first or exc
-            refused.append({"index": i, "filename": str(getattr(f, "filename", None) or label)[:80],
-                            "detail": str(exc)})
+            refused.append(
+                {"index": i, "filename": str(getattr(f, "filename", None) or label)[:80], "detail": str(exc)}
+            )
     if not good and first is not None:
         raise first
     return good, kept, refused

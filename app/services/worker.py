@@ -10,8 +10,9 @@ from app.services.container import Services
 from app.services.queue import CeleryJobRunner, Reaper, bind_services, make_celery
 
 
-def run_worker(settings, loglevel: str = "info", hostname: str | None = None,
-               extra_queues: tuple[str, ...] = ()) -> None:
+def run_worker(
+    settings, loglevel: str = "info", hostname: str | None = None, extra_queues: tuple[str, ...] = ()
+) -> None:
     """Run one worker process until it is stopped (SIGTERM/SIGINT: the job in hand is given
     back between two images, and another worker goes on with it). It consumes
     ``VMATCH_JOB_QUEUE`` and ``extra_queues``; its reaper re-sends to ``VMATCH_JOB_QUEUE``."""
@@ -25,9 +26,16 @@ def run_worker(settings, loglevel: str = "info", hostname: str | None = None,
     bind_services(services)
     worker_shutting_down.connect(lambda **_: runner.shutdown(wait=False), weak=False)
     reaper = Reaper(services).start()
-    argv = ["worker", "--pool=solo", "--concurrency=1", f"--loglevel={loglevel}",
-            "-Q", ",".join(dict.fromkeys((settings.job_queue, *extra_queues))),
-            "--without-gossip", "--without-mingle"]
+    argv = [
+        "worker",
+        "--pool=solo",
+        "--concurrency=1",
+        f"--loglevel={loglevel}",
+        "-Q",
+        ",".join(dict.fromkeys((settings.job_queue, *extra_queues))),
+        "--without-gossip",
+        "--without-mingle",
+    ]
     if hostname:
         argv += ["-n", hostname]
     try:

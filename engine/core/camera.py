@@ -90,8 +90,12 @@ class Intrinsics:
         A pixel centre u maps to (u + 0.5) * s - 0.5, so cx' = (cx + 0.5) * s - 0.5.
         """
         return Intrinsics(
-            self.fx * s, self.fy * s, (self.cx + 0.5) * s - 0.5, (self.cy + 0.5) * s - 0.5,
-            max(1, int(round(self.width * s))), max(1, int(round(self.height * s))),
+            self.fx * s,
+            self.fy * s,
+            (self.cx + 0.5) * s - 0.5,
+            (self.cy + 0.5) * s - 0.5,
+            max(1, int(round(self.width * s))),
+            max(1, int(round(self.height * s))),
         )
 
     def cropped(self, x0: int, y0: int, width: int, height: int) -> Intrinsics:
@@ -205,8 +209,9 @@ def _target(value) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def look_at(azimuth_deg: float, elevation_deg: float, distance_m: float,
-            target=(0.0, 0.0, 0.0), roll_deg: float = 0.0) -> Pose:
+def look_at(
+    azimuth_deg: float, elevation_deg: float, distance_m: float, target=(0.0, 0.0, 0.0), roll_deg: float = 0.0
+) -> Pose:
     """Pose of a camera at (azimuth, elevation, distance) from the origin looking at ``target``.
 
     The camera centre is ``C = d * (cos e cos a, cos e sin a, sin e)`` (measured from the

@@ -33,13 +33,19 @@ def channels_of(spectrum: str) -> int:
     raise InputError(f"spectrum must be 'visible' or 'nir', got {spectrum!r}")
 
 
-_REDUCED = {("visible", 2): cv2.IMREAD_REDUCED_COLOR_2, ("visible", 4): cv2.IMREAD_REDUCED_COLOR_4,
-            ("visible", 8): cv2.IMREAD_REDUCED_COLOR_8, ("nir", 2): cv2.IMREAD_REDUCED_GRAYSCALE_2,
-            ("nir", 4): cv2.IMREAD_REDUCED_GRAYSCALE_4, ("nir", 8): cv2.IMREAD_REDUCED_GRAYSCALE_8}
+_REDUCED = {
+    ("visible", 2): cv2.IMREAD_REDUCED_COLOR_2,
+    ("visible", 4): cv2.IMREAD_REDUCED_COLOR_4,
+    ("visible", 8): cv2.IMREAD_REDUCED_COLOR_8,
+    ("nir", 2): cv2.IMREAD_REDUCED_GRAYSCALE_2,
+    ("nir", 4): cv2.IMREAD_REDUCED_GRAYSCALE_4,
+    ("nir", 8): cv2.IMREAD_REDUCED_GRAYSCALE_8,
+}
 
 
-def decode_image(data: bytes, spectrum: str = "visible", name: str = "image",
-                 min_side: int = MIN_SIDE, reduce: int = 1) -> np.ndarray:
+def decode_image(
+    data: bytes, spectrum: str = "visible", name: str = "image", min_side: int = MIN_SIDE, reduce: int = 1
+) -> np.ndarray:
     """Decode encoded bytes (PNG, JPEG, WebP, BMP, ...) into the in-memory convention.
 
     ``reduce`` 2, 4 or 8 decodes at 1/reduce of the size (each side rounded up), 8-bit: a JPEG

@@ -31,8 +31,19 @@ _C2 = math.sqrt(15.0 / (4 * math.pi))
 _C20 = math.sqrt(5.0 / (16 * math.pi))
 _C22 = math.sqrt(15.0 / (16 * math.pi))
 # Lambertian (clamped cosine) kernel per band: A0 = pi, A1 = 2 pi / 3, A2 = pi / 4.
-LAMBERT_BAND = np.array([math.pi, 2 * math.pi / 3, 2 * math.pi / 3, 2 * math.pi / 3,
-                         math.pi / 4, math.pi / 4, math.pi / 4, math.pi / 4, math.pi / 4])
+LAMBERT_BAND = np.array(
+    [
+        math.pi,
+        2 * math.pi / 3,
+        2 * math.pi / 3,
+        2 * math.pi / 3,
+        math.pi / 4,
+        math.pi / 4,
+        math.pi / 4,
+        math.pi / 4,
+        math.pi / 4,
+    ]
+)
 
 
 def sh_basis(normals: np.ndarray) -> np.ndarray:
@@ -44,14 +55,34 @@ def sh_basis(normals: np.ndarray) -> np.ndarray:
     n = np.asarray(normals, dtype=np.float64)
     if n.shape == (3,):  # one direction (the light searches call this thousands of times)
         a, b, c = (float(v) for v in n)  # x, y, z
-        return np.array([_C0, _C1 * b, _C1 * c, _C1 * a, _C2 * a * b, _C2 * b * c, _C20 * (3 * c * c - 1),
-                         _C2 * a * c, _C22 * (a * a - b * b)])
+        return np.array(
+            [
+                _C0,
+                _C1 * b,
+                _C1 * c,
+                _C1 * a,
+                _C2 * a * b,
+                _C2 * b * c,
+                _C20 * (3 * c * c - 1),
+                _C2 * a * c,
+                _C22 * (a * a - b * b),
+            ]
+        )
     x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    return np.stack([
-        np.full_like(x, _C0),
-        _C1 * y, _C1 * z, _C1 * x,
-        _C2 * x * y, _C2 * y * z, _C20 * (3 * z * z - 1), _C2 * x * z, _C22 * (x * x - y * y),
-    ], axis=-1)
+    return np.stack(
+        [
+            np.full_like(x, _C0),
+            _C1 * y,
+            _C1 * z,
+            _C1 * x,
+            _C2 * x * y,
+            _C2 * y * z,
+            _C20 * (3 * z * z - 1),
+            _C2 * x * z,
+            _C22 * (x * x - y * y),
+        ],
+        axis=-1,
+    )
 
 
 def shading(normals: np.ndarray, sh: np.ndarray) -> np.ndarray:
@@ -89,7 +120,7 @@ def fibonacci_sphere(n: int) -> np.ndarray:
     k = np.arange(n) + 0.5
     z = 1 - 2 * k / n
     r = np.sqrt(1 - z * z)
-    ph = np.pi * (1 + 5 ** 0.5) * k
+    ph = np.pi * (1 + 5**0.5) * k
     return np.stack([r * np.cos(ph), r * np.sin(ph), z], axis=1)
 
 

@@ -17,5 +17,12 @@ from .calibration import (
     parse_calibration,
 )
 
-__all__ = ["DECISIONS", "Calibration", "MethodCalibration", "default_calibration", "fit_method_calibration",
-           "load_calibration", "parse_calibration"]
+__all__ = [
+    "DECISIONS",
+    "Calibration",
+    "MethodCalibration",
+    "default_calibration",
+    "fit_method_calibration",
+    "load_calibration",
+    "parse_calibration",
+]

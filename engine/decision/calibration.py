@@ -72,8 +72,9 @@ def _confidence(c) -> np.ndarray:
 
 
 def _as_nmd(nmd) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in np.atleast_1d(np.asarray(nmd, dtype=object))],
-                    dtype=np.float64)
+    return np.array(
+        [np.nan if v is None else v for v in np.atleast_1d(np.asarray(nmd, dtype=object))], dtype=np.float64
+    )
 
 
 @dataclass(frozen=True)
@@ -110,8 +111,13 @@ class MethodCalibration:
         return None if self.b == 0 else float(math.exp(-self.a / self.b))
 
     def to_json(self) -> dict:
-        return {"a": round(float(self.a), 6), "b": round(float(self.b), 6), "gamma": round(float(self.gamma), 4),
-                "prior": float(self.prior), **self.extra}
+        return {
+            "a": round(float(self.a), 6),
+            "b": round(float(self.b), 6),
+            "gamma": round(float(self.gamma), 4),
+            "prior": float(self.prior),
+            **self.extra,
+        }
 
 
 @dataclass(frozen=True)
@@ -128,9 +134,11 @@ class Calibration:
     def method(self, name: str) -> MethodCalibration:
         m = self.methods.get(name)
         if m is None:
-            raise InputError(f"the {self.spectrum} calibration has no model for method {name!r} "
-                             f"(it has {', '.join(self.methods) or 'none'}); recalibrate with vmatch evaluate "
-                             f"verification")
+            raise InputError(
+                f"the {self.spectrum} calibration has no model for method {name!r} "
+                f"(it has {', '.join(self.methods) or 'none'}); recalibrate with vmatch evaluate "
+                f"verification"
+            )
         return m
 
     def decide(self, p) -> np.ndarray:
@@ -145,14 +153,22 @@ class Calibration:
 
     def summary(self) -> dict:
         """What an answer says about the calibration that made it."""
-        return {"spectrum": self.spectrum, "created_at": self.created_at,
-                "thresholds": {"same": self.same_at, "different": self.different_at},
-                "data": self.source.get("data")}
+        return {
+            "spectrum": self.spectrum,
+            "created_at": self.created_at,
+            "thresholds": {"same": self.same_at, "different": self.different_at},
+            "data": self.source.get("data"),
+        }
 
     def to_json(self) -> dict:
-        return {"format": FORMAT, "spectrum": self.spectrum, "created_at": self.created_at,
-                "thresholds": {"same": self.same_at, "different": self.different_at},
-                "methods": {k: m.to_json() for k, m in self.methods.items()}, "source": dict(self.source)}
+        return {
+            "format": FORMAT,
+            "spectrum": self.spectrum,
+            "created_at": self.created_at,
+            "thresholds": {"same": self.same_at, "different": self.different_at},
+            "methods": {k: m.to_json() for k, m in self.methods.items()},
+            "source": dict(self.source),
+        }
 
     def dumps(self) -> str:
         return json.dumps(self.to_json(), indent=1) + "\n"
@@ -184,8 +200,9 @@ def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "c
     if spectrum not in SPECTRA:
         raise InputError(f"{where}: 'spectrum' must be 'visible' or 'nir', got {spectrum!r}")
     if expected_spectrum is not None and spectrum != expected_spectrum:
-        raise InputError(f"{where} was made for {spectrum} images, not {expected_spectrum}; visible and nir "
-                         f"calibrate apart")
+        raise InputError(
+            f"{where} was made for {spectrum} images, not {expected_spectrum}; visible and nir calibrate apart"
+        )
     methods = obj.get("methods")
     if not isinstance(methods, dict) or not methods:
         raise InputError(f"{where}: 'methods' must map method names to {{'a', 'b', 'gamma', 'prior'}}")
@@ -198,25 +215,32 @@ def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "c
         if b > 0:
             raise InputError(f"{w}: 'b' must be <= 0 (a larger NMD can never make 'same' likelier)")
         extra = {k: v for k, v in m.items() if k not in ("a", "b", "gamma", "prior")}
-        out[str(name)] = MethodCalibration(_number(m, "a", w), b,
-                                           _number({"gamma": m.get("gamma", 1.0)}, "gamma", w, 0, 10),
-                                           _number({"prior": m.get("prior", 0.5)}, "prior", w, 0.001, 0.999), extra)
+        out[str(name)] = MethodCalibration(
+            _number(m, "a", w),
+            b,
+            _number({"gamma": m.get("gamma", 1.0)}, "gamma", w, 0, 10),
+            _number({"prior": m.get("prior", 0.5)}, "prior", w, 0.001, 0.999),
+            extra,
+        )
     th = obj.get("thresholds", {})
     if not isinstance(th, dict):
         raise InputError(f"{where}: 'thresholds' must be {{'same': p, 'different': p}}")
     same_at = _number({"same": th.get("same", DEFAULT_SAME_AT)}, "same", f"{where}, thresholds", 0, 1)
-    diff_at = _number({"different": th.get("different", DEFAULT_DIFFERENT_AT)}, "different",
-                      f"{where}, thresholds", 0, 1)
+    diff_at = _number(
+        {"different": th.get("different", DEFAULT_DIFFERENT_AT)}, "different", f"{where}, thresholds", 0, 1
+    )
     if not diff_at < same_at:
-        raise InputError(f"{where}: the 'different' threshold ({diff_at:g}) must lie below the 'same' one "
-                         f"({same_at:g})")
+        raise InputError(
+            f"{where}: the 'different' threshold ({diff_at:g}) must lie below the 'same' one ({same_at:g})"
+        )
     source = obj.get("source", {})
     created = obj.get("created_at", "")
     return Calibration(spectrum, out, same_at, diff_at, str(created), source if isinstance(source, dict) else {})
 
 
-def loads_calibration(text: str | bytes, expected_spectrum: str | None = None,
-                      where: str = "calibration") -> Calibration:
+def loads_calibration(
+    text: str | bytes, expected_spectrum: str | None = None, where: str = "calibration"
+) -> Calibration:
     try:
         obj = json.loads(text)
     except (ValueError, UnicodeDecodeError):
@@ -270,12 +294,11 @@ def fit_method_calibration(nmd, conf_ref, conf_tgt, same, prior: float | None = 
 
     def nll(theta):
         alpha, beta, gamma = theta
-        w = c ** gamma
+        w = c**gamma
         p = np.clip(w * _sigmoid(alpha + beta * z) + (1 - w) * prior, 1e-9, 1 - 1e-9)
-        return -float(np.sum(y * np.log(p) + (1 - y) * np.log(1 - p))) + 0.5 * SLOPE_RIDGE * beta ** 2
+        return -float(np.sum(y * np.log(p) + (1 - y) * np.log(1 - p))) + 0.5 * SLOPE_RIDGE * beta**2
 
-    res = minimize(nll, np.array([0.0, -1.0, 1.0]), method="L-BFGS-B",
-                   bounds=[(-50, 50), (-50, 0), GAMMA_RANGE])
+    res = minimize(nll, np.array([0.0, -1.0, 1.0]), method="L-BFGS-B", bounds=[(-50, 50), (-50, 0), GAMMA_RANGE])
     alpha, beta, gamma = (float(v) for v in res.x)
     b = beta / sd
     a = alpha - b * mu

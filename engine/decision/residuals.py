@@ -30,8 +30,14 @@ from engine.matching.fit import Fit
 from engine.matching.match import DEFAULT_COMPARE, MatchResult, drawn_mesh, preview_relit, target_side, view_of
 
 REGIONS = ("body", "roof", "bonnet_boot", "sides", "ends", "glass_wheels_lights")
-REGION_LABELS = {"body": "body", "roof": "roof", "bonnet_boot": "bonnet / boot", "sides": "sides",
-                 "ends": "front and rear", "glass_wheels_lights": "glass, wheels, lights"}
+REGION_LABELS = {
+    "body": "body",
+    "roof": "roof",
+    "bonnet_boot": "bonnet / boot",
+    "sides": "sides",
+    "ends": "front and rear",
+    "glass_wheels_lights": "glass, wheels, lights",
+}
 # Regions that can be "where the two differ most" (body is their union).
 LEAF_REGIONS = ("roof", "bonnet_boot", "sides", "ends", "glass_wheels_lights")
 MIN_REGION_PIXELS = 20  # fewer common pixels: the region is not scored (null)
@@ -98,12 +104,16 @@ def part_residuals(result: MatchResult, reference: Fit, target: Fit, compare: st
     total = float(r[ok].sum()) if ok.any() else 0.0
     regions = {}
     for name in REGIONS:
-        sel = ok & ((codes >= 0) & (codes != _LEAF_CODE["glass_wheels_lights"]) if name == "body"
-                    else codes == _LEAF_CODE[name])
+        sel = ok & (
+            (codes >= 0) & (codes != _LEAF_CODE["glass_wheels_lights"]) if name == "body" else codes == _LEAF_CODE[name]
+        )
         n = int(sel.sum())
         val = float(np.sqrt(r[sel].mean())) if n >= MIN_REGION_PIXELS else None
-        regions[name] = {"value": None if val is None else round(val, 4), "pixels": n,
-                         "share": round(float(r[sel].sum()) / total, 4) if total > 0 and n else 0.0}
+        regions[name] = {
+            "value": None if val is None else round(val, 4),
+            "pixels": n,
+            "share": round(float(r[sel].sum()) / total, 4) if total > 0 and n else 0.0,
+        }
     scored = [(regions[k]["value"], k) for k in LEAF_REGIONS if regions[k]["value"] is not None]
     return {"regions": regions, "most_different": max(scored)[1] if scored else None, "map": r, "codes": codes}
 

@@ -85,8 +85,12 @@ def tar_at_far(roc: Roc, far: float) -> float:
 def verification_rates(distances, same) -> dict:
     """``{"auc", "eer", "tar_at_far": {"0.01": t, "0.001": t}, "far_resolution"}`` of one method."""
     r = roc_curve(distances, same)
-    return {"auc": auc(r), "eer": eer(r), "tar_at_far": {f"{f:g}": tar_at_far(r, f) for f in FAR_TARGETS},
-            "far_resolution": 1.0 / r.n_different}
+    return {
+        "auc": auc(r),
+        "eer": eer(r),
+        "tar_at_far": {f"{f:g}": tar_at_far(r, f) for f in FAR_TARGETS},
+        "far_resolution": 1.0 / r.n_different,
+    }
 
 
 # --------------------------------------------------------------------------- calibration quality
@@ -103,11 +107,16 @@ class Reliability:
 
     def to_json(self) -> dict:
         """The bins as JSON (non-finite values null)."""
+
         def nz(a):
             return [None if not np.isfinite(v) else round(float(v), 4) for v in a]
 
-        return {"edges": [round(float(e), 4) for e in self.edges], "count": self.count.tolist(),
-                "mean_p": nz(self.mean_p), "observed": nz(self.observed)}
+        return {
+            "edges": [round(float(e), 4) for e in self.edges],
+            "count": self.count.tolist(),
+            "mean_p": nz(self.mean_p),
+            "observed": nz(self.observed),
+        }
 
 
 def _binned(p, same, bins: int, weights):
@@ -199,10 +208,13 @@ def decision_rates(decisions, same) -> dict:
     wrong_same = int(np.sum((dec == "same") & ~y))
     wrong_diff = int(np.sum((dec == "different") & y))
     decided = int(np.sum(dec != "unsure"))
-    return {"decision_error": (wrong_same + wrong_diff) / n if n else float("nan"),
-            "decision_error_decided": (wrong_same + wrong_diff) / decided if decided else 0.0,
-            "unsure_fraction": float(np.mean(dec == "unsure")) if n else float("nan"),
-            "different_called_same": wrong_same, "same_called_different": wrong_diff}
+    return {
+        "decision_error": (wrong_same + wrong_diff) / n if n else float("nan"),
+        "decision_error_decided": (wrong_same + wrong_diff) / decided if decided else 0.0,
+        "unsure_fraction": float(np.mean(dec == "unsure")) if n else float("nan"),
+        "different_called_same": wrong_same,
+        "same_called_different": wrong_diff,
+    }
 
 
 # --------------------------------------------------------------------------- retrieval

@@ -87,35 +87,43 @@ def load_galleries(root: str | Path) -> GallerySet:
     loose = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
     if not folders:
         if loose:
-            raise InputError(f"{root} holds images but no vehicle folders; put each vehicle's images "
-                             f"in its own sub-folder, DIR/<vehicle_id>/<image>.png")
+            raise InputError(
+                f"{root} holds images but no vehicle folders; put each vehicle's images "
+                f"in its own sub-folder, DIR/<vehicle_id>/<image>.png"
+            )
         raise InputError(f"{root} holds no vehicle folders; expected DIR/<vehicle_id>/<image>.png")
     if loose:
-        raise InputError(f"{loose[0]} lies beside the vehicle folders; every image must be inside "
-                         f"its vehicle's folder")
+        raise InputError(f"{loose[0]} lies beside the vehicle folders; every image must be inside its vehicle's folder")
     vehicle_ids, paths, labels = [], [], []
     for folder in folders:
         own = folder / "spectrum.txt"
         if own.is_file():
             s = _read_spectrum_file(own)
             if s != spectrum:
-                raise InputError(f"mixed spectra: {own} says {s} but {root} is {spectrum}; images of "
-                                 f"one spectrum are never compared with another")
+                raise InputError(
+                    f"mixed spectra: {own} says {s} but {root} is {spectrum}; images of "
+                    f"one spectrum are never compared with another"
+                )
         images = []
         for p in sorted(folder.iterdir()):
             if p.name.startswith(".") or p.name == "spectrum.txt":
                 continue
             if p.is_dir():
-                raise InputError(f"{p} is a folder inside vehicle folder {folder.name}; the layout "
-                                 f"is DIR/<vehicle_id>/<image>.png, one level deep")
+                raise InputError(
+                    f"{p} is a folder inside vehicle folder {folder.name}; the layout "
+                    f"is DIR/<vehicle_id>/<image>.png, one level deep"
+                )
             if p.suffix.lower() not in IMAGE_SUFFIXES:
-                raise InputError(f"{p} is not a PNG or JPEG image; a vehicle folder holds only "
-                                 f"images (and an optional spectrum.txt)")
+                raise InputError(
+                    f"{p} is not a PNG or JPEG image; a vehicle folder holds only images (and an optional spectrum.txt)"
+                )
             images.append(p)
         if len(images) < 2:
             what = "no images" if not images else "only one image"
-            raise InputError(f"vehicle folder {folder.name} holds {what}; recognition needs at least "
-                             f"two per vehicle (a probe and a gallery image)")
+            raise InputError(
+                f"vehicle folder {folder.name} holds {what}; recognition needs at least "
+                f"two per vehicle (a probe and a gallery image)"
+            )
         vehicle_ids.append(folder.name)
         paths += images
         labels += [len(vehicle_ids) - 1] * len(images)
@@ -138,9 +146,9 @@ def load_boxes(gallery: GallerySet) -> dict[str, tuple[float, float, float, floa
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except ValueError:
-        raise InputError(f"{path} is not valid JSON; expected {{\"<vehicle_id>/<image>\": [x, y, w, h]}}") from None
+        raise InputError(f'{path} is not valid JSON; expected {{"<vehicle_id>/<image>": [x, y, w, h]}}') from None
     if not isinstance(raw, dict):
-        raise InputError(f"{path} must map image names to boxes: {{\"<vehicle_id>/<image>\": [x, y, w, h]}}")
+        raise InputError(f'{path} must map image names to boxes: {{"<vehicle_id>/<image>": [x, y, w, h]}}')
     names = set(gallery.image_names())
     out = {}
     for name, box in raw.items():
@@ -161,8 +169,9 @@ def check_box(name: str, box, width: int, height: int) -> None:
     (half a pixel of slack, as the fit's own check)."""
     x, y, w, h = box
     if x < -0.5 or y < -0.5 or x + w > width + 0.5 or y + h > height + 0.5:
-        raise InputError(f"{BOXES_FILE}: the box {x:g},{y:g},{w:g},{h:g} of {name} lies outside its "
-                         f"{width}x{height} image")
+        raise InputError(
+            f"{BOXES_FILE}: the box {x:g},{y:g},{w:g},{h:g} of {name} lies outside its {width}x{height} image"
+        )
 
 
 def read_gallery_image(path: Path, spectrum: str) -> tuple[np.ndarray, bytes]:
@@ -177,11 +186,15 @@ def read_gallery_image(path: Path, spectrum: str) -> tuple[np.ndarray, bytes]:
     channels = 1 if raw.ndim == 2 else raw.shape[2]
     colour_channels = 3 if channels >= 3 else 1
     if spectrum == "visible" and colour_channels == 1:
-        raise InputError(f"mixed spectra: {path} is a one-channel (grey) image but the set is "
-                         f"visible; write 'nir' into DIR/spectrum.txt for a near-infrared set")
+        raise InputError(
+            f"mixed spectra: {path} is a one-channel (grey) image but the set is "
+            f"visible; write 'nir' into DIR/spectrum.txt for a near-infrared set"
+        )
     if spectrum == "nir" and colour_channels == 3 and not _is_grey(raw[:, :, :3]):
-        raise InputError(f"mixed spectra: {path} is a colour image but the set is nir "
-                         f"(DIR/spectrum.txt); a near-infrared set holds grey images only")
+        raise InputError(
+            f"mixed spectra: {path} is a colour image but the set is nir "
+            f"(DIR/spectrum.txt); a near-infrared set holds grey images only"
+        )
     return to_float(raw, channels_of(spectrum), name=str(path)), data
 
 
@@ -210,8 +223,9 @@ class KnownView:
 
     def tag(self) -> str:
         """A short hash of model, pose and intrinsics (part of the cache key)."""
-        return hashlib.sha256(json.dumps([self.model, self.pose, self.intrinsics], sort_keys=True,
-                                         default=str).encode()).hexdigest()[:16]
+        return hashlib.sha256(
+            json.dumps([self.model, self.pose, self.intrinsics], sort_keys=True, default=str).encode()
+        ).hexdigest()[:16]
 
 
 def load_known_views(gallery: GallerySet) -> dict[str, KnownView]:

@@ -55,8 +55,10 @@ def _eigen_scores(ct, cc, truth_idx) -> np.ndarray:
         if len(rows) == 0:
             continue
         if len(train) < 2:
-            raise InputError("eigenimages need at least 2 crops of other vehicles to train on; "
-                             "the folder is too small (leave eigenimages out with --methods)")
+            raise InputError(
+                "eigenimages need at least 2 crops of other vehicles to train on; "
+                "the folder is too small (leave eigenimages out with --methods)"
+            )
         model = EigenImages.fit(train)
         out[rows] = model.scores([ct[i] for i in rows], cc)
     return out
@@ -68,8 +70,15 @@ def _signature_stack(crops) -> np.ndarray:
     return np.stack([compute_signatures(c) for c in crops])
 
 
-def evaluate_handover(root, out_dir=None, methods=METHODS, v_min_kmh: float = 40.0, v_max_kmh: float = 130.0,
-                      speed_tolerance: float = 0.3, progress: bool | None = None) -> dict:
+def evaluate_handover(
+    root,
+    out_dir=None,
+    methods=METHODS,
+    v_min_kmh: float = 40.0,
+    v_max_kmh: float = 130.0,
+    speed_tolerance: float = 0.3,
+    progress: bool | None = None,
+) -> dict:
     """Run every method on DIR; write the report to ``out_dir`` when given; return the JSON."""
     hs = load_handover_dir(root)
     gate = Gate(hs.camera_distance_m, v_min_kmh, v_max_kmh, speed_tolerance)
@@ -77,8 +86,9 @@ def evaluate_handover(root, out_dir=None, methods=METHODS, v_min_kmh: float = 40
     cc = [read_crop(v.path) for v in hs.candidates]
     cand_index = {v.id: j for j, v in enumerate(hs.candidates)}
     truth_idx = np.array([cand_index.get(hs.truth.get(t.id) or "", -1) for t in hs.templates])
-    feasible = gate.mask([t.time for t in hs.templates], [t.speed_kmh for t in hs.templates],
-                         [c.time for c in hs.candidates])
+    feasible = gate.mask(
+        [t.time for t in hs.templates], [t.speed_kmh for t in hs.templates], [c.time for c in hs.candidates]
+    )
     nT, nC = len(ct), len(cc)
     results, extras = {}, {}
     if progress is None:
@@ -86,11 +96,13 @@ def evaluate_handover(root, out_dir=None, methods=METHODS, v_min_kmh: float = 40
     pending = list(methods)
     # Warm caches and BLAS threads once so the first method timed does not pay for them.
     if ct and cc:
-        correlation_matrix(np.stack([compute_signatures(c) for c in ct[:2]]),
-                           np.stack([compute_signatures(c) for c in cc[:2]]))
+        correlation_matrix(
+            np.stack([compute_signatures(c) for c in ct[:2]]), np.stack([compute_signatures(c) for c in cc[:2]])
+        )
     bar = None
     if progress:
         from tqdm import tqdm
+
         bar = tqdm(pending, desc="handover methods", file=sys.stderr)
     for name in pending:
         t0 = time.perf_counter()
@@ -123,8 +135,11 @@ def evaluate_handover(root, out_dir=None, methods=METHODS, v_min_kmh: float = 40
         results[name] = {
             "accuracy": round(correct / max(nT, 1), 4),
             "ms_per_pair": round(1e3 * elapsed / max(pairs, 1), 5),
-            "correct": correct, "templates": nT, "pairs_scored": int(pairs),
-            "total_ms": round(1e3 * elapsed, 2), "unmatched": len(res.unmatched),
+            "correct": correct,
+            "templates": nT,
+            "pairs_scored": int(pairs),
+            "total_ms": round(1e3 * elapsed, 2),
+            "unmatched": len(res.unmatched),
             "paper_accuracy": PAPER.get(name),
         }
         if bar is not None:
@@ -134,12 +149,20 @@ def evaluate_handover(root, out_dir=None, methods=METHODS, v_min_kmh: float = 40
     out = {
         "methods": {k: {"accuracy": v["accuracy"], "ms_per_pair": v["ms_per_pair"]} for k, v in results.items()},
         "details": results,
-        "dataset": {"dir": str(hs.root), "templates": nT, "candidates": nC,
-                    "with_true_partner": int((truth_idx >= 0).sum()),
-                    "gated_pairs": int(feasible.sum()),
-                    "true_pair_inside_gate": int(sum(feasible[i, j] for i, j in enumerate(truth_idx) if j >= 0)),
-                    "gate": {"camera_distance_m": gate.camera_distance_m, "v_min_kmh": v_min_kmh,
-                             "v_max_kmh": v_max_kmh, "speed_tolerance": speed_tolerance}},
+        "dataset": {
+            "dir": str(hs.root),
+            "templates": nT,
+            "candidates": nC,
+            "with_true_partner": int((truth_idx >= 0).sum()),
+            "gated_pairs": int(feasible.sum()),
+            "true_pair_inside_gate": int(sum(feasible[i, j] for i, j in enumerate(truth_idx) if j >= 0)),
+            "gate": {
+                "camera_distance_m": gate.camera_distance_m,
+                "v_min_kmh": v_min_kmh,
+                "v_max_kmh": v_max_kmh,
+                "speed_tolerance": speed_tolerance,
+            },
+        },
     }
     if out_dir is not None:
         write_report(Path(out_dir), out, extras.get("per_direction"), truth_idx, feasible)
@@ -152,18 +175,37 @@ def write_report(out: Path, result: dict, per_direction, truth_idx, feasible) ->
     out.mkdir(parents=True, exist_ok=True)
     det = result["details"]
     (out / "results.json").write_text(json.dumps(result, indent=2))
-    (out / "timing.json").write_text(json.dumps(
-        {k: {"ms_per_pair": v["ms_per_pair"], "total_ms": v["total_ms"], "pairs_scored": v["pairs_scored"]}
-         for k, v in det.items()}, indent=2))
+    (out / "timing.json").write_text(
+        json.dumps(
+            {
+                k: {"ms_per_pair": v["ms_per_pair"], "total_ms": v["total_ms"], "pairs_scored": v["pairs_scored"]}
+                for k, v in det.items()
+            },
+            indent=2,
+        )
+    )
     ds = result["dataset"]
     head = ["method", "accuracy", "correct", "paper", "ms per pair", "pairs scored"]
-    rows = [[k, f"{v['accuracy']:.1%}", f"{v['correct']}/{v['templates']}",
-             "" if v["paper_accuracy"] is None else f"{v['paper_accuracy']:.0%}",
-             f"{v['ms_per_pair']:.4f}", str(v["pairs_scored"])] for k, v in det.items()]
-    md = [f"# Handover matching ({ds['templates']} templates, {ds['candidates']} candidates)", "",
-          f"Gate: {ds['gate']}; gated pairs {ds['gated_pairs']}; true pair inside the gate "
-          f"{ds['true_pair_inside_gate']}/{ds['with_true_partner']}.", "",
-          "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = [
+        [
+            k,
+            f"{v['accuracy']:.1%}",
+            f"{v['correct']}/{v['templates']}",
+            "" if v["paper_accuracy"] is None else f"{v['paper_accuracy']:.0%}",
+            f"{v['ms_per_pair']:.4f}",
+            str(v["pairs_scored"]),
+        ]
+        for k, v in det.items()
+    ]
+    md = [
+        f"# Handover matching ({ds['templates']} templates, {ds['candidates']} candidates)",
+        "",
+        f"Gate: {ds['gate']}; gated pairs {ds['gated_pairs']}; true pair inside the gate "
+        f"{ds['true_pair_inside_gate']}/{ds['with_true_partner']}.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
     md += ["| " + " | ".join(r) + " |" for r in rows]
     (out / "table.md").write_text("\n".join(md) + "\n")
     cells = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
@@ -171,7 +213,8 @@ def write_report(out: Path, result: dict, per_direction, truth_idx, feasible) ->
         "<!doctype html><meta charset='utf-8'><title>Handover matching</title>"
         f"<h1>Handover matching</h1><p>{html.escape(str(ds))}</p><table border='1'>"
         "<tr>" + "".join(f"<th>{h}</th>" for h in head) + f"</tr>{cells}</table>"
-        "<p><img src='fig4_correlations.png' alt='per-direction correlations'></p>\n")
+        "<p><img src='fig4_correlations.png' alt='per-direction correlations'></p>\n"
+    )
     if per_direction is not None:
         _plot_fig4(out / "fig4_correlations.png", per_direction, truth_idx, feasible)
 

@@ -24,6 +24,7 @@ VEHICLE_TYPES = ("Car", "Van", "Truck")
 @dataclass(frozen=True)
 class KittiVehicle:
     """One labelled KITTI vehicle: its frame, camera, box and true azimuth."""
+
     name: str  # "<frame id>:<type>"
     image: Path
     K: tuple[float, float, float, float]  # fx, fy, cx, cy of the colour camera
@@ -50,8 +51,11 @@ def kitti_vehicles(root: str | Path, frames=("000001", "000002")) -> list[KittiV
     root = Path(root)
     out = []
     for fid in frames:
-        P2 = next(np.array(line.split()[1:], float).reshape(3, 4)
-                  for line in (root / "calib" / f"{fid}.txt").read_text().splitlines() if line.startswith("P2:"))
+        P2 = next(
+            np.array(line.split()[1:], float).reshape(3, 4)
+            for line in (root / "calib" / f"{fid}.txt").read_text().splitlines()
+            if line.startswith("P2:")
+        )
         b = np.linalg.solve(P2[:, :3], P2[:, 3])
         for line in (root / "label_2" / f"{fid}.txt").read_text().splitlines():
             f = line.split()
@@ -59,6 +63,15 @@ def kitti_vehicles(root: str | Path, frames=("000001", "000002")) -> list[KittiV
                 continue
             x1, y1, x2, y2 = map(float, f[4:8])
             az, el = kitti_azimuth(np.array(f[11:14], float) + b, float(f[14]))
-            out.append(KittiVehicle(f"{fid}:{f[0]}", root / "image_2" / f"{fid}.png",
-                                    (P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2]), (x1, y1, x2 - x1, y2 - y1), az, el, f[0]))
+            out.append(
+                KittiVehicle(
+                    f"{fid}:{f[0]}",
+                    root / "image_2" / f"{fid}.png",
+                    (P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2]),
+                    (x1, y1, x2 - x1, y2 - y1),
+                    az,
+                    el,
+                    f[0],
+                )
+            )
     return out

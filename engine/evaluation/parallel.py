@@ -133,8 +133,12 @@ def worker_pool(workers: int):
     from engine.pose.library import cache_dir
     from engine.templates.registry import templates_dir
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_init_worker, initargs=(templates_dir(), str(cache_dir()))) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(templates_dir(), str(cache_dir())),
+    ) as pool:
         yield pool
 
 
@@ -156,9 +160,16 @@ def _completed(futures: dict, progress, desc: str):
         bar.close()
 
 
-def fit_images(tasks: Sequence[tuple[int, Path, dict]], spectrum: str, recipe: FitRecipe, workers: int = 1,
-               progress=None, fit_fn: Callable | None = None, on_result: Callable | None = None,
-               pool=None) -> dict:
+def fit_images(
+    tasks: Sequence[tuple[int, Path, dict]],
+    spectrum: str,
+    recipe: FitRecipe,
+    workers: int = 1,
+    progress=None,
+    fit_fn: Callable | None = None,
+    on_result: Callable | None = None,
+    pool=None,
+) -> dict:
     """Fit each ``(index, path, fit kwargs)`` of ``tasks``; returns {index: (fit or None, error
     or None)}. ``on_result(index, fit, error)`` is called as each finishes (the cache stores it
     at once). ``pool`` (``worker_pool``), or ``workers`` > 1 for one of its own, fits in worker

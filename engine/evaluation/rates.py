@@ -96,8 +96,9 @@ class RecognitionRates:
         }
 
 
-def recognition_rates(D: np.ndarray, labels: np.ndarray, gallery_sizes: Sequence[int] | None = None,
-                      ranks: int = CMC_RANKS) -> RecognitionRates:
+def recognition_rates(
+    D: np.ndarray, labels: np.ndarray, gallery_sizes: Sequence[int] | None = None, ranks: int = CMC_RANKS
+) -> RecognitionRates:
     """Rates of the protocol from a distance matrix ``D[probe, gallery image]`` (diagonal unused).
 
     ``gallery_sizes`` defaults to 1 … m−1 with m the fewest images of any vehicle.
@@ -122,8 +123,7 @@ def recognition_rates(D: np.ndarray, labels: np.ndarray, gallery_sizes: Sequence
         cmc[i] = expected_cmc(own, rivals, ranks)
     probe_k1 = per_k[1] if 1 in per_k else cmc[:, 0]
     vehicle_k1 = np.array([probe_k1[members[v]].mean() for v in vehicles])
-    return RecognitionRates({k: float(per_k[k].mean()) for k in ks}, cmc.mean(axis=0).tolist(),
-                            probe_k1, vehicle_k1)
+    return RecognitionRates({k: float(per_k[k].mean()) for k in ks}, cmc.mean(axis=0).tolist(), probe_k1, vehicle_k1)
 
 
 # --------------------------------------------------------------------------- distances

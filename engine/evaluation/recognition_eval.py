@@ -67,11 +67,31 @@ from .rates import (
 from .report import write_recognition_report
 
 __all__ = [  # the experiment, plus the folder and cache helpers it is used with
-    "METHODS", "CMC_RANKS", "RecognitionRates", "recognition_rates", "expected_rank1", "expected_cmc",
-    "distance_matrix", "distance_matrices", "engine_distances", "retrieval_metrics", "comparable_fraction",
-    "nan_as_inf", "FitOutcome", "fit_gallery", "pose_agreement", "run_recognition", "FitCache", "engine_version_tag",
+    "METHODS",
+    "CMC_RANKS",
+    "RecognitionRates",
+    "recognition_rates",
+    "expected_rank1",
+    "expected_cmc",
+    "distance_matrix",
+    "distance_matrices",
+    "engine_distances",
+    "retrieval_metrics",
+    "comparable_fraction",
+    "nan_as_inf",
+    "FitOutcome",
+    "fit_gallery",
+    "pose_agreement",
+    "run_recognition",
+    "FitCache",
+    "engine_version_tag",
     "IMAGE_SUFFIXES",
-    "GallerySet", "KnownView", "load_galleries", "load_known_views", "load_boxes", "read_gallery_image",
+    "GallerySet",
+    "KnownView",
+    "load_galleries",
+    "load_known_views",
+    "load_boxes",
+    "read_gallery_image",
 ]
 
 METHODS = ("full", "uniform_albedo", "average_texture", "no_illumination")
@@ -82,8 +102,9 @@ def distance_matrix(n: int, distances_to: DistancesTo, progress: bool = False, d
     return distance_matrices(n, {desc or "nmd": distances_to}, progress)[0][desc or "nmd"]
 
 
-def distance_matrices(n: int, functions: dict[str, DistancesTo], progress: bool = False,
-                      after_row: Callable[[int], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+def distance_matrices(
+    n: int, functions: dict[str, DistancesTo], progress: bool = False, after_row: Callable[[int], None] | None = None
+) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """One matrix per named similarity, probe row after probe row (every method of a probe
     before the next probe, so what the engine caches per target serves all methods and can be
     dropped by ``after_row(i)``). Returns the matrices and the seconds spent per name."""
@@ -124,6 +145,7 @@ def _progress(it, progress, desc: str, total: int):
 @dataclass
 class FitOutcome:
     """What ``fit_gallery`` made: a fit (or None) and cache key per image, the failures, the cache hits, seconds."""
+
     fits: list  # Fit or None per image
     keys: list[str]
     errors: dict[int, str] = field(default_factory=dict)
@@ -131,10 +153,17 @@ class FitOutcome:
     seconds: float = 0.0
 
 
-def fit_gallery(gallery: GallerySet, cache: FitCache, progress: bool = False,
-                fit_fn: Callable | None = None, known: dict[str, KnownView] | None = None,
-                boxes: dict[str, tuple] | None = None, recipe: FitRecipe = DEFAULT_RECIPE,
-                workers: int = 1, pool=None) -> FitOutcome:
+def fit_gallery(
+    gallery: GallerySet,
+    cache: FitCache,
+    progress: bool = False,
+    fit_fn: Callable | None = None,
+    known: dict[str, KnownView] | None = None,
+    boxes: dict[str, tuple] | None = None,
+    recipe: FitRecipe = DEFAULT_RECIPE,
+    workers: int = 1,
+    pool=None,
+) -> FitOutcome:
     """Fit every image (cache first). Every file is checked (readable, spectrum rule, its box
     inside it) before any fitting starts, so bad input fails at once with InputError. An
     image the pipeline cannot fit (e.g. NoVehicleFound) is recorded in ``errors`` and counts
@@ -205,8 +234,12 @@ def _matrices(fits: FitOutcome, cache: FitCache, methods: Sequence[str], n: int,
     elif pending:
         from engine.matching.match import drop_rendered_views  # a row done: its target's renders go
 
-        computed, secs = distance_matrices(n, {m: engine_distances(fits.fits, m) for m in pending}, progress,
-                                           after_row=lambda i: drop_rendered_views(fits.fits[i]))
+        computed, secs = distance_matrices(
+            n,
+            {m: engine_distances(fits.fits, m) for m in pending},
+            progress,
+            after_row=lambda i: drop_rendered_views(fits.fits[i]),
+        )
     if pending:
         for m, D in computed.items():
             cache.put_matrix(cache.matrix_key(m, fits.keys), D)
@@ -232,14 +265,26 @@ def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownV
             continue
         errors.append(abs((fit.pose.azimuth_deg - true_az + 180.0) % 360.0 - 180.0))
     e = np.asarray(errors)
-    return {"images": len(names), "fitted": int(sum(f is not None for f in fits)), "model_right": int(right),
-            "azimuth_error_median_deg": round(float(np.median(e)), 2) if len(e) else math.nan,
-            "azimuth_within_20_deg": round(float(np.mean(e < 20)), 4) if len(e) else math.nan}
+    return {
+        "images": len(names),
+        "fitted": int(sum(f is not None for f in fits)),
+        "model_right": int(right),
+        "azimuth_error_median_deg": round(float(np.median(e)), 2) if len(e) else math.nan,
+        "azimuth_within_20_deg": round(float(np.mean(e < 20)), 4) if len(e) else math.nan,
+    }
 
 
-def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
-                    out_dir: str | Path | None = None, progress: bool = False, known_poses: bool = False,
-                    use_boxes: bool = True, recipe: FitRecipe = DEFAULT_RECIPE, workers: int = 1) -> dict:
+def run_recognition(
+    root: str | Path,
+    methods: Sequence[str] = METHODS,
+    cache_dir: str | Path | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    known_poses: bool = False,
+    use_boxes: bool = True,
+    recipe: FitRecipe = DEFAULT_RECIPE,
+    workers: int = 1,
+) -> dict:
     """Run the experiment on a galleries folder; write the report when ``out_dir`` is given.
 
     Returns the contract's JSON (``methods`` → rates) plus n_vehicles, n_images, spectrum,
@@ -263,22 +308,36 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
     n = gallery.n_images
     rates = {m: recognition_rates(matrices[m], gallery.labels) for m in methods}
     result = {
-        "methods": {m: {**rates[m].to_json(), **retrieval_metrics(matrices[m], gallery.labels),
-                        "comparable_pairs": comparable_fraction(matrices[m])} for m in methods},
+        "methods": {
+            m: {
+                **rates[m].to_json(),
+                **retrieval_metrics(matrices[m], gallery.labels),
+                "comparable_pairs": comparable_fraction(matrices[m]),
+            }
+            for m in methods
+        },
         "n_vehicles": len(gallery.vehicle_ids),
         "n_images": n,
         "images_per_vehicle": gallery.images_per_vehicle,
         "spectrum": gallery.spectrum,
         "poses": "known" if known_poses else "searched",
-        "boxes": ("located" if not boxes else "given" if len(boxes) == len(gallery.paths)
-                  else f"given for {len(boxes)} of {len(gallery.paths)}"),
+        "boxes": (
+            "located"
+            if not boxes
+            else "given"
+            if len(boxes) == len(gallery.paths)
+            else f"given for {len(boxes)} of {len(gallery.paths)}"
+        ),
         **recipe.searched(not known_poses).describe(),  # "templates" and "shape"
         "protocol": "every image is the probe once; rates averaged exactly over every choice of "
-                    "k gallery images per vehicle (the probe never in a gallery)",
+        "k gallery images per vehicle (the probe never in a gallery)",
         "failed_fits": {gallery.image_names()[i]: msg for i, msg in fits.errors.items()},
-        "timings_s": {"fits": round(fits.seconds, 3), "fits_cached": fits.cached,
-                      "fits_computed": n - fits.cached,
-                      **{f"nmd_{m}": round(s, 3) for m, s in method_seconds.items()}},
+        "timings_s": {
+            "fits": round(fits.seconds, 3),
+            "fits_cached": fits.cached,
+            "fits_computed": n - fits.cached,
+            **{f"nmd_{m}": round(s, 3) for m, s in method_seconds.items()},
+        },
     }
     if known is None and (gallery.root / "manifest.json").is_file():
         try:  # a ground-truth manifest beside the images: say how well the poses were found
@@ -286,6 +345,5 @@ def run_recognition(root: str | Path, methods: Sequence[str] = METHODS, cache_di
         except InputError:
             pass
     if out_dir is not None:
-        result["report"] = str(write_recognition_report(out_dir, gallery, result, matrices, rates,
-                                                        fits.fits))
+        result["report"] = str(write_recognition_report(out_dir, gallery, result, matrices, rates, fits.fits))
     return result

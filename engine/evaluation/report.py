@@ -22,8 +22,12 @@ METHOD_LABELS = {
     "average_texture": "average texture (no albedo estimation)",
     "no_illumination": "no illumination model (pose-aligned appearance)",
 }
-METHOD_STYLE = {"full": ("tab:blue", "o"), "uniform_albedo": ("tab:green", "s"),
-                "average_texture": ("tab:orange", "^"), "no_illumination": ("tab:red", "v")}
+METHOD_STYLE = {
+    "full": ("tab:blue", "o"),
+    "uniform_albedo": ("tab:green", "s"),
+    "average_texture": ("tab:orange", "^"),
+    "no_illumination": ("tab:red", "v"),
+}
 
 _CSS = """body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:.3em .6em;text-align:left}
@@ -94,18 +98,41 @@ def plot_roc(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], ti
         r = roc_curve(d, same)
         colour, _ = METHOD_STYLE.get(name, (None, "o"))
         far = np.maximum(r.far, 1e-4)
-        ax.step(far, 100 * r.tar, where="post", color=colour,
-                label=f"{METHOD_LABELS.get(name, name)}: AUC {auc(r):.3f}, EER {pct(eer(r))}")
+        ax.step(
+            far,
+            100 * r.tar,
+            where="post",
+            color=colour,
+            label=f"{METHOD_LABELS.get(name, name)}: AUC {auc(r):.3f}, EER {pct(eer(r))}",
+        )
     for f in FAR_TARGETS:
         ax.axvline(f, color="#999", lw=0.7, ls=":")
     ax.set_xscale("log")
     ax.set_xlim(1e-3, 1.0)
-    save_axes(plt, fig, ax, path, "false accept rate (different pairs called alike)", "true accept rate (%)", title,
-              legend_size=7)
+    save_axes(
+        plt,
+        fig,
+        ax,
+        path,
+        "false accept rate (different pairs called alike)",
+        "true accept rate (%)",
+        title,
+        legend_size=7,
+    )
 
 
-def save_axes(plt, fig, ax, path: Path, xlabel: str, ylabel: str, title: str, ylim=(0, 102),
-              legend_loc: str = "lower right", legend_size: int = 8) -> None:
+def save_axes(
+    plt,
+    fig,
+    ax,
+    path: Path,
+    xlabel: str,
+    ylabel: str,
+    title: str,
+    ylim=(0, 102),
+    legend_loc: str = "lower right",
+    legend_size: int = 8,
+) -> None:
     """Shared finish of the report plots: labels, y range (default the 0-100 % axis), grid,
     legend, PNG."""
     ax.set_xlabel(xlabel)
@@ -141,11 +168,17 @@ def _numeric(text: str) -> bool:
 
 def html_table(head: Sequence[str], rows: Sequence[Sequence[str]], cls: str = "") -> str:
     """A table; numeric cells (numbers, percentages, inf) are right-aligned."""
-    cells = "".join("<tr>" + "".join(
-        f"<td class='num'>{html.escape(str(c))}</td>" if _numeric(str(c)) else f"<td>{html.escape(str(c))}</td>"
-        for c in r) + "</tr>" for r in rows)
+    cells = "".join(
+        "<tr>"
+        + "".join(
+            f"<td class='num'>{html.escape(str(c))}</td>" if _numeric(str(c)) else f"<td>{html.escape(str(c))}</td>"
+            for c in r
+        )
+        + "</tr>"
+        for r in rows
+    )
     attr = f" class='{cls}'" if cls else ""
-    return (f"<table{attr}><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + f"</tr>{cells}</table>")
+    return f"<table{attr}><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + f"</tr>{cells}</table>"
 
 
 def markdown_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -156,15 +189,20 @@ def markdown_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 def figure(src: str, caption: str) -> str:
     """An HTML figure linking its image, with a caption."""
-    return (f"<figure><a href='{html.escape(src)}'><img src='{html.escape(src)}' alt='{html.escape(caption)}'>"
-            f"</a><figcaption>{html.escape(caption)}</figcaption></figure>")
+    return (
+        f"<figure><a href='{html.escape(src)}'><img src='{html.escape(src)}' alt='{html.escape(caption)}'>"
+        f"</a><figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
 
 
 def write_page(path: Path, title: str, body: str) -> None:
     """Write one self-contained HTML page."""
-    path.write_text(f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}"
-                    f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>\n{body}\n"
-                    "</body></html>\n", encoding="utf-8")
+    path.write_text(
+        f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}"
+        f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>\n{body}\n"
+        "</body></html>\n",
+        encoding="utf-8",
+    )
 
 
 def pct(x: float) -> str:
@@ -190,18 +228,26 @@ def _thumbnails(out: Path, gallery) -> str:
     return "<p class='thumbs'>" + "".join(parts) + "</p>"
 
 
-def write_recognition_report(out_dir, gallery, result: dict, matrices: Mapping[str, np.ndarray],
-                             rates: Mapping, fits: Sequence | None = None) -> Path:
+def write_recognition_report(
+    out_dir, gallery, result: dict, matrices: Mapping[str, np.ndarray], rates: Mapping, fits: Sequence | None = None
+) -> Path:
     """Write the recognition report folder; return the path of its index.html. Phases: the
     plots, the tables (rates, per vehicle, hardest probes), index.html, table.md, results.json."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     methods = list(matrices)
     title = f"Recognition: {gallery.root.name}"
-    sub = (f"{result['n_vehicles']} vehicles, {result['n_images']} images ({result['spectrum']}), "
-           f"gallery sizes 1–{max(1, result['images_per_vehicle'] - 1)}"
-           + (", known poses (manifest; no pose search)" if result.get("poses") == "known" else
-              f", vehicle boxes {result['boxes']}" if result.get("boxes") else ""))
+    sub = (
+        f"{result['n_vehicles']} vehicles, {result['n_images']} images ({result['spectrum']}), "
+        f"gallery sizes 1–{max(1, result['images_per_vehicle'] - 1)}"
+        + (
+            ", known poses (manifest; no pose search)"
+            if result.get("poses") == "known"
+            else f", vehicle boxes {result['boxes']}"
+            if result.get("boxes")
+            else ""
+        )
+    )
     pngs = _recognition_plots(out, gallery, result, matrices, rates)
     head, rows = _rates_table(result, matrices, rates)
     vrows = [[vid] + [pct(rates[m].vehicle_rank1_k1[v]) for m in methods] for v, vid in enumerate(gallery.vehicle_ids)]
@@ -221,16 +267,22 @@ def _recognition_plots(out: Path, gallery, result: dict, matrices: Mapping, rate
     pngs = {}
     for m in methods:
         pngs[m] = f"similarity_{m}.png"
-        plot_similarity(out / pngs[m], matrices[m], gallery.labels, gallery.vehicle_ids,
-                        f"NMD matrix, {METHOD_LABELS.get(m, m)}")
-    plot_rate_vs_gallery_size(out / "recognition_vs_gallery_size.png",
-                              {m: rates[m].rank1_by_gallery_size for m in methods},
-                              "Rank-1 rate against gallery size\n"
-                              f"{result['n_vehicles']} vehicles, {result['n_images']} images"
-                              + (", known poses" if result.get("poses") == "known" else ""))
+        plot_similarity(
+            out / pngs[m], matrices[m], gallery.labels, gallery.vehicle_ids, f"NMD matrix, {METHOD_LABELS.get(m, m)}"
+        )
+    plot_rate_vs_gallery_size(
+        out / "recognition_vs_gallery_size.png",
+        {m: rates[m].rank1_by_gallery_size for m in methods},
+        "Rank-1 rate against gallery size\n"
+        f"{result['n_vehicles']} vehicles, {result['n_images']} images"
+        + (", known poses" if result.get("poses") == "known" else ""),
+    )
     plot_cmc(out / "cmc_k1.png", {m: rates[m].cmc_k1 for m in methods}, "CMC at gallery size 1")
-    plot_roc(out / "roc.png", {m: matrix_pairs(matrices[m], gallery.labels) for m in methods},
-             "ROC of every (probe, gallery image) pair")
+    plot_roc(
+        out / "roc.png",
+        {m: matrix_pairs(matrices[m], gallery.labels) for m in methods},
+        "ROC of every (probe, gallery image) pair",
+    )
     return pngs
 
 
@@ -238,14 +290,25 @@ def _rates_table(result: dict, matrices: Mapping, rates: Mapping) -> tuple[list,
     """Head and rows of the rates table: rank-1 per k, CMC, mAP, AUC, EER, TAR, comparable pairs."""
     methods = list(matrices)
     ks = sorted(next(iter(rates.values())).rank1_by_gallery_size)
-    head = (["method"] + [f"k={k}" for k in ks]
-            + [f"rank-{r} (k=1)" for r in range(1, len(rates[methods[0]].cmc_k1) + 1)]
-            + ["mAP", "AUC", "EER", "TAR@FAR 1%", "comparable pairs"])
+    head = (
+        ["method"]
+        + [f"k={k}" for k in ks]
+        + [f"rank-{r} (k=1)" for r in range(1, len(rates[methods[0]].cmc_k1) + 1)]
+        + ["mAP", "AUC", "EER", "TAR@FAR 1%", "comparable pairs"]
+    )
     mj = result["methods"]
-    rows = [[m] + [pct(rates[m].rank1_by_gallery_size[k]) for k in ks] + [pct(x) for x in rates[m].cmc_k1]
-            + ([pct(mj[m]["map"]), f"{mj[m]['auc']:.3f}", pct(mj[m]["eer"]), pct(mj[m]["tar_at_far"]["0.01"])]
-               if "map" in mj.get(m, {}) else ["n/a"] * 4)
-            + [pct(comparable_fraction(matrices[m]))] for m in methods]
+    rows = [
+        [m]
+        + [pct(rates[m].rank1_by_gallery_size[k]) for k in ks]
+        + [pct(x) for x in rates[m].cmc_k1]
+        + (
+            [pct(mj[m]["map"]), f"{mj[m]['auc']:.3f}", pct(mj[m]["eer"]), pct(mj[m]["tar_at_far"]["0.01"])]
+            if "map" in mj.get(m, {})
+            else ["n/a"] * 4
+        )
+        + [pct(comparable_fraction(matrices[m]))]
+        for m in methods
+    ]
     return head, rows
 
 
@@ -263,43 +326,57 @@ def _hardest_probes(gallery, D: np.ndarray, rate, n: int = 10) -> list[list]:
     return hard
 
 
-def _recognition_body(out: Path, gallery, result: dict, methods: list, sub: str, pngs: dict, table: tuple,
-                      vrows: list, hard: list) -> list[str]:
+def _recognition_body(
+    out: Path, gallery, result: dict, methods: list, sub: str, pngs: dict, table: tuple, vrows: list, hard: list
+) -> list[str]:
     """index.html's sections, in order."""
     head, rows = table
     ref = methods[0]
     failed = result.get("failed_fits") or {}
     pc = result.get("pose_check")
-    pose_line = "" if not pc else (
-        f"<p>Pose search against the manifest's ground truth: model right in {pc['model_right']}/{pc['images']} "
-        f"images, azimuth error median {pc['azimuth_error_median_deg']}°, within 20° in "
-        f"{pct(pc['azimuth_within_20_deg'])} (rerun with <code>--known-poses</code> for the matching alone).</p>")
-    fig_names = [m for m in ("full", "no_illumination") if m in methods] + \
-        [m for m in methods if m not in ("full", "no_illumination")]
-    body = [f"<p>{html.escape(sub)}. Source: <code>{html.escape(str(gallery.root))}</code>.</p>",
-            _thumbnails(out, gallery),
-            "<h2>Recognition rates</h2>",
-            "<p>Every image is the probe once; each vehicle's gallery holds k of its images (never the probe) "
-            "and scores its best NMD; rates are averaged exactly over every choice of galleries. "
-            "Comparable pairs: the share of image pairs a method could compare at all (the rest had a "
-            "failed fit or too few shared known texels, and never win).</p>",
-            html_table(head, rows, "rates"), pose_line,
-            figure("recognition_vs_gallery_size.png", "rank-1 rate against gallery size (Hou et al. Figs. 1.15–1.17)"),
-            figure("cmc_k1.png", "CMC at gallery size 1"),
-            figure("roc.png", "ROC of every (probe, gallery image) pair: mAP, AUC and EER in the table"),
-            "<h2>Similarity matrices (Fig. 1.14)</h2>",
-            "<p>Rows: probes (targets); columns: gallery images (references), grouped by vehicle; dark = "
-            "similar. Grey: the probe itself, or no comparison possible (too few shared known texels).</p>",
-            "".join(figure(pngs[m], f"NMD, {METHOD_LABELS.get(m, m)}") for m in fig_names),
-            "<h2>Per vehicle, rank-1 at k=1</h2>", html_table(["vehicle"] + methods, vrows, "vehicles"),
-            f"<h2>Hardest probes ({html.escape(ref)})</h2>",
-            html_table(["probe", "rank-1 (k=1)", "best own NMD", "closest rival image", "rival NMD"], hard, "hard")]
+    pose_line = (
+        ""
+        if not pc
+        else (
+            f"<p>Pose search against the manifest's ground truth: model right in {pc['model_right']}/{pc['images']} "
+            f"images, azimuth error median {pc['azimuth_error_median_deg']}°, within 20° in "
+            f"{pct(pc['azimuth_within_20_deg'])} (rerun with <code>--known-poses</code> for the matching alone).</p>"
+        )
+    )
+    fig_names = [m for m in ("full", "no_illumination") if m in methods] + [
+        m for m in methods if m not in ("full", "no_illumination")
+    ]
+    body = [
+        f"<p>{html.escape(sub)}. Source: <code>{html.escape(str(gallery.root))}</code>.</p>",
+        _thumbnails(out, gallery),
+        "<h2>Recognition rates</h2>",
+        "<p>Every image is the probe once; each vehicle's gallery holds k of its images (never the probe) "
+        "and scores its best NMD; rates are averaged exactly over every choice of galleries. "
+        "Comparable pairs: the share of image pairs a method could compare at all (the rest had a "
+        "failed fit or too few shared known texels, and never win).</p>",
+        html_table(head, rows, "rates"),
+        pose_line,
+        figure("recognition_vs_gallery_size.png", "rank-1 rate against gallery size (Hou et al. Figs. 1.15–1.17)"),
+        figure("cmc_k1.png", "CMC at gallery size 1"),
+        figure("roc.png", "ROC of every (probe, gallery image) pair: mAP, AUC and EER in the table"),
+        "<h2>Similarity matrices (Fig. 1.14)</h2>",
+        "<p>Rows: probes (targets); columns: gallery images (references), grouped by vehicle; dark = "
+        "similar. Grey: the probe itself, or no comparison possible (too few shared known texels).</p>",
+        "".join(figure(pngs[m], f"NMD, {METHOD_LABELS.get(m, m)}") for m in fig_names),
+        "<h2>Per vehicle, rank-1 at k=1</h2>",
+        html_table(["vehicle"] + methods, vrows, "vehicles"),
+        f"<h2>Hardest probes ({html.escape(ref)})</h2>",
+        html_table(["probe", "rank-1 (k=1)", "best own NMD", "closest rival image", "rival NMD"], hard, "hard"),
+    ]
     if failed:
-        body += ["<h2>Images the fit could not use</h2>",
-                 html_table(["image", "reason"], [[k, v] for k, v in failed.items()], "failed")]
+        body += [
+            "<h2>Images the fit could not use</h2>",
+            html_table(["image", "reason"], [[k, v] for k, v in failed.items()], "failed"),
+        ]
     t = result.get("timings_s", {})
-    body.append(f"<p>Timings (s): {html.escape(json.dumps(t))}. All numbers: <a href='results.json'>results.json</a>."
-                "</p>")
+    body.append(
+        f"<p>Timings (s): {html.escape(json.dumps(t))}. All numbers: <a href='results.json'>results.json</a>.</p>"
+    )
     return body
 
 
@@ -308,13 +385,18 @@ def _recognition_results(gallery, result: dict, matrices: Mapping, rates: Mappin
     matrices (null where not finite) and the fits' JSON."""
     methods = list(matrices)
     names = gallery.image_names()
-    full = {**result, "experiment": "recognition", "images": names, "vehicle_ids": list(gallery.vehicle_ids),
-            "labels": gallery.labels.tolist(),
-            "per_vehicle_rank1_k1": {m: dict(zip(gallery.vehicle_ids, rates[m].vehicle_rank1_k1.tolist()))
-                                     for m in methods},
-            "per_probe_rank1_k1": {m: dict(zip(names, rates[m].probe_rank1_k1.tolist())) for m in methods},
-            "nmd": {m: [[None if not np.isfinite(x) else float(x) for x in row] for row in matrices[m]]
-                    for m in methods}}
+    full = {
+        **result,
+        "experiment": "recognition",
+        "images": names,
+        "vehicle_ids": list(gallery.vehicle_ids),
+        "labels": gallery.labels.tolist(),
+        "per_vehicle_rank1_k1": {
+            m: dict(zip(gallery.vehicle_ids, rates[m].vehicle_rank1_k1.tolist())) for m in methods
+        },
+        "per_probe_rank1_k1": {m: dict(zip(names, rates[m].probe_rank1_k1.tolist())) for m in methods},
+        "nmd": {m: [[None if not np.isfinite(x) else float(x) for x in row] for row in matrices[m]] for m in methods},
+    }
     if fits is not None:
         full["fits"] = {n: (None if f is None else f.to_json()) for n, f in zip(names, fits)}
     return full

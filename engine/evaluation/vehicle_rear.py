@@ -15,13 +15,20 @@ from pathlib import Path
 
 REAR_AZIMUTH_DEG = 180.0
 REAR_CATEGORY = "compact"  # a VW Gol: a small hatchback
-REAR_BOXES = {"car1_1.png": (10, 0, 490, 275), "car1_2.png": (15, 0, 483, 275), "car1_3.png": (18, 0, 478, 280),
-              "car2_1.png": (0, 0, 548, 255), "car2_2.png": (0, 0, 548, 255), "car2_3.png": (5, 0, 540, 260)}
+REAR_BOXES = {
+    "car1_1.png": (10, 0, 490, 275),
+    "car1_2.png": (15, 0, 483, 275),
+    "car1_3.png": (18, 0, 478, 280),
+    "car2_1.png": (0, 0, 548, 255),
+    "car2_2.png": (0, 0, 548, 255),
+    "car2_3.png": (5, 0, 540, 260),
+}
 
 
 @dataclass(frozen=True)
 class RearFrame:
     """One vehicle-rear frame and the box drawn around the car."""
+
     name: str
     image: Path
     bbox: tuple[int, int, int, int]

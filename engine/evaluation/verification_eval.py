@@ -107,15 +107,25 @@ def _confidences(fits: Sequence, idx: np.ndarray) -> np.ndarray:
     return np.asarray(out)
 
 
-def method_metrics(nmd: np.ndarray, c_ref: np.ndarray, c_tgt: np.ndarray, same: np.ndarray,
-                   calibration: Calibration | None, method: str) -> tuple[dict, np.ndarray | None]:
+def method_metrics(
+    nmd: np.ndarray,
+    c_ref: np.ndarray,
+    c_tgt: np.ndarray,
+    same: np.ndarray,
+    calibration: Calibration | None,
+    method: str,
+) -> tuple[dict, np.ndarray | None]:
     """The contract's per-method numbers, plus the pairs' p_same (None without a model)."""
     out = verification_rates(nmd, same)
     out["comparable_pairs"] = float(np.isfinite(nmd).mean())
     model = None if calibration is None else calibration.methods.get(method)
     if model is None:
-        out.update({k: None for k in ("ece", "ece_calibrated_floor", "decision_error", "decision_error_decided",
-                                      "unsure_fraction")})
+        out.update(
+            {
+                k: None
+                for k in ("ece", "ece_calibrated_floor", "decision_error", "decision_error_decided", "unsure_fraction")
+            }
+        )
         return out, None
     p = model.p_same(nmd, c_ref, c_tgt)
     out["ece"] = expected_calibration_error(p, same)
@@ -125,11 +135,20 @@ def method_metrics(nmd: np.ndarray, c_ref: np.ndarray, c_tgt: np.ndarray, same: 
     return out, p
 
 
-def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_dir: str | Path | None = None,
-                     out_dir: str | Path | None = None, progress: bool = False, use_boxes: bool = True,
-                     calibration: Calibration | None = None, seed: int = DEFAULT_SEED, known_poses: bool = False,
-                     thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT),
-                     recipe: FitRecipe = DEFAULT_RECIPE, workers: int = 1) -> dict:
+def run_verification(
+    root: str | Path,
+    methods: Sequence[str] = METHODS,
+    cache_dir: str | Path | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    use_boxes: bool = True,
+    calibration: Calibration | None = None,
+    seed: int = DEFAULT_SEED,
+    known_poses: bool = False,
+    thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT),
+    recipe: FitRecipe = DEFAULT_RECIPE,
+    workers: int = 1,
+) -> dict:
     """Run the protocol on a galleries folder; returns the contract's JSON plus detail, and
     under ``"made_calibration"`` the Calibration made from this folder (a Python object, for
     the caller to save; not JSON). ``known_poses``: fit with the manifest's model and pose
@@ -145,8 +164,10 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
     else:
         in_force = "given"
     if calibration.spectrum != gallery.spectrum:
-        raise InputError(f"the calibration was made for {calibration.spectrum} images but {gallery.root} is "
-                         f"{gallery.spectrum}; visible and nir calibrate apart")
+        raise InputError(
+            f"the calibration was made for {calibration.spectrum} images but {gallery.root} is "
+            f"{gallery.spectrum}; visible and nir calibrate apart"
+        )
     known = load_known_views(gallery) if known_poses else None
     boxes = load_boxes(gallery) if use_boxes and not known_poses else {}
     cache = FitCache(cache_dir)
@@ -167,43 +188,76 @@ def run_verification(root: str | Path, methods: Sequence[str] = METHODS, cache_d
             pass
     seconds = time.perf_counter() - t0
     names = gallery.image_names()
-    boxes_text = ("known poses" if known_poses else "located" if not boxes
-                  else "given" if len(boxes) == len(gallery.paths)
-                  else f"given for {len(boxes)} of {len(gallery.paths)}")
+    boxes_text = (
+        "known poses"
+        if known_poses
+        else "located"
+        if not boxes
+        else "given"
+        if len(boxes) == len(gallery.paths)
+        else f"given for {len(boxes)} of {len(gallery.paths)}"
+    )
     said = recipe.searched(not known_poses).describe()
     templates_text, shape_text = said["templates"], said["shape"]
     made_cal = None
     if made:
-        made_cal = Calibration(gallery.spectrum, made, thresholds[1], thresholds[0], now_iso(), {
-            "data": str(gallery.root), "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images,
-            "pairs": pairs.counts, "seed": seed, "boxes": boxes_text, "engine_version": cache.version,
-            "templates": templates_text, "shape": shape_text,
-            "protocol": "vmatch evaluate verification: every same-vehicle pair, as many sampled "
-                        "different-vehicle pairs; lower-index image as the reference"})
+        made_cal = Calibration(
+            gallery.spectrum,
+            made,
+            thresholds[1],
+            thresholds[0],
+            now_iso(),
+            {
+                "data": str(gallery.root),
+                "n_vehicles": len(gallery.vehicle_ids),
+                "n_images": gallery.n_images,
+                "pairs": pairs.counts,
+                "seed": seed,
+                "boxes": boxes_text,
+                "engine_version": cache.version,
+                "templates": templates_text,
+                "shape": shape_text,
+                "protocol": "vmatch evaluate verification: every same-vehicle pair, as many sampled "
+                "different-vehicle pairs; lower-index image as the reference",
+            },
+        )
     result = {
         "pairs": pairs.counts,
         "methods": per_method,
-        "n_vehicles": len(gallery.vehicle_ids), "n_images": gallery.n_images, "spectrum": gallery.spectrum,
-        "boxes": boxes_text, "seed": seed, "poses": "known" if known_poses else "searched",
-        "templates": templates_text, "shape": shape_text,
+        "n_vehicles": len(gallery.vehicle_ids),
+        "n_images": gallery.n_images,
+        "spectrum": gallery.spectrum,
+        "boxes": boxes_text,
+        "seed": seed,
+        "poses": "known" if known_poses else "searched",
+        "templates": templates_text,
+        "shape": shape_text,
         "calibration": {"in_force": in_force, **calibration.summary()},
-        "fit_confidence": {"median": float(np.median([_confidences(fits.fits, [i])[0] for i in range(len(names))])),
-                           "below_0.5": int(sum(_confidences(fits.fits, [i])[0] < 0.5 for i in range(len(names))))},
+        "fit_confidence": {
+            "median": float(np.median([_confidences(fits.fits, [i])[0] for i in range(len(names))])),
+            "below_0.5": int(sum(_confidences(fits.fits, [i])[0] < 0.5 for i in range(len(names)))),
+        },
         "failed_fits": {names[i]: msg for i, msg in fits.errors.items()},
-        "timings_s": {"fits": round(fits.seconds, 3), "fits_cached": fits.cached,
-                      "fits_computed": gallery.n_images - fits.cached, "pairs": round(seconds, 3)},
+        "timings_s": {
+            "fits": round(fits.seconds, 3),
+            "fits_cached": fits.cached,
+            "fits_computed": gallery.n_images - fits.cached,
+            "pairs": round(seconds, 3),
+        },
     }
     if out_dir is not None:
         from .verification_report import write_verification_report
 
-        result["report"] = str(write_verification_report(out_dir, gallery, result, pairs, nmds, probs,
-                                                         c_ref, c_tgt, calibration))
+        result["report"] = str(
+            write_verification_report(out_dir, gallery, result, pairs, nmds, probs, c_ref, c_tgt, calibration)
+        )
     result["made_calibration"] = made_cal
     return result
 
 
-def open_set_rates(D: np.ndarray, labels, confidences, calibration: Calibration, method: str,
-                   enrolled: Sequence[int]) -> dict:
+def open_set_rates(
+    D: np.ndarray, labels, confidences, calibration: Calibration, method: str, enrolled: Sequence[int]
+) -> dict:
     """Open-set recognition on a distance matrix ``D[probe, gallery image]``: the vehicles in
     ``enrolled`` have every image enrolled; every image is a probe once (never in its own
     gallery). As ``/v1/recognize`` does, a probe's best gallery is the enrolled vehicle of the
@@ -231,8 +285,10 @@ def open_set_rates(D: np.ndarray, labels, confidences, calibration: Calibration,
     def share(rs, f):
         return float(np.mean([f(d, r) for d, r in rs])) if rs else float("nan")
 
-    return {"probes": {"enrolled": len(en), "not_enrolled": len(ne)},
-            "not_enrolled_answered_not_enrolled": share(ne, lambda d, r: d != "same"),
-            "not_enrolled_called_different": share(ne, lambda d, r: d == "different"),
-            "enrolled_answered_not_enrolled": share(en, lambda d, r: d != "same"),
-            "enrolled_wrong_gallery_same": share(en, lambda d, r: d == "same" and not r)}
+    return {
+        "probes": {"enrolled": len(en), "not_enrolled": len(ne)},
+        "not_enrolled_answered_not_enrolled": share(ne, lambda d, r: d != "same"),
+        "not_enrolled_called_different": share(ne, lambda d, r: d == "different"),
+        "enrolled_answered_not_enrolled": share(en, lambda d, r: d != "same"),
+        "enrolled_wrong_gallery_same": share(en, lambda d, r: d == "same" and not r),
+    }

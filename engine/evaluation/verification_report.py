@@ -40,8 +40,18 @@ def plot_reliability(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarr
         colour, marker = METHOD_STYLE.get(name, (None, "o"))
         ax.plot(r.mean_p[ok], r.observed[ok], marker=marker, color=colour, label=METHOD_LABELS.get(name, name))
     ax.set_xlim(0, 1)
-    save_axes(plt, fig, ax, path, "p_same (mean in bin)", "observed share of same-vehicle pairs", title,
-              ylim=(0, 1), legend_loc="upper left", legend_size=7)
+    save_axes(
+        plt,
+        fig,
+        ax,
+        path,
+        "p_same (mean in bin)",
+        "observed share of same-vehicle pairs",
+        title,
+        ylim=(0, 1),
+        legend_loc="upper left",
+        legend_size=7,
+    )
 
 
 def plot_nmd_histograms(path: Path, nmds: Mapping[str, np.ndarray], same: np.ndarray) -> None:
@@ -69,26 +79,46 @@ def _num(x, fmt=pct) -> str:
 
 def metric_rows(methods: Mapping[str, dict]) -> tuple[list[str], list[list[str]]]:
     """Head and rows of the per-method metrics table."""
-    head = ["method", "AUC", "EER", "TAR@FAR 1%", "TAR@FAR 0.1%", "ECE", "decision error", "error (decided)",
-            "unsure"]
-    rows = [[m, _num(v["auc"], lambda x: f"{x:.3f}"), _num(v["eer"]), _num(v["tar_at_far"]["0.01"]),
-             _num(v["tar_at_far"]["0.001"]), _num(v.get("ece"), lambda x: f"{x:.3f}"),
-             _num(v.get("decision_error")), _num(v.get("decision_error_decided")), _num(v.get("unsure_fraction"))]
-            for m, v in methods.items()]
+    head = ["method", "AUC", "EER", "TAR@FAR 1%", "TAR@FAR 0.1%", "ECE", "decision error", "error (decided)", "unsure"]
+    rows = [
+        [
+            m,
+            _num(v["auc"], lambda x: f"{x:.3f}"),
+            _num(v["eer"]),
+            _num(v["tar_at_far"]["0.01"]),
+            _num(v["tar_at_far"]["0.001"]),
+            _num(v.get("ece"), lambda x: f"{x:.3f}"),
+            _num(v.get("decision_error")),
+            _num(v.get("decision_error_decided")),
+            _num(v.get("unsure_fraction")),
+        ]
+        for m, v in methods.items()
+    ]
     return head, rows
 
 
-def write_verification_report(out_dir, gallery, result: dict, pairs, nmds: Mapping[str, np.ndarray],
-                              probs: Mapping[str, np.ndarray | None], c_ref, c_tgt, calibration) -> Path:
+def write_verification_report(
+    out_dir,
+    gallery,
+    result: dict,
+    pairs,
+    nmds: Mapping[str, np.ndarray],
+    probs: Mapping[str, np.ndarray | None],
+    c_ref,
+    c_tgt,
+    calibration,
+) -> Path:
     """Write the verification report folder; return the path of its index.html."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     methods = list(nmds)
     title = f"Verification: {gallery.root.name}"
     n = result["pairs"]
-    sub = (f"{result['n_vehicles']} vehicles, {result['n_images']} images ({result['spectrum']}), "
-           f"{n['same']} same-vehicle and {n['different']} different-vehicle pairs (seed {result['seed']}), "
-           f"vehicle boxes {result['boxes']}")
+    sub = (
+        f"{result['n_vehicles']} vehicles, {result['n_images']} images ({result['spectrum']}), "
+        f"{n['same']} same-vehicle and {n['different']} different-vehicle pairs (seed {result['seed']}), "
+        f"vehicle boxes {result['boxes']}"
+    )
     plot_roc(out / "roc.png", {m: (nmds[m], pairs.same) for m in methods}, f"ROC, {gallery.root.name}")
     calibrated = {m: (probs[m], pairs.same) for m in methods if probs.get(m) is not None}
     if calibrated:
@@ -103,38 +133,61 @@ def write_verification_report(out_dir, gallery, result: dict, pairs, nmds: Mappi
         p = probs[ref]
         err = np.abs(p - pairs.same)
         for k in np.argsort(-err, kind="stable")[:10]:
-            worst.append([names[pairs.ref[k]], names[pairs.tgt[k]], "same" if pairs.same[k] else "different",
-                          f"{nmds[ref][k]:.4g}", f"{c_ref[k]:.2f} / {c_tgt[k]:.2f}", f"{p[k]:.3f}",
-                          str(calibration.decide(p[k])[0])])
-    body = [f"<p>{html.escape(sub)}. Source: <code>{html.escape(str(gallery.root))}</code>.</p>",
-            "<h2>Decision quality per method</h2>",
-            ("<p>AUC, EER and TAR at a FAR come from the NMD alone; ECE, decision error (pairs called "
-             "same or different wrongly, over all pairs; then over the decided pairs only) and the unsure "
-             f"share use the calibration in force ({html.escape(cal['in_force'])}, "
-             f"{html.escape(str(cal.get('data')))}, made {html.escape(str(cal.get('created_at')))}: same at "
-             f"p_same &ge; {cal['thresholds']['same']}, different at &le; {cal['thresholds']['different']}). "
-             f"FAR resolution: 1/{n['different']}.</p>"),
-            html_table(head, rows, "verification"),
-            figure("roc.png", "ROC: true accept rate against false accept rate"),
-            figure("reliability.png", "reliability of p_same (calibration in force)") if calibrated else "",
-            figure("nmd_hist.png", "NMD of same and different pairs"),
-            f"<h2>Least well explained pairs ({html.escape(ref)})</h2>",
-            html_table(["reference", "target", "truth", "NMD", "confidence ref / tgt", "p_same", "decision"],
-                       worst, "pairs") if worst else "<p>No calibration for this method.</p>",
-            (f"<p>Timings (s): {html.escape(json.dumps(result.get('timings_s', {})))}. All numbers: "
-             "<a href='results.json'>results.json</a>.</p>")]
+            worst.append(
+                [
+                    names[pairs.ref[k]],
+                    names[pairs.tgt[k]],
+                    "same" if pairs.same[k] else "different",
+                    f"{nmds[ref][k]:.4g}",
+                    f"{c_ref[k]:.2f} / {c_tgt[k]:.2f}",
+                    f"{p[k]:.3f}",
+                    str(calibration.decide(p[k])[0]),
+                ]
+            )
+    body = [
+        f"<p>{html.escape(sub)}. Source: <code>{html.escape(str(gallery.root))}</code>.</p>",
+        "<h2>Decision quality per method</h2>",
+        (
+            "<p>AUC, EER and TAR at a FAR come from the NMD alone; ECE, decision error (pairs called "
+            "same or different wrongly, over all pairs; then over the decided pairs only) and the unsure "
+            f"share use the calibration in force ({html.escape(cal['in_force'])}, "
+            f"{html.escape(str(cal.get('data')))}, made {html.escape(str(cal.get('created_at')))}: same at "
+            f"p_same &ge; {cal['thresholds']['same']}, different at &le; {cal['thresholds']['different']}). "
+            f"FAR resolution: 1/{n['different']}.</p>"
+        ),
+        html_table(head, rows, "verification"),
+        figure("roc.png", "ROC: true accept rate against false accept rate"),
+        figure("reliability.png", "reliability of p_same (calibration in force)") if calibrated else "",
+        figure("nmd_hist.png", "NMD of same and different pairs"),
+        f"<h2>Least well explained pairs ({html.escape(ref)})</h2>",
+        html_table(
+            ["reference", "target", "truth", "NMD", "confidence ref / tgt", "p_same", "decision"], worst, "pairs"
+        )
+        if worst
+        else "<p>No calibration for this method.</p>",
+        (
+            f"<p>Timings (s): {html.escape(json.dumps(result.get('timings_s', {})))}. All numbers: "
+            "<a href='results.json'>results.json</a>.</p>"
+        ),
+    ]
     write_page(out / "index.html", title, "\n".join(body))
     (out / "table.md").write_text(f"# {title}\n\n{sub}\n\n{markdown_table(head, rows)}\n", encoding="utf-8")
+
     def fin(x):
         return None if not np.isfinite(x) else round(float(x), 6)
 
     full = {k: v for k, v in result.items() if k != "made_calibration"}
     full["experiment"] = "verification"
     full["pair_list"] = [
-        {"reference": names[pairs.ref[k]], "target": names[pairs.tgt[k]], "same": bool(pairs.same[k]),
-         "confidence": [round(float(c_ref[k]), 4), round(float(c_tgt[k]), 4)],
-         "nmd": {m: fin(nmds[m][k]) for m in methods},
-         "p_same": {m: fin(probs[m][k]) for m in methods if probs.get(m) is not None}}
-        for k in range(len(pairs.ref))]
+        {
+            "reference": names[pairs.ref[k]],
+            "target": names[pairs.tgt[k]],
+            "same": bool(pairs.same[k]),
+            "confidence": [round(float(c_ref[k]), 4), round(float(c_tgt[k]), 4)],
+            "nmd": {m: fin(nmds[m][k]) for m in methods},
+            "p_same": {m: fin(probs[m][k]) for m in methods if probs.get(m) is not None},
+        }
+        for k in range(len(pairs.ref))
+    ]
     (out / "results.json").write_text(json.dumps(full, indent=1), encoding="utf-8")
     return out / "index.html"

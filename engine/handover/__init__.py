@@ -11,6 +11,19 @@ from .fused import Limits, PairModel
 from .online import PairMatcher, Sighting
 from .signatures import compute_signatures, correlation_matrix, match_vehicles, vehicle_scores
 
-__all__ = ["Gate", "assign", "handover_dir", "load_handover_dir", "compute_signatures", "correlation_matrix",
-           "match_vehicles", "vehicle_scores", "Limits", "PairModel", "PairMatcher", "Sighting", "fused_handover",
-           "handover_folder"]
+__all__ = [
+    "Gate",
+    "assign",
+    "handover_dir",
+    "load_handover_dir",
+    "compute_signatures",
+    "correlation_matrix",
+    "match_vehicles",
+    "vehicle_scores",
+    "Limits",
+    "PairModel",
+    "PairMatcher",
+    "Sighting",
+    "fused_handover",
+    "handover_folder",
+]

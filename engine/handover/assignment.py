@@ -45,8 +45,12 @@ class Gate:
     speed_tolerance: float = 0.3
 
     def __post_init__(self) -> None:
-        vals = {"camera distance": self.camera_distance_m, "v_min": self.v_min_kmh,
-                "v_max": self.v_max_kmh, "speed tolerance": self.speed_tolerance}
+        vals = {
+            "camera distance": self.camera_distance_m,
+            "v_min": self.v_min_kmh,
+            "v_max": self.v_max_kmh,
+            "speed tolerance": self.speed_tolerance,
+        }
         for name, v in vals.items():
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise InputError(f"{name} must be a finite number, got {v!r}")
@@ -167,8 +171,14 @@ def load_handover_dir(root) -> HandoverSet:
         rec = vehicles.get(vid)
         if rec is None or "t_enter_cam2" not in rec or "speed_kmh_cam2" not in rec:
             raise InputError(f"{tpath} has no t_enter_cam2 and speed_kmh_cam2 for cam2 vehicle {vid!r}")
-        templates.append(Vehicle(vid, _number(rec["t_enter_cam2"], f"t_enter_cam2 of {vid!r}"),
-                                 _number(rec["speed_kmh_cam2"], f"speed_kmh_cam2 of {vid!r}"), p))
+        templates.append(
+            Vehicle(
+                vid,
+                _number(rec["t_enter_cam2"], f"t_enter_cam2 of {vid!r}"),
+                _number(rec["speed_kmh_cam2"], f"speed_kmh_cam2 of {vid!r}"),
+                p,
+            )
+        )
         if templates[-1].speed_kmh <= 0:
             raise InputError(f"speed_kmh_cam2 of {vid!r} must be positive")
     for vid, p in cam1.items():
@@ -223,12 +233,13 @@ def signatures_of(vehicles: list[Vehicle], length: int = 150, interpolation: str
         sig = np.asarray(v.signature, np.float32)
         if sig.shape[1:] != (length,) or sig.shape[0] not in (2, 4):
             raise InputError(f"vehicle {v.id!r} has a signature of the wrong length")
-        out[i, :sig.shape[0]] = sig
+        out[i, : sig.shape[0]] = sig
     return out
 
 
-def match_handover(templates: list[Vehicle], candidates: list[Vehicle], gate: Gate,
-                   directions: int = 4, length: int = 150) -> dict:
+def match_handover(
+    templates: list[Vehicle], candidates: list[Vehicle], gate: Gate, directions: int = 4, length: int = 150
+) -> dict:
     """Gate, score (signatures, Euclidean norm of the per-direction correlations) and assign.
 
     Returns the contract's ``{"assignments": [{"template", "candidate", "score"}], "unmatched": [ids]}``,
@@ -240,23 +251,29 @@ def match_handover(templates: list[Vehicle], candidates: list[Vehicle], gate: Ga
     candidates = sorted(candidates, key=lambda v: v.time)
     T = signatures_of(templates, length)
     C = signatures_of(candidates, length)
-    feasible = gate.mask([t.time for t in templates], [t.speed_kmh for t in templates],
-                         [c.time for c in candidates])
+    feasible = gate.mask([t.time for t in templates], [t.speed_kmh for t in templates], [c.time for c in candidates])
     ps = match_vehicles(T, C, directions, pairs=feasible)  # only gated pairs are scored
     res = assign(ps.score, feasible & ~ps.different)
     return {
-        "assignments": [{"template": templates[r].id, "candidate": candidates[c].id, "score": round(s, 6)}
-                        for r, c, s in res.pairs],
+        "assignments": [
+            {"template": templates[r].id, "candidate": candidates[c].id, "score": round(s, 6)} for r, c, s in res.pairs
+        ],
         "unmatched": [templates[r].id for r in res.unmatched],
     }
 
 
-def handover_dir(root, directions: int = 4, camera_distance_m: float | None = None, v_min_kmh: float = 40.0,
-                 v_max_kmh: float = 130.0, speed_tolerance: float = 0.3) -> dict:
+def handover_dir(
+    root,
+    directions: int = 4,
+    camera_distance_m: float | None = None,
+    v_min_kmh: float = 40.0,
+    v_max_kmh: float = 130.0,
+    speed_tolerance: float = 0.3,
+) -> dict:
     """``vmatch handover DIR``: load the folder and match; the camera distance defaults to the
     one in timing.json."""
     hs = load_handover_dir(root)
-    gate = Gate(hs.camera_distance_m if camera_distance_m is None else camera_distance_m,
-                v_min_kmh, v_max_kmh, speed_tolerance)
+    gate = Gate(
+        hs.camera_distance_m if camera_distance_m is None else camera_distance_m, v_min_kmh, v_max_kmh, speed_tolerance
+    )
     return match_handover(hs.templates, hs.candidates, gate, directions)
-

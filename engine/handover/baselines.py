@@ -36,8 +36,9 @@ def _znorm_rows(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(n, 1e-9)
 
 
-def correlation_2d(templates: list[np.ndarray], candidates: list[np.ndarray],
-                   size: tuple[int, int] = (64, 64)) -> np.ndarray:
+def correlation_2d(
+    templates: list[np.ndarray], candidates: list[np.ndarray], size: tuple[int, int] = (64, 64)
+) -> np.ndarray:
     """Correlation coefficients (T, C) of size-normalised crops."""
     A = _znorm_rows(_resized(templates, size))
     B = _znorm_rows(_resized(candidates, size))
@@ -92,8 +93,9 @@ def sift_features(crops: list[np.ndarray]) -> list[np.ndarray | None]:
     return out
 
 
-def sift_scores(templates: list[np.ndarray], candidates: list[np.ndarray], pairs: np.ndarray | None = None,
-                ratio: float = 0.8) -> tuple[np.ndarray, int]:
+def sift_scores(
+    templates: list[np.ndarray], candidates: list[np.ndarray], pairs: np.ndarray | None = None, ratio: float = 0.8
+) -> tuple[np.ndarray, int]:
     """Ratio-test match counts (T, C) for the pairs where ``pairs`` is True (all when None).
 
     Returns (scores, number of pairs scored); unscored pairs are -inf. A FLANN kd-tree index

@@ -68,8 +68,14 @@ def crop_extras(image: np.ndarray | None, signature: np.ndarray, size_px=None) -
     return out
 
 
-def fused_handover(templates: list[Sighting], candidates: list[Sighting], limits: Limits, directions: int = 4,
-                   rerank: bool = True, step_s: float = 1.0) -> dict:
+def fused_handover(
+    templates: list[Sighting],
+    candidates: list[Sighting],
+    limits: Limits,
+    directions: int = 4,
+    rerank: bool = True,
+    step_s: float = 1.0,
+) -> dict:
     """Match ``templates`` (downstream) to ``candidates`` (upstream) with the online fused method."""
     pm = PairMatcher(limits, directions, step_s, rerank=rerank)
     for c in sorted(candidates, key=lambda s: (s.t, s.id)):
@@ -80,17 +86,31 @@ def fused_handover(templates: list[Sighting], candidates: list[Sighting], limits
     decisions.sort(key=lambda d: (d.t, d.template))
     n = max(len(decisions), 1)
     return {
-        "assignments": [{"template": d.template, "candidate": d.candidate, "score": round(d.score, 6),
-                         "cost": round(d.cost, 4), "confidence": round(d.confidence, 4), "stage": d.stage,
-                         "evidence": d.evidence}
-                        for d in decisions if d.candidate is not None],
+        "assignments": [
+            {
+                "template": d.template,
+                "candidate": d.candidate,
+                "score": round(d.score, 6),
+                "cost": round(d.cost, 4),
+                "confidence": round(d.confidence, 4),
+                "stage": d.stage,
+                "evidence": d.evidence,
+            }
+            for d in decisions
+            if d.candidate is not None
+        ],
         "unmatched": [d.template for d in decisions if d.candidate is None],
-        "fused": {"order": [d.template for d in decisions],
-                  "stages": {"stage1": pm.stats["stage1"], "stage2": pm.stats["stage2"],
-                             "stage2_changed": pm.stats["stage2_changed"],
-                             "stage1_share": round(pm.stats["stage1"] / n, 4)},
-                  "unmatched_evidence": {d.template: d.evidence for d in decisions if d.candidate is None},
-                  "model": pm.model.summary()},
+        "fused": {
+            "order": [d.template for d in decisions],
+            "stages": {
+                "stage1": pm.stats["stage1"],
+                "stage2": pm.stats["stage2"],
+                "stage2_changed": pm.stats["stage2_changed"],
+                "stage1_share": round(pm.stats["stage1"] / n, 4),
+            },
+            "unmatched_evidence": {d.template: d.evidence for d in decisions if d.candidate is None},
+            "model": pm.model.summary(),
+        },
     }
 
 
@@ -104,14 +124,28 @@ def vehicles_to_sightings(vehicles, signatures: np.ndarray, images=None, sizes=N
     for k, v in enumerate(vehicles):
         img = images[k] if images is not None else None
         size = sizes[k] if sizes is not None else None
-        out.append(Sighting(v.id, float(v.time), float(v.speed_kmh), np.asarray(signatures[k], np.float32),
-                            crop_extras(img, signatures[k], size)))
+        out.append(
+            Sighting(
+                v.id,
+                float(v.time),
+                float(v.speed_kmh),
+                np.asarray(signatures[k], np.float32),
+                crop_extras(img, signatures[k], size),
+            )
+        )
     return out
 
 
-def handover_folder(root, method: str = "fused", directions: int = 4, camera_distance_m: float | None = None,
-                    v_min_kmh: float = 40.0, v_max_kmh: float = 130.0, speed_tolerance: float = 0.3,
-                    rerank: bool = True) -> dict:
+def handover_folder(
+    root,
+    method: str = "fused",
+    directions: int = 4,
+    camera_distance_m: float | None = None,
+    v_min_kmh: float = 40.0,
+    v_max_kmh: float = 130.0,
+    speed_tolerance: float = 0.3,
+    rerank: bool = True,
+) -> dict:
     """``vmatch handover DIR [--method fused|jelaca]``: the paper's gate (``jelaca``, unchanged:
     engine.handover.assignment.handover_dir) or the fused online method (the default; it keeps
     the absolute speed limits and replaces the relative tolerance by the learned timing model)."""

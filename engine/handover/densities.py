@@ -43,7 +43,7 @@ class Gaussian1:
         if dof <= 1e-9:
             return max(SIGMA_FLOOR, self.sigma0)
         m = self.s1 / self.n
-        s2 = max((self.s2 / self.n - m * m) * self.n / dof, SIGMA_FLOOR ** 2)
+        s2 = max((self.s2 / self.n - m * m) * self.n / dof, SIGMA_FLOOR**2)
         k0, k = 2 * self.n0, 2 * dof
         return max(SIGMA_FLOOR, math.exp((k0 * math.log(self.sigma0) + k * 0.5 * math.log(s2)) / (k0 + k)))
 
@@ -103,8 +103,8 @@ class GaussianN:
         m = (self.n0 * self.mu0 + self.s1) / tot
         dm = self.mu0 - m
         scatter = self.s2 - np.outer(m, self.s1) - np.outer(self.s1, m) + self.n * np.outer(m, m)
-        cov = (self.n0 * (self.sigma0 ** 2 * np.eye(d) + np.outer(dm, dm)) + scatter) / tot
-        return m, cov + SIGMA_FLOOR ** 2 * np.eye(d)
+        cov = (self.n0 * (self.sigma0**2 * np.eye(d) + np.outer(dm, dm)) + scatter) / tot
+        return m, cov + SIGMA_FLOOR**2 * np.eye(d)
 
     def add(self, X, w=None) -> None:
         X = np.asarray(X, float).reshape(-1, len(self.mu0))
@@ -122,8 +122,14 @@ class GaussianN:
         return ll.reshape(X.shape[:-1])
 
     def to_dict(self) -> dict:
-        return {"mu0": self.mu0.tolist(), "sigma0": self.sigma0, "n0": self.n0, "n": self.n,
-                "s1": self.s1.tolist(), "s2": self.s2.tolist()}
+        return {
+            "mu0": self.mu0.tolist(),
+            "sigma0": self.sigma0,
+            "n0": self.n0,
+            "n": self.n,
+            "s1": self.s1.tolist(),
+            "s2": self.s2.tolist(),
+        }
 
 
 SPEED_TREND_PRIOR = 0.4  # ridge on the slope: 10 pseudo-vehicles of log-speed spread 0.2 at slope 0

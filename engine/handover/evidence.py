@@ -51,11 +51,21 @@ def decision_evidence(i: int, k: int, ids: list[str], terms: dict, R, Z_score, c
         return ev
     m = terms["model"]
     r = float(R[i, j])
-    ev.update({"pair": ids[j], "timing_r": _r(r), "timing_z": _r((r - m.timing.mu) / m.timing.sigma),
-               "timing_nats": _r(terms["timing"][i, j]), "signature_score": _r(Z_score[i, j]),
-               "signature_nats": _r(terms["signature"][i, j])})
-    rr = {f: _r(v[i, j]) for f, v in terms["rerank"].items() if f in EXTRA_FEATURES and math.isfinite(v[i, j])
-          and v[i, j] != 0.0}
+    ev.update(
+        {
+            "pair": ids[j],
+            "timing_r": _r(r),
+            "timing_z": _r((r - m.timing.mu) / m.timing.sigma),
+            "timing_nats": _r(terms["timing"][i, j]),
+            "signature_score": _r(Z_score[i, j]),
+            "signature_nats": _r(terms["signature"][i, j]),
+        }
+    )
+    rr = {
+        f: _r(v[i, j])
+        for f, v in terms["rerank"].items()
+        if f in EXTRA_FEATURES and math.isfinite(v[i, j]) and v[i, j] != 0.0
+    }
     ev["rerank"] = rr
     ev["rerank_nats"] = _r(sum(rr.values()))
     return ev

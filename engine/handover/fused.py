@@ -74,8 +74,13 @@ Z_CLIP = 0.995  # correlations are clipped to +-0.995 before atanh (|z| <= 2.99)
 SAME_Z_PRIOR = (math.atanh(0.8), 0.6)  # prior mean and spread of a same pair's Fisher z
 OUTLIER = 0.05  # share of same-vehicle pairs whose appearance looks like a different vehicle's
 EXTRA_FEATURES = ("aspect", "level", "grey_map", "chroma_rg", "chroma_bg")
-EXTRA_PRIOR = {"aspect": (0.0, 0.3), "level": (0.0, 1.0), "grey_map": (-1.6, 1.0),
-               "chroma_rg": (0.0, 0.5), "chroma_bg": (0.0, 0.5)}  # (mean, sigma) of a same pair
+EXTRA_PRIOR = {
+    "aspect": (0.0, 0.3),
+    "level": (0.0, 1.0),
+    "grey_map": (-1.6, 1.0),
+    "chroma_rg": (0.0, 0.5),
+    "chroma_bg": (0.0, 0.5),
+}  # (mean, sigma) of a same pair
 # grey_map's: 1.6 nats for the pair (a same pair's quantiles 5 times likelier as same than as not)
 ONE_SIDED = ("grey_map",)  # divergences (smaller = more alike), not signed differences
 EXTRA_NU = 4.0  # Student-t tails for the crop measurements: a crop cut by the frame edge is no rare event
@@ -180,11 +185,18 @@ class PairModel:
 
     # -- persistence --------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return {"directions": self.directions, "timing": self.timing.to_dict(), "same_z": self.same_z.to_dict(),
-                "diff_z": self.diff_z.to_dict(), "same_x": {k: v.to_dict() for k, v in self.same_x.items()},
-                "diff_x": {k: v.to_dict() for k, v in self.diff_x.items()},
-                "matched": self.matched, "finalized": self.finalized, "grey_map": self.grey_map.to_dict(),
-                "speed": self.speed.to_dict()}
+        return {
+            "directions": self.directions,
+            "timing": self.timing.to_dict(),
+            "same_z": self.same_z.to_dict(),
+            "diff_z": self.diff_z.to_dict(),
+            "same_x": {k: v.to_dict() for k, v in self.same_x.items()},
+            "diff_x": {k: v.to_dict() for k, v in self.diff_x.items()},
+            "matched": self.matched,
+            "finalized": self.finalized,
+            "grey_map": self.grey_map.to_dict(),
+            "speed": self.speed.to_dict(),
+        }
 
     def _load(self, s: dict) -> None:
         self.timing = Gaussian1(**s["timing"])
@@ -310,6 +322,11 @@ class PairModel:
 
     def summary(self) -> dict:
         """The learned figures in plain units, for reports and the API."""
-        return {"timing_mu": round(self.timing.mu, 5), "timing_sigma": round(self.timing.sigma, 5),
-                "pi": round(self.pi, 4), "confident_matches": round(self.timing.n, 2),
-                "level_offset": round(self.same_x["level"].mu, 4), "timing_speed_slope": round(self.speed.slope, 4)}
+        return {
+            "timing_mu": round(self.timing.mu, 5),
+            "timing_sigma": round(self.timing.sigma, 5),
+            "pi": round(self.pi, 4),
+            "confident_matches": round(self.timing.n, 2),
+            "level_offset": round(self.same_x["level"].mu, 4),
+            "timing_speed_slope": round(self.speed.slope, 4),
+        }

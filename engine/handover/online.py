@@ -100,8 +100,9 @@ class Decision:
 class PairMatcher:
     """The online matcher of one camera pair (state: the model, the last step, the clocks)."""
 
-    def __init__(self, limits: Limits, directions: int = 4, step_s: float = 1.0, state: dict | None = None,
-                 rerank: bool = True) -> None:
+    def __init__(
+        self, limits: Limits, directions: int = 4, step_s: float = 1.0, state: dict | None = None, rerank: bool = True
+    ) -> None:
         if not (isinstance(step_s, (int, float)) and 0.05 <= step_s <= 60):
             raise InputError("step must lie between 0.05 and 60 seconds")
         self.limits, self.directions, self.step_s, self.rerank = limits, directions, float(step_s), rerank
@@ -121,11 +122,14 @@ class PairMatcher:
         self.stats = {"steps": 0, "stage1": 0, "stage2": 0, "stage2_changed": 0}
 
     def state_dict(self) -> dict:
-        return {"model": self.model.to_dict(), "last_step": self.last_step,
-                "up_clock": self.up_clock if math.isfinite(self.up_clock) else -1e18,
-                "down_clock": self.down_clock if math.isfinite(self.down_clock) else -1e18,
-                "clock_needed": self.clock_needed if math.isfinite(self.clock_needed) else -1e18,
-                "up_start": self.up_start}
+        return {
+            "model": self.model.to_dict(),
+            "last_step": self.last_step,
+            "up_clock": self.up_clock if math.isfinite(self.up_clock) else -1e18,
+            "down_clock": self.down_clock if math.isfinite(self.down_clock) else -1e18,
+            "clock_needed": self.clock_needed if math.isfinite(self.clock_needed) else -1e18,
+            "up_start": self.up_start,
+        }
 
     # -- input ----------------------------------------------------------------------------
     def add_candidate(self, s: Sighting, taken: bool = False) -> None:
@@ -212,14 +216,15 @@ class PairMatcher:
         row = self._rows.get(tpl.id)
         if row is None:
             lim = self.limits
-            cands = sorted((c for c in self.candidates.values() if lim.admits(tpl.t - c.t)),
-                           key=lambda c: (c.t, c.id))
+            cands = sorted((c for c in self.candidates.values() if lim.admits(tpl.t - c.t)), key=lambda c: (c.t, c.id))
             row = {}
             if cands:
-                C = np.stack([c.signature[:self.directions] for c in cands])
-                r = correlation_matrix(tpl.signature[None, :self.directions], C)[0]
-                row = {c.id: (fisher_z(r[k]), float(np.sqrt((r[k].astype(np.float64) ** 2).sum())))
-                       for k, c in enumerate(cands)}
+                C = np.stack([c.signature[: self.directions] for c in cands])
+                r = correlation_matrix(tpl.signature[None, : self.directions], C)[0]
+                row = {
+                    c.id: (fisher_z(r[k]), float(np.sqrt((r[k].astype(np.float64) ** 2).sum())))
+                    for k, c in enumerate(cands)
+                }
             self._rows[tpl.id] = row
         return row
 
@@ -241,8 +246,11 @@ class PairMatcher:
         if self.up_start <= -1e17:
             return 1.0
         lim = self.limits
-        v = tpl.speed_kmh if math.isfinite(tpl.speed_kmh) and tpl.speed_kmh > 0 else \
-            3.6 * lim.distance_m / (0.5 * (lim.t_min + lim.t_max))
+        v = (
+            tpl.speed_kmh
+            if math.isfinite(tpl.speed_kmh) and tpl.speed_kmh > 0
+            else 3.6 * lim.distance_m / (0.5 * (lim.t_min + lim.t_max))
+        )
         travel = 3.6 * lim.distance_m / v * math.exp(m.timing.mu)
         u = (tpl.t - travel - self.up_start) / max(m.timing.sigma * travel, 1e-6)
         return 0.5 * math.erfc(-u / math.sqrt(2.0))
@@ -297,8 +305,10 @@ class PairMatcher:
         self.clock_needed = max(self.clock_needed, end)
         lim = self.limits
         T = sorted((s for s in self.templates.values() if s.t < end), key=lambda s: (s.t, s.id))
-        C = sorted((c for c in self.candidates.values() if c.id not in self.taken and c.t < end - lim.t_min),
-                   key=lambda c: (c.t, c.id))
+        C = sorted(
+            (c for c in self.candidates.values() if c.id not in self.taken and c.t < end - lim.t_min),
+            key=lambda c: (c.t, c.id),
+        )
         cidx = {c.id: k for k, c in enumerate(C)}
         nT, nC, D = len(T), len(C), self.directions
         Z = np.full((nT, nC, D), np.nan)
@@ -335,8 +345,13 @@ class PairMatcher:
             cols = pick[rows]
             others = feas.copy()
             others[rows, cols] = False
-            m = self.model.with_window(R[rows, cols], Z[rows, cols], {f: X[f][rows, cols] for f in EXTRA_FEATURES},
-                                       Z[others], {f: X[f][others] for f in EXTRA_FEATURES})
+            m = self.model.with_window(
+                R[rows, cols],
+                Z[rows, cols],
+                {f: X[f][rows, cols] for f in EXTRA_FEATURES},
+                Z[others],
+                {f: X[f][others] for f in EXTRA_FEATURES},
+            )
         conf, p_none = _confidence(cost, c0, pick, feas)
         decisions, same, diff = [], {"r": [], "x": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}, []
         p_matched = n_cover = 0.0
@@ -352,45 +367,73 @@ class PairMatcher:
                 cand = C[k]
                 self.taken.add(cand.id)
                 score = float(S[i, k])
-                decisions.append(Decision(tpl.id, cand.id, tpl.t, float(cost[i, k]), float(conf[i]), score, stage,
-                                          changed, b, self.clock_needed, self._evidence(i, k, C, R, S, cost, c0, feas)))
+                decisions.append(
+                    Decision(
+                        tpl.id,
+                        cand.id,
+                        tpl.t,
+                        float(cost[i, k]),
+                        float(conf[i]),
+                        score,
+                        stage,
+                        changed,
+                        b,
+                        self.clock_needed,
+                        self._evidence(i, k, C, R, S, cost, c0, feas),
+                    )
+                )
                 if conf[i] >= LEARN_CONFIDENCE:
                     same["r"].append(R[i, k])
                     same["x"].append(math.log(self._speed(tpl, cand)))
                     same["z"].append(Z[i, k])
                     same["w"].append(float(conf[i]))
-                    self.model.grey_map.add_match(tpl.extras.get("quantiles"), cand.extras.get("quantiles"),
-                                                  float(conf[i]))
+                    self.model.grey_map.add_match(
+                        tpl.extras.get("quantiles"), cand.extras.get("quantiles"), float(conf[i])
+                    )
                     for f in EXTRA_FEATURES:
                         same[f].append(X[f][i, k])
             else:
-                decisions.append(Decision(tpl.id, None, tpl.t, float(c0[i]), float(conf[i]), 0.0, stage, changed,
-                                          b, self.clock_needed, self._evidence(i, k, C, R, S, cost, c0, feas)))
+                decisions.append(
+                    Decision(
+                        tpl.id,
+                        None,
+                        tpl.t,
+                        float(c0[i]),
+                        float(conf[i]),
+                        0.0,
+                        stage,
+                        changed,
+                        b,
+                        self.clock_needed,
+                        self._evidence(i, k, C, R, S, cost, c0, feas),
+                    )
+                )
             p_matched += 1.0 - float(p_none[i])
             n_cover += float(cover[i])
             others = feas[i].copy()
             if k >= 0:
                 others[k] = False
             diff.append((i, others))
-            self.model.grey_map.add_template(tpl.extras.get("quantiles"), [
-                C[j].extras["quantiles"] for j in np.flatnonzero(feas[i]) if "quantiles" in C[j].extras])
+            self.model.grey_map.add_template(
+                tpl.extras.get("quantiles"),
+                [C[j].extras["quantiles"] for j in np.flatnonzero(feas[i]) if "quantiles" in C[j].extras],
+            )
             del self.templates[tpl.id]
             self._rows.pop(tpl.id, None)
         if decisions:
             dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, D))
             dx = {f: np.concatenate([X[f][i][o] for i, o in diff]) for f in EXTRA_FEATURES}
             # pi = matched / covered; a partner found where coverage said unlikely still counts whole
-            self.model.learn({k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx},
-                             max(n_cover, p_matched), p_matched)
+            self.model.learn(
+                {k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, max(n_cover, p_matched), p_matched
+            )
         self._expire(b)
         self.last_step = b
         self.stats["steps"] += 1
         return decisions
-
 
     def _expire(self, b: float) -> None:
         """Drop candidates no template after boundary ``b`` can reach (older than b - t_max)."""
         for cid in [c.id for c in self.candidates.values() if c.t < b - self.limits.t_max - GATE_TOLERANCE_S]:
             del self.candidates[cid]
             self.taken.discard(cid)
-

@@ -158,12 +158,15 @@ def raw_profiles(grey: np.ndarray) -> dict[str, np.ndarray]:
     flat = g.ravel()
     diagonal = _bin_means(diag, cd, flat, m)
     antidiagonal = _bin_means(anti, ca, flat, m)
-    return {"vertical": vertical.astype(np.float64), "horizontal": horizontal.astype(np.float64),
-            "diagonal": diagonal, "antidiagonal": antidiagonal}
+    return {
+        "vertical": vertical.astype(np.float64),
+        "horizontal": horizontal.astype(np.float64),
+        "diagonal": diagonal,
+        "antidiagonal": antidiagonal,
+    }
 
 
-def compute_signatures(image: np.ndarray, length: int = DEFAULT_LENGTH,
-                       interpolation: str = "nearest") -> np.ndarray:
+def compute_signatures(image: np.ndarray, length: int = DEFAULT_LENGTH, interpolation: str = "nearest") -> np.ndarray:
     """Signatures of one crop as an array (4, length) in DIRECTIONS order (float32)."""
     length = check_length(length)
     prof = raw_profiles(image)
@@ -206,6 +209,7 @@ def part_offsets(n: int, p: int) -> tuple[int, int, int]:
 
 # --- matching ---------------------------------------------------------------------------
 
+
 def _znorm(x: np.ndarray) -> np.ndarray:
     """Subtract the mean and divide by the norm along the last axis (flat vectors -> 0)."""
     x = x - x.mean(axis=-1, keepdims=True)
@@ -239,8 +243,13 @@ def _candidate_windows(C: np.ndarray, P: int) -> np.ndarray:
     return out
 
 
-def correlation_matrix(templates: np.ndarray, candidates: np.ndarray, part: int | None = None,
-                       pairs: np.ndarray | None = None, chunk: int = 512) -> np.ndarray:
+def correlation_matrix(
+    templates: np.ndarray,
+    candidates: np.ndarray,
+    part: int | None = None,
+    pairs: np.ndarray | None = None,
+    chunk: int = 512,
+) -> np.ndarray:
     """Per-direction scores of all pairs: templates (T, D, N), candidates (C, D, N) -> (T, C, D).
 
     Score of direction d = max over the 3 template parts and every shift s in [0, N - P] of the
@@ -267,11 +276,15 @@ def correlation_matrix(templates: np.ndarray, candidates: np.ndarray, part: int 
     P = part_length_for(N, part)
     S = N - P + 1
     if nC * D * S * P > MAX_WINDOW_VALUES:
-        raise InputError(f"{nC} candidates with signatures of length {N} are too many for one call "
-                         f"(at most {MAX_WINDOW_VALUES // (D * S * P)} at this length)")
+        raise InputError(
+            f"{nC} candidates with signatures of length {N} are too many for one call "
+            f"(at most {MAX_WINDOW_VALUES // (D * S * P)} at this length)"
+        )
     # Bound the product matrix (rows of 3 parts x every shift of every candidate) to ~120 MB.
     chunk = max(1, min(chunk, int(PRODUCT_VALUES // (3 * S * nC))))
-    parts = _znorm(np.stack([T[:, :, o:o + P] for o in part_offsets(N, P)], axis=2)).astype(np.float32)  # (T, D, 3, P)
+    parts = _znorm(np.stack([T[:, :, o : o + P] for o in part_offsets(N, P)], axis=2)).astype(
+        np.float32
+    )  # (T, D, 3, P)
     B = _candidate_windows(C, P)  # (D, S, C, P)
     if pairs is None:
         blocks = [(np.arange(r0, min(nT, r0 + chunk)), None) for r0 in range(0, nT, chunk)]
@@ -285,7 +298,7 @@ def correlation_matrix(templates: np.ndarray, candidates: np.ndarray, part: int 
         order = [i for i in np.argsort(centre, kind="stable") if centre[i] >= 0]
         blocks = []
         for b0 in range(0, len(order), 16):
-            rows = np.array(order[b0:b0 + 16])
+            rows = np.array(order[b0 : b0 + 16])
             blocks.append((rows, np.flatnonzero(want[rows].any(axis=0))))
     with single_thread_blas() if (pairs is not None or nT * nC <= 20000) else contextlib.nullcontext():
         _fill_blocks(out, parts, B, blocks, nC, S, P, D)
@@ -322,9 +335,9 @@ def correlations_reference(template: np.ndarray, candidate: np.ndarray, part: in
     for d in range(D):
         best = -np.inf
         for o in part_offsets(N, P):
-            a = t[d, o:o + P]
+            a = t[d, o : o + P]
             for s in range(N - P + 1):
-                b = c[d, s:s + P]
+                b = c[d, s : s + P]
                 da, db = a - a.mean(), b - b.mean()
                 den = np.sqrt((da * da).sum() * (db * db).sum())
                 r = (da * db).sum() / den if den > 1e-12 else 0.0
@@ -353,11 +366,16 @@ def vehicle_scores(per_direction: np.ndarray) -> PairScores:
     return PairScores(r, np.sqrt((r * r).sum(axis=-1)), (r < 0).any(axis=-1))
 
 
-def match_vehicles(templates: np.ndarray, candidates: np.ndarray, directions: int = 4,
-                   part: int | None = None, pairs: np.ndarray | None = None) -> PairScores:
+def match_vehicles(
+    templates: np.ndarray,
+    candidates: np.ndarray,
+    directions: int = 4,
+    part: int | None = None,
+    pairs: np.ndarray | None = None,
+) -> PairScores:
     """Vehicle scores using the first ``directions`` signatures (2 or 4); all pairs, or only
     those ``pairs`` marks (the others are NaN)."""
     dirs = directions_for(directions)
-    T = np.asarray(templates)[:, :len(dirs)]
-    C = np.asarray(candidates)[:, :len(dirs)]
+    T = np.asarray(templates)[:, : len(dirs)]
+    C = np.asarray(candidates)[:, : len(dirs)]
     return vehicle_scores(correlation_matrix(T, C, part, pairs=pairs))

@@ -33,10 +33,15 @@ def stored_time(state: dict, key: str, default: float | None) -> float | None:
     v = state.get(key, default)
     if v is None or v == UNSET or (key != "last_step" and v == -math.inf):
         return v
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
-            math.isfinite(v) and abs(v) <= MAX_ABS_TIME_S + 60.0):
-        raise InputError(f"the stored state of this camera pair is corrupt ({key} = {v!r} lies outside "
-                         f"+-{MAX_ABS_TIME_S:g} s); recreate the tunnel")
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or not (math.isfinite(v) and abs(v) <= MAX_ABS_TIME_S + 60.0)
+    ):
+        raise InputError(
+            f"the stored state of this camera pair is corrupt ({key} = {v!r} lies outside "
+            f"+-{MAX_ABS_TIME_S:g} s); recreate the tunnel"
+        )
     return float(v)
 
 

@@ -170,36 +170,53 @@ class Fit(TemplateById):
             "spectrum": self.spectrum,
             "bbox": [int(v) for v in self.bbox],
             # "views": the template views' time, present when they were made (part of "total").
-            "timings_ms": {k: float(self.timings_ms.get(k, 0.0))
-                           for k in ("model_selection", "pose", "albedo", "lighting", "views", "total")
-                           if k != "views" or k in self.timings_ms},
-            "template_views": {t: {"pose": v.pose.to_dict(), "chamfer_px": v.chamfer_px,
-                                   "confidence": None if v.confidence is None else float(v.confidence)}
-                               for t, v in self.template_views.items()},
+            "timings_ms": {
+                k: float(self.timings_ms.get(k, 0.0))
+                for k in ("model_selection", "pose", "albedo", "lighting", "views", "total")
+                if k != "views" or k in self.timings_ms
+            },
+            "template_views": {
+                t: {
+                    "pose": v.pose.to_dict(),
+                    "chamfer_px": v.chamfer_px,
+                    "confidence": None if v.confidence is None else float(v.confidence),
+                }
+                for t, v in self.template_views.items()
+            },
         }
 
     def dumps(self) -> bytes:
         """Compressed npz bytes holding the whole fit (``Fit.loads`` reverses it)."""
         meta = self.to_json()
-        meta.update({
-            "width": self.intrinsics.width, "height": self.intrinsics.height,
-            "crop_intrinsics": {**self.crop_intrinsics.to_dict(), "width": self.crop_intrinsics.width,
-                                "height": self.crop_intrinsics.height},
-            "crop_box": [int(v) for v in self.crop_box],
-            "light_dir": [float(v) for v in self.light_dir],
-            "inlier_fraction": float(self.inlier_fraction),
-            "evidence": {k: (float(v) if math.isfinite(v) else None) for k, v in self.evidence.items()},
-            "timings_ms_all": {k: float(v) for k, v in self.timings_ms.items()},
-            "search_box": None if self.search_box is None else [float(v) for v in self.search_box],
-            "format": 1,
-        })
+        meta.update(
+            {
+                "width": self.intrinsics.width,
+                "height": self.intrinsics.height,
+                "crop_intrinsics": {
+                    **self.crop_intrinsics.to_dict(),
+                    "width": self.crop_intrinsics.width,
+                    "height": self.crop_intrinsics.height,
+                },
+                "crop_box": [int(v) for v in self.crop_box],
+                "light_dir": [float(v) for v in self.light_dir],
+                "inlier_fraction": float(self.inlier_fraction),
+                "evidence": {k: (float(v) if math.isfinite(v) else None) for k, v in self.evidence.items()},
+                "timings_ms_all": {k: float(v) for k, v in self.timings_ms.items()},
+                "search_box": None if self.search_box is None else [float(v) for v in self.search_box],
+                "format": 1,
+            }
+        )
         # Each template view is a whole fit of its own, stored as its dumps() bytes.
         views = {f"view:{t}": np.frombuffer(v.dumps(), dtype=np.uint8) for t, v in self.template_views.items()}
         buf = io.BytesIO()
         np.savez_compressed(
-            buf, **views, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),  # type: ignore[arg-type]
-            albedo_map=self.albedo_map.astype(np.float32), albedo_count=self.albedo_count.astype(np.int32),
-            raw_texels=self.raw_texels.astype(np.float32), raw_count=self.raw_count.astype(np.int32),
+            buf,
+            **views,  # type: ignore[arg-type]
+            meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+            albedo_map=self.albedo_map.astype(np.float32),
+            albedo_count=self.albedo_count.astype(np.int32),
+            raw_texels=self.raw_texels.astype(np.float32),
+            raw_count=self.raw_count.astype(np.int32),
             match_albedo=self.comparable_albedo().astype(np.float32),
             mean_colour=np.asarray(self.mean_colour, np.float64),
             # 16-bit keeps [0, 1] to 1.5e-5, well under 8-bit input quantisation.
@@ -224,22 +241,32 @@ class Fit(TemplateById):
             elif height_scale_of(template) != h:
                 raise InputError(f"the template given is stretched {height_scale_of(template)}x, the stored fit {h}x")
         return cls(
-            model=meta["model"], model_scores=dict(meta["model_scores"]),
+            model=meta["model"],
+            model_scores=dict(meta["model_scores"]),
             pose=Pose(np.array(meta["pose"]["R"]), np.array(meta["pose"]["t"])),
             intrinsics=Intrinsics(ki["fx"], ki["fy"], ki["cx"], ki["cy"], W, H),
-            chamfer_px=meta["chamfer_px"], albedo=np.array(meta["albedo"], np.float64),
-            sh=np.array(meta["sh"], np.float64), spectrum=meta["spectrum"], bbox=tuple(meta["bbox"]),
+            chamfer_px=meta["chamfer_px"],
+            albedo=np.array(meta["albedo"], np.float64),
+            sh=np.array(meta["sh"], np.float64),
+            spectrum=meta["spectrum"],
+            bbox=tuple(meta["bbox"]),
             timings_ms=dict(meta.get("timings_ms_all", meta["timings_ms"])),
-            albedo_map=z["albedo_map"], albedo_count=z["albedo_count"],
-            raw_texels=z["raw_texels"], raw_count=z["raw_count"], mean_colour=z["mean_colour"],
+            albedo_map=z["albedo_map"],
+            albedo_count=z["albedo_count"],
+            raw_texels=z["raw_texels"],
+            raw_count=z["raw_count"],
+            mean_colour=z["mean_colour"],
             crop=z["crop"].astype(np.float32) / 65535.0,
             crop_intrinsics=Intrinsics(ci["fx"], ci["fy"], ci["cx"], ci["cy"], int(ci["width"]), int(ci["height"])),
-            crop_box=tuple(meta["crop_box"]), light_dir=np.array(meta["light_dir"]),
+            crop_box=tuple(meta["crop_box"]),
+            light_dir=np.array(meta["light_dir"]),
             inlier_fraction=float(meta["inlier_fraction"]),
-            confidence=meta.get("confidence"), candidates=list(meta.get("candidates", [])),
+            confidence=meta.get("confidence"),
+            candidates=list(meta.get("candidates", [])),
             evidence={k: (math.inf if v is None else v) for k, v in meta.get("evidence", {}).items()},
             # Fits stored before the regularised map existed rebuild it on first use.
-            match_albedo=z["match_albedo"] if "match_albedo" in z.files else None, _template=template,
+            match_albedo=z["match_albedo"] if "match_albedo" in z.files else None,
+            _template=template,
             search_box=None if meta.get("search_box") is None else tuple(meta["search_box"]),
             template_views={f[5:]: cls.loads(bytes(z[f])) for f in z.files if f.startswith("view:")},
             height_scale=h,
@@ -295,8 +322,15 @@ def _chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) 
     return float(score_pose(img, template, pose, K).plain)
 
 
-def fit_image(image: np.ndarray, spectrum: str = "visible", bbox=None, intrinsics=None,
-              model=None, pose=None, adapted_shape: bool = False) -> Fit:
+def fit_image(
+    image: np.ndarray,
+    spectrum: str = "visible",
+    bbox=None,
+    intrinsics=None,
+    model=None,
+    pose=None,
+    adapted_shape: bool = False,
+) -> Fit:
     """Fit one vehicle image (engine.core.imageio float (H, W, C)); see the module docstring.
 
     ``model``: template id (or a Template); ``pose``: Pose, dict or JSON text. Both given:
@@ -327,8 +361,9 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
         template_list = None if model is None else [resolve_template(model)]
         from engine.pose.search import PoseSearchSettings, recover_pose
 
-        est = recover_pose(img, K, bbox=user_box, templates=template_list,
-                           settings=PoseSearchSettings(adapted_shape=adapted_shape))
+        est = recover_pose(
+            img, K, bbox=user_box, templates=template_list, settings=PoseSearchSettings(adapted_shape=adapted_shape)
+        )
         # The winner's template: stretched when its adapted shape won (engine.templates.shape).
         template = est.template or resolve_template(model if model is not None else est.model)
         the_pose, chamfer_px, scores = est.pose, est.chamfer_px, dict(est.model_scores)
@@ -339,8 +374,9 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
         evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}
         found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
         candidates = list(est.details.get("candidates", []))
-        search_box = user_box or (tuple(float(v) for v in est.details["rough_box"])
-                                  if "rough_box" in est.details else found_box)
+        search_box = user_box or (
+            tuple(float(v) for v in est.details["rough_box"]) if "rough_box" in est.details else found_box
+        )
     else:
         template = resolve_template(model)
         the_pose = _pose_of(pose)
@@ -353,8 +389,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
     wv = work_view(img, K, template, the_pose, box)
 
     t1 = time.perf_counter()
-    est_a, vals, basis, _ = estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure,
-                                                          up=the_pose.R[:, 2])
+    est_a, vals, basis, _ = estimate_albedo_from_render(wv.image, wv.gbuf, wv.basis, wv.pure, up=the_pose.R[:, 2])
     t2 = time.perf_counter()
     sh = estimate_lighting(vals, basis, est_a.albedo, est_a.inliers, prior=est_a.prior_sh())
     t3 = time.perf_counter()
@@ -368,13 +403,32 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
     timings["lighting"] = 1e3 * (t3 - t2)
     timings["total"] = 1e3 * (time.perf_counter() - t0)
     fit = Fit(
-        model=template.id, model_scores=scores, pose=the_pose, intrinsics=K, chamfer_px=chamfer_px,
-        albedo=est_a.albedo, sh=sh, spectrum=spectrum, bbox=user_box or found_box or box,
-        timings_ms=timings, albedo_map=amap.values, albedo_count=amap.count,
-        raw_texels=raw.values, raw_count=raw.count, mean_colour=vals.mean(axis=0),
-        crop=crop, crop_intrinsics=Kc, crop_box=crop_box, light_dir=est_a.light_dir,
-        inlier_fraction=est_a.inlier_fraction, confidence=confidence, evidence=evidence, candidates=candidates,
-        search_box=search_box, _template=template, height_scale=height_scale_of(template),
+        model=template.id,
+        model_scores=scores,
+        pose=the_pose,
+        intrinsics=K,
+        chamfer_px=chamfer_px,
+        albedo=est_a.albedo,
+        sh=sh,
+        spectrum=spectrum,
+        bbox=user_box or found_box or box,
+        timings_ms=timings,
+        albedo_map=amap.values,
+        albedo_count=amap.count,
+        raw_texels=raw.values,
+        raw_count=raw.count,
+        mean_colour=vals.mean(axis=0),
+        crop=crop,
+        crop_intrinsics=Kc,
+        crop_box=crop_box,
+        light_dir=est_a.light_dir,
+        inlier_fraction=est_a.inlier_fraction,
+        confidence=confidence,
+        evidence=evidence,
+        candidates=candidates,
+        search_box=search_box,
+        _template=template,
+        height_scale=height_scale_of(template),
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

@@ -74,9 +74,16 @@ def rescaled(fit: Fit, k: float, width: int, height: int) -> Fit:
     K = Intrinsics(K.fx, K.fy, K.cx, K.cy, int(width), int(height))
     candidates = [{**c, "bbox": _box(c["bbox"], k, False)} if "bbox" in c else dict(c) for c in fit.candidates]
     views = {t: rescaled(v, k, width, height) for t, v in fit.template_views.items()}
-    out = replace(fit, intrinsics=K, bbox=_box(fit.bbox, k, True), crop_box=_box(fit.crop_box, k, True),
-                  candidates=candidates, template_views=views, _cache={},
-                  search_box=None if fit.search_box is None else tuple(_box(fit.search_box, k, False)))
+    out = replace(
+        fit,
+        intrinsics=K,
+        bbox=_box(fit.bbox, k, True),
+        crop_box=_box(fit.crop_box, k, True),
+        candidates=candidates,
+        template_views=views,
+        _cache={},
+        search_box=None if fit.search_box is None else tuple(_box(fit.search_box, k, False)),
+    )
     if "gbuf" in fit._cache:  # the crop's render does not depend on the frame
         out._cache["gbuf"] = fit._cache["gbuf"]
     return out

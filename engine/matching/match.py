@@ -88,8 +88,11 @@ class MatchResult:
         """The answer's template-view fields: ``own_template_nmd`` (null when not finite),
         ``template_views`` (both fits had them) and ``shared_weight``."""
         own = self.nmd if self.own_nmd is None else self.own_nmd
-        return {"own_template_nmd": float(own) if np.isfinite(own) else None,
-                "template_views": self.own_nmd is not None, "shared_weight": float(self.shared_weight)}
+        return {
+            "own_template_nmd": float(own) if np.isfinite(own) else None,
+            "template_views": self.own_nmd is not None,
+            "shared_weight": float(self.shared_weight),
+        }
 
 
 def _check(method: str) -> None:
@@ -215,8 +218,13 @@ def _check_weight(colour_weight: float) -> None:
         raise InputError(f"colour_weight must be a finite number >= 0, got {colour_weight!r}")
 
 
-def match_fits(reference: Fit, target: Fit, method: str = "full", compare: str = DEFAULT_COMPARE,
-               colour_weight: float = FULL_COLOUR_WEIGHT) -> MatchResult:
+def match_fits(
+    reference: Fit,
+    target: Fit,
+    method: str = "full",
+    compare: str = DEFAULT_COMPARE,
+    colour_weight: float = FULL_COLOUR_WEIGHT,
+) -> MatchResult:
     """Relight ``reference`` into ``target``'s view and compare (see module docstring);
     ``colour_weight`` only matters for "full" (0: the texel pattern alone).
 
@@ -252,8 +260,7 @@ def _match_own(reference: Fit, target: Fit, method: str, compare: str, colour_we
     return MatchResult(d, relit, rer, common, method)
 
 
-def target_sums(target: Fit, mesh: LabeledMesh, method: str = "full",
-                compare: str = DEFAULT_COMPARE) -> TriangleSums:
+def target_sums(target: Fit, mesh: LabeledMesh, method: str = "full", compare: str = DEFAULT_COMPARE) -> TriangleSums:
     """The target's per-triangle pixel sums for references on ``mesh`` (engine.photometry.relight.
     TriangleSums over the common pixels of ``method``; ``tris`` are triangles of ``mesh``).
     ``nmd_from_sums(target_sums(t, m), texels[:, sums.tris])`` is ``nmd_against_many``'s pattern
@@ -265,8 +272,13 @@ def target_sums(target: Fit, mesh: LabeledMesh, method: str = "full",
     return TriangleSums.build(np.nan_to_num(side), g, sh, _common(target, g, method, side))
 
 
-def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
-                     compare: str = DEFAULT_COMPARE, colour_weight: float = FULL_COLOUR_WEIGHT) -> np.ndarray:
+def nmd_against_many(
+    target: Fit,
+    references: list[Fit],
+    method: str = "full",
+    compare: str = DEFAULT_COMPARE,
+    colour_weight: float = FULL_COLOUR_WEIGHT,
+) -> np.ndarray:
     """NMD of every reference against one target, (R,) (inf where too little is shared);
     ``colour_weight`` as ``match_fits``.
 
@@ -291,8 +303,12 @@ def nmd_against_many(target: Fit, references: list[Fit], method: str = "full",
 def _shared_nmd_many(target: Fit, references: list, method: str, compare: str, colour_weight: float) -> np.ndarray:
     """Mean over the shared car templates of each reference's NMD against the target, view
     against view (all of one template at once: the target's view renders its mesh once)."""
-    per_t = [_nmd_own_many(target.template_views[t], [r.template_views[t] for r in references],
-                           method, compare, colour_weight) for t in SHARED_TEMPLATES]
+    per_t = [
+        _nmd_own_many(
+            target.template_views[t], [r.template_views[t] for r in references], method, compare, colour_weight
+        )
+        for t in SHARED_TEMPLATES
+    ]
     return mean_finite(np.stack(per_t))
 
 
@@ -320,8 +336,9 @@ def _nmd_own_many(target: Fit, references: list, method: str, compare: str, colo
         if len(sums.tris) == 0:
             continue
         if method in _UNIFORM:
-            a = np.stack([references[i].albedo if method == "uniform_albedo" else references[i].mean_colour
-                          for i in idx])
+            a = np.stack(
+                [references[i].albedo if method == "uniform_albedo" else references[i].mean_colour for i in idx]
+            )
             out[idx] = nmd_uniform_from_sums(sums, np.ones(len(sums.tris), bool), a)
         else:
             tx = np.stack([_texels_at(references[i], method, sums.tris) for i in idx])

@@ -78,8 +78,9 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
             # view is compared triangle for triangle with other images' views of its template,
             # and one height keeps each triangle on the same part of every vehicle. (Stretched
             # views, scratch run with boxes: apollo-dev 68.1 -> 65.2 %, cycles-dev 64.5 -> 66.1 %.)
-            views[t] = fit_image(img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t,
-                                 adapted_shape=False)
+            views[t] = fit_image(
+                img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t, adapted_shape=False
+            )
         except VmatchError:  # this template finds nothing there: the image compares under its own
             continue
     return views
@@ -114,8 +115,11 @@ def template_margin(fit) -> float:
     >>> round(template_margin(type("F", (), {"model_scores": {"sedan": 2.0, "suv": 2.2, "truck": 3.0}})()), 4)
     0.0953
     """
-    v = sorted(float(x) for x in (getattr(fit, "model_scores", None) or {}).values()
-               if x is not None and math.isfinite(float(x)) and float(x) > 0)
+    v = sorted(
+        float(x)
+        for x in (getattr(fit, "model_scores", None) or {}).values()
+        if x is not None and math.isfinite(float(x)) and float(x) > 0
+    )
     return math.log(v[1] / v[0]) if len(v) >= 2 else math.inf
 
 

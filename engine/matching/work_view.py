@@ -72,8 +72,9 @@ def projected_box(template: Template, pose: Pose, K: Intrinsics) -> tuple[int, i
     return (x0, y0, x1 - x0, y1 - y0)
 
 
-def work_crop(image: np.ndarray, K: Intrinsics, box: tuple[int, int, int, int],
-              long_side: int = WORK_LONG_SIDE) -> tuple[np.ndarray, Intrinsics, tuple[int, int, int, int]]:
+def work_crop(
+    image: np.ndarray, K: Intrinsics, box: tuple[int, int, int, int], long_side: int = WORK_LONG_SIDE
+) -> tuple[np.ndarray, Intrinsics, tuple[int, int, int, int]]:
     """Crop ``box`` plus a margin and resize it so its long side is ``long_side`` px.
 
     Returns (crop (h, w, C) float32, its intrinsics, the crop box in the image). Pixel
@@ -121,12 +122,18 @@ class WorkView:
     pure: np.ndarray | None = None
 
 
-def work_view(image: np.ndarray, K: Intrinsics, template: Template, pose: Pose,
-              box: tuple[int, int, int, int], max_side: int = FIT_MAX_SIDE) -> WorkView:
+def work_view(
+    image: np.ndarray,
+    K: Intrinsics,
+    template: Template,
+    pose: Pose,
+    box: tuple[int, int, int, int],
+    max_side: int = FIT_MAX_SIDE,
+) -> WorkView:
     """The fit's WorkView of ``template`` at ``pose`` around ``box`` (see WorkView)."""
     x0, y0, cw, ch = crop_region(image.shape, box)
     Kn = K.cropped(x0, y0, cw, ch)
-    sub = np.ascontiguousarray(image[y0:y0 + ch, x0:x0 + cw])
+    sub = np.ascontiguousarray(image[y0 : y0 + ch, x0 : x0 + cw])
     r = get_renderer()
     if max(cw, ch) <= max_side:
         return WorkView(sub, Kn, r.render(template.render, pose, Kn))
@@ -140,8 +147,10 @@ def work_view(image: np.ndarray, K: Intrinsics, template: Template, pose: Pose,
         a = np.asarray(a, dtype=np.float32)
         a = a if a.ndim == 3 else a[..., None]
         # cv2's area resize takes at most 4 channels at a time.
-        chunks = [cv2.resize(np.ascontiguousarray(a[..., i:i + 4]), (nw, nh), interpolation=cv2.INTER_AREA)
-                  for i in range(0, a.shape[2], 4)]
+        chunks = [
+            cv2.resize(np.ascontiguousarray(a[..., i : i + 4]), (nw, nh), interpolation=cv2.INTER_AREA)
+            for i in range(0, a.shape[2], 4)
+        ]
         return np.concatenate([c if c.ndim == 3 else c[..., None] for c in chunks], axis=2)
 
     Y = sh_basis(gn.normals).astype(np.float32) * gn.mask[..., None]

@@ -8,5 +8,15 @@ from .lighting import estimate_lighting
 from .reflectance import AlbedoEstimate, AlbedoSettings, estimate_albedo, estimate_albedo_from_render
 from .relight import nmd, relight_texels
 
-__all__ = ["TexelMap", "estimate_albedo_map", "regularised_albedo", "estimate_lighting", "AlbedoEstimate",
-           "AlbedoSettings", "estimate_albedo", "estimate_albedo_from_render", "nmd", "relight_texels"]
+__all__ = [
+    "TexelMap",
+    "estimate_albedo_map",
+    "regularised_albedo",
+    "estimate_lighting",
+    "AlbedoEstimate",
+    "AlbedoSettings",
+    "estimate_albedo",
+    "estimate_albedo_from_render",
+    "nmd",
+    "relight_texels",
+]

@@ -76,8 +76,13 @@ def group_median(keys: np.ndarray, values: np.ndarray, n_groups: int) -> tuple[n
     return out, count
 
 
-def lit_pixels(gbuf: RenderOutput, sh: np.ndarray, floor_fraction: float = 0.2,
-               basis: np.ndarray | None = None, valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def lit_pixels(
+    gbuf: RenderOutput,
+    sh: np.ndarray,
+    floor_fraction: float = 0.2,
+    basis: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Flat indices (M,) of vehicle pixels whose shading (every channel) is above the floor,
     and their shading (M, C). ``basis`` (H*W, 9) replaces the basis of ``gbuf.normals``
     (area-averaged basis images of a finer render); ``valid`` (H, W) restricts the pixels."""
@@ -94,9 +99,15 @@ def lit_pixels(gbuf: RenderOutput, sh: np.ndarray, floor_fraction: float = 0.2,
     return idx[ok], S[ok]
 
 
-def estimate_albedo_map(image: np.ndarray, gbuf: RenderOutput, sh: np.ndarray, n_triangles: int,
-                        floor_fraction: float = 0.2, basis: np.ndarray | None = None,
-                        valid: np.ndarray | None = None) -> TexelMap:
+def estimate_albedo_map(
+    image: np.ndarray,
+    gbuf: RenderOutput,
+    sh: np.ndarray,
+    n_triangles: int,
+    floor_fraction: float = 0.2,
+    basis: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+) -> TexelMap:
     """Per-triangle albedo (F, C) of the mesh ``gbuf`` was rendered from (``basis`` and
     ``valid`` as in ``lit_pixels``)."""
     img = np.asarray(image, dtype=np.float64)
@@ -176,8 +187,7 @@ def face_adjacency(mesh: LabeledMesh):
     F = mesh.n_triangles
     vid = np.unique(np.round(mesh.vertices, 5), axis=0, return_inverse=True)[1].reshape(-1)
     fv = vid[mesh.faces]
-    inc = sp.csr_matrix((np.ones(3 * F), (np.repeat(np.arange(F), 3), fv.reshape(-1))),
-                        shape=(F, int(fv.max()) + 1))
+    inc = sp.csr_matrix((np.ones(3 * F), (np.repeat(np.arange(F), 3), fv.reshape(-1))), shape=(F, int(fv.max()) + 1))
     A = (inc @ inc.T).tocoo()
     keep = (A.row != A.col) & (mesh.face_parts[A.row] == mesh.face_parts[A.col])
     return sp.csr_matrix((np.ones(int(keep.sum())), (A.row[keep], A.col[keep])), shape=(F, F))
@@ -209,8 +219,13 @@ def cached_mirror_map(mesh: LabeledMesh) -> np.ndarray:
     return hit[1]
 
 
-def regularised_albedo(tm: TexelMap, mesh: LabeledMesh, body_albedo: np.ndarray | None = None,
-                       rings: int = SMOOTH_RINGS, prior: float = PATTERN_PRIOR) -> np.ndarray:
+def regularised_albedo(
+    tm: TexelMap,
+    mesh: LabeledMesh,
+    body_albedo: np.ndarray | None = None,
+    rings: int = SMOOTH_RINGS,
+    prior: float = PATTERN_PRIOR,
+) -> np.ndarray:
     """The albedo map made comparable across views (F, C) float32, NaN only on a part no pixel saw.
 
     1. Unseen texels take their left-right mirror texel (``fill_mirrored``).

@@ -90,8 +90,14 @@ def _dir_from_angles(p: np.ndarray) -> np.ndarray:
 _GRID = fibonacci_sphere(64)
 
 
-def grid_start(B: np.ndarray, I: np.ndarray, keep_frac: float = 0.5, c_steps: int = 2,
-                up: np.ndarray | None = None, min_up: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def grid_start(
+    B: np.ndarray,
+    I: np.ndarray,
+    keep_frac: float = 0.5,
+    c_steps: int = 2,
+    up: np.ndarray | None = None,
+    min_up: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-trimmed-squares start over a sphere of directions: for each grid direction fit
     (u, v) on the ``keep_frac`` best-fitting pixels (a few concentration steps), score the
     mean squared residual of those pixels, and return the best direction with its (u, v).
@@ -165,17 +171,24 @@ class _Compressed:
         lw = light_weights(d)
         u, v = rank1_from_sums(self.S1, float(self.bw @ lw), float(lw @ self.BB @ lw), self.q0, lw @ self.BI)
         beta = np.concatenate([u[None], lw[:, None] * v[None]], axis=0)  # (10, C)
-        return np.concatenate([(self.z - self.R @ beta).ravel(),
-                               _penalty_of(u, v, self.n, self.mean_c, d, up, min_up)])
+        return np.concatenate([(self.z - self.R @ beta).ravel(), _penalty_of(u, v, self.n, self.mean_c, d, up, min_up)])
 
 
 def _angles(s: np.ndarray) -> np.ndarray:
     return np.array([np.arccos(np.clip(s[2], -1, 1)), np.arctan2(s[1], s[0])])
 
 
-def robust_refine(B: np.ndarray, I: np.ndarray, s: np.ndarray, u: np.ndarray, v: np.ndarray,
-                   scale: np.ndarray, n_iter: int = 5, up: np.ndarray | None = None,
-                   min_up: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def robust_refine(
+    B: np.ndarray,
+    I: np.ndarray,
+    s: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    scale: np.ndarray,
+    n_iter: int = 5,
+    up: np.ndarray | None = None,
+    min_up: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cauchy M-estimate of (s, u, v) by iteratively reweighted least squares from a start:
     gross outliers get almost no weight, so the direction settles on the majority of the
     body before the trimming rounds."""
@@ -186,15 +199,17 @@ def robust_refine(B: np.ndarray, I: np.ndarray, s: np.ndarray, u: np.ndarray, v:
         r = (I - u[None] - (B @ light_weights(s))[:, None] * v[None]) / (2.0 * sc[None])
         w = 1.0 / (1.0 + (r * r).sum(1))
         comp = _Compressed(B, I, w)
-        p = least_squares(comp.residual, _angles(s), args=(up, min_up), method="lm",
-                          xtol=1e-8, ftol=1e-8, max_nfev=60).x
+        p = least_squares(
+            comp.residual, _angles(s), args=(up, min_up), method="lm", xtol=1e-8, ftol=1e-8, max_nfev=60
+        ).x
         s = _dir_from_angles(p)
         u, v = linear_fit(B @ light_weights(s), I, w)
     return s, u, v
 
 
-def fit_direction(B: np.ndarray, I: np.ndarray, starts: list[np.ndarray], up: np.ndarray | None = None,
-                   min_up: float = 0.0) -> np.ndarray:
+def fit_direction(
+    B: np.ndarray, I: np.ndarray, starts: list[np.ndarray], up: np.ndarray | None = None, min_up: float = 0.0
+) -> np.ndarray:
     """Direction s minimising the variable-projection residual of ``linear_fit``."""
     from scipy.optimize import least_squares
 
@@ -202,8 +217,7 @@ def fit_direction(B: np.ndarray, I: np.ndarray, starts: list[np.ndarray], up: np
     best = None
     for s in starts:
         s = s / max(np.linalg.norm(s), 1e-12)
-        r = least_squares(comp.residual, _angles(s), args=(up, min_up), method="lm",
-                          xtol=1e-9, ftol=1e-9, max_nfev=100)
+        r = least_squares(comp.residual, _angles(s), args=(up, min_up), method="lm", xtol=1e-9, ftol=1e-9, max_nfev=100)
         if best is None or r.cost < best.cost:
             best = r
     return _dir_from_angles(best.x)

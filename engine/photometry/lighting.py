@@ -69,8 +69,14 @@ def light_part(sh: np.ndarray) -> np.ndarray:
 _SPHERE = fibonacci_sphere(200)
 
 
-def estimate_lighting(values: np.ndarray, normals: np.ndarray, albedo, inliers: np.ndarray | None = None,
-                      ridge: float = 1e-6, prior: np.ndarray | None = None) -> np.ndarray:
+def estimate_lighting(
+    values: np.ndarray,
+    normals: np.ndarray,
+    albedo,
+    inliers: np.ndarray | None = None,
+    ridge: float = 1e-6,
+    prior: np.ndarray | None = None,
+) -> np.ndarray:
     """Eq. 1.6 per channel: values (M, C), normals (M, 3) or their basis (M, 9), albedo (C,)
     -> sh (C, 9).
 
@@ -104,8 +110,9 @@ def estimate_lighting(values: np.ndarray, normals: np.ndarray, albedo, inliers: 
         fixed = l0[c]
         for k in range(1, 7):  # ridge 1e-5 .. 10 of the design's energy per coefficient
             mu = 10.0 ** (k - 6) * np.trace(A) / N_SH
-            cand = np.linalg.solve(rho[c] ** 2 * A + mu * rho[c] ** 2 * np.eye(N_SH),
-                                   rho[c] * YtI[:, c] + mu * rho[c] ** 2 * l0[c])
+            cand = np.linalg.solve(
+                rho[c] ** 2 * A + mu * rho[c] ** 2 * np.eye(N_SH), rho[c] * YtI[:, c] + mu * rho[c] ** 2 * l0[c]
+            )
             if plausible(cand):
                 fixed = cand
                 break

@@ -23,8 +23,7 @@ from engine.core.mesh import PART_BODY
 
 LIT_QUANTILES = (50.0, 90.0)  # brightness band of the body texels that stand for the paint
 MAX_WHITE_BALANCE = 1.25  # a channel's light is never taken as more than 25 % off the mean
-_M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750],
-               [0.0193339, 0.1191920, 0.9503041]])
+_M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]])
 _WHITE = np.array([0.95047, 1.0, 1.08883])
 
 

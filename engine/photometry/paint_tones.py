@@ -12,8 +12,14 @@ import numpy as np
 from .light_model import MIN_BODY_PIXELS
 
 
-def dominant_tone(I: np.ndarray, min_frac: float = 0.1, min_sep: float = 0.1,
-                  max_dark_ratio: float = 0.25, clear_sep: float = 0.45, max_samples: int = 1500) -> np.ndarray:
+def dominant_tone(
+    I: np.ndarray,
+    min_frac: float = 0.1,
+    min_sep: float = 0.1,
+    max_dark_ratio: float = 0.25,
+    clear_sep: float = 0.45,
+    max_samples: int = 1500,
+) -> np.ndarray:
     """(M,) bool: the samples of the body's dominant paint when it shows two hues, else all.
 
     Chromaticity ``I_c / sum I`` does not depend on the shading (one light colour for all
@@ -83,8 +89,9 @@ def dominant_tone(I: np.ndarray, min_frac: float = 0.1, min_sep: float = 0.1,
     return dom & (tot >= (sure if (dom & (tot >= sure)).sum() >= 0.3 * dom.sum() else lo))
 
 
-def bright_cluster(I: np.ndarray, pred: np.ndarray, min_frac: float = 0.15,
-                    min_ratio: float = 1.5) -> np.ndarray | None:
+def bright_cluster(
+    I: np.ndarray, pred: np.ndarray, min_frac: float = 0.15, min_ratio: float = 1.5
+) -> np.ndarray | None:
     """The samples of the brighter mode when the image-to-model ratio is bimodal, else None.
 
     A cast shadow over ~half the body (or a second tone of one hue) leaves a blended fit

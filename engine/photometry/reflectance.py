@@ -147,8 +147,9 @@ def interior_mask(gbuf: RenderOutput, part: int | None = PART_BODY, margin_px: i
     return m & ~e
 
 
-def body_samples(image: np.ndarray, gbuf: RenderOutput, basis: np.ndarray | None = None,
-                 valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def body_samples(
+    image: np.ndarray, gbuf: RenderOutput, basis: np.ndarray | None = None, valid: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Values (M, C), harmonic basis rows (M, 9) and flat pixel indices (M,) of the visible
     body pixels off edges and not clipped (any channel >= 0.995 is dropped).
 
@@ -181,8 +182,14 @@ def as_basis(normals_or_basis: np.ndarray) -> np.ndarray:
     return a if a.shape[-1] == 9 else sh_basis(a.reshape(-1, 3))
 
 
-def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, up: np.ndarray | None = None,
-                    settings: AlbedoSettings = DEFAULT_ALBEDO, up_hard: bool = False) -> AlbedoEstimate:
+def estimate_albedo(
+    values: np.ndarray,
+    normals: np.ndarray,
+    *,
+    up: np.ndarray | None = None,
+    settings: AlbedoSettings = DEFAULT_ALBEDO,
+    up_hard: bool = False,
+) -> AlbedoEstimate:
     """Robust uniform albedo from body samples: values (M, C) and unit normals (M, 3) or
     their harmonic basis (M, 9), tuned by ``settings`` (``AlbedoSettings``). The direction
     search uses at most ``max_search_pixels`` (a fixed-seed subset; the linear fits use every
@@ -211,8 +218,10 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, up: np.ndarray |
     B = as_basis(normals)
     M, C = I.shape
     if M < MIN_BODY_PIXELS:
-        raise InputError(f"only {M} vehicle body pixels are visible; at least {MIN_BODY_PIXELS} are needed "
-                         "to estimate albedo (is the vehicle inside the image?)")
+        raise InputError(
+            f"only {M} vehicle body pixels are visible; at least {MIN_BODY_PIXELS} are needed "
+            "to estimate albedo (is the vehicle inside the image?)"
+        )
     if up is not None and not up_hard:
         # Prefer a light above the horizon only where the data hardly tell: fit freely, and
         # refit with the light held above only when the free one comes from below.
@@ -222,8 +231,10 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, up: np.ndarray |
         if free.light_dir @ u_ >= min_up:
             return free
         held = estimate_albedo(I, B, up=u_, settings=settings, up_hard=True)
-        as_good = (held.inlier_fraction >= 0.85 * free.inlier_fraction
-                   and held.rms_residual <= 1.5 * free.rms_residual + 1.0 / 255.0)
+        as_good = (
+            held.inlier_fraction >= 0.85 * free.inlier_fraction
+            and held.rms_residual <= 1.5 * free.rms_residual + 1.0 / 255.0
+        )
         return held if as_good else free
     if settings.two_tone:
         tone = dominant_tone(I)
@@ -242,9 +253,8 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, up: np.ndarray |
     r0 = I[sub[:800]] - u[None] - (B[sub[:800]] @ light_weights(s))[:, None] * v[None]
     # Scale from the better-fitting half only: with two paint colours of similar extent the
     # MAD of all residuals would span both and let the refinement blend them.
-    half = (r0 ** 2).sum(1) <= np.median((r0 ** 2).sum(1))
-    s, u, v = robust_refine(B[sub[:800]], I[sub[:800]], s, u, v, robust_sigma(r0[half], I[sub]),
-                             up=up, min_up=min_up)
+    half = (r0**2).sum(1) <= np.median((r0**2).sum(1))
+    s, u, v = robust_refine(B[sub[:800]], I[sub[:800]], s, u, v, robust_sigma(r0[half], I[sub]), up=up, min_up=min_up)
     keep = np.ones(M, bool)
     for rnd in range(n_rounds + 1):
         if rnd > 0:
@@ -285,8 +295,14 @@ def estimate_albedo(values: np.ndarray, normals: np.ndarray, *, up: np.ndarray |
         u = np.where(low, 0.0, u)
     rho = np.maximum(v, 1e-4)  # rho_c (intensity 1)
     res = I[keep] - u[None] - g[keep][:, None] * v[None]
-    est = AlbedoEstimate(albedo=rho, light_dir=s, ambient=u / rho, inliers=keep,
-                         rho_s=rho[:, None] * s[None], rms_residual=float(np.sqrt((res ** 2).mean())))
+    est = AlbedoEstimate(
+        albedo=rho,
+        light_dir=s,
+        ambient=u / rho,
+        inliers=keep,
+        rho_s=rho[:, None] * s[None],
+        rms_residual=float(np.sqrt((res**2).mean())),
+    )
     if settings.bimodal:
         bright = bright_cluster(I, u[None] + g[:, None] * v[None])
         if bright is not None:
@@ -305,10 +321,15 @@ def _refit_subset(I: np.ndarray, B: np.ndarray, subset: np.ndarray, up, settings
     return est
 
 
-def estimate_albedo_from_render(image: np.ndarray, gbuf: RenderOutput, basis: np.ndarray | None = None,
-                                valid: np.ndarray | None = None, max_pixels: int = 10000, up: np.ndarray | None = None,
-                                settings: AlbedoSettings = DEFAULT_ALBEDO,
-                                ) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:
+def estimate_albedo_from_render(
+    image: np.ndarray,
+    gbuf: RenderOutput,
+    basis: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+    max_pixels: int = 10000,
+    up: np.ndarray | None = None,
+    settings: AlbedoSettings = DEFAULT_ALBEDO,
+) -> tuple[AlbedoEstimate, np.ndarray, np.ndarray, np.ndarray]:
     """``estimate_albedo`` over the body pixels of ``image`` seen through ``gbuf``.
 
     Returns (estimate, values, basis rows, flat pixel indices) so the lighting fit can reuse

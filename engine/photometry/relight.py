@@ -82,8 +82,7 @@ class TriangleSums:
     n: np.ndarray
 
     @classmethod
-    def build(cls, image: np.ndarray, gbuf: RenderOutput, sh: np.ndarray | None,
-              valid: np.ndarray) -> TriangleSums:
+    def build(cls, image: np.ndarray, gbuf: RenderOutput, sh: np.ndarray | None, valid: np.ndarray) -> TriangleSums:
         """``image`` (H, W, C) the target, ``gbuf`` the reference's template in the target's
         pose, ``sh`` the target's lighting (None: S = 1), ``valid`` (H, W) usable pixels."""
         img = np.asarray(image, dtype=np.float64)
@@ -101,7 +100,7 @@ class TriangleSums:
         J = len(tris)
         si = np.stack([np.bincount(inv, S[:, c] * I[:, c], J) for c in range(C)], 1)
         ss = np.stack([np.bincount(inv, S[:, c] ** 2, J) for c in range(C)], 1)
-        ii = np.bincount(inv, (I ** 2).sum(1), J)
+        ii = np.bincount(inv, (I**2).sum(1), J)
         n = np.bincount(inv, minlength=J).astype(np.float64)
         return cls(tris, si, ss, ii, n)
 

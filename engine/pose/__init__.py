@@ -15,5 +15,15 @@ from .scoring import score_pose
 from .search import PoseEstimate, PoseSearchSettings, recover_pose
 from .work_frame import WorkFrame, make_work_frame
 
-__all__ = ["ChamferScore", "LocatedBox", "PoseEstimate", "PoseSearchSettings", "WorkFrame", "draw_overlay",
-           "locate_vehicle", "make_work_frame", "recover_pose", "score_pose"]
+__all__ = [
+    "ChamferScore",
+    "LocatedBox",
+    "PoseEstimate",
+    "PoseSearchSettings",
+    "WorkFrame",
+    "draw_overlay",
+    "locate_vehicle",
+    "make_work_frame",
+    "recover_pose",
+    "score_pose",
+]

@@ -153,7 +153,7 @@ def appearance_terms(image: np.ndarray, template: Template, pose: Pose, K: Intri
     keep = r <= np.quantile(r, KEEP_FRACTION)
     coef = _sh_solve(B[keep], v[keep])
     r = np.sort(np.abs(B @ coef - v))[: max(1, int(KEEP_FRACTION * len(v)))]
-    res = float(np.sqrt(np.mean(r ** 2)) / max(v.mean(), 1e-3))
+    res = float(np.sqrt(np.mean(r**2)) / max(v.mean(), 1e-3))
     ratio = float(grey[win].mean() / max(v.mean(), 1e-3)) if win.sum() >= 10 else 1.0
     lamp = _lamp_term(img, g, body, template.search)
     return res, ratio, lamp

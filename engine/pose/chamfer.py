@@ -89,8 +89,9 @@ def fast_oriented_lookup(em: EdgeMap, uv: np.ndarray, bins: np.ndarray) -> np.nd
     return flat.take(idx)
 
 
-def model_to_image(em: EdgeMap, uv: np.ndarray, bins: np.ndarray | None = None,
-                   tau: float | None = DEFAULT_TAU) -> np.ndarray:
+def model_to_image(
+    em: EdgeMap, uv: np.ndarray, bins: np.ndarray | None = None, tau: float | None = DEFAULT_TAU
+) -> np.ndarray:
     """Mean model -> image distance of point sets uv (..., N, 2) -> (...).
 
     With ``bins`` the oriented distance transform is read, else the plain one; ``tau``
@@ -109,8 +110,13 @@ def model_to_image(em: EdgeMap, uv: np.ndarray, bins: np.ndarray | None = None,
     return d.mean(axis=-1)
 
 
-def image_to_model(em: EdgeMap, uv: np.ndarray, tau: float = DEFAULT_TAU, grow: float = 0.05,
-                   region: tuple[float, float, float, float] | None = None) -> tuple[float, int]:
+def image_to_model(
+    em: EdgeMap,
+    uv: np.ndarray,
+    tau: float = DEFAULT_TAU,
+    grow: float = 0.05,
+    region: tuple[float, float, float, float] | None = None,
+) -> tuple[float, int]:
     """Mean truncated distance from the image edges inside the model's box to the model.
 
     ``uv`` (N, 2) are the projected model edge points; the box is their extent grown by
@@ -146,8 +152,7 @@ def image_to_model(em: EdgeMap, uv: np.ndarray, tau: float = DEFAULT_TAU, grow: 
     return float(np.minimum(dt[sub], tau).mean()), n
 
 
-def score_points(em: EdgeMap, uv: np.ndarray, bins: np.ndarray, tau: float = DEFAULT_TAU,
-                 region=None) -> ChamferScore:
+def score_points(em: EdgeMap, uv: np.ndarray, bins: np.ndarray, tau: float = DEFAULT_TAU, region=None) -> ChamferScore:
     """Plain Eq. 1.1 and the robust distances of one projected point set (N, 2)."""
     plain = float(model_to_image(em, uv, None, None))
     m2i = float(model_to_image(em, uv, bins, tau))
@@ -155,8 +160,9 @@ def score_points(em: EdgeMap, uv: np.ndarray, bins: np.ndarray, tau: float = DEF
     return ChamferScore(plain, m2i, i2m, int(len(uv)), n_img)
 
 
-def draw_overlay(image: np.ndarray, template, pose: Pose, K: Intrinsics,
-                 color=(0.1, 1.0, 0.2), lod: str = "search") -> np.ndarray:
+def draw_overlay(
+    image: np.ndarray, template, pose: Pose, K: Intrinsics, color=(0.1, 1.0, 0.2), lod: str = "search"
+) -> np.ndarray:
     """The image with the template's visible edges for ``pose`` drawn over it (Hou et al.
     Fig. 1.5). ``image`` is an engine float image (H, W, C); returns a new RGB float image.
     ``template`` is an ``engine.core.mesh.Template`` (or a LabeledMesh)."""

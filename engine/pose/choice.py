@@ -74,8 +74,9 @@ def projected_box(tpl: Template, pose: Pose, K: Intrinsics, clip_to="image") -> 
     return [float(lo[0]), float(lo[1]), float(max(hi[0] - lo[0], 0)), float(max(hi[1] - lo[1], 0))]
 
 
-def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[str, list[Candidate]],
-                 flips: bool = True) -> tuple[Candidate, dict[str, float], float, float]:
+def joint_choice(
+    img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[str, list[Candidate]], flips: bool = True
+) -> tuple[Candidate, dict[str, float], float, float]:
     """Template and flip chosen together (step 4 of the module docstring).
 
     The candidates: each refined template's result, its three flips after the quick search
@@ -94,8 +95,11 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
     done = {c.template.search.key for c in refined}  # ``quick`` is keyed by search mesh (stretched variants apart)
     cands += [q[0] for k, q in quick.items() if k not in done]
     if flips:
-        tried = [refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
-                                  rerender=False) for c in refined for f in flipped_candidates(c, wf)]
+        tried = [
+            refine_candidate(f, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0, rerender=False)
+            for c in refined
+            for f in flipped_candidates(c, wf)
+        ]
         # A flip far behind on the edges cannot win on shading (it saves a render each).
         best = min(c.score.robust for c in cands + tried)
         cands += [f for f in tried if f.score.robust <= FLIP_KEEP * best]
@@ -124,8 +128,7 @@ def joint_choice(img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[st
         if k not in judged:
             scores[k] = min(scores.get(k, math.inf), 2.0 * q[0].score.robust / wf.scale)
     az = win.pose.azimuth_deg
-    rival = min((v for c, v in zip(cands, costs) if angle_diff(c.pose.azimuth_deg, az) > RIVAL_DEG),
-                default=math.inf)
+    rival = min((v for c, v in zip(cands, costs) if angle_diff(c.pose.azimuth_deg, az) > RIVAL_DEG), default=math.inf)
     return win, scores, win_cost, float(rival)
 
 

@@ -31,8 +31,9 @@ NEAR_EL_DEG = 10.0
 JITTER_FINE = _jitters((0.88, 0.94, 1.0, 1.06, 1.12), (-0.08, -0.04, 0.0, 0.04, 0.08))
 
 
-def coarse_scores(lib: ViewLibrary, em: EdgeMap, box, jit: np.ndarray, views=None,
-                  stride: int = 1, layout: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def coarse_scores(
+    lib: ViewLibrary, em: EdgeMap, box, jit: np.ndarray, views=None, stride: int = 1, layout: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Truncated oriented m2i of (view, jitter) placements of the library in ``box``.
 
     Placement: ``uv = centre + size * (shift + scale * norm_uv)``, size = sqrt(w h) of the
@@ -52,14 +53,16 @@ def coarse_scores(lib: ViewLibrary, em: EdgeMap, box, jit: np.ndarray, views=Non
     uv = cen[None, :, None, :] + sz[None, :, None, None] * nuv[:, None, :, :]  # (V,J,P,2)
     d = fast_oriented_lookup(em, uv, bins[:, None, :])
     sc = np.einsum("vjp,vp->vj", d, wts) / np.maximum(wts.sum(-1), 1.0)[:, None]
-    place = np.concatenate([np.broadcast_to(cen[None], sc.shape + (2,)),
-                            np.broadcast_to(sz[None, :, None], sc.shape + (1,))], axis=-1)
+    place = np.concatenate(
+        [np.broadcast_to(cen[None], sc.shape + (2,)), np.broadcast_to(sz[None, :, None], sc.shape + (1,))], axis=-1
+    )
     return sc, place
 
 
 @dataclass
 class Candidate:
     """A template placed in the work frame: its pose, fine-level score and coarse m2i."""
+
     template: Template
     pose: Pose
     score: ChamferScore | None  # robust score at the fine level (None: not scored yet)
@@ -73,8 +76,9 @@ def flip_azimuths(a: float) -> list[float]:
     return [(180.0 - a) % 360.0, (a + 180.0) % 360.0, (-a) % 360.0]
 
 
-def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_views: int = 14,
-                        box=None) -> list[Candidate]:
+def template_candidates(
+    tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_views: int = 14, box=None
+) -> list[Candidate]:
     """Coarse search of one template in a work frame: its ``n_keep`` best distinct
     placements and the flips of the best, as 3D poses (unscored: ``score`` None).
 
@@ -120,8 +124,16 @@ def template_candidates(tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_vi
     for i in picks:
         cu, cv, sz = place[i, best_j[i]]
         v = int(views[i])
-        out.append(Candidate(tpl, placed.pose_for_box(lib, v, (cu, cv), sz, K), None, float(view_sc[i]), v,
-                             lib.point_idx[v][lib.weight[v] > 0]))
+        out.append(
+            Candidate(
+                tpl,
+                placed.pose_for_box(lib, v, (cu, cv), sz, K),
+                None,
+                float(view_sc[i]),
+                v,
+                lib.point_idx[v][lib.weight[v] > 0],
+            )
+        )
     return out
 
 
@@ -142,8 +154,16 @@ def placed_views_near(tpl: Template, wf: WorkFrame, azimuths, elevation: float, 
         i, j = np.unravel_index(int(np.argmin(sc)), sc.shape)
         cu, cv, sz = place[i, j]
         v = int(near[i])
-        out.append(Candidate(tpl, placed.pose_for_box(lib, v, (cu, cv), sz, K), None, float(sc[i, j]), v,
-                             lib.point_idx[v][lib.weight[v] > 0]))
+        out.append(
+            Candidate(
+                tpl,
+                placed.pose_for_box(lib, v, (cu, cv), sz, K),
+                None,
+                float(sc[i, j]),
+                v,
+                lib.point_idx[v][lib.weight[v] > 0],
+            )
+        )
     return out
 
 

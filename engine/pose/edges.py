@@ -83,8 +83,9 @@ def _gradients(image: np.ndarray, blur_sigma: float) -> tuple[np.ndarray, np.nda
     return cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
 
 
-def auto_canny(image: np.ndarray, strong_fraction: float = 0.11, low_ratio: float = 0.4,
-               blur_sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+def auto_canny(
+    image: np.ndarray, strong_fraction: float = 0.11, low_ratio: float = 0.4, blur_sigma: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
     """Canny edges with thresholds taken from the image's own gradient distribution.
 
     ``image`` is grey (H, W) or colour (H, W, C) in [0, 1]. The high threshold is the gradient magnitude exceeded by
@@ -134,8 +135,13 @@ def distance_transform(edges: np.ndarray, truncate: float | None = None) -> np.n
     return dt
 
 
-def edge_map(image: np.ndarray, truncate: float | None = None, n_bins: int = N_ORIENT,
-             strong_fraction: float = 0.11, blur_sigma: float = 1.0) -> EdgeMap:
+def edge_map(
+    image: np.ndarray,
+    truncate: float | None = None,
+    n_bins: int = N_ORIENT,
+    strong_fraction: float = 0.11,
+    blur_sigma: float = 1.0,
+) -> EdgeMap:
     """Edges, orientations and (oriented) distance transforms of an engine image."""
     edges, orient, thr = auto_canny(image, strong_fraction=strong_fraction, blur_sigma=blur_sigma)
     bins = np.full(edges.shape, -1, np.int16)

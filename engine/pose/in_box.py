@@ -1,5 +1,4 @@
-"""Model determination and pose in a known box (steps 2-4 of ``engine.pose.search``).
-"""
+"""Model determination and pose in a known box (steps 2-4 of ``engine.pose.search``)."""
 
 from __future__ import annotations
 
@@ -81,8 +80,9 @@ class PoseEstimate:
     template: Template | None = None  # the winner's template: stretched when its adapted shape won
 
 
-def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template],
-                   settings: PoseSearchSettings = DEFAULT_SEARCH) -> PoseEstimate:
+def recover_in_box(
+    img: np.ndarray, K: Intrinsics, box, templates: list[Template], settings: PoseSearchSettings = DEFAULT_SEARCH
+) -> PoseEstimate:
     """Choose the template and recover its pose inside ``box`` [x, y, w, h] (caller px).
 
     ``img`` (H, W, C) float32, ``K`` sized to it, ``box`` and ``templates`` already checked
@@ -107,15 +107,14 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
         leading = _leaders(quick)[:STRETCH_LEADING]
         variants = [v for k in leading for v in height_variants(quick[k][0].template)]
         if variants:
-            quick.update(_quick_searches(wf, hyps, variants,
-                                         best=min(c.coarse for q in quick.values() for c in q))[0])
+            quick.update(_quick_searches(wf, hyps, variants, best=min(c.coarse for q in quick.values() for c in q))[0])
     t1 = time.perf_counter()
     # The paper's step: the best templates are refined fully (coarse-to-fine, visibility
     # re-rendered), from their best quick results.
     ranked = _leaders(quick)
     refined: list[Candidate] = []
-    for k in ranked[:settings.n_refine_templates]:
-        tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][:settings.n_refine_each]]
+    for k in ranked[: settings.n_refine_templates]:
+        tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][: settings.n_refine_each]]
         refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
     tr = time.perf_counter()
     win, choice_scores, win_cost, rival_cost = joint_choice(img, K, wf, refined, quick, flips=settings.flip_check)
@@ -134,13 +133,25 @@ def recover_in_box(img: np.ndarray, K: Intrinsics, box, templates: list[Template
         chamfer_robust_px=float(win.score.robust / wf.scale),
         bbox=bb,
         timings_ms={"model_selection": (t1 - t0) * 1000.0, "pose": (t2 - t1) * 1000.0},
-        details={"m2i_px": win.score.m2i / wf.scale, "i2m_px": win.score.i2m / wf.scale,
-                 "work_scale": wf.scale, "boxes_tried": [list(map(float, box))], "choice_cost": win_cost,
-                 "rival_cost": rival_cost, "confidence": fit_confidence(win_cost, rival_cost),
-                 "truncated": len(hyps) > 1,
-                 "stage_ms": {"edges": (te - t0) * 1e3, "coarse": (tc - te) * 1e3, "quick": (tq - tc) * 1e3,
-                              "shape": (t1 - tq) * 1e3,
-                              "refine": (tr - t1) * 1e3, "choice": (tp - tr) * 1e3, "polish": (t2 - tp) * 1e3}},
+        details={
+            "m2i_px": win.score.m2i / wf.scale,
+            "i2m_px": win.score.i2m / wf.scale,
+            "work_scale": wf.scale,
+            "boxes_tried": [list(map(float, box))],
+            "choice_cost": win_cost,
+            "rival_cost": rival_cost,
+            "confidence": fit_confidence(win_cost, rival_cost),
+            "truncated": len(hyps) > 1,
+            "stage_ms": {
+                "edges": (te - t0) * 1e3,
+                "coarse": (tc - te) * 1e3,
+                "quick": (tq - tc) * 1e3,
+                "shape": (t1 - tq) * 1e3,
+                "refine": (tr - t1) * 1e3,
+                "choice": (tp - tr) * 1e3,
+                "polish": (t2 - tp) * 1e3,
+            },
+        },
         template=win.template,
     )
 
@@ -169,15 +180,17 @@ def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -
     for tpl in templates:
         cs = [c for b in hyps for c in template_candidates(tpl, wf, box=wf.to_work(b))]
         # Over several hypotheses, a template's best few placements go on (each costs a quick search).
-        coarse[tpl.search.key] = sorted(cs, key=lambda c: c.coarse)[:MAX_PLACEMENTS if len(hyps) > 1 else None]
+        coarse[tpl.search.key] = sorted(cs, key=lambda c: c.coarse)[: MAX_PLACEMENTS if len(hyps) > 1 else None]
     coarse_s = time.perf_counter() - t0
     if best is None:
         best = min((c.coarse for cs in coarse.values() for c in cs), default=np.inf)
     quick: dict[str, list[Candidate]] = {}
     for k, found in coarse.items():
         cs = [c for i, c in enumerate(found) if i == 0 or c.coarse <= COARSE_KEEP * best]
-        tried = [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS,
-                                  jumps=0, rerender=False) for c in cs]
+        tried = [
+            refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0, rerender=False)
+            for c in cs
+        ]
         if tried:
             quick[k] = sorted(tried, key=lambda c: c.score.robust)
     return quick, coarse_s

@@ -129,8 +129,7 @@ def place_views(lib: ViewLibrary, K: Intrinsics, box) -> PlacedViews:
     return PlacedViews(norm, d, s, (tuv - c) / s[:, None])
 
 
-def aimed_pose(azimuth_deg: float, elevation_deg: float, distance_m: float, target, K: Intrinsics,
-               target_uv) -> Pose:
+def aimed_pose(azimuth_deg: float, elevation_deg: float, distance_m: float, target, K: Intrinsics, target_uv) -> Pose:
     """Camera at (azimuth, elevation, distance) from ``target`` (vehicle frame), turned about
     its own centre so that ``target`` projects to pixel ``target_uv`` (viewpoint unchanged:
     azimuth/elevation are properties of the camera centre only)."""
@@ -263,10 +262,19 @@ def _save(path: Path, lib: ViewLibrary) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
     np.savez_compressed(
-        tmp, azimuth=lib.azimuth, elevation=lib.elevation, ref_distance=lib.ref_distance,
+        tmp,
+        azimuth=lib.azimuth,
+        elevation=lib.elevation,
+        ref_distance=lib.ref_distance,
         ref_K=np.array([lib.ref_K.fx, lib.ref_K.fy, lib.ref_K.cx, lib.ref_K.cy, lib.ref_K.width, lib.ref_K.height]),
-        target=lib.target, norm_uv=lib.norm_uv, bins=lib.bins, weight=lib.weight, point_idx=lib.point_idx,
-        box_size=lib.box_size, box_aspect=lib.box_aspect, target_offset=lib.target_offset,
+        target=lib.target,
+        norm_uv=lib.norm_uv,
+        bins=lib.bins,
+        weight=lib.weight,
+        point_idx=lib.point_idx,
+        box_size=lib.box_size,
+        box_aspect=lib.box_aspect,
+        target_offset=lib.target_offset,
     )
     os.replace(tmp, path)
 
@@ -275,6 +283,18 @@ def _load(path: Path, key: str) -> ViewLibrary:
     z = np.load(path)
     k = z["ref_K"]
     K = Intrinsics(float(k[0]), float(k[1]), float(k[2]), float(k[3]), int(k[4]), int(k[5]))
-    return ViewLibrary(key, z["azimuth"], z["elevation"], float(z["ref_distance"]), K, z["target"],
-                       z["norm_uv"], z["bins"], z["weight"], z["point_idx"], z["box_size"],
-                       z["box_aspect"], z["target_offset"])
+    return ViewLibrary(
+        key,
+        z["azimuth"],
+        z["elevation"],
+        float(z["ref_distance"]),
+        K,
+        z["target"],
+        z["norm_uv"],
+        z["bins"],
+        z["weight"],
+        z["point_idx"],
+        z["box_size"],
+        z["box_aspect"],
+        z["target_offset"],
+    )

@@ -20,8 +20,9 @@ QUICK_POINTS = 100  # points and iterations of the quick search after the coarse
 QUICK_ITER = 15
 
 
-def _perturbations(pose: Pose, centre: np.ndarray, step_px: float, K: Intrinsics,
-                   radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+def _perturbations(
+    pose: Pose, centre: np.ndarray, step_px: float, K: Intrinsics, radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The paper's 27 translation + 27 rotation perturbations of ``pose`` (3 x 3 x 3 each).
 
     Steps are in pixels of motion: lateral translation ``step * z / f``, depth translation
@@ -63,9 +64,16 @@ def _rodrigues_many(rvecs: np.ndarray) -> np.ndarray:
     return np.eye(3)[None] + s * Kx + (1 - c) * (Kx @ Kx)
 
 
-def refine_pose(scorer: PoseScorer, pose: Pose, max_iter: int = 60, min_step: float = 0.3,
-                max_step: float | None = None, jumps: int = 1, rerender: bool = True,
-                visible: np.ndarray | None = None):
+def refine_pose(
+    scorer: PoseScorer,
+    pose: Pose,
+    max_iter: int = 60,
+    min_step: float = 0.3,
+    max_step: float | None = None,
+    jumps: int = 1,
+    rerender: bool = True,
+    visible: np.ndarray | None = None,
+):
     """The paper's local search from ``pose`` on one pyramid level.
 
     Returns (pose, m2i, visible point indices of the last render, the pose rendered).
@@ -124,8 +132,15 @@ def refine_pose(scorer: PoseScorer, pose: Pose, max_iter: int = 60, min_step: fl
     return best_pose, best, vis, vis_pose
 
 
-def refine_candidate(cand: Candidate, wf: WorkFrame, levels=(0, 1), max_iter: int = 40,
-                     n_points: int = MAX_REFINE_POINTS, jumps: int = 1, rerender: bool = True) -> Candidate:
+def refine_candidate(
+    cand: Candidate,
+    wf: WorkFrame,
+    levels=(0, 1),
+    max_iter: int = 40,
+    n_points: int = MAX_REFINE_POINTS,
+    jumps: int = 1,
+    rerender: bool = True,
+) -> Candidate:
     """Local search of one candidate over the given pyramid levels (coarse to fine; a jump
     is allowed on the coarsest one only); the result is scored robustly at the fine level.
 
@@ -140,10 +155,11 @@ def refine_candidate(cand: Candidate, wf: WorkFrame, levels=(0, 1), max_iter: in
     for lvl in levels:
         em, K, tau = wf.levels[lvl]
         scorer = PoseScorer(me, mesh, em, K, tau, n_points=n_points)
-        pose, _, vis, vis_pose = refine_pose(scorer, pose, max_iter=max_iter,
-                                             jumps=jumps if lvl == levels[0] else 0, rerender=rerender,
-                                             visible=vis)
+        pose, _, vis, vis_pose = refine_pose(
+            scorer, pose, max_iter=max_iter, jumps=jumps if lvl == levels[0] else 0, rerender=rerender, visible=vis
+        )
     # The last render still holds for the final pose unless the search moved on since.
     reuse = vis if (rerender and not moved_far(pose, vis_pose)) else None
-    return Candidate(cand.template, pose, robust_score(cand.template, pose, wf, reuse), cand.coarse, cand.view,
-                     cand.visible)
+    return Candidate(
+        cand.template, pose, robust_score(cand.template, pose, wf, reuse), cand.coarse, cand.view, cand.visible
+    )

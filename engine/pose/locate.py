@@ -42,6 +42,7 @@ FINE_KEEP = 40  # placements re-scored on the fine level
 @dataclass
 class LocatedBox:
     """A candidate vehicle box without a caller's box: its score, template and azimuth."""
+
     bbox: tuple[float, float, float, float]  # [x, y, w, h] in the caller's pixels
     score: float  # truncated oriented m2i / tau (0 perfect, 1 nothing fits)
     template: str
@@ -51,8 +52,9 @@ class LocatedBox:
 def _resized_edges(image: np.ndarray, long_side: int):
     H, W = image.shape[:2]
     s = long_side / max(H, W)
-    small = cv2.resize(np.ascontiguousarray(image), (max(1, round(W * s)), max(1, round(H * s))),
-                       interpolation=cv2.INTER_AREA)
+    small = cv2.resize(
+        np.ascontiguousarray(image), (max(1, round(W * s)), max(1, round(H * s))), interpolation=cv2.INTER_AREA
+    )
     if small.ndim == 2:
         small = small[:, :, None]
     return edge_map(small, truncate=None), s
@@ -67,8 +69,14 @@ def _score(em, nuv, bins, wts, centres, sizes):
     return np.einsum("vnp,vp->vn", d, wts) / np.maximum(wts.sum(-1), 1.0)[:, None]
 
 
-def locate_vehicle(image: np.ndarray, templates: list[Template], max_candidates: int = 3,
-                   min_size: float = 0.2, max_size: float = 0.75, n_sizes: int = 6) -> list[LocatedBox]:
+def locate_vehicle(
+    image: np.ndarray,
+    templates: list[Template],
+    max_candidates: int = 3,
+    min_size: float = 0.2,
+    max_size: float = 0.75,
+    n_sizes: int = 6,
+) -> list[LocatedBox]:
     """Candidate vehicle boxes, best first (see module docstring).
 
     Box sizes ``sqrt(w h)`` range over ``min_size``-``max_size`` of the image's longer side.
@@ -98,8 +106,11 @@ def locate_vehicle(image: np.ndarray, templates: list[Template], max_candidates:
         lo, hi = nuv.min(1), nuv.max(1)
         for size in sizes:
             step = max(2.5, 0.15 * size)
-            C = np.stack(np.meshgrid(np.arange(0.0, wc, step), np.arange(0.0, hc, step), indexing="xy"),
-                         -1).reshape(-1, 2).astype(np.float32)
+            C = (
+                np.stack(np.meshgrid(np.arange(0.0, wc, step), np.arange(0.0, hc, step), indexing="xy"), -1)
+                .reshape(-1, 2)
+                .astype(np.float32)
+            )
             sc = _score(em_c, nuv, bins, wts, C, np.full(len(C), size, np.float32))
             # Boxes must lie inside the image (a vehicle cut by the frame needs a bbox).
             b0 = C[None] + size * lo[:, None, :]
@@ -119,10 +130,10 @@ def locate_vehicle(image: np.ndarray, templates: list[Template], max_candidates:
     found = []
     for _, ti, v, cu, cv, size in coarse[:FINE_KEEP]:
         lib, _ = layouts[ti]
-        nuv = lib.norm_uv[v:v + 1].astype(np.float32)
+        nuv = lib.norm_uv[v : v + 1].astype(np.float32)
         sz = (size * r * (1 + jit[:, 0])).astype(np.float32)
         C = np.array([cu, cv], np.float32) * r + size * r * jit[:, 1:]
-        sc = _score(em_f, nuv, lib.bins[v:v + 1].astype(np.int32), lib.weight[v:v + 1], C, sz)[0]
+        sc = _score(em_f, nuv, lib.bins[v : v + 1].astype(np.int32), lib.weight[v : v + 1], C, sz)[0]
         j = int(np.argmin(sc))
         lo, hi = nuv[0].min(0), nuv[0].max(0)
         b0, b1 = C[j] + sz[j] * lo, C[j] + sz[j] * hi

@@ -73,8 +73,7 @@ _cache: dict[str, ModelEdges] = {}
 _cache_lock = threading.Lock()
 
 
-def model_edges(mesh: LabeledMesh, crease_deg: float = CREASE_DEG,
-                points_per_length: int = 120) -> ModelEdges:
+def model_edges(mesh: LabeledMesh, crease_deg: float = CREASE_DEG, points_per_length: int = 120) -> ModelEdges:
     """Edge points of ``mesh`` (cached per geometry), spaced ``length / points_per_length``."""
     key = f"{geometry_hash(mesh)}:{crease_deg}:{points_per_length}"
     with _cache_lock:
@@ -99,8 +98,9 @@ def _build_model_edges(mesh: LabeledMesh, crease_deg: float, points_per_length: 
     weld = weld.reshape(-1)
     F = weld[mesh.faces]
     fn = mesh.face_normals
-    area2 = np.linalg.norm(np.cross(V[mesh.faces[:, 1]] - V[mesh.faces[:, 0]],
-                                    V[mesh.faces[:, 2]] - V[mesh.faces[:, 0]]), axis=1)
+    area2 = np.linalg.norm(
+        np.cross(V[mesh.faces[:, 1]] - V[mesh.faces[:, 0]], V[mesh.faces[:, 2]] - V[mesh.faces[:, 0]]), axis=1
+    )
     keep = area2 > 1e-12  # degenerate triangles carry no orientation
     fidx = np.flatnonzero(keep)
     F = F[keep]
@@ -143,8 +143,15 @@ def _build_model_edges(mesh: LabeledMesh, crease_deg: float, points_per_length: 
     pts = p0[eid] + seg[eid] * frac[:, None]
     dirs = seg[eid] / np.maximum(length[eid], 1e-12)[:, None]
     return ModelEdges(
-        key=key, points=pts, directions=dirs, normal_a=na[eid], normal_b=nb[eid],
-        crease=crease[eid], spacing_m=spacing, centre=(lo + hi) / 2.0, extent=extent,
+        key=key,
+        points=pts,
+        directions=dirs,
+        normal_a=na[eid],
+        normal_b=nb[eid],
+        crease=crease[eid],
+        spacing_m=spacing,
+        centre=(lo + hi) / 2.0,
+        extent=extent,
     )
 
 
@@ -180,8 +187,7 @@ def image_orientation(me: ModelEdges, idx: np.ndarray, pose: Pose, K: Intrinsics
     return np.degrees(np.arctan2(du[:, 1], du[:, 0])) % 180.0
 
 
-def visible_points(me: ModelEdges, pose: Pose, K: Intrinsics, depth: np.ndarray,
-                   rel_tol: float = 0.015) -> np.ndarray:
+def visible_points(me: ModelEdges, pose: Pose, K: Intrinsics, depth: np.ndarray, rel_tol: float = 0.015) -> np.ndarray:
     """Indices of the edge points seen under ``pose``, given the depth render ``depth``
     (H, W; +inf off the vehicle) made with intrinsics ``K``.
 

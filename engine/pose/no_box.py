@@ -1,5 +1,4 @@
-"""Pose without a box: rough poses in the located boxes give tight boxes, then the box search.
-"""
+"""Pose without a box: rough poses in the located boxes give tight boxes, then the box search."""
 
 from __future__ import annotations
 
@@ -82,9 +81,14 @@ def recover_without_box(img, K, templates, settings: PoseSearchSettings = DEFAUL
         except NoVehicleFound:
             continue
         cost = est.details["choice_cost"]
-        found[i] = {"bbox": [float(v) for v in est.bbox], "model": est.model,
-                    "azimuth_deg": float(est.pose.azimuth_deg), "cost": float(cost), "fitted": True,
-                    "confidence": float(est.details["confidence"])}
+        found[i] = {
+            "bbox": [float(v) for v in est.bbox],
+            "model": est.model,
+            "azimuth_deg": float(est.pose.azimuth_deg),
+            "cost": float(cost),
+            "fitted": True,
+            "confidence": float(est.details["confidence"]),
+        }
         results.append((est, cost, b, i))
         if cost < CONFIDENT_COST:
             break
@@ -106,15 +110,19 @@ def rough_placements(wf, templates, adapted_shape: bool = False) -> list:
     ``adapted_shape`` the coarse leader's stretched variants (engine.templates.shape) are placed too:
     a tall cabin over a car's body (cycles-dev g0, a toy sedan) is otherwise bounded at the
     body's top, and the box search that follows is squeezed into that box."""
+
     def coarse(tpls):
-        return [c for tpl in tpls for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0],
-                                                                n_fine_views=ROUGH_VIEWS[1])]
+        return [
+            c for tpl in tpls for c in template_candidates(tpl, wf, n_keep=ROUGH_VIEWS[0], n_fine_views=ROUGH_VIEWS[1])
+        ]
 
     cands = sorted(coarse(templates), key=lambda c: c.coarse)
     if adapted_shape and cands:
         cands = sorted(cands + coarse(height_variants(cands[0].template)), key=lambda c: c.coarse)
-    return [refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0,
-                             rerender=False) for c in cands[:ROUGH_KEEP]]
+    return [
+        refine_candidate(c, wf, levels=(0,), max_iter=QUICK_ITER, n_points=QUICK_POINTS, jumps=0, rerender=False)
+        for c in cands[:ROUGH_KEEP]
+    ]
 
 
 def template_box(img, K, box, template) -> tuple[float, float, float, float]:
@@ -145,15 +153,26 @@ def _whole_vehicle(lowest, results: list):
     at cost 3.19 wholly inside a 334 x 343 px fit at 3.22 (12x its area, 1.01x its cost) gives
     way to it."""
     a = lowest[0].bbox
-    wholes = [r for r in results if r is not lowest
-              and r[0].bbox[2] * r[0].bbox[3] >= PART_AREA * a[2] * a[3]
-              and r[1] <= PART_COST * lowest[1] and _inside_fraction(a, r[0].bbox) >= PART_INSIDE]
+    wholes = [
+        r
+        for r in results
+        if r is not lowest
+        and r[0].bbox[2] * r[0].bbox[3] >= PART_AREA * a[2] * a[3]
+        and r[1] <= PART_COST * lowest[1]
+        and _inside_fraction(a, r[0].bbox) >= PART_INSIDE
+    ]
     return min(wholes, key=lambda r: r[1]) if wholes else None
 
 
 def _rough_entry(box, cand) -> dict:
-    return {"bbox": [float(v) for v in box], "model": cand.template.id, "azimuth_deg": float(cand.pose.azimuth_deg),
-            "cost": float(cand.score.robust * 2.0), "fitted": False, "confidence": None}
+    return {
+        "bbox": [float(v) for v in box],
+        "model": cand.template.id,
+        "azimuth_deg": float(cand.pose.azimuth_deg),
+        "cost": float(cand.score.robust * 2.0),
+        "fitted": False,
+        "confidence": None,
+    }
 
 
 def _candidates(boxes, rough, found: dict[int, dict], win: int) -> list[dict]:
@@ -164,8 +183,9 @@ def _candidates(boxes, rough, found: dict[int, dict], win: int) -> list[dict]:
     placement is not judged by shading); one whose box repeats an earlier one's (IoU >= 0.5)
     is dropped."""
     out = [found[win]] + sorted((e for i, e in found.items() if i != win), key=lambda e: e["cost"])
-    out += sorted((_rough_entry(b, c) for i, (b, c) in enumerate(zip(boxes, rough)) if i not in found),
-                  key=lambda e: e["cost"])
+    out += sorted(
+        (_rough_entry(b, c) for i, (b, c) in enumerate(zip(boxes, rough)) if i not in found), key=lambda e: e["cost"]
+    )
     kept: list[dict] = []
     for e in out:
         if all(box_iou(e["bbox"], k["bbox"]) < 0.5 for k in kept):

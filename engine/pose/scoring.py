@@ -20,8 +20,16 @@ MAX_REFINE_POINTS = 300
 class PoseScorer:
     """Scores poses of one template against one edge map (one pyramid level)."""
 
-    def __init__(self, me: ModelEdges, mesh, em: EdgeMap, K: Intrinsics, tau: float,
-                 region=None, n_points: int = MAX_REFINE_POINTS) -> None:
+    def __init__(
+        self,
+        me: ModelEdges,
+        mesh,
+        em: EdgeMap,
+        K: Intrinsics,
+        tau: float,
+        region=None,
+        n_points: int = MAX_REFINE_POINTS,
+    ) -> None:
         self.me, self.mesh, self.em, self.K, self.tau = me, mesh, em, K, tau
         self.n_points = n_points
         self.region = region  # i2m region in this level's px (None: the projected box)
@@ -69,8 +77,9 @@ class PoseScorer:
         return ChamferScore(plain, m2i, i2m, int(len(idx)), n)
 
 
-def score_pose(image: np.ndarray, template: Template, pose: Pose, K: Intrinsics,
-               tau_px: float | None = None) -> ChamferScore:
+def score_pose(
+    image: np.ndarray, template: Template, pose: Pose, K: Intrinsics, tau_px: float | None = None
+) -> ChamferScore:
     """Plain (Eq. 1.1) and robust distances of ``template`` in ``pose`` over ``image`` at the
     image's own resolution (pixels). ``tau_px`` defaults to 6% of the projected box size."""
     H, W = image.shape[:2]

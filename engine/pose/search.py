@@ -89,8 +89,9 @@ def check_inputs(image: np.ndarray, bbox):
     return (x, y, w, h)
 
 
-def recover_pose(image: np.ndarray, K: Intrinsics, bbox=None, templates=None,
-                 settings: PoseSearchSettings = DEFAULT_SEARCH) -> PoseEstimate:
+def recover_pose(
+    image: np.ndarray, K: Intrinsics, bbox=None, templates=None, settings: PoseSearchSettings = DEFAULT_SEARCH
+) -> PoseEstimate:
     """Choose the template and recover its pose from one image (see module docstring).
 
     ``image``: engine float image (H, W, C) in [0, 1]; ``K``: the camera (its width/height

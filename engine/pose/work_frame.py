@@ -69,7 +69,6 @@ class WorkFrame:
         """A caller-px box [x, y, w, h] in work px (pixel centres kept, as ``Intrinsics.scaled``)."""
         return _to_work(self.origin, box)
 
-
     @property
     def fine(self) -> tuple[EdgeMap, Intrinsics, float]:
         """The finest pyramid level: (edge map, intrinsics, tau)."""
@@ -120,8 +119,7 @@ def amodal_boxes(box, width: int, height: int) -> list[tuple[float, float, float
     return out
 
 
-def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WORK_SIZE,
-                    reach=None) -> WorkFrame:
+def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WORK_SIZE, reach=None) -> WorkFrame:
     """Crop ``image`` around ``box`` [x, y, w, h] (caller px) with a margin, resize so the
     box's larger side is ``work_size`` px, and compute edges at two pyramid levels.
 
@@ -143,7 +141,7 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
         x1, y1 = max(x1, int(math.ceil(rx + rw + rm))), max(y1, int(math.ceil(ry + rh + rm)))
     s = work_size / side
     pads = (max(0, -y0), max(0, y1 - H), max(0, -x0), max(0, x1 - W))  # top, bottom, left, right
-    crop = image[max(0, y0):min(H, y1), max(0, x0):min(W, x1)]
+    crop = image[max(0, y0) : min(H, y1), max(0, x0) : min(W, x1)]
     seen_full = None
     if any(pads):
         # Replicated pixels carry no edges; the unseen mask marks them.
@@ -151,7 +149,7 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
         if crop.ndim == 2 and image.ndim == 3:
             crop = crop[:, :, None]
         seen_full = np.zeros(crop.shape[:2], np.uint8)
-        seen_full[pads[0]:crop.shape[0] - pads[1], pads[2]:crop.shape[1] - pads[3]] = 1
+        seen_full[pads[0] : crop.shape[0] - pads[1], pads[2] : crop.shape[1] - pads[3]] = 1
     cw, ch = max(1, int(round((x1 - x0) * s))), max(1, int(round((y1 - y0) * s)))
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
     work = cv2.resize(np.ascontiguousarray(crop), (cw, ch), interpolation=interp)
@@ -173,8 +171,11 @@ def make_work_frame(image: np.ndarray, K: Intrinsics, box, work_size: float = WO
     if seen_full is not None:
         seen = cv2.resize(seen_full, (cw, ch), interpolation=cv2.INTER_NEAREST) > 0
         for em, _Kl, t in levels:
-            _mark_unseen(em, cv2.resize(seen.astype(np.uint8), em.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0,
-                         UNSEEN_FRAC * t)
+            _mark_unseen(
+                em,
+                cv2.resize(seen.astype(np.uint8), em.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0,
+                UNSEEN_FRAC * t,
+            )
     return WorkFrame(Kw, float(np.sqrt(sx * sy)), _to_work(origin, box), levels, seen, origin, (W, H))
 
 

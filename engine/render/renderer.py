@@ -96,8 +96,14 @@ class RenderOutput:
         return _mask_bbox(self.mask)
 
 
-def geometric_edges(normals: np.ndarray, depth: np.ndarray, part: np.ndarray, mask: np.ndarray,
-                    crease_deg: float = 30.0, depth_jump: float = 0.05) -> np.ndarray:
+def geometric_edges(
+    normals: np.ndarray,
+    depth: np.ndarray,
+    part: np.ndarray,
+    mask: np.ndarray,
+    crease_deg: float = 30.0,
+    depth_jump: float = 0.05,
+) -> np.ndarray:
     """Edge map (H, W) bool of visible geometry from G-buffers.
 
     A pixel is an edge when it is on the vehicle and one 4-neighbour is background
@@ -112,10 +118,11 @@ def geometric_edges(normals: np.ndarray, depth: np.ndarray, part: np.ndarray, ma
     tests/engine/render/test_renderer.py.
     """
     mask = np.asarray(mask, dtype=bool)
-    if mask.ndim != 2 or depth.shape != mask.shape or part.shape != mask.shape \
-            or normals.shape != mask.shape + (3,):
-        raise InputError(f"G-buffer shapes disagree: normals {normals.shape}, depth {depth.shape}, "
-                         f"part {part.shape}, mask {mask.shape}")
+    if mask.ndim != 2 or depth.shape != mask.shape or part.shape != mask.shape or normals.shape != mask.shape + (3,):
+        raise InputError(
+            f"G-buffer shapes disagree: normals {normals.shape}, depth {depth.shape}, "
+            f"part {part.shape}, mask {mask.shape}"
+        )
     H, W = mask.shape
     edges = np.zeros((H, W), dtype=bool)
     box = _mask_bbox(mask)
@@ -260,8 +267,9 @@ class Renderer:
         """The GL_RENDERER string, e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)'."""
         return self._gl.info.get("GL_RENDERER", "unknown")
 
-    def render(self, mesh: LabeledMesh, pose: Pose, K: Intrinsics,
-               near: float = 0.1, far: float = 500.0) -> RenderOutput:
+    def render(
+        self, mesh: LabeledMesh, pose: Pose, K: Intrinsics, near: float = 0.1, far: float = 500.0
+    ) -> RenderOutput:
         """Render the G-buffers of ``mesh`` seen from ``pose`` through ``K``."""
         if K.width < 1 or K.height < 1 or K.width > 8192 or K.height > 8192:
             raise ValueError(f"render size {K.width}x{K.height} is out of range")
@@ -329,8 +337,7 @@ def _target(gl: _GLThread, w: int, h: int):
     return t[0]
 
 
-def _render_on_gl_thread(gl: _GLThread, mesh: LabeledMesh, pose: Pose, K: Intrinsics,
-                         near: float, far: float):
+def _render_on_gl_thread(gl: _GLThread, mesh: LabeledMesh, pose: Pose, K: Intrinsics, near: float, far: float):
     import moderngl
 
     vao = _mesh_buffers(gl, mesh)

@@ -104,8 +104,15 @@ class CompactFit(TemplateById):
         triangles), so one made here and one loaded back compare alike."""
         t = resolve_template(fit.model)
         sa = to_search_mesh(fit.comparable_albedo(), t).astype(np.float16)
-        return cls(fit.model, fit.spectrum, sa, np.asarray(fit.albedo, np.float64),
-                   np.asarray(fit.mean_colour, np.float64), fit.confidence, _template=t)
+        return cls(
+            fit.model,
+            fit.spectrum,
+            sa,
+            np.asarray(fit.albedo, np.float64),
+            np.asarray(fit.mean_colour, np.float64),
+            fit.confidence,
+            _template=t,
+        )
 
     @property
     def channels(self) -> int:
@@ -117,19 +124,27 @@ class CompactFit(TemplateById):
 
     @property
     def raw_texels(self):
-        raise InputError("a compact enrolled fit keeps no raw texels: method no_illumination needs the "
-                         f"full fit (compact fits rank by {', '.join(COMPACT_METHODS)})")
+        raise InputError(
+            "a compact enrolled fit keeps no raw texels: method no_illumination needs the "
+            f"full fit (compact fits rank by {', '.join(COMPACT_METHODS)})"
+        )
 
     raw_count = raw_texels
 
     def dumps(self) -> bytes:
         """``VMC1``, header length (uint32 LE), JSON header, zlib of the byte-shuffled float16 map."""
         S, C = self.search_albedo.shape
-        head = json.dumps({"model": self.model, "spectrum": self.spectrum, "shape": [S, C],
-                           "albedo": [float(a) for a in self.albedo],
-                           "mean_colour": [float(a) for a in self.mean_colour],
-                           "confidence": None if self.confidence is None else float(self.confidence)},
-                          separators=(",", ":")).encode()
+        head = json.dumps(
+            {
+                "model": self.model,
+                "spectrum": self.spectrum,
+                "shape": [S, C],
+                "albedo": [float(a) for a in self.albedo],
+                "mean_colour": [float(a) for a in self.mean_colour],
+                "confidence": None if self.confidence is None else float(self.confidence),
+            },
+            separators=(",", ":"),
+        ).encode()
         raw = np.ascontiguousarray(self.search_albedo, "<f2").view(np.uint8).reshape(-1, 2).T.tobytes()
         return _MAGIC + struct.pack("<I", len(head)) + head + zlib.compress(raw, 3)
 
@@ -139,9 +154,16 @@ class CompactFit(TemplateById):
             raise InputError("stored compact fit is not a vmatch compact fit")
         data = bytes(data)
         (n,) = struct.unpack("<I", data[4:8])
-        head = json.loads(data[8:8 + n].decode())
+        head = json.loads(data[8 : 8 + n].decode())
         S, C = head["shape"]
-        raw = np.frombuffer(zlib.decompress(data[8 + n:]), np.uint8).reshape(2, -1).T
+        raw = np.frombuffer(zlib.decompress(data[8 + n :]), np.uint8).reshape(2, -1).T
         sa = np.ascontiguousarray(raw).view("<f2").reshape(S, C)
-        return cls(head["model"], head["spectrum"], sa, np.array(head["albedo"], np.float64),
-                   np.array(head["mean_colour"], np.float64), head["confidence"], _template=template)
+        return cls(
+            head["model"],
+            head["spectrum"],
+            sa,
+            np.array(head["albedo"], np.float64),
+            np.array(head["mean_colour"], np.float64),
+            head["confidence"],
+            _template=template,
+        )

@@ -99,8 +99,9 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return np.where(n > 1e-12, x / np.maximum(n, 1e-12), 0.0)
 
 
-def describe_many(template: Template, texels: np.ndarray, mean_colour: np.ndarray,
-                  colour_weight: float = FULL_COLOUR_WEIGHT) -> np.ndarray:
+def describe_many(
+    template: Template, texels: np.ndarray, mean_colour: np.ndarray, colour_weight: float = FULL_COLOUR_WEIGHT
+) -> np.ndarray:
     """Descriptors (R, D) float32 of R references on ``template``: ``texels`` (R, F_search, C)
     search-mesh albedo, ``mean_colour`` (R, C)."""
     t = np.asarray(texels, np.float32)
@@ -112,8 +113,8 @@ def describe_many(template: Template, texels: np.ndarray, mean_colour: np.ndarra
     share = (known.astype(np.float32) @ w.T) / np.maximum(w.sum(1), 1e-12)
     lay = lay / np.maximum(share, 1e-6)[..., None]
     out = np.zeros((R, dimension(C)), np.float32)
-    out[:, :N_CELLS * C] = _unit(lay.reshape(R, -1))
-    out[:, N_CELLS * C:N_CELLS * C + C] = np.sqrt(colour_weight) * _unit(np.asarray(mean_colour, np.float32))
+    out[:, : N_CELLS * C] = _unit(lay.reshape(R, -1))
+    out[:, N_CELLS * C : N_CELLS * C + C] = np.sqrt(colour_weight) * _unit(np.asarray(mean_colour, np.float32))
     out[:, N_CELLS * C + C + template_slot(template.id)] = TEMPLATE_WEIGHT
     return out
 
@@ -127,7 +128,7 @@ def describe(fit) -> np.ndarray:
 def _groups(channels: int) -> np.ndarray:
     """(D,) group of each descriptor dim: its cell for the layout, N_CELLS for the rest."""
     g = np.full(dimension(channels), N_CELLS)
-    g[:N_CELLS * channels] = np.repeat(np.arange(N_CELLS), channels)
+    g[: N_CELLS * channels] = np.repeat(np.arange(N_CELLS), channels)
     return g
 
 

@@ -39,8 +39,7 @@ def folded_sums(probe: Fit, model: str, compare: str = DEFAULT_COMPARE) -> Trian
         tris, inv = np.unique(render_to_search(t)[s.tris], return_inverse=True)
         J = len(tris)
         fold = lambda a: np.stack([np.bincount(inv, a[:, c], J) for c in range(a.shape[1])], 1)  # noqa: E731
-        cache[key] = TriangleSums(tris, fold(s.si), fold(s.ss), np.bincount(inv, s.ii, J),
-                                  np.bincount(inv, s.n, J))
+        cache[key] = TriangleSums(tris, fold(s.si), fold(s.ss), np.bincount(inv, s.ii, J), np.bincount(inv, s.n, J))
     return cache[key]
 
 
@@ -52,9 +51,15 @@ def colour_sums(probe: Fit, model: str, compare: str = DEFAULT_COMPARE) -> Trian
     return cache[key]
 
 
-def score_stack(probe: Fit, model: str, texels: np.ndarray, mean_colour: np.ndarray,
-                compare: str = DEFAULT_COMPARE, colour_weight: float = FULL_COLOUR_WEIGHT) -> np.ndarray:
-    """"full" NMD of R references of template ``model`` (module docstring), (R,)."""
+def score_stack(
+    probe: Fit,
+    model: str,
+    texels: np.ndarray,
+    mean_colour: np.ndarray,
+    compare: str = DEFAULT_COMPARE,
+    colour_weight: float = FULL_COLOUR_WEIGHT,
+) -> np.ndarray:
+    """ "full" NMD of R references of template ``model`` (module docstring), (R,)."""
     texels = np.asarray(texels)
     R = len(texels)
     if texels.ndim != 3 or texels.shape[2] != probe.channels or len(mean_colour) != R:
@@ -63,7 +68,7 @@ def score_stack(probe: Fit, model: str, texels: np.ndarray, mean_colour: np.ndar
     fs = folded_sums(probe, model, compare)
     if len(fs.tris):
         for i in range(0, R, CHUNK):
-            out[i:i + CHUNK] = nmd_from_sums(fs, texels[i:i + CHUNK][:, fs.tris])
+            out[i : i + CHUNK] = nmd_from_sums(fs, texels[i : i + CHUNK][:, fs.tris])
     if colour_weight > 0:
         cs = colour_sums(probe, model, compare)
         d_c = np.full(R, np.inf)
@@ -73,8 +78,9 @@ def score_stack(probe: Fit, model: str, texels: np.ndarray, mean_colour: np.ndar
     return out
 
 
-def compact_nmd_many(probe: Fit, refs: list[CompactFit], compare: str = DEFAULT_COMPARE,
-                     colour_weight: float = FULL_COLOUR_WEIGHT) -> np.ndarray:
+def compact_nmd_many(
+    probe: Fit, refs: list[CompactFit], compare: str = DEFAULT_COMPARE, colour_weight: float = FULL_COLOUR_WEIGHT
+) -> np.ndarray:
     """``nmd_against_many(probe, refs, "full")`` for CompactFits, by ``score_stack`` per template."""
     out = np.full(len(refs), np.inf)
     groups: dict[str, list[int]] = {}
@@ -83,6 +89,12 @@ def compact_nmd_many(probe: Fit, refs: list[CompactFit], compare: str = DEFAULT_
             raise InputError(f"cannot compare a {r.spectrum} image with a {probe.spectrum} image")
         groups.setdefault(r.model, []).append(i)
     for model, idx in groups.items():
-        out[idx] = score_stack(probe, model, np.stack([refs[i].search_albedo for i in idx]),
-                               np.stack([refs[i].mean_colour for i in idx]), compare, colour_weight)
+        out[idx] = score_stack(
+            probe,
+            model,
+            np.stack([refs[i].search_albedo for i in idx]),
+            np.stack([refs[i].mean_colour for i in idx]),
+            compare,
+            colour_weight,
+        )
     return out

@@ -10,5 +10,14 @@ from .synth import SynthImage, render_image
 from .tunnel import cached_tunnel, simulate_tunnel
 from .tunnel_stream import simulate_chain
 
-__all__ = ["simulate_gallery_set", "PoseCase", "angle_error_deg", "random_case", "SynthImage", "render_image",
-           "cached_tunnel", "simulate_tunnel", "simulate_chain"]
+__all__ = [
+    "simulate_gallery_set",
+    "PoseCase",
+    "angle_error_deg",
+    "random_case",
+    "SynthImage",
+    "render_image",
+    "cached_tunnel",
+    "simulate_tunnel",
+    "simulate_chain",
+]

@@ -75,17 +75,32 @@ SILVER, WHITE = (0.52, 0.53, 0.55), (0.78, 0.78, 0.76)
 def paper_vehicles() -> list[SimVehicle]:
     """The 9 vehicles of the default set (confuser groups in ``note``)."""
     return [
-        SimVehicle("v0_sedan_red", "sedan", (0.62, 0.07, 0.06), 0.62,
-                   note="colour confuser of v1; roof confuser of v2"),
+        SimVehicle(
+            "v0_sedan_red", "sedan", (0.62, 0.07, 0.06), 0.62, note="colour confuser of v1; roof confuser of v2"
+        ),
         SimVehicle("v1_sedan_blue", "sedan", (0.07, 0.14, 0.55), 0.40, note="same template as v0, other colour"),
-        SimVehicle("v2_sedan_red_white_roof", "sedan", (0.62, 0.07, 0.06), 0.62, WHITE, 0.85,
-                   note="two-tone: v0's body colour with a white roof"),
+        SimVehicle(
+            "v2_sedan_red_white_roof",
+            "sedan",
+            (0.62, 0.07, 0.06),
+            0.62,
+            WHITE,
+            0.85,
+            note="two-tone: v0's body colour with a white roof",
+        ),
         SimVehicle("v3_compact_silver", "compact", SILVER, 0.50, note="same colour as v4, other template"),
         SimVehicle("v4_pickup_silver", "pickup", SILVER, 0.50, note="same colour as v3, other template"),
         SimVehicle("v5_suv_white", "suv", WHITE, 0.80, note="same colour as v6; same template as v8"),
         SimVehicle("v6_truck_white", "truck", WHITE, 0.80, note="same colour as v5, other template"),
-        SimVehicle("v7_compact_yellow_black_roof", "compact", (0.72, 0.55, 0.05), 0.70, (0.05, 0.05, 0.05), 0.08,
-                   note="two-tone: black roof"),
+        SimVehicle(
+            "v7_compact_yellow_black_roof",
+            "compact",
+            (0.72, 0.55, 0.05),
+            0.70,
+            (0.05, 0.05, 0.05),
+            0.08,
+            note="two-tone: black roof",
+        ),
         SimVehicle("v8_suv_green", "suv", (0.08, 0.30, 0.12), 0.35, note="same template as v5, other colour"),
     ]
 
@@ -128,8 +143,14 @@ def random_light(rng: np.random.Generator, spectrum: str) -> Light:
     return Light(d, intensity * tint, ambient * tint)
 
 
-def frame_vehicle(template: Template, azimuth: float, elevation: float, K: Intrinsics,
-                  width_fraction: float, target_jitter: np.ndarray) -> Pose:
+def frame_vehicle(
+    template: Template,
+    azimuth: float,
+    elevation: float,
+    K: Intrinsics,
+    width_fraction: float,
+    target_jitter: np.ndarray,
+) -> Pose:
     """A look-at pose whose render spans ``width_fraction`` of the image width (at most 85 % of
     its height), never nearer than ``MIN_DISTANCE_LENGTHS`` vehicle lengths so perspective stays
     moderate (head-on views then come out narrower). Size ~ 1/distance: two refinements."""
@@ -141,15 +162,24 @@ def frame_vehicle(template: Template, azimuth: float, elevation: float, K: Intri
         if g.bbox is None:
             raise RuntimeError("the vehicle left the image while framing it")
         _, _, w0, h0 = g.bbox
-        d = max(d / min(width_fraction * K.width / w0, MAX_HEIGHT_FRACTION * K.height / h0),
-                MIN_DISTANCE_LENGTHS * L)
+        d = max(d / min(width_fraction * K.width / w0, MAX_HEIGHT_FRACTION * K.height / h0), MIN_DISTANCE_LENGTHS * L)
     return look_at(azimuth, elevation, d, target)
 
 
-def render_vehicle(template: Template, albedo_per_face: np.ndarray, pose: Pose, K: Intrinsics,
-                   sh: np.ndarray, rng: np.random.Generator, *, background: str = "clutter",
-                   noise_std: float = 0.01, highlight: float = 0.0, shadow: bool = True,
-                   blur_px: float = 0.0) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+def render_vehicle(
+    template: Template,
+    albedo_per_face: np.ndarray,
+    pose: Pose,
+    K: Intrinsics,
+    sh: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    background: str = "clutter",
+    noise_std: float = 0.01,
+    highlight: float = 0.0,
+    shadow: bool = True,
+    blur_px: float = 0.0,
+) -> tuple[np.ndarray, tuple[int, int, int, int]]:
     """One image (H, W, C) in [0, 1] and the vehicle's bbox, with per-triangle albedo."""
     g = get_renderer().render(template.render, pose, K)
     C = albedo_per_face.shape[1]
@@ -158,8 +188,16 @@ def render_vehicle(template: Template, albedo_per_face: np.ndarray, pose: Pose, 
     if shadow and g.bbox is not None:
         x, y, w, h = g.bbox
         m = np.zeros(mask.shape, np.uint8)
-        cv2.ellipse(m, (int(x + w / 2 + rng.uniform(-0.1, 0.1) * w), int(y + 0.93 * h)),
-                    (int(0.6 * w), int(max(0.12 * h, 3))), 0, 0, 360, 1, -1)
+        cv2.ellipse(
+            m,
+            (int(x + w / 2 + rng.uniform(-0.1, 0.1) * w), int(y + 0.93 * h)),
+            (int(0.6 * w), int(max(0.12 * h, 3))),
+            0,
+            0,
+            360,
+            1,
+            -1,
+        )
         img[m.astype(bool)] *= 0.5
     n = g.normals[mask]
     tri = g.tri[mask]
@@ -185,9 +223,15 @@ def _params_hash(params: dict) -> str:
     return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicles: list[SimVehicle] | None = None,
-                         images_per_vehicle: int = 6, size: tuple[int, int] = (320, 240), seed: int = 0,
-                         azimuth_span_deg: float = 360.0) -> Path:
+def simulate_gallery_set(
+    out_dir: str | Path,
+    spectrum: str = "visible",
+    vehicles: list[SimVehicle] | None = None,
+    images_per_vehicle: int = 6,
+    size: tuple[int, int] = (320, 240),
+    seed: int = 0,
+    azimuth_span_deg: float = 360.0,
+) -> Path:
     """Write a synthetic galleries folder (see module docstring) and return its path.
 
     ``azimuth_span_deg`` < 360 keeps each vehicle's views within an arc of that width (every
@@ -200,9 +244,15 @@ def simulate_gallery_set(out_dir: str | Path, spectrum: str = "visible", vehicle
         raise ValueError("spectrum must be 'visible' or 'nir'")
     out = Path(out_dir)
     vehicles = list(vehicles or paper_vehicles())
-    params = {"generator": GENERATOR, "spectrum": spectrum, "vehicles": [asdict(v) for v in vehicles],
-              "images_per_vehicle": images_per_vehicle, "size": list(size), "seed": seed,
-              "azimuth_span_deg": azimuth_span_deg}
+    params = {
+        "generator": GENERATOR,
+        "spectrum": spectrum,
+        "vehicles": [asdict(v) for v in vehicles],
+        "images_per_vehicle": images_per_vehicle,
+        "size": list(size),
+        "seed": seed,
+        "azimuth_span_deg": azimuth_span_deg,
+    }
     phash = _params_hash(params)
     if _already_written(out, phash):
         return out
@@ -232,16 +282,28 @@ def _already_written(out: Path, phash: str) -> bool:
     if manifest_path.is_file():
         try:
             old = json.loads(manifest_path.read_text())
-            if old.get("params_hash") == phash and (out / "boxes.json").is_file() \
-                    and all((out / r["file"]).is_file() for r in old["images"]):
+            if (
+                old.get("params_hash") == phash
+                and (out / "boxes.json").is_file()
+                and all((out / r["file"]).is_file() for r in old["images"])
+            ):
                 return True
         except (ValueError, KeyError):
             pass
     return False
 
 
-def _render_view(out: Path, veh: SimVehicle, k: int, template, albedo, az: float, K: Intrinsics, spectrum: str,
-                 rng: np.random.Generator) -> dict:
+def _render_view(
+    out: Path,
+    veh: SimVehicle,
+    k: int,
+    template,
+    albedo,
+    az: float,
+    K: Intrinsics,
+    spectrum: str,
+    rng: np.random.Generator,
+) -> dict:
     """Render and write view ``k`` of ``veh`` at azimuth ``az`` (elevation, size, light,
     background, highlight and noise drawn from ``rng`` in this order); its manifest record."""
     W, H = K.width, K.height
@@ -254,19 +316,38 @@ def _render_view(out: Path, veh: SimVehicle, k: int, template, albedo, az: float
     background = "clutter" if rng.uniform() < 0.75 else "gradient"
     highlight = float(rng.choice([0.0, 0.1, 0.25]))
     noise = float(rng.uniform(0.008, 0.02))
-    img, bbox = render_vehicle(template, albedo, pose, K, sh, rng, background=background,
-                               noise_std=noise, highlight=highlight, shadow=True,
-                               blur_px=float(rng.uniform(0.0, 0.7)))
+    img, bbox = render_vehicle(
+        template,
+        albedo,
+        pose,
+        K,
+        sh,
+        rng,
+        background=background,
+        noise_std=noise,
+        highlight=highlight,
+        shadow=True,
+        blur_px=float(rng.uniform(0.0, 0.7)),
+    )
     name = f"{veh.vehicle_id}/{veh.vehicle_id}_{k}.png"
     write_png(out / name, img)
     return {
-        "file": name, "vehicle_id": veh.vehicle_id, "template": veh.template,
-        "pose": pose.to_dict(), "intrinsics": {**K.to_dict(), "width": W, "height": H},
+        "file": name,
+        "vehicle_id": veh.vehicle_id,
+        "template": veh.template,
+        "pose": pose.to_dict(),
+        "intrinsics": {**K.to_dict(), "width": W, "height": H},
         "bbox": list(bbox),
-        "light": {"direction_vehicle": light.direction_vehicle.tolist(),
-                  "direction_camera": (pose.R @ light.direction_vehicle).tolist(),
-                  "intensity": light.intensity.tolist(), "ambient": light.ambient.tolist()},
-        "sh": sh.tolist(), "background": background, "highlight": highlight, "noise_std": noise,
+        "light": {
+            "direction_vehicle": light.direction_vehicle.tolist(),
+            "direction_camera": (pose.R @ light.direction_vehicle).tolist(),
+            "intensity": light.intensity.tolist(),
+            "ambient": light.ambient.tolist(),
+        },
+        "sh": sh.tolist(),
+        "background": background,
+        "highlight": highlight,
+        "noise_std": noise,
     }
 
 
@@ -275,13 +356,21 @@ def _write_manifest(out: Path, spectrum: str, vehicles: list, phash: str, seed: 
     manifest_path = out / "manifest.json"
     (out / "spectrum.txt").write_text(spectrum + "\n")
     manifest = {
-        "protocol": "galleries", "generator": GENERATOR, "params_hash": phash, "seed": seed,
+        "protocol": "galleries",
+        "generator": GENERATOR,
+        "params_hash": phash,
+        "seed": seed,
         "spectrum": spectrum,
         "conventions": "contract's: vehicle frame metres (+x forward, +y left, +z up); pose X_cam = R X + t "
-                       "(OpenCV axes); azimuth 0 = front, 90 = left side; sh in the contract's order",
-        "vehicles": [{**asdict(v), "albedo": v.albedo(spectrum).tolist(),
-                      "roof_albedo": v.albedo(spectrum, roof=True).tolist() if v.roof_rgb else None}
-                     for v in vehicles],
+        "(OpenCV axes); azimuth 0 = front, 90 = left side; sh in the contract's order",
+        "vehicles": [
+            {
+                **asdict(v),
+                "albedo": v.albedo(spectrum).tolist(),
+                "roof_albedo": v.albedo(spectrum, roof=True).tolist() if v.roof_rgb else None,
+            }
+            for v in vehicles
+        ],
         "images": records,
     }
     # The vehicle boxes a detector would hand over (the projected vehicle's box), in the

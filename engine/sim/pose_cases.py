@@ -46,9 +46,17 @@ def _box_of(tpl: Template, pose: Pose, K: Intrinsics) -> np.ndarray:
     return np.r_[uv.min(0), uv.max(0)]
 
 
-def random_case(rng: np.random.Generator, templates: list[Template], width: int = 320, height: int = 240,
-                width_frac=(0.35, 0.8), elevation=(5.0, 35.0), noise_std: float = 0.02,
-                background: str = "clutter", spectrum: str = "visible") -> PoseCase:
+def random_case(
+    rng: np.random.Generator,
+    templates: list[Template],
+    width: int = 320,
+    height: int = 240,
+    width_frac=(0.35, 0.8),
+    elevation=(5.0, 35.0),
+    noise_std: float = 0.02,
+    background: str = "clutter",
+    spectrum: str = "visible",
+) -> PoseCase:
     """One random case (see module docstring)."""
     tpl = templates[int(rng.integers(len(templates)))]
     K = Intrinsics.default(width, height)
@@ -81,8 +89,9 @@ def random_case(rng: np.random.Generator, templates: list[Template], width: int 
     C = 3 if spectrum == "visible" else 1
     sh = np.repeat(sh_from_light(ldir, rng.uniform(0.5, 0.9), rng.uniform(0.15, 0.35)), C, axis=0)
     albedo = rng.uniform(0.1, 0.9, C)
-    s = render_image(tpl, pose, K, albedo, sh, background=background, noise_std=noise_std,
-                     seed=int(rng.integers(1 << 30)))
+    s = render_image(
+        tpl, pose, K, albedo, sh, background=background, noise_std=noise_std, seed=int(rng.integers(1 << 30))
+    )
     return PoseCase(tpl, pose, K, s)
 
 

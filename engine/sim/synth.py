@@ -63,10 +63,21 @@ def make_background(kind: str, H: int, W: int, C: int, rng: np.random.Generator)
     return np.clip(img, 0, 1).astype(np.float32)
 
 
-def render_image(template: Template, pose: Pose, K: Intrinsics, albedo, sh, *,
-                 lod: str = "render", background: str = "black", noise_std: float = 0.0,
-                 highlight: float = 0.0, shadow: bool = False, blur_px: float = 0.0,
-                 seed: int = 0) -> SynthImage:
+def render_image(
+    template: Template,
+    pose: Pose,
+    K: Intrinsics,
+    albedo,
+    sh,
+    *,
+    lod: str = "render",
+    background: str = "black",
+    noise_std: float = 0.0,
+    highlight: float = 0.0,
+    shadow: bool = False,
+    blur_px: float = 0.0,
+    seed: int = 0,
+) -> SynthImage:
     """Draw ``template`` under ``pose`` with body ``albedo`` (C,) and lighting ``sh`` (C, 9).
 
     ``highlight`` > 0 adds a Phong-like specular lobe (strength in intensity units) towards
@@ -130,8 +141,16 @@ def _ground_shadow(img: np.ndarray, g: RenderOutput, rng: np.random.Generator) -
     x, y, w, h = bb
     H, W = img.shape[:2]
     m = np.zeros((H, W), np.uint8)
-    cv2.ellipse(m, (int(x + w / 2 + rng.uniform(-0.1, 0.1) * w), int(y + h * 0.95)),
-                (int(w * 0.6), int(max(h * 0.12, 3))), 0, 0, 360, 1, -1)
+    cv2.ellipse(
+        m,
+        (int(x + w / 2 + rng.uniform(-0.1, 0.1) * w), int(y + h * 0.95)),
+        (int(w * 0.6), int(max(h * 0.12, 3))),
+        0,
+        0,
+        360,
+        1,
+        -1,
+    )
     out = img.copy()
     out[m.astype(bool)] *= 0.45
     return out

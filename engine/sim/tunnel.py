@@ -58,8 +58,15 @@ def _hex_ids(rng, n: int, prefix: str) -> list[str]:
     return ids
 
 
-def simulate_tunnel(out_dir, n_vehicles: int = 300, seed: int = 0, camera_distance_m: float = 500.0,
-                    arrival_rate_per_s: float = 0.5, unpaired: int = 0, progress: bool | None = None) -> Path:
+def simulate_tunnel(
+    out_dir,
+    n_vehicles: int = 300,
+    seed: int = 0,
+    camera_distance_m: float = 500.0,
+    arrival_rate_per_s: float = 0.5,
+    unpaired: int = 0,
+    progress: bool | None = None,
+) -> Path:
     """Render a handover folder of ``n_vehicles`` seen by both cameras (+ ``unpaired`` seen by
     only one, alternately cam1 / cam2). Deterministic for a seed. Returns the folder."""
     from engine.templates.registry import list_templates
@@ -84,6 +91,7 @@ def simulate_tunnel(out_dir, n_vehicles: int = 300, seed: int = 0, camera_distan
     it = range(total)
     if progress if progress is not None else sys.stderr.isatty():
         from tqdm import tqdm
+
         it = tqdm(it, desc="rendering tunnel", file=sys.stderr)
     for i in it:
         veh = draw_vehicle(rng, templates)
@@ -94,10 +102,16 @@ def simulate_tunnel(out_dir, n_vehicles: int = 300, seed: int = 0, camera_distan
         lane1 = int(rng.integers(0, 2))
         change = bool(rng.random() < 0.2)
         lane2 = 1 - lane1 if change else lane1
-        rec = {"category": veh["category"], "paint": veh["paint"],
-               "dims_lwh_m": [round(x, 3) for x in veh["dims_lwh_m"]],
-               "decals": [d["kind"] for d in veh["decals"]], "lane_change": change, "speed_kmh_true": round(v_avg, 2),
-               "seen_by": seen[i], "cams": {}}
+        rec = {
+            "category": veh["category"],
+            "paint": veh["paint"],
+            "dims_lwh_m": [round(x, 3) for x in veh["dims_lwh_m"]],
+            "decals": [d["kind"] for d in veh["decals"]],
+            "lane_change": change,
+            "speed_kmh_true": round(v_avg, 2),
+            "seen_by": seen[i],
+            "cams": {},
+        }
         t_enter = float(t_exit[i] + camera_distance_m / (v_avg / 3.6))
         for rig, lane, vid in ((RIGS[0], lane1, ids1[i]), (RIGS[1], lane2, ids2[i])):
             if seen[i] not in ("both", rig.name):
@@ -117,15 +131,24 @@ def simulate_tunnel(out_dir, n_vehicles: int = 300, seed: int = 0, camera_distan
         if seen[i] == "both":
             truth[ids2[i]] = ids1[i]
         records.append(rec)
-    (out / "timing.json").write_text(json.dumps({"camera_distance_m": camera_distance_m, "vehicles": timing},
-                                                indent=1))
+    (out / "timing.json").write_text(json.dumps({"camera_distance_m": camera_distance_m, "vehicles": timing}, indent=1))
     (out / "truth.json").write_text(json.dumps(truth, indent=1))
-    (out / "manifest.json").write_text(json.dumps({
-        "generator": GENERATOR, "seed": seed, "n_vehicles": n_vehicles, "unpaired": unpaired,
-        "arrival_rate_per_s": arrival_rate_per_s, "rigs": [asdict(r) for r in RIGS],
-        "conventions": "road frame X right, Y along traffic, Z up (metres); poses are the contract's "
-                       "vehicle->camera X_cam = R X + t; crops are grey 8-bit",
-        "vehicles": records}, indent=1))
+    (out / "manifest.json").write_text(
+        json.dumps(
+            {
+                "generator": GENERATOR,
+                "seed": seed,
+                "n_vehicles": n_vehicles,
+                "unpaired": unpaired,
+                "arrival_rate_per_s": arrival_rate_per_s,
+                "rigs": [asdict(r) for r in RIGS],
+                "conventions": "road frame X right, Y along traffic, Z up (metres); poses are the contract's "
+                "vehicle->camera X_cam = R X + t; crops are grey 8-bit",
+                "vehicles": records,
+            },
+            indent=1,
+        )
+    )
     return out
 
 
@@ -150,8 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m engine.sim.tunnel OUT [--vehicles 300] [--seed 0] [--unpaired 0]``."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m engine.sim.tunnel",
-                                 description="render a simulated tunnel handover folder")
+    ap = argparse.ArgumentParser(
+        prog="python -m engine.sim.tunnel", description="render a simulated tunnel handover folder"
+    )
     ap.add_argument("out", help="folder to write (cam1/, cam2/, timing.json, truth.json, manifest.json)")
     ap.add_argument("--vehicles", type=int, default=300, help="vehicles seen by both cameras (default 300)")
     ap.add_argument("--seed", type=int, default=0)

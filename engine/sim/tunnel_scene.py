@@ -48,10 +48,40 @@ class Rig:
 
 
 RIGS = (
-    Rig("cam1", 5.2, -0.2, 15.5, 0.0, 1150.0, (1.0, 0.60, 0.33), 1.0, (0.299, 0.587, 0.114), 1.0,
-        (1.0, 2.5), (80, 92), (0.5, 1.4), (62, 140), 15.0),
-    Rig("cam2", 4.8, 0.9, 17.5, -1.5, 950.0, (1.0, 0.86, 0.74), 0.75, (0.42, 0.46, 0.12), 1.12,
-        (2.0, 4.2), (62, 80), (0.8, 2.2), (88, 180), 14.0),
+    Rig(
+        "cam1",
+        5.2,
+        -0.2,
+        15.5,
+        0.0,
+        1150.0,
+        (1.0, 0.60, 0.33),
+        1.0,
+        (0.299, 0.587, 0.114),
+        1.0,
+        (1.0, 2.5),
+        (80, 92),
+        (0.5, 1.4),
+        (62, 140),
+        15.0,
+    ),
+    Rig(
+        "cam2",
+        4.8,
+        0.9,
+        17.5,
+        -1.5,
+        950.0,
+        (1.0, 0.86, 0.74),
+        0.75,
+        (0.42, 0.46, 0.12),
+        1.12,
+        (2.0, 4.2),
+        (62, 80),
+        (0.8, 2.2),
+        (88, 180),
+        14.0,
+    ),
 )
 
 
@@ -97,8 +127,9 @@ def _lamp_sh(rig: Rig, pose: Pose, pos: np.ndarray, yaw: float, phase: float, po
     return sh
 
 
-def _background(rig: Rig, K: Intrinsics, pos: np.ndarray, dims, yaw: float, phase: float, power: float,
-                rng) -> np.ndarray:
+def _background(
+    rig: Rig, K: Intrinsics, pos: np.ndarray, dims, yaw: float, phase: float, power: float, rng
+) -> np.ndarray:
     """Tunnel road, markings, walls and the vehicle's shadow seen through the crop (H, W, 3)."""
     H, W = K.height, K.width
     Rc = camera_rotation(rig)
@@ -142,13 +173,20 @@ def _sensor(rgb: np.ndarray, rig: Rig, rng, meta: dict) -> np.ndarray:
     u8 = np.clip(grey * 255.0 + rng.normal(0, sigma, grey.shape), 0, 255).astype(np.uint8)
     q = int(rng.integers(rig.jpeg_quality[0], rig.jpeg_quality[1] + 1))
     ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, q])
-    meta.update({"exposure": round(exposure, 3), "motion_blur_px": round(blur, 2),
-                 "noise_sigma_8bit": round(sigma, 2), "jpeg_quality": q})
+    meta.update(
+        {
+            "exposure": round(exposure, 3),
+            "motion_blur_px": round(blur, 2),
+            "noise_sigma_8bit": round(sigma, 2),
+            "jpeg_quality": q,
+        }
+    )
     return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
 
 
-def render_sighting(rig: Rig, template: Template, veh: dict, lane_x: float, yaw: float, rng,
-                    seed: int) -> tuple[np.ndarray, dict]:
+def render_sighting(
+    rig: Rig, template: Template, veh: dict, lane_x: float, yaw: float, rng, seed: int
+) -> tuple[np.ndarray, dict]:
     """One grey crop of ``veh`` seen by ``rig`` (and what was drawn)."""
     L, W, H = veh["dims_lwh_m"]
     target_w = rng.uniform(*rig.crop_width_px)
@@ -170,8 +208,9 @@ def render_sighting(rig: Rig, template: Template, veh: dict, lane_x: float, yaw:
     phase = rng.uniform(0, LAMP_SPACING)
     power = rig.lamp_power * rng.uniform(0.85, 1.15)
     sh = _lamp_sh(rig, pose, pos, yaw, phase, power)
-    syn = render_image(template, pose, Kc, veh["body_rgb"], sh, background="black",
-                       highlight=veh["highlight"], seed=seed)
+    syn = render_image(
+        template, pose, Kc, veh["body_rgb"], sh, background="black", highlight=veh["highlight"], seed=seed
+    )
     g = syn.gbuf
     mask = g.mask
     img = _background(rig, Kc, pos, veh["dims_lwh_m"], yaw, phase, power, rng)
@@ -185,9 +224,17 @@ def render_sighting(rig: Rig, template: Template, veh: dict, lane_x: float, yaw:
     if brake:
         lit[g.part[mask] == PART_LIGHT] *= 1.6
     img[mask] = lit
-    meta = {"crop_size": [cw, ch], "crop_origin_in_frame": [ox, oy], "pose": pose.to_dict(),
-            "intrinsics_crop": Kc.to_dict(), "lane_x_m": round(lane_x, 3), "yaw_deg": round(yaw, 3),
-            "distance_m": round(float(pos[1]), 2), "lamp_phase_m": round(phase, 2),
-            "lamp_power": round(power, 3), "brake_lights": brake,
-            "view_angle_deg": round(abs(180.0 - pose.azimuth_deg), 2)}
+    meta = {
+        "crop_size": [cw, ch],
+        "crop_origin_in_frame": [ox, oy],
+        "pose": pose.to_dict(),
+        "intrinsics_crop": Kc.to_dict(),
+        "lane_x_m": round(lane_x, 3),
+        "yaw_deg": round(yaw, 3),
+        "distance_m": round(float(pos[1]), 2),
+        "lamp_phase_m": round(phase, 2),
+        "lamp_power": round(power, 3),
+        "brake_lights": brake,
+        "view_angle_deg": round(abs(180.0 - pose.azimuth_deg), 2),
+    }
     return _sensor(img, rig, rng, meta), meta

@@ -43,8 +43,14 @@ def _profiles(rng, n: int, length: int) -> np.ndarray:
     return (0.1 + 0.8 * x).astype(np.float32)
 
 
-def simulate_chain(n_cameras: int = 20, flow: float = 1.0, duration_s: float = 300.0, spacing_m: float = 500.0,
-                   seed: int = 0, length: int = 150) -> list[StreamEvent]:
+def simulate_chain(
+    n_cameras: int = 20,
+    flow: float = 1.0,
+    duration_s: float = 300.0,
+    spacing_m: float = 500.0,
+    seed: int = 0,
+    length: int = 150,
+) -> list[StreamEvent]:
     """Detections of every camera inside [0, duration_s], sorted by time then camera."""
     rng = np.random.default_rng(seed)
     cams = camera_names(n_cameras)
@@ -70,7 +76,15 @@ def simulate_chain(n_cameras: int = 20, flow: float = 1.0, duration_s: float = 3
             sig = np.roll(base[v], int(rng.integers(-2, 3)), axis=1) * gains[k] + offsets[k]
             sig = (sig + rng.normal(0, 0.03, sig.shape)).astype(np.float32)
             counters[k] += 1
-            events.append(StreamEvent(cams[k], f"{cams[k]}-{counters[k]:06d}", round(float(t), 4),
-                                      round(speed * (1 + rng.normal(0, 0.02)), 2), sig, v))
+            events.append(
+                StreamEvent(
+                    cams[k],
+                    f"{cams[k]}-{counters[k]:06d}",
+                    round(float(t), 4),
+                    round(speed * (1 + rng.normal(0, 0.02)), 2),
+                    sig,
+                    v,
+                )
+            )
     events.sort(key=lambda e: (e.t, e.camera))
     return events

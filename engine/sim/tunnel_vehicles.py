@@ -12,11 +12,16 @@ from engine.core.mesh import PART_BODY, PART_LIGHT, PART_WINDOW, Template
 CATEGORY_WEIGHTS = {"compact": 0.25, "sedan": 0.3, "suv": 0.2, "pickup": 0.1, "truck": 0.15}
 # Linear-RGB paint albedos and how common they are (roughly the world's car-colour mix).
 PAINTS = {
-    "white": ((0.78, 0.78, 0.76), 0.24), "black": ((0.03, 0.03, 0.03), 0.19),
-    "silver": ((0.52, 0.53, 0.55), 0.15), "grey": ((0.20, 0.20, 0.21), 0.15),
-    "blue": ((0.03, 0.07, 0.22), 0.08), "red": ((0.42, 0.03, 0.03), 0.08),
-    "green": ((0.05, 0.16, 0.06), 0.03), "beige": ((0.50, 0.42, 0.28), 0.03),
-    "brown": ((0.15, 0.07, 0.03), 0.03), "yellow": ((0.65, 0.50, 0.04), 0.02),
+    "white": ((0.78, 0.78, 0.76), 0.24),
+    "black": ((0.03, 0.03, 0.03), 0.19),
+    "silver": ((0.52, 0.53, 0.55), 0.15),
+    "grey": ((0.20, 0.20, 0.21), 0.15),
+    "blue": ((0.03, 0.07, 0.22), 0.08),
+    "red": ((0.42, 0.03, 0.03), 0.08),
+    "green": ((0.05, 0.16, 0.06), 0.03),
+    "beige": ((0.50, 0.42, 0.28), 0.03),
+    "brown": ((0.15, 0.07, 0.03), 0.03),
+    "yellow": ((0.65, 0.50, 0.04), 0.02),
 }
 
 
@@ -41,29 +46,54 @@ def draw_vehicle(rng, templates: dict) -> dict:
     L, W, H = (np.array(templates[cat].dimensions_m) * scale).tolist()
     decals = []
     plate_z = {"compact": 0.55, "sedan": 0.75, "suv": 0.7, "pickup": 0.62, "truck": 0.62}[cat]
-    decals.append({"kind": "plate", "z0": plate_z * scale[2] + rng.uniform(-0.08, 0.08),
-                   "glyphs": rng.integers(0, 2, size=(2, 14)).tolist(), "y0": rng.uniform(-0.05, 0.05)})
+    decals.append(
+        {
+            "kind": "plate",
+            "z0": plate_z * scale[2] + rng.uniform(-0.08, 0.08),
+            "glyphs": rng.integers(0, 2, size=(2, 14)).tolist(),
+            "y0": rng.uniform(-0.05, 0.05),
+        }
+    )
     if rng.random() < 0.6:
         decals.append({"kind": "bumper", "z1": rng.uniform(0.42, 0.62), "albedo": rng.uniform(0.03, 0.12)})
     if rng.random() < 0.2:
         z0 = rng.uniform(0.45, 0.85) * H
-        decals.append({"kind": "stripe", "z0": z0, "z1": z0 + rng.uniform(0.05, 0.2),
-                       "rgb": rng.uniform(0.02, 0.8, 3).tolist()})
+        decals.append(
+            {"kind": "stripe", "z0": z0, "z1": z0 + rng.uniform(0.05, 0.2), "rgb": rng.uniform(0.02, 0.8, 3).tolist()}
+        )
     if rng.random() < 0.15 and cat != "truck":
         decals.append({"kind": "roof", "z0": 0.9 * H, "rgb": rng.uniform(0.02, 0.8, 3).tolist()})
     for _ in range(int(rng.random() < 0.35) + int(rng.random() < 0.1)):
         w, h = rng.uniform(0.1, 0.35), rng.uniform(0.06, 0.2)
-        decals.append({"kind": "sticker", "y0": rng.uniform(-W / 2 + 0.2, W / 2 - 0.2 - w), "w": w,
-                       "z0": rng.uniform(0.5, 0.85) * H, "h": h, "rgb": rng.uniform(0.02, 0.9, 3).tolist()})
+        decals.append(
+            {
+                "kind": "sticker",
+                "y0": rng.uniform(-W / 2 + 0.2, W / 2 - 0.2 - w),
+                "w": w,
+                "z0": rng.uniform(0.5, 0.85) * H,
+                "h": h,
+                "rgb": rng.uniform(0.02, 0.9, 3).tolist(),
+            }
+        )
     if cat == "truck":
         box_paint = _pick(rng, PAINTS)
-        decals.append({"kind": "box", "rgb": np.clip(np.array(PAINTS[box_paint][0]) * rng.uniform(0.85, 1.15, 3),
-                                                     0.01, 0.95).tolist(),
-                       "seams": bool(rng.random() < 0.7), "bars": int(rng.integers(0, 3))})
+        decals.append(
+            {
+                "kind": "box",
+                "rgb": np.clip(np.array(PAINTS[box_paint][0]) * rng.uniform(0.85, 1.15, 3), 0.01, 0.95).tolist(),
+                "seams": bool(rng.random() < 0.7),
+                "bars": int(rng.integers(0, 3)),
+            }
+        )
     return {
-        "category": cat, "scale_lwh": scale.tolist(), "dims_lwh_m": [L, W, H], "paint": paint,
-        "body_rgb": body.tolist(), "window_albedo": float(rng.uniform(0.03, 0.14)),
-        "light_albedo": float(rng.uniform(0.6, 0.95)), "highlight": float(rng.uniform(0.0, 0.25)),
+        "category": cat,
+        "scale_lwh": scale.tolist(),
+        "dims_lwh_m": [L, W, H],
+        "paint": paint,
+        "body_rgb": body.tolist(),
+        "window_albedo": float(rng.uniform(0.03, 0.14)),
+        "light_albedo": float(rng.uniform(0.6, 0.95)),
+        "highlight": float(rng.uniform(0.0, 0.25)),
         "decals": decals,
     }
 
@@ -101,8 +131,10 @@ def albedo_factor(Xv: np.ndarray, part: np.ndarray, veh: dict) -> np.ndarray:
         elif k == "roof":
             paint(is_body & (z > d["z0"]), d["rgb"])
         elif k == "sticker":
-            paint(is_body & rear & (y > d["y0"]) & (y < d["y0"] + d["w"]) & (z > d["z0"]) & (z < d["z0"] + d["h"]),
-                  d["rgb"])
+            paint(
+                is_body & rear & (y > d["y0"]) & (y < d["y0"] + d["w"]) & (z > d["z0"]) & (z < d["z0"] + d["h"]),
+                d["rgb"],
+            )
     for d in veh["decals"]:  # the plate last: it sits on top of everything else
         if d["kind"] == "plate":
             yl = y - d["y0"]

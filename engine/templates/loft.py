@@ -35,8 +35,18 @@ class Detail:
 
 
 RENDER = Detail(ds=0.08, arc_top=5, arc_bottom=3, arch=12, plan=6, cap_rings=5, wheel_segments=36)
-SEARCH = Detail(ds=0.6, arc_top=3, arc_bottom=1, arch=4, plan=4, cap_rings=1, wheel_segments=8,
-                max_section_seg=1, lite_arc=1, lite_cap_rings=0)
+SEARCH = Detail(
+    ds=0.6,
+    arc_top=3,
+    arc_bottom=1,
+    arch=4,
+    plan=4,
+    cap_rings=1,
+    wheel_segments=8,
+    max_section_seg=1,
+    lite_arc=1,
+    lite_cap_rings=0,
+)
 
 
 @dataclass
@@ -138,12 +148,18 @@ class Loft:
 
     def counts(self, det: Detail, xs: np.ndarray) -> tuple:
         """Samples per straight section segment (constant along the piece)."""
+
         def n(length):
             return int(min(det.max_section_seg, max(1, math.ceil(length / det.ds - 1e-6))))
+
         zb, zt, zsh = self.z_bottom(xs), self.z_top(xs), self.z_shoulder(xs)
         wmax = float(self.w(xs).max())
-        return (n(wmax - self.r_bottom), n(float((zsh - zb).max()) - self.r_bottom),
-                n(float((zt - zsh).max()) - self.r_top), n(wmax - self.r_top))
+        return (
+            n(wmax - self.r_bottom),
+            n(float((zsh - zb).max()) - self.r_bottom),
+            n(float((zt - zsh).max()) - self.r_top),
+            n(wmax - self.r_top),
+        )
 
     def section(self, x: float, det: Detail, counts: tuple) -> tuple[np.ndarray, np.ndarray]:
         """Ring (N, 2) of (y, z) around the section at x, and the segment label of each point."""
@@ -188,8 +204,7 @@ class Loft:
     def detail(self, det: Detail) -> Detail:
         """This piece's sampling: ``det`` adjusted for lite pieces and ``ds_scale``."""
         if self.lite:
-            det = replace(det, arc_top=det.lite_arc, arc_bottom=1,
-                          cap_rings=det.lite_cap_rings)
+            det = replace(det, arc_top=det.lite_arc, arc_bottom=1, cap_rings=det.lite_cap_rings)
         return replace(det, ds=det.ds * self.ds_scale)
 
     def build(self, det: Detail):
@@ -258,8 +273,17 @@ def wheel(x: float, y: float, radius: float, width: float, segments: int):
     """A tyre with a recessed hub, axis along y, standing on z = 0 (a vertex at the bottom)."""
     R, hw = radius, width / 2
     # (radial, axial) profile from the outer face's centre round to the inner face's centre.
-    prof = [(0.0, hw - 0.04), (0.55 * R, hw - 0.04), (0.68 * R, hw - 0.01), (0.9 * R, hw),
-            (R, hw - 0.05), (R, -hw + 0.05), (0.9 * R, -hw), (0.5 * R, -hw), (0.0, -hw)]
+    prof = [
+        (0.0, hw - 0.04),
+        (0.55 * R, hw - 0.04),
+        (0.68 * R, hw - 0.01),
+        (0.9 * R, hw),
+        (R, hw - 0.05),
+        (R, -hw + 0.05),
+        (0.9 * R, -hw),
+        (0.5 * R, -hw),
+        (0.0, -hw),
+    ]
     if segments < 16:  # search level of detail: the hub recess, the rim and the tread
         prof = [prof[0], prof[1], prof[2], prof[3], prof[4], prof[5], prof[8]]
     side = 1.0 if y > 0 else -1.0
@@ -269,8 +293,7 @@ def wheel(x: float, y: float, radius: float, width: float, segments: int):
         if r == 0:
             rings.append(np.array([x, y + side * a, R]))
         else:
-            rings.append(np.column_stack([x + r * np.cos(ang), np.full(segments, y + side * a),
-                                          R + r * np.sin(ang)]))
+            rings.append(np.column_stack([x + r * np.cos(ang), np.full(segments, y + side * a), R + r * np.sin(ang)]))
     V, F, _, _ = ring_chain(rings)
     return V, orient_outward(V, F)
 
@@ -312,6 +335,20 @@ def box(lo, hi):
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     c = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
     V = lo + c * (hi - lo)
-    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    F = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     return V, orient_outward(V, F)

@@ -44,11 +44,21 @@ from .builtin_shapes import CATEGORIES
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply")
 MAX_SEARCH_TRIANGLES = 2000
 SMALL_PIECE = 64  # pieces of at most this many triangles are not decimated
-_AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
-         "+z": (0, 0, 1), "-z": (0, 0, -1)}
+_AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 _PART_IDS = {"body": PART_BODY, "window": PART_WINDOW, "wheel": PART_WHEEL, "light": PART_LIGHT}
-_KNOWN_KEYS = {"category", "file", "id", "up_axis", "forward_axis", "matrix", "length_m", "scale",
-               "parts", "search_triangles", "description"}
+_KNOWN_KEYS = {
+    "category",
+    "file",
+    "id",
+    "up_axis",
+    "forward_axis",
+    "matrix",
+    "length_m",
+    "scale",
+    "parts",
+    "search_triangles",
+    "description",
+}
 
 
 def folder_signature(folder: str) -> str:
@@ -120,12 +130,16 @@ def load_template(json_path: str | os.PathLike) -> Template:
     render = LabeledMesh(f"{key}:render", V, F, parts)
     sV, sF, sP = simplify_labelled(V, F, parts, target, groups=pieces)
     search = LabeledMesh(f"{key}:search", sV, sF, sP)
-    meta = {"file": str(mesh_path), "json": str(jp),
-            "parts": {PART_NAMES[i]: int((parts == i).sum()) for i in range(4)}}
+    meta = {
+        "file": str(mesh_path),
+        "json": str(jp),
+        "parts": {PART_NAMES[i]: int((parts == i).sum()) for i in range(4)},
+    }
     return Template(tid, category, render, search, source=f"user:{jp}", meta=meta)
 
 
 # ---- pieces -------------------------------------------------------------------------------
+
 
 def _mesh_path(jp: Path, spec: dict, where: str) -> Path:
     if "file" in spec:
@@ -249,8 +263,7 @@ def merge_positions(V: np.ndarray, F: np.ndarray, tol: float = 1e-6):
     return V[first], inv.reshape(-1)[F]
 
 
-def simplify_labelled(V: np.ndarray, F: np.ndarray, parts: np.ndarray, target: int,
-                      groups: np.ndarray | None = None):
+def simplify_labelled(V: np.ndarray, F: np.ndarray, parts: np.ndarray, target: int, groups: np.ndarray | None = None):
     """A mesh of at most ``target`` triangles with the same parts.
 
     Each group (default: each part; the loader passes the file's geometries, so a thin door
@@ -293,8 +306,7 @@ def _decimate(V: np.ndarray, F: np.ndarray, target: int):
         import fast_simplification
     except ImportError:
         return _cluster(V, F, target)
-    sv, sf = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32),
-                                          target_count=int(target))
+    sv, sf = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32), target_count=int(target))
     sv, sf = np.asarray(sv, np.float64), np.asarray(sf, np.int64)
     if len(sf) > target:  # the library stops short on some meshes
         return _cluster(sv, sf, target)

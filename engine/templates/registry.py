@@ -53,8 +53,14 @@ def build_builtin(template_id: str) -> Template:
     for lod, det in (("render", RENDER), ("search", SEARCH)):
         V, F, parts = spec_fn().build(det)
         meshes[lod] = LabeledMesh(f"builtin:{template_id}:{lod}:v{SHAPES_VERSION}", V, F, parts)
-    return Template(template_id, template_id, meshes["render"], meshes["search"], source="builtin",
-                    meta={"generator": f"engine.templates.builtin_shapes.{spec_fn.__name__}"})
+    return Template(
+        template_id,
+        template_id,
+        meshes["render"],
+        meshes["search"],
+        source="builtin",
+        meta={"generator": f"engine.templates.builtin_shapes.{spec_fn.__name__}"},
+    )
 
 
 def builtin_templates() -> list[Template]:

@@ -66,10 +66,14 @@ def stretched(template: Template, height_scale: float) -> Template:
     if hit is not None:
         return hit
     s = (1.0, 1.0, h)
-    out = Template(template.id, template.category, template.render.scaled(s, f"{template.render.key}@h{h:.3f}"),
-                   template.search.scaled(s, f"{template.search.key}@h{h:.3f}"),
-                   source=template.source, meta={**template.meta, "height_scale": h,
-                                                 "base_key": template.search.key})
+    out = Template(
+        template.id,
+        template.category,
+        template.render.scaled(s, f"{template.render.key}@h{h:.3f}"),
+        template.search.scaled(s, f"{template.search.key}@h{h:.3f}"),
+        source=template.source,
+        meta={**template.meta, "height_scale": h, "base_key": template.search.key},
+    )
     with _lock:
         return _cache.setdefault(key, out)
 
@@ -84,5 +88,7 @@ def height_variants(template: Template) -> list[Template]:
 
 def shape_params(template: Template) -> dict:
     """The fit JSON's ``shape``: the parameters and the stretched L x W x H in metres."""
-    return {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": height_scale_of(template)},
-            "dimensions_m": [round(float(x), 3) for x in template.dimensions_m]}
+    return {
+        "params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": height_scale_of(template)},
+        "dimensions_m": [round(float(x), 3) for x in template.dimensions_m],
+    }

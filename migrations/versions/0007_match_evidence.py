@@ -9,22 +9,23 @@ Revision ID: 0007_match_evidence
 Revises: 0006_camera_start
 Create Date: 2026-12-23 23:40:00
 """
+
 from __future__ import annotations
 
 import sqlalchemy as sa
 from alembic import op
 
-revision = '0007_match_evidence'
-down_revision = '0006_camera_start'
+revision = "0007_match_evidence"
+down_revision = "0006_camera_start"
 branch_labels = None
 depends_on = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table('tunnel_matches', schema=None) as batch_op:
-        batch_op.add_column(sa.Column('evidence', sa.JSON(), nullable=True))
+    with op.batch_alter_table("tunnel_matches", schema=None) as batch_op:
+        batch_op.add_column(sa.Column("evidence", sa.JSON(), nullable=True))
 
 
 def downgrade() -> None:
-    with op.batch_alter_table('tunnel_matches', schema=None) as batch_op:
-        batch_op.drop_column('evidence')
+    with op.batch_alter_table("tunnel_matches", schema=None) as batch_op:
+        batch_op.drop_column("evidence")

@@ -46,8 +46,7 @@ def settings_factory(tmp_path, database_url):
     from app.core.config import Settings
 
     def make(**overrides):
-        values = {"data_dir": tmp_path / "data", "database_url": database_url, "api_key": None,
-                  "job_workers": 1}
+        values = {"data_dir": tmp_path / "data", "database_url": database_url, "api_key": None, "job_workers": 1}
         values.update(overrides)
         return Settings(**values)
 
@@ -86,6 +85,7 @@ def client(client_factory):
 
 # ----------------------------------------------------------------------------- synthetic images
 
+
 @dataclass
 class Shot:
     """One synthetic photo: PNG bytes, the model and pose that drew it (JSON text)."""
@@ -99,9 +99,19 @@ class Shot:
         return (name, (filename, self.png, "image/png"))
 
 
-def render_shot(model: str = "sedan", azimuth: float = 35.0, elevation: float = 12.0, distance: float = 9.0,
-                albedo=(0.7, 0.12, 0.1), light=(0.3, -0.6, -0.7), size=(256, 192), spectrum: str = "visible",
-                background: str = "gradient", noise: float = 0.01, seed: int = 0) -> Shot:
+def render_shot(
+    model: str = "sedan",
+    azimuth: float = 35.0,
+    elevation: float = 12.0,
+    distance: float = 9.0,
+    albedo=(0.7, 0.12, 0.1),
+    light=(0.3, -0.6, -0.7),
+    size=(256, 192),
+    spectrum: str = "visible",
+    background: str = "gradient",
+    noise: float = 0.01,
+    seed: int = 0,
+) -> Shot:
     from engine.core.camera import Intrinsics, look_at
     from engine.core.imageio import encode_png
     from engine.core.sh import sh_from_light

@@ -20,21 +20,35 @@ SIG = [[0.5] * 20] * 4
 SIGD = {"vertical": [0.5] * 20, "horizontal": [0.5] * 20, "diagonal": [0.5] * 20, "antidiagonal": [0.5] * 20}
 BODIES = {
     ("post", "/v1/galleries"): {"name": "fuzz", "spectrum": "visible"},
-    ("post", "/v1/handover"): {"camera_distance_m": 500, "v_min_kmh": 40, "v_max_kmh": 130, "speed_tolerance": 0.3,
-                               "directions": 4,
-                               "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": SIGD}],
-                               "candidates": [{"id": "c", "t_exit": 8.0, "signature": SIGD}]},
-    ("post", "/v1/tunnels"): {"name": "fuzz",
-                              "cameras": [{"id": "c1", "position_m": 0}, {"id": "c2", "position_m": 500}],
-                              "v_min_kmh": 40, "v_max_kmh": 130, "directions": 4, "step_s": 1.0},
+    ("post", "/v1/handover"): {
+        "camera_distance_m": 500,
+        "v_min_kmh": 40,
+        "v_max_kmh": 130,
+        "speed_tolerance": 0.3,
+        "directions": 4,
+        "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": SIGD}],
+        "candidates": [{"id": "c", "t_exit": 8.0, "signature": SIGD}],
+    },
+    ("post", "/v1/tunnels"): {
+        "name": "fuzz",
+        "cameras": [{"id": "c1", "position_m": 0}, {"id": "c2", "position_m": 500}],
+        "v_min_kmh": 40,
+        "v_max_kmh": 130,
+        "directions": 4,
+        "step_s": 1.0,
+    },
     ("post", "/v1/tunnels/{tunnel_id}/events"): {
-        "events": [{"camera": "c1", "id": "a", "t": 10.0, "signature": SIG, "size_px": [60, 40],
-                    "grey_quantiles": [0.1] * 10},
-                   {"camera": "c2", "id": "a", "t": 32.5, "speed_kmh": 80, "signature": SIG}],
-        "heartbeats": [{"camera": "c1", "t": 40.0}, {"camera": "c2", "t": 40.0}]},
-    ("put", "/v1/calibrations/{spectrum}"): {"spectrum": "visible", "methods": {"full": {"a": 1, "b": -2, "gamma": 1,
-                                                                                          "prior": 0.5}},
-                                             "thresholds": {"same": 0.8, "different": 0.2}},
+        "events": [
+            {"camera": "c1", "id": "a", "t": 10.0, "signature": SIG, "size_px": [60, 40], "grey_quantiles": [0.1] * 10},
+            {"camera": "c2", "id": "a", "t": 32.5, "speed_kmh": 80, "signature": SIG},
+        ],
+        "heartbeats": [{"camera": "c1", "t": 40.0}, {"camera": "c2", "t": 40.0}],
+    },
+    ("put", "/v1/calibrations/{spectrum}"): {
+        "spectrum": "visible",
+        "methods": {"full": {"a": 1, "b": -2, "gamma": 1, "prior": 0.5}},
+        "thresholds": {"same": 0.8, "different": 0.2},
+    },
 }
 
 
@@ -94,8 +108,17 @@ def sweep(url: str, schema: dict) -> Sweep:
     png = photo()
     gid = sw.client.post(f"{url}/v1/galleries", json={"name": "sweep"}).json()["id"]
     tid = sw.client.post(f"{url}/v1/tunnels", json=BODIES[("post", "/v1/tunnels")]).json()["id"]
-    ids = {"gallery_id": gid, "tunnel_id": tid, "spectrum": "visible", "camera": "c1", "label": "a", "name": "x",
-           "image_id": "nope", "job_id": "nope", "path": "x"}
+    ids = {
+        "gallery_id": gid,
+        "tunnel_id": tid,
+        "spectrum": "visible",
+        "camera": "c1",
+        "label": "a",
+        "name": "x",
+        "image_id": "nope",
+        "job_id": "nope",
+        "path": "x",
+    }
     for path, item in schema["paths"].items():
         for method, op in item.items():
             concrete = re.sub(r"\{(\w[\w-]*)\}", lambda m: ids.get(m.group(1), "x"), path)
@@ -119,13 +142,23 @@ def sweep(url: str, schema: dict) -> Sweep:
             if "multipart/form-data" in content:
                 ref = content["multipart/form-data"]["schema"]["$ref"].split("/")[-1]
                 props = schema["components"]["schemas"][ref]["properties"]
-                files = [k for k, p in props.items() if p.get("format") == "binary" or
-                         p.get("items", {}).get("format") == "binary" or p.get("contentMediaType")]
+                files = [
+                    k
+                    for k, p in props.items()
+                    if p.get("format") == "binary"
+                    or p.get("items", {}).get("format") == "binary"
+                    or p.get("contentMediaType")
+                ]
                 fields = [k for k in props if k not in files]
                 for f in fields:
                     for v in [*EDGE, ",".join(["1e308"] * 4), "1e308,0,1e308,10", DEEP]:
-                        sw.send(method.upper(), concrete, f"{f}={v[:20]}",
-                                files=[(k, ("p.png", png, "image/png")) for k in files], data={f: v})
+                        sw.send(
+                            method.upper(),
+                            concrete,
+                            f"{f}={v[:20]}",
+                            files=[(k, ("p.png", png, "image/png")) for k in files],
+                            data={f: v},
+                        )
             if "application/json" in content:
                 body = BODIES.get((method, path))
                 if body is None:
@@ -133,8 +166,11 @@ def sweep(url: str, schema: dict) -> Sweep:
                 sw.send(method.upper(), concrete, "deep", content=DEEP, headers={"Content-Type": "application/json"})
                 for leaf in numeric_paths(body):
                     for v in EDGE:
-                        sw.send(method.upper(), concrete, f"{'.'.join(map(str, leaf))}={v}",
-                                content=with_raw(body, leaf, v), headers={"Content-Type": "application/json"})
+                        sw.send(
+                            method.upper(),
+                            concrete,
+                            f"{'.'.join(map(str, leaf))}={v}",
+                            content=with_raw(body, leaf, v),
+                            headers={"Content-Type": "application/json"},
+                        )
     return sw
-
-

@@ -14,8 +14,9 @@ def encoded(ext: str, width: int = 64, height: int = 48, channels: int = 3, dtyp
     top = 65535 if dtype == np.uint16 else 255
     yy, xx = np.mgrid[0:height, 0:width]
     base = (xx * top // max(width - 1, 1)).astype(dtype)
-    img = (base if channels == 1
-           else np.dstack([base] + [(yy * top // max(height - 1, 1)).astype(dtype)] * (channels - 1)))
+    img = (
+        base if channels == 1 else np.dstack([base] + [(yy * top // max(height - 1, 1)).astype(dtype)] * (channels - 1))
+    )
     ok, buf = cv2.imencode(ext, img)
     assert ok
     return buf.tobytes()

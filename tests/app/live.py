@@ -29,8 +29,9 @@ class ThreadServer:
 
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning",
-                                                    timeout_graceful_shutdown=5))
+        self.server = uvicorn.Server(
+            uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning", timeout_graceful_shutdown=5)
+        )
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
     def __enter__(self) -> ThreadServer:
@@ -47,8 +48,9 @@ class ThreadServer:
         self.thread.join(timeout=15)
 
 
-def start_serve(data_dir: Path, port: int, extra_env: dict | None = None,
-                log_path: Path | None = None) -> subprocess.Popen:
+def start_serve(
+    data_dir: Path, port: int, extra_env: dict | None = None, log_path: Path | None = None
+) -> subprocess.Popen:
     """``vmatch serve`` in a fresh process (nothing forked from this one) on ``data_dir``. Its
     output goes to a pipe (read it with ``communicate``), or to ``log_path`` for a long run
     (a pipe nobody reads fills at 64 kB and then blocks the server)."""
@@ -56,8 +58,13 @@ def start_serve(data_dir: Path, port: int, extra_env: dict | None = None,
     env.pop("VMATCH_API_KEY", None)
     out = open(log_path, "ab") if log_path else subprocess.PIPE
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "app", "serve", "--port", str(port), "--log-level", "warning"],
-                                cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "app", "serve", "--port", str(port), "--log-level", "warning"],
+            cwd=ROOT,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     finally:
         if log_path:
             out.close()
@@ -83,8 +90,13 @@ def start_worker(env: dict, name: str, log_path: Path | None = None) -> subproce
     full = {**os.environ, "VMATCH_JOB_BACKEND": "celery", **env}
     out = open(log_path, "ab") if log_path else subprocess.DEVNULL
     try:
-        return subprocess.Popen([sys.executable, "-m", "app", "worker", "--name", name, "--log-level", "warning"],
-                                cwd=ROOT, env=full, stdout=out, stderr=subprocess.STDOUT)
+        return subprocess.Popen(
+            [sys.executable, "-m", "app", "worker", "--name", name, "--log-level", "warning"],
+            cwd=ROOT,
+            env=full,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     finally:
         if log_path:
             out.close()

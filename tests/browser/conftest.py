@@ -10,8 +10,15 @@ from pathlib import Path
 import pytest
 
 CHROMIUM = Path("/usr/bin/chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 
 
@@ -36,8 +43,9 @@ def live(tmp_path_factory):
     from app.main import create_app
     from tests.app.live import ThreadServer
 
-    settings = Settings(data_dir=tmp_path_factory.mktemp("browser-data"), database_url=None, api_key=None,
-                        job_workers=1)
+    settings = Settings(
+        data_dir=tmp_path_factory.mktemp("browser-data"), database_url=None, api_key=None, job_workers=1
+    )
     with ThreadServer(create_app(settings)) as srv:
         yield srv
 
@@ -50,8 +58,10 @@ def page(browser, live):
     pg.on("pageerror", lambda e: errors.append(str(e)))
     # Nothing beyond our server: any other request fails the test.
     foreign: list[str] = []
-    pg.on("request", lambda r: None if r.url.startswith(live.url) or r.url.startswith(("blob:", "data:"))
-          else foreign.append(r.url))
+    pg.on(
+        "request",
+        lambda r: None if r.url.startswith(live.url) or r.url.startswith(("blob:", "data:")) else foreign.append(r.url),
+    )
     yield pg
     ctx.close()
     assert not errors, errors

@@ -45,8 +45,9 @@ def test_redoc_and_favicon_offline(browser, live):
     try:
         aborted = _cut_network(page, live.url)
         page.goto("/redoc")
-        page.wait_for_function('document.querySelectorAll(\'[data-section-id^="operation/"]\').length >= 20',
-                               timeout=20_000)
+        page.wait_for_function(
+            "document.querySelectorAll('[data-section-id^=\"operation/\"]').length >= 20", timeout=20_000
+        )
         assert all(u.endswith("logo-mini.svg") for u in aborted), aborted
         assert page.request.get("/favicon.ico").headers["content-type"].startswith("image/svg")
         page.goto("/")

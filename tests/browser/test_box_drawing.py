@@ -43,16 +43,22 @@ def _geometry(page, img):
     loc = page.locator(img) if isinstance(img, str) else img
     loc.wait_for(state="visible")
     page.wait_for_function("i => i.complete && i.naturalWidth > 0", arg=loc.element_handle())
-    return loc.evaluate("i => { const r = i.getBoundingClientRect();"
-                        " return {x: r.left, y: r.top, w: r.width, h: r.height,"
-                        " nw: i.naturalWidth, nh: i.naturalHeight}; }")
+    return loc.evaluate(
+        "i => { const r = i.getBoundingClientRect();"
+        " return {x: r.left, y: r.top, w: r.width, h: r.height,"
+        " nw: i.naturalWidth, nh: i.naturalHeight}; }"
+    )
 
 
 def _expected(g, a, b):
     """The natural-pixel box [x, y, w, h] that a drag between screen points a and b should give."""
+
     def nat(p):
-        return (min(max((p[0] - g["x"]) * g["nw"] / g["w"], 0), g["nw"]),
-                min(max((p[1] - g["y"]) * g["nh"] / g["h"], 0), g["nh"]))
+        return (
+            min(max((p[0] - g["x"]) * g["nw"] / g["w"], 0), g["nw"]),
+            min(max((p[1] - g["y"]) * g["nh"] / g["h"], 0), g["nh"]),
+        )
+
     (ax, ay), (bx, by) = nat(a), nat(b)
     x0, y0, x1, y1 = min(ax, bx), min(ay, by), max(ax, bx), max(ay, by)
     return [round(x0), round(y0), round(x1 - x0), round(y1 - y0)]
@@ -88,7 +94,8 @@ def _overlay_in_pixels(page, img):
         "i => { const o = i.parentElement.querySelector('.box'); if (o.hidden) return null;"
         " const r = i.getBoundingClientRect(), b = o.getBoundingClientRect();"
         " const sx = i.naturalWidth / r.width, sy = i.naturalHeight / r.height;"
-        " return [(b.left - r.left) * sx, (b.top - r.top) * sy, b.width * sx, b.height * sy]; }")
+        " return [(b.left - r.left) * sx, (b.top - r.top) * sy, b.width * sx, b.height * sy]; }"
+    )
 
 
 def test_drag_on_match_reference_fills_the_box_in_natural_pixels(page, images):
@@ -196,11 +203,18 @@ def test_drag_on_enrolment_preview_and_the_box_is_sent(page, images):
         sent.append(route.request.post_data_buffer)
         route.fulfill(status=202, content_type="application/json", body=json.dumps({"job": "nope"}))
 
-    page.route("**/v1/galleries/*/images", lambda route: fake_enrol(route) if route.request.method == "POST"
-               else route.continue_())
-    page.route("**/v1/jobs/nope", lambda route: route.fulfill(
-        status=200, content_type="application/json",
-        body=json.dumps({"state": "done", "done": 2, "total": 2, "result": {"errors": []}})))
+    page.route(
+        "**/v1/galleries/*/images",
+        lambda route: fake_enrol(route) if route.request.method == "POST" else route.continue_(),
+    )
+    page.route(
+        "**/v1/jobs/nope",
+        lambda route: route.fulfill(
+            status=200,
+            content_type="application/json",
+            body=json.dumps({"state": "done", "done": 2, "total": 2, "result": {"errors": []}}),
+        ),
+    )
     card.locator("button[type=submit]").click()
     _wait_status(page, "Enrolled 2", timeout_ms=20_000)
     assert len(sent) == 1

@@ -36,10 +36,14 @@ def _match(page, ref, tgt) -> dict:
     page.click("#match-button")
     _wait_status(page, "Matched")
     page.wait_for_function("document.querySelector('#match-residual').naturalWidth > 32")
-    return {"decision": page.text_content("#match-decision"), "p_same": float(page.text_content("#match-psame")),
-            "verdict_class": page.get_attribute("#match-verdict", "class"),
-            "parts": page.locator("#match-parts tbody tr").count(),
-            "worst": page.locator("#match-parts tr.worst").count(), "why": page.text_content("#match-why")}
+    return {
+        "decision": page.text_content("#match-decision"),
+        "p_same": float(page.text_content("#match-psame")),
+        "verdict_class": page.get_attribute("#match-verdict", "class"),
+        "parts": page.locator("#match-parts tbody tr").count(),
+        "worst": page.locator("#match-parts tr.worst").count(),
+        "why": page.text_content("#match-why"),
+    }
 
 
 def test_same_and_different_verdicts_with_p_same_and_heat_map(page, photos):
@@ -60,12 +64,15 @@ def test_same_and_different_verdicts_with_p_same_and_heat_map(page, photos):
     # The legend tells the truth: each scored part's chip colour is drawn in the heat map.
     chips = page.eval_on_selector_all("#match-parts .chip", "els => els.map(e => getComputedStyle(e).backgroundColor)")
     assert chips
-    drawn = page.evaluate("""cols => { const i = document.querySelector('#match-residual');
+    drawn = page.evaluate(
+        """cols => { const i = document.querySelector('#match-residual');
       const c = document.createElement('canvas'); c.width = i.naturalWidth; c.height = i.naturalHeight;
       const g = c.getContext('2d'); g.drawImage(i, 0, 0); const d = g.getImageData(0, 0, c.width, c.height).data;
       return cols.map(col => { const [r, gg, b] = col.match(/\\d+/g).map(Number); let n = 0;
         for (let k = 0; k < d.length; k += 4) if (Math.abs(d[k] - r) <= 2 && Math.abs(d[k + 1] - gg) <= 2
-          && Math.abs(d[k + 2] - b) <= 2) n++; return n; }); }""", chips)
+          && Math.abs(d[k + 2] - b) <= 2) n++; return n; }); }""",
+        chips,
+    )
     assert all(n > 0 for n in drawn), (chips, drawn)
     assert "p_same" in page.text_content("#status")
     screenshot(page, "decision-different")
@@ -98,18 +105,40 @@ def test_an_unsure_answer_says_why(page, photos):
     pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="  # noqa: E501
 
     def fit(confidence):
-        return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],
-                "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0}, "timings_ms": {"total": 800.0}}
+        return {
+            "model": "sedan",
+            "category": "sedan",
+            "confidence": confidence,
+            "albedo": [0.6, 0.1, 0.1],
+            "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0},
+            "timings_ms": {"total": 800.0},
+        }
 
-    regions = {k: {"value": v, "pixels": 400, "share": 0.2} for k, v in
-               (("body", 0.1), ("roof", 0.3), ("bonnet_boot", 0.1), ("sides", 0.05), ("ends", None),
-                ("glass_wheels_lights", 0.08))}
-    answer = {"nmd": 0.12, "decision": "unsure", "p_same": 0.55, "reference": fit(0.2), "target": fit(0.9),
-              "residuals": {"regions": regions, "most_different": "roof"},
-              "previews": {k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay",
-                                              "residual")}}
-    page.route("**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json",
-                                                          body=json.dumps(answer)))
+    regions = {
+        k: {"value": v, "pixels": 400, "share": 0.2}
+        for k, v in (
+            ("body", 0.1),
+            ("roof", 0.3),
+            ("bonnet_boot", 0.1),
+            ("sides", 0.05),
+            ("ends", None),
+            ("glass_wheels_lights", 0.08),
+        )
+    }
+    answer = {
+        "nmd": 0.12,
+        "decision": "unsure",
+        "p_same": 0.55,
+        "reference": fit(0.2),
+        "target": fit(0.9),
+        "residuals": {"regions": regions, "most_different": "roof"},
+        "previews": {
+            k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay", "residual")
+        },
+    }
+    page.route(
+        "**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json", body=json.dumps(answer))
+    )
     page.goto("/")
     page.set_input_files("#match-reference", photos["red_a"])
     page.set_input_files("#match-target", photos["red_probe"])

@@ -23,9 +23,11 @@ def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("enrol")
     bad = d / "notes.png"
     bad.write_text("this is not an image")
-    return {"red": _write(d, "red", render_shot(azimuth=35, elevation=12, size=(320, 240), **RED)),
-            "blue": _write(d, "blue", render_shot(azimuth=50, elevation=15, size=(320, 240), seed=3, **BLUE)),
-            "bad": str(bad)}
+    return {
+        "red": _write(d, "red", render_shot(azimuth=35, elevation=12, size=(320, 240), **RED)),
+        "blue": _write(d, "blue", render_shot(azimuth=50, elevation=15, size=(320, 240), seed=3, **BLUE)),
+        "bad": str(bad),
+    }
 
 
 def test_mixed_batch_with_a_box_per_image(page, live, files):
@@ -61,14 +63,31 @@ def test_low_confidence_enrolled_fit_is_flagged(page, live):
     gid = httpx.post(f"{live.url}/v1/galleries", json={"name": "Flagged", "spectrum": "visible"}).json()["id"]
 
     def image(i, conf):
-        return {"id": f"img{i}", "gallery_id": gid, "filename": f"f{i}.png", "width": 320, "height": 240,
-                "created_at": "2026-12-23T00:00:00Z", "thumbnail": "/static/favicon.svg",
-                "fit": {"model": "truck", "category": "truck", "confidence": conf, "bbox": [10, 20, 200, 150],
-                        "spectrum": "visible", "albedo": [0.5, 0.5, 0.5],
-                        "pose": {"azimuth_deg": 88.0, "elevation_deg": 10.0, "distance_m": 9.0}}}
+        return {
+            "id": f"img{i}",
+            "gallery_id": gid,
+            "filename": f"f{i}.png",
+            "width": 320,
+            "height": 240,
+            "created_at": "2026-12-23T00:00:00Z",
+            "thumbnail": "/static/favicon.svg",
+            "fit": {
+                "model": "truck",
+                "category": "truck",
+                "confidence": conf,
+                "bbox": [10, 20, 200, 150],
+                "spectrum": "visible",
+                "albedo": [0.5, 0.5, 0.5],
+                "pose": {"azimuth_deg": 88.0, "elevation_deg": 10.0, "distance_m": 9.0},
+            },
+        }
 
-    page.route(f"**/v1/galleries/{gid}/images", lambda route: route.fulfill(
-        status=200, content_type="application/json", body=json.dumps([image(0, 0.42), image(1, 0.93)])))
+    page.route(
+        f"**/v1/galleries/{gid}/images",
+        lambda route: route.fulfill(
+            status=200, content_type="application/json", body=json.dumps([image(0, 0.42), image(1, 0.93)])
+        ),
+    )
     page.goto("/#galleries")
     card = page.locator(f".gallery[data-id='{gid}']")
     page.wait_for_function(f"document.querySelectorAll(\".gallery[data-id='{gid}'] .thumb\").length === 2")
@@ -83,8 +102,12 @@ def test_refit_an_enrolled_image_with_a_drawn_box(page, live, files):
     image with one fitted in that box (the gallery keeps one image)."""
     gid = httpx.post(f"{live.url}/v1/galleries", json={"name": "Refit", "spectrum": "visible"}).json()["id"]
     with open(files["red"], "rb") as fh:
-        assert httpx.post(f"{live.url}/v1/galleries/{gid}/images", files={"image": ("red.png", fh, "image/png")},
-                          timeout=300).status_code == 201
+        assert (
+            httpx.post(
+                f"{live.url}/v1/galleries/{gid}/images", files={"image": ("red.png", fh, "image/png")}, timeout=300
+            ).status_code
+            == 201
+        )
     page.goto("/#galleries")
     card = page.locator(f".gallery[data-id='{gid}']")
     card.locator(".thumb .refit-open").click()

@@ -20,8 +20,9 @@ def report_server(tmp_path_factory):
 
     base = tmp_path_factory.mktemp("report-browser")
     make_report(base / "reports", "recognition-browser")
-    settings = Settings(data_dir=base / "data", database_url=None, api_key=None, job_workers=1,
-                        reports_dir=base / "reports")
+    settings = Settings(
+        data_dir=base / "data", database_url=None, api_key=None, job_workers=1, reports_dir=base / "reports"
+    )
     with ThreadServer(create_app(settings)) as srv:
         yield srv
 
@@ -41,8 +42,12 @@ def test_report_page_shows_its_plots(browser, report_server):
         page.wait_for_function("Array.from(document.images).every(i => i.complete)")
         imgs = page.eval_on_selector_all("img", "els => els.map(e => [e.getAttribute('src'), e.naturalWidth])")
         widths = dict(imgs)
-        for plot in ("recognition_vs_gallery_size.png", "cmc_k1.png", "similarity_full.png",
-                     "similarity_no_illumination.png"):
+        for plot in (
+            "recognition_vs_gallery_size.png",
+            "cmc_k1.png",
+            "similarity_full.png",
+            "similarity_no_illumination.png",
+        ):
             assert widths.get(plot, 0) > 0, (plot, imgs)
         assert all(w > 0 for _, w in imgs), imgs  # thumbnails too
         assert not failed and not foreign, (failed, foreign)
@@ -67,8 +72,9 @@ def test_reports_tab_lists_and_opens_the_report(browser, report_server):
         assert page.locator("#reports-empty").is_hidden()
         card = page.locator(".report[data-name=recognition-browser]")
         assert "recognition" in card.inner_text()
-        page.wait_for_function("Array.from(document.querySelectorAll('.report-plots img'))"
-                               ".every(i => i.complete && i.naturalWidth > 0)")
+        page.wait_for_function(
+            "Array.from(document.querySelectorAll('.report-plots img')).every(i => i.complete && i.naturalWidth > 0)"
+        )
         names = card.locator(".report-plots img").evaluate_all("els => els.map(e => e.alt)")
         assert "cmc_k1.png" in names and "recognition_vs_gallery_size.png" in names, names
         screenshot(page, "reports-tab")

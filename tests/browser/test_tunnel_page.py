@@ -19,8 +19,13 @@ def test_live_tunnel_page_shows_detections_and_matches(page, live, shared_data):
     timing = json.loads((root / "timing.json").read_text())["vehicles"]
     ids = sorted(timing, key=lambda i: timing[i]["t_exit_cam1"])[:8]
     c = httpx.Client(base_url=live.url, timeout=60)
-    tid = c.post("/v1/tunnels", json={"name": "browser tunnel", "cameras": [
-        {"id": "cam1", "position_m": 0}, {"id": "cam2", "position_m": 500}]}).json()["id"]
+    tid = c.post(
+        "/v1/tunnels",
+        json={
+            "name": "browser tunnel",
+            "cameras": [{"id": "cam1", "position_m": 0}, {"id": "cam2", "position_m": 500}],
+        },
+    ).json()["id"]
     page.goto(f"/static/tunnel.html?id={tid}")
     page.wait_for_function("document.getElementById('status').textContent.startsWith('Live')")
 
@@ -41,8 +46,13 @@ def test_live_tunnel_page_shows_detections_and_matches(page, live, shared_data):
     page.wait_for_function(f"document.querySelectorAll('#matches tr').length === {n}", timeout=20_000)
     row = page.locator("#matches tr").first
     assert row.locator("img").count() == 2
-    assert row.locator("img").first.evaluate("i => new Promise(r => i.complete ? r(i.naturalWidth) : "
-                                             "i.addEventListener('load', () => r(i.naturalWidth)))") > 0
+    assert (
+        row.locator("img").first.evaluate(
+            "i => new Promise(r => i.complete ? r(i.naturalWidth) : "
+            "i.addEventListener('load', () => r(i.naturalWidth)))"
+        )
+        > 0
+    )
     assert "%" in row.text_content()
     assert f"16 detections, {n} final matches" in page.text_content("#counts")
     screenshot(page, "tunnel")
@@ -58,8 +68,10 @@ def test_create_tunnel_form(page, live):
     page.wait_for_function("document.getElementById('create-error').textContent.includes('two or more')")
     page.fill("#create-cameras", "west:0, east:750.5")
     page.click("#create-button")
-    page.wait_for_function("document.getElementById('status').textContent.includes('tunnel')"
-                           " && document.getElementById('create-error').textContent === ''")
+    page.wait_for_function(
+        "document.getElementById('status').textContent.includes('tunnel')"
+        " && document.getElementById('create-error').textContent === ''"
+    )
     made = [t for t in httpx.get(f"{live.url}/v1/tunnels").json() if t["name"] == "form tunnel"]
     assert len(made) == 1
     assert [(c["id"], c["position_m"]) for c in made[0]["cameras"]] == [("west", 0), ("east", 750.5)]

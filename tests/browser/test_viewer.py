@@ -21,7 +21,9 @@ def _wait_status(page, prefix: str, timeout_ms: int = 180_000) -> str:
     page.wait_for_function(
         "p => { const s = document.querySelector('#status');"
         " return s.classList.contains('error') || s.textContent.startsWith(p); }",
-        arg=prefix, timeout=timeout_ms)
+        arg=prefix,
+        timeout=timeout_ms,
+    )
     text = page.text_content("#status")
     assert text.startswith(prefix), text
     return text
@@ -129,16 +131,28 @@ def test_an_uncertain_fit_asks_for_a_box(page, photos):
     pixel = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQDwAEhQGAhKmMIQAAAABJRU5ErkJggg=="  # noqa: E501
 
     def fit(confidence, height_scale=1.0):
-        return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],
-                "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0},
-                "shape": {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": height_scale},
-                          "dimensions_m": [4.708, 1.8, 1.45 * height_scale]},
-                "timings_ms": {"total": 800.0}}
+        return {
+            "model": "sedan",
+            "category": "sedan",
+            "confidence": confidence,
+            "albedo": [0.6, 0.1, 0.1],
+            "pose": {"azimuth_deg": 30.0, "elevation_deg": 10.0, "distance_m": 9.0},
+            "shape": {
+                "params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": height_scale},
+                "dimensions_m": [4.708, 1.8, 1.45 * height_scale],
+            },
+            "timings_ms": {"total": 800.0},
+        }
 
-    answer = {"nmd": 0.12, "reference": fit(0.2, 1.4), "target": fit(0.9),
-              "previews": {k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")}}
-    page.route("**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json",
-                                                          body=json.dumps(answer)))
+    answer = {
+        "nmd": 0.12,
+        "reference": fit(0.2, 1.4),
+        "target": fit(0.9),
+        "previews": {k: pixel for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")},
+    }
+    page.route(
+        "**/v1/match", lambda route: route.fulfill(status=200, content_type="application/json", body=json.dumps(answer))
+    )
     page.goto("/")
     page.set_input_files("#match-reference", photos["red_a"])
     page.set_input_files("#match-target", photos["red_b"])

@@ -8,8 +8,10 @@ import pytest
 
 pytestmark = pytest.mark.browser
 
-IN_VIEW = ("el => { const r = el.getBoundingClientRect();"
-           " return r.height > 0 && r.top >= 0 && r.bottom <= window.innerHeight; }")
+IN_VIEW = (
+    "el => { const r = el.getBoundingClientRect();"
+    " return r.height > 0 && r.top >= 0 && r.bottom <= window.innerHeight; }"
+)
 
 
 def test_enrol_error_on_a_low_card_is_in_view(page, live, tmp_path):

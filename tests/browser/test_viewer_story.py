@@ -28,28 +28,43 @@ def photo(tmp_path_factory):
 
 
 def _fit(confidence, azimuth=30.0):
-    return {"model": "sedan", "category": "sedan", "confidence": confidence, "albedo": [0.6, 0.1, 0.1],
-            "spectrum": "visible", "pose": {"azimuth_deg": azimuth, "elevation_deg": 10.0, "distance_m": 9.0},
-            "timings_ms": {"total": 800.0}}
+    return {
+        "model": "sedan",
+        "category": "sedan",
+        "confidence": confidence,
+        "albedo": [0.6, 0.1, 0.1],
+        "spectrum": "visible",
+        "pose": {"azimuth_deg": azimuth, "elevation_deg": 10.0, "distance_m": 9.0},
+        "timings_ms": {"total": 800.0},
+    }
 
 
 def _stub(page, url, answer):
     page.route(url, lambda route: route.fulfill(status=200, content_type="application/json", body=json.dumps(answer)))
 
 
-REGIONS = {"body": {"value": 0.2, "pixels": 3000, "share": 0.9},
-           "roof": {"value": 0.3, "pixels": 500, "share": 0.3},
-           "bonnet_boot": {"value": 0.1, "pixels": 700, "share": 0.1},
-           "sides": {"value": 0.15, "pixels": 1500, "share": 0.4},
-           "ends": {"value": None, "pixels": 12, "share": 0.06},
-           "glass_wheels_lights": {"value": 0.25, "pixels": 800, "share": 0.3}}
+REGIONS = {
+    "body": {"value": 0.2, "pixels": 3000, "share": 0.9},
+    "roof": {"value": 0.3, "pixels": 500, "share": 0.3},
+    "bonnet_boot": {"value": 0.1, "pixels": 700, "share": 0.1},
+    "sides": {"value": 0.15, "pixels": 1500, "share": 0.4},
+    "ends": {"value": None, "pixels": 12, "share": 0.06},
+    "glass_wheels_lights": {"value": 0.25, "pixels": 800, "share": 0.3},
+}
 
 
 def _match(page, photo, ref_conf, tgt_conf, box_on_ref: bool):
-    answer = {"nmd": 0.2, "decision": "unsure", "p_same": 0.5, "reference": _fit(ref_conf), "target": _fit(tgt_conf),
-              "residuals": {"regions": REGIONS, "most_different": "roof"},
-              "previews": {k: PIXEL for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay",
-                                              "residual")}}
+    answer = {
+        "nmd": 0.2,
+        "decision": "unsure",
+        "p_same": 0.5,
+        "reference": _fit(ref_conf),
+        "target": _fit(tgt_conf),
+        "residuals": {"regions": REGIONS, "most_different": "roof"},
+        "previews": {
+            k: PIXEL for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay", "residual")
+        },
+    }
     _stub(page, "**/v1/match", answer)
     page.goto("/")
     page.set_input_files("#match-reference", photo)
@@ -87,8 +102,9 @@ def test_parts_shares_sum_to_100_over_disjoint_parts(page, photo):
     rows = page.locator("#match-parts tbody tr")
     parts = [rows.nth(i).get_attribute("data-part") for i in range(rows.count())]
     assert "body" not in parts and len(parts) == 5  # body is the union of four rows: no row of its own
-    shares = [int(m.group(1)) for m in (re.match(r"(\d+) %", t) for t in rows.locator("td.share").all_text_contents())
-              if m]
+    shares = [
+        int(m.group(1)) for m in (re.match(r"(\d+) %", t) for t in rows.locator("td.share").all_text_contents()) if m
+    ]
     assert len(shares) == 4 and abs(sum(shares) - 100) <= 1, shares
     ends = page.locator("#match-parts tr[data-part=ends]").text_content()
     assert "too few pixels" in ends and "%" not in ends  # no share without a value
@@ -103,21 +119,44 @@ def test_parts_shares_sum_to_100_over_disjoint_parts(page, photo):
 
 
 def _recognize(page, photo, decisions):
-    matches = [{"gallery_id": f"g{i}", "gallery_name": f"Gallery {i}", "nmd": 0.1 + 0.05 * i, "image_id": f"i{i}",
-                "p_same": p, "decision": d, "previews": {"relit": None}} for i, (d, p) in enumerate(decisions)]
+    matches = [
+        {
+            "gallery_id": f"g{i}",
+            "gallery_name": f"Gallery {i}",
+            "nmd": 0.1 + 0.05 * i,
+            "image_id": f"i{i}",
+            "p_same": p,
+            "decision": d,
+            "previews": {"relit": None},
+        }
+        for i, (d, p) in enumerate(decisions)
+    ]
     d0, p0 = decisions[0]
-    answer = {"probe": _fit(0.9, azimuth=359.7), "matches": matches, "compared": 6, "method": "full",
-              "open_set": {"enrolled": d0 == "same", "decision": d0, "p_same": p0, "gallery_id": "g0",
-                           "gallery_name": "Gallery 0"},
-              "timings_ms": {"rank": 12.0, "total": 900.0}}
+    answer = {
+        "probe": _fit(0.9, azimuth=359.7),
+        "matches": matches,
+        "compared": 6,
+        "method": "full",
+        "open_set": {
+            "enrolled": d0 == "same",
+            "decision": d0,
+            "p_same": p0,
+            "gallery_id": "g0",
+            "gallery_name": "Gallery 0",
+        },
+        "timings_ms": {"rank": 12.0, "total": 900.0},
+    }
     _stub(page, "**/v1/recognize", answer)
     page.route("**/v1/images/*/thumbnail.png", lambda route: route.fulfill(status=404, body=""))
     page.goto("/#recognize")
     page.set_input_files("#recognize-probe", photo)
     page.click("#recognize-button")
     _wait_status(page, "Best match")
-    return (page.text_content("#recognize-openset"), page.text_content("#status"),
-            page.text_content("#recognize-result"))
+    return (
+        page.text_content("#recognize-openset"),
+        page.text_content("#status"),
+        page.text_content("#recognize-result"),
+    )
 
 
 def test_recognize_tells_one_story(page, photo):
@@ -141,8 +180,14 @@ def test_waiting_shows_seconds_and_the_last_duration(page, photo):
     last one took."""
     import time
 
-    answer = {"nmd": 0.2, "decision": "same", "p_same": 0.95, "reference": _fit(0.95), "target": _fit(0.95),
-              "previews": {k: PIXEL for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")}}
+    answer = {
+        "nmd": 0.2,
+        "decision": "same",
+        "p_same": 0.95,
+        "reference": _fit(0.95),
+        "target": _fit(0.95),
+        "previews": {k: PIXEL for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay")},
+    }
 
     def slow(route):
         time.sleep(2.5)

@@ -15,10 +15,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 LAYERS = {
     "core": 0,
-    "templates": 1, "render": 1, "handover": 1,
-    "pose": 2, "photometry": 2,
-    "matching": 3, "sim": 3,
-    "decision": 4, "retrieval": 4,
+    "templates": 1,
+    "render": 1,
+    "handover": 1,
+    "pose": 2,
+    "photometry": 2,
+    "matching": 3,
+    "sim": 3,
+    "decision": 4,
+    "retrieval": 4,
     "evaluation": 5,
 }
 APP_LAYER = 6
@@ -42,7 +47,7 @@ def imports_of(path: Path) -> list[tuple[str, int]]:
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = pkg.split(".")
-                base = base[:len(base) - (node.level - 1)]
+                base = base[: len(base) - (node.level - 1)]
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
@@ -92,7 +97,7 @@ def find_cycle(graph: dict[str, list[tuple[str, int]]]) -> list[str] | None:
         stack.append(m)
         for t in edges[m]:
             if state.get(t) == 1:
-                return stack[stack.index(t):] + [t]
+                return stack[stack.index(t) :] + [t]
             if t not in state and (c := visit(t)):
                 return c
         stack.pop()
@@ -134,8 +139,13 @@ def test_no_import_cycles_between_modules():
 
 def test_engine_never_imports_app():
     graph = import_graph()
-    back = [f"{m}:{line} imports {t}" for m, ts in graph.items() if m.startswith("engine")
-            for t, line in ts if t.startswith("app")]
+    back = [
+        f"{m}:{line} imports {t}"
+        for m, ts in graph.items()
+        if m.startswith("engine")
+        for t, line in ts
+        if t.startswith("app")
+    ]
     assert back == []
 
 
@@ -149,8 +159,11 @@ def test_every_package_is_in_a_layer_and_says_what_it_is_for():
 
 
 def test_modules_stay_small():
-    long = {str(p.relative_to(ROOT)): n for p in source_files("engine") + source_files("app")
-            if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    long = {
+        str(p.relative_to(ROOT)): n
+        for p in source_files("engine") + source_files("app")
+        if (n := len(p.read_text().splitlines())) > MAX_LINES
+    }
     assert long == {}
 
 
@@ -159,8 +172,7 @@ def test_modules_stay_small():
 
 def test_an_import_back_up_is_reported():
     graph = {"engine.core.camera": [("engine.pose.search", 12)], "engine.pose.search": [("engine.core.camera", 3)]}
-    assert layering_violations(graph) == [
-        "engine.core.camera:12 imports engine.pose.search (core may not import pose)"]
+    assert layering_violations(graph) == ["engine.core.camera:12 imports engine.pose.search (core may not import pose)"]
     # Same layer, other package: sideways is not allowed either.
     assert layering_violations({"engine.pose.x": [("engine.photometry.y", 1)]}) != []
     assert layering_violations({"engine.pose.x": [("engine.pose.y", 1), ("engine.core.sh", 2)]}) == []

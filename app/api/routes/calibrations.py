@@ -23,8 +23,11 @@ def list_calibrations(services: ServicesDep):
     """The calibration in force for each spectrum (visible, nir): uploaded or packaged, with
     the calibration files refused at start (``problems``)."""
     store = services.calibrations
-    return {"visible": store.active("visible").to_json(), "nir": store.active("nir").to_json(),
-            "problems": list(store.problems)}
+    return {
+        "visible": store.active("visible").to_json(),
+        "nir": store.active("nir").to_json(),
+        "problems": list(store.problems),
+    }
 
 
 @router.get("/{spectrum}", response_model=CalibrationOut, responses=error_responses(422))
@@ -33,8 +36,9 @@ def get_calibration(spectrum: SpectrumPath, services: ServicesDep):
     return services.calibrations.active(spectrum).to_json()
 
 
-@router.put("/{spectrum}", response_model=CalibrationOut, dependencies=[ApiKeyDep],
-            responses=error_responses(400, 401, 422))
+@router.put(
+    "/{spectrum}", response_model=CalibrationOut, dependencies=[ApiKeyDep], responses=error_responses(400, 401, 422)
+)
 def put_calibration(spectrum: SpectrumPath, body: CalibrationIn, services: ServicesDep):
     """Upload the calibration of one spectrum (the JSON ``vmatch evaluate verification
     --save-calibration`` writes): in force at once and after a restart."""
@@ -42,8 +46,9 @@ def put_calibration(spectrum: SpectrumPath, body: CalibrationIn, services: Servi
     return services.calibrations.put(spectrum, record).to_json()
 
 
-@router.delete("/{spectrum}", response_model=CalibrationOut, dependencies=[ApiKeyDep],
-               responses=error_responses(401, 422))
+@router.delete(
+    "/{spectrum}", response_model=CalibrationOut, dependencies=[ApiKeyDep], responses=error_responses(401, 422)
+)
 def reset_calibration(spectrum: SpectrumPath, services: ServicesDep):
     """Drop the uploaded calibration of one spectrum; the packaged one, in force again, is returned."""
     return services.calibrations.reset(spectrum).to_json()

@@ -14,11 +14,14 @@ router = APIRouter(prefix="/v1", tags=["fit"])
 # Form fields shared by the fitting endpoints (documented once).
 SpectrumField = Annotated[Spectrum, Form(description="visible (RGB) or nir (one channel)")]
 BboxField = Annotated[str | None, Form(description="vehicle box x,y,w,h in pixels (optional)")]
-IntrinsicsField = Annotated[str | None, Form(description="fx,fy,cx,cy in pixels; default "
-                                                         "fx=fy=1.2*max(w,h), cx=(w-1)/2, cy=(h-1)/2")]
+IntrinsicsField = Annotated[
+    str | None, Form(description="fx,fy,cx,cy in pixels; default fx=fy=1.2*max(w,h), cx=(w-1)/2, cy=(h-1)/2")
+]
 ModelField = Annotated[str | None, Form(description="template id: skip model choice")]
-PoseField = Annotated[str | None, Form(description="pose JSON {R, t} or {azimuth_deg, elevation_deg, "
-                                                   "distance_m}: skip pose search (needs model)")]
+PoseField = Annotated[
+    str | None,
+    Form(description="pose JSON {R, t} or {azimuth_deg, elevation_deg, distance_m}: skip pose search (needs model)"),
+]
 
 
 @router.post("/fit", response_model=FitResponse, responses=error_responses(400, 404, 413, 422))

@@ -73,8 +73,9 @@ class HandoverIn(BaseModel):
     camera_distance_m: Metres = Field(500.0, description="metres between the cameras")
     v_min_kmh: Speed = Field(40.0, description="lowest plausible speed")
     v_max_kmh: Speed = Field(130.0, description="highest plausible speed")
-    speed_tolerance: float = Field(0.3, ge=0, lt=10, allow_inf_nan=False,
-                                   description="0.3 = +-30 % of the measured speed; 0 = off")
+    speed_tolerance: float = Field(
+        0.3, ge=0, lt=10, allow_inf_nan=False, description="0.3 = +-30 % of the measured speed; 0 = off"
+    )
     directions: Literal[2, 4] = Field(4, description="2 = vertical + horizontal, 4 = also both diagonals")
     templates: list[TemplateIn] = Field(..., max_length=MAX_VEHICLES)
     candidates: list[CandidateIn] = Field(..., max_length=MAX_VEHICLES)
@@ -87,17 +88,23 @@ class AssignmentOut(BaseModel):
     cost: float | None = Field(None, description="fused: negated log-likelihood ratio of the pair, nats")
     confidence: float | None = Field(None, description="fused: posterior probability of the pair, 0-1")
     stage: int | None = Field(None, description="fused: 1 = timing + signatures decided, 2 = re-ranked close call")
-    evidence: dict | None = Field(None, description="fused: the decision's evidence (engine.handover.evidence): "
-                                  "timing_r, timing_z, timing_nats, signature_score, signature_nats, rerank "
-                                  "(nats per stage-2 measurement), rerank_nats, no_match_nats, margin_nats, "
-                                  "runner_up")
+    evidence: dict | None = Field(
+        None,
+        description="fused: the decision's evidence (engine.handover.evidence): "
+        "timing_r, timing_z, timing_nats, signature_score, signature_nats, rerank "
+        "(nats per stage-2 measurement), rerank_nats, no_match_nats, margin_nats, "
+        "runner_up",
+    )
 
 
 class HandoverOut(BaseModel):
     assignments: list[AssignmentOut]
     unmatched: list[str] = Field(..., description="template ids left without a candidate")
-    fused: dict | None = Field(None, description="fused: how often each stage decided, the learned timing model, "
-                              "unmatched_evidence (each unmatched template's declined best pair)")
+    fused: dict | None = Field(
+        None,
+        description="fused: how often each stage decided, the learned timing model, "
+        "unmatched_evidence (each unmatched template's declined best pair)",
+    )
 
 
 def _finite(v: float, what: str) -> float:
@@ -127,8 +134,10 @@ def signature_array(s: SignatureIn, ndir: int, where: str, min_length: int | Non
         raise InputError(f"{where}: the signatures must all have one length{at_least}")
     arr = np.array(rows, np.float64)
     if not np.isfinite(arr).all() or np.abs(arr).max(initial=0.0) > MAX_SIGNATURE_VALUE:
-        raise InputError(f"{where}: signature values must be finite numbers within +-{MAX_SIGNATURE_VALUE:g} "
-                         f"(grey means lie in [0, 1])")
+        raise InputError(
+            f"{where}: signature values must be finite numbers within +-{MAX_SIGNATURE_VALUE:g} "
+            f"(grey means lie in [0, 1])"
+        )
     return arr.astype(np.float32)
 
 
@@ -148,15 +157,23 @@ def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: l
     return arr
 
 
-@router.post("/handover", response_model=HandoverOut, response_model_exclude_none=True,
-             responses={400: {"description": "bad timing, speeds, signatures or images"}})
+@router.post(
+    "/handover",
+    response_model=HandoverOut,
+    response_model_exclude_none=True,
+    responses={400: {"description": "bad timing, speeds, signatures or images"}},
+)
 def handover(body: HandoverIn):
     """Match cam2 vehicles (templates) to cam1 vehicles (candidates) from their signatures or
     crops and their timing, as ``vmatch handover``: the fused method (default) or the paper's
     (``method=jelaca``, the speed gate, signature score and Hungarian assignment)."""
     ndir = len(directions_for(body.directions))
-    gate = Gate(_finite(body.camera_distance_m, "camera_distance_m"), _finite(body.v_min_kmh, "v_min_kmh"),
-                _finite(body.v_max_kmh, "v_max_kmh"), _finite(body.speed_tolerance, "speed_tolerance"))
+    gate = Gate(
+        _finite(body.camera_distance_m, "camera_distance_m"),
+        _finite(body.v_min_kmh, "v_min_kmh"),
+        _finite(body.v_max_kmh, "v_max_kmh"),
+        _finite(body.speed_tolerance, "speed_tolerance"),
+    )
     seen: set[str] = set()
     for role, items in (("template", body.templates), ("candidate", body.candidates)):
         seen.clear()
@@ -165,15 +182,22 @@ def handover(body: HandoverIn):
                 raise InputError(f"{role} id {v.id!r} appears twice")
             seen.add(v.id)
     # Signatures given directly fix the length; images follow it (150 when none is given).
-    length = next((len(v.signature.vertical) for v in [*body.templates, *body.candidates]
-                   if v.signature is not None), None)
+    length = next(
+        (len(v.signature.vertical) for v in [*body.templates, *body.candidates] if v.signature is not None), None
+    )
     templates, candidates = [], []
     crops_t, crops_c = [], []
     for t in body.templates:
         sig = _signature(t, length, ndir, "template", crops_t)
         length = sig.shape[1]
-        templates.append(Vehicle(t.id, _finite(t.t_enter, f"t_enter of {t.id!r}"),
-                                 _finite(t.speed_kmh, f"speed_kmh of {t.id!r}"), signature=sig))
+        templates.append(
+            Vehicle(
+                t.id,
+                _finite(t.t_enter, f"t_enter of {t.id!r}"),
+                _finite(t.speed_kmh, f"speed_kmh of {t.id!r}"),
+                signature=sig,
+            )
+        )
     for c in body.candidates:
         sig = _signature(c, length, ndir, "candidate", crops_c)
         length = sig.shape[1]
@@ -186,4 +210,3 @@ def handover(body: HandoverIn):
     res = fused_handover(st, sc, limits, body.directions)
     res["fused"].pop("order", None)
     return res
-

@@ -29,8 +29,13 @@ def get_image(image_id: str, session: SessionDep):
     return galleries.image_record(galleries.get_image(session, image_id))
 
 
-@router.delete("/{image_id}", status_code=204, response_class=Response, dependencies=[ApiKeyDep],
-               responses=error_responses(401, 404))
+@router.delete(
+    "/{image_id}",
+    status_code=204,
+    response_class=Response,
+    dependencies=[ApiKeyDep],
+    responses=error_responses(401, 404),
+)
 def delete_image(image_id: str, session: SessionDep, services: ServicesDep):
     """Remove one image from its gallery; 204."""
     galleries.delete_image(session, image_id, services.fit_cache)
@@ -44,9 +49,11 @@ def thumbnail(image_id: str, session: SessionDep):
     return Response(img.thumbnail, media_type="image/png", headers={"Cache-Control": "private, max-age=86400"})
 
 
-@router.get("/{image_id}/original", response_class=Response,
-            responses={200: {"content": {"image/*": {}}, "description": "the uploaded bytes"},
-                       **error_responses(404)})
+@router.get(
+    "/{image_id}/original",
+    response_class=Response,
+    responses={200: {"content": {"image/*": {}}, "description": "the uploaded bytes"}, **error_responses(404)},
+)
 def original(image_id: str, session: SessionDep):
     """The image's bytes as uploaded."""
     img = galleries.get_image(session, image_id, with_bytes="original")

@@ -9,8 +9,7 @@ from app.services.jobs import get_job, job_record
 router = APIRouter(prefix="/v1", tags=["jobs"])
 
 
-@router.get("/jobs/{job_id}", response_model=JobOut, response_model_exclude_none=True,
-            responses=error_responses(404))
+@router.get("/jobs/{job_id}", response_model=JobOut, response_model_exclude_none=True, responses=error_responses(404))
 def job(job_id: str, session: SessionDep):
     """An enrolment job: its state (queued, running, done, failed), progress (``done`` of
     ``total``), ``result`` once done and ``error`` once failed."""

@@ -13,6 +13,7 @@ from app.services.uploads import read_upload
 
 router = APIRouter(prefix="/v1", tags=["match"])
 
+
 @router.post("/match", response_model=MatchResponse, responses=error_responses(400, 404, 413, 422))
 def match(
     services: ServicesDep,

@@ -25,14 +25,24 @@ from pydantic import BaseModel
 router = APIRouter(tags=["reports"])
 
 _COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
-_MEDIA = {".html": "text/html; charset=utf-8", ".png": "image/png", ".jpg": "image/jpeg",
-          ".jpeg": "image/jpeg", ".svg": "image/svg+xml", ".json": "application/json",
-          ".md": "text/markdown; charset=utf-8", ".csv": "text/csv; charset=utf-8",
-          ".txt": "text/plain; charset=utf-8"}
+_MEDIA = {
+    ".html": "text/html; charset=utf-8",
+    ".png": "image/png",
+    ".jpg": "image/jpeg",
+    ".jpeg": "image/jpeg",
+    ".svg": "image/svg+xml",
+    ".json": "application/json",
+    ".md": "text/markdown; charset=utf-8",
+    ".csv": "text/csv; charset=utf-8",
+    ".txt": "text/plain; charset=utf-8",
+}
 _PAGES = ("index.html", "table.html")
 # Report pages are static: no scripts, images and styles from the report itself only.
-_HEADERS = {"X-Content-Type-Options": "nosniff", "Cache-Control": "no-cache",
-            "Content-Security-Policy": "default-src 'none'; img-src 'self'; style-src 'unsafe-inline'"}
+_HEADERS = {
+    "X-Content-Type-Options": "nosniff",
+    "Cache-Control": "no-cache",
+    "Content-Security-Policy": "default-src 'none'; img-src 'self'; style-src 'unsafe-inline'",
+}
 
 
 class ReportOut(BaseModel):
@@ -101,11 +111,19 @@ def list_reports(root: ReportsDir):
             continue
         kind, methods = _experiment(folder)
         mtime = max(p.stat().st_mtime for p in folder.iterdir())
-        out.append(ReportOut(name=folder.name, experiment=kind, url=f"/reports/{folder.name}/",
-                             modified_at=datetime.fromtimestamp(mtime, UTC).isoformat(timespec="seconds"),
-                             files=sum(1 for p in folder.rglob("*") if p.is_file()), methods=methods,
-                             plots=[f"/reports/{folder.name}/{p.name}" for p in sorted(folder.glob("*.png"))
-                                    if _COMPONENT.match(p.name)]))
+        out.append(
+            ReportOut(
+                name=folder.name,
+                experiment=kind,
+                url=f"/reports/{folder.name}/",
+                modified_at=datetime.fromtimestamp(mtime, UTC).isoformat(timespec="seconds"),
+                files=sum(1 for p in folder.rglob("*") if p.is_file()),
+                methods=methods,
+                plots=[
+                    f"/reports/{folder.name}/{p.name}" for p in sorted(folder.glob("*.png")) if _COMPONENT.match(p.name)
+                ],
+            )
+        )
     out.sort(key=lambda r: r.modified_at, reverse=True)
     return out
 
@@ -128,8 +146,11 @@ def report_page(name: str, root: ReportsDir):
     raise _not_found(f"a page of report {name!r}")
 
 
-@router.get("/reports/{name}/{path:path}", response_class=FileResponse,
-            responses={404: {"description": "no such file in the report"}})
+@router.get(
+    "/reports/{name}/{path:path}",
+    response_class=FileResponse,
+    responses={404: {"description": "no such file in the report"}},
+)
 def report_file(name: str, path: str, root: ReportsDir):
     """One file of a report folder (plots, results.json, thumbnails)."""
     folder = _report_folder(root, name)

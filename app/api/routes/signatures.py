@@ -25,10 +25,12 @@ class SignaturesOut(BaseModel):
 
     vertical: list[float] = Field(..., description="row means, top to bottom")
     horizontal: list[float] = Field(..., description="column means, left to right")
-    diagonal: list[float] = Field(..., description="means along lines parallel to the main diagonal, "
-                                                   "top-right corner first")
-    antidiagonal: list[float] = Field(..., description="means along lines parallel to the anti-diagonal, "
-                                                       "top-left corner first")
+    diagonal: list[float] = Field(
+        ..., description="means along lines parallel to the main diagonal, top-right corner first"
+    )
+    antidiagonal: list[float] = Field(
+        ..., description="means along lines parallel to the anti-diagonal, top-left corner first"
+    )
 
 
 def decode_crop(data: bytes, name: str = "image"):
@@ -37,13 +39,18 @@ def decode_crop(data: bytes, name: str = "image"):
         raise InputError(f"{name} is larger than {MAX_CROP_BYTES // 1_000_000} MB")
     info = sniff_image(data, name)  # the size from the header, before any pixel is decoded
     if info.pixels > MAX_CROP_PIXELS:
-        raise InputError(f"{name} is {info.width}x{info.height} pixels; a vehicle crop may hold at most "
-                         f"{MAX_CROP_PIXELS / 1e6:g} MP (crop the vehicle first)")
+        raise InputError(
+            f"{name} is {info.width}x{info.height} pixels; a vehicle crop may hold at most "
+            f"{MAX_CROP_PIXELS / 1e6:g} MP (crop the vehicle first)"
+        )
     return to_grey(decode_image(data, "nir", name=name, min_side=MIN_CROP_SIDE))
 
 
-@router.post("/signatures", response_model=SignaturesOut,
-             responses={400: {"description": "unreadable image, crop under 8 px, bad length"}})
+@router.post(
+    "/signatures",
+    response_model=SignaturesOut,
+    responses={400: {"description": "unreadable image, crop under 8 px, bad length"}},
+)
 def signatures(
     image: Annotated[UploadFile, File(description="vehicle crop (PNG, JPEG, ...); colour is turned to grey")],
     length: Annotated[int, Form(description="samples per signature (16-4096)")] = 150,

@@ -75,8 +75,11 @@ class CameraOut(BaseModel):
     id: str
     position_m: float
     clock: float | None = Field(None, description="latest time the camera reported (events, heartbeats)")
-    started_t: float | None = Field(None, description="when the camera began reporting: the earliest time of its "
-                                    "first post (send a heartbeat when a camera starts, before its traffic)")
+    started_t: float | None = Field(
+        None,
+        description="when the camera began reporting: the earliest time of its "
+        "first post (send a heartbeat when a camera starts, before its traffic)",
+    )
 
 
 class TunnelOut(BaseModel):
@@ -99,13 +102,15 @@ class EventIn(OneSource):
     t: Seconds = Field(..., description="time the vehicle left (or entered) the camera's view, seconds")
     speed_kmh: Speed | None = Field(None, description="speed measured by this camera")
     signature: SignatureIn | list[list[float]] | str | None = Field(
-        None, description="signatures: as POST /v1/signatures answers, D lists of N numbers, or base64 float32 D x N")
+        None, description="signatures: as POST /v1/signatures answers, D lists of N numbers, or base64 float32 D x N"
+    )
     image_b64: str | None = Field(None, description="the grey crop, base64 PNG or JPEG (instead of signatures)")
-    size_px: list[Pixels] | None = Field(None, min_length=2, max_length=2,
-                                      description="the crop's [width, height] when only signatures are sent")
+    size_px: list[Pixels] | None = Field(
+        None, min_length=2, max_length=2, description="the crop's [width, height] when only signatures are sent"
+    )
     grey_quantiles: list[Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)]] | None = Field(
-        None, min_length=10, max_length=10, description="optional: log(q + 0.01) of the crop's grey levels")
-
+        None, min_length=10, max_length=10, description="optional: log(q + 0.01) of the crop's grey levels"
+    )
 
 
 class HeartbeatIn(BaseModel):
@@ -141,12 +146,16 @@ class MatchOut(BaseModel):
     stage: int = Field(..., description="1 = timing + signatures decided, 2 = re-ranked close call")
     window_end_t: float = Field(..., description="downstream clock the decision waited for")
     decided_at: float = Field(..., description="server wall clock when it became final (Unix seconds)")
-    evidence: dict | None = Field(None, description=(
-        "the decision's evidence (engine.handover.evidence), e.g. {\"pair\": \"a17\", \"timing_r\": 0.039, "
-        "\"timing_z\": 0.98, \"timing_nats\": 1.93, \"signature_score\": 1.91, \"signature_nats\": 1.6, "
-        "\"rerank\": {\"grey_map\": 1.2, \"level\": 0.9}, \"rerank_nats\": 2.1, \"no_match_nats\": -0.05, "
-        "\"margin_nats\": 4.1, \"runner_up\": \"a18\"}; for a 'no match' the best pair it declined "
-        "(runner_up null = 'no match'); null for matches stored before it was kept"))
+    evidence: dict | None = Field(
+        None,
+        description=(
+            'the decision\'s evidence (engine.handover.evidence), e.g. {"pair": "a17", "timing_r": 0.039, '
+            '"timing_z": 0.98, "timing_nats": 1.93, "signature_score": 1.91, "signature_nats": 1.6, '
+            '"rerank": {"grey_map": 1.2, "level": 0.9}, "rerank_nats": 2.1, "no_match_nats": -0.05, '
+            '"margin_nats": 4.1, "runner_up": "a18"}; for a \'no match\' the best pair it declined '
+            "(runner_up null = 'no match'); null for matches stored before it was kept"
+        ),
+    )
 
     model_config = {"populate_by_name": True}
 
@@ -200,13 +209,22 @@ def _clean(extras: dict) -> dict:
     return {k: v for k, v in extras.items() if not (isinstance(v, float) and not math.isfinite(v))}
 
 
-@router.post("", response_model=TunnelOut, status_code=201, dependencies=[ApiKeyDep],
-             responses={400: {"description": "fewer than two cameras, repeated ids or positions"}})
+@router.post(
+    "",
+    response_model=TunnelOut,
+    status_code=201,
+    dependencies=[ApiKeyDep],
+    responses={400: {"description": "fewer than two cameras, repeated ids or positions"}},
+)
 def create_tunnel(body: TunnelIn, tunnels: TunnelsDep):
     """Create a tunnel: a chain of cameras along one road (ids, positions in metres), its speed
     limits and decision step; 201."""
-    opts = {"v_min_kmh": body.v_min_kmh, "v_max_kmh": body.v_max_kmh, "directions": body.directions,
-            "step_s": body.step_s}
+    opts = {
+        "v_min_kmh": body.v_min_kmh,
+        "v_max_kmh": body.v_max_kmh,
+        "directions": body.directions,
+        "step_s": body.step_s,
+    }
     return tunnels.create(body.name, [(c.id, c.position_m) for c in body.cameras], opts)
 
 
@@ -222,9 +240,16 @@ def get_tunnel(tunnel_id: str, tunnels: TunnelsDep):
     return tunnels.get(tunnel_id)
 
 
-@router.post("/{tunnel_id}/events", response_model=EventsOut, status_code=202, dependencies=[ApiKeyDep],
-             responses={400: {"description": "unknown camera, bad time, speed, signature or image"},
-                        404: {"description": "no such tunnel"}})
+@router.post(
+    "/{tunnel_id}/events",
+    response_model=EventsOut,
+    status_code=202,
+    dependencies=[ApiKeyDep],
+    responses={
+        400: {"description": "unknown camera, bad time, speed, signature or image"},
+        404: {"description": "no such tunnel"},
+    },
+)
 def post_events(tunnel_id: str, body: EventsIn, tunnels: TunnelsDep):
     """Post detections (and camera heartbeats) in time order; 202 once they are committed. The
     windows they close are decided: final matches go to ``/matches`` and to the stream. A resent
@@ -247,11 +272,19 @@ def post_events(tunnel_id: str, body: EventsIn, tunnels: TunnelsDep):
     return tunnels.post_events(tunnel_id, dets, [(h.camera, float(h.t)) for h in body.heartbeats])
 
 
-@router.get("/{tunnel_id}/matches", response_model=list[MatchOut], response_model_by_alias=True,
-            responses={404: {"description": "no such tunnel"}})
-def list_matches(tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0,
-                 limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-                 unmatched: Annotated[bool, Query(description="also the detections decided 'no match'")] = False):
+@router.get(
+    "/{tunnel_id}/matches",
+    response_model=list[MatchOut],
+    response_model_by_alias=True,
+    responses={404: {"description": "no such tunnel"}},
+)
+def list_matches(
+    tunnel_id: str,
+    tunnels: TunnelsDep,
+    since: Cursor = 0,
+    limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
+    unmatched: Annotated[bool, Query(description="also the detections decided 'no match'")] = False,
+):
     """The tunnel's final matches after ``since`` (a match's ``seq``), oldest first;
     ``unmatched=true`` also lists the detections decided 'no match'."""
     return tunnels.matches(tunnel_id, since, limit, unmatched)
@@ -264,14 +297,18 @@ def list_tracks(tunnel_id: str, tunnels: TunnelsDep, limit: Annotated[int, Query
 
 
 @router.get("/{tunnel_id}/events", responses={404: {"description": "no such tunnel"}})
-def list_events(tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0,
-                limit: Annotated[int, Query(ge=1, le=10000)] = 1000) -> list[dict]:
+def list_events(
+    tunnel_id: str, tunnels: TunnelsDep, since: Cursor = 0, limit: Annotated[int, Query(ge=1, le=10000)] = 1000
+) -> list[dict]:
     """Detections in the order they were stored: ``[{"seq", "camera", "id", "t", "speed_kmh", "has_crop"}]``."""
     return tunnels.events(tunnel_id, since, limit)
 
 
-@router.get("/{tunnel_id}/cameras/{camera}/crops/{label}", response_class=Response,
-            responses={200: {"content": {"image/png": {}}}, 404: {"description": "no crop stored"}})
+@router.get(
+    "/{tunnel_id}/cameras/{camera}/crops/{label}",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}, 404: {"description": "no crop stored"}},
+)
 def get_crop(tunnel_id: str, camera: str, label: str, tunnels: TunnelsDep):
     """The crop of one detection (PNG), where it was posted with ``image_b64``."""
     data = tunnels.crop(tunnel_id, camera, label)
@@ -279,10 +316,17 @@ def get_crop(tunnel_id: str, camera: str, label: str, tunnels: TunnelsDep):
     return Response(data, media_type=media, headers={"Cache-Control": "max-age=3600"})
 
 
-@router.get("/{tunnel_id}/stream", responses={200: {"content": {"text/event-stream": {}}},
-                                              404: {"description": "no such tunnel"}})
-async def stream(tunnel_id: str, request: Request, tunnels: TunnelsDep, since: Cursor = 0,
-                 last_event_id: Annotated[str | None, Header()] = None):
+@router.get(
+    "/{tunnel_id}/stream",
+    responses={200: {"content": {"text/event-stream": {}}}, 404: {"description": "no such tunnel"}},
+)
+async def stream(
+    tunnel_id: str,
+    request: Request,
+    tunnels: TunnelsDep,
+    since: Cursor = 0,
+    last_event_id: Annotated[str | None, Header()] = None,
+):
     """The final matches as server-sent events (``event: match``, ``id:`` = seq, ``data:`` = the
     record of ``/matches``), from ``since`` (or the ``Last-Event-ID`` a reconnecting client sends)."""
     from starlette.concurrency import run_in_threadpool
@@ -312,5 +356,6 @@ async def stream(tunnel_id: str, request: Request, tunnels: TunnelsDep, since: C
                 idle = 0.0
                 yield ": keep-alive\n\n"
 
-    return StreamingResponse(gen(), media_type="text/event-stream",
-                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+    return StreamingResponse(
+        gen(), media_type="text/event-stream", headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
+    )

@@ -54,8 +54,14 @@ def test_missing_parts_and_bad_fields_are_422(client, shot):
 
 def test_unknown_ids_are_404(client):
     missing = "0" * 32
-    for url in (f"/v1/galleries/{missing}", f"/v1/galleries/{missing}/images", f"/v1/images/{missing}",
-                f"/v1/images/{missing}/thumbnail.png", f"/v1/jobs/{missing}", "/previews/" + "a" * 32 + "-relit.png"):
+    for url in (
+        f"/v1/galleries/{missing}",
+        f"/v1/galleries/{missing}/images",
+        f"/v1/images/{missing}",
+        f"/v1/images/{missing}/thumbnail.png",
+        f"/v1/jobs/{missing}",
+        "/previews/" + "a" * 32 + "-relit.png",
+    ):
         r = client.get(url)
         assert r.status_code == 404, url
         _sentence(r)
@@ -68,8 +74,10 @@ def test_recognize_with_nothing_enrolled_is_404(client, shot):
     assert r.status_code == 404 and "enroll some first" in _sentence(r)
 
 
-@pytest.mark.parametrize("name", ["..%2F..%2Fetc%2Fpasswd", "%2E%2E", "abc", "A" * 32 + "-relit",
-                                  "0" * 32 + "-relit%2F..", "0" * 32 + "-RELIT"])
+@pytest.mark.parametrize(
+    "name",
+    ["..%2F..%2Fetc%2Fpasswd", "%2E%2E", "abc", "A" * 32 + "-relit", "0" * 32 + "-relit%2F..", "0" * 32 + "-RELIT"],
+)
 def test_preview_names_cannot_escape_the_folder(client, name):
     r = client.get(f"/previews/{name}.png")
     assert r.status_code == 404
@@ -111,8 +119,12 @@ def test_api_key_guards_mutating_calls(client_factory, shot):
     assert c.post(f"/v1/galleries/{gid}/images", files=[shot.part()]).status_code == 401
     assert c.delete(f"/v1/galleries/{gid}").status_code == 401
     assert c.delete(f"/v1/images/{'0' * 32}").status_code == 401
-    r = c.post(f"/v1/galleries/{gid}/images", files=[shot.part()], data=known_pose_fields(shot),
-               headers={"X-API-Key": "s3cret-key"})
+    r = c.post(
+        f"/v1/galleries/{gid}/images",
+        files=[shot.part()],
+        data=known_pose_fields(shot),
+        headers={"X-API-Key": "s3cret-key"},
+    )
     assert r.status_code == 201
     assert c.delete(f"/v1/galleries/{gid}", headers={"X-API-Key": "s3cret-key"}).status_code == 204
 

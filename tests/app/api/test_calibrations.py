@@ -10,14 +10,22 @@ import pytest
 from engine.decision.calibration import Calibration, MethodCalibration, default_calibration
 from tests.app.conftest import known_pose_fields, render_shot
 
-SHARP = Calibration("visible", {m: MethodCalibration(-8.0, -4.0) for m in
-                                ("full", "uniform_albedo", "average_texture", "no_illumination")},
-                    0.9, 0.1, "2026-01-01T00:00:00Z", {"data": "a test folder"}).to_json()
+SHARP = Calibration(
+    "visible",
+    {m: MethodCalibration(-8.0, -4.0) for m in ("full", "uniform_albedo", "average_texture", "no_illumination")},
+    0.9,
+    0.1,
+    "2026-01-01T00:00:00Z",
+    {"data": "a test folder"},
+).to_json()
 
 
 def _match(client, a, b):
-    r = client.post("/v1/match", files=[a.part("reference"), b.part("target")],
-                    data={**known_pose_fields(a, "reference_"), **known_pose_fields(b, "target_")})
+    r = client.post(
+        "/v1/match",
+        files=[a.part("reference"), b.part("target")],
+        data={**known_pose_fields(a, "reference_"), **known_pose_fields(b, "target_")},
+    )
     assert r.status_code == 200, r.text
     return r.json()
 
@@ -74,8 +82,10 @@ def test_recognize_says_not_enrolled_when_even_the_best_gallery_is_no_match(clie
     assert client.put("/v1/calibrations/visible", json=SHARP).status_code == 200
     blue = render_shot(azimuth=40.0, albedo=(0.1, 0.25, 0.7), light=(0.5, -0.5, -0.7), seed=3)
     g = client.post("/v1/galleries", json={"name": "blue"}).json()
-    assert client.post(f"/v1/galleries/{g['id']}/images", files=[blue.part()],
-                       data=known_pose_fields(blue)).status_code == 201
+    assert (
+        client.post(f"/v1/galleries/{g['id']}/images", files=[blue.part()], data=known_pose_fields(blue)).status_code
+        == 201
+    )
     r = client.post("/v1/recognize", files=[shot2.part("probe")], data=known_pose_fields(shot2))
     assert r.status_code == 200, r.text
     body = r.json()
@@ -83,8 +93,10 @@ def test_recognize_says_not_enrolled_when_even_the_best_gallery_is_no_match(clie
     assert [m["gallery_name"] for m in body["matches"]] == ["blue"]  # the ranked list is still there
     assert body["matches"][0]["p_same"] == body["open_set"]["p_same"]
     red = client.post("/v1/galleries", json={"name": "red"}).json()
-    assert client.post(f"/v1/galleries/{red['id']}/images", files=[shot.part()],
-                       data=known_pose_fields(shot)).status_code == 201
+    assert (
+        client.post(f"/v1/galleries/{red['id']}/images", files=[shot.part()], data=known_pose_fields(shot)).status_code
+        == 201
+    )
     body = client.post("/v1/recognize", files=[shot2.part("probe")], data=known_pose_fields(shot2)).json()
     assert body["open_set"]["enrolled"] is True and body["open_set"]["gallery_name"] == "red"
     assert body["matches"][0]["decision"] == "same"
@@ -101,11 +113,14 @@ def test_a_calibration_file_setting_is_used(client_factory, tmp_path):
 # --------------------------------------------------------------------------- exception
 
 
-@pytest.mark.parametrize("bad, words", [
-    ({**SHARP, "spectrum": "nir"}, "made for nir images, not visible"),
-    ({**SHARP, "methods": {"full": {"a": 1.0, "b": 3.0}}}, "'b' must be <= 0"),
-    ({**SHARP, "thresholds": {"same": 0.1, "different": 0.9}}, "below"),
-])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        ({**SHARP, "spectrum": "nir"}, "made for nir images, not visible"),
+        ({**SHARP, "methods": {"full": {"a": 1.0, "b": 3.0}}}, "'b' must be <= 0"),
+        ({**SHARP, "thresholds": {"same": 0.1, "different": 0.9}}, "below"),
+    ],
+)
 def test_a_bad_upload_is_refused_and_the_calibration_in_force_stays(client, bad, words):
     before = client.get("/v1/calibrations/visible").json()
     r = client.put("/v1/calibrations/visible", json=bad)
@@ -122,8 +137,10 @@ def test_malformed_bodies_are_refused(client):
     assert client.get("/v1/calibrations/visible").json()["origin"] == "default"
 
 
-@pytest.mark.parametrize("content, words", [(None, "not found"), ("{oops", "not valid JSON"),
-                                            (json.dumps({**SHARP, "spectrum": "nir"}), "made for nir")])
+@pytest.mark.parametrize(
+    "content, words",
+    [(None, "not found"), ("{oops", "not valid JSON"), (json.dumps({**SHARP, "spectrum": "nir"}), "made for nir")],
+)
 def test_a_bad_calibration_file_keeps_the_default_and_says_why(client_factory, tmp_path, content, words):
     path = tmp_path / "cal.json"
     if content is not None:

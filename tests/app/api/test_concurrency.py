@@ -21,13 +21,20 @@ def test_sixteen_concurrent_match_and_enroll_requests(settings_factory, shot, sh
         gid = httpx.post(f"{srv.url}/v1/galleries", json={"name": "busy"}).json()["id"]
 
         def match(i):
-            return httpx.post(f"{srv.url}/v1/match", files=[shot.part("reference"), shot2.part("target")],
-                              data={**known_pose_fields(shot, "reference_"), **known_pose_fields(shot2, "target_")},
-                              timeout=120)
+            return httpx.post(
+                f"{srv.url}/v1/match",
+                files=[shot.part("reference"), shot2.part("target")],
+                data={**known_pose_fields(shot, "reference_"), **known_pose_fields(shot2, "target_")},
+                timeout=120,
+            )
 
         def enroll(i):
-            return httpx.post(f"{srv.url}/v1/galleries/{gid}/images", files=[shot.part(filename=f"{i}.png")],
-                              data=known_pose_fields(shot), timeout=120)
+            return httpx.post(
+                f"{srv.url}/v1/galleries/{gid}/images",
+                files=[shot.part(filename=f"{i}.png")],
+                data=known_pose_fields(shot),
+                timeout=120,
+            )
 
         with ThreadPoolExecutor(16) as pool:
             futures = [pool.submit(match if i % 2 else enroll, i) for i in range(16)]

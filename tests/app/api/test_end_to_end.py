@@ -19,8 +19,10 @@ VEHICLES = [
     ("white pickup", "pickup", (0.85, 0.85, 0.82)),
     ("green compact", "compact", (0.15, 0.5, 0.2)),
 ]
-ENROLL_VIEWS = [dict(azimuth=30.0, elevation=12.0, light=(0.3, -0.6, -0.7)),
-                dict(azimuth=145.0, elevation=15.0, light=(-0.3, -0.6, -0.7))]
+ENROLL_VIEWS = [
+    dict(azimuth=30.0, elevation=12.0, light=(0.3, -0.6, -0.7)),
+    dict(azimuth=145.0, elevation=15.0, light=(-0.3, -0.6, -0.7)),
+]
 PROBE_VIEW = dict(azimuth=55.0, elevation=10.0, light=(-0.5, -0.5, -0.7))
 
 
@@ -50,8 +52,10 @@ def client(tmp_path):
 def test_recognition_end_to_end_without_given_poses(client):
     for i, (name, model, colour) in enumerate(VEHICLES):
         gid = client.post("/v1/galleries", json={"name": name}).json()["id"]
-        shots = [render_shot(model, albedo=colour, size=(320, 240), background="gradient", seed=10 * i + k, **v)
-                 for k, v in enumerate(ENROLL_VIEWS)]
+        shots = [
+            render_shot(model, albedo=colour, size=(320, 240), background="gradient", seed=10 * i + k, **v)
+            for k, v in enumerate(ENROLL_VIEWS)
+        ]
         r = client.post(f"/v1/galleries/{gid}/images", files=[s.part(filename=f"{k}.png") for k, s in enumerate(shots)])
         assert r.status_code == 202, r.text
         job = _wait(client, r.json()["job"])

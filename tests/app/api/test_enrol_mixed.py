@@ -19,8 +19,9 @@ def _gallery(client, name="mixed"):
 
 def test_one_good_one_bad_enrols_the_good(client, shot):
     gid = _gallery(client)
-    r = client.post(f"/v1/galleries/{gid}/images", files=[shot.part(filename="good.png"), BAD],
-                    data=known_pose_fields(shot))
+    r = client.post(
+        f"/v1/galleries/{gid}/images", files=[shot.part(filename="good.png"), BAD], data=known_pose_fields(shot)
+    )
     assert r.status_code == 201, r.text
     body = r.json()
     assert len(body["images"]) == 1
@@ -39,8 +40,9 @@ def test_per_image_boxes_reach_the_fits_in_a_mixed_job(client, shot, shot2):
     gid = _gallery(client)
     files = [shot.part(filename="a.png"), BAD, shot.part(filename="b.png")]
     box = "40,50,150,90"
-    r = client.post(f"/v1/galleries/{gid}/images", files=files,
-                    data={**known_pose_fields(shot), "bbox": [box, "1,1,30,30", ""]})
+    r = client.post(
+        f"/v1/galleries/{gid}/images", files=files, data={**known_pose_fields(shot), "bbox": [box, "1,1,30,30", ""]}
+    )
     assert r.status_code == 202, r.text
     assert [x["filename"] for x in r.json()["refused"]] == ["notes.png"]
     job = wait_job(client, r.json()["job"])

@@ -13,8 +13,22 @@ def test_fit_returns_contract_fields_and_previews(client, shot):
     r = client.post("/v1/fit", files=[shot.part()], data=known_pose_fields(shot))
     assert r.status_code == 200, r.text
     body = r.json()
-    assert {"model", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum", "bbox",
-            "timings_ms", "previews", "category", "shape", "confidence"} <= set(body)
+    assert {
+        "model",
+        "model_scores",
+        "pose",
+        "intrinsics",
+        "chamfer_px",
+        "albedo",
+        "sh",
+        "spectrum",
+        "bbox",
+        "timings_ms",
+        "previews",
+        "category",
+        "shape",
+        "confidence",
+    } <= set(body)
     assert body["category"] == "sedan" and body["confidence"] == 1.0  # the caller's pose
     assert body["intrinsics"] == {"fx": 1.2 * 256, "fy": 1.2 * 256, "cx": 127.5, "cy": 95.5}
     assert set(body["timings_ms"]) >= {"model_selection", "pose", "albedo", "lighting", "total"}
@@ -26,8 +40,12 @@ def test_fit_returns_contract_fields_and_previews(client, shot):
         img = cv2.imdecode(np.frombuffer(png.content, np.uint8), cv2.IMREAD_COLOR)
         assert img.shape == (192, 256, 3)
     # The re-rendered preview is close to the photo inside the vehicle (same model, pose, light).
-    rer = cv2.imdecode(np.frombuffer(client.get(body["previews"]["rerendered"]).content, np.uint8),
-                       cv2.IMREAD_COLOR)[..., ::-1] / 255.0
+    rer = (
+        cv2.imdecode(np.frombuffer(client.get(body["previews"]["rerendered"]).content, np.uint8), cv2.IMREAD_COLOR)[
+            ..., ::-1
+        ]
+        / 255.0
+    )
     diff = np.abs(rer - shot.image).mean()
     assert diff < 0.03, diff
 
@@ -41,8 +59,9 @@ def test_fit_nir_has_one_channel(client):
 
 
 def test_fit_with_user_intrinsics(client, shot):
-    r = client.post("/v1/fit", files=[shot.part()],
-                    data={**known_pose_fields(shot), "intrinsics": "307.2,307.2,127.5,95.5"})
+    r = client.post(
+        "/v1/fit", files=[shot.part()], data={**known_pose_fields(shot), "intrinsics": "307.2,307.2,127.5,95.5"}
+    )
     assert r.status_code == 200 and r.json()["intrinsics"]["fx"] == 307.2
     r = client.post("/v1/fit", files=[shot.part()], data={**known_pose_fields(shot), "intrinsics": "1,2"})
     assert r.status_code == 400 and "intrinsics" in r.json()["detail"].lower()
@@ -72,8 +91,9 @@ def test_previews_of_a_large_image_are_drawn_at_most_1280_wide(client):
 def test_grey_alpha_16bit_and_other_formats_are_accepted(client, shot):
     bgr = np.ascontiguousarray(shot.image[..., ::-1])
     variants = {
-        "rgba.png": cv2.imencode(".png", np.dstack([np.rint(bgr * 255).astype(np.uint8),
-                                                     np.full(bgr.shape[:2], 255, np.uint8)]))[1],
+        "rgba.png": cv2.imencode(
+            ".png", np.dstack([np.rint(bgr * 255).astype(np.uint8), np.full(bgr.shape[:2], 255, np.uint8)])
+        )[1],
         "rgb16.png": cv2.imencode(".png", np.rint(bgr * 65535).astype(np.uint16))[1],
         "grey.png": cv2.imencode(".png", cv2.cvtColor(np.rint(bgr * 255).astype(np.uint8), cv2.COLOR_BGR2GRAY))[1],
         "photo.jpg": cv2.imencode(".jpg", np.rint(bgr * 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 95])[1],
@@ -83,8 +103,9 @@ def test_grey_alpha_16bit_and_other_formats_are_accepted(client, shot):
     albedos = {}
     for name, buf in variants.items():
         # A misleading name and Content-Type: the type is read from the bytes.
-        r = client.post("/v1/fit", files={"image": (name + ".txt", buf.tobytes(), "text/plain")},
-                        data=known_pose_fields(shot))
+        r = client.post(
+            "/v1/fit", files={"image": (name + ".txt", buf.tobytes(), "text/plain")}, data=known_pose_fields(shot)
+        )
         assert r.status_code == 200, (name, r.text)
         albedos[name] = r.json()["albedo"]
     ref = np.array(albedos["rgba.png"])
@@ -108,9 +129,15 @@ def test_adapted_shape_setting_reports_the_fitted_height(client_factory):
 
     K = Intrinsics.default(320, 240)
     tall = stretched(get_template("sedan"), 1.4)
-    s = render_image(tall, look_at(40, 12, 9.0), K, np.array([0.6, 0.2, 0.1]),
-                     sh_from_light(np.array([0.3, -0.6, -0.7]), [1.0] * 3, [0.3] * 3), background="clutter",
-                     noise_std=0.003)
+    s = render_image(
+        tall,
+        look_at(40, 12, 9.0),
+        K,
+        np.array([0.6, 0.2, 0.1]),
+        sh_from_light(np.array([0.3, -0.6, -0.7]), [1.0] * 3, [0.3] * 3),
+        background="clutter",
+        noise_std=0.003,
+    )
     fields = {"model": "sedan", "bbox": ",".join(str(v) for v in s.gbuf.bbox)}
     files = [("image", ("tall.png", encode_png(s.image), "image/png"))]
     on = client_factory(adapted_shape=True).post("/v1/fit", files=files, data=fields)

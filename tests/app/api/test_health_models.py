@@ -30,8 +30,16 @@ def test_viewer_and_docs_are_served(client):
     assert "vmatch" in page.text
     assert client.get("/static/app.js").status_code == 200
     spec = client.get("/openapi.json").json()
-    assert {"/healthz", "/v1/fit", "/v1/match", "/v1/galleries", "/v1/recognize", "/v1/jobs/{job_id}",
-            "/previews/{name}.png", "/v1/images/{image_id}/thumbnail.png"} <= set(spec["paths"])
+    assert {
+        "/healthz",
+        "/v1/fit",
+        "/v1/match",
+        "/v1/galleries",
+        "/v1/recognize",
+        "/v1/jobs/{job_id}",
+        "/previews/{name}.png",
+        "/v1/images/{image_id}/thumbnail.png",
+    } <= set(spec["paths"])
     # Every 422 is documented as the sentence we really send.
     enroll = spec["paths"]["/v1/galleries/{gallery_id}/images"]["post"]
     assert enroll["responses"]["422"]["content"]["application/json"]["schema"]["$ref"].endswith("/ErrorOut")

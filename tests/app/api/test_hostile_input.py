@@ -29,8 +29,9 @@ def client(settings):
 
 
 def _tunnel(c) -> str:
-    r = c.post("/v1/tunnels", json={"name": "t", "cameras": [{"id": "c1", "position_m": 0},
-                                                             {"id": "c2", "position_m": 500}]})
+    r = c.post(
+        "/v1/tunnels", json={"name": "t", "cameras": [{"id": "c1", "position_m": 0}, {"id": "c2", "position_m": 500}]}
+    )
     assert r.status_code == 201, r.text
     return r.json()["id"]
 
@@ -48,13 +49,17 @@ def _sentence_l(r, code=None):
 
 # --- defect 1: tunnels at huge times --------------------------------------------------------
 
+
 def test_events_and_heartbeats_at_1e17_are_refused_at_once(client):
     tid = _tunnel(client)
     t0 = time.monotonic()
-    body = {"events": [{"camera": "c1", "id": "a", "t": 1e17, "signature": [[0.5] * 20] * 4},
-                       {"camera": "c2", "id": "a", "t": 1.0000000000000002e17, "speed_kmh": 80,
-                        "signature": [[0.5] * 20] * 4}],
-            "heartbeats": [{"camera": "c1", "t": 1.00000000000001e17}, {"camera": "c2", "t": 1.00000000000001e17}]}
+    body = {
+        "events": [
+            {"camera": "c1", "id": "a", "t": 1e17, "signature": [[0.5] * 20] * 4},
+            {"camera": "c2", "id": "a", "t": 1.0000000000000002e17, "speed_kmh": 80, "signature": [[0.5] * 20] * 4},
+        ],
+        "heartbeats": [{"camera": "c1", "t": 1.00000000000001e17}, {"camera": "c2", "t": 1.00000000000001e17}],
+    }
     detail = _sentence(client.post(f"/v1/tunnels/{tid}/events", json=body), 422)
     assert "t" in detail and "1000000000000" in detail  # names the field and its bound
     assert time.monotonic() - t0 < 5
@@ -68,8 +73,14 @@ def test_a_poisoned_stored_state_is_refused_with_a_sentence(settings):
         tid = _tunnel(c)
         services = c.app.state.services
         with services.sessions.begin() as s:  # what an earlier version persisted after t ~ 1e17
-            s.add(TunnelPair(tunnel_id=tid, upstream="c1", downstream="c2",
-                             state={"last_step": 1e17, "up_clock": 1e17, "down_clock": 1e17}))
+            s.add(
+                TunnelPair(
+                    tunnel_id=tid,
+                    upstream="c1",
+                    downstream="c2",
+                    state={"last_step": 1e17, "up_clock": 1e17, "down_clock": 1e17},
+                )
+            )
     with TestClient(create_app(settings)) as c:  # a restart: the matcher is rebuilt from the database
         t0 = time.monotonic()
         r = c.post(f"/v1/tunnels/{tid}/events", json={"heartbeats": [{"camera": "c1", "t": 5.0}]})
@@ -104,11 +115,17 @@ def test_one_tunnel_busy_never_blocks_another(client):
 
 # --- defect 2: handover at camera_distance 1e308 ----------------------------------------------
 
-@pytest.mark.parametrize("field,value", [("camera_distance_m", 1e308), ("camera_distance_m", 1e20),
-                                         ("v_min_kmh", 1e-300), ("v_max_kmh", 1e308)])
+
+@pytest.mark.parametrize(
+    "field,value",
+    [("camera_distance_m", 1e308), ("camera_distance_m", 1e20), ("v_min_kmh", 1e-300), ("v_max_kmh", 1e308)],
+)
 def test_handover_with_extreme_gate_numbers_answers_at_once(client, field, value):
-    body = {field: value, "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": SIG}],
-            "candidates": [{"id": "c", "t_exit": 8.0, "signature": SIG}]}
+    body = {
+        field: value,
+        "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": SIG}],
+        "candidates": [{"id": "c", "t_exit": 8.0, "signature": SIG}],
+    }
     t0 = time.monotonic()
     assert field in _sentence(client.post("/v1/handover", json=body), 422)
     assert time.monotonic() - t0 < 5
@@ -116,23 +133,31 @@ def test_handover_with_extreme_gate_numbers_answers_at_once(client, field, value
 
 # --- defect 3: 500s -------------------------------------------------------------------------
 
+
 def test_huge_boxes_are_400_on_every_image_endpoint(client, shot):
     bad = "1e308,0,1e308,10"
     assert "bbox" in _sentence_l(client.post("/v1/fit", files=[shot.part()], data={"bbox": bad}), 400)
     r = client.post("/v1/match", files=[shot.part("reference"), shot.part("target")], data={"reference_bbox": bad})
     assert "bbox" in _sentence_l(r, 400)
     gid = client.post("/v1/galleries", json={"name": "g"}).json()["id"]
-    assert "bbox" in _sentence_l(client.post(f"/v1/galleries/{gid}/images", files=[shot.part()],
-                                           data={"bbox": bad}), 400)
+    assert "bbox" in _sentence_l(
+        client.post(f"/v1/galleries/{gid}/images", files=[shot.part()], data={"bbox": bad}), 400
+    )
     r = client.post(f"/v1/galleries/{gid}/images", files=[shot.part()], data=known_pose_fields(shot))
     assert r.status_code == 201
     assert "bbox" in _sentence_l(client.post("/v1/recognize", files=[shot.part("probe")], data={"bbox": bad}), 400)
 
 
-@pytest.mark.parametrize("pose", ["[" * 100_000, '{"azimuth_deg":0,"elevation_deg":5,"distance_m":9,"target":[1,2]}',
-                                  '{"azimuth_deg":0,"elevation_deg":5,"distance_m":9,"target":"abc"}',
-                                  '{"azimuth_deg":0,"elevation_deg":5,"distance_m":1e308}',
-                                  '{"azimuth_deg":1e308,"elevation_deg":5,"distance_m":9}'])
+@pytest.mark.parametrize(
+    "pose",
+    [
+        "[" * 100_000,
+        '{"azimuth_deg":0,"elevation_deg":5,"distance_m":9,"target":[1,2]}',
+        '{"azimuth_deg":0,"elevation_deg":5,"distance_m":9,"target":"abc"}',
+        '{"azimuth_deg":0,"elevation_deg":5,"distance_m":1e308}',
+        '{"azimuth_deg":1e308,"elevation_deg":5,"distance_m":9}',
+    ],
+)
 def test_bad_poses_are_400(client, shot, pose):
     r = client.post("/v1/fit", files=[shot.part()], data={"model": "sedan", "pose": pose})
     detail = _sentence_l(r, 400)
@@ -154,6 +179,7 @@ def test_the_largest_cursor_answers(client):
 
 # --- defect 4: a 500 keeps the connection and is logged once ------------------------------------
 
+
 def test_a_500_keeps_the_connection_usable_and_logs_once(settings, caplog):
     app = create_app(settings)
 
@@ -172,12 +198,16 @@ def test_a_500_keeps_the_connection_usable_and_logs_once(settings, caplog):
             assert "simulated bug" not in json.dumps(body)
         conn.close()
     assert codes == [500, 200] * 5
-    logged = [r for r in caplog.records if "simulated bug" in (r.exc_text or "") or
-              (r.exc_info and "simulated bug" in str(r.exc_info[1]))]
+    logged = [
+        r
+        for r in caplog.records
+        if "simulated bug" in (r.exc_text or "") or (r.exc_info and "simulated bug" in str(r.exc_info[1]))
+    ]
     assert len(logged) == 5  # once per failing request
 
 
 # --- defect 7: smaller ----------------------------------------------------------------------
+
 
 def test_recognize_with_nothing_enrolled_reads_the_probe_first(client):
     r = client.post("/v1/recognize", files=[("probe", ("p.png", b"\x89PNG\r\n\x1a\nbroken", "image/png"))])
@@ -190,12 +220,18 @@ def test_match_checks_the_target_before_fitting_the_reference(client, shot, monk
     fitted = []
     real = matching.fit_prepared
     monkeypatch.setattr(matching, "fit_prepared", lambda *a, **k: fitted.append(1) or real(*a, **k))
-    r = client.post("/v1/match", files=[shot.part("reference"), shot.part("target")],
-                    data={**known_pose_fields(shot, "reference_"), "target_bbox": "1,2,3"})
+    r = client.post(
+        "/v1/match",
+        files=[shot.part("reference"), shot.part("target")],
+        data={**known_pose_fields(shot, "reference_"), "target_bbox": "1,2,3"},
+    )
     assert "target" in _sentence_l(r, 400) and fitted == []
     broken = shot.png[:200] + b"\x00" * 50 + shot.png[-12:]  # header and IEND intact, pixels not
-    r = client.post("/v1/match", files=[shot.part("reference"), ("target", ("b.png", broken, "image/png"))],
-                    data=known_pose_fields(shot, "reference_"))
+    r = client.post(
+        "/v1/match",
+        files=[shot.part("reference"), ("target", ("b.png", broken, "image/png"))],
+        data=known_pose_fields(shot, "reference_"),
+    )
     assert "target 'b.png'" in _sentence_l(r, 400) and fitted == []
 
 
@@ -229,6 +265,7 @@ def test_downloads_say_nosniff(client, shot):
 
 # --- defect 5: a large image is fitted reduced, answered in its own pixels ------------------------
 
+
 def test_a_large_image_is_fitted_reduced_and_answered_in_its_pixels(settings_factory, shot):
     import cv2
 
@@ -237,8 +274,9 @@ def test_a_large_image_is_fitted_reduced_and_answered_in_its_pixels(settings_fac
     big = cv2.resize(shot.image, (1024, 768), interpolation=cv2.INTER_CUBIC)
     with TestClient(create_app(settings_factory(fit_max_side=320))) as c:
         small = c.post("/v1/fit", files=[shot.part()], data=known_pose_fields(shot)).json()
-        r = c.post("/v1/fit", files=[("image", ("big.png", encode_png(big), "image/png"))],
-                   data=known_pose_fields(shot))
+        r = c.post(
+            "/v1/fit", files=[("image", ("big.png", encode_png(big), "image/png"))], data=known_pose_fields(shot)
+        )
         assert r.status_code == 200, r.text
         fit = r.json()
         assert fit["intrinsics"]["fx"] == pytest.approx(1.2 * 1024)
@@ -255,8 +293,10 @@ def test_crops_over_the_crop_cap_are_told_so(client):
     r = client.post("/v1/signatures", files=[("image", ("crop.png", big, "image/png"))])
     assert "at most 4 MP" in _sentence(r, 400)
     tid = _tunnel(client)
-    r = client.post(f"/v1/tunnels/{tid}/events", json={"events": [
-        {"camera": "c1", "id": "a", "t": 1.0, "image_b64": base64.b64encode(big).decode()}]})
+    r = client.post(
+        f"/v1/tunnels/{tid}/events",
+        json={"events": [{"camera": "c1", "id": "a", "t": 1.0, "image_b64": base64.b64encode(big).decode()}]},
+    )
     assert "at most 4 MP" in _sentence(r, 400)
 
 
@@ -265,8 +305,10 @@ def test_signature_values_far_from_grey_means_are_refused_or_safe(client, value)
     # found by bench/fuzz_api.py's edge sweep: a negative mean crashed the level's logarithm (500)
     row = "[" + ", ".join([value] + ["0.5"] * 19) + "]"
     odd = f'{{"vertical": {row}, "horizontal": {row}, "diagonal": {row}, "antidiagonal": {row}}}'
-    body = (f'{{"templates": [{{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": {odd}}}], '
-            f'"candidates": [{{"id": "c", "t_exit": 8.0, "signature": {json.dumps(SIG)}}}]}}')
+    body = (
+        f'{{"templates": [{{"id": "t", "t_enter": 30.0, "speed_kmh": 80, "signature": {odd}}}], '
+        f'"candidates": [{{"id": "c", "t_exit": 8.0, "signature": {json.dumps(SIG)}}}]}}'
+    )
     r = client.post("/v1/handover", content=body, headers={"Content-Type": "application/json"})
     assert r.status_code == (200 if value == "-1" else 400), r.text
     tid = _tunnel(client)

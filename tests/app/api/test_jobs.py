@@ -26,8 +26,11 @@ def wait_job(client, job_id: str, timeout: float = 60.0) -> dict:
 def test_enroll_several_images_runs_a_job(client, shot):
     g = client.post("/v1/galleries", json={"name": "red sedan"}).json()
     # Known model + pose apply to every image of the request: send two copies of one view.
-    r = client.post(f"/v1/galleries/{g['id']}/images",
-                    files=[shot.part(filename="a.png"), shot.part(filename="b.png")], data=known_pose_fields(shot))
+    r = client.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(filename="a.png"), shot.part(filename="b.png")],
+        data=known_pose_fields(shot),
+    )
     assert r.status_code == 202, r.text
     job_id = r.json()["job"]
     assert r.headers["location"] == f"/v1/jobs/{job_id}"
@@ -46,9 +49,11 @@ def test_job_keeps_good_images_and_reports_bad_ones(client, shot):
     g = client.post("/v1/galleries", json={"name": "partly"}).json()
     broken = bytearray(shot.png)
     broken[60:400] = b"\x00" * 340  # header and IEND intact (passes the checks), pixels damaged
-    r = client.post(f"/v1/galleries/{g['id']}/images",
-                    files=[shot.part(filename="good.png"), ("image", ("bad.png", bytes(broken), "image/png"))],
-                    data=known_pose_fields(shot))
+    r = client.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(filename="good.png"), ("image", ("bad.png", bytes(broken), "image/png"))],
+        data=known_pose_fields(shot),
+    )
     assert r.status_code == 202
     job = wait_job(client, r.json()["job"])
     assert job["state"] == "done" and job["done"] == 2
@@ -62,8 +67,11 @@ def test_job_that_enrolls_nothing_fails_with_the_reason(client, shot):
     g = client.post("/v1/galleries", json={"name": "nothing"}).json()
     # A pose that puts the vehicle behind the camera fails every image's fit.
     behind = '{"R": [[1,0,0],[0,1,0],[0,0,1]], "t": [0, 0, -20]}'
-    r = client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename="1.png"), shot.part(filename="2.png")],
-                    data={"model": "sedan", "pose": behind})
+    r = client.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(filename="1.png"), shot.part(filename="2.png")],
+        data={"model": "sedan", "pose": behind},
+    )
     assert r.status_code == 202
     job = wait_job(client, r.json()["job"])
     assert job["state"] == "failed" and job["done"] == 2
@@ -74,8 +82,11 @@ def test_job_that_enrolls_nothing_fails_with_the_reason(client, shot):
 
 def test_bbox_count_must_match(client, shot):
     g = client.post("/v1/galleries", json={"name": "boxes"}).json()
-    r = client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(), shot.part(), shot.part()],
-                    data={**known_pose_fields(shot), "bbox": ["1,1,50,50", "1,1,50,50"]})
+    r = client.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(), shot.part(), shot.part()],
+        data={**known_pose_fields(shot), "bbox": ["1,1,50,50", "1,1,50,50"]},
+    )
     assert r.status_code == 400 and "one bbox for all images or one per image" in r.json()["detail"]
 
 
@@ -105,8 +116,11 @@ def test_graceful_shutdown_ends_a_running_job_as_failed(client_factory, shot):
     c = client_factory()
     g = c.post("/v1/galleries", json={"name": "stopped"}).json()
     n = 30
-    r = c.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i}.png") for i in range(n)],
-               data=known_pose_fields(shot))
+    r = c.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(filename=f"{i}.png") for i in range(n)],
+        data=known_pose_fields(shot),
+    )
     job_id = r.json()["job"]
     t_end = time.monotonic() + 60
     while c.get(f"/v1/jobs/{job_id}").json()["done"] < 1 and time.monotonic() < t_end:
@@ -115,16 +129,21 @@ def test_graceful_shutdown_ends_a_running_job_as_failed(client_factory, shot):
     c2 = client_factory()
     job = c2.get(f"/v1/jobs/{job_id}").json()
     assert job["state"] == "failed" and 1 <= job["done"] < n
-    assert job["error"] == (f"The server was stopped after {job['done']} of {n} images "
-                            f"({job['done']} enrolled); send the remaining images again.")
+    assert job["error"] == (
+        f"The server was stopped after {job['done']} of {n} images "
+        f"({job['done']} enrolled); send the remaining images again."
+    )
     assert c2.get(f"/v1/galleries/{g['id']}").json()["image_count"] == job["done"]
 
 
 def test_deleting_the_gallery_ends_its_job(client, shot):
     g = client.post("/v1/galleries", json={"name": "short-lived"}).json()
     n = 30
-    r = client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i}.png") for i in range(n)],
-                    data=known_pose_fields(shot))
+    r = client.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(filename=f"{i}.png") for i in range(n)],
+        data=known_pose_fields(shot),
+    )
     job_id = r.json()["job"]
     t_end = time.monotonic() + 60
     while client.get(f"/v1/jobs/{job_id}").json()["done"] < 1 and time.monotonic() < t_end:

@@ -17,11 +17,17 @@ def _png(client, url):
 
 def test_match_same_vehicle_scores_lower_than_a_different_one(client, shot, shot2):
     other = render_shot(azimuth=60.0, elevation=15.0, light=(-0.4, -0.5, -0.75), albedo=(0.15, 0.35, 0.75), seed=1)
-    same = client.post("/v1/match", files=[shot.part("reference"), shot2.part("target")],
-                       data={**known_pose_fields(shot, "reference_"), **known_pose_fields(shot2, "target_")})
+    same = client.post(
+        "/v1/match",
+        files=[shot.part("reference"), shot2.part("target")],
+        data={**known_pose_fields(shot, "reference_"), **known_pose_fields(shot2, "target_")},
+    )
     assert same.status_code == 200, same.text
-    diff = client.post("/v1/match", files=[shot.part("reference"), other.part("target")],
-                       data={**known_pose_fields(shot, "reference_"), **known_pose_fields(other, "target_")})
+    diff = client.post(
+        "/v1/match",
+        files=[shot.part("reference"), other.part("target")],
+        data={**known_pose_fields(shot, "reference_"), **known_pose_fields(other, "target_")},
+    )
     assert diff.status_code == 200, diff.text
     a, b = same.json(), diff.json()
     assert a["reference"]["model"] == a["target"]["model"] == "sedan"
@@ -33,8 +39,11 @@ def test_match_same_vehicle_scores_lower_than_a_different_one(client, shot, shot
 
 
 def test_match_refuses_an_unknown_method(client, shot):
-    r = client.post("/v1/match", files=[shot.part("reference"), shot.part("target")],
-                    data={"spectrum": "visible", "method": "sideways"})
+    r = client.post(
+        "/v1/match",
+        files=[shot.part("reference"), shot.part("target")],
+        data={"spectrum": "visible", "method": "sideways"},
+    )
     assert r.status_code == 422 and "method" in r.json()["detail"]
 
 
@@ -60,8 +69,9 @@ def test_recognize_ranks_the_right_gallery_first(client, shot, shot2):
     # top_k cuts the list; the NIR spectrum has nothing enrolled.
     r1 = client.post("/v1/recognize", files=[shot2.part("probe")], data={**known_pose_fields(shot2), "top_k": "1"})
     assert [m["gallery_name"] for m in r1.json()["matches"]] == ["red"]
-    nir = client.post("/v1/recognize", files=[shot2.part("probe")],
-                      data={**known_pose_fields(shot2), "spectrum": "nir"})
+    nir = client.post(
+        "/v1/recognize", files=[shot2.part("probe")], data={**known_pose_fields(shot2), "spectrum": "nir"}
+    )
     assert nir.status_code == 404 and "nir" in nir.json()["detail"]
 
 
@@ -70,13 +80,16 @@ def test_recognition_never_mixes_spectra(client, shot):
     nir_shot = render_shot(spectrum="nir", seed=5)
     vis = client.post("/v1/galleries", json={"name": "vis"}).json()
     nir = client.post("/v1/galleries", json={"name": "nir", "spectrum": "nir"}).json()
-    assert client.post(f"/v1/galleries/{vis['id']}/images", files=[shot.part()],
-                       data=known_pose_fields(shot)).status_code == 201
+    assert (
+        client.post(f"/v1/galleries/{vis['id']}/images", files=[shot.part()], data=known_pose_fields(shot)).status_code
+        == 201
+    )
     r = client.post(f"/v1/galleries/{nir['id']}/images", files=[nir_shot.part()], data=known_pose_fields(nir_shot))
     assert r.status_code == 201 and len(r.json()["images"][0]["fit"]["albedo"]) == 1
     for spectrum, name in (("visible", "vis"), ("nir", "nir")):
-        r = client.post("/v1/recognize", files=[shot.part("probe")],
-                        data={**known_pose_fields(shot), "spectrum": spectrum})
+        r = client.post(
+            "/v1/recognize", files=[shot.part("probe")], data={**known_pose_fields(shot), "spectrum": spectrum}
+        )
         assert r.status_code == 200, r.text
         assert [m["gallery_name"] for m in r.json()["matches"]] == [name] and r.json()["compared"] == 1
 
@@ -91,8 +104,11 @@ def test_searched_fits_compare_under_every_car_template(client_factory, shot, sh
     on = client_factory()
     a = on.post("/v1/match", files=[shot.part("reference"), shot2.part("target")], data=fields).json()
     assert a["template_views"] is True
-    assert set(a["reference"]["template_views"]) == set(a["target"]["template_views"]) == {
-        "compact", "sedan", "suv", "pickup"}
+    assert (
+        set(a["reference"]["template_views"])
+        == set(a["target"]["template_views"])
+        == {"compact", "sedan", "suv", "pickup"}
+    )
     assert a["nmd"] is not None and a["own_template_nmd"] is not None and 0 <= a["shared_weight"] <= 1
     if a["shared_weight"] == 0:  # both templates clear (our renders): the paper's comparison
         assert a["nmd"] == pytest.approx(a["own_template_nmd"])
@@ -120,8 +136,10 @@ def _box(s) -> str:
 def test_a_probe_gets_no_views_when_no_enrolled_image_has_them(client, shot, shot2):
     """Enrolled with the caller's pose (no views): recognizing a searched probe skips its views."""
     g = client.post("/v1/galleries", json={"name": "known"}).json()
-    assert client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()],
-                       data=known_pose_fields(shot)).status_code == 201
+    assert (
+        client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot)).status_code
+        == 201
+    )
     body = client.post("/v1/recognize", files=[shot2.part("probe")], data={"bbox": _box(shot2)}).json()
     assert body["probe"]["template_views"] == {} and "views" not in body["probe"]["timings_ms"]
     assert body["matches"][0]["gallery_name"] == "known"

@@ -20,18 +20,27 @@ pytestmark = pytest.mark.slow
 
 def make_report(root, name="recognition-demo"):
     """A real recognition report folder from a small synthetic set and made-up NMD matrices."""
-    gdir = simulate_gallery_set(root.parent / f"gallery-{name}", vehicles=paper_vehicles()[:3],
-                                images_per_vehicle=3, size=(96, 72), seed=2)
+    gdir = simulate_gallery_set(
+        root.parent / f"gallery-{name}", vehicles=paper_vehicles()[:3], images_per_vehicle=3, size=(96, 72), seed=2
+    )
     g = load_galleries(gdir)
     same = g.labels[:, None] == g.labels[None, :]
     rng = np.random.default_rng(0)
-    matrices = {"full": np.where(same, 0.05, 0.2) + rng.uniform(0, 0.05, same.shape),
-                "no_illumination": rng.uniform(0, 0.3, same.shape)}
+    matrices = {
+        "full": np.where(same, 0.05, 0.2) + rng.uniform(0, 0.05, same.shape),
+        "no_illumination": rng.uniform(0, 0.3, same.shape),
+    }
     for D in matrices.values():
         np.fill_diagonal(D, np.nan)
     rates = {m: recognition_rates(D, g.labels) for m, D in matrices.items()}
-    result = {"methods": {m: r.to_json() for m, r in rates.items()}, "n_vehicles": 3, "n_images": g.n_images,
-              "images_per_vehicle": 3, "spectrum": "visible", "timings_s": {}}
+    result = {
+        "methods": {m: r.to_json() for m, r in rates.items()},
+        "n_vehicles": 3,
+        "n_images": g.n_images,
+        "images_per_vehicle": 3,
+        "spectrum": "visible",
+        "timings_s": {},
+    }
     return write_recognition_report(root / name, g, result, matrices, rates).parent
 
 
@@ -76,12 +85,21 @@ def test_page_and_files(client):
     assert data["experiment"] == "recognition" and len(data["nmd"]["full"]) == 9
 
 
-@pytest.mark.parametrize("path", [
-    "/reports/recognition-demo/..%2F..%2Fsecret.txt", "/reports/recognition-demo/%2e%2e/%2e%2e/secret.txt",
-    "/reports/..%2Fsecret.txt/", "/reports/recognition-demo/.hidden.png", "/reports/recognition-demo/nope.png",
-    "/reports/recognition-demo/table.md.exe", "/reports/empty-folder/", "/reports/missing/index.html",
-    "/reports/recognition-demo/thumbs", "/reports/recognition-demo/thumbs/..%2F..%2F..%2Fsecret.txt",
-])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/reports/recognition-demo/..%2F..%2Fsecret.txt",
+        "/reports/recognition-demo/%2e%2e/%2e%2e/secret.txt",
+        "/reports/..%2Fsecret.txt/",
+        "/reports/recognition-demo/.hidden.png",
+        "/reports/recognition-demo/nope.png",
+        "/reports/recognition-demo/table.md.exe",
+        "/reports/empty-folder/",
+        "/reports/missing/index.html",
+        "/reports/recognition-demo/thumbs",
+        "/reports/recognition-demo/thumbs/..%2F..%2F..%2Fsecret.txt",
+    ],
+)
 def test_unsafe_or_missing_paths_answer_404(client, path):
     r = client.get(path)
     assert r.status_code == 404, path

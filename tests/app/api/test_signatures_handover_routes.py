@@ -63,12 +63,26 @@ def test_signatures_of_an_upload(api, tunnel):
 def test_handover_with_images_and_with_signatures_agree(api, tunnel):
     root, timing = tunnel
     ids = sorted(timing)[:12]
-    tpl = [{"id": i, "t_enter": timing[i]["t_enter_cam2"], "speed_kmh": timing[i]["speed_kmh_cam2"],
-            "image_b64": _b64(root / "cam2" / f"{i}.png")} for i in ids]
-    cand = [{"id": i, "t_exit": timing[i]["t_exit_cam1"], "image_b64": _b64(root / "cam1" / f"{i}.png")}
-            for i in ids]
-    body = {"method": "jelaca", "camera_distance_m": 500, "v_min_kmh": 40, "v_max_kmh": 130,
-            "speed_tolerance": 0.3, "directions": 4, "templates": tpl, "candidates": cand}
+    tpl = [
+        {
+            "id": i,
+            "t_enter": timing[i]["t_enter_cam2"],
+            "speed_kmh": timing[i]["speed_kmh_cam2"],
+            "image_b64": _b64(root / "cam2" / f"{i}.png"),
+        }
+        for i in ids
+    ]
+    cand = [{"id": i, "t_exit": timing[i]["t_exit_cam1"], "image_b64": _b64(root / "cam1" / f"{i}.png")} for i in ids]
+    body = {
+        "method": "jelaca",
+        "camera_distance_m": 500,
+        "v_min_kmh": 40,
+        "v_max_kmh": 130,
+        "speed_tolerance": 0.3,
+        "directions": 4,
+        "templates": tpl,
+        "candidates": cand,
+    }
     r = api.post("/v1/handover", json=body)
     assert r.status_code == 200, r.text
     by_image = r.json()
@@ -81,17 +95,28 @@ def test_handover_with_images_and_with_signatures_agree(api, tunnel):
         del v["image_b64"]
     r2 = api.post("/v1/handover", json=body)
     assert r2.status_code == 200, r2.text
-    assert [(a["template"], a["candidate"]) for a in r2.json()["assignments"]] == \
-           [(a["template"], a["candidate"]) for a in by_image["assignments"]]
+    assert [(a["template"], a["candidate"]) for a in r2.json()["assignments"]] == [
+        (a["template"], a["candidate"]) for a in by_image["assignments"]
+    ]
 
 
 def test_fused_default_on_the_cycles_dev_crops(api, tunnel):
     root, timing = tunnel
     ids = sorted(timing)
-    body = {"templates": [{"id": i, "t_enter": timing[i]["t_enter_cam2"], "speed_kmh": timing[i]["speed_kmh_cam2"],
-                           "image_b64": _b64(root / "cam2" / f"{i}.png")} for i in ids],
-            "candidates": [{"id": i, "t_exit": timing[i]["t_exit_cam1"], "image_b64": _b64(root / "cam1" / f"{i}.png")}
-                           for i in ids]}
+    body = {
+        "templates": [
+            {
+                "id": i,
+                "t_enter": timing[i]["t_enter_cam2"],
+                "speed_kmh": timing[i]["speed_kmh_cam2"],
+                "image_b64": _b64(root / "cam2" / f"{i}.png"),
+            }
+            for i in ids
+        ],
+        "candidates": [
+            {"id": i, "t_exit": timing[i]["t_exit_cam1"], "image_b64": _b64(root / "cam1" / f"{i}.png")} for i in ids
+        ],
+    }
     res = api.post("/v1/handover", json=body).json()
     paper = api.post("/v1/handover", json={**body, "method": "jelaca"}).json()
     right = sum(a["template"] == a["candidate"] for a in res["assignments"])
@@ -102,15 +127,18 @@ def test_fused_default_on_the_cycles_dev_crops(api, tunnel):
 def test_two_direction_signatures_may_omit_the_diagonals(api):
     rng = np.random.default_rng(0)
     sig = {"vertical": rng.random(50).tolist(), "horizontal": rng.random(50).tolist()}
-    body = {"method": "jelaca", "directions": 2,
-            "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig}],
-            "candidates": [{"id": "c", "t_exit": 7.5, "signature": sig}]}
+    body = {
+        "method": "jelaca",
+        "directions": 2,
+        "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig}],
+        "candidates": [{"id": "c", "t_exit": 7.5, "signature": sig}],
+    }
     r = api.post("/v1/handover", json=body)
     assert r.status_code == 200, r.text
-    assert r.json()["assignments"] == [{"template": "t", "candidate": "c", "score": pytest.approx(2 ** 0.5, abs=1e-4)}]
+    assert r.json()["assignments"] == [{"template": "t", "candidate": "c", "score": pytest.approx(2**0.5, abs=1e-4)}]
     body["method"] = "fused"  # the default: the same pair, the same score, and its cost and confidence
     (a,) = api.post("/v1/handover", json=body).json()["assignments"]
-    assert (a["template"], a["candidate"]) == ("t", "c") and a["score"] == pytest.approx(2 ** 0.5, abs=1e-4)
+    assert (a["template"], a["candidate"]) == ("t", "c") and a["score"] == pytest.approx(2**0.5, abs=1e-4)
     assert a["cost"] < 0 and 0.5 < a["confidence"] <= 1
     body["directions"] = 4
     _assert_4xx(api.post("/v1/handover", json=body), 400)
@@ -121,17 +149,31 @@ def test_fused_answers_carry_each_decisions_evidence(api):
     rng = np.random.default_rng(1)
     sig = {d: rng.random(40).tolist() for d in ("vertical", "horizontal", "diagonal", "antidiagonal")}
     other = {d: rng.random(40).tolist() for d in sig}
-    body = {"templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig},
-                          {"id": "u", "t_enter": 60.0, "speed_kmh": 80.0, "signature": other}],
-            "candidates": [{"id": "c", "t_exit": 7.5, "signature": sig}]}
+    body = {
+        "templates": [
+            {"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": sig},
+            {"id": "u", "t_enter": 60.0, "speed_kmh": 80.0, "signature": other},
+        ],
+        "candidates": [{"id": "c", "t_exit": 7.5, "signature": sig}],
+    }
     r = api.post("/v1/handover", json=body)
     assert r.status_code == 200, r.text
     res = r.json()
     (a,) = res["assignments"]
     ev = a["evidence"]
     assert (a["template"], a["candidate"], ev["pair"]) == ("t", "c", "c")
-    assert {"timing_r", "timing_z", "timing_nats", "signature_score", "signature_nats", "rerank", "rerank_nats",
-            "no_match_nats", "margin_nats", "runner_up"} <= set(ev)
+    assert {
+        "timing_r",
+        "timing_z",
+        "timing_nats",
+        "signature_score",
+        "signature_nats",
+        "rerank",
+        "rerank_nats",
+        "no_match_nats",
+        "margin_nats",
+        "runner_up",
+    } <= set(ev)
     assert abs(ev["timing_z"]) < 0.1 and ev["signature_score"] == pytest.approx(2.0, abs=1e-3)
     assert ev["runner_up"] is None and ev["margin_nats"] > 0  # "no match" was the only rival
     assert res["unmatched"] == ["u"] and "no_match_nats" in res["fused"]["unmatched_evidence"]["u"]
@@ -141,8 +183,10 @@ def test_fused_answers_carry_each_decisions_evidence(api):
 
 def test_everything_gated_out_is_unmatched_not_an_error(api):
     sig = {d: list(np.linspace(0, 1, 40)) for d in ("vertical", "horizontal", "diagonal", "antidiagonal")}
-    body = {"templates": [{"id": "t", "t_enter": 10.0, "speed_kmh": 80.0, "signature": sig}],
-            "candidates": [{"id": "c", "t_exit": 9.0, "signature": sig}]}  # 1800 km/h
+    body = {
+        "templates": [{"id": "t", "t_enter": 10.0, "speed_kmh": 80.0, "signature": sig}],
+        "candidates": [{"id": "c", "t_exit": 9.0, "signature": sig}],
+    }  # 1800 km/h
     for method in ("jelaca", "fused"):
         r = api.post("/v1/handover", json={**body, "method": method})
         assert r.status_code == 200
@@ -155,18 +199,23 @@ def _sig(n=40):
     return {d: list(np.linspace(0, 1, n)) for d in ("vertical", "horizontal", "diagonal", "antidiagonal")}
 
 
-@pytest.mark.parametrize("mutate", [
-    lambda b: b["templates"][0].update(image_b64="***not base64***", signature=None),
-    lambda b: b["templates"][0].update(image_b64=base64.b64encode(_png(np.zeros((5, 5)))).decode(), signature=None),
-    lambda b: b["templates"][0].update(image_b64=base64.b64encode(b"not an image").decode(), signature=None),
-    lambda b: b["candidates"][0].update(signature=_sig(60)),  # lengths differ
-    lambda b: b["candidates"][0]["signature"]["diagonal"].pop(),  # ragged
-    lambda b: b["candidates"].append(dict(b["candidates"][0])),  # duplicate id
-    lambda b: b.update(v_min_kmh=150.0),  # v_min above v_max
-])
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda b: b["templates"][0].update(image_b64="***not base64***", signature=None),
+        lambda b: b["templates"][0].update(image_b64=base64.b64encode(_png(np.zeros((5, 5)))).decode(), signature=None),
+        lambda b: b["templates"][0].update(image_b64=base64.b64encode(b"not an image").decode(), signature=None),
+        lambda b: b["candidates"][0].update(signature=_sig(60)),  # lengths differ
+        lambda b: b["candidates"][0]["signature"]["diagonal"].pop(),  # ragged
+        lambda b: b["candidates"].append(dict(b["candidates"][0])),  # duplicate id
+        lambda b: b.update(v_min_kmh=150.0),  # v_min above v_max
+    ],
+)
 def test_bad_handover_bodies_are_400(api, mutate):
-    body = {"templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": _sig()}],
-            "candidates": [{"id": "c", "t_exit": 7.5, "signature": _sig()}]}
+    body = {
+        "templates": [{"id": "t", "t_enter": 30.0, "speed_kmh": 80.0, "signature": _sig()}],
+        "candidates": [{"id": "c", "t_exit": 7.5, "signature": _sig()}],
+    }
     mutate(body)
     for v in body["templates"] + body["candidates"]:
         if v.get("signature") is None:
@@ -174,16 +223,19 @@ def test_bad_handover_bodies_are_400(api, mutate):
     _assert_4xx(api.post("/v1/handover", json=body), 400)
 
 
-@pytest.mark.parametrize("raw", [
-    '{"templates": [{"id": "t", "t_enter": 30, "speed_kmh": NaN, "signature": SIG}], "candidates": []}',
-    '{"templates": [{"id": "t", "t_enter": NaN, "speed_kmh": 80, "signature": SIG}], "candidates": []}',
-    '{"templates": [{"id": "t", "t_enter": 30, "speed_kmh": 80}], "candidates": []}',
-    '{"templates": [], "candidates": [{"id": "c", "t_exit": 1, "signature": SIG, "image_b64": "AAAA"}]}',
-    '{"templates": [], "candidates": [], "directions": 3}',
-    '{"templates": "none", "candidates": []}',
-    '{"templates": [], "candidates": [], "speed_tolerance": -1}',
-    'not json at all',
-])
+@pytest.mark.parametrize(
+    "raw",
+    [
+        '{"templates": [{"id": "t", "t_enter": 30, "speed_kmh": NaN, "signature": SIG}], "candidates": []}',
+        '{"templates": [{"id": "t", "t_enter": NaN, "speed_kmh": 80, "signature": SIG}], "candidates": []}',
+        '{"templates": [{"id": "t", "t_enter": 30, "speed_kmh": 80}], "candidates": []}',
+        '{"templates": [], "candidates": [{"id": "c", "t_exit": 1, "signature": SIG, "image_b64": "AAAA"}]}',
+        '{"templates": [], "candidates": [], "directions": 3}',
+        '{"templates": "none", "candidates": []}',
+        '{"templates": [], "candidates": [], "speed_tolerance": -1}',
+        "not json at all",
+    ],
+)
 def test_malformed_handover_json_is_4xx(api, raw):
     raw = raw.replace("SIG", json.dumps(_sig()))
     r = api.post("/v1/handover", content=raw, headers={"content-type": "application/json"})
@@ -195,8 +247,9 @@ def test_bad_signature_uploads_are_400(api):
     _assert_4xx(api.post("/v1/signatures", files={"image": ("t.png", b"nope", "image/png")}), 400)
     ok = _png(np.full((30, 30), 50))
     _assert_4xx(api.post("/v1/signatures", files={"image": ("t.png", ok, "image/png")}, data={"length": "2"}), 400)
-    _assert_4xx(api.post("/v1/signatures", files={"image": ("t.png", ok, "image/png")},
-                         data={"interpolation": "cubic"}), 400)
+    _assert_4xx(
+        api.post("/v1/signatures", files={"image": ("t.png", ok, "image/png")}, data={"interpolation": "cubic"}), 400
+    )
     _assert_4xx(api.post("/v1/signatures", files={"image": ("t.png", ok, "image/png")}, data={"length": "abc"}))
     _assert_4xx(api.post("/v1/signatures"))
 

@@ -74,8 +74,11 @@ def test_two_real_server_processes_agree_after_a_deletion(tmp_path, shot, shot2)
 
     from tests.app.live import free_port, start_serve
 
-    env = {"VMATCH_JOB_BACKEND": "celery", "VMATCH_BROKER_URL": "redis://127.0.0.1:9/0",
-           "VMATCH_STORE_DIR": str(tmp_path / "store")}
+    env = {
+        "VMATCH_JOB_BACKEND": "celery",
+        "VMATCH_BROKER_URL": "redis://127.0.0.1:9/0",
+        "VMATCH_STORE_DIR": str(tmp_path / "store"),
+    }
     procs = []
     try:
         urls = []
@@ -85,8 +88,10 @@ def test_two_real_server_processes_agree_after_a_deletion(tmp_path, shot, shot2)
             urls.append(f"http://127.0.0.1:{port}")
         a, b = (httpx.Client(base_url=u, timeout=120) for u in urls)
         g = a.post("/v1/galleries", json={"name": "red"}).json()
-        assert a.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()],
-                      data=known_pose_fields(shot)).status_code == 201
+        assert (
+            a.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot)).status_code
+            == 201
+        )
         assert _recognize(b, shot2) == ["red"]
         assert a.delete(f"/v1/galleries/{g['id']}").status_code == 204
         assert _recognize(b, shot2) == []

@@ -38,8 +38,10 @@ def _payload(evs, form="b64"):
 
 
 def _tunnel(c) -> str:
-    r = c.post("/v1/tunnels", json={"name": "A1 north", "cameras": [
-        {"id": cam, "position_m": 500.0 * k} for k, cam in enumerate(CAMS)]})
+    r = c.post(
+        "/v1/tunnels",
+        json={"name": "A1 north", "cameras": [{"id": cam, "position_m": 500.0 * k} for k, cam in enumerate(CAMS)]},
+    )
     assert r.status_code == 201, r.text
     return r.json()["id"]
 
@@ -56,12 +58,13 @@ def client(settings):
 
 # --- smoke ----------------------------------------------------------------------------------
 
+
 @pytest.mark.slow
 def test_post_detections_and_read_final_matches_and_tracks(client):
     tid = _tunnel(client)
     evs = _events()
     for i in range(0, len(evs), 40):
-        r = client.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[i:i + 40], "b64" if i % 80 else "list"))
+        r = client.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[i : i + 40], "b64" if i % 80 else "list"))
         assert r.status_code == 202, r.text
     assert _flush(client, tid).status_code == 202
     ms = client.get(f"/v1/tunnels/{tid}/matches").json()
@@ -77,7 +80,7 @@ def test_post_detections_and_read_final_matches_and_tracks(client):
     assert any(len(t["sightings"]) == 3 for t in tracks)
     for t in tracks:  # consecutive cameras, in road order
         k = CAMS.index(t["sightings"][0]["camera"])
-        assert [s["camera"] for s in t["sightings"]] == CAMS[k:k + len(t["sightings"])]
+        assert [s["camera"] for s in t["sightings"]] == CAMS[k : k + len(t["sightings"])]
     info = client.get(f"/v1/tunnels/{tid}").json()
     assert info["events"] == len(evs) and info["matches"] == len(ms) and len(info["pairs"]) == 2
 
@@ -88,8 +91,19 @@ def test_image_events_keep_their_crop(client, shared_data):
     timing = json.loads((root / "timing.json").read_text())["vehicles"]
     vid = sorted(timing)[0]
     png = (root / "cam1" / f"{vid}.png").read_bytes()
-    r = client.post(f"/v1/tunnels/{tid}/events", json={"events": [
-        {"camera": CAMS[0], "id": vid, "t": timing[vid]["t_exit_cam1"], "image_b64": base64.b64encode(png).decode()}]})
+    r = client.post(
+        f"/v1/tunnels/{tid}/events",
+        json={
+            "events": [
+                {
+                    "camera": CAMS[0],
+                    "id": vid,
+                    "t": timing[vid]["t_exit_cam1"],
+                    "image_b64": base64.b64encode(png).decode(),
+                }
+            ]
+        },
+    )
     assert r.status_code == 202 and r.json()["accepted"] == 1
     crop = client.get(f"/v1/tunnels/{tid}/cameras/{CAMS[0]}/crops/{vid}")
     assert crop.status_code == 200 and crop.content == png
@@ -99,41 +113,51 @@ def test_image_events_keep_their_crop(client, shared_data):
 
 # --- exceptions -----------------------------------------------------------------------------
 
+
 def _one(**kw):
     ev = {"camera": CAMS[0], "id": "x1", "t": 5.0, "speed_kmh": 80.0, "signature": _b64sig(np.ones((4, 40)))}
     ev.update(kw)
     return {"events": [ev]}
 
 
-@pytest.mark.parametrize("body", [
-    _one(camera="nope"),
-    _one(signature="***"),
-    _one(signature=base64.b64encode(b"abc").decode()),
-    _one(signature=[[0.1] * 40] * 3),
-    _one(signature=None, image_b64=base64.b64encode(b"not an image").decode()),
-    _one(image_b64=base64.b64encode(cv2.imencode(".png", np.zeros((20, 20), np.uint8))[1]).decode()),
-    _one(signature=[[float("nan")] * 40] * 4),
-    {"events": [_one()["events"][0], _one()["events"][0]]},
-    {"events": [_one()["events"][0], _one(id="x2", signature=_b64sig(np.ones((4, 50))))["events"][0]]},
-    _one(speed_kmh=-5),
-    {"heartbeats": [{"camera": "nope", "t": 3.0}]},
-])
+@pytest.mark.parametrize(
+    "body",
+    [
+        _one(camera="nope"),
+        _one(signature="***"),
+        _one(signature=base64.b64encode(b"abc").decode()),
+        _one(signature=[[0.1] * 40] * 3),
+        _one(signature=None, image_b64=base64.b64encode(b"not an image").decode()),
+        _one(image_b64=base64.b64encode(cv2.imencode(".png", np.zeros((20, 20), np.uint8))[1]).decode()),
+        _one(signature=[[float("nan")] * 40] * 4),
+        {"events": [_one()["events"][0], _one()["events"][0]]},
+        {"events": [_one()["events"][0], _one(id="x2", signature=_b64sig(np.ones((4, 50))))["events"][0]]},
+        _one(speed_kmh=-5),
+        {"heartbeats": [{"camera": "nope", "t": 3.0}]},
+    ],
+)
 @pytest.mark.slow
 def test_bad_events_are_4xx_and_store_nothing(client, body):
     tid = _tunnel(client)
-    r = client.post(f"/v1/tunnels/{tid}/events", content=json.dumps(body),  # NaN written as NaN
-                    headers={"Content-Type": "application/json"})
+    r = client.post(
+        f"/v1/tunnels/{tid}/events",
+        content=json.dumps(body),  # NaN written as NaN
+        headers={"Content-Type": "application/json"},
+    )
     assert 400 <= r.status_code < 500 and isinstance(r.json()["detail"], str)
     assert client.get(f"/v1/tunnels/{tid}").json()["events"] == 0
 
 
-@pytest.mark.parametrize("body", [
-    {"name": "x", "cameras": [{"id": "a", "position_m": 0}]},
-    {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "a", "position_m": 5}]},
-    {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "b", "position_m": 0}]},
-    {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "b", "position_m": 9}], "v_min_kmh": 200},
-    {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "b", "position_m": 9}], "directions": 3},
-])
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"name": "x", "cameras": [{"id": "a", "position_m": 0}]},
+        {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "a", "position_m": 5}]},
+        {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "b", "position_m": 0}]},
+        {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "b", "position_m": 9}], "v_min_kmh": 200},
+        {"name": "x", "cameras": [{"id": "a", "position_m": 0}, {"id": "b", "position_m": 9}], "directions": 3},
+    ],
+)
 def test_bad_tunnels_are_4xx(client, body):
     r = client.post("/v1/tunnels", json=body)
     assert 400 <= r.status_code < 500 and isinstance(r.json()["detail"], str)
@@ -147,17 +171,18 @@ def test_unknown_tunnel_is_404(client):
 
 # --- cardinality ----------------------------------------------------------------------------
 
+
 @pytest.mark.slow
 def test_resent_batches_are_duplicates_not_new_detections(client):
     tid = _tunnel(client)
     evs = _events(duration=60.0)
     first = client.post(f"/v1/tunnels/{tid}/events", json=_payload(evs)).json()
     again = client.post(f"/v1/tunnels/{tid}/events", json=_payload(evs)).json()
-    assert first["accepted"] == len(evs) and again == {"accepted": 0, "duplicates": len(evs), "late": 0,
-                                                       "decided": 0}
+    assert first["accepted"] == len(evs) and again == {"accepted": 0, "duplicates": len(evs), "late": 0, "decided": 0}
 
 
 # --- features -------------------------------------------------------------------------------
+
 
 @pytest.mark.slow
 def test_restart_resumes_from_the_database_with_the_same_matches(settings, tmp_path):
@@ -168,13 +193,14 @@ def test_restart_resumes_from_the_database_with_the_same_matches(settings, tmp_p
         c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs))
         _flush(c, tid)
         straight = [(m["from"]["id"], m["to"]["id"]) for m in c.get(f"/v1/tunnels/{tid}/matches").json()]
-    other = settings.model_copy(update={"data_dir": tmp_path / "other",
-                                        "database_url": f"sqlite:///{tmp_path / 'other.db'}"})
+    other = settings.model_copy(
+        update={"data_dir": tmp_path / "other", "database_url": f"sqlite:///{tmp_path / 'other.db'}"}
+    )
     with TestClient(create_app(other)) as c:
         tid = _tunnel(c)
         c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[:half]))
     with TestClient(create_app(other)) as c:  # a new process on the same database
-        c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[half - 10:]))  # overlapping resend
+        c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[half - 10 :]))  # overlapping resend
         _flush(c, tid)
         resumed = [(m["from"]["id"], m["to"]["id"]) for m in c.get(f"/v1/tunnels/{tid}/matches").json()]
     assert sorted(resumed) == sorted(straight)
@@ -201,7 +227,7 @@ def test_the_stream_sends_each_final_match_once(settings):
                 except httpx.TransportError:  # the server shutting down ends the stream
                     return
 
-        want = [10 ** 9]
+        want = [10**9]
         th = threading.Thread(target=listen, daemon=True)
         th.start()
         ready.wait(10)
@@ -216,8 +242,9 @@ def test_the_stream_sends_each_final_match_once(settings):
         assert [m["seq"] for m in got] == [m["seq"] for m in ms]
         assert [m["evidence"] for m in got] == [m["evidence"] for m in ms]  # issue 25: the stream's too
         # a reconnecting client resumes after the last id it saw
-        with httpx.stream("GET", f"{srv.url}/v1/tunnels/{tid}/stream",
-                          headers={"Last-Event-ID": str(ms[-2]["seq"])}, timeout=30) as r:
+        with httpx.stream(
+            "GET", f"{srv.url}/v1/tunnels/{tid}/stream", headers={"Last-Event-ID": str(ms[-2]["seq"])}, timeout=30
+        ) as r:
             for line in r.iter_lines():
                 if line.startswith("data: "):
                     assert json.loads(line[6:])["seq"] == ms[-1]["seq"]
@@ -235,7 +262,7 @@ def test_a_cameras_start_is_its_first_post_and_survives_a_restart(settings):
         assert all(cams[x]["started_t"] == 1.0 for x in CAMS)  # later posts keep it
         assert _starts(c, tid) == {CAMS[0]: 1.0, CAMS[1]: 1.0}  # not the first detections (>= 5 s)
     with TestClient(create_app(settings)) as c:  # a new process rebuilds its matchers
-        c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[len(evs) // 2:]))
+        c.post(f"/v1/tunnels/{tid}/events", json=_payload(evs[len(evs) // 2 :]))
         assert _starts(c, tid) == {CAMS[0]: 1.0, CAMS[1]: 1.0}
 
 
@@ -258,7 +285,16 @@ def test_each_match_record_carries_its_decisions_evidence(client):
     for m in matched:
         ev = m["evidence"]
         assert ev["pair"] == m["from"]["id"]
-        assert {"timing_r", "timing_z", "timing_nats", "signature_score", "signature_nats", "rerank",
-                "rerank_nats", "no_match_nats", "margin_nats"} <= set(ev)
+        assert {
+            "timing_r",
+            "timing_z",
+            "timing_nats",
+            "signature_score",
+            "signature_nats",
+            "rerank",
+            "rerank_nats",
+            "no_match_nats",
+            "margin_nats",
+        } <= set(ev)
         assert ev["signature_score"] == pytest.approx(m["score"], abs=1e-3)
     assert all("no_match_nats" in m["evidence"] for m in ms if m["from"]["id"] is None)

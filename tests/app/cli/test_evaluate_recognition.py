@@ -21,8 +21,15 @@ pytestmark = pytest.mark.slow
 # Confusers: same template in red / blue / red with a white roof, same silver on two templates.
 SMALL_IDS = ("v0", "v1", "v2", "v3", "v4")
 IMAGES = 3
-REPORT_FILES = ("index.html", "results.json", "table.md", "similarity_full.png",
-                "similarity_no_illumination.png", "recognition_vs_gallery_size.png", "cmc_k1.png")
+REPORT_FILES = (
+    "index.html",
+    "results.json",
+    "table.md",
+    "similarity_full.png",
+    "similarity_no_illumination.png",
+    "recognition_vs_gallery_size.png",
+    "cmc_k1.png",
+)
 
 
 @pytest.fixture(autouse=True)
@@ -41,8 +48,13 @@ def _run(capsys, argv):
 @pytest.fixture(scope="module")
 def small_set(tmp_path_factory):
     vs = [v for v in paper_vehicles() if v.vehicle_id.startswith(SMALL_IDS)]
-    return simulate_gallery_set(tmp_path_factory.mktemp("cli-rec") / "galleries", vehicles=vs,
-                                images_per_vehicle=IMAGES, size=(240, 180), seed=11)
+    return simulate_gallery_set(
+        tmp_path_factory.mktemp("cli-rec") / "galleries",
+        vehicles=vs,
+        images_per_vehicle=IMAGES,
+        size=(240, 180),
+        seed=11,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +67,7 @@ def first_run(small_set, cache_dir, tmp_path_factory):
     """One cold run of the CLI (fits every image), shared by the feature tests."""
     out_dir = tmp_path_factory.mktemp("report") / "rec"
     buf_out, buf_err = io.StringIO(), io.StringIO()
-    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(buf_out), \
-            contextlib.redirect_stderr(buf_err):
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(buf_out), contextlib.redirect_stderr(buf_err):
         mp.setenv("VMATCH_CACHE_DIR", str(cache_dir))
         code = main(["evaluate", "recognition", str(small_set), "--out", str(out_dir)])
     assert code == 0, buf_err.getvalue()
@@ -109,8 +120,18 @@ def test_full_method_beats_the_baselines_at_k1(first_run):
 
 def test_rerun_uses_the_fit_cache(first_run, small_set, cache_dir, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("VMATCH_CACHE_DIR", str(cache_dir))
-    code, out, err = _run(capsys, ["evaluate", "recognition", str(small_set), "--out", str(tmp_path / "again"),
-                                   "--methods", "full,no_illumination"])
+    code, out, err = _run(
+        capsys,
+        [
+            "evaluate",
+            "recognition",
+            str(small_set),
+            "--out",
+            str(tmp_path / "again"),
+            "--methods",
+            "full,no_illumination",
+        ],
+    )
     assert code == 0, err
     res = json.loads(out)
     assert res["timings_s"]["fits_cached"] == res["n_images"] and res["timings_s"]["fits_computed"] == 0
@@ -130,8 +151,9 @@ def test_default_report_folder(small_set, cache_dir, tmp_path, capsys, monkeypat
 
 def test_known_poses_ablation(small_set, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("VMATCH_REPORTS_DIR", str(tmp_path / "reports"))
-    code, out, err = _run(capsys, ["evaluate", "recognition", str(small_set), "--known-poses",
-                                   "--methods", "average_texture"])
+    code, out, err = _run(
+        capsys, ["evaluate", "recognition", str(small_set), "--known-poses", "--methods", "average_texture"]
+    )
     assert code == 0, err
     res = json.loads(out)
     assert res["poses"] == "known" and "pose_check" not in res and not res["failed_fits"]
@@ -199,8 +221,9 @@ def test_known_poses_need_a_manifest(capsys, tmp_path, small_set):
 
 
 def test_unknown_method(capsys, small_set):
-    _expect_error(capsys, ["evaluate", "recognition", str(small_set), "--methods", "full,magic"],
-                  "unknown method(s) magic")
+    _expect_error(
+        capsys, ["evaluate", "recognition", str(small_set), "--methods", "full,magic"], "unknown method(s) magic"
+    )
 
 
 def test_the_sets_boxes_are_used(first_run):
@@ -209,10 +232,13 @@ def test_the_sets_boxes_are_used(first_run):
     assert res["pose_check"]["model_right"] >= res["n_images"] - 3
 
 
-@pytest.mark.parametrize("content, message", [
-    ('{"v0_sedan_red/nope.png": [1, 2, 30, 20]}', "not an image of the set"),
-    ('{"v0_sedan_red/v0_sedan_red_0.png": [200, 150, 100, 100]}', "lies outside its 240x180 image"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ('{"v0_sedan_red/nope.png": [1, 2, 30, 20]}', "not an image of the set"),
+        ('{"v0_sedan_red/v0_sedan_red_0.png": [200, 150, 100, 100]}', "lies outside its 240x180 image"),
+    ],
+)
 def test_bad_boxes_file(capsys, tmp_path, small_set, content, message):
     g = _copy(small_set, tmp_path)
     (g / "boxes.json").write_text(content)

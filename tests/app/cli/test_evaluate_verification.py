@@ -27,8 +27,13 @@ def _isolated(monkeypatch, tmp_path):
 @pytest.fixture(scope="module")
 def small_set(tmp_path_factory):
     vs = [v for v in paper_vehicles() if v.vehicle_id.startswith(IDS)]
-    return simulate_gallery_set(tmp_path_factory.mktemp("cli-ver") / "galleries", vehicles=vs,
-                                images_per_vehicle=IMAGES, size=(240, 180), seed=11)
+    return simulate_gallery_set(
+        tmp_path_factory.mktemp("cli-ver") / "galleries",
+        vehicles=vs,
+        images_per_vehicle=IMAGES,
+        size=(240, 180),
+        seed=11,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +52,20 @@ def _run(capsys, argv):
 
 def test_prints_the_contract_json_writes_the_report_and_saves_a_calibration(capsys, small_set, cache_dir, tmp_path):
     cal_path = tmp_path / "cal" / "visible.json"
-    code, out, err = _run(capsys, ["evaluate", "verification", small_set, "--out", tmp_path / "rep",
-                                   "--cache-dir", cache_dir, "--save-calibration", cal_path])
+    code, out, err = _run(
+        capsys,
+        [
+            "evaluate",
+            "verification",
+            small_set,
+            "--out",
+            tmp_path / "rep",
+            "--cache-dir",
+            cache_dir,
+            "--save-calibration",
+            cal_path,
+        ],
+    )
     assert code == 0, err
     j = json.loads(out)
     assert j["pairs"] == {"same": 9, "different": 9}  # 3 vehicles x C(3, 2) same pairs
@@ -64,8 +81,22 @@ def test_prints_the_contract_json_writes_the_report_and_saves_a_calibration(caps
     assert cal.source["pairs"] == j["pairs"] and cal.source["data"] == str(small_set)
     assert set(cal.methods) <= set(METHODS) and "full" in cal.methods
     # Measured again with the calibration just made: the file is accepted, numbers come out.
-    code, out, err = _run(capsys, ["evaluate", "verification", small_set, "--out", tmp_path / "rep2",
-                                   "--cache-dir", cache_dir, "--calibration", cal_path, "--methods", "full"])
+    code, out, err = _run(
+        capsys,
+        [
+            "evaluate",
+            "verification",
+            small_set,
+            "--out",
+            tmp_path / "rep2",
+            "--cache-dir",
+            cache_dir,
+            "--calibration",
+            cal_path,
+            "--methods",
+            "full",
+        ],
+    )
     assert code == 0, err
     again = json.loads(out)
     assert again["calibration"]["in_force"] == "given" and set(again["methods"]) == {"full"}
@@ -78,15 +109,21 @@ def test_prints_the_contract_json_writes_the_report_and_saves_a_calibration(caps
 def test_a_calibration_of_the_other_spectrum_is_one_line(capsys, small_set, cache_dir, tmp_path):
     path = tmp_path / "nir.json"
     path.write_text(json.dumps({"spectrum": "nir", "methods": {"full": {"a": 0, "b": -1}}}))
-    code, out, err = _run(capsys, ["evaluate", "verification", small_set, "--cache-dir", cache_dir,
-                                   "--calibration", path])
+    code, out, err = _run(
+        capsys, ["evaluate", "verification", small_set, "--cache-dir", cache_dir, "--calibration", path]
+    )
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and "made for nir images" in err
 
 
-@pytest.mark.parametrize("extra, needle", [(["--calibration", "/nonexistent/cal.json"], "not found"),
-                                           (["--same-at", "0.2", "--different-at", "0.5"], "below"),
-                                           (["--methods", "telepathy"], "unknown method")])
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--calibration", "/nonexistent/cal.json"], "not found"),
+        (["--same-at", "0.2", "--different-at", "0.5"], "below"),
+        (["--methods", "telepathy"], "unknown method"),
+    ],
+)
 def test_bad_options_are_one_line(capsys, small_set, extra, needle):
     code, _out, err = _run(capsys, ["evaluate", "verification", small_set, *extra])
     assert code == 2 and needle in err and "Traceback" not in err

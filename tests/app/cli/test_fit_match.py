@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 def vmatch(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "app", *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +31,11 @@ def scene(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli_fit")
     K = Intrinsics.default(320, 240)
     poses = {}
-    for name, az, light, spectrum in (("ref", 30, (20, 50), "visible"), ("tgt", 75, (150, 30), "visible"),
-                                      ("nir", 40, (30, 40), "nir")):
+    for name, az, light, spectrum in (
+        ("ref", 30, (20, 50), "visible"),
+        ("tgt", 75, (150, 30), "visible"),
+        ("nir", 40, (30, 40), "nir"),
+    ):
         C = 3 if spectrum == "visible" else 1
         sh = np.repeat(sh_from_light(direction_from_angles(*light), 1.0, 0.2), C, axis=0)
         pose = look_at(az, 15, 9.0)
@@ -40,9 +44,15 @@ def scene(tmp_path_factory):
         write_png(d / f"{name}.png", s.image)
         poses[name] = json.dumps({"R": pose.R.tolist(), "t": pose.t.tolist()})
     # A sedan 1.4x its height, for the adapted shape.
-    tall = render_image(stretched(get_template("sedan"), 1.4), look_at(40, 12, 9.0), K, (0.6, 0.2, 0.1),
-                        np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.25), 3, axis=0),
-                        background="clutter", noise_std=0.003)
+    tall = render_image(
+        stretched(get_template("sedan"), 1.4),
+        look_at(40, 12, 9.0),
+        K,
+        (0.6, 0.2, 0.1),
+        np.repeat(sh_from_light(direction_from_angles(30, 40), 1.0, 0.25), 3, axis=0),
+        background="clutter",
+        noise_std=0.003,
+    )
     write_png(d / "tall.png", tall.image)
     poses["tall_bbox"] = ",".join(str(v) for v in tall.gbuf.bbox)
     (d / "empty.png").write_bytes(b"")
@@ -66,8 +76,24 @@ def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_p
     r = vmatch("fit", d / "ref.png", "--model", "sedan", "--pose", poses["ref"], "--out", tmp_path)
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
-    assert set(j) == {"model", "model_scores", "pose", "intrinsics", "chamfer_px", "albedo", "sh", "spectrum",
-                      "bbox", "timings_ms", "category", "shape", "confidence", "candidates", "template_views", "paint"}
+    assert set(j) == {
+        "model",
+        "model_scores",
+        "pose",
+        "intrinsics",
+        "chamfer_px",
+        "albedo",
+        "sh",
+        "spectrum",
+        "bbox",
+        "timings_ms",
+        "category",
+        "shape",
+        "confidence",
+        "candidates",
+        "template_views",
+        "paint",
+    }
     assert j["category"] == "sedan" and len(j["shape"]["dimensions_m"]) == 3
     assert j["model"] == "sedan" and j["model_scores"] == {}
     assert np.allclose(j["albedo"], [0.6, 0.15, 0.1], rtol=0.02)
@@ -86,8 +112,18 @@ def test_fit_adapted_shape_finds_the_height(scene):
 @pytest.mark.slow
 def test_fit_nir_with_intrinsics(scene):
     d, poses = scene
-    r = vmatch("fit", d / "nir.png", "--spectrum", "nir", "--model", "sedan", "--pose", poses["nir"],
-               "--intrinsics", "384,384,159.5,119.5")
+    r = vmatch(
+        "fit",
+        d / "nir.png",
+        "--spectrum",
+        "nir",
+        "--model",
+        "sedan",
+        "--pose",
+        poses["nir"],
+        "--intrinsics",
+        "384,384,159.5,119.5",
+    )
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
     assert j["spectrum"] == "nir" and len(j["albedo"]) == 1 and len(j["sh"]) == 1
@@ -97,8 +133,21 @@ def test_fit_nir_with_intrinsics(scene):
 @pytest.mark.slow
 def test_match_prints_nmd_and_both_fits(scene, tmp_path):
     d, poses = scene
-    r = vmatch("match", d / "ref.png", d / "tgt.png", "--reference-model", "sedan", "--reference-pose",
-               poses["ref"], "--target-model", "sedan", "--target-pose", poses["tgt"], "--out", tmp_path)
+    r = vmatch(
+        "match",
+        d / "ref.png",
+        d / "tgt.png",
+        "--reference-model",
+        "sedan",
+        "--reference-pose",
+        poses["ref"],
+        "--target-model",
+        "sedan",
+        "--target-pose",
+        poses["tgt"],
+        "--out",
+        tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
     assert {"nmd", "decision", "p_same", "residuals", "calibration", "reference", "target"} <= set(j)
@@ -117,20 +166,41 @@ def test_match_prints_nmd_and_both_fits(scene, tmp_path):
 @pytest.mark.slow
 def test_match_with_a_calibration_file(scene, tmp_path):
     d, poses = scene
-    cal = {"spectrum": "visible", "methods": {"full": {"a": -8.0, "b": -4.0, "gamma": 1.0, "prior": 0.5}},
-           "thresholds": {"same": 0.9, "different": 0.1}, "source": {"data": "hand-made"}}
+    cal = {
+        "spectrum": "visible",
+        "methods": {"full": {"a": -8.0, "b": -4.0, "gamma": 1.0, "prior": 0.5}},
+        "thresholds": {"same": 0.9, "different": 0.1},
+        "source": {"data": "hand-made"},
+    }
     (tmp_path / "cal.json").write_text(json.dumps(cal))
-    r = vmatch("match", d / "ref.png", d / "tgt.png", "--reference-model", "sedan", "--reference-pose",
-               poses["ref"], "--target-model", "sedan", "--target-pose", poses["tgt"],
-               "--calibration", tmp_path / "cal.json")
+    r = vmatch(
+        "match",
+        d / "ref.png",
+        d / "tgt.png",
+        "--reference-model",
+        "sedan",
+        "--reference-pose",
+        poses["ref"],
+        "--target-model",
+        "sedan",
+        "--target-pose",
+        poses["tgt"],
+        "--calibration",
+        tmp_path / "cal.json",
+    )
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
     assert j["decision"] == "same" and j["p_same"] > 0.9 and j["calibration"]["data"] == "hand-made"
 
 
-@pytest.mark.parametrize("content,needle", [(None, "not found"), ("{oops", "not valid JSON"),
-                                            ('{"spectrum": "nir", "methods": {"full": {"a": 0, "b": -1}}}',
-                                             "made for nir images, not visible")])
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        (None, "not found"),
+        ("{oops", "not valid JSON"),
+        ('{"spectrum": "nir", "methods": {"full": {"a": 0, "b": -1}}}', "made for nir images, not visible"),
+    ],
+)
 @pytest.mark.slow
 def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
     d, _ = scene
@@ -141,22 +211,39 @@ def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
     assert needle in _one_line_error(r)
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["fit", "{d}/empty.png", "--model", "sedan", "--pose", "{ref}"], "empty"),
-    (["fit", "{d}/notes.png", "--model", "sedan", "--pose", "{ref}"], "not a readable image"),
-    (["fit", "{d}/missing.png"], "not found"),
-    (["fit", "{d}/ref.png", "--model", "hovercraft", "--pose", "{ref}"], "hovercraft"),
-    (["fit", "{d}/ref.png", "--model", "sedan", "--pose", "{{\"R\": [1, 2"], "JSON"),
-    (["fit", "{d}/ref.png", "--pose", "{ref}"], "needs a model"),
-    (["fit", "{d}/ref.png", "--model", "sedan", "--pose", "{ref}", "--bbox", "1,2,3"], "bbox"),
-    (["match", "{d}/ref.png", "{d}/tgt.png", "--reference-model", "sedan", "--reference-pose", "{ref}",
-      "--target-model", "sedan", "--target-pose", "not json"], "JSON"),
-    (["match", "{d}/ref.png", "{d}/tgt.png", "--method", "telepathy"], "method"),
-    # The fit's own refusals: nothing vehicle-like, a box off the image, an image too small.
-    (["fit", "{d}/blank.png"], "no vehicle found"),
-    (["fit", "{d}/ref.png", "--bbox", "400,300,40,30"], "outside"),
-    (["fit", "{d}/tiny.png"], "pixels"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["fit", "{d}/empty.png", "--model", "sedan", "--pose", "{ref}"], "empty"),
+        (["fit", "{d}/notes.png", "--model", "sedan", "--pose", "{ref}"], "not a readable image"),
+        (["fit", "{d}/missing.png"], "not found"),
+        (["fit", "{d}/ref.png", "--model", "hovercraft", "--pose", "{ref}"], "hovercraft"),
+        (["fit", "{d}/ref.png", "--model", "sedan", "--pose", '{{"R": [1, 2'], "JSON"),
+        (["fit", "{d}/ref.png", "--pose", "{ref}"], "needs a model"),
+        (["fit", "{d}/ref.png", "--model", "sedan", "--pose", "{ref}", "--bbox", "1,2,3"], "bbox"),
+        (
+            [
+                "match",
+                "{d}/ref.png",
+                "{d}/tgt.png",
+                "--reference-model",
+                "sedan",
+                "--reference-pose",
+                "{ref}",
+                "--target-model",
+                "sedan",
+                "--target-pose",
+                "not json",
+            ],
+            "JSON",
+        ),
+        (["match", "{d}/ref.png", "{d}/tgt.png", "--method", "telepathy"], "method"),
+        # The fit's own refusals: nothing vehicle-like, a box off the image, an image too small.
+        (["fit", "{d}/blank.png"], "no vehicle found"),
+        (["fit", "{d}/ref.png", "--bbox", "400,300,40,30"], "outside"),
+        (["fit", "{d}/tiny.png"], "pixels"),
+    ],
+)
 @pytest.mark.slow
 def test_user_mistakes_are_one_line_exit_2(scene, args, needle):
     d, poses = scene

@@ -29,8 +29,9 @@ def test_signature_prints_the_four_profiles(shared_data, capsys):
 def test_handover_matches_the_cycles_dev_tunnel(shared_data, capsys):
     """The paper's method, unchanged behind --method jelaca."""
     root = shared_data / "cycles-dev" / "tunnel"
-    rc, out, _ = _run(capsys, "handover", str(root), "--method", "jelaca", "--directions", "4",
-                      "--speed-tolerance", "0.3")
+    rc, out, _ = _run(
+        capsys, "handover", str(root), "--method", "jelaca", "--directions", "4", "--speed-tolerance", "0.3"
+    )
     assert rc == 0
     res = json.loads(out)
     assert set(res) == {"assignments", "unmatched"}
@@ -53,8 +54,9 @@ def test_default_fused_method_beats_the_paper_on_cycles_dev(shared_data, capsys)
     assert fused > paper  # measured 24 against 19 of 30
     assert all(0 <= a["confidence"] <= 1 and a["stage"] in (1, 2) for a in res["assignments"])
     # issue 25: each decision's evidence, so a wrong one can be traced
-    assert all({"timing_z", "signature_score", "rerank_nats", "margin_nats"} <= set(a["evidence"])
-               for a in res["assignments"])
+    assert all(
+        {"timing_z", "signature_score", "rerank_nats", "margin_nats"} <= set(a["evidence"]) for a in res["assignments"]
+    )
     st = res["fused"]["stages"]
     assert st["stage1"] + st["stage2"] == 30
     candidates = [a["candidate"] for a in res["assignments"]]
@@ -68,8 +70,9 @@ def test_unknown_method_is_one_line(shared_data, capsys):
 
 def test_tight_gates_leave_templates_unmatched(shared_data, capsys):
     root = shared_data / "cycles-dev" / "tunnel"
-    rc, out, _ = _run(capsys, "handover", str(root), "--v-min", "125", "--v-max", "130",
-                      "--speed-tolerance", "0", "--directions", "2")
+    rc, out, _ = _run(
+        capsys, "handover", str(root), "--v-min", "125", "--v-max", "130", "--speed-tolerance", "0", "--directions", "2"
+    )
     assert rc == 0
     res = json.loads(out)
     assert len(res["unmatched"]) >= 25  # speeds are 60-110 km/h: almost nothing implies 125-130
@@ -78,8 +81,16 @@ def test_tight_gates_leave_templates_unmatched(shared_data, capsys):
 @pytest.mark.slow
 def test_evaluate_handover_writes_the_report(shared_data, tmp_path, capsys):
     root = shared_data / "cycles-dev" / "tunnel"
-    rc, out, _ = _run(capsys, "evaluate", "handover", str(root), "--out", str(tmp_path),
-                      "--methods", "correlation_2d,signatures_2,signatures_4")
+    rc, out, _ = _run(
+        capsys,
+        "evaluate",
+        "handover",
+        str(root),
+        "--out",
+        str(tmp_path),
+        "--methods",
+        "correlation_2d,signatures_2,signatures_4",
+    )
     assert rc == 0
     res = json.loads(out)
     assert set(res["methods"]) == {"correlation_2d", "signatures_2", "signatures_4"}

@@ -33,10 +33,15 @@ def test_replay_streams_the_folder_and_the_server_matches_it(settings, shared_da
         assert [c["id"] for c in info["cameras"]] == ["cam1", "cam2"] and info["events"] == 60
 
 
-@pytest.mark.parametrize("argv", [("replay", "/nonexistent", "--server", "http://127.0.0.1:9"),
-                                  ("replay", "{root}", "--server", "http://127.0.0.1:9"),
-                                  ("replay", "{root}", "--rate", "-1"),
-                                  ("{root}", "extra")])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ("replay", "/nonexistent", "--server", "http://127.0.0.1:9"),
+        ("replay", "{root}", "--server", "http://127.0.0.1:9"),
+        ("replay", "{root}", "--rate", "-1"),
+        ("{root}", "extra"),
+    ],
+)
 def test_replay_mistakes_are_one_line(shared_data, capsys, argv):
     root = str(shared_data / "cycles-dev" / "tunnel")
     rc, out, err = _run(capsys, "handover", *(a.replace("{root}", root) for a in argv))

@@ -31,14 +31,30 @@ def _run(capsys, argv):
 
 def _render(capsys, tmp_path, *extra, model="sedan", az=30, el=10, dist=12, size=(320, 240)):
     png = tmp_path / "r.png"
-    argv = ["render", model, "--azimuth", str(az), "--elevation", str(el), "--distance", str(dist),
-            "--width", str(size[0]), "--height", str(size[1]), "--out", str(png), *extra]
+    argv = [
+        "render",
+        model,
+        "--azimuth",
+        str(az),
+        "--elevation",
+        str(el),
+        "--distance",
+        str(dist),
+        "--width",
+        str(size[0]),
+        "--height",
+        str(size[1]),
+        "--out",
+        str(png),
+        *extra,
+    ]
     code, out, err = _run(capsys, argv)
     assert code == 0, err
     return json.loads(out), png
 
 
 # ---- smoke -----------------------------------------------------------------------------
+
 
 def test_models_lists_the_five_templates(capsys):
     code, out, _ = _run(capsys, ["models"])
@@ -62,6 +78,7 @@ def test_render_prints_pose_and_intrinsics(capsys, tmp_path):
 
 
 # ---- feature ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("model,az,el", [("sedan", 30, 10), ("truck", 200, 25), ("pickup", 90, 5)])
 def test_vehicle_pixels_are_where_the_pose_says(capsys, tmp_path, model, az, el):
@@ -101,8 +118,23 @@ def test_render_light_options_change_the_shading(capsys, tmp_path):
 
 def test_render_gbuffers_and_options(capsys, tmp_path):
     gdir = tmp_path / "g"
-    res, png = _render(capsys, tmp_path, "--background", "clutter", "--noise", "0.02", "--shadow",
-                       "--highlight", "0.3", "--blur", "0.8", "--seed", "3", "--gbuffer-out", str(gdir))
+    res, png = _render(
+        capsys,
+        tmp_path,
+        "--background",
+        "clutter",
+        "--noise",
+        "0.02",
+        "--shadow",
+        "--highlight",
+        "0.3",
+        "--blur",
+        "0.8",
+        "--seed",
+        "3",
+        "--gbuffer-out",
+        str(gdir),
+    )
     mask = cv2.imread(str(gdir / "mask.png"), cv2.IMREAD_UNCHANGED) > 0
     part = cv2.imread(str(gdir / "part.png"), cv2.IMREAD_UNCHANGED)
     normals = np.load(gdir / "normals.npy")
@@ -125,22 +157,41 @@ def test_render_fx_option(capsys, tmp_path):
 
 # ---- exception -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("extra,needle", [
-    (["--sh", "[[1,2,3]]"], "9 numbers"),
-    (["--sh", "{not json"], "not valid JSON"),
-    (["--sh", '[[1,0,0,0,0,0,0,0,0],[1,0,0,0,0,0,0,0,0]]'], "9 numbers"),
-    (["--albedo", "0.5,x,0.1"], "albedo"),
-    (["--albedo", "0.5,0.1"], "albedo"),
-    (["--albedo", "2,0,0"], "between 0 and 1"),
-    (["--sh", "[[1,0,0,0,0,0,0,0,0]]", "--ambient", "0.2"], "either --sh"),
-    (["--fx", "500", "--intrinsics", "1,1,1,1"], "either --intrinsics"),
-    (["--intrinsics", "1,2,3"], "intrinsics"),
-    (["--noise", "-1"], "noise"),
-    (["--elevation", "95"], "elevation"),
-])
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--sh", "[[1,2,3]]"], "9 numbers"),
+        (["--sh", "{not json"], "not valid JSON"),
+        (["--sh", "[[1,0,0,0,0,0,0,0,0],[1,0,0,0,0,0,0,0,0]]"], "9 numbers"),
+        (["--albedo", "0.5,x,0.1"], "albedo"),
+        (["--albedo", "0.5,0.1"], "albedo"),
+        (["--albedo", "2,0,0"], "between 0 and 1"),
+        (["--sh", "[[1,0,0,0,0,0,0,0,0]]", "--ambient", "0.2"], "either --sh"),
+        (["--fx", "500", "--intrinsics", "1,1,1,1"], "either --intrinsics"),
+        (["--intrinsics", "1,2,3"], "intrinsics"),
+        (["--noise", "-1"], "noise"),
+        (["--elevation", "95"], "elevation"),
+    ],
+)
 def test_render_bad_input_is_one_line_exit_2(capsys, tmp_path, extra, needle):
-    argv = ["render", "sedan", "--azimuth", "30", "--elevation", "10", "--distance", "12",
-            "--width", "160", "--height", "120", "--out", str(tmp_path / "x.png"), *extra]
+    argv = [
+        "render",
+        "sedan",
+        "--azimuth",
+        "30",
+        "--elevation",
+        "10",
+        "--distance",
+        "12",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--out",
+        str(tmp_path / "x.png"),
+        *extra,
+    ]
     code, out, err = _run(capsys, argv)
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and needle in err
@@ -148,15 +199,35 @@ def test_render_bad_input_is_one_line_exit_2(capsys, tmp_path, extra, needle):
 
 
 def test_unknown_model_exit_2(capsys, tmp_path):
-    code, _, err = _run(capsys, ["render", "bus", "--azimuth", "0", "--elevation", "0", "--distance", "9",
-                                 "--out", str(tmp_path / "x.png")])
+    code, _, err = _run(
+        capsys,
+        ["render", "bus", "--azimuth", "0", "--elevation", "0", "--distance", "9", "--out", str(tmp_path / "x.png")],
+    )
     assert code == 2 and "unknown model 'bus'" in err and len(err.strip().splitlines()) == 1
 
 
 def test_vehicle_outside_the_image_exit_2(capsys, tmp_path):
-    code, _, err = _run(capsys, ["render", "sedan", "--azimuth", "0", "--elevation", "0", "--distance", "9",
-                                 "--width", "160", "--height", "120", "--intrinsics", "100,100,5000,60",
-                                 "--out", str(tmp_path / "x.png")])
+    code, _, err = _run(
+        capsys,
+        [
+            "render",
+            "sedan",
+            "--azimuth",
+            "0",
+            "--elevation",
+            "0",
+            "--distance",
+            "9",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--intrinsics",
+            "100,100,5000,60",
+            "--out",
+            str(tmp_path / "x.png"),
+        ],
+    )
     assert code == 2 and "not in the image" in err
 
 
@@ -164,8 +235,26 @@ def test_vehicle_outside_the_image_exit_2(capsys, tmp_path):
 def test_subprocess_errors_have_no_traceback(tmp_path):
     exe = ROOT / ".venv" / "bin" / "vmatch"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "app"]
-    p = subprocess.run(cmd + ["render", "sedan", "--azimuth", "0", "--elevation", "0", "--distance", "9",
-                              "--sh", "[1, 2", "--out", str(tmp_path / "x.png")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    p = subprocess.run(
+        cmd
+        + [
+            "render",
+            "sedan",
+            "--azimuth",
+            "0",
+            "--elevation",
+            "0",
+            "--distance",
+            "9",
+            "--sh",
+            "[1, 2",
+            "--out",
+            str(tmp_path / "x.png"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1

@@ -23,8 +23,9 @@ def test_kill_during_enrollment_then_restart(tmp_path, shot):
     try:
         g = httpx.post(f"{url}/v1/galleries", json={"name": "survivor"}).json()
         other = httpx.post(f"{url}/v1/galleries", json={"name": "bystander", "spectrum": "nir"}).json()
-        one = httpx.post(f"{url}/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot),
-                         timeout=60)
+        one = httpx.post(
+            f"{url}/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot), timeout=60
+        )
         assert one.status_code == 201
         n = 40
         files = [shot.part(filename=f"{i:02d}.png") for i in range(n)]
@@ -47,8 +48,10 @@ def test_kill_during_enrollment_then_restart(tmp_path, shot):
     # Straight from the file, before any restart: every stored image is whole, and the job's
     # progress counts exactly the images committed with it (one transaction each).
     db = sqlite3.connect(data / "vmatch.db")
-    rows = db.execute("SELECT length(fit_blob), length(original), length(thumbnail), fit_json FROM images "
-                      "WHERE gallery_id = ?", (g["id"],)).fetchall()
+    rows = db.execute(
+        "SELECT length(fit_blob), length(original), length(thumbnail), fit_json FROM images WHERE gallery_id = ?",
+        (g["id"],),
+    ).fetchall()
     state, done = db.execute("SELECT state, done FROM jobs WHERE id = ?", (job_id,)).fetchone()
     staged = db.execute("SELECT count(*) FROM job_inputs WHERE job_id = ?", (job_id,)).fetchone()[0]
     db.close()
@@ -71,8 +74,9 @@ def test_kill_during_enrollment_then_restart(tmp_path, shot):
         assert httpx.get(f"{url}/v1/galleries/{g['id']}").json()["image_count"] == 1 + done
         assert httpx.get(f"{url}/v1/galleries/{other['id']}").json()["image_count"] == 0
         # The server works normally after the restart.
-        r = httpx.post(f"{url}/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot),
-                       timeout=60)
+        r = httpx.post(
+            f"{url}/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot), timeout=60
+        )
         assert r.status_code == 201
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -20,11 +20,14 @@ def test_without_the_celery_backend_it_says_what_to_set(monkeypatch, capsys):
     assert err.count("\n") == 0 and "set VMATCH_JOB_BACKEND=celery" in err
 
 
-@pytest.mark.parametrize("env, argv, needle", [
-    ({"VMATCH_JOB_BACKEND": "celery"}, ["worker", "--also-queues", "a,b c"], "bad queue name 'b c'"),
-    ({"VMATCH_JOB_BACKEND": "rabbit"}, ["worker"], "bad setting: job_backend"),
-    ({"VMATCH_JOB_BACKEND": "celery", "VMATCH_JOB_LEASE_S": "0"}, ["worker"], "bad setting: job_lease_s"),
-])
+@pytest.mark.parametrize(
+    "env, argv, needle",
+    [
+        ({"VMATCH_JOB_BACKEND": "celery"}, ["worker", "--also-queues", "a,b c"], "bad queue name 'b c'"),
+        ({"VMATCH_JOB_BACKEND": "rabbit"}, ["worker"], "bad setting: job_backend"),
+        ({"VMATCH_JOB_BACKEND": "celery", "VMATCH_JOB_LEASE_S": "0"}, ["worker"], "bad setting: job_lease_s"),
+    ],
+)
 def test_bad_settings_are_one_line_exit_2(monkeypatch, capsys, env, argv, needle):
     for k, v in env.items():
         monkeypatch.setenv(k, v)

@@ -16,8 +16,10 @@ from tests.app.conftest import POSTGRES_URL
 @pytest.mark.postgres
 def test_postgres_is_configured():
     if not POSTGRES_URL:
-        pytest.skip("VMATCH_TEST_POSTGRES_URL is not set: the PostgreSQL variants of the storage and "
-                    "API tests are not collected (scripts/ci-postgres.sh runs them)")
+        pytest.skip(
+            "VMATCH_TEST_POSTGRES_URL is not set: the PostgreSQL variants of the storage and "
+            "API tests are not collected (scripts/ci-postgres.sh runs them)"
+        )
     from sqlalchemy import create_engine
 
     eng = create_engine(POSTGRES_URL)
@@ -36,8 +38,17 @@ def test_upgrade_of_empty_database_matches_models(database_url):
         version = conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
     engine.dispose()
     assert diff == [], diff
-    assert {"galleries", "images", "jobs", "job_inputs", "calibrations", "tunnels", "tunnel_events",
-            "tunnel_matches", "fit_descriptors"} <= tables
+    assert {
+        "galleries",
+        "images",
+        "jobs",
+        "job_inputs",
+        "calibrations",
+        "tunnels",
+        "tunnel_events",
+        "tunnel_matches",
+        "fit_descriptors",
+    } <= tables
     assert version == "0007_match_evidence"
 
 
@@ -74,8 +85,12 @@ def _at_revision(database_url, revision):
         with engine.begin() as conn:
             cfg.attributes["connection"] = conn
             command.upgrade(cfg, revision)
-            conn.execute(text("INSERT INTO tunnels (id, name, options, created_at) "
-                              "VALUES ('t1', 'A1', '{}', '2026-12-17 00:00:00')"))
+            conn.execute(
+                text(
+                    "INSERT INTO tunnels (id, name, options, created_at) "
+                    "VALUES ('t1', 'A1', '{}', '2026-12-17 00:00:00')"
+                )
+            )
             yield conn
 
     engine = make_engine(database_url)
@@ -88,12 +103,18 @@ def test_camera_start_is_backfilled_from_the_first_stored_detection(database_url
     engine, rows = _at_revision(database_url, "0005_fit_descriptors")
     with rows as conn:
         for cam, pos in (("cam1", 0.0), ("cam2", 500.0), ("cam3", 1000.0)):
-            conn.execute(text("INSERT INTO tunnel_cameras (tunnel_id, camera, position_m, clock) "
-                              "VALUES ('t1', :c, :p, 50.0)"), {"c": cam, "p": pos})
+            conn.execute(
+                text("INSERT INTO tunnel_cameras (tunnel_id, camera, position_m, clock) VALUES ('t1', :c, :p, 50.0)"),
+                {"c": cam, "p": pos},
+            )
         for cam, label, t in (("cam1", "a", 12.5), ("cam1", "b", 3.25), ("cam2", "c", 30.0)):
-            conn.execute(text("INSERT INTO tunnel_events (tunnel_id, camera, label, t, signature, sig_shape, "
-                              "extras, received_at) VALUES ('t1', :c, :l, :t, :s, '[4, 2]', '{}', 0.0)"),
-                         {"c": cam, "l": label, "t": t, "s": b"\0" * 32})
+            conn.execute(
+                text(
+                    "INSERT INTO tunnel_events (tunnel_id, camera, label, t, signature, sig_shape, "
+                    "extras, received_at) VALUES ('t1', :c, :l, :t, :s, '[4, 2]', '{}', 0.0)"
+                ),
+                {"c": cam, "l": label, "t": t, "s": b"\0" * 32},
+            )
     upgrade_to_head(engine)
     with engine.connect() as conn:
         got = dict(conn.execute(text("SELECT camera, started_t FROM tunnel_cameras ORDER BY camera")).all())
@@ -105,9 +126,13 @@ def test_matches_stored_before_0007_keep_a_null_evidence(database_url):
     """0007 adds ``tunnel_matches.evidence``; matches decided before it keep NULL."""
     engine, rows = _at_revision(database_url, "0006_camera_start")
     with rows as conn:
-        conn.execute(text("INSERT INTO tunnel_matches (tunnel_id, up_camera, up_label, down_camera, down_label, t, "
-                          "cost, confidence, score, stage, window_end, decided_at) "
-                          "VALUES ('t1', 'cam1', 'a', 'cam2', 'b', 30.0, -4.0, 0.99, 1.9, 1, 48.0, 0.0)"))
+        conn.execute(
+            text(
+                "INSERT INTO tunnel_matches (tunnel_id, up_camera, up_label, down_camera, down_label, t, "
+                "cost, confidence, score, stage, window_end, decided_at) "
+                "VALUES ('t1', 'cam1', 'a', 'cam2', 'b', 30.0, -4.0, 0.99, 1.9, 1, 48.0, 0.0)"
+            )
+        )
     upgrade_to_head(engine)
     with engine.connect() as conn:
         got = conn.execute(text("SELECT down_label, evidence FROM tunnel_matches")).all()

@@ -36,8 +36,9 @@ def test_zero_size_cache_stores_nothing():
 def test_stored_fits_are_preloaded_at_start(client_factory, shot):
     c = client_factory(preload_fits=False)
     g = c.post("/v1/galleries", json={"name": "pre"}).json()
-    image_id = c.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()],
-                      data=known_pose_fields(shot)).json()["images"][0]["id"]
+    image_id = c.post(f"/v1/galleries/{g['id']}/images", files=[shot.part()], data=known_pose_fields(shot)).json()[
+        "images"
+    ][0]["id"]
     c.__exit__(None, None, None)
     c2 = client_factory(preload_fits=True)
     cache = c2.app.state.services.fit_cache

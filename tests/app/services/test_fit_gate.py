@@ -41,6 +41,7 @@ def wait_until(cond) -> None:
 
 # --- smoke ----------------------------------------------------------------------------------
 
+
 def test_one_caller_goes_straight_through():
     gate = FitGate(2, 4)
     with gate.slot() as waited:
@@ -49,6 +50,7 @@ def test_one_caller_goes_straight_through():
 
 
 # --- exception ------------------------------------------------------------------------------
+
 
 def test_past_the_queue_depth_callers_are_told_to_come_back():
     gate = FitGate(1, 1)
@@ -77,6 +79,7 @@ def test_bad_sizes_are_refused(workers, depth):
 
 
 # --- feature --------------------------------------------------------------------------------
+
 
 def test_callers_are_served_in_arrival_order():
     gate = FitGate(1, 16)
@@ -149,8 +152,9 @@ def test_the_service_answers_503_with_retry_after_when_full(settings_factory, sh
     monkeypatch.setattr(fit_route, "fit_prepared", slow)
     with TestClient(create_app(settings_factory(fit_workers=1, fit_queue_depth=0))) as c:
         first = {}
-        th = threading.Thread(target=lambda: first.update(r=c.post("/v1/fit", files=[shot.part()],
-                                                                  data=known_pose_fields(shot))))
+        th = threading.Thread(
+            target=lambda: first.update(r=c.post("/v1/fit", files=[shot.part()], data=known_pose_fields(shot)))
+        )
         th.start()
         assert inside.wait(10)
         r = c.post("/v1/fit", files=[shot.part()], data=known_pose_fields(shot))

@@ -46,8 +46,7 @@ def test_first_claim_wins_and_a_second_is_busy(sessions):
 
 
 def test_an_expired_lease_is_taken_over_and_the_old_owner_loses_it(sessions):
-    jid = _job(sessions, state="running", worker="worker:dead", attempts=1,
-               lease_until=utcnow() - timedelta(seconds=1))
+    jid = _job(sessions, state="running", worker="worker:dead", attempts=1, lease_until=utcnow() - timedelta(seconds=1))
     c = claim(sessions, jid, "worker:b", 30, 3)
     assert (c.status, c.attempt) == ("claimed", 2)
     assert not renew(sessions, jid, "worker:dead", 30)  # a paused owner finds out and stops
@@ -55,8 +54,7 @@ def test_an_expired_lease_is_taken_over_and_the_old_owner_loses_it(sessions):
 
 
 def test_a_job_claimed_max_attempts_times_is_exhausted(sessions):
-    jid = _job(sessions, state="running", worker="worker:dead", attempts=3,
-               lease_until=utcnow() - timedelta(seconds=1))
+    jid = _job(sessions, state="running", worker="worker:dead", attempts=3, lease_until=utcnow() - timedelta(seconds=1))
     assert claim(sessions, jid, "worker:b", 30, 3).status == "exhausted"
     assert _get(sessions, jid).worker == "worker:dead"  # nothing was changed
 
@@ -118,8 +116,7 @@ def test_a_runner_that_lost_its_job_neither_writes_nor_fails_it(sessions, monkey
     from app.db.models import JobInput
     from app.services import enrollment
 
-    jid = _job(sessions, state="running", worker="worker:b", attempts=2,
-               lease_until=utcnow() + timedelta(seconds=30))
+    jid = _job(sessions, state="running", worker="worker:b", attempts=2, lease_until=utcnow() + timedelta(seconds=30))
     with sessions.begin() as s:
         s.add(JobInput(job_id=jid, position=0, filename="x.png", data=b"x", options={}))
     runner = SimpleNamespace(worker_id="worker:a", lease_s=30.0, max_attempts=3, stopping=False)

@@ -15,14 +15,26 @@ def test_save_and_find(tmp_path):
     store = PreviewStore(tmp_path / "p", max_files=10)
     url = store.save("relit", np.full((40, 50, 3), 0.5, np.float32))
     assert url.startswith("/previews/") and url.endswith("-relit.png")
-    name = url[len("/previews/"):-len(".png")]
+    name = url[len("/previews/") : -len(".png")]
     path = store.path(name)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list((tmp_path / "p").glob(".*.tmp"))  # written atomically
 
 
-@pytest.mark.parametrize("name", ["../secret", "..", "a" * 32 + "-relit/../../x", "A" * 32 + "-relit",
-                                  "0" * 31 + "-relit", "0" * 32, "0" * 32 + "-", "0" * 32 + "-relit.png", ""])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "../secret",
+        "..",
+        "a" * 32 + "-relit/../../x",
+        "A" * 32 + "-relit",
+        "0" * 31 + "-relit",
+        "0" * 32,
+        "0" * 32 + "-",
+        "0" * 32 + "-relit.png",
+        "",
+    ],
+)
 def test_names_outside_the_pattern_are_refused(tmp_path, name):
     store = PreviewStore(tmp_path / "p")
     (tmp_path / "secret.png").write_bytes(b"x")

@@ -20,8 +20,10 @@ from tests.app.live import start_worker
 BROKER_URL = os.environ.get("VMATCH_TEST_BROKER_URL", "").strip()
 if BROKER_URL and os.environ.get("PYTEST_XDIST_WORKER"):  # one Redis database per xdist worker
     BROKER_URL = f"{BROKER_URL.rsplit('/', 1)[0]}/{1 + int(os.environ['PYTEST_XDIST_WORKER'].lstrip('gw'))}"
-pytestmark = [pytest.mark.celery,
-              pytest.mark.skipif(not BROKER_URL, reason="VMATCH_TEST_BROKER_URL is not set (scripts/ci-celery.sh)")]
+pytestmark = [
+    pytest.mark.celery,
+    pytest.mark.skipif(not BROKER_URL, reason="VMATCH_TEST_BROKER_URL is not set (scripts/ci-celery.sh)"),
+]
 LEASE_S = 2.0
 
 
@@ -32,8 +34,13 @@ def queue_env(settings_factory, tmp_path):
 
     redis.Redis.from_url(BROKER_URL).flushdb()  # no message of an earlier test
     s = settings_factory(job_backend="celery", broker_url=BROKER_URL, job_lease_s=LEASE_S, job_max_attempts=3)
-    env = {"VMATCH_DATABASE_URL": s.resolved_database_url, "VMATCH_DATA_DIR": str(s.data_dir),
-           "VMATCH_BROKER_URL": BROKER_URL, "VMATCH_JOB_LEASE_S": str(LEASE_S), "VMATCH_JOB_MAX_ATTEMPTS": "3"}
+    env = {
+        "VMATCH_DATABASE_URL": s.resolved_database_url,
+        "VMATCH_DATA_DIR": str(s.data_dir),
+        "VMATCH_BROKER_URL": BROKER_URL,
+        "VMATCH_JOB_LEASE_S": str(LEASE_S),
+        "VMATCH_JOB_MAX_ATTEMPTS": "3",
+    }
     return s, env
 
 
@@ -62,8 +69,9 @@ def workers(tmp_path):
 
 
 def _client(client_factory, s):
-    return client_factory(**{k: getattr(s, k) for k in ("job_backend", "broker_url", "job_lease_s",
-                                                         "job_max_attempts")})
+    return client_factory(
+        **{k: getattr(s, k) for k in ("job_backend", "broker_url", "job_lease_s", "job_max_attempts")}
+    )
 
 
 def _wait(client, job_id, until, alive=(), timeout=120.0) -> dict:
@@ -82,8 +90,11 @@ def _wait(client, job_id, until, alive=(), timeout=120.0) -> dict:
 def _enrol(client, name: str, n: int, shot) -> tuple[dict, str]:
     """A gallery and a job of ``n`` copies of ``shot`` named 00.png, 01.png, ...; (gallery, job id)."""
     g = client.post("/v1/galleries", json={"name": name}).json()
-    r = client.post(f"/v1/galleries/{g['id']}/images", files=[shot.part(filename=f"{i:02d}.png") for i in range(n)],
-                    data=known_pose_fields(shot))
+    r = client.post(
+        f"/v1/galleries/{g['id']}/images",
+        files=[shot.part(filename=f"{i:02d}.png") for i in range(n)],
+        data=known_pose_fields(shot),
+    )
     assert r.status_code == 202, r.text
     return g, r.json()["job"]
 
@@ -152,8 +163,11 @@ def test_kill_9_of_a_worker_mid_enrolment(client_factory, queue_env, workers, sh
     sessions = make_session_factory(engine)
     with sessions() as db:  # before anyone takes over: every row whole, progress = rows committed
         job = db.get(Job, job_id)
-        rows = db.execute(select(func.length(Image.fit_blob), func.length(Image.original), Image.job_position)
-                          .where(Image.gallery_id == g["id"])).all()
+        rows = db.execute(
+            select(func.length(Image.fit_blob), func.length(Image.original), Image.job_position).where(
+                Image.gallery_id == g["id"]
+            )
+        ).all()
         staged = db.scalar(select(func.count()).select_from(JobInput).where(JobInput.job_id == job_id))
         assert job.state == "running" and job.attempts == 1
         assert len(rows) == job.done and staged == n - job.done

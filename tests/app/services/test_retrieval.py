@@ -104,8 +104,9 @@ def test_a_process_takes_the_two_stage_path_once_others_enrolled_enough(client_f
 
 
 @pytest.mark.slow
-def test_images_enrolled_before_the_descriptors_get_them_on_the_first_search(client_factory, database_url,
-                                                                                shots, probe):
+def test_images_enrolled_before_the_descriptors_get_them_on_the_first_search(
+    client_factory, database_url, shots, probe
+):
     first = client_factory()
     for name, s in shots.items():
         _enroll(first, name, s)
@@ -127,14 +128,18 @@ def test_without_full_fits_every_ranking_uses_the_compact_ones(client_factory, d
         _enroll(small, name, s)
     eng = create_engine(database_url)
     with eng.connect() as conn:
-        sizes = conn.execute(text("SELECT length(i.fit_blob), length(d.compact) FROM images i "
-                                  "JOIN fit_descriptors d ON d.image_id = i.id")).all()
+        sizes = conn.execute(
+            text(
+                "SELECT length(i.fit_blob), length(d.compact) FROM images i JOIN fit_descriptors d ON d.image_id = i.id"
+            )
+        ).all()
     eng.dispose()
     assert len(sizes) == 3 and all(full == 0 and 0 < compact <= 16 * 1024 for full, compact in sizes)
     restarted = client_factory(store_full_fits=False)  # reads the fits from the database
     for c in (small, restarted):
         r = _recognize(c, probe)
         assert r["retrieval"] is None and r["compared"] == 3 and r["matches"][0]["gallery_name"] == "red"
-    bad = restarted.post("/v1/recognize", files=[probe.part("probe")],
-                         data={**known_pose_fields(probe), "method": "no_illumination"})
+    bad = restarted.post(
+        "/v1/recognize", files=[probe.part("probe")], data={**known_pose_fields(probe), "method": "no_illumination"}
+    )
     assert bad.status_code == 400 and "full fit" in bad.json()["detail"]

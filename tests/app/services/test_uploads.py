@@ -14,6 +14,7 @@ MAX = 40_000_000
 
 # --- feature: every accepted format reads its size from the header --------------------------
 
+
 @pytest.mark.parametrize("ext,fmt", [(".png", "png"), (".jpg", "jpeg"), (".webp", "webp"), (".bmp", "bmp")])
 def test_sniff_reads_format_and_size(ext, fmt):
     info = sniff_image(encoded(ext, 70, 45))
@@ -39,12 +40,16 @@ def test_type_comes_from_bytes_not_name():
 
 # --- exceptions: one sentence each ----------------------------------------------------------
 
-@pytest.mark.parametrize("data,words", [
-    (b"", "empty"),
-    (b"\x89PNG\r\n\x1a\nthis is only text pretending", "truncated"),
-    (b"hello, I am a text file", "not a PNG, JPEG, WebP or BMP"),
-    (b"GIF89a" + b"\x00" * 40, "not a PNG, JPEG, WebP or BMP"),
-])
+
+@pytest.mark.parametrize(
+    "data,words",
+    [
+        (b"", "empty"),
+        (b"\x89PNG\r\n\x1a\nthis is only text pretending", "truncated"),
+        (b"hello, I am a text file", "not a PNG, JPEG, WebP or BMP"),
+        (b"GIF89a" + b"\x00" * 40, "not a PNG, JPEG, WebP or BMP"),
+    ],
+)
 def test_bad_bytes_are_refused(data, words):
     with pytest.raises(InputError, match=words):
         check_upload(data, "bad.png", MAX)

@@ -22,6 +22,7 @@ def _box_mesh(key="camera-test-box", lo=(-2.0, -0.9, 0.0), hi=(2.0, 0.9, 1.5)) -
 
 # ---- worked numbers of the docstrings ------------------------------------------------------
 
+
 def test_look_at_front_worked_number():
     p = look_at(0, 0, 10)
     assert np.allclose(p.R, [[0, 1, 0], [0, 0, -1], [-1, 0, 0]], atol=1e-12)
@@ -58,8 +59,10 @@ def test_rodrigues_worked_number_and_opencv_agreement():
 
 # ---- round trips -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("az,el,d", [(0, 0, 10), (37.5, 12, 9.4), (90, 5, 20), (180, 30, 7),
-                                     (271.2, 60, 15), (359.9, 1, 50)])
+
+@pytest.mark.parametrize(
+    "az,el,d", [(0, 0, 10), (37.5, 12, 9.4), (90, 5, 20), (180, 30, 7), (271.2, 60, 15), (359.9, 1, 50)]
+)
 def test_look_at_round_trip(az, el, d):
     for target in ((0, 0, 0), (0, 0, 0.8), (0.3, -0.2, 1.5)):
         p = look_at(az, el, d, target=target)
@@ -106,6 +109,7 @@ def test_from_dict_reorthonormalises_rounded_matrices():
 
 
 # ---- Intrinsics.scaled / cropped ---------------------------------------------------------
+
 
 def test_scaled_and_cropped_agree_with_projection():
     K = Intrinsics(800, 780, 311.2, 245.7, 640, 480)
@@ -168,12 +172,23 @@ def test_gl_projection_maps_pixel_centres():
 
 # ---- exception -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("d", [
-    None, [1, 2], {}, {"R": "abc", "t": [0, 0, 1]}, {"R": [[1, 0, 0], [0, 1, 0]], "t": [0, 0, 1]},
-    {"R": np.eye(3).tolist(), "t": [0, 1]}, {"R": np.eye(3).tolist(), "t": [0, float("nan"), 1]},
-    {"R": (2 * np.eye(3)).tolist(), "t": [0, 0, 1]}, {"R": np.diag([1, 1, -1]).tolist(), "t": [0, 0, 1]},
-    {"azimuth_deg": "x", "elevation_deg": 1, "distance_m": 3}, {"azimuth_deg": 1, "elevation_deg": 1},
-])
+
+@pytest.mark.parametrize(
+    "d",
+    [
+        None,
+        [1, 2],
+        {},
+        {"R": "abc", "t": [0, 0, 1]},
+        {"R": [[1, 0, 0], [0, 1, 0]], "t": [0, 0, 1]},
+        {"R": np.eye(3).tolist(), "t": [0, 1]},
+        {"R": np.eye(3).tolist(), "t": [0, float("nan"), 1]},
+        {"R": (2 * np.eye(3)).tolist(), "t": [0, 0, 1]},
+        {"R": np.diag([1, 1, -1]).tolist(), "t": [0, 0, 1]},
+        {"azimuth_deg": "x", "elevation_deg": 1, "distance_m": 3},
+        {"azimuth_deg": 1, "elevation_deg": 1},
+    ],
+)
 def test_pose_from_dict_errors(d):
     with pytest.raises(InputError):
         Pose.from_dict(d)

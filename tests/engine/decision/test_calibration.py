@@ -114,17 +114,26 @@ def test_record_round_trips(tmp_path):
 # --------------------------------------------------------------------------- exception
 
 
-@pytest.mark.parametrize("bad, words", [
-    ([1, 2], "JSON object"),
-    ({"spectrum": "uv", "methods": {"full": {"a": 0, "b": -1}}}, "spectrum"),
-    ({"spectrum": "visible"}, "methods"),
-    ({"spectrum": "visible", "methods": {"full": {"a": "x", "b": -1}}}, "'a'"),
-    ({"spectrum": "visible", "methods": {"full": {"a": 0, "b": 2}}}, "'b' must be <= 0"),
-    ({"spectrum": "visible", "methods": {"full": {"a": 0, "b": -1, "gamma": float("nan")}}}, "gamma"),
-    ({"spectrum": "visible", "methods": {"full": {"a": 0, "b": -1}}, "thresholds": {"same": 0.2, "different": 0.8}},
-     "below"),
-    ({"format": "other-2", "spectrum": "visible", "methods": {"full": {"a": 0, "b": -1}}}, "format"),
-])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        ([1, 2], "JSON object"),
+        ({"spectrum": "uv", "methods": {"full": {"a": 0, "b": -1}}}, "spectrum"),
+        ({"spectrum": "visible"}, "methods"),
+        ({"spectrum": "visible", "methods": {"full": {"a": "x", "b": -1}}}, "'a'"),
+        ({"spectrum": "visible", "methods": {"full": {"a": 0, "b": 2}}}, "'b' must be <= 0"),
+        ({"spectrum": "visible", "methods": {"full": {"a": 0, "b": -1, "gamma": float("nan")}}}, "gamma"),
+        (
+            {
+                "spectrum": "visible",
+                "methods": {"full": {"a": 0, "b": -1}},
+                "thresholds": {"same": 0.2, "different": 0.8},
+            },
+            "below",
+        ),
+        ({"format": "other-2", "spectrum": "visible", "methods": {"full": {"a": 0, "b": -1}}}, "format"),
+    ],
+)
 def test_malformed_records_are_refused_with_a_sentence(bad, words):
     with pytest.raises(InputError, match=words):
         parse_calibration(bad)

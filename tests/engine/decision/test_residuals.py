@@ -22,10 +22,17 @@ def _fit(vehicle: str, azimuth: float, seed: int, elevation: float = 25.0):
     t = get_template(v.template)
     pose = look_at(azimuth, elevation, 2.0 * t.dimensions_m[0], (0.0, 0.0, t.dimensions_m[2] / 2))
     light = Light(np.array([0.3, -0.4, 0.85]) / np.linalg.norm([0.3, -0.4, 0.85]), np.full(3, 0.7), np.full(3, 0.25))
-    img, _ = render_vehicle(t, face_albedo(t, v, "visible"), pose, K, light.sh(pose), np.random.default_rng(seed),
-                            background="gradient", noise_std=0.005)
-    return fit_image(img, "visible", model=v.template, pose={"R": pose.R.tolist(), "t": pose.t.tolist()},
-                     intrinsics=K)
+    img, _ = render_vehicle(
+        t,
+        face_albedo(t, v, "visible"),
+        pose,
+        K,
+        light.sh(pose),
+        np.random.default_rng(seed),
+        background="gradient",
+        noise_std=0.005,
+    )
+    return fit_image(img, "visible", model=v.template, pose={"R": pose.R.tolist(), "t": pose.t.tolist()}, intrinsics=K)
 
 
 @pytest.fixture(scope="module")

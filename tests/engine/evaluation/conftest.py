@@ -11,5 +11,6 @@ def tiny_set(tmp_path_factory):
     from engine.sim.galleries import paper_vehicles, simulate_gallery_set
 
     vs = [v for v in paper_vehicles() if v.vehicle_id.startswith(("v0", "v1"))]
-    return simulate_gallery_set(tmp_path_factory.mktemp("rec") / "set", vehicles=vs, images_per_vehicle=2,
-                                size=(160, 120), seed=4)
+    return simulate_gallery_set(
+        tmp_path_factory.mktemp("rec") / "set", vehicles=vs, images_per_vehicle=2, size=(160, 120), seed=4
+    )

@@ -83,7 +83,7 @@ def test_map_worked_number_and_ties_rank_misses_first():
     assert dm.mean_average_precision(D, labels) == pytest.approx(((1 / 2 + 2 / 3) / 2 + 2 * (1 + 2 / 3) / 2) / 3)
     tie = np.array([[NAN, 1.0, 1.0], [1.0, NAN, 1.0], [1.0, 1.0, NAN]])
     assert dm.mean_average_precision(tie, [0, 0, 1]) == pytest.approx(0.5)  # the tied rival ranks first
-    perfect = np.where(np.eye(4, dtype=bool), NAN, np.array([[0, 1, 9, 9], [1, 0, 9, 9], [9, 9, 0, 1], [9, 9, 1, 0.]]))
+    perfect = np.where(np.eye(4, dtype=bool), NAN, np.array([[0, 1, 9, 9], [1, 0, 9, 9], [9, 9, 0, 1], [9, 9, 1, 0.0]]))
     assert dm.mean_average_precision(perfect, [0, 0, 1, 1]) == 1.0
 
 

@@ -10,8 +10,9 @@ from engine.evaluation import fit_cache as fc
 def test_keys_separate_bytes_spectrum_and_version(tmp_path):
     a, b = fc.FitCache(tmp_path, version="v1"), fc.FitCache(tmp_path, version="v2")
     assert a.key(b"abc", "visible") == a.key(b"abc", "visible")
-    assert len({a.key(b"abc", "visible"), a.key(b"abd", "visible"), a.key(b"abc", "nir"),
-                b.key(b"abc", "visible")}) == 4
+    assert (
+        len({a.key(b"abc", "visible"), a.key(b"abd", "visible"), a.key(b"abc", "nir"), b.key(b"abc", "visible")}) == 4
+    )
 
 
 def test_failures_and_matrices_round_trip(tmp_path):

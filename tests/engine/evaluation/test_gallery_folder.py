@@ -126,9 +126,7 @@ def test_mixed_spectra_rules(tmp_path):
         gf.read_gallery_image(gf.load_galleries(tmp_path).paths[0], "visible")
 
 
-
 # --------------------------------------------------------------------------- known poses
-
 
 
 def test_known_views_come_from_the_manifest(tiny_set):
@@ -183,14 +181,17 @@ def test_boxes_are_read_per_image(tmp_path):
         gf.check_box("car1/1.png", (10, 0, 64, 48), 64, 48)
 
 
-@pytest.mark.parametrize("content, message", [
-    ("{not json", "not valid JSON"),
-    ("[[1, 2, 3, 4]]", "must map image names"),
-    ('{"car0/9.png": [1, 2, 3, 4]}', "not an image of the set"),
-    ('{"car0/0.png": [1, 2, 3]}', "four numbers"),
-    ('{"car0/0.png": [1, 2, 0, 4]}', "positive width and height"),
-    ('{"car0/0.png": [1, 2, "nan", 4]}', "positive width and height"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("{not json", "not valid JSON"),
+        ("[[1, 2, 3, 4]]", "must map image names"),
+        ('{"car0/9.png": [1, 2, 3, 4]}', "not an image of the set"),
+        ('{"car0/0.png": [1, 2, 3]}', "four numbers"),
+        ('{"car0/0.png": [1, 2, 0, 4]}', "positive width and height"),
+        ('{"car0/0.png": [1, 2, "nan", 4]}', "positive width and height"),
+    ],
+)
 def test_bad_boxes_file(tmp_path, content, message):
     _folder(tmp_path)
     (tmp_path / "boxes.json").write_text(content)

@@ -15,15 +15,17 @@ NAN, INF = np.nan, np.inf
 
 # Two vehicles, A = images 0-2, B = images 3-5. Rates worked out by hand in
 # test_hand_computed_rates (row by row).
-HAND_D = np.array([
-    # 0    1    2    3    4    5
-    [NAN, 1.0, 5.0, 2.0, 6.0, 7.0],  # probe 0: k=1 (1 + 2/3)/2 = 5/6, k=2 1
-    [4.0, NAN, 4.0, 3.0, 9.0, 9.0],  # probe 1: k=1 2/3, k=2 1/3
-    [8.0, 8.0, NAN, 1.0, 1.0, 1.0],  # probe 2: 0, 0
-    [2.0, 2.0, 2.0, NAN, INF, 1.0],  # probe 3: inf (nothing shared) never wins: k=1 1/2, k=2 1
-    [2.5, 1.0, 4.0, 2.0, NAN, 3.0],  # probe 4: k=1 (2/3 + 1/3)/2 = 1/2, k=2 1/3
-    [1.0, 1.0, 0.5, NAN, 0.5, NAN],  # probe 5: NaN never wins, ties miss: k=1 1/3, k=2 1/3
-])
+HAND_D = np.array(
+    [
+        # 0    1    2    3    4    5
+        [NAN, 1.0, 5.0, 2.0, 6.0, 7.0],  # probe 0: k=1 (1 + 2/3)/2 = 5/6, k=2 1
+        [4.0, NAN, 4.0, 3.0, 9.0, 9.0],  # probe 1: k=1 2/3, k=2 1/3
+        [8.0, 8.0, NAN, 1.0, 1.0, 1.0],  # probe 2: 0, 0
+        [2.0, 2.0, 2.0, NAN, INF, 1.0],  # probe 3: inf (nothing shared) never wins: k=1 1/2, k=2 1
+        [2.5, 1.0, 4.0, 2.0, NAN, 3.0],  # probe 4: k=1 (2/3 + 1/3)/2 = 1/2, k=2 1/3
+        [1.0, 1.0, 0.5, NAN, 0.5, NAN],  # probe 5: NaN never wins, ties miss: k=1 1/3, k=2 1/3
+    ]
+)
 HAND_LABELS = np.array([0, 0, 0, 1, 1, 1])
 
 
@@ -214,6 +216,7 @@ def test_distance_matrices_go_probe_by_probe():
         def distances_to(i, js):
             order.append((i, name))
             return js + (10 if name == "b" else 0)
+
         return distances_to
 
     released = []
@@ -273,8 +276,9 @@ def test_template_views_are_made_cached_apart_and_reported(tiny_set, tmp_path):
     assert all(set(f.template_views) == {"compact", "sedan", "suv", "pickup"} for f in shared.fits)
     again = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(template_views=True))
     assert again.cached == 4 and all(len(f.template_views) == 4 for f in again.fits)
-    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
-                            recipe=FitRecipe(template_views=False))
+    r = rec.run_recognition(
+        tiny_set, methods=("full",), cache_dir=tmp_path / "cache", recipe=FitRecipe(template_views=False)
+    )
     assert r["templates"] == "own"
 
 
@@ -294,13 +298,22 @@ def test_adapted_shape_fits_are_cached_apart_and_reported(tiny_set, tmp_path):
         return fit_image(image, spectrum, **kw)
 
     plain = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(template_views=False), fit_fn=spy)
-    shaped = rec.fit_gallery(g, cache, boxes=boxes, recipe=FitRecipe(adapted_shape=True, template_views=False),
-                             fit_fn=spy)
+    shaped = rec.fit_gallery(
+        g, cache, boxes=boxes, recipe=FitRecipe(adapted_shape=True, template_views=False), fit_fn=spy
+    )
     assert not set(plain.keys) & set(shaped.keys) and shaped.cached == 0
     assert asked == [False] * g.n_images + [True] * g.n_images  # the search was asked to stretch
     assert all(f.height_scale == 1.0 for f in plain.fits)
-    r = rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
-                            recipe=FitRecipe(adapted_shape=True, template_views=False))
+    r = rec.run_recognition(
+        tiny_set,
+        methods=("full",),
+        cache_dir=tmp_path / "cache",
+        recipe=FitRecipe(adapted_shape=True, template_views=False),
+    )
     assert r["shape"] == "adapted"
-    assert rec.run_recognition(tiny_set, methods=("full",), cache_dir=tmp_path / "cache",
-                               recipe=FitRecipe(template_views=False))["shape"] == "template"
+    assert (
+        rec.run_recognition(
+            tiny_set, methods=("full",), cache_dir=tmp_path / "cache", recipe=FitRecipe(template_views=False)
+        )["shape"]
+        == "template"
+    )

@@ -20,6 +20,7 @@ def _accuracy(result, truth) -> float:
 
 # --- gates ---------------------------------------------------------------------------------
 
+
 def test_gate_worked_number_of_the_docstring():
     g = Gate(500, 40, 130, 0.3)
     v = g.implied_speed(np.array([100.0]), np.array([77.5]))
@@ -36,15 +37,23 @@ def test_absolute_limits_and_causality():
     assert m.tolist() == [[False, True, False, False]]
 
 
-@pytest.mark.parametrize("kw", [{"camera_distance_m": 0}, {"v_min_kmh": 50, "v_max_kmh": 40},
-                                {"speed_tolerance": -0.1}, {"v_min_kmh": float("nan")},
-                                {"camera_distance_m": float("inf")}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"camera_distance_m": 0},
+        {"v_min_kmh": 50, "v_max_kmh": 40},
+        {"speed_tolerance": -0.1},
+        {"v_min_kmh": float("nan")},
+        {"camera_distance_m": float("inf")},
+    ],
+)
 def test_bad_gate_parameters_are_input_errors(kw):
     with pytest.raises(InputError):
         Gate(**kw)
 
 
 # --- assignment ----------------------------------------------------------------------------
+
 
 def test_assignment_maximises_the_sum_not_greedy():
     score = np.array([[0.9, 0.8], [0.85, 0.1]])
@@ -77,6 +86,7 @@ def test_more_templates_than_candidates():
 
 # --- whole handover on real layouts --------------------------------------------------------
 
+
 def test_cycles_dev_tunnel_accuracy(shared_data):
     root = shared_data / "cycles-dev" / "tunnel"
     hs = load_handover_dir(root)
@@ -104,8 +114,10 @@ def test_ids_are_never_used_for_matching(shared_data, tmp_path):
         shutil.copy(src / "cam1" / f"{vid}.png", tmp_path / "cam1" / f"{name1[vid]}.png")
         shutil.copy(src / "cam2" / f"{vid}.png", tmp_path / "cam2" / f"{name2[vid]}.png")
         new_timing["vehicles"][name1[vid]] = {"t_exit_cam1": rec["t_exit_cam1"]}
-        new_timing["vehicles"][name2[vid]] = {"t_enter_cam2": rec["t_enter_cam2"],
-                                              "speed_kmh_cam2": rec["speed_kmh_cam2"]}
+        new_timing["vehicles"][name2[vid]] = {
+            "t_enter_cam2": rec["t_enter_cam2"],
+            "speed_kmh_cam2": rec["speed_kmh_cam2"],
+        }
     truth = {name2[v]: name1[v] for v in timing["vehicles"]}
     (tmp_path / "timing.json").write_text(json.dumps(new_timing))
     (tmp_path / "truth.json").write_text(json.dumps(truth))
@@ -131,6 +143,7 @@ def test_real_two_camera_pair_prefers_the_same_vehicle(shared_data):
 
 # --- bad folders ---------------------------------------------------------------------------
 
+
 def _tiny_folder(tmp_path, timing):
     import cv2
 
@@ -142,14 +155,19 @@ def _tiny_folder(tmp_path, timing):
     return tmp_path
 
 
-@pytest.mark.parametrize("timing", [
-    "{not json", [], {"vehicles": []},
-    {"vehicles": {"v1": {"t_exit_cam1": 1.0}}},  # cam2's v1 lacks its fields
-    {"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": "fast"}}},
-    '{"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": NaN}}}',
-    {"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": -5}}},
-    {"camera_distance_m": -1, "vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": 60}}},
-])
+@pytest.mark.parametrize(
+    "timing",
+    [
+        "{not json",
+        [],
+        {"vehicles": []},
+        {"vehicles": {"v1": {"t_exit_cam1": 1.0}}},  # cam2's v1 lacks its fields
+        {"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": "fast"}}},
+        '{"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": NaN}}}',
+        {"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": -5}}},
+        {"camera_distance_m": -1, "vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": 60}}},
+    ],
+)
 def test_bad_timing_is_an_input_error(tmp_path, timing):
     root = _tiny_folder(tmp_path, timing)
     with pytest.raises(InputError):
@@ -161,8 +179,9 @@ def test_missing_parts_of_the_folder_are_input_errors(tmp_path):
         load_handover_dir(tmp_path / "nope")
     with pytest.raises(InputError):
         load_handover_dir(tmp_path)  # no cam1/cam2
-    root = _tiny_folder(tmp_path, {"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0,
-                                                        "speed_kmh_cam2": 60}}})
+    root = _tiny_folder(
+        tmp_path, {"vehicles": {"v1": {"t_exit_cam1": 1.0, "t_enter_cam2": 30.0, "speed_kmh_cam2": 60}}}
+    )
     assert handover_dir(root)["assignments"][0]["candidate"] == "v1"
     (root / "timing.json").unlink()
     with pytest.raises(InputError):
@@ -177,5 +196,8 @@ def test_crop_under_eight_pixels_is_an_input_error(tmp_path):
     with pytest.raises(InputError):
         read_crop(p)
     with pytest.raises(InputError):
-        match_handover([Vehicle("t", 1.0, 60.0, signature=np.zeros((4, 100)))],
-                       [Vehicle("c", 0.0, signature=compute_signatures(np.zeros((20, 20))))], Gate())
+        match_handover(
+            [Vehicle("t", 1.0, 60.0, signature=np.zeros((4, 100)))],
+            [Vehicle("c", 0.0, signature=compute_signatures(np.zeros((20, 20))))],
+            Gate(),
+        )

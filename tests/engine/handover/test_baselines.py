@@ -16,8 +16,9 @@ def _textured(seed: int, h: int = 90, w: int = 110) -> np.ndarray:
     img = np.full((h, w), 0.2, np.float32)
     for _ in range(14):
         x, y = int(rng.integers(5, w - 20)), int(rng.integers(5, h - 20))
-        cv2.rectangle(img, (x, y), (x + int(rng.integers(5, 18)), y + int(rng.integers(5, 18))),
-                      float(rng.uniform(0.4, 1.0)), -1)
+        cv2.rectangle(
+            img, (x, y), (x + int(rng.integers(5, 18)), y + int(rng.integers(5, 18))), float(rng.uniform(0.4, 1.0)), -1
+        )
     return cv2.GaussianBlur(img, (0, 0), 0.8)
 
 

@@ -21,8 +21,12 @@ def test_worked_number_of_the_docstring_and_the_runner_up():
     m.timing = Gaussian1(0.0, 0.04, n0=1e6)  # mu 0, sigma 0.04
     R = np.array([[0.039, 0.2]])
     feas = np.ones((1, 2), bool)
-    terms = {"model": m, "timing": np.array([[1.9, -2.0]]), "signature": np.array([[1.5, 0.1]]),
-             "rerank": {"grey_map": np.array([[1.2, -0.5]]), "level": np.array([[0.0, 0.3]])}}
+    terms = {
+        "model": m,
+        "timing": np.array([[1.9, -2.0]]),
+        "signature": np.array([[1.5, 0.1]]),
+        "rerank": {"grey_map": np.array([[1.2, -0.5]]), "level": np.array([[0.0, 0.3]])},
+    }
     cost = np.array([[-4.0, 1.0]])
     ev = decision_evidence(0, 0, ["a", "b"], terms, R, np.array([[1.7, 1.1]]), cost, np.array([0.5]), feas)
     assert ev["timing_z"] == pytest.approx(0.975) and ev["pair"] == "a"

@@ -78,14 +78,17 @@ def test_fisher_z_and_limits_worked_numbers():
 
 # --- exceptions -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("kw", [{"distance_m": 0}, {"v_min_kmh": 90, "v_max_kmh": 80},
-                                {"v_max_kmh": float("nan")}, {"distance_m": True}])
+
+@pytest.mark.parametrize(
+    "kw", [{"distance_m": 0}, {"v_min_kmh": 90, "v_max_kmh": 80}, {"v_max_kmh": float("nan")}, {"distance_m": True}]
+)
 def test_bad_limits_are_input_errors(kw):
     with pytest.raises(InputError):
         Limits(**kw)
 
 
 # --- cardinality ----------------------------------------------------------------------------
+
 
 def test_robust_ratio_is_bounded_both_ways():
     x = np.array([-50.0, -3.0, 0.0, 3.0, 50.0])
@@ -106,12 +109,21 @@ def test_pair_extras_missing_values_are_nan_not_zero():
 
 # --- features -------------------------------------------------------------------------------
 
+
 def test_state_round_trip_keeps_every_ratio():
     rng = np.random.default_rng(1)
     m = PairModel()
-    m.learn({"r": rng.normal(0, 0.04, 30), "z": rng.normal(1.5, 0.3, (30, 4)), "w": np.ones(30),
-             "level": rng.normal(0.1, 0.1, 30)},
-            {"z": rng.normal(0.8, 0.4, (200, 4)), "level": rng.normal(0, 0.5, 200)}, 30, 29.0)
+    m.learn(
+        {
+            "r": rng.normal(0, 0.04, 30),
+            "z": rng.normal(1.5, 0.3, (30, 4)),
+            "w": np.ones(30),
+            "level": rng.normal(0.1, 0.1, 30),
+        },
+        {"z": rng.normal(0.8, 0.4, (200, 4)), "level": rng.normal(0, 0.5, 200)},
+        30,
+        29.0,
+    )
     m2 = PairModel(4, m.to_dict())
     z = rng.normal(1.0, 0.5, (10, 4))
     assert np.array_equal(m.signature_llr(z), m2.signature_llr(z))
@@ -144,8 +156,12 @@ def test_signature_evidence_never_falls_as_the_likeness_rises():
     rng = np.random.default_rng(2)
     m = PairModel()
     # a tight "same" model and a broad "different" one: their quadratic ratio peaks and falls
-    m.learn({"r": rng.normal(0, 0.04, 40), "z": rng.normal(1.5, 0.2, (40, 4)), "w": np.ones(40)},
-            {"z": rng.normal(0.8, 0.4, (400, 4))}, 40, 40.0)
+    m.learn(
+        {"r": rng.normal(0, 0.04, 40), "z": rng.normal(1.5, 0.2, (40, 4)), "w": np.ones(40)},
+        {"z": rng.normal(0.8, 0.4, (400, 4))},
+        40,
+        40.0,
+    )
     ladder = np.linspace(0.0, 2.99, 60)[:, None] * np.ones((1, 4))
     llr = m.signature_llr(ladder)
     assert np.all(np.diff(llr) >= -1e-9)

@@ -32,6 +32,7 @@ def _truth(up, down):
 
 # --- smoke ----------------------------------------------------------------------------------
 
+
 @pytest.mark.slow
 def test_a_simulated_pair_is_matched():
     up, down = _pair_events()
@@ -71,6 +72,7 @@ def test_a_cold_pairs_window_reaches_its_18th_template_a_warm_ones_only_the_lag(
 
 # --- exceptions -----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("step", [0.0, 100.0, "1"])
 def test_bad_step_is_an_input_error(step):
     with pytest.raises(InputError):
@@ -83,6 +85,7 @@ def test_unknown_method_is_an_input_error(tmp_path):
 
 
 # --- cardinality ----------------------------------------------------------------------------
+
 
 @pytest.mark.slow
 def test_each_candidate_taken_once_each_template_decided_once():
@@ -121,6 +124,7 @@ def test_nothing_inside_the_gate_is_unmatched_not_an_error():
 
 # --- features -------------------------------------------------------------------------------
 
+
 @pytest.mark.slow
 def test_same_decisions_streamed_in_pieces_restored_midway_or_at_once():
     up, down = _pair_events(flow=1.5, duration=200.0, seed=5)
@@ -141,7 +145,7 @@ def test_same_decisions_streamed_in_pieces_restored_midway_or_at_once():
         if k == half:  # a restart: a fresh matcher from the state and the stored events
             state, taken = pm.state_dict(), {c for _, c in got if c is not None}
             pm = PairMatcher(lim, state=state)
-            for side2, e2 in events[:k + 1]:
+            for side2, e2 in events[: k + 1]:
                 if side2 == "up":
                     pm.add_candidate(_s(e2), taken=e2.id in taken)
                 else:

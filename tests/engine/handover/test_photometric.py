@@ -99,8 +99,9 @@ def test_on_look_alike_cars_the_learned_response_is_the_true_pairs_and_separates
         gated = [c for c in candidates if lim.admits(t.t - c.t)]
         g.add_template(t.extras["quantiles"], [c.extras["quantiles"] for c in gated])
         g.add_match(t.extras["quantiles"], up[hs.truth[t.id]].extras["quantiles"], 1.0)
-    true_off = np.mean([np.subtract(t.extras["quantiles"], up[hs.truth[t.id]].extras["quantiles"])
-                        for t in templates], axis=0)
+    true_off = np.mean(
+        [np.subtract(t.extras["quantiles"], up[hs.truth[t.id]].extras["quantiles"]) for t in templates], axis=0
+    )
     assert np.abs(g.offset - true_off).max() < 0.03
     for t in templates:
         for c in candidates:

@@ -27,14 +27,15 @@ def _crop(h=90, w=120, seed=0, window=(0.2, 0.45), lights=(0.15, 0.75)):
     """A vehicle-like grey crop: dark background, a body box with a window band and lights."""
     rng = np.random.default_rng(seed)
     img = np.full((h, w), 0.12, np.float32)
-    img[int(0.15 * h):int(0.95 * h), int(0.1 * w):int(0.9 * w)] = rng.uniform(0.3, 0.7)
-    img[int(window[0] * h):int(window[1] * h), int(0.2 * w):int(0.8 * w)] = 0.05
+    img[int(0.15 * h) : int(0.95 * h), int(0.1 * w) : int(0.9 * w)] = rng.uniform(0.3, 0.7)
+    img[int(window[0] * h) : int(window[1] * h), int(0.2 * w) : int(0.8 * w)] = 0.05
     for x in lights:
-        img[int(0.55 * h):int(0.65 * h), int(x * w):int(x * w) + int(0.1 * w)] = 0.9
+        img[int(0.55 * h) : int(0.65 * h), int(x * w) : int(x * w) + int(0.1 * w)] = 0.9
     return np.clip(img + rng.normal(0, 0.01, img.shape), 0, 1).astype(np.float32)
 
 
 # --- smoke ---------------------------------------------------------------------------------
+
 
 def test_shapes_and_range_for_a_non_square_crop():
     sig = compute_signatures(_crop(70, 130), length=150)
@@ -45,6 +46,7 @@ def test_shapes_and_range_for_a_non_square_crop():
 
 
 # --- feature -------------------------------------------------------------------------------
+
 
 def test_row_and_column_means():
     img = _crop(60, 100)
@@ -95,8 +97,9 @@ def test_shifted_crop_box_still_matches_better_than_another_vehicle():
     scene = np.pad(_crop(120, 160, seed=3), 12, constant_values=0.12)
     box_a = scene[8:128, 10:170]
     box_b = scene[16:136, 3:163]  # the other camera's tracker box, shifted by ~6 %
-    other = np.pad(_crop(120, 160, seed=3, window=(0.3, 0.6), lights=(0.25, 0.6)), 12,
-                   constant_values=0.12)[12:132, 12:172]
+    other = np.pad(_crop(120, 160, seed=3, window=(0.3, 0.6), lights=(0.25, 0.6)), 12, constant_values=0.12)[
+        12:132, 12:172
+    ]
     T = compute_signatures(box_a)[None]
     C = np.stack([compute_signatures(box_b), compute_signatures(other)])
     ps = match_vehicles(T, C)
@@ -162,6 +165,7 @@ def test_colour_crop_becomes_grey():
 
 # --- exceptions ----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("bad", [np.zeros((7, 40)), np.zeros((40, 5, 3)), np.zeros((20, 20, 2)), np.zeros(30)])
 def test_bad_crops_are_input_errors(bad):
     with pytest.raises(InputError):
@@ -188,6 +192,7 @@ def test_mismatched_signature_lengths_are_input_errors():
 
 
 # --- cardinality ---------------------------------------------------------------------------
+
 
 def test_empty_sides_give_empty_matrices():
     assert correlation_matrix(np.zeros((0, 4, 150)), np.zeros((5, 4, 150))).shape == (0, 5, 4)

@@ -22,6 +22,7 @@ def _sight(label, t, speed=80.0, seed=0):
 
 # --- smoke ----------------------------------------------------------------------------------
 
+
 def test_next_boundary_worked_numbers():
     assert next_boundary(100.0, 1.0, 3600.4) == 3601.0
     assert next_boundary(100.0, 1.0, 100.5) == 101.0
@@ -30,6 +31,7 @@ def test_next_boundary_worked_numbers():
 
 
 # --- exceptions -----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("t", [1e17, -1e17, math.inf, -math.inf, math.nan, 1e308, MAX_ABS_TIME_S * 1.01])
 def test_times_beyond_the_bound_are_refused(t):
@@ -51,8 +53,9 @@ def test_a_poisoned_stored_state_is_refused_not_looped_on(key):
         PairMatcher(Limits(500.0), state={key: 1e17})
 
 
-@pytest.mark.parametrize("distance,vmin,vmax", [(1e308, 40, 130), (1e7, 40, 130), (500, 1e-300, 130),
-                                                (500, 40, 1e308), (500, 130, 40)])
+@pytest.mark.parametrize(
+    "distance,vmin,vmax", [(1e308, 40, 130), (1e7, 40, 130), (500, 1e-300, 130), (500, 40, 1e308), (500, 130, 40)]
+)
 def test_gate_numbers_out_of_range_are_refused(distance, vmin, vmax):
     with pytest.raises(InputError):
         Limits(distance, vmin, vmax)
@@ -60,11 +63,15 @@ def test_gate_numbers_out_of_range_are_refused(distance, vmin, vmax):
 
 # --- feature --------------------------------------------------------------------------------
 
+
 def test_a_day_without_traffic_costs_one_step_and_changes_nothing():
-    early = [(_sight(f"c{i}", 10.0 + 5 * i, math.nan, seed=i), _sight(f"t{i}", 32.5 + 5 * i, 80.0, seed=i))
-             for i in range(5)]
-    late = [(_sight(f"c{i}", 86_400.0 + 5 * i, math.nan, seed=i), _sight(f"t{i}", 86_422.5 + 5 * i, 80.0, seed=i))
-            for i in range(5, 10)]
+    early = [
+        (_sight(f"c{i}", 10.0 + 5 * i, math.nan, seed=i), _sight(f"t{i}", 32.5 + 5 * i, 80.0, seed=i)) for i in range(5)
+    ]
+    late = [
+        (_sight(f"c{i}", 86_400.0 + 5 * i, math.nan, seed=i), _sight(f"t{i}", 86_422.5 + 5 * i, 80.0, seed=i))
+        for i in range(5, 10)
+    ]
     cands = [c for c, _ in early + late]
     tpls = [t for _, t in early + late]
     res = fused_handover(tpls, cands, Limits(500.0), 4)

@@ -18,12 +18,29 @@ from engine.matching.work_view import FIT_MAX_SIDE, WORK_LONG_SIDE, parse_bbox
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
 
-FIT_KEYS = {"model", "category", "shape", "confidence", "candidates", "model_scores", "pose", "intrinsics",
-            "chamfer_px", "albedo", "paint", "sh", "spectrum", "bbox", "timings_ms", "template_views"}
+FIT_KEYS = {
+    "model",
+    "category",
+    "shape",
+    "confidence",
+    "candidates",
+    "model_scores",
+    "pose",
+    "intrinsics",
+    "chamfer_px",
+    "albedo",
+    "paint",
+    "sh",
+    "spectrum",
+    "bbox",
+    "timings_ms",
+    "template_views",
+}
 
 
-def _synth(model="sedan", size=(320, 240), albedo=(0.6, 0.2, 0.1), light=(30, 40), ambient=0.25,
-           az=35, el=15, dist=9.0, **kw):
+def _synth(
+    model="sedan", size=(320, 240), albedo=(0.6, 0.2, 0.1), light=(30, 40), ambient=0.25, az=35, el=15, dist=9.0, **kw
+):
     K = Intrinsics.default(*size)
     sh = np.repeat(sh_from_light(direction_from_angles(*light), 1.0, ambient), len(albedo), axis=0)
     pose = look_at(az, el, dist)
@@ -90,7 +107,7 @@ def test_fit_round_trip_albedo_and_shading(sedan_fit):
     assert np.allclose(fit.albedo, [0.6, 0.2, 0.1], rtol=0.02)
     n = s.gbuf.normals[s.body_mask]
     truth = shading(n, sh)
-    assert np.sqrt(((shading(n, fit.sh) - truth) ** 2).mean()) < 0.02 * np.sqrt((truth ** 2).mean())
+    assert np.sqrt(((shading(n, fit.sh) - truth) ** 2).mean()) < 0.02 * np.sqrt((truth**2).mean())
     body = fit.template.render.face_parts == 0
     seen = body & (fit.albedo_count > 0)
     assert np.allclose(np.median(fit.albedo_map[seen], axis=0), [0.6, 0.2, 0.1], rtol=0.02)
@@ -114,8 +131,12 @@ def test_large_crop_uses_area_averaged_basis():
 
 def test_intrinsics_and_pose_text_are_accepted(sedan_fit):
     s, pose, sh, _ = sedan_fit
-    fit = fit_image(s.image, model="sedan", pose=json.dumps({"azimuth_deg": 35, "elevation_deg": 15, "distance_m": 9}),
-                    intrinsics="384,384,159.5,119.5")
+    fit = fit_image(
+        s.image,
+        model="sedan",
+        pose=json.dumps({"azimuth_deg": 35, "elevation_deg": 15, "distance_m": 9}),
+        intrinsics="384,384,159.5,119.5",
+    )
     assert np.allclose(fit.albedo, [0.6, 0.2, 0.1], rtol=0.02)
 
 
@@ -189,11 +210,14 @@ def test_unknown_model_is_not_found(sedan_fit):
         fit_image(sedan_fit[0].image, model="hovercraft", pose=sedan_fit[1])
 
 
-@pytest.mark.parametrize("pose,match", [
-    (Pose(np.eye(3), [0.0, 0.0, -20.0]), "behind the camera"),
-    (Pose(np.eye(3), [40.0, 0.0, 10.0]), "outside the image"),
-    ({"azimuth_deg": 0, "elevation_deg": 0, "distance_m": 1.0}, "behind the camera"),
-])
+@pytest.mark.parametrize(
+    "pose,match",
+    [
+        (Pose(np.eye(3), [0.0, 0.0, -20.0]), "behind the camera"),
+        (Pose(np.eye(3), [40.0, 0.0, 10.0]), "outside the image"),
+        ({"azimuth_deg": 0, "elevation_deg": 0, "distance_m": 1.0}, "behind the camera"),
+    ],
+)
 def test_bad_pose_is_an_input_error(sedan_fit, pose, match):
     with pytest.raises(InputError, match=match):
         fit_image(sedan_fit[0].image, model="sedan", pose=pose)

@@ -14,6 +14,7 @@ from engine.matching.frame import box_into, fit_out_of, intrinsics_into, reduced
 
 # --- smoke ----------------------------------------------------------------------------------
 
+
 def test_reduced_size_worked_numbers():
     s, w, h = reduced_size(7300, 5475, 1600)
     assert (w, h) == (1600, 1200) and s == pytest.approx(1600 / 7300)
@@ -33,6 +34,7 @@ def test_boxes_and_intrinsics_round_trip():
 
 
 # --- feature --------------------------------------------------------------------------------
+
 
 def test_a_large_render_fitted_reduced_matches_the_small_fit(monkeypatch):
     from engine.core.sh import sh_from_light

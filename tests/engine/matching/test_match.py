@@ -40,8 +40,16 @@ def _sh(light, intensity=1.0, ambient=0.2, C=3):
 
 def _fit(model, albedo, az, light, el=15, intensity=1.0, ambient=0.2, seed=0):
     pose = look_at(az, el, 9.0)
-    s = render_image(get_template(model), pose, K, albedo, _sh(light, intensity, ambient, len(albedo)),
-                     background="clutter", noise_std=0.004, seed=seed)
+    s = render_image(
+        get_template(model),
+        pose,
+        K,
+        albedo,
+        _sh(light, intensity, ambient, len(albedo)),
+        background="clutter",
+        noise_std=0.004,
+        seed=seed,
+    )
     return fit_image(s.image, "visible" if len(albedo) == 3 else "nir", model=model, pose=pose)
 
 
@@ -62,18 +70,25 @@ def grid():
     SUV, green compact) under 3 poses x 2 lights (intensity and ambient change too)."""
     ref = _fit("sedan", RED, 30, (20, 50))
     cases = {}
-    for (az, el), (light, inten, amb) in itertools.product([(75, 15), (150, 20), (335, 25)],
-                                                         [((150, 30), 0.8, 0.15), ((300, 60), 1.2, 0.3)]):
+    for (az, el), (light, inten, amb) in itertools.product(
+        [(75, 15), (150, 20), (335, 25)], [((150, 30), 0.8, 0.15), ((300, 60), 1.2, 0.3)]
+    ):
         cases[(az, light)] = {
             name: _fit(model, alb, az, light, el, inten, amb, seed=az)
-            for name, (model, alb) in {"same": ("sedan", RED), "colour": ("sedan", BLUE),
-                                       "template": ("suv", RED), "both": ("compact", GREEN)}.items()
+            for name, (model, alb) in {
+                "same": ("sedan", RED),
+                "colour": ("sedan", BLUE),
+                "template": ("suv", RED),
+                "both": ("compact", GREEN),
+            }.items()
         }
     return ref, cases
 
 
-@pytest.mark.parametrize("method,compare", [("full", "rerendered"), ("uniform_albedo", "rerendered"),
-                                            ("full", "image"), ("uniform_albedo", "image")])
+@pytest.mark.parametrize(
+    "method,compare",
+    [("full", "rerendered"), ("uniform_albedo", "rerendered"), ("full", "image"), ("uniform_albedo", "image")],
+)
 @pytest.mark.slow
 def test_same_vehicle_is_clearly_nearer_than_every_confuser(grid, method, compare):
     ref, cases = grid
@@ -155,7 +170,7 @@ def test_full_is_the_pattern_distance_combined_with_the_colour_distance(grid):
     pattern = nmd_against_many(target, refs, "full", colour_weight=0.0)
     colour = nmd_against_many(target, refs, "average_texture")
     full = nmd_against_many(target, refs, "full")
-    assert np.allclose(full, np.sqrt(pattern ** 2 + FULL_COLOUR_WEIGHT * colour ** 2))
+    assert np.allclose(full, np.sqrt(pattern**2 + FULL_COLOUR_WEIGHT * colour**2))
     assert match_fits(refs[1], target, "full", colour_weight=0.0).nmd == pytest.approx(pattern[1], rel=1e-5)
     assert pattern[0] < 0.5 * pattern[1]  # the texel pattern alone still tells red from blue
 
@@ -174,8 +189,11 @@ def _cycles_subset(root, per_vehicle):
         k = rec["intrinsics"]
         K_i = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"])
         pose = Pose(np.array(rec["pose"]["R"]), np.array(rec["pose"]["t"]))
-        fits.append(fit_image(read_image(root / rec["file"], "visible"), "visible", intrinsics=K_i,
-                              model=category[vid], pose=pose))
+        fits.append(
+            fit_image(
+                read_image(root / rec["file"], "visible"), "visible", intrinsics=K_i, model=category[vid], pose=pose
+            )
+        )
         labels.append(vid)
     return fits, np.array(labels)
 

@@ -100,8 +100,9 @@ def _with_margin(f: Fit, margin: float) -> Fit:
     return dataclasses.replace(f, model_scores=scores, _cache={})
 
 
-@pytest.mark.parametrize("m_ref, m_tgt, lam", [(0.3, 0.2, 0.0), (0.05, 0.08, 1.0), (0.3, 0.05, 0.5),
-                                               (0.125, 0.125, 0.5)])
+@pytest.mark.parametrize(
+    "m_ref, m_tgt, lam", [(0.3, 0.2, 0.0), (0.05, 0.08, 1.0), (0.3, 0.05, 0.5), (0.125, 0.125, 0.5)]
+)
 def test_the_distance_blends_own_and_shared_by_the_template_margins(trio, m_ref, m_tgt, lam):
     a, b = _with_margin(trio[0], m_ref), _with_margin(trio[1], m_tgt)
     assert template_margin(a) == pytest.approx(m_ref)
@@ -177,8 +178,11 @@ def test_a_callers_model_gets_no_views():
 def test_the_answer_fields_and_dropping_a_targets_renders(trio):
     a, b = _with_margin(trio[0], 0.05), _with_margin(trio[1], 0.05)
     res = match_fits(a, b)
-    assert res.template_fields() == {"own_template_nmd": pytest.approx(res.own_nmd), "template_views": True,
-                                     "shared_weight": 1.0}
+    assert res.template_fields() == {
+        "own_template_nmd": pytest.approx(res.own_nmd),
+        "template_views": True,
+        "shared_weight": 1.0,
+    }
     assert match_fits(a.without_views(), b).template_fields()["template_views"] is False
     img, _, pose = _image("suv", BLUE, 50, 6)
     suv = fit_image(img, "visible", model="suv", pose=pose)

@@ -124,8 +124,12 @@ def _strip(n_quads: int = 12) -> LabeledMesh:
     """A flat strip of ``n_quads`` unit squares along x (2 triangles each), mirrored in y by
     construction (y from -0.5 to 0.5); the last two quads are a window."""
     xs = np.arange(n_quads + 1, dtype=float)
-    V = np.concatenate([np.stack([xs, -0.5 * np.ones_like(xs), np.zeros_like(xs)], 1),
-                        np.stack([xs, 0.5 * np.ones_like(xs), np.zeros_like(xs)], 1)])
+    V = np.concatenate(
+        [
+            np.stack([xs, -0.5 * np.ones_like(xs), np.zeros_like(xs)], 1),
+            np.stack([xs, 0.5 * np.ones_like(xs), np.zeros_like(xs)], 1),
+        ]
+    )
     top = n_quads + 1
     F = []
     for i in range(n_quads):

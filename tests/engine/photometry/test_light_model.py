@@ -34,8 +34,9 @@ def _full_residual(B, I, w, p):
     g = B @ light_weights(d)
     u, v = linear_fit(g, I, w)
     sw = np.sqrt(w)[:, None]
-    return np.concatenate([(sw * (I - u[None] - g[:, None] * v[None])).ravel(),
-                           _penalty_of(u, v, len(I), I.mean(0), d)])
+    return np.concatenate(
+        [(sw * (I - u[None] - g[:, None] * v[None])).ravel(), _penalty_of(u, v, len(I), I.mean(0), d)]
+    )
 
 
 class TestCardinality:
@@ -56,7 +57,7 @@ class TestFeature:
         diffs = []
         for p in rng.uniform([0.2, -3.0], [2.9, 3.0], size=(12, 2)):
             full = _full_residual(B, I, w, p)
-            diffs.append((full ** 2).sum() - (comp.residual(p, None, 0.0) ** 2).sum())
+            diffs.append((full**2).sum() - (comp.residual(p, None, 0.0) ** 2).sum())
         assert np.ptp(diffs) < 1e-8 * max(abs(np.mean(diffs)), 1.0)
         assert min(diffs) >= -1e-9  # the dropped part is a squared norm
 
@@ -71,8 +72,9 @@ class TestFeature:
         B, I, s, rng = _samples(noise=0.005)
         I = I.copy()
         I[: len(I) // 4] *= 0.3
-        got, _, _ = robust_refine(B, I, np.array([0.0, -0.2, -1.0]), np.full(3, 0.1), np.full(3, 0.5),
-                                  scale=np.full(3, 0.02))
+        got, _, _ = robust_refine(
+            B, I, np.array([0.0, -0.2, -1.0]), np.full(3, 0.1), np.full(3, 0.5), scale=np.full(3, 0.02)
+        )
         assert np.degrees(np.arccos(np.clip(got @ s, -1, 1))) < 5.0
 
     def test_angles_round_trip(self):

@@ -50,24 +50,26 @@ def test_coefficients_recovered_exactly_on_a_sphere():
     assert np.allclose(l, sh, atol=2e-3)
 
 
-@pytest.mark.parametrize("model,albedo,light,ambient", [
-    ("sedan", (0.6, 0.2, 0.1), (30, 40), 0.2),
-    ("suv", (0.3, 0.5, 0.7), (120, 25), 0.1),
-    ("compact", (0.8, 0.8, 0.75), (300, 60), 0.35),
-    ("truck", (0.6,), (60, 45), 0.25),
-    ("pickup", (0.4,), (200, 20), 0.15),
-])
+@pytest.mark.parametrize(
+    "model,albedo,light,ambient",
+    [
+        ("sedan", (0.6, 0.2, 0.1), (30, 40), 0.2),
+        ("suv", (0.3, 0.5, 0.7), (120, 25), 0.1),
+        ("compact", (0.8, 0.8, 0.75), (300, 60), 0.35),
+        ("truck", (0.6,), (60, 45), 0.25),
+        ("pickup", (0.4,), (200, 20), 0.15),
+    ],
+)
 def test_recovered_shading_within_2_percent_rms(model, albedo, light, ambient):
     C = len(albedo)
     sh = np.repeat(sh_from_light(direction_from_angles(*light), 1.0, ambient), C, axis=0)
-    s = render_image(get_template(model), look_at(40, 15, 9.0), K, albedo, sh, background="clutter",
-                     noise_std=0.003)
+    s = render_image(get_template(model), look_at(40, 15, 9.0), K, albedo, sh, background="clutter", noise_std=0.003)
     est, vals, basis, idx = estimate_albedo_from_render(s.image, s.gbuf)
     l = estimate_lighting(vals, basis, est.albedo, est.inliers)
     assert l.shape == (C, 9)
     n = s.gbuf.normals[s.body_mask]
     truth, got = shading(n, sh), shading(n, l)
-    rms = np.sqrt(((got - truth) ** 2).mean(0)) / np.sqrt((truth ** 2).mean(0))
+    rms = np.sqrt(((got - truth) ** 2).mean(0)) / np.sqrt((truth**2).mean(0))
     assert np.all(rms < 0.02), rms
 
 
@@ -113,5 +115,5 @@ def test_near_black_channel_stays_plausible():
     assert all(plausible(row) for row in l)
     n = s.gbuf.normals[s.body_mask]
     truth = shading(n, sh)
-    rms = np.sqrt(((shading(n, l) - truth) ** 2).mean(0)) / np.sqrt((truth ** 2).mean(0))
+    rms = np.sqrt(((shading(n, l) - truth) ** 2).mean(0)) / np.sqrt((truth**2).mean(0))
     assert np.all(rms[:2] < 0.02) and rms[2] < 0.25, rms

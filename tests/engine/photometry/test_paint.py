@@ -22,11 +22,14 @@ def _paint(albedo):
     return fit.to_json()["paint"], fit
 
 
-@pytest.mark.parametrize(("albedo", "lightness", "name"), [
-    ((0.85, 0.85, 0.85), (60, 100), ("white", "silver")),
-    ((0.04, 0.04, 0.04), (0, 30), ("black",)),
-    ((0.7, 0.1, 0.1), (20, 70), ("red",)),
-])
+@pytest.mark.parametrize(
+    ("albedo", "lightness", "name"),
+    [
+        ((0.85, 0.85, 0.85), (60, 100), ("white", "silver")),
+        ((0.04, 0.04, 0.04), (0, 30), ("black",)),
+        ((0.7, 0.1, 0.1), (20, 70), ("red",)),
+    ],
+)
 def test_paint_reads_as_the_car(albedo, lightness, name):
     paint, _ = _paint(albedo)
     assert set(paint) == {"lab", "name"} and len(paint["lab"]) == 3
@@ -37,9 +40,16 @@ def test_paint_reads_as_the_car(albedo, lightness, name):
 def test_lab_and_names():
     assert np.allclose(srgb_to_lab([1, 1, 1]), [100, 0, 0], atol=1e-3)
     assert np.allclose(srgb_to_lab([0.5, 0.5, 0.5]), [53.39, 0, 0], atol=0.01)
-    for rgb, name in (((0.92, 0.92, 0.9), "white"), ((0.66, 0.68, 0.67), "silver"), ((0.2, 0.21, 0.22), "grey"),
-                      ((0.04, 0.04, 0.04), "black"), ((0.68, 0.05, 0.05), "red"), ((0.07, 0.19, 0.57), "blue"),
-                      ((0.89, 0.76, 0.08), "yellow"), ((0.08, 0.34, 0.15), "green")):
+    for rgb, name in (
+        ((0.92, 0.92, 0.9), "white"),
+        ((0.66, 0.68, 0.67), "silver"),
+        ((0.2, 0.21, 0.22), "grey"),
+        ((0.04, 0.04, 0.04), "black"),
+        ((0.68, 0.05, 0.05), "red"),
+        ((0.07, 0.19, 0.57), "blue"),
+        ((0.89, 0.76, 0.08), "yellow"),
+        ((0.08, 0.34, 0.15), "green"),
+    ):
         assert colour_name(srgb_to_lab(rgb)) == name, (rgb, srgb_to_lab(rgb))
 
 

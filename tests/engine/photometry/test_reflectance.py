@@ -32,7 +32,7 @@ def test_kernel_is_the_sh_of_a_unit_light():
     """g(x) equals shading of sh_from_light(s, 1, 0) at cosine x (worked number g(1) = 1.0625)."""
     s = np.array([0.0, 0.0, -1.0])
     x = np.linspace(-1, 1, 9)
-    n = np.stack([np.sqrt(1 - x ** 2), np.zeros_like(x), -x], axis=1)
+    n = np.stack([np.sqrt(1 - x**2), np.zeros_like(x), -x], axis=1)
     assert np.allclose(kernel(x), shading(n, sh_from_light(s))[:, 0], atol=1e-9)
     assert kernel(np.array(1.0)) == pytest.approx(1.0625)
 
@@ -47,14 +47,17 @@ def test_first_order_block_gives_rho_s():
 # ----------------------------------------------------------------------------- feature
 
 
-@pytest.mark.parametrize("model,az,el,albedo,light,ambient", [
-    ("sedan", 40, 15, (0.6, 0.2, 0.1), (30, 40), 0.2),
-    ("suv", 130, 20, (0.3, 0.5, 0.7), (120, 25), 0.1),
-    ("compact", 300, 25, (0.8, 0.8, 0.75), (300, 60), 0.35),
-    ("pickup", 220, 10, (0.15, 0.15, 0.2), (200, 35), 0.25),
-    ("truck", 60, 15, (0.7,), (60, 45), 0.2),      # near-infrared: one channel
-    ("sedan", 160, 30, (0.45,), (10, 30), 0.05),  # near-infrared, low ambient
-])
+@pytest.mark.parametrize(
+    "model,az,el,albedo,light,ambient",
+    [
+        ("sedan", 40, 15, (0.6, 0.2, 0.1), (30, 40), 0.2),
+        ("suv", 130, 20, (0.3, 0.5, 0.7), (120, 25), 0.1),
+        ("compact", 300, 25, (0.8, 0.8, 0.75), (300, 60), 0.35),
+        ("pickup", 220, 10, (0.15, 0.15, 0.2), (200, 35), 0.25),
+        ("truck", 60, 15, (0.7,), (60, 45), 0.2),  # near-infrared: one channel
+        ("sedan", 160, 30, (0.45,), (10, 30), 0.05),  # near-infrared, low ambient
+    ],
+)
 def test_round_trip_albedo_within_2_percent(model, az, el, albedo, light, ambient):
     s, _ = _render(model, az, el, albedo, light, ambient, background="clutter", noise_std=0.003)
     est = estimate_albedo_from_render(s.image, s.gbuf)[0]
@@ -73,11 +76,13 @@ def test_intensity_folds_into_albedo():
 @pytest.mark.parametrize("light,highlight", [((30, 40), 0.6), ((150, 30), 0.9), ((270, 55), 0.5)])
 def test_shadows_and_highlights_keep_albedo_within_5_percent(light, highlight):
     albedo = (0.55, 0.25, 0.15)
-    s, _ = _render("sedan", 35, 20, albedo, light, 0.2, highlight=highlight, shadow=True,
-                   background="clutter", noise_std=0.005)
+    s, _ = _render(
+        "sedan", 35, 20, albedo, light, 0.2, highlight=highlight, shadow=True, background="clutter", noise_std=0.005
+    )
     assert s.highlight_mask.any()
-    plain = estimate_albedo_from_render(s.image, s.gbuf,
-                                        settings=AlbedoSettings(bright_tail=0, k_bright=1e9, k_dark=1e9))[0]
+    plain = estimate_albedo_from_render(
+        s.image, s.gbuf, settings=AlbedoSettings(bright_tail=0, k_bright=1e9, k_dark=1e9)
+    )[0]
     est = estimate_albedo_from_render(s.image, s.gbuf)[0]
     assert np.all(np.abs(est.albedo / np.array(albedo) - 1) < 0.05), est.albedo
     # The trimming is what holds it: highlight pixels are dropped from the inliers.
@@ -137,8 +142,9 @@ def _two_tone_sample(az, el, sun_az, sun_el, seed=0):
     a, e = math.radians(sun_az), math.radians(sun_el)
     d_cam = pose.R @ np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
     sh = sh_from_light(d_cam, 0.7, 0.2)
-    img, _ = render_vehicle(tpl, face_albedo(tpl, veh, "visible"), pose, K, sh, np.random.default_rng(seed),
-                            noise_std=0.01, shadow=True)
+    img, _ = render_vehicle(
+        tpl, face_albedo(tpl, veh, "visible"), pose, K, sh, np.random.default_rng(seed), noise_std=0.01, shadow=True
+    )
     g = get_renderer().render(tpl.render, pose, K)
     return img, g, pose, np.array(veh.body_rgb) * 0.7
 
@@ -171,13 +177,13 @@ def test_glossy_grey_reflections_do_not_split_the_body():
     black = np.array([0.04, 0.04, 0.04])
     I2 = np.where((np.arange(M) < 0.4 * M)[:, None], black, red) * shade + rng.normal(0, 0.005, (M, 3))
     tone = dominant_tone(I2)
-    assert not tone[: int(0.4 * M)].any() and tone[int(0.4 * M):].mean() > 0.5
+    assert not tone[: int(0.4 * M)].any() and tone[int(0.4 * M) :].mean() > 0.5
     # A saturated red body with a white roof (chromaticities 0.6 apart) splits too, on the
     # larger red part.
     white = np.array([0.85, 0.85, 0.85])
     I3 = np.where((np.arange(M) < 0.3 * M)[:, None], white, np.array([0.62, 0.07, 0.06])) * shade
     tone = dominant_tone(I3 + rng.normal(0, 0.005, (M, 3)))
-    assert not tone[: int(0.3 * M)].any() and tone[int(0.3 * M):].mean() > 0.5
+    assert not tone[: int(0.3 * M)].any() and tone[int(0.3 * M) :].mean() > 0.5
 
 
 def test_black_car_keeps_its_low_albedo():

@@ -16,11 +16,13 @@ from engine.templates.registry import get_template
 
 
 def _view(tpl, az, K):
-    return aimed_pose(az, 15.0, 2.2 * tpl.dimensions_m[0], np.array([0.0, 0.0, tpl.dimensions_m[2] / 2]), K,
-                      np.array([K.cx, K.cy]))
+    return aimed_pose(
+        az, 15.0, 2.2 * tpl.dimensions_m[0], np.array([0.0, 0.0, tpl.dimensions_m[2] / 2]), K, np.array([K.cx, K.cy])
+    )
 
 
 # ---- smoke / cardinality -----------------------------------------------------------------
+
 
 def test_off_screen_pose_has_infinite_residual():
     tpl = get_template("sedan")
@@ -43,17 +45,18 @@ def test_true_pose_shading_is_consistent():
 
 # ---- feature: the true view beats its flips ------------------------------------------------
 
+
 @pytest.mark.parametrize("tid,az", [("sedan", 60.0), ("suv", 125.0), ("compact", 235.0), ("pickup", 300.0)])
 def test_true_view_beats_front_rear_and_mirror_flips(tid, az):
     tpl = get_template(tid)
     K = Intrinsics.default(320, 240)
     rng = np.random.default_rng(int(az))
     sh = np.repeat(sh_from_light(np.array([rng.uniform(-1, 1), rng.uniform(-1, 0.2), -0.7]), 0.7, 0.25), 3, axis=0)
-    img = render_image(tpl, _view(tpl, az, K), K, rng.uniform(0.2, 0.8, 3), sh, background="clutter",
-                       noise_std=0.02, seed=int(az)).image
+    img = render_image(
+        tpl, _view(tpl, az, K), K, rng.uniform(0.2, 0.8, 3), sh, background="clutter", noise_std=0.02, seed=int(az)
+    ).image
     costs = [shading_factor(img, tpl, _view(tpl, a, K), K) for a in (az, 180 - az, az + 180, -az)]
     assert int(np.argmin(costs)) == 0, costs
-
 
 
 @pytest.mark.parametrize("az", [64.0, 150.0, 300.0])
@@ -69,8 +72,16 @@ def test_two_tone_roof_is_trimmed_not_a_misfit(az, monkeypatch):
     K = Intrinsics.default(320, 240)
     veh = SimVehicle("y", "compact", (0.8, 0.65, 0.05), 0.7, (0.03, 0.03, 0.03), 0.05)
     sh = np.repeat(sh_from_light(np.array([0.4, -0.6, -0.7]), 0.7, 0.25), 3, axis=0)
-    img, _ = render_vehicle(tpl, face_albedo(tpl, veh, "visible"), _view(tpl, az, K), K, sh,
-                            np.random.default_rng(3), background="gradient", noise_std=0.01)
+    img, _ = render_vehicle(
+        tpl,
+        face_albedo(tpl, veh, "visible"),
+        _view(tpl, az, K),
+        K,
+        sh,
+        np.random.default_rng(3),
+        background="gradient",
+        noise_std=0.01,
+    )
     views = [_view(tpl, a, K) for a in (az, 180 - az, az + 180, -az)]
     assert appearance_residual(img, tpl, views[0], K)[0] < 0.06
     costs = [shading_factor(img, tpl, v, K) for v in views]
@@ -96,6 +107,7 @@ def test_too_small_to_judge_gives_the_worst_finite_factor():
 
 # ---- feature: tail lamps -------------------------------------------------------------------
 
+
 def test_red_tail_lamps_favour_the_rear_view_even_when_they_fill_the_close_view():
     """A white car seen from behind at close range, lamp red painted at the outer sixths of its
     rear end zone: the lamps cover over a tenth of the body pixels (a traffic camera's crop),
@@ -119,9 +131,13 @@ def test_red_tail_lamps_favour_the_rear_view_even_when_they_fill_the_close_view(
     # Lamps: the outer sixths of the rear zone, over the middle half of its height.
     cols, rows = np.flatnonzero(rear.any(axis=0)), np.flatnonzero(rear.any(axis=1))
     sixth, quarter = (cols.max() - cols.min()) / 6, (rows.max() - rows.min()) / 4
-    v, u = np.mgrid[0:img.shape[0], 0:img.shape[1]]
-    lamps = (rear & ((u < cols.min() + sixth) | (u > cols.max() - sixth))
-             & (v > rows.min() + quarter) & (v < rows.max() - quarter))
+    v, u = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
+    lamps = (
+        rear
+        & ((u < cols.min() + sixth) | (u > cols.max() - sixth))
+        & (v > rows.min() + quarter)
+        & (v < rows.max() - quarter)
+    )
     img[lamps] = (0.55, 0.05, 0.05)
     share = lamps.sum() / (g.part == PART_BODY).sum()
     assert 0.1 < share < 0.25, share  # more than the 0.9 quantile leaves, less than red paint

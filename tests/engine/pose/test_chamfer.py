@@ -22,6 +22,7 @@ def _vertical_edge_map():
 
 # ---- feature: the worked number of the module docstring --------------------------------
 
+
 def test_eq_1_1_and_truncated_mean_worked_number():
     em = _vertical_edge_map()
     cols = np.flatnonzero(em.edges[30])
@@ -65,6 +66,7 @@ def test_image_to_model_sees_unexplained_edges():
 
 # ---- feature: on a rendered vehicle ----------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def rendered():
     tpl = get_template("sedan")
@@ -95,7 +97,7 @@ def test_overlay_draws_the_edges_on_the_vehicle(rendered):
     mask = get_renderer().render(tpl.render, pose, K).mask
     near = np.zeros_like(mask)
     ys, xs = np.nonzero(mask)
-    near[max(ys.min() - 3, 0):ys.max() + 4, max(xs.min() - 3, 0):xs.max() + 4] = True
+    near[max(ys.min() - 3, 0) : ys.max() + 4, max(xs.min() - 3, 0) : xs.max() + 4] = True
     assert changed[near].sum() >= 0.98 * changed.sum()
     grey = draw_overlay(img[:, :, :1], tpl, pose, K)  # NIR images come back as RGB
     assert grey.shape == (240, 320, 3)

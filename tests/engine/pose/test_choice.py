@@ -26,6 +26,7 @@ def scene():
 
 # ---- feature ---------------------------------------------------------------------------
 
+
 def test_a_pose_that_fills_its_box_has_no_penalty(scene):
     tpl, K, pose, box, wf = scene
     # A pose means the same in the caller's image and the work frame (only K differs).

@@ -18,6 +18,7 @@ def _rectangle(H=120, W=160, value=0.8, bg=0.2, noise=0.0, seed=0):
 
 # ---- smoke -----------------------------------------------------------------------------
 
+
 def test_rectangle_edges_lie_on_its_border():
     em = edge_map(_rectangle())
     v, u = np.nonzero(em.edges)
@@ -37,6 +38,7 @@ def test_gray_of_rgb_and_nir():
 
 
 # ---- feature ---------------------------------------------------------------------------
+
 
 def test_thresholds_follow_the_image_not_constants():
     """A dim copy of a scene gives the same edges: thresholds come from its gradients."""

@@ -74,8 +74,11 @@ def test_recover_pose_without_bbox_on_clutter_and_confident_fits_are_right(templ
     for seed in range(20, 28):
         c = random_case(np.random.default_rng(seed), templates, 320, 240)
         est = recover_pose(c.image, c.K, templates=templates)
-        right = (box_iou(est.bbox, c.bbox) > 0.6 and est.model == c.template.id
-                 and angle_error_deg(est.pose.azimuth_deg, c.pose.azimuth_deg) < 15)
+        right = (
+            box_iou(est.bbox, c.bbox) > 0.6
+            and est.model == c.template.id
+            and angle_error_deg(est.pose.azimuth_deg, c.pose.azimuth_deg) < 15
+        )
         hits += right
         confident_misses += (est.details["choice_cost"] < CONFIDENT_COST) and not right
         assert len(est.details["boxes_tried"]) >= 2  # located boxes, then the fitted ones

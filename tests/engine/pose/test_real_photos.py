@@ -29,10 +29,23 @@ from engine.templates.registry import list_templates
 pytestmark = pytest.mark.slow
 
 # Plausible real lengths per Kenney model (the Cycles set's choice for its eight).
-KENNEY_LENGTH = {"sedan": 4.7, "sedan-sports": 4.5, "hatchback-sports": 4.0, "taxi": 4.7, "police": 4.7,
-                 "suv": 4.7, "suv-luxury": 4.8, "van": 5.0, "truck": 5.3, "truck-flat": 5.3,
-                 "delivery": 7.0, "delivery-flat": 7.0, "garbage-truck": 8.0, "firetruck": 8.0,
-                 "ambulance": 6.0}
+KENNEY_LENGTH = {
+    "sedan": 4.7,
+    "sedan-sports": 4.5,
+    "hatchback-sports": 4.0,
+    "taxi": 4.7,
+    "police": 4.7,
+    "suv": 4.7,
+    "suv-luxury": 4.8,
+    "van": 5.0,
+    "truck": 5.3,
+    "truck-flat": 5.3,
+    "delivery": 7.0,
+    "delivery-flat": 7.0,
+    "garbage-truck": 8.0,
+    "firetruck": 8.0,
+    "ambulance": 6.0,
+}
 
 
 def kenney_template(folder, name: str) -> Template:
@@ -58,8 +71,10 @@ def _run(cases, templates, label, confidences=None):
             confidences.append(est.details["confidence"])
         print(f"{label:7s} {name:42s} truth {az:6.1f} fit {est.pose.azimuth_deg:6.1f} err {e:5.1f} ({est.model})")
     errs = np.array(errs)
-    print(f"{label}: n={len(errs)} median {np.median(errs):.1f} deg, within 20 deg {np.mean(errs <= 20):.0%}, "
-          f"within 20 deg of the truth or its front/rear flip {np.mean((errs <= 20) | (errs >= 160)):.0%}")
+    print(
+        f"{label}: n={len(errs)} median {np.median(errs):.1f} deg, within 20 deg {np.mean(errs <= 20):.0%}, "
+        f"within 20 deg of the truth or its front/rear flip {np.mean((errs <= 20) | (errs >= 160)):.0%}"
+    )
     return errs
 
 
@@ -69,6 +84,7 @@ def templates():
 
 
 # ---- feature: accuracy on foreign shapes -----------------------------------------------
+
 
 def test_kitti_photos(shared_data, templates):
     """The three labelled vehicles of the two KITTI frames (34-69 m away, 30-43 px wide)."""

@@ -32,6 +32,7 @@ def case(templates):
 
 # ---- exception -------------------------------------------------------------------------
 
+
 def test_tiny_image_is_an_input_error(templates):
     with pytest.raises(InputError, match="at least 32"):
         recover_pose(np.zeros((20, 40, 3), np.float32), Intrinsics.default(40, 20), templates=templates)
@@ -53,6 +54,7 @@ def test_blank_image_has_no_vehicle(templates):
 
 
 # ---- cardinality -----------------------------------------------------------------------
+
 
 def test_estimate_fields(case, templates):
     est = recover_pose(case.image, case.K, bbox=case.bbox, templates=templates)
@@ -78,6 +80,7 @@ def test_flip_alternatives():
 
 
 # ---- feature: the geometry of visible edges --------------------------------------------
+
 
 def test_box_shows_nine_of_its_twelve_edges():
     box = trimesh.creation.box((4.0, 1.8, 1.4))
@@ -128,14 +131,20 @@ def test_aimed_pose_puts_the_target_where_asked():
 
 # ---- feature: round trips --------------------------------------------------------------
 
+
 def test_local_search_returns_to_the_true_pose(case):
     """Round trip: start 6 deg and 5 % off the rendered pose; the local search comes back."""
     tpl = case.template
     wf = make_work_frame(case.image, case.K, case.bbox)
     # Keep the vehicle where it is in the image: aim at the box centre.
-    start = aimed_pose(case.pose.azimuth_deg + 6, case.pose.elevation_deg - 4, case.pose.distance_m * 1.05,
-                       np.array([0, 0, tpl.dimensions_m[2] / 2]), wf.K,
-                       (wf.box[0] + wf.box[2] / 2, wf.box[1] + wf.box[3] / 2))
+    start = aimed_pose(
+        case.pose.azimuth_deg + 6,
+        case.pose.elevation_deg - 4,
+        case.pose.distance_m * 1.05,
+        np.array([0, 0, tpl.dimensions_m[2] / 2]),
+        wf.K,
+        (wf.box[0] + wf.box[2] / 2, wf.box[1] + wf.box[3] / 2),
+    )
     before = robust_score(tpl, start, wf)
     out = refine_candidate(Candidate(tpl, start, before, 0.0), wf)
     assert out.score.robust < before.robust
@@ -151,9 +160,14 @@ def test_polish_never_worsens_and_closes_in(case):
 
     tpl = case.template
     wf = make_work_frame(case.image, case.K, case.bbox)
-    start = aimed_pose(case.pose.azimuth_deg + 3, case.pose.elevation_deg - 2, case.pose.distance_m,
-                       np.array([0, 0, tpl.dimensions_m[2] / 2]), wf.K,
-                       (wf.box[0] + wf.box[2] / 2, wf.box[1] + wf.box[3] / 2))
+    start = aimed_pose(
+        case.pose.azimuth_deg + 3,
+        case.pose.elevation_deg - 2,
+        case.pose.distance_m,
+        np.array([0, 0, tpl.dimensions_m[2] / 2]),
+        wf.K,
+        (wf.box[0] + wf.box[2] / 2, wf.box[1] + wf.box[3] / 2),
+    )
     off = Candidate(tpl, start, robust_score(tpl, start, wf), 0.0)
     out = polish(off, wf)
     assert out.score.robust < off.score.robust

@@ -53,7 +53,7 @@ def test_a_frame_reaching_past_the_image_marks_it_unseen():
     ix, iy, iw, ih = wf.image_rect
     assert iy > 0  # the image starts below the frame's top: the frame reaches above it
     rows = wf.seen.any(axis=1)
-    assert not rows[: int(iy) - 1].any() and rows[int(iy) + 1:].all()
+    assert not rows[: int(iy) - 1].any() and rows[int(iy) + 1 :].all()
     for em, _, tau in wf.levels:
         unseen = ~_down(wf.seen, em.shape)
         assert not em.edges[unseen].any()

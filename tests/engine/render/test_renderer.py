@@ -68,6 +68,7 @@ def _pixel_rays(K, pose, vs, us):
 
 # ---- smoke / facts -------------------------------------------------------------------------
 
+
 def test_dtypes_shapes_and_background_values(out):
     H, W = K.height, K.width
     assert out.normals.shape == (H, W, 3) and out.normals.dtype == np.float32
@@ -90,6 +91,7 @@ def test_bad_size_raises(box_mesh):
 
 
 # ---- feature: geometry ---------------------------------------------------------------------
+
 
 def test_face_normals_are_R_times_world_normals(out, box_mesh):
     fn = box_mesh.face_normals
@@ -188,8 +190,9 @@ def test_fast_edges_equal_the_reference_on_template_renders(template_id, view):
 
 def test_close_up_touching_the_border_has_no_border_silhouette():
     t = get_template("compact")
-    g = get_renderer().render(t.render, look_at(90, 5, 0.8 * t.dimensions_m[0], target=(0, 0, 0.7)),
-                              Intrinsics.default(160, 120))
+    g = get_renderer().render(
+        t.render, look_at(90, 5, 0.8 * t.dimensions_m[0], target=(0, 0, 0.7)), Intrinsics.default(160, 120)
+    )
     x, y, w, h = g.bbox
     assert x == 0 and x + w == 160  # the vehicle is cut by both side borders
     e = g.edges
@@ -203,8 +206,10 @@ def _pair_edges(n_left, n_right, z_left=4.0, z_right=4.0):
     normals = np.array([[n_left, n_right]], np.float32)
     depth = np.array([[z_left, z_right]], np.float32)
     part, mask = np.zeros((1, 2), np.int8), np.ones((1, 2), bool)
-    return (geometric_edges(normals, depth, part, mask).tolist(),
-            _geometric_edges_reference(normals, depth, part, mask).tolist())
+    return (
+        geometric_edges(normals, depth, part, mask).tolist(),
+        _geometric_edges_reference(normals, depth, part, mask).tolist(),
+    )
 
 
 def test_edges_at_the_exact_crease_and_depth_thresholds():
@@ -222,8 +227,9 @@ def test_edges_at_the_exact_crease_and_depth_thresholds():
         jump = np.float32(step * ulp)
         want = bool(jump > np.float32(0.05))
         assert _pair_edges(x, x, 1.0, np.float32(1) + jump) == ([[want, want]],) * 2
-    assert _pair_edges(x, x, 1.0, np.float32(1) + np.float32(k * ulp)) != \
-        _pair_edges(x, x, 1.0, np.float32(1) + np.float32((k + 1) * ulp))
+    assert _pair_edges(x, x, 1.0, np.float32(1) + np.float32(k * ulp)) != _pair_edges(
+        x, x, 1.0, np.float32(1) + np.float32((k + 1) * ulp)
+    )
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (1, 7), (6, 1), (2, 2), (37, 53), (150, 5)])  # 150 rows: 3 bands
@@ -244,8 +250,12 @@ def test_random_buffers_small_and_border_shapes_equal_the_reference(shape):
 
 def test_no_vehicle_gives_no_edges():
     H, W = 5, 6
-    e = geometric_edges(np.zeros((H, W, 3), np.float32), np.full((H, W), np.inf, np.float32),
-                        np.full((H, W), -1, np.int8), np.zeros((H, W), bool))
+    e = geometric_edges(
+        np.zeros((H, W, 3), np.float32),
+        np.full((H, W), np.inf, np.float32),
+        np.full((H, W), -1, np.int8),
+        np.zeros((H, W), bool),
+    )
     assert e.shape == (H, W) and e.dtype == bool and not e.any()
 
 
@@ -273,6 +283,7 @@ def test_mesh_cache_follows_geometry(box_mesh):
 
 
 # ---- concurrency ---------------------------------------------------------------------------
+
 
 def test_two_threads_render_concurrently(box_mesh):
     r = get_renderer()

@@ -100,8 +100,9 @@ def test_two_stage_top1_agrees_with_exhaustive_on_a_perturbed_gallery():
         key = bases[b].model + str(b)
         model, tex, mean, p = stacks[key]
         v = int(rng.integers(300))
-        probe = _perturbed_probe(probe_fits()[b][2], Perturbation(p.colour[v:v + 1], p.waves[v:v + 1],
-                                                                  p.phase[v:v + 1]), rng)
+        probe = _perturbed_probe(
+            probe_fits()[b][2], Perturbation(p.colour[v : v + 1], p.waves[v : v + 1], p.phase[v : v + 1]), rng
+        )
         exhaustive = np.concatenate([score_stack(probe, m, t, mc) for m, t, mc, _ in stacks.values()])
         ids, _ = ix.search(query_vector(probe), 100)
         two_stage = ids[np.argmin(exhaustive[ids])]

@@ -21,8 +21,9 @@ SMALL = [v for v in gs.paper_vehicles() if v.vehicle_id.startswith(("v0", "v2", 
 
 @pytest.fixture(scope="module")
 def small_set(tmp_path_factory):
-    return gs.simulate_gallery_set(tmp_path_factory.mktemp("sim") / "set", vehicles=SMALL,
-                                   images_per_vehicle=4, size=(200, 150), seed=5)
+    return gs.simulate_gallery_set(
+        tmp_path_factory.mktemp("sim") / "set", vehicles=SMALL, images_per_vehicle=4, size=(200, 150), seed=5
+    )
 
 
 # --------------------------------------------------------------------------- smoke
@@ -73,8 +74,9 @@ def test_views_follow_the_protocol(small_set):
 
 
 def test_azimuth_arc(tmp_path):
-    out = gs.simulate_gallery_set(tmp_path / "arc", vehicles=SMALL[:1], images_per_vehicle=4, size=(96, 72),
-                                  seed=2, azimuth_span_deg=90)
+    out = gs.simulate_gallery_set(
+        tmp_path / "arc", vehicles=SMALL[:1], images_per_vehicle=4, size=(96, 72), seed=2, azimuth_span_deg=90
+    )
     az = [r["pose"]["azimuth_deg"] for r in json.loads((out / "manifest.json").read_text())["images"]]
     spread = [(a - az[0] + 180) % 360 - 180 for a in az]
     assert max(spread) - min(spread) == pytest.approx(90, abs=10)
@@ -102,8 +104,9 @@ def test_two_tone_roof_round_trip():
     K = Intrinsics.default(240, 180)
     pose = look_at(40, 30, 2.2 * tpl.dimensions_m[0], (0, 0, 0.7))
     sh = sh_from_light(pose.R @ np.array([0.3, 0.4, 0.87]), 0.7, 0.25)
-    img, bbox = gs.render_vehicle(tpl, albedo, pose, K, sh, np.random.default_rng(0), background="black",
-                                  noise_std=0.0, shadow=False)
+    img, bbox = gs.render_vehicle(
+        tpl, albedo, pose, K, sh, np.random.default_rng(0), background="black", noise_std=0.0, shadow=False
+    )
     g = get_renderer().render(tpl.render, pose, K)
     body = g.mask & (g.part == PART_BODY)
     shade = shading(g.normals[body], sh)
@@ -117,8 +120,9 @@ def test_two_tone_roof_round_trip():
 
 
 def test_nir_set_is_one_channel(tmp_path):
-    out = gs.simulate_gallery_set(tmp_path / "nir", "nir", vehicles=SMALL[:2], images_per_vehicle=2,
-                                  size=(160, 120), seed=1)
+    out = gs.simulate_gallery_set(
+        tmp_path / "nir", "nir", vehicles=SMALL[:2], images_per_vehicle=2, size=(160, 120), seed=1
+    )
     assert (out / "spectrum.txt").read_text().strip() == "nir"
     g = load_galleries(out)
     assert g.spectrum == "nir"

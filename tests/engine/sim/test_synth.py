@@ -31,6 +31,7 @@ def sh3():
 
 # ---- feature: image formation ----------------------------------------------------------------
 
+
 def test_pixels_follow_albedo_times_sh_shading(sedan, pose, sh3):
     albedo = np.array([0.6, 0.1, 0.3])
     s = render_image(sedan, pose, K, albedo, sh3)
@@ -87,6 +88,7 @@ def test_search_lod_renders_too(sedan, pose, sh3):
 
 
 # ---- feature: realism options ----------------------------------------------------------------
+
 
 @pytest.mark.parametrize("kind", BACKGROUNDS)
 def test_backgrounds(kind):
@@ -145,6 +147,7 @@ def test_blur_softens_the_silhouette(sedan, pose, sh3):
 
 
 # ---- exception -------------------------------------------------------------------------------
+
 
 def test_albedo_channel_mismatch(sedan, pose, sh3):
     with pytest.raises(ValueError, match="channels"):

@@ -51,8 +51,7 @@ def test_true_pairs_pass_the_default_gates(small_tunnel):
     hs = load_handover_dir(small_tunnel)
     gate = Gate(hs.camera_distance_m, 40, 130, 0.3)
     idx = {c.id: j for j, c in enumerate(hs.candidates)}
-    m = gate.mask([t.time for t in hs.templates], [t.speed_kmh for t in hs.templates],
-                  [c.time for c in hs.candidates])
+    m = gate.mask([t.time for t in hs.templates], [t.speed_kmh for t in hs.templates], [c.time for c in hs.candidates])
     for i, t in enumerate(hs.templates):
         if hs.truth[t.id] is not None:
             assert m[i, idx[hs.truth[t.id]]]

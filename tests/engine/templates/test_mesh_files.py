@@ -32,12 +32,22 @@ def _write(folder, name, spec):
 
 @pytest.fixture
 def sedan_json(tmp_path, kenney):
-    return _write(tmp_path, "kenney-sedan", {
-        "category": "sedan", "file": str(kenney / "obj" / "sedan.obj"), **KENNEY_AXES,
-        "length_m": 4.7, "parts": {"wheel": ["wheel*"]}, "search_triangles": 900})
+    return _write(
+        tmp_path,
+        "kenney-sedan",
+        {
+            "category": "sedan",
+            "file": str(kenney / "obj" / "sedan.obj"),
+            **KENNEY_AXES,
+            "length_m": 4.7,
+            "parts": {"wheel": ["wheel*"]},
+            "search_triangles": 900,
+        },
+    )
 
 
 # ---- smoke -----------------------------------------------------------------------------
+
 
 def test_kenney_obj_loads_into_the_vehicle_frame(sedan_json):
     t = ct.load_template(sedan_json)
@@ -54,9 +64,17 @@ def test_kenney_obj_loads_into_the_vehicle_frame(sedan_json):
 
 def test_groups_become_parts_and_orientation_is_right(tmp_path, kenney):
     # Front wheels as 'wheel', the back-left one as 'light': checks +x forward and +y left.
-    p = _write(tmp_path, "probe", {"category": "compact", "file": str(kenney / "obj" / "sedan.obj"),
-                                   **KENNEY_AXES, "length_m": 4.0,
-                                   "parts": {"wheel": ["wheel-front*"], "light": ["wheel-back-left"]}})
+    p = _write(
+        tmp_path,
+        "probe",
+        {
+            "category": "compact",
+            "file": str(kenney / "obj" / "sedan.obj"),
+            **KENNEY_AXES,
+            "length_m": 4.0,
+            "parts": {"wheel": ["wheel-front*"], "light": ["wheel-back-left"]},
+        },
+    )
     m = ct.load_template(p).render
     wheel = m.vertices[np.unique(m.faces[m.face_parts == PART_WHEEL])]
     light = m.vertices[np.unique(m.faces[m.face_parts == PART_LIGHT])]
@@ -68,8 +86,17 @@ def test_groups_become_parts_and_orientation_is_right(tmp_path, kenney):
 
 
 def test_glb_loads_with_node_names(tmp_path, kenney):
-    p = _write(tmp_path, "box-truck", {"category": "truck", "file": str(kenney / "glb" / "delivery.glb"),
-                                       **KENNEY_AXES, "length_m": 7.0, "parts": {"wheel": "wheel*"}})
+    p = _write(
+        tmp_path,
+        "box-truck",
+        {
+            "category": "truck",
+            "file": str(kenney / "glb" / "delivery.glb"),
+            **KENNEY_AXES,
+            "length_m": 7.0,
+            "parts": {"wheel": "wheel*"},
+        },
+    )
     t = ct.load_template(p)
     assert t.dimensions_m[0] == pytest.approx(7.0)
     counts = np.bincount(t.render.face_parts, minlength=4)
@@ -86,6 +113,7 @@ def test_mesh_beside_the_json_is_found_by_name(tmp_path, kenney):
 
 
 # ---- feature ---------------------------------------------------------------------------
+
 
 def test_search_mesh_is_decimated_per_part(sedan_json):
     t = ct.load_template(sedan_json)
@@ -134,8 +162,11 @@ def test_every_kenney_model_loads(tmp_path, kenney):
     files = sorted((kenney / "obj").glob("*.obj")) + sorted((kenney / "glb").glob("*.glb"))
     assert len(files) >= 21  # 15 OBJ + 6 GLB (the kit's README)
     for f in files:
-        p = _write(tmp_path, f"{f.stem}-{f.suffix[1:]}", {"category": "sedan", "file": str(f), **KENNEY_AXES,
-                                                         "length_m": 4.5, "parts": {"wheel": ["wheel*"]}})
+        p = _write(
+            tmp_path,
+            f"{f.stem}-{f.suffix[1:]}",
+            {"category": "sedan", "file": str(f), **KENNEY_AXES, "length_m": 4.5, "parts": {"wheel": ["wheel*"]}},
+        )
         t = ct.load_template(p)
         counts = np.bincount(t.render.face_parts, minlength=4)
         assert counts[PART_WHEEL] > 0 and counts[PART_BODY] > 0, f.name
@@ -147,25 +178,37 @@ def test_every_kenney_model_loads(tmp_path, kenney):
 
 def test_matrix_instead_of_axes(tmp_path, kenney):
     # Same as up +y / forward +z: vehicle x = file z, vehicle y = file x, vehicle z = file y.
-    p = _write(tmp_path, "m", {"category": "sedan", "file": str(kenney / "obj" / "sedan.obj"),
-                               "matrix": [[0, 0, 1], [1, 0, 0], [0, 1, 0]], "scale": 2.0})
+    p = _write(
+        tmp_path,
+        "m",
+        {
+            "category": "sedan",
+            "file": str(kenney / "obj" / "sedan.obj"),
+            "matrix": [[0, 0, 1], [1, 0, 0], [0, 1, 0]],
+            "scale": 2.0,
+        },
+    )
     t = ct.load_template(p)
     assert t.dimensions_m == pytest.approx((2 * 2.55, 2 * 1.5, 2 * 1.3), abs=0.02)
 
 
 # ---- exception -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("spec,needle", [
-    ({"category": "bus"}, "'category' must be one of"),
-    ({"category": "sedan", "file": "/nonexistent/x.obj"}, "not found"),
-    ({"category": "sedan", "up_axis": "+q"}, "up_axis"),
-    ({"category": "sedan", "up_axis": "+y", "forward_axis": "-y"}, "perpendicular"),
-    ({"category": "sedan", "parts": {"tyre": ["wheel*"]}}, "unknown part"),
-    ({"category": "sedan", "length_m": -3}, "length_m"),
-    ({"category": "sedan", "matrix": [[1, 0], [0, 1]]}, "matrix"),
-    ({"category": "sedan", "search_triangles": 5000}, "search_triangles"),
-    ({"category": "sedan", "colour": "red"}, "unknown field"),
-])
+
+@pytest.mark.parametrize(
+    "spec,needle",
+    [
+        ({"category": "bus"}, "'category' must be one of"),
+        ({"category": "sedan", "file": "/nonexistent/x.obj"}, "not found"),
+        ({"category": "sedan", "up_axis": "+q"}, "up_axis"),
+        ({"category": "sedan", "up_axis": "+y", "forward_axis": "-y"}, "perpendicular"),
+        ({"category": "sedan", "parts": {"tyre": ["wheel*"]}}, "unknown part"),
+        ({"category": "sedan", "length_m": -3}, "length_m"),
+        ({"category": "sedan", "matrix": [[1, 0], [0, 1]]}, "matrix"),
+        ({"category": "sedan", "search_triangles": 5000}, "search_triangles"),
+        ({"category": "sedan", "colour": "red"}, "unknown field"),
+    ],
+)
 def test_bad_json_content_raises_input_error(tmp_path, kenney, spec, needle):
     spec = {"file": str(kenney / "obj" / "sedan.obj"), **spec}
     p = _write(tmp_path, "bad", spec)

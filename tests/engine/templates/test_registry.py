@@ -43,6 +43,7 @@ def _both_lods():
 
 # ---- smoke -----------------------------------------------------------------------------
 
+
 def test_five_builtins_with_their_categories():
     ts = builtin_templates()
     assert [t.id for t in ts] == list(CATEGORIES)
@@ -65,6 +66,7 @@ def test_describe_record():
 
 # ---- exception -------------------------------------------------------------------------
 
+
 def test_unknown_model_is_not_found_and_names_the_known_ones():
     with pytest.raises(NotFoundError, match="sedan"):
         get_template("bus")
@@ -76,6 +78,7 @@ def test_unknown_lod_raises():
 
 
 # ---- cardinality -----------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("cid", CATEGORIES)
 def test_triangle_budgets(cid):
@@ -107,6 +110,7 @@ def test_mesh_keys_are_unique():
 
 
 # ---- feature: geometry in the contract's frame -------------------------------------------
+
 
 @pytest.mark.parametrize("cid", CATEGORIES)
 def test_sizes_within_ten_percent(cid):
@@ -196,6 +200,7 @@ def test_wheel_arches_lift_the_sill(cid):
 
 
 # ---- feature: the two levels of detail agree --------------------------------------------
+
 
 @pytest.mark.parametrize("cid", CATEGORIES)
 def test_search_and_render_silhouettes_agree(cid):

@@ -26,8 +26,10 @@ def test_stretched_sedan_worked_number():
     # About the ground: z = 0 stays, z = 1 m moves to 1.2 m.
     v0, v1 = sedan.render.vertices, tall.render.vertices
     assert np.allclose(v1[:, :2], v0[:, :2]) and np.allclose(v1[:, 2], 1.2 * v0[:, 2])
-    assert shape_params(tall) == {"params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": 1.2},
-                                  "dimensions_m": [round(L, 3), round(W, 3), round(1.2 * H, 3)]}
+    assert shape_params(tall) == {
+        "params": {"length_scale": 1.0, "width_scale": 1.0, "height_scale": 1.2},
+        "dimensions_m": [round(L, 3), round(W, 3), round(1.2 * H, 3)],
+    }
 
 
 def test_same_triangles_so_texel_maps_compare():
