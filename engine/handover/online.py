@@ -12,7 +12,7 @@ and every candidate it could take have arrived. The step then
    solves the Hungarian method with a private "no match" column per template, and refits the
    model on the window's tentative matches a few times (hard EM; the first tentative matches
    take no "no match" unless the template's partner may predate the upstream camera, or a cold
-   window under the wide prior would match and learn nothing);
+   window under the wide prior would match and learn nothing; the solve: engine.handover.em);
 2. re-ranks: every pair also gets the stage-2 evidence (shape, grey level, the grey map
    through the pair's learned photometric response, colour) and the window is solved again;
    templates whose stage-1 best and second-best options lie within ``CLOSE_CALL_NATS``, or
@@ -48,20 +48,16 @@ import numpy as np
 
 from engine.core.errors import InputError
 
+from .em import CLOSE_CALL_NATS, EM_ITERS, Solution, Window, em_solve  # noqa: F401 (the constants, importable here)
 from .evidence import decision_evidence
-from .fused import EXTRA_FEATURES, GATE_TOLERANCE_S, Limits, PairModel, fisher_z, pair_extras, robust
+from .fused import EXTRA_FEATURES, GATE_TOLERANCE_S, Limits, PairModel, fisher_z, pair_extras
 from .signatures import correlation_matrix
 from .times import UNSET as _UNSET
 from .times import check_time, next_boundary, stored_time
-from .window import FORBIDDEN
 from .window import confidence as _confidence
-from .window import margins as _margins
-from .window import solve as _solve
 
-CLOSE_CALL_NATS = math.log(20.0)  # best and second-best options within a factor 20 of odds
 LEARN_CONFIDENCE = 0.5
 LAG_SIGMAS = 8.0  # look-ahead in timing standard deviations of the slowest travel time (step 3)
-EM_ITERS = 4  # solve, refit on the window's tentative matches, solve again ...
 COLD_MATCHES = 10.0  # a pair that has learned from fewer confident matches (weights) is cold:
 COLD_TEMPLATES = 18  # its window reaches this many templates past the boundary,
 COLD_MAX_S = 120.0  # at most this far (seconds)
@@ -262,39 +258,24 @@ class PairMatcher:
     def _evidence(self, i, k, C, R, S, cost, c0, feas) -> dict:
         return decision_evidence(i, k, [c.id for c in C], self._terms, R, S, cost, c0, feas)
 
-    def _solve_window(self, m: PairModel, Z, R, X, feas, n_gated, cover):
-        """Stage 1 (timing + signatures) over the window, then stage 2 for the close calls."""
-        nT, nC = R.shape
-        width = math.log(self.limits.v_max_kmh / self.limits.v_min_kmh)
-        llr1 = np.full((nT, nC), -np.inf)
-        tim = np.zeros((nT, nC))
-        sig = np.zeros((nT, nC))
-        if feas.any():
-            tim[feas] = m.timing_llr(R[feas], width)
-            sig[feas] = m.signature_llr(Z[feas])
-            llr1[feas] = tim[feas] + robust(sig[feas])
-        c0 = m.no_match_cost(n_gated, cover)
-        cost1 = np.where(feas, -llr1, FORBIDDEN)
-        pick1 = _solve(cost1, c0)
-        close = (_margins(cost1, c0, pick1) < CLOSE_CALL_NATS) & self.rerank
-        cost, pick = cost1, pick1
-        if self.rerank and feas.any():
-            # every row takes the stage-2 evidence (it is measured for every pair anyway): a
-            # pick decisive on timing and signatures alone can still be contradicted by it, and
-            # its rival then needs the re-ranked cost too; a row it moved counts as a close call
-            per = {f: np.where(feas, m.extra_llr(f, np.where(feas, X[f], np.nan)), 0.0) for f in EXTRA_FEATURES}
-            extra = sum(per.values())
-            cost = np.where(feas, -(tim + robust(sig + extra)), FORBIDDEN)
-            pick = _solve(cost, c0)
-            close = close | (pick != pick1)
-        self._terms = {"model": m, "timing": tim, "signature": sig, "rerank": per if self.rerank and feas.any() else {}}
-        return cost1, cost, c0, pick1, pick, close
-
     def step(self) -> list[Decision]:
         """One window step at the next boundary (phases 1-5 above); its final decisions."""
         b = self.next_step()
         if b is None:
             return []
+        w = self._window(self._begin(b))  # 1. the window's matrices
+        sol = self._em(w)  # 1-2. the EM solve, the re-rank
+        final = [i for i, tpl in enumerate(w.T) if tpl.t < b]
+        conf, p_none = _confidence(sol.cost, sol.c0, sol.pick, w.feas)
+        decisions = self._finalize(b, final, w, sol, conf)  # 3.
+        self._learn(final, w, sol, conf, p_none)  # 4.
+        self._expire(b)  # 5.
+        self.last_step = b
+        self.stats["steps"] += 1
+        return decisions
+
+    def _begin(self, b: float) -> float:
+        """Check that boundary ``b`` advances, expire as skipped steps would have; the window's end."""
         if self.last_step is not None:
             if not b > self.last_step:  # cannot happen within MAX_ABS_TIME_S
                 raise InputError(f"the step after {self.last_step:g} s does not advance; recreate the tunnel")
@@ -303,6 +284,10 @@ class PairMatcher:
         end = self._end(b)
         # steps run in order, so a decision also waited for every earlier step's window
         self.clock_needed = max(self.clock_needed, end)
+        return end
+
+    def _window(self, end: float) -> Window:
+        """Phase 1's matrices: the open templates before ``end`` against the open candidates."""
         lim = self.limits
         T = sorted((s for s in self.templates.values() if s.t < end), key=lambda s: (s.t, s.id))
         C = sorted(
@@ -329,87 +314,60 @@ class PairMatcher:
         feas = np.isfinite(R)
         # a partner still to be found is one of the gated candidates not yet taken: the prior of
         # "no match" spreads over those, not over the ones earlier templates took
-        n_gated = feas.sum(1).astype(float)
-        m = self.model
-        for it in range(EM_ITERS):
-            cover = np.array([self._coverage(tpl, m) for tpl in T])
-            cost1, cost, c0, pick1, pick, close = self._solve_window(m, Z, R, X, feas, n_gated, cover)
-            if it == EM_ITERS - 1 or not feas.any():
-                break
-            if it == 0:
-                # the first tentative matches take no "no match" (under a wide prior every pair
-                # looks weak, and a window that matched nothing would learn nothing), except a
-                # template whose partner may predate the upstream camera (coverage < 0.5)
-                pick = _solve(cost, np.where(cover > 0.5, FORBIDDEN / 2, c0))
-            rows = np.flatnonzero(pick >= 0)
-            cols = pick[rows]
-            others = feas.copy()
-            others[rows, cols] = False
-            m = self.model.with_window(
-                R[rows, cols],
-                Z[rows, cols],
-                {f: X[f][rows, cols] for f in EXTRA_FEATURES},
-                Z[others],
-                {f: X[f][others] for f in EXTRA_FEATURES},
-            )
-        conf, p_none = _confidence(cost, c0, pick, feas)
-        decisions, same, diff = [], {"r": [], "x": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}, []
-        p_matched = n_cover = 0.0
-        for i, tpl in enumerate(T):
-            if tpl.t >= b:
-                continue
-            k = pick[i]
-            stage = 2 if close[i] and self.rerank else 1
+        return Window(T, C, Z, S, R, X, feas, feas.sum(1).astype(float))
+
+    def _em(self, w: Window) -> Solution:
+        """Phases 1-2 over the window (engine.handover.em); keeps the pair terms for the evidence."""
+        sol = em_solve(
+            self.model, w, lambda m: np.array([self._coverage(tpl, m) for tpl in w.T]), self.limits, self.rerank
+        )
+        self._terms = sol.terms
+        return sol
+
+    def _finalize(self, b: float, final: list[int], w: Window, sol: Solution, conf: np.ndarray) -> list[Decision]:
+        """Phase 3: the decisions of the rows ``final``; their candidates taken, templates closed."""
+        T, C, R, S, feas = w.T, w.C, w.R, w.S, w.feas
+        cost, c0, pick = sol.cost, sol.c0, sol.pick
+        decisions = []
+        for i in final:
+            tpl, k = T[i], pick[i]
+            stage = 2 if sol.close[i] and self.rerank else 1
             self.stats[f"stage{stage}"] += 1
-            changed = bool(stage == 2 and pick1[i] != k)
+            changed = bool(stage == 2 and sol.pick1[i] != k)
             self.stats["stage2_changed"] += int(changed)
             if k >= 0:
+                self.taken.add(C[k].id)
+            own, score = (float(cost[i, k]), float(S[i, k])) if k >= 0 else (float(c0[i]), 0.0)
+            evidence = self._evidence(i, k, C, R, S, cost, c0, feas)
+            candidate = C[k].id if k >= 0 else None
+            decisions.append(
+                Decision(
+                    tpl.id, candidate, tpl.t, own, float(conf[i]), score, stage, changed, b, self.clock_needed, evidence
+                )
+            )
+            del self.templates[tpl.id]
+            self._rows.pop(tpl.id, None)
+        return decisions
+
+    def _learn(self, final: list[int], w: Window, sol: Solution, conf: np.ndarray, p_none: np.ndarray) -> None:
+        """Phase 4: the final rows' confident matches teach "same", their other gated pairs "different"."""
+        T, C, Z, R, X, feas = w.T, w.C, w.Z, w.R, w.X, w.feas
+        same: dict[str, list] = {"r": [], "x": [], "z": [], "w": [], **{f: [] for f in EXTRA_FEATURES}}
+        diff = []
+        p_matched = n_cover = 0.0
+        for i in final:
+            tpl, k = T[i], sol.pick[i]
+            if k >= 0 and conf[i] >= LEARN_CONFIDENCE:
                 cand = C[k]
-                self.taken.add(cand.id)
-                score = float(S[i, k])
-                decisions.append(
-                    Decision(
-                        tpl.id,
-                        cand.id,
-                        tpl.t,
-                        float(cost[i, k]),
-                        float(conf[i]),
-                        score,
-                        stage,
-                        changed,
-                        b,
-                        self.clock_needed,
-                        self._evidence(i, k, C, R, S, cost, c0, feas),
-                    )
-                )
-                if conf[i] >= LEARN_CONFIDENCE:
-                    same["r"].append(R[i, k])
-                    same["x"].append(math.log(self._speed(tpl, cand)))
-                    same["z"].append(Z[i, k])
-                    same["w"].append(float(conf[i]))
-                    self.model.grey_map.add_match(
-                        tpl.extras.get("quantiles"), cand.extras.get("quantiles"), float(conf[i])
-                    )
-                    for f in EXTRA_FEATURES:
-                        same[f].append(X[f][i, k])
-            else:
-                decisions.append(
-                    Decision(
-                        tpl.id,
-                        None,
-                        tpl.t,
-                        float(c0[i]),
-                        float(conf[i]),
-                        0.0,
-                        stage,
-                        changed,
-                        b,
-                        self.clock_needed,
-                        self._evidence(i, k, C, R, S, cost, c0, feas),
-                    )
-                )
+                same["r"].append(R[i, k])
+                same["x"].append(math.log(self._speed(tpl, cand)))
+                same["z"].append(Z[i, k])
+                same["w"].append(float(conf[i]))
+                self.model.grey_map.add_match(tpl.extras.get("quantiles"), cand.extras.get("quantiles"), float(conf[i]))
+                for f in EXTRA_FEATURES:
+                    same[f].append(X[f][i, k])
             p_matched += 1.0 - float(p_none[i])
-            n_cover += float(cover[i])
+            n_cover += float(sol.cover[i])
             others = feas[i].copy()
             if k >= 0:
                 others[k] = False
@@ -418,19 +376,13 @@ class PairMatcher:
                 tpl.extras.get("quantiles"),
                 [C[j].extras["quantiles"] for j in np.flatnonzero(feas[i]) if "quantiles" in C[j].extras],
             )
-            del self.templates[tpl.id]
-            self._rows.pop(tpl.id, None)
-        if decisions:
-            dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, D))
+        if final:
+            dz = np.concatenate([Z[i][o] for i, o in diff]) if diff else np.zeros((0, self.directions))
             dx = {f: np.concatenate([X[f][i][o] for i, o in diff]) for f in EXTRA_FEATURES}
             # pi = matched / covered; a partner found where coverage said unlikely still counts whole
             self.model.learn(
                 {k: np.asarray(v, float) for k, v in same.items()}, {"z": dz, **dx}, max(n_cover, p_matched), p_matched
             )
-        self._expire(b)
-        self.last_step = b
-        self.stats["steps"] += 1
-        return decisions
 
     def _expire(self, b: float) -> None:
         """Drop candidates no template after boundary ``b`` can reach (older than b - t_max)."""
