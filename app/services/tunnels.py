@@ -34,6 +34,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Tunnel, TunnelCamera, TunnelEvent, TunnelMatch, TunnelPair
+from app.services.tunnel_records import chain_tracks, match_json, sighting, tunnel_json
 from engine.core.errors import InputError, NotFoundError
 from engine.handover.fused import Limits
 from engine.handover.online import PairMatcher, Sighting
@@ -52,34 +53,6 @@ class Detection:
     signature: np.ndarray
     extras: dict
     crop: bytes | None = None
-
-
-def tunnel_json(t: Tunnel, cams: list[TunnelCamera]) -> dict:
-    return {
-        "id": t.id,
-        "name": t.name,
-        "cameras": [
-            {"id": c.camera, "position_m": c.position_m, "clock": c.clock, "started_t": c.started_t} for c in cams
-        ],
-        **t.options,
-        "created_at": t.created_at.isoformat(),
-    }
-
-
-def match_json(m: TunnelMatch) -> dict:
-    return {
-        "seq": m.seq,
-        "from": {"camera": m.up_camera, "id": m.up_label},
-        "to": {"camera": m.down_camera, "id": m.down_label},
-        "t": m.t,
-        "cost": round(m.cost, 4),
-        "confidence": round(m.confidence, 4),
-        "score": round(m.score, 5),
-        "stage": m.stage,
-        "window_end_t": m.window_end,
-        "decided_at": m.decided_at,
-        "evidence": m.evidence,
-    }
 
 
 class TunnelService:
@@ -206,13 +179,13 @@ class TunnelService:
                 )
                 .order_by(TunnelEvent.t, TunnelEvent.label)
             ):
-                pm.add_candidate(_sighting(e), taken=e.label in taken)
+                pm.add_candidate(sighting(e), taken=e.label in taken)
             for e in s.scalars(
                 select(TunnelEvent)
                 .where(TunnelEvent.tunnel_id == tunnel_id, TunnelEvent.camera == b.camera, TunnelEvent.t >= last)
                 .order_by(TunnelEvent.t, TunnelEvent.label)
             ):
-                pm.add_template(_sighting(e))
+                pm.add_template(sighting(e))
             pm.heartbeat(up=a.clock, down=b.clock)
             out[a.camera] = pm
         self._matchers[tunnel_id] = out
@@ -413,25 +386,4 @@ class TunnelService:
             ms = s.scalars(
                 select(TunnelMatch).where(TunnelMatch.tunnel_id == tunnel_id, TunnelMatch.up_label.is_not(None))
             ).all()
-        nxt = {(m.up_camera, m.up_label): m for m in ms}
-        downs = {(m.down_camera, m.down_label) for m in ms}
-        tracks = []
-        for m in sorted(ms, key=lambda m: m.seq):
-            start = (m.up_camera, m.up_label)
-            if start in downs:
-                continue  # not the first sighting of its vehicle
-            chain, conf, key = [{"camera": start[0], "id": start[1]}], 1.0, start
-            while key in nxt and len(chain) <= len(cams):
-                mm = nxt[key]
-                chain.append({"camera": mm.down_camera, "id": mm.down_label, "t": mm.t})
-                conf *= mm.confidence
-                key = (mm.down_camera, mm.down_label)
-            tracks.append({"track": f"{start[0]}/{start[1]}", "sightings": chain, "confidence": round(conf, 4)})
-            if len(tracks) >= limit:
-                break
-        return tracks
-
-
-def _sighting(e: TunnelEvent) -> Sighting:
-    sig = np.frombuffer(e.signature, "<f4").reshape(e.sig_shape)
-    return Sighting(e.label, e.t, math.nan if e.speed_kmh is None else e.speed_kmh, sig, dict(e.extras))
+        return chain_tracks(ms, len(cams), limit)

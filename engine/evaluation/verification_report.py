@@ -15,18 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .decision_metrics import reliability
-from .report import (
-    METHOD_LABELS,
-    METHOD_STYLE,
-    _pyplot,
-    figure,
-    html_table,
-    markdown_table,
-    pct,
-    plot_roc,
-    save_axes,
-    write_page,
-)
+from .plots import METHOD_LABELS, METHOD_STYLE, _pyplot, pct, plot_roc, save_axes
+from .report import figure, html_table, markdown_table, write_page
 
 
 def plot_reliability(path: Path, series: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str) -> None:

@@ -34,7 +34,6 @@ import numpy as np
 from engine.core.blas import single_thread_blas
 from engine.core.camera import Intrinsics, Pose
 from engine.core.errors import InputError
-from engine.core.imageio import channels_of
 from engine.core.mesh import Template
 from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texel_colours, regularised_albedo
 from engine.photometry.lighting import estimate_lighting
@@ -43,34 +42,16 @@ from engine.photometry.reflectance import estimate_albedo_from_render
 from engine.render.renderer import RenderOutput, get_renderer
 from engine.templates.shape import height_scale_of, shape_params, stretched
 
+from .fit_inputs import (  # resolve_template and TemplateById are also imported from here
+    TemplateById,
+    chamfer_at,
+    check_image,
+    intrinsics_for,
+    pose_of,
+    resolve_template,
+    stored_height,
+)
 from .work_view import parse_bbox, projected_box, work_crop, work_view
-
-
-def resolve_template(model) -> Template:
-    """A Template object, or a template id looked up in engine.templates.registry (NotFoundError)."""
-    if isinstance(model, Template):
-        return model
-    if not isinstance(model, str) or not model:
-        raise InputError("model must be a template id such as 'sedan'")
-    from engine.templates.registry import get_template
-
-    return get_template(model)
-
-
-class TemplateById:
-    """``template``: the Template named by ``model``, stretched to ``height_scale``
-    (engine.templates.shape), looked up once (or the one given as ``_template``)."""
-
-    model: str
-    _template: Template | None
-    height_scale: float = 1.0
-
-    @property
-    def template(self) -> Template:
-        """The Template, stretched to ``height_scale``; looked up on first use."""
-        if self._template is None:
-            self._template = stretched(resolve_template(self.model), self.height_scale)
-        return self._template
 
 
 @dataclass(eq=False)
@@ -234,7 +215,7 @@ class Fit(TemplateById):
             raise InputError("stored fit is not a vmatch fit (bad npz)") from None
         W, H = int(meta["width"]), int(meta["height"])
         ki, ci = meta["intrinsics"], meta["crop_intrinsics"]
-        h = _stored_height(meta)
+        h = stored_height(meta)
         if template is not None:
             if height_scale_of(template) == 1.0:
                 template = stretched(template, h)
@@ -273,55 +254,6 @@ class Fit(TemplateById):
         )
 
 
-def _stored_height(meta: dict) -> float:
-    """The adapted height of a stored fit's meta (1.0 for fits stored before it existed)."""
-    shape = meta.get("shape") or {}
-    try:
-        h = float((shape.get("params") or {}).get("height_scale", 1.0))
-    except (AttributeError, TypeError, ValueError):
-        raise InputError("stored fit has a malformed shape") from None
-    if not math.isfinite(h) or h <= 0:
-        raise InputError(f"stored fit has a height scale of {h}, not a positive number")
-    return h
-
-
-def _check_image(image, spectrum: str) -> np.ndarray:
-    C = channels_of(spectrum)
-    if not isinstance(image, np.ndarray) or image.size == 0:
-        raise InputError("image is empty or not an image array")
-    img = image[..., None] if image.ndim == 2 else image
-    if img.ndim != 3 or img.shape[2] != C:
-        raise InputError(f"a {spectrum} image needs {C} channel(s), got an array of shape {image.shape}")
-    if min(img.shape[:2]) < 8:
-        raise InputError(f"image is {img.shape[1]}x{img.shape[0]} pixels, too small to fit")
-    return np.ascontiguousarray(img, dtype=np.float32)
-
-
-def _intrinsics_for(intrinsics, W: int, H: int) -> Intrinsics:
-    if intrinsics is None:
-        return Intrinsics.default(W, H)
-    if isinstance(intrinsics, str):
-        return Intrinsics.parse(intrinsics, W, H)
-    if isinstance(intrinsics, Intrinsics):
-        return Intrinsics(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, W, H)
-    raise InputError("intrinsics must be 'fx,fy,cx,cy' or an Intrinsics")
-
-
-def _pose_of(pose) -> Pose:
-    if isinstance(pose, Pose):
-        return pose
-    if isinstance(pose, str):
-        return Pose.parse(pose)
-    return Pose.from_dict(pose)
-
-
-def _chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
-    """Eq. 1.1 of a given pose (engine.pose.scoring.score_pose)."""
-    from engine.pose.scoring import score_pose
-
-    return float(score_pose(img, template, pose, K).plain)
-
-
 def fit_image(
     image: np.ndarray,
     spectrum: str = "visible",
@@ -348,9 +280,9 @@ def fit_image(
 
 def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) -> Fit:
     t0 = time.perf_counter()
-    img = _check_image(image, spectrum)
+    img = check_image(image, spectrum)
     H, W = img.shape[:2]
-    K = _intrinsics_for(intrinsics, W, H)
+    K = intrinsics_for(intrinsics, W, H)
     user_box = parse_bbox(bbox, W, H)
     timings = {"model_selection": 0.0, "pose": 0.0}
     chamfer_px = None
@@ -379,13 +311,13 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
         )
     else:
         template = resolve_template(model)
-        the_pose = _pose_of(pose)
+        the_pose = pose_of(pose)
         found_box = None
         confidence, evidence = 1.0, {}  # the caller's pose is taken as the truth
         candidates, search_box = [], None
     box = projected_box(template, the_pose, K)
     if pose is not None:
-        chamfer_px = _chamfer_at(img, template, the_pose, K)
+        chamfer_px = chamfer_at(img, template, the_pose, K)
     wv = work_view(img, K, template, the_pose, box)
 
     t1 = time.perf_counter()

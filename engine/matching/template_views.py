@@ -44,7 +44,8 @@ import numpy as np
 from engine.core.blas import single_thread_blas
 from engine.core.errors import VmatchError
 
-from .fit import Fit, _check_image, fit_image
+from .fit import Fit, fit_image
+from .fit_inputs import check_image
 
 SHARED_TEMPLATES = ("compact", "sedan", "suv", "pickup")
 # Template margins (module docstring) at or below which a fit's template is a guess (shared
@@ -68,7 +69,7 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
     from engine.pose.no_box import template_box
     from engine.templates.registry import get_template
 
-    img = _check_image(image, fit.spectrum)
+    img = check_image(image, fit.spectrum)
     box = fit.search_box if fit.search_box is not None else fit.bbox
     views: dict[str, Fit] = {}
     for t in templates:
