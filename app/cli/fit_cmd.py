@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 from engine.core.imageio import read_image, write_png
+from engine.pose.view_prior import VIEWS
 
 SPECTRA = ("visible", "nir")
 ADAPT_HELP = (
@@ -73,6 +74,13 @@ def _add_fit_options(p, prefix: str = "", who: str = "the image") -> None:
         metavar="JSON",
         help='pose JSON {"R", "t"} or {"azimuth_deg", "elevation_deg", "distance_m"} (needs the model)',
     )
+    p.add_argument(
+        f"{dash}view",
+        default=None,
+        choices=VIEWS,
+        help=f"the end of the vehicle {who} shows, when known (a tunnel or gate camera): the pose search keeps "
+        "only poses of that end",
+    )
 
 
 def register(sub) -> None:
@@ -112,16 +120,16 @@ def register(sub) -> None:
     m.set_defaults(func=run_match)
 
 
-def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, recipe):
+def _fit_file(path: str, spectrum: str, bbox, intrinsics, model, pose, recipe, view=None):
     image = read_image(path, spectrum)
-    return image, recipe.fit(image, spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose)
+    return image, recipe.fit(image, spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose, view=view)
 
 
 def run_fit(args) -> dict:
     from engine.matching.previews import preview_albedo, preview_overlay, preview_rerendered
 
     image, fit = _fit_file(
-        args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose, recipe_of(args)
+        args.image, args.spectrum, args.bbox, args.intrinsics, args.model, args.pose, recipe_of(args), args.view
     )
     if args.out:
         out = Path(args.out)
@@ -149,6 +157,7 @@ def run_match(args) -> dict:
             g("model"),
             g("pose"),
             recipe_of(args),
+            g("view"),
         )[1]
     res = match_fits(side["reference"], side["target"], args.method, args.compare)
     nmd = res.nmd if math.isfinite(res.nmd) else None

@@ -51,6 +51,7 @@ class EnrollOptions:
         intrinsics: str | None,
         model: str | None,
         pose: str | None,
+        view: str | None = None,
     ) -> EnrollOptions:
         """Per-image fit options; one bbox serves every image, else one per image in order (a
         blank one in that list: that image is fitted without a box)."""
@@ -71,7 +72,7 @@ class EnrollOptions:
             boxes = [boxes[0] if boxes else None] * len(uploads)
         for b, u in zip(boxes, uploads):  # refuse a bad box now, not inside a job
             parse_bbox(b, u.info.width, u.info.height)
-        return cls([FitOptions(gallery.spectrum, b, intrinsics, model, pose) for b in boxes])
+        return cls([FitOptions(gallery.spectrum, b, intrinsics, model, pose, view) for b in boxes])
 
 
 def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, settings) -> Image:
@@ -144,6 +145,7 @@ def start_job(services, gallery_id: str, uploads: list[Upload], opts: EnrollOpti
                             "intrinsics": o.intrinsics,
                             "model": o.model,
                             "pose": o.pose,
+                            "view": o.view,
                         },
                     )
                 )

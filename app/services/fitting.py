@@ -24,6 +24,7 @@ from engine.matching.frame import box_into, fit_out_of, intrinsics_into, rescale
 from engine.matching.previews import preview_overlay, preview_rerendered
 from engine.matching.recipe import FitRecipe
 from engine.matching.work_view import parse_bbox
+from engine.pose.view_prior import check_view
 
 PREVIEW_LONG_SIDE = 1280
 
@@ -37,10 +38,12 @@ class FitOptions:
     intrinsics: str | None = None
     model: str | None = None
     pose: str | None = None
+    view: str | None = None  # front, rear or side: the caller's prior on the end seen
 
     def __post_init__(self) -> None:
         if self.pose and not self.model:
             raise InputError("a pose needs a model: send 'model' (the template id) with 'pose'")
+        check_view(_blank(self.view))
 
 
 def _blank(text: str | None) -> str | None:
@@ -100,6 +103,7 @@ def fit_prepared(p: PreparedImage, settings, template_views: bool = False) -> tu
         intrinsics=intrinsics_into(_blank(opts.intrinsics), s, W, H),
         model=_blank(opts.model),
         pose=_blank(opts.pose),
+        view=_blank(opts.view),
     )
     return fit_out_of(fit, s, W, H), p.image
 

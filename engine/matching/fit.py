@@ -39,6 +39,7 @@ from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texe
 from engine.photometry.lighting import estimate_lighting
 from engine.photometry.paint import paint_json
 from engine.photometry.reflectance import estimate_albedo_from_render
+from engine.pose.view_prior import check_view
 from engine.render.renderer import RenderOutput, get_renderer
 from engine.templates.shape import height_scale_of, shape_params, stretched
 
@@ -97,6 +98,7 @@ class Fit(TemplateById):
     # {template id: Fit}; empty when not made. Comparisons use them when both fits have them.
     template_views: dict = field(default_factory=dict)
     height_scale: float = 1.0  # the adapted shape: the template stretched in height (engine.templates.shape)
+    view_prior: str | None = None  # the caller's prior on the end seen (engine.pose.view_prior)
     # The box the winning pose search ran in: the caller's, or without one the rough box
     # engine.pose.no_box handed to the box search (None: no search). Template views search in it.
     search_box: tuple | None = None
@@ -164,6 +166,7 @@ class Fit(TemplateById):
                 }
                 for t, v in self.template_views.items()
             },
+            **({"view_prior": self.view_prior} if self.view_prior else {}),
         }
 
     def dumps(self) -> bytes:
@@ -251,6 +254,7 @@ class Fit(TemplateById):
             search_box=None if meta.get("search_box") is None else tuple(meta["search_box"]),
             template_views={f[5:]: cls.loads(bytes(z[f])) for f in z.files if f.startswith("view:")},
             height_scale=h,
+            view_prior=check_view(meta.get("view_prior")),
         )
 
 
@@ -262,6 +266,7 @@ def fit_image(
     model=None,
     pose=None,
     adapted_shape: bool = False,
+    view: str | None = None,
 ) -> Fit:
     """Fit one vehicle image (engine.core.imageio float (H, W, C)); see the module docstring.
 
@@ -271,14 +276,17 @@ def fit_image(
     InputError. ``adapted_shape`` True: the search also tries the leading templates stretched in
     height (the adapted shape, engine.templates.shape; off by default, see that module's
     figures). With ``model`` and ``pose`` given there is no search and the template keeps its
-    own height (a stretched fit's pose with its model id is not that fit). BLAS runs on one
-    thread meanwhile (engine.core.blas: thousands of small products).
+    own height (a stretched fit's pose with its model id is not that fit). ``view`` (front,
+    rear, side; engine.pose.view_prior): the caller's prior on the end seen, the search keeps
+    only poses of that sector (a given pose is kept as given). BLAS runs on one thread
+    meanwhile (engine.core.blas: thousands of small products).
     """
+    view = check_view(view)
     with single_thread_blas():
-        return _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape)
+        return _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, view)
 
 
-def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) -> Fit:
+def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, view=None) -> Fit:
     t0 = time.perf_counter()
     img = check_image(image, spectrum)
     H, W = img.shape[:2]
@@ -294,7 +302,11 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
         from engine.pose.search import PoseSearchSettings, recover_pose
 
         est = recover_pose(
-            img, K, bbox=user_box, templates=template_list, settings=PoseSearchSettings(adapted_shape=adapted_shape)
+            img,
+            K,
+            bbox=user_box,
+            templates=template_list,
+            settings=PoseSearchSettings(adapted_shape=adapted_shape, view=view),
         )
         # The winner's template: stretched when its adapted shape won (engine.templates.shape).
         template = est.template or resolve_template(model if model is not None else est.model)
@@ -361,6 +373,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape) ->
         search_box=search_box,
         _template=template,
         height_scale=height_scale_of(template),
+        view_prior=view if pose is None else None,
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

@@ -44,12 +44,23 @@ class FitRecipe:
         model=None,
         pose=None,
         fit_fn=None,
+        view=None,
     ) -> Fit:
         """``fit_image`` with this recipe's options, then the template views when asked for
         (``with_template_views``: only a fit whose template was chosen among several gets
-        them). ``fit_fn`` replaces ``fit_image`` (same signature; tests count calls with it)."""
+        them). ``view``: the caller's prior on the end seen (engine.pose.view_prior), a fact of
+        the image like its box, not of the recipe. ``fit_fn`` replaces ``fit_image`` (same
+        signature; tests count calls with it)."""
+        extra = {"view": view} if view is not None else {}
         fit = (fit_fn or fit_image)(
-            image, spectrum, bbox=bbox, intrinsics=intrinsics, model=model, pose=pose, adapted_shape=self.adapted_shape
+            image,
+            spectrum,
+            bbox=bbox,
+            intrinsics=intrinsics,
+            model=model,
+            pose=pose,
+            adapted_shape=self.adapted_shape,
+            **extra,
         )
         return self.add_views(image, fit)
 

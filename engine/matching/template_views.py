@@ -80,7 +80,13 @@ def fit_template_views(image: np.ndarray, fit: Fit, templates=SHARED_TEMPLATES) 
             # and one height keeps each triangle on the same part of every vehicle. (Stretched
             # views, scratch run with boxes: apollo-dev 68.1 -> 65.2 %, cycles-dev 64.5 -> 66.1 %.)
             views[t] = fit_image(
-                img, fit.spectrum, bbox=own_box, intrinsics=fit.intrinsics, model=t, adapted_shape=False
+                img,
+                fit.spectrum,
+                bbox=own_box,
+                intrinsics=fit.intrinsics,
+                model=t,
+                adapted_shape=False,
+                view=fit.view_prior,
             )
         except VmatchError:  # this template finds nothing there: the image compares under its own
             continue

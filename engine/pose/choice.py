@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from engine.core.camera import Intrinsics, Pose
+from engine.core.errors import NoVehicleFound
 from engine.core.mesh import Template
 from engine.templates.shape import height_scale_of
 
@@ -17,6 +18,7 @@ from .coarse import Candidate, angle_diff, flip_azimuths, placed_views_near
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
 from .locate import box_iou
 from .model_edges import model_edges, project_points
+from .view_prior import pose_in_view
 from .work_frame import WorkFrame
 
 # Final choice (``joint_choice``): candidates ranked by ``choice_cost`` = robust distance x
@@ -75,7 +77,13 @@ def projected_box(tpl: Template, pose: Pose, K: Intrinsics, clip_to="image") -> 
 
 
 def joint_choice(
-    img, K, wf: WorkFrame, refined: list[Candidate], quick: dict[str, list[Candidate]], flips: bool = True
+    img,
+    K,
+    wf: WorkFrame,
+    refined: list[Candidate],
+    quick: dict[str, list[Candidate]],
+    flips: bool = True,
+    view: str | None = None,
 ) -> tuple[Candidate, dict[str, float], float, float]:
     """Template and flip chosen together (step 4 of the module docstring).
 
@@ -103,6 +111,13 @@ def joint_choice(
         # A flip far behind on the edges cannot win on shading (it saves a render each).
         best = min(c.score.robust for c in cands + tried)
         cands += [f for f in tried if f.score.robust <= FLIP_KEEP * best]
+    # A caller's view prior (engine.pose.view_prior): only poses of the end it names compete;
+    # a refined front view of a rear-view image then loses to its flip.
+    if view is not None:
+        kept = [c for c in cands if pose_in_view(c.pose, view)]
+        if not kept:
+            raise NoVehicleFound(f"no pose seen from the vehicle's {view} fits the image")
+        cands, refined = kept, [r for r in refined if any(r is c for c in kept)]
     # The same holds for the other templates' quick results (a render each).
     best = min(c.score.robust for c in cands)
     cands = [c for c in cands if any(c is r for r in refined) or c.score.robust <= FLIP_KEEP * best]

@@ -49,6 +49,7 @@ class PoseSearchSettings:
     (engine.pose.choice). The defaults are the measured ones (constants above)."""
 
     adapted_shape: bool = False
+    view: str | None = None  # the caller's prior on the end seen (engine.pose.view_prior); None: any
     n_refine_templates: int = N_REFINE
     n_refine_each: int = 1
     flip_check: bool = True
@@ -117,7 +118,9 @@ def recover_in_box(
         tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][: settings.n_refine_each]]
         refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
     tr = time.perf_counter()
-    win, choice_scores, win_cost, rival_cost = joint_choice(img, K, wf, refined, quick, flips=settings.flip_check)
+    win, choice_scores, win_cost, rival_cost = joint_choice(
+        img, K, wf, refined, quick, flips=settings.flip_check, view=settings.view
+    )
     tp = time.perf_counter()
     win = polish(win, wf)
     t2 = time.perf_counter()

@@ -18,6 +18,13 @@ IntrinsicsField = Annotated[
     str | None, Form(description="fx,fy,cx,cy in pixels; default fx=fy=1.2*max(w,h), cx=(w-1)/2, cy=(h-1)/2")
 ]
 ModelField = Annotated[str | None, Form(description="template id: skip model choice")]
+ViewField = Annotated[
+    str | None,
+    Form(
+        description="front, rear or side: the end of the vehicle the camera sees, when the caller knows it "
+        "(a tunnel or gate camera); the pose search keeps only poses of that end"
+    ),
+]
 PoseField = Annotated[
     str | None,
     Form(description="pose JSON {R, t} or {azimuth_deg, elevation_deg, distance_m}: skip pose search (needs model)"),
@@ -34,6 +41,7 @@ def fit(
     intrinsics: IntrinsicsField = None,
     model: ModelField = None,
     pose: PoseField = None,
+    view: ViewField = None,
 ):
     """Fit one image: template, pose, albedo and SH lighting (the contract's fit JSON) plus preview
     URLs (overlay, rerendered). ``bbox`` is the vehicle's box (without one the vehicle is located
@@ -41,7 +49,7 @@ def fit(
     search and estimates only albedo and lighting."""
     with services.fit_gate.reserve():  # its place in line: served in arrival order
         upload = read_upload(image, services.settings.max_pixels, "image")
-        prepared = prepare_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose), services.settings)
+        prepared = prepare_upload(upload, FitOptions(spectrum, bbox, intrinsics, model, pose, view), services.settings)
         with services.fit_gate.slot():
             result, decoded = fit_prepared(prepared, services.settings)
             answer = {**fit_json(result), "previews": fit_previews(result, decoded, services.previews)}

@@ -10,6 +10,7 @@ from fastapi import APIRouter, File, Form, Response, UploadFile, status
 from fastapi.responses import JSONResponse
 
 from app.api.deps import ApiKeyDep, ServicesDep, SessionDep
+from app.api.routes.fit import ViewField
 from app.schemas import EnrollResponse, GalleryCreate, GalleryOut, ImageOut, JobAccepted, Spectrum, error_responses
 from app.services import enrollment, galleries
 from app.services.uploads import read_some_uploads
@@ -80,6 +81,7 @@ def enroll_images(
     pose: Annotated[
         str | None, Form(description="pose JSON {R, t} or {azimuth_deg, ...}: skip pose search (needs model)")
     ] = None,
+    view: ViewField = None,
 ):
     """Enrol one or more images into a gallery. One image is fitted now (201: its id and fit);
     several run as an enrolment job (202 with the job id: poll ``GET /v1/jobs/{job_id}``).
@@ -95,7 +97,7 @@ def enroll_images(
     if bbox and len(bbox) == len(image) > 1 and refused:
         bbox = [bbox[i] for i in kept]  # one box per image: the kept images keep theirs
     opts = enrollment.EnrollOptions.build(
-        gallery, uploads, bboxes=bbox, spectrum=spectrum, intrinsics=intrinsics, model=model, pose=pose
+        gallery, uploads, bboxes=bbox, spectrum=spectrum, intrinsics=intrinsics, model=model, pose=pose, view=view
     )
     if len(uploads) == 1:
         record = enrollment.enroll_one(services, gallery.id, uploads[0], opts.per_image[0])

@@ -5,7 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Response, UploadFile
 
 from app.api.deps import ServicesDep, queue_wait_header
-from app.api.routes.fit import BboxField, IntrinsicsField, ModelField, PoseField, SpectrumField
+from app.api.routes.fit import BboxField, IntrinsicsField, ModelField, PoseField, SpectrumField, ViewField
 from app.schemas import MatchMethod, MatchResponse, error_responses
 from app.services.fitting import FitOptions
 from app.services.matching import match_uploads
@@ -29,6 +29,8 @@ def match(
     reference_pose: PoseField = None,
     target_model: ModelField = None,
     target_pose: PoseField = None,
+    reference_view: ViewField = None,
+    target_view: ViewField = None,
     method: Annotated[MatchMethod, Form(description="comparison method (the paper's variants)")] = "full",
 ):
     """Compare two vehicle images by relighting: both are fitted and the reference is relit into
@@ -37,7 +39,9 @@ def match(
     with services.fit_gate.reserve():  # its place in line: served in arrival order
         ref = read_upload(reference, services.settings.max_pixels, "reference")
         tgt = read_upload(target, services.settings.max_pixels, "target")
-        ref_opts = FitOptions(spectrum, reference_bbox, reference_intrinsics, reference_model, reference_pose)
-        tgt_opts = FitOptions(spectrum, target_bbox, target_intrinsics, target_model, target_pose)
+        ref_opts = FitOptions(
+            spectrum, reference_bbox, reference_intrinsics, reference_model, reference_pose, reference_view
+        )
+        tgt_opts = FitOptions(spectrum, target_bbox, target_intrinsics, target_model, target_pose, target_view)
         answer = match_uploads(services, ref, tgt, ref_opts, tgt_opts, method=method)
     return queue_wait_header(response, services, answer)

@@ -5,7 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Response, UploadFile
 
 from app.api.deps import ServicesDep, queue_wait_header
-from app.api.routes.fit import BboxField, IntrinsicsField, ModelField, PoseField, SpectrumField
+from app.api.routes.fit import BboxField, IntrinsicsField, ModelField, PoseField, SpectrumField, ViewField
 from app.schemas import MatchMethod, RecognizeResponse, error_responses
 from app.services.fitting import FitOptions
 from app.services.matching import recognize_upload
@@ -24,6 +24,7 @@ def recognize(
     intrinsics: IntrinsicsField = None,
     model: ModelField = None,
     pose: PoseField = None,
+    view: ViewField = None,
     top_k: Annotated[int, Form(ge=1, le=100, description="how many galleries to return")] = 5,
     method: Annotated[MatchMethod, Form(description="comparison method (the paper's variants)")] = "full",
 ):
@@ -33,5 +34,7 @@ def recognize(
     vehicle is enrolled at all."""
     with services.fit_gate.reserve():  # its place in line: served in arrival order
         upload = read_upload(probe, services.settings.max_pixels, "probe")
-        answer = recognize_upload(services, upload, FitOptions(spectrum, bbox, intrinsics, model, pose), top_k, method)
+        answer = recognize_upload(
+            services, upload, FitOptions(spectrum, bbox, intrinsics, model, pose, view), top_k, method
+        )
     return queue_wait_header(response, services, answer)

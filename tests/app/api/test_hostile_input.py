@@ -315,3 +315,11 @@ def test_signature_values_far_from_grey_means_are_refused_or_safe(client, value)
     ev = f'{{"events": [{{"camera": "c1", "id": "a", "t": 1.0, "signature": [{row}, {row}, {row}, {row}]}}]}}'
     r = client.post(f"/v1/tunnels/{tid}/events", content=ev, headers={"Content-Type": "application/json"})
     assert r.status_code == (202 if value == "-1" else 400), r.text
+
+
+def test_a_view_prior_is_checked_and_echoed(client, shot):
+    detail = _sentence_l(client.post("/v1/fit", files=[shot.part()], data={"view": "backwards"}), 400)
+    assert "view must be one of front, rear, side" in detail
+    r = client.post("/v1/fit", files=[shot.part()], data={"view": "front"})  # the shot is seen at 35 deg
+    assert r.status_code == 200, r.text
+    assert r.json()["view_prior"] == "front" and abs(r.json()["pose"]["azimuth_deg"]) <= 90
