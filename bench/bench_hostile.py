@@ -35,16 +35,10 @@ from bench.common import parser, record, run, shared_data, table
 from tests.app.live import free_port, start_serve
 
 
-def peak_mb(pid: int) -> float:
+def status_mb(pid: int, key: str = "VmHWM") -> float:
+    """A memory figure of ``/proc/<pid>/status`` in MB: VmHWM the peak resident size, VmRSS now."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{key}:"):
             return int(line.split()[1]) / 1024
     return float("nan")
 
@@ -103,7 +97,7 @@ def memory(rows: list) -> None:
         ("one, fitted at full size (FIT_MAX_SIDE 8192)", 1, {"VMATCH_FIT_MAX_SIDE": "8192"}, None),
     ):
         with Server(env) as srv:
-            base = rss_mb(srv.proc.pid)
+            base = status_mb(srv.proc.pid, "VmRSS")
             t0 = time.perf_counter()
             answers: list = [None] * n
             threads = [
@@ -115,7 +109,7 @@ def memory(rows: list) -> None:
             for th in threads:
                 th.join()
             wall = time.perf_counter() - t0
-            peak = peak_mb(srv.proc.pid)
+            peak = status_mb(srv.proc.pid)
             codes = sorted({a.status_code for a in answers})
         verdict = "" if limit is None else ("ok" if peak <= limit else "OVER")
         rows.append(

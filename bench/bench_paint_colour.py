@@ -20,7 +20,6 @@ directory), so re-runs compare in seconds; first run ~4 min on 2 cores.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import sys
 import tempfile
 from pathlib import Path
@@ -87,23 +86,34 @@ def cases(root: Path) -> list[dict]:
     return out
 
 
-def fit_one(args: tuple[dict, str]) -> dict:
-    """Fit one case (cached as Fit.dumps); its contract JSON's paint."""
-    case, cache = args
+def fitted(cases: list[dict], cache: Path, workers: int) -> list[dict]:
+    """Each case with its fit's paint: fits cached in ``cache`` (Fit.dumps) or made on every
+    core by the evaluation's own pool (engine.evaluation.parallel.fit_images)."""
     from engine.core.camera import Intrinsics
-    from engine.core.imageio import read_image
+    from engine.evaluation.parallel import fit_images
     from engine.matching.fit import Fit
     from engine.matching.recipe import FitRecipe
 
-    path = Path(cache) / (Path(case["file"]).parent.name + "_" + Path(case["file"]).stem + ".npz")
-    if path.exists():
-        fit = Fit.loads(path.read_bytes())
-    else:
-        img = read_image(case["file"], "visible")
-        fit = FitRecipe(template_views=False).fit(img, "visible", bbox=case["bbox"], intrinsics=Intrinsics(*case["K"]))
-        path.write_bytes(fit.dumps())
-    paint = fit.to_json()["paint"]
-    return {**case, "paint": paint["lab"], "paint_name": paint["name"], "model": fit.model}
+    paths = [cache / f"{Path(c['file']).parent.name}_{Path(c['file']).stem}.npz" for c in cases]
+    fits = {i: Fit.loads(p.read_bytes()) for i, p in enumerate(paths) if p.exists()}
+    tasks = [
+        (i, Path(c["file"]), {"bbox": c["bbox"], "intrinsics": Intrinsics(*c["K"])})
+        for i, c in enumerate(cases)
+        if i not in fits
+    ]
+
+    def store(i: int, fit, error) -> None:
+        if fit is None:
+            raise SystemExit(f"{cases[i]['file']}: {error}")
+        paths[i].write_bytes(fit.dumps())
+        fits[i] = fit
+
+    fit_images(tasks, "visible", FitRecipe(template_views=False), workers=workers, on_result=store)
+    out = []
+    for i, c in enumerate(cases):
+        paint = fits[i].to_json()["paint"]
+        out.append({**c, "paint": paint["lab"], "paint_name": paint["name"], "model": fits[i].model})
+    return out
 
 
 def main() -> int:
@@ -115,10 +125,7 @@ def main() -> int:
     args.cache.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     for name in args.sets.split(","):
-        todo = [(c, str(args.cache)) for c in cases(shared_data() / SETS[name])]
-        with mp.get_context("spawn").Pool(max(1, args.workers)) as pool:
-            for r in pool.imap(fit_one, todo):
-                rows.append({**r, "set": name})
+        rows += [{**r, "set": name} for r in fitted(cases(shared_data() / SETS[name]), args.cache, args.workers)]
     true_lab = srgb_to_lab([r["srgb"] for r in rows])
     paint_lab = np.array([r["paint"] for r in rows], np.float64)
     de = delta_e2000(true_lab, paint_lab)

@@ -19,11 +19,12 @@ from app.services.previews import PreviewStore
 from app.services.uploads import Upload
 from engine.core.camera import Intrinsics, Pose
 from engine.core.errors import InputError, VmatchError
+from engine.core.mesh import Template
 from engine.matching.fit import Fit, resolve_template
 from engine.matching.frame import box_into, fit_out_of, intrinsics_into, rescaled
 from engine.matching.previews import preview_overlay, preview_rerendered
 from engine.matching.recipe import FitRecipe
-from engine.matching.work_view import parse_bbox
+from engine.matching.work_view import bbox_numbers, parse_bbox
 from engine.pose.view_prior import check_view
 
 PREVIEW_LONG_SIDE = 1280
@@ -59,33 +60,43 @@ def fit_recipe(settings) -> FitRecipe:
 
 @dataclass(frozen=True)
 class PreparedImage:
-    """An upload decoded for fitting with its options checked: nothing is left to refuse it
-    but the fit itself. ``scale`` is the decoded image's size over the file's (1.0 unless
-    larger than ``fit_max_side``, engine.matching.frame)."""
+    """An upload decoded for fitting with its options parsed and checked: nothing is left to
+    refuse it but the fit itself. ``scale`` is the decoded image's size over the file's (1.0
+    unless larger than ``fit_max_side``, engine.matching.frame); ``bbox`` and ``intrinsics`` are
+    in the file's pixels; ``template`` and ``pose`` what ``model`` and ``pose`` named."""
 
     upload: Upload
     opts: FitOptions
     image: np.ndarray
     scale: float
+    bbox: list[float] | None = None
+    intrinsics: Intrinsics | None = None
+    template: Template | None = None
+    pose: Pose | None = None
 
 
 def prepare_upload(upload: Upload, opts: FitOptions, settings) -> PreparedImage:
-    """Decode the upload (reduced when large) and check its box, intrinsics, model and pose, so
+    """Decode the upload (reduced when large) and parse its box, intrinsics, model and pose, so
     a request with several images refuses a bad one before fitting any. InputError naming the
     part ("target 'b.png': bbox must be ...")."""
     image, s = upload.decode_for_fit(opts.spectrum, settings.fit_max_side)
     W, H = upload.info.width, upload.info.height
     try:
-        parse_bbox(_blank(opts.bbox), W, H)
-        if _blank(opts.intrinsics):
-            Intrinsics.parse(opts.intrinsics, W, H)
-        if _blank(opts.model):
-            resolve_template(opts.model)
-        if _blank(opts.pose):
-            Pose.parse(opts.pose)
+        box = _blank(opts.bbox)
+        parse_bbox(box, W, H)  # refuses a box outside the image
+        text_k, model, pose = _blank(opts.intrinsics), _blank(opts.model), _blank(opts.pose)
+        return PreparedImage(
+            upload,
+            opts,
+            image,
+            s,
+            bbox=None if box is None else bbox_numbers(box),
+            intrinsics=None if text_k is None else Intrinsics.parse(text_k, W, H),
+            template=None if model is None else resolve_template(model),
+            pose=None if pose is None else Pose.parse(pose),
+        )
     except VmatchError as exc:
         raise type(exc)(f"{upload.label}: {exc}") from None
-    return PreparedImage(upload, opts, image, s)
 
 
 def fit_prepared(p: PreparedImage, settings, template_views: bool = False) -> tuple[Fit, np.ndarray]:
@@ -93,17 +104,17 @@ def fit_prepared(p: PreparedImage, settings, template_views: bool = False) -> tu
     decoded image). ``template_views`` False leaves the template views out even when the settings
     ask for them (a probe gets them later, only when the enrolled fits have them: ``add_views``).
     A reduced image is fitted in its own frame and the fit told in the file's pixels."""
-    opts, s = p.opts, p.scale
+    s = p.scale
     W, H = p.upload.info.width, p.upload.info.height
     recipe = fit_recipe(settings) if template_views else fit_recipe(settings).without_views()
     fit = recipe.fit(
         p.image,
-        opts.spectrum,
-        bbox=box_into(_blank(opts.bbox), s),
-        intrinsics=intrinsics_into(_blank(opts.intrinsics), s, W, H),
-        model=_blank(opts.model),
-        pose=_blank(opts.pose),
-        view=_blank(opts.view),
+        p.opts.spectrum,
+        bbox=box_into(p.bbox, s),
+        intrinsics=intrinsics_into(p.intrinsics, s, W, H),
+        model=p.template,
+        pose=p.pose,
+        view=_blank(p.opts.view),
     )
     return fit_out_of(fit, s, W, H), p.image
 

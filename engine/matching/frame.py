@@ -14,14 +14,13 @@ the photo, and the reduced default fx = 1.2 x 1600 = 1920 is 8760 = 1.2 x 7300.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 from engine.core.camera import Intrinsics
 from engine.core.errors import InputError
 
 from .fit import Fit
-from .work_view import MAX_BBOX_COORD
+from .work_view import bbox_numbers
 
 
 def reduced_size(width: int, height: int, max_side: int, min_side: int = 32) -> tuple[float, int, int]:
@@ -35,17 +34,11 @@ def reduced_size(width: int, height: int, max_side: int, min_side: int = 32) -> 
 
 
 def box_into(bbox, s: float):
-    """The caller's box (``"x,y,w,h"`` text or 4 numbers) in the reduced frame; None stays None,
-    text that is no box is passed on for ``parse_bbox`` to refuse with its sentence."""
+    """The caller's box (``"x,y,w,h"`` text or 4 numbers, ``bbox_numbers``) in the reduced frame;
+    None stays None."""
     if bbox is None or s == 1.0:
         return bbox
-    try:
-        vals = [float(v) for v in (bbox.split(",") if isinstance(bbox, str) else bbox)]
-    except (TypeError, ValueError):
-        return bbox
-    if len(vals) != 4 or not all(math.isfinite(v) and abs(v) <= MAX_BBOX_COORD for v in vals):
-        return bbox
-    return [v * s for v in vals]
+    return [v * s for v in bbox_numbers(bbox)]
 
 
 def intrinsics_into(intrinsics, s: float, width: int, height: int):

@@ -26,10 +26,9 @@ NEAR_M = 0.1
 MAX_BBOX_COORD = 1e5  # images are at most 8192 px a side; anything far beyond is a mistake, not a box
 
 
-def parse_bbox(bbox, width: int, height: int) -> tuple[int, int, int, int] | None:
-    """``"x,y,w,h"`` text or 4 numbers -> ints clipped to the image; InputError if empty."""
-    if bbox is None:
-        return None
+def bbox_numbers(bbox) -> list[float]:
+    """``"x,y,w,h"`` text or 4 numbers -> 4 finite floats within +-MAX_BBOX_COORD px; InputError
+    with a sentence otherwise (``"1e308,0,1e308,10"``: "bbox numbers must lie within +-100000 pixels")."""
     if isinstance(bbox, str):
         try:
             vals = [float(v) for v in bbox.split(",")]
@@ -44,6 +43,15 @@ def parse_bbox(bbox, width: int, height: int) -> tuple[int, int, int, int] | Non
         raise InputError("bbox must be four finite numbers x, y, w, h")
     if max(abs(v) for v in vals) > MAX_BBOX_COORD:
         raise InputError(f"bbox numbers must lie within +-{MAX_BBOX_COORD:g} pixels")
+    return vals
+
+
+def parse_bbox(bbox, width: int, height: int) -> tuple[int, int, int, int] | None:
+    """``"x,y,w,h"`` text or 4 numbers (``bbox_numbers``) -> ints clipped to the image;
+    InputError if empty."""
+    if bbox is None:
+        return None
+    vals = bbox_numbers(bbox)
     x, y, w, h = vals
     if w <= 0 or h <= 0:
         raise InputError("bbox width and height must be positive")

@@ -132,13 +132,18 @@ def signature_array(s: SignatureIn, ndir: int, where: str, min_length: int | Non
     if any(len(r) != n for r in rows) or (min_length is not None and n < min_length):
         at_least = "" if min_length is None else f" of at least {min_length}"
         raise InputError(f"{where}: the signatures must all have one length{at_least}")
-    arr = np.array(rows, np.float64)
-    if not np.isfinite(arr).all() or np.abs(arr).max(initial=0.0) > MAX_SIGNATURE_VALUE:
+    return checked_values(np.array(rows, np.float64), where)
+
+
+def checked_values(sig: np.ndarray, where: str) -> np.ndarray:
+    """``sig`` as float32 if every value is finite and within +-MAX_SIGNATURE_VALUE (checked in
+    float64, so 1e308 is refused, not cast to inf); InputError naming ``where`` otherwise."""
+    if not np.isfinite(sig).all() or np.abs(sig).max(initial=0.0) > MAX_SIGNATURE_VALUE:
         raise InputError(
             f"{where}: signature values must be finite numbers within +-{MAX_SIGNATURE_VALUE:g} "
             f"(grey means lie in [0, 1])"
         )
-    return arr.astype(np.float32)
+    return sig.astype(np.float32)
 
 
 def _signature(v: _VehicleIn, length: int | None, ndir: int, role: str, crops: list | None = None) -> np.ndarray:

@@ -25,7 +25,7 @@ from pydantic import BaseModel, Field, model_validator
 
 from app.api.deps import ApiKeyDep, ServicesDep
 from app.api.numbers import MAX_CURSOR, Cursor, Pixels, Position, Seconds, Speed
-from app.api.routes.handover import MAX_SIGNATURE_VALUE, OneSource, SignatureIn, decode_b64_crop, signature_array
+from app.api.routes.handover import OneSource, SignatureIn, checked_values, decode_b64_crop, signature_array
 from app.services.tunnels import Detection, TunnelService
 from engine.core.errors import InputError
 from engine.handover.batch import crop_extras
@@ -189,9 +189,7 @@ def _signature(e: EventIn, n_dir: int) -> tuple[np.ndarray, dict, bytes | None]:
         sig = signature_array(s, n_dir, where)
     if not 16 <= sig.shape[1] <= 4096:
         raise InputError(f"{where}: signature length must lie between 16 and 4096")
-    if not np.isfinite(sig).all() or np.abs(sig).max(initial=0.0) > MAX_SIGNATURE_VALUE:
-        raise InputError(f"{where}: signature values must be finite numbers within +-{MAX_SIGNATURE_VALUE:g}")
-    sig = sig.astype(np.float32)  # as stored: a rebuilt matcher sees the same numbers
+    sig = checked_values(sig, where)  # float32, as stored: a rebuilt matcher sees the same numbers
     size = None
     if e.size_px is not None:
         if min(e.size_px) < 1:

@@ -236,10 +236,11 @@ def test_match_checks_the_target_before_fitting_the_reference(client, shot, monk
 
 
 def test_error_sentences_never_echo_unbounded_input(client):
-    name = "x" * 3000 + ".png"
+    name = "a" * 1500 + "-middle-" + "z" * 1500 + ".png"
     r = client.post("/v1/fit", files=[("image", (name, b"GIF89a not ours", "image/gif"))])
     detail = _sentence(r, 400)
-    assert len(detail) < 200 and "xxx" in detail
+    # the name is cut to its head and tail around "...": still recognisable, never 3,000 characters
+    assert len(detail) < 200 and "aaaaaaaaaa..." in detail and "zzzz.png" in detail and "-middle-" not in detail
 
 
 def test_hosts_outside_the_allowed_list_are_refused(settings_factory, shot):

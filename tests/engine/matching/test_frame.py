@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from engine.core.camera import Intrinsics
+from engine.core.errors import InputError
 from engine.matching.frame import box_into, fit_out_of, intrinsics_into, reduced_size, rescaled
 
 # --- smoke ----------------------------------------------------------------------------------
@@ -26,7 +27,9 @@ def test_reduced_size_worked_numbers():
 def test_boxes_and_intrinsics_round_trip():
     s = 1600 / 7300
     assert box_into("3075,2007,3080,1483", s) == pytest.approx([674.0, 439.9, 675.1, 325.0], abs=0.1)
-    assert box_into(None, s) is None and box_into("nonsense", s) == "nonsense"
+    assert box_into(None, s) is None
+    with pytest.raises(InputError, match="bbox must be four numbers"):
+        box_into("nonsense", s)
     K = intrinsics_into("8760,8760,3649.5,2737", s, 7300, 5475)
     assert (K.fx, K.cx) == pytest.approx((1920.0, 799.5))
     back = K.scaled(1 / s)
