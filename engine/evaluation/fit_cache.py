@@ -18,8 +18,9 @@ def engine_version_tag(templates_dir: str | None = None) -> str:
     folder (``templates_dir``; default the one in force, ``engine.templates.registry.templates_dir``,
     which the pose search also tries): any change to the
     vision code or the templates invalidates cached fits and distances; changes to the
-    evaluation code and to engine.decision (which turns an NMD into an answer, and never
-    changes a fit or a distance) do not. The sources are hashed once per process (the code that runs is
+    evaluation code, to engine.decision and engine.evidence (which turn fits and an NMD into an
+    answer) and to engine.photometry.paint (the swatch of the fit JSON), none of which changes a
+    fit or a distance, do not. The sources are hashed once per process (the code that runs is
     the code imported at start)."""
     import os
 
@@ -42,7 +43,12 @@ def _version_tag(templates_signature: str) -> str:
     h = hashlib.sha256(__version__.encode())
     for p in sorted(pkg.rglob("*.py")):
         rel = p.relative_to(pkg).as_posix()
-        if rel.startswith(("evaluation/", "decision/", "handover/")) or rel == "gallery_sim.py":
+        # evidence/ and photometry/paint.py read stored fits (cues, the paint swatch of
+        # Fit.to_json) and never change a fit or an NMD.
+        if rel.startswith(("evaluation/", "decision/", "handover/", "evidence/")) or rel in (
+            "retrieval/gallery_sim.py",
+            "photometry/paint.py",
+        ):
             continue
         h.update(rel.encode())
         h.update(p.read_bytes())

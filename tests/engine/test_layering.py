@@ -24,9 +24,10 @@ LAYERS = {
     "sim": 3,
     "decision": 4,
     "retrieval": 4,
-    "evaluation": 5,
+    "evidence": 5,
+    "evaluation": 6,
 }
-APP_LAYER = 6
+APP_LAYER = 7
 MAX_LINES = 400
 
 
