@@ -27,44 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import parser, record, run, shared_data, table
+from engine.evidence.colour import delta_e2000
 from engine.photometry.paint import srgb_to_lab
 
 SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries"}
 LIGHT_NAMES = ("white", "silver")
 DARK_NAMES = ("black",)
-
-
-def delta_e2000(lab1, lab2) -> np.ndarray:
-    """CIEDE2000 colour difference (Sharma et al. 2005), kL = kC = kH = 1."""
-    L1, a1, b1 = np.moveaxis(np.asarray(lab1, np.float64), -1, 0)
-    L2, a2, b2 = np.moveaxis(np.asarray(lab2, np.float64), -1, 0)
-    Cbar = (np.hypot(a1, b1) + np.hypot(a2, b2)) / 2
-    G = 0.5 * (1 - np.sqrt(Cbar**7 / (Cbar**7 + 25.0**7)))
-    a1p, a2p = (1 + G) * a1, (1 + G) * a2
-    C1p, C2p = np.hypot(a1p, b1), np.hypot(a2p, b2)
-    h1p = np.degrees(np.arctan2(b1, a1p)) % 360
-    h2p = np.degrees(np.arctan2(b2, a2p)) % 360
-    dLp, dCp = L2 - L1, C2p - C1p
-    dh = h2p - h1p
-    dh = np.where(C1p * C2p == 0, 0, np.where(dh > 180, dh - 360, np.where(dh < -180, dh + 360, dh)))
-    dHp = 2 * np.sqrt(C1p * C2p) * np.sin(np.radians(dh / 2))
-    Lbp, Cbp = (L1 + L2) / 2, (C1p + C2p) / 2
-    hsum = h1p + h2p
-    wrapped = np.where(hsum < 360, (hsum + 360) / 2, (hsum - 360) / 2)
-    hbp = np.where(C1p * C2p == 0, hsum, np.where(np.abs(h1p - h2p) <= 180, hsum / 2, wrapped))
-    T = (
-        1
-        - 0.17 * np.cos(np.radians(hbp - 30))
-        + 0.24 * np.cos(np.radians(2 * hbp))
-        + 0.32 * np.cos(np.radians(3 * hbp + 6))
-        - 0.20 * np.cos(np.radians(4 * hbp - 63))
-    )
-    dtheta = 30 * np.exp(-(((hbp - 275) / 25) ** 2))
-    Rc = 2 * np.sqrt(Cbp**7 / (Cbp**7 + 25.0**7))
-    Sl = 1 + 0.015 * (Lbp - 50) ** 2 / np.sqrt(20 + (Lbp - 50) ** 2)
-    Sc, Sh = 1 + 0.045 * Cbp, 1 + 0.015 * Cbp * T
-    Rt = -np.sin(np.radians(2 * dtheta)) * Rc
-    return np.sqrt((dLp / Sl) ** 2 + (dCp / Sc) ** 2 + (dHp / Sh) ** 2 + Rt * (dCp / Sc) * (dHp / Sh))
 
 
 def cases(root: Path) -> list[dict]:

@@ -1,0 +1,101 @@
+"""The colour cue: a fit's body paint in CIELAB (D65) and the CIEDE2000 distance between two.
+
+``paint_of(fit)`` is the paint the contract's ``paint`` shows (engine.photometry.paint holds
+the array-level estimate), as a ``Paint`` with a ``reliability`` in [0, 1]: how far a
+comparison may trust it (0 when nothing of the body was seen). It is computed once per fit
+(memoised in ``fit._cache["paint"]``). ``colour_distance(a, b)`` is ΔE2000 between two paints,
+NaN when either is unknown. One-channel (NIR) fits carry lightness only (a* = b* = 0).
+
+Worked number: white (sRGB 1, 1, 1) is Lab (100, 0, 0), mid grey (0.5, 0.5, 0.5) is
+(53.39, 0, 0), and their ΔE2000 is 33.4 (a lightness difference of 46.6 weighted by S_L).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.core.mesh import PART_BODY
+from engine.photometry.paint import colour_name, paint_colour, srgb_to_lab
+
+MIN_BODY_TEXELS = 20  # body faces seen for full reliability
+
+
+@dataclass(frozen=True)
+class Paint:
+    """A body paint: ``lab`` (3,) CIELAB D65 (NaN when nothing was seen), ``srgb`` (3,) 0-1,
+    ``name`` (engine.photometry.paint.colour_name; None when unknown), ``reliability`` 0-1."""
+
+    lab: np.ndarray
+    srgb: np.ndarray
+    name: str | None
+    reliability: float
+
+    @property
+    def known(self) -> bool:
+        return bool(np.isfinite(self.lab).all())
+
+
+UNKNOWN = Paint(np.full(3, np.nan), np.full(3, np.nan), None, 0.0)
+
+
+def delta_e2000(lab1, lab2) -> np.ndarray:
+    """CIEDE2000 colour difference (Sharma, Wu & Dalal 2005), kL = kC = kH = 1, over the last
+    axis (broadcast). Sharma's pair 1: (50, 2.6772, -79.7751) vs (50, 0, -82.7485) -> 2.0425."""
+    L1, a1, b1 = np.moveaxis(np.asarray(lab1, np.float64), -1, 0)
+    L2, a2, b2 = np.moveaxis(np.asarray(lab2, np.float64), -1, 0)
+    Cbar = (np.hypot(a1, b1) + np.hypot(a2, b2)) / 2
+    G = 0.5 * (1 - np.sqrt(Cbar**7 / (Cbar**7 + 25.0**7)))
+    a1p, a2p = (1 + G) * a1, (1 + G) * a2
+    C1p, C2p = np.hypot(a1p, b1), np.hypot(a2p, b2)
+    h1p = np.degrees(np.arctan2(b1, a1p)) % 360
+    h2p = np.degrees(np.arctan2(b2, a2p)) % 360
+    dLp, dCp = L2 - L1, C2p - C1p
+    dh = h2p - h1p
+    dh = np.where(C1p * C2p == 0, 0, np.where(dh > 180, dh - 360, np.where(dh < -180, dh + 360, dh)))
+    dHp = 2 * np.sqrt(C1p * C2p) * np.sin(np.radians(dh / 2))
+    Lbp, Cbp = (L1 + L2) / 2, (C1p + C2p) / 2
+    hsum = h1p + h2p
+    wrapped = np.where(hsum < 360, (hsum + 360) / 2, (hsum - 360) / 2)
+    hbp = np.where(C1p * C2p == 0, hsum, np.where(np.abs(h1p - h2p) <= 180, hsum / 2, wrapped))
+    T = (
+        1
+        - 0.17 * np.cos(np.radians(hbp - 30))
+        + 0.24 * np.cos(np.radians(2 * hbp))
+        + 0.32 * np.cos(np.radians(3 * hbp + 6))
+        - 0.20 * np.cos(np.radians(4 * hbp - 63))
+    )
+    dtheta = 30 * np.exp(-(((hbp - 275) / 25) ** 2))
+    Rc = 2 * np.sqrt(Cbp**7 / (Cbp**7 + 25.0**7))
+    Sl = 1 + 0.015 * (Lbp - 50) ** 2 / np.sqrt(20 + (Lbp - 50) ** 2)
+    Sc, Sh = 1 + 0.045 * Cbp, 1 + 0.015 * Cbp * T
+    Rt = -np.sin(np.radians(2 * dtheta)) * Rc
+    return np.sqrt((dLp / Sl) ** 2 + (dCp / Sc) ** 2 + (dHp / Sh) ** 2 + Rt * (dCp / Sc) * (dHp / Sh))
+
+
+def paint_of(fit) -> Paint:
+    """The fit's body paint (module docstring), computed once and kept in ``fit._cache``."""
+    got = fit._cache.get("paint")
+    if got is not None:
+        return got
+    parts = fit.template.render.face_parts
+    rgb = np.asarray(paint_colour(fit.raw_texels, fit.raw_count, parts, fit.sh), np.float64)
+    if not np.isfinite(rgb).all():
+        paint = UNKNOWN
+    else:
+        srgb = np.repeat(rgb, 3) if rgb.size == 1 else rgb
+        lab = srgb_to_lab(srgb)
+        seen = int(((np.asarray(fit.raw_count) > 0) & (np.asarray(parts) == PART_BODY)).sum())
+        rel = min(1.0, seen / MIN_BODY_TEXELS) * (0.5 if rgb.size == 1 else 1.0)
+        paint = Paint(lab, srgb, colour_name(lab), float(rel))
+    fit._cache["paint"] = paint
+    return paint
+
+
+def colour_distance(paint_a: Paint, paint_b: Paint) -> float:
+    """ΔE2000 between two paints; NaN when either is unknown. Worked: white vs mid grey 33.4."""
+    if not (paint_a.known and paint_b.known):
+        return math.nan
+    return float(delta_e2000(paint_a.lab, paint_b.lab))
