@@ -30,7 +30,7 @@ from bench.common import parser, record, run, shared_data, table
 from engine.evidence.colour import delta_e2000
 from engine.photometry.paint import srgb_to_lab
 
-SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries"}
+SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries", "traffic": "apollo-dev/traffic"}
 LIGHT_NAMES = ("white", "silver")
 DARK_NAMES = ("black",)
 

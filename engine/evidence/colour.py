@@ -1,8 +1,11 @@
 """The colour cue: a fit's body paint in CIELAB (D65) and the CIEDE2000 distance between two.
 
 ``paint_of(fit)`` is the paint the contract's ``paint`` shows (engine.photometry.paint holds
-the array-level estimate), as a ``Paint`` with a ``reliability`` in [0, 1]: how far a
-comparison may trust it (0 when nothing of the body was seen). It is computed once per fit
+the array-level estimate: the body's faces in linear RGB, the windows' clear-coat reflection
+taken off, the sunlit side's lightness), as a ``Paint`` with a ``reliability`` in [0, 1]: how
+far a comparison may trust it. It is the share of ``MIN_BODY_TEXELS`` body faces seen (0 when
+nothing of the body was seen), times ``NO_WINDOW_TRUST`` when no window was seen to measure the
+reflection, times ``NIR_TRUST`` for a one-channel fit (lightness only). It is computed once per fit
 (memoised in ``fit._cache["paint"]``). ``colour_distance(a, b)`` is ΔE2000 between two paints,
 NaN when either is unknown. One-channel (NIR) fits carry lightness only (a* = b* = 0).
 
@@ -17,10 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.core.mesh import PART_BODY
-from engine.photometry.paint import colour_name, paint_colour, srgb_to_lab
+from engine.photometry.paint import colour_name, paint_estimate, srgb_to_lab
 
 MIN_BODY_TEXELS = 20  # body faces seen for full reliability
+NO_WINDOW_TRUST = 0.6  # no window seen: the clear-coat reflection stays in (dark paints read lighter)
+NIR_TRUST = 0.5  # one channel: lightness only
 
 
 @dataclass(frozen=True)
@@ -80,15 +84,17 @@ def paint_of(fit) -> Paint:
     got = fit._cache.get("paint")
     if got is not None:
         return got
-    parts = fit.template.render.face_parts
-    rgb = np.asarray(paint_colour(fit.raw_texels, fit.raw_count, parts, fit.sh), np.float64)
+    rgb, n_body, has_window = paint_estimate(fit.raw_texels, fit.raw_count, fit.template.render.face_parts)
+    rgb = np.asarray(rgb, np.float64)
     if not np.isfinite(rgb).all():
         paint = UNKNOWN
     else:
         srgb = np.repeat(rgb, 3) if rgb.size == 1 else rgb
         lab = srgb_to_lab(srgb)
-        seen = int(((np.asarray(fit.raw_count) > 0) & (np.asarray(parts) == PART_BODY)).sum())
-        rel = min(1.0, seen / MIN_BODY_TEXELS) * (0.5 if rgb.size == 1 else 1.0)
+        if rgb.size == 1:
+            lab[1:] = 0.0
+        rel = min(1.0, n_body / MIN_BODY_TEXELS)
+        rel *= (1.0 if has_window else NO_WINDOW_TRUST) * (NIR_TRUST if rgb.size == 1 else 1.0)
         paint = Paint(lab, srgb, colour_name(lab), float(rel))
     fit._cache["paint"] = paint
     return paint

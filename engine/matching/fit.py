@@ -148,7 +148,7 @@ class Fit(TemplateById):
             "chamfer_px": None if self.chamfer_px is None else float(self.chamfer_px),
             "albedo": [float(a) for a in self.albedo],
             # The swatch a person sees, CIELAB + name: the body as photographed (engine.photometry.paint).
-            "paint": paint_json(self.raw_texels, self.raw_count, self.template.render.face_parts, self.sh),
+            "paint": paint_json(self.raw_texels, self.raw_count, self.template.render.face_parts),
             "sh": [[float(v) for v in row] for row in np.asarray(self.sh).reshape(-1, 9)],
             "spectrum": self.spectrum,
             "bbox": [int(v) for v in self.bbox],

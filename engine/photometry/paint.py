@@ -4,13 +4,31 @@
 ``albedo`` is the reflectance the lighting fit divides out, on a scale the light can trade
 against (twice the albedo under half the light renders the same image), so drawn as a colour
 it can be far too dark or light (a white car's albedo 0.35 drew a dark grey swatch). ``paint``
-is the body as photographed instead: the body texels' colours (``raw_texels`` of the faces
-labelled body, no windows, wheels or lights), with the sunlit side taken (the samples between
-the 50th and the 90th percentile of brightness: neither the shadowed side nor the specular
-glints), white-balanced by the fitted light's colour (the SH DC term per channel, scaled to
-keep the brightness, at most 25 % a channel) so a yellowish sun does not tint a white car;
-that sRGB colour in CIELAB. One channel (NIR) counts as grey. Measured against the true body
-colours of apollo-dev and cycles-dev: ``bench/bench_paint_colour.py``.
+is read from the body as photographed instead (``raw_texels``: per-face median image colours,
+sRGB, of the faces labelled body; windows, wheels and lights apart), in linear RGB:
+
+1. Clear-coat reflection out (the dichromatic model: a pixel is diffuse body colour plus a
+   mirror reflection of the surroundings). The windows are dark glass under the same kind of
+   gloss, so what they show is, to first order, that reflection alone: ``SPECULAR_SHARE`` of
+   the windows' median linear colour is taken off every body face. A black car, whose body
+   shows little but the sky it reflects (L* ~30 as photographed), drops to its dark paint; a
+   white car loses a few per cent; a red car loses the bluish sky sheen that greyed it.
+2. Lightness: the ``LIGHT_QUANTILE`` (85th) weighted percentile of the corrected faces'
+   luminance, i.e. the sunlit side, neither the shadowed side nor the brightest glints.
+3. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (35th-65th percentile of
+   luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
+   scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
+   takes up part of the paint's own (balancing by it lowered apollo-dev's share within
+   ΔE2000 15 from 64 to 60 % and traffic's from 63 to 54 %).
+
+The scale this leaves is the camera's exposure: on the development sets the in-image references
+measured (the road around the car, the tyres, the windows' level) spread more across images than
+the exposure does (``bench/bench_paint_colour.py``), so they are not used for the scale.
+``SPECULAR_SHARE`` and the two quantiles were chosen on apollo-dev/galleries and judged on
+cycles-dev/galleries and apollo-dev/traffic. One channel (NIR) gives a grey (lightness only).
+
+Worked number: body faces at sRGB 0.8 (lit) and 0.2 (shadow) with black windows: no
+reflection to remove, the lit side's 0.8 is the swatch (L* 82.0, "white").
 """
 
 from __future__ import annotations
@@ -19,19 +37,26 @@ import math
 
 import numpy as np
 
-from engine.core.mesh import PART_BODY
+from engine.core.mesh import PART_BODY, PART_WINDOW
 
-LIT_QUANTILES = (50.0, 90.0)  # brightness band of the body texels that stand for the paint
-MAX_WHITE_BALANCE = 1.25  # a channel's light is never taken as more than 25 % off the mean
+SPECULAR_SHARE = 0.3  # share of the windows' linear colour taken as the body's clear-coat reflection
+LIGHT_QUANTILE = 85.0  # luminance percentile of the corrected body faces that gives the lightness
+CHROMA_BAND = (35.0, 65.0)  # luminance band of the body faces whose mean gives the chromaticity
+MIN_FACES = 3  # body (window) faces needed for the body (reflection) estimate
+_LUMA = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB -> relative luminance Y
 _M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]])
 _WHITE = np.array([0.95047, 1.0, 1.08883])
 
 
+def srgb_decode(c) -> np.ndarray:
+    """sRGB-encoded 0-1 -> linear (IEC 61966-2-1): 0.5 -> 0.214."""
+    c = np.clip(np.asarray(c, np.float64), 0, 1)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
 def srgb_to_lab(rgb) -> np.ndarray:
     """sRGB (0-1, ..., 3) -> CIELAB (D65)."""
-    c = np.clip(np.asarray(rgb, np.float64), 0, 1)
-    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    xyz = lin @ _M.T / _WHITE
+    xyz = srgb_decode(rgb) @ _M.T / _WHITE
     f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
     return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
 
@@ -55,34 +80,66 @@ def colour_name(lab) -> str:
     return "purple"
 
 
-def paint_colour(raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray, sh: np.ndarray) -> list[float]:
-    """The swatch colour in sRGB 0-1 (see module docstring) from a fit's per-face raw colours."""
+def srgb_encode(lin) -> np.ndarray:
+    """Linear 0-1 -> sRGB-encoded: 0.214 -> 0.5."""
+    c = np.clip(np.asarray(lin, np.float64), 0, 1)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def weighted_percentile(x: np.ndarray, w: np.ndarray, q: float) -> float:
+    """The ``q``-th percentile (0-100) of ``x`` with weights ``w`` (midpoint interpolation):
+    x = (1, 2, 3), w = (1, 1, 2), q = 50 -> 2.33."""
+    order = np.argsort(x)
+    xs, ws = np.asarray(x, np.float64)[order], np.asarray(w, np.float64)[order]
+    cum = np.cumsum(ws) - 0.5 * ws
+    return float(np.interp(q / 100 * ws.sum(), cum, xs))
+
+
+def paint_estimate(
+    raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray
+) -> tuple[list[float], int, bool]:
+    """(the swatch colour in sRGB 0-1, NaN when nothing was seen; the body faces it rests on;
+    whether the windows gave the reflection estimate): the module docstring's steps."""
     vals = np.asarray(raw_texels, np.float64)
     cnt = np.asarray(raw_count, np.float64)
     C = vals.shape[1]
+    parts = np.asarray(face_parts)
     ok = (cnt > 0) & np.isfinite(vals).all(axis=1)
-    body = ok & (np.asarray(face_parts) == PART_BODY)
-    sel = body if body.sum() >= 3 else ok
+    body = ok & (parts == PART_BODY)
+    n_body = int(body.sum())
+    sel = body if n_body >= MIN_FACES else ok
     if not sel.any():
-        return [float("nan")] * C
-    v, w = vals[sel], cnt[sel]
-    lum = v.mean(axis=1)
-    lo, hi = np.percentile(lum, LIT_QUANTILES)
+        return [float("nan")] * C, 0, False
+    v, w = srgb_decode(vals[sel]), cnt[sel]
+    win = ok & (parts == PART_WINDOW)
+    has_win = bool(win.sum() >= MIN_FACES) and n_body >= MIN_FACES
+    if has_win:
+        wv, ww = srgb_decode(vals[win]), cnt[win]
+        spec = np.array([weighted_percentile(wv[:, c], ww, 50.0) for c in range(C)])
+        v = np.clip(v - SPECULAR_SHARE * spec, 0.0, None)
+    lum = v @ _LUMA if C == 3 else v[:, 0]
+    light = weighted_percentile(lum, w, LIGHT_QUANTILE)
+    lo, hi = (weighted_percentile(lum, w, q) for q in CHROMA_BAND)
     band = (lum >= lo) & (lum <= hi)
-    if band.sum() >= 3:
-        v, w = v[band], w[band]
-    colour = (v * w[:, None]).sum(axis=0) / w.sum()
-    if C == 3:
-        dc = np.asarray(sh, np.float64).reshape(C, -1)[:, 0]
-        if np.all(dc > 0):
-            gain = np.clip(dc / dc.mean(), 1 / MAX_WHITE_BALANCE, MAX_WHITE_BALANCE)
-            colour = colour / gain
-    return [float(c) for c in np.clip(colour, 0.0, 1.0)]
+    if band.sum() < MIN_FACES:
+        band = np.ones(len(lum), bool)
+    mid = (v[band] * w[band, None]).sum(axis=0) / w[band].sum()
+    mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
+    colour = mid * (light / mid_lum) if mid_lum > 1e-9 else np.full(C, light)
+    if colour.max() > 1:  # brighter than white: keep the hue, at white's level
+        colour = colour / colour.max()
+    colour = srgb_encode(colour)
+    return [float(c) for c in np.clip(colour, 0.0, 1.0)], n_body, has_win
 
 
-def paint_json(raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray, sh: np.ndarray) -> dict:
+def paint_colour(raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray) -> list[float]:
+    """The swatch colour in sRGB 0-1 (see module docstring) from a fit's per-face raw colours."""
+    return paint_estimate(raw_texels, raw_count, face_parts)[0]
+
+
+def paint_json(raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray) -> dict:
     """The contract's ``paint``: ``{"lab": [L*, a*, b*], "name"}`` (nulls when nothing was seen)."""
-    rgb = paint_colour(raw_texels, raw_count, face_parts, sh)
+    rgb = paint_colour(raw_texels, raw_count, face_parts)
     if not all(math.isfinite(c) for c in rgb):
         return {"lab": [None, None, None], "name": None}
     lab = srgb_to_lab(rgb * 3 if len(rgb) == 1 else rgb)

@@ -1,5 +1,6 @@
 """The colour cue's API (engine.evidence.colour): CIEDE2000 against Sharma et al.'s published
-pairs, paints of synthetic fits, unknown paints compared as NaN."""
+pairs, paints of synthetic fits, unknown paints compared as NaN, and a round trip of the
+estimate through a clear-coated body with known albedo under two light strengths."""
 
 from __future__ import annotations
 
@@ -9,8 +10,10 @@ import math
 import numpy as np
 import pytest
 
+from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.evidence.colour import UNKNOWN, Paint, colour_distance, delta_e2000, paint_of
 from engine.matching.fit import fit_image
+from engine.photometry.paint import SPECULAR_SHARE, paint_colour, srgb_encode, srgb_to_lab
 from tests.app.conftest import render_shot
 
 # Sharma, Wu & Dalal (2005), table 1: pairs 1, 7, 13, 17, 25 with their ΔE00.
@@ -53,3 +56,38 @@ def test_feature_paint_of_white_and_black_fits():
         paints[name] = p
     assert paints["white"].lab[0] > 60 > 30 > paints["black"].lab[0]
     assert colour_distance(paints["white"], paints["black"]) > 30
+
+
+def _faces(albedo, light, sky, n=60, seed=0):
+    """Per-face sRGB colours of a clear-coated body (diffuse albedo x light over a spread of
+    shading, plus SPECULAR_SHARE of the sky the windows reflect) and of its windows."""
+    rng = np.random.default_rng(seed)
+    shade = rng.uniform(0.2, 1.0, n)[:, None]  # cosines: lit side to shadowed side
+    body = np.asarray(albedo) * light * shade + SPECULAR_SHARE * np.asarray(sky)
+    win = np.tile(sky, (12, 1)) * rng.uniform(0.9, 1.1, (12, 1))
+    vals = srgb_encode(np.vstack([body, win]))
+    parts = np.array([PART_BODY] * n + [PART_WINDOW] * 12)
+    return vals, np.full(n + 12, 5), parts
+
+
+@pytest.mark.parametrize("albedo", [(0.8, 0.8, 0.78), (0.45, 0.04, 0.04), (0.003, 0.003, 0.004)])
+def test_feature_round_trip_two_light_strengths(albedo):
+    # Known albedo, known reflecting surface (the windows show the sky the clear coat mirrors).
+    # Under the light strength it was photographed at, the paint is the albedo lit at the 85th
+    # percentile of its shading (ΔE2000 <= 4); under a 1.25x brighter light (sky too) the hue
+    # stays (ΔE2000 <= 8: L* follows the exposure, the documented limit of this estimate).
+    lab = {}
+    for light in (1.0, 1.25):
+        vals, cnt, parts = _faces(albedo, light, sky=np.array([0.25, 0.3, 0.45]) * light)
+        lab[light] = srgb_to_lab(paint_colour(vals, cnt, parts))
+    shade85 = np.percentile(np.random.default_rng(0).uniform(0.2, 1.0, 60), 85)
+    want = srgb_to_lab(srgb_encode(np.asarray(albedo) * shade85))
+    assert float(delta_e2000(lab[1.0], want)) <= 4.0, (lab[1.0], want)
+    assert float(delta_e2000(lab[1.0], lab[1.25])) <= 8.0, lab
+
+
+def test_feature_black_under_sky_reads_dark_and_white_light():
+    sky = np.array([0.3, 0.35, 0.5])
+    black = srgb_to_lab(paint_colour(*_faces((0.003, 0.003, 0.004), 1.0, sky)))
+    white = srgb_to_lab(paint_colour(*_faces((0.8, 0.8, 0.78), 1.0, sky)))
+    assert black[0] < 15 < 80 < white[0], (black, white)

@@ -1,7 +1,7 @@
-"""The contract's paint (engine.photometry.paint): the body as photographed, lit side,
-white-balanced, in CIELAB with a name. Known-pose fits of synthetic renders: a white car gets a
-light swatch and a black one a dark one (the albedo, on the light's free scale, drew both in
-any shade), a red car a red one."""
+"""The contract's paint (engine.photometry.paint): the body as photographed, lit side, the
+windows' clear-coat reflection taken off, in CIELAB with a name. Known-pose fits of synthetic
+renders: a white car gets a light swatch and a black one a dark one (the albedo, on the
+light's free scale, drew both in any shade), a red car a red one."""
 
 from __future__ import annotations
 
@@ -10,9 +10,18 @@ import json
 import numpy as np
 import pytest
 
-from engine.core.mesh import PART_BODY
+from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.matching.fit import fit_image
-from engine.photometry.paint import colour_name, paint_colour, srgb_to_lab
+from engine.photometry.paint import (
+    SPECULAR_SHARE,
+    colour_name,
+    paint_colour,
+    paint_json,
+    srgb_decode,
+    srgb_encode,
+    srgb_to_lab,
+    weighted_percentile,
+)
 from tests.app.conftest import render_shot
 
 
@@ -53,14 +62,27 @@ def test_lab_and_names():
         assert colour_name(srgb_to_lab(rgb)) == name, (rgb, srgb_to_lab(rgb))
 
 
-def test_lit_band_and_white_balance():
-    # Body faces: half lit (0.8 grey), half in shadow (0.2); a glint (1.0) and a window (0.0).
-    vals = np.array([[0.8, 0.8, 0.8]] * 5 + [[0.2, 0.2, 0.2]] * 5 + [[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]])
-    parts = np.array([PART_BODY] * 11 + [PART_BODY + 1])
-    grey_light = np.tile([1.0] + [0.0] * 8, (3, 1))
-    c = paint_colour(vals, np.ones(12), parts, grey_light)
+def test_lit_side_and_reflection_removed():
+    # Body faces: half lit (0.8 grey), half in shadow (0.2); a glint (1.0); black windows.
+    vals = np.array([[0.8, 0.8, 0.8]] * 5 + [[0.2, 0.2, 0.2]] * 5 + [[1.0, 1.0, 1.0]] + [[0.0, 0.0, 0.0]] * 3)
+    parts = np.array([PART_BODY] * 11 + [PART_WINDOW] * 3)
+    c = paint_colour(vals, np.ones(14), parts)
     assert np.allclose(c, 0.8, atol=0.05), c  # the lit side, not the mean 0.53 nor the glint
-    warm = grey_light * np.array([[1.1], [1.0], [0.9]])  # a warm light: the swatch is balanced back
-    c_warm = paint_colour(vals * np.array([1.1, 1.0, 0.9]), np.ones(12), parts, warm)
-    assert np.allclose(c_warm, c, atol=0.02), (c_warm, c)
-    assert paint_colour(vals[:, :1], np.ones(12), parts, grey_light[:1])[0] == pytest.approx(0.8, abs=0.05)
+    # The same body under a bluish sky sheen that the windows show too: taken back off.
+    sky = np.array([0.3, 0.4, 0.6])  # linear sheen on the windows; the body carries SPECULAR_SHARE of it
+    lin = srgb_decode(vals)
+    lin[:11] += SPECULAR_SHARE * sky
+    lin[11:] = sky
+    c_sheen = paint_colour(srgb_encode(lin), np.ones(14), parts)
+    assert np.allclose(c_sheen, c, atol=0.03), (c_sheen, c)
+    assert paint_colour(vals[:, :1], np.ones(14), parts)[0] == pytest.approx(0.8, abs=0.05)
+
+
+def test_exception_nothing_seen_is_null():
+    vals = np.full((4, 3), np.nan)
+    assert paint_json(vals, np.zeros(4), np.zeros(4, int)) == {"lab": [None, None, None], "name": None}
+
+
+def test_weighted_percentile():
+    assert weighted_percentile(np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.0, 2.0]), 50) == pytest.approx(7 / 3)
+    assert weighted_percentile(np.array([5.0]), np.array([3.0]), 90) == 5.0
