@@ -1,20 +1,28 @@
-"""Paint colour: the swatch each fit shows (the contract's ``paint``) against the true body colour.
+"""Paint colour: the swatch each fit shows (the contract's ``paint``) against the true body colour,
+and the colour cue's separation of same- from different-vehicle pairs.
 
-    .venv/bin/python -m bench.bench_paint_colour [--sets apollo,cycles] [--workers 2] [--cache DIR] [--json OUT]
+    .venv/bin/python -m bench.bench_paint_colour [--sets apollo,cycles,traffic] [--workers 2] [--cache DIR] [--json OUT]
 
 Sets (read in place from ../shared/data, never copied): ``apollo`` = apollo-dev/galleries (10
-ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5).
-Each image is fitted as the service fits an upload with its box (FitRecipe without template
-views, the manifest's box and intrinsics; pose and template searched), and its ``paint`` (sRGB,
-``lab``: CIELAB under D65) is compared with the manifest's ``body_colour.srgb`` (in CIELAB) by
-CIEDE2000, and its ``name`` with the manifest's colour name.
+ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5),
+``traffic`` = apollo-dev/traffic (30 cars x 5, paints by traffic frequency: white, black, grey
+and silver most of them). Each image is fitted as the service fits an upload with its box
+(FitRecipe without template views, the manifest's box and intrinsics; pose and template
+searched), and its ``paint`` (``lab``: CIELAB under D65) is compared with the manifest's
+``body_colour.srgb`` (in CIELAB) by CIEDE2000 (engine.evidence.colour.delta_e2000), and its
+``name`` with the manifest's colour name.
 
-Printed: the Delta E 2000 distribution per set and over both (median, p90, max, the share
+Printed: the Delta E 2000 distribution per set and over all (median, p90, max, the share
 <= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images), a row per vehicle (true colour,
-median paint, median Delta E), and the lightness check: white and silver cars never get a dark
-swatch (L* < 50), black cars never a light one (L* > 50). Exit 1 when a must-show fails.
+median paint, median Delta E), the colour cue per set (ΔE2000 between the two images' paints of
+every pair: median for same-vehicle pairs, different-vehicle pairs and the hard ones, the
+manifest's confusers and different vehicles whose true paints lie within ΔE2000 10; the AUC of
+ΔE as a "different vehicle" score against all different pairs and against the hard ones), and
+the lightness check: white and silver cars never get a dark swatch (L* < 50), black cars never
+a light one (L* > 50). Exit 1 when a must-show fails.
 Fits are cached as ``Fit.dumps`` under ``--cache`` (default: a folder in the system's temp
-directory), so re-runs compare in seconds; first run ~4 min on 2 cores.
+directory, files named by folder and image, so a cache outlives engine changes: delete it to
+refit), so re-runs compare in seconds; first run ~15 min on 2 busy cores for all three sets.
 """
 
 from __future__ import annotations
@@ -54,6 +62,52 @@ def cases(root: Path) -> list[dict]:
     return out
 
 
+def confuser_pairs(root: Path) -> set[frozenset]:
+    """The manifest's confusers as vehicle pairs (a group of n gives its n(n-1)/2 pairs)."""
+    man = json.loads((root / "manifest.json").read_text())
+    out = set()
+    for c in man.get("confusers", []):
+        v = c["vehicles"]
+        out |= {frozenset((a, b)) for i, a in enumerate(v) for b in v[i + 1 :]}
+    return out
+
+
+def auc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """P(a ``neg`` score > a ``pos`` score), ties half (Mann-Whitney): ΔE as a "different" score,
+    ``pos`` the same-vehicle pairs. 1.0 separates perfectly, 0.5 is chance."""
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    both = np.concatenate([pos, neg])
+    order = both.argsort(kind="mergesort")
+    ranks = np.empty(len(both))
+    ranks[order] = np.arange(1, len(both) + 1)
+    for v in np.unique(both):  # average ranks of ties
+        t = both == v
+        ranks[t] = ranks[t].mean()
+    return float((ranks[len(pos) :].sum() - len(neg) * (len(neg) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def separation(rows: list[dict], confusers: set[frozenset]) -> dict:
+    """The colour cue on image pairs of one set: ΔE2000 between the two fits' paints for
+    same-vehicle pairs, different-vehicle pairs, and the hard ones (the manifest's confusers,
+    and different vehicles whose true paints lie within ΔE2000 10 of each other)."""
+    lab = np.array([r["paint"] for r in rows], np.float64)
+    true = srgb_to_lab([r["srgb"] for r in rows])
+    i, j = np.triu_indices(len(rows), 1)
+    de = delta_e2000(lab[i], lab[j])
+    same = np.array([rows[a]["vehicle"] == rows[b]["vehicle"] for a, b in zip(i, j)])
+    conf = np.array([frozenset((rows[a]["vehicle"], rows[b]["vehicle"])) in confusers for a, b in zip(i, j)])
+    close = ~same & (delta_e2000(true[i], true[j]) <= 10)
+    hard = ~same & (conf | close)
+    return {
+        "same": de[same],
+        "different": de[~same],
+        "hard": de[hard],
+        "auc": auc(de[same], de[~same]),
+        "auc_hard": auc(de[same], de[hard]),
+    }
+
+
 def fitted(cases: list[dict], cache: Path, workers: int) -> list[dict]:
     """Each case with its fit's paint: fits cached in ``cache`` (Fit.dumps) or made on every
     core by the evaluation's own pool (engine.evaluation.parallel.fit_images)."""
@@ -86,7 +140,7 @@ def fitted(cases: list[dict], cache: Path, workers: int) -> list[dict]:
 
 def main() -> int:
     ap = parser(__doc__)
-    ap.add_argument("--sets", default="apollo,cycles")
+    ap.add_argument("--sets", default="apollo,cycles,traffic")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "vmatch-bench-paint")
     args = ap.parse_args()
@@ -140,6 +194,26 @@ def main() -> int:
         ["vehicle", "colour", "true Lab", "median paint Lab", "names", "median dE", "max dE", "paint L*"],
         per,
     )
+    sep_rows, sep = [], {}
+    for s in sets:
+        sep[s] = separation([r for r in rows if r["set"] == s], confuser_pairs(shared_data() / SETS[s]))
+        d = sep[s]
+        sep_rows.append(
+            [
+                s,
+                f"{len(d['same'])}/{len(d['different'])}/{len(d['hard'])}",
+                f"{np.median(d['same']):.1f}",
+                f"{np.median(d['different']):.1f}",
+                f"{np.median(d['hard']):.1f}" if len(d["hard"]) else "-",
+                f"{d['auc']:.3f}",
+                f"{d['auc_hard']:.3f}",
+            ]
+        )
+    table(
+        "Colour cue: Delta E 2000 between two fits' paints (hard = confusers or true paints within 10)",
+        ["set", "pairs same/diff/hard", "median same", "median diff", "median hard", "AUC", "AUC hard"],
+        sep_rows,
+    )
     light = [r for r in rows if r["name"] in LIGHT_NAMES]
     dark = [r for r in rows if r["name"] in DARK_NAMES]
     light_dark = [r["file"] for r in light if r["paint_L"] < 50]
@@ -157,6 +231,15 @@ def main() -> int:
         f"({100 * share15:.0f} % <= 15)"
     )
     record(
+        separation={
+            s: {
+                "median_same": float(np.median(d["same"])),
+                "median_different": float(np.median(d["different"])),
+                "auc": d["auc"],
+                "auc_hard": d["auc_hard"],
+            }
+            for s, d in sep.items()
+        },
         share_le15=share15,
         named=named,
         median=float(np.median(de)),
