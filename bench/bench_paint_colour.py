@@ -17,7 +17,8 @@ Printed: the Delta E 2000 distribution per set and over all (median, p90, max, t
 median paint, median Delta E), the colour cue per set (ΔE2000 between the two images' paints of
 every pair: median for same-vehicle pairs, different-vehicle pairs and the hard ones, the
 manifest's confusers and different vehicles whose true paints lie within ΔE2000 10; the AUC of
-ΔE as a "different vehicle" score against all different pairs and against the hard ones), and
+ΔE as a "different vehicle" score against all different pairs and against the hard ones, and
+with the cue's lightness factor engine.evidence.colour.CUE_KL against all different pairs), and
 the lightness check: white and silver cars never get a dark swatch (L* < 50), black cars never
 a light one (L* > 50). Exit 1 when a must-show fails.
 Fits are cached as ``Fit.dumps`` under ``--cache`` (default: a folder in the system's temp
@@ -35,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import parser, record, run, shared_data, table
-from engine.evidence.colour import delta_e2000
+from engine.evidence.colour import CUE_KL, delta_e2000
 from engine.photometry.paint import srgb_to_lab
 
 SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries", "traffic": "apollo-dev/traffic"}
@@ -95,6 +96,7 @@ def separation(rows: list[dict], confusers: set[frozenset]) -> dict:
     true = srgb_to_lab([r["srgb"] for r in rows])
     i, j = np.triu_indices(len(rows), 1)
     de = delta_e2000(lab[i], lab[j])
+    de_cue = delta_e2000(lab[i], lab[j], CUE_KL)
     same = np.array([rows[a]["vehicle"] == rows[b]["vehicle"] for a, b in zip(i, j)])
     conf = np.array([frozenset((rows[a]["vehicle"], rows[b]["vehicle"])) in confusers for a, b in zip(i, j)])
     close = ~same & (delta_e2000(true[i], true[j]) <= 10)
@@ -105,6 +107,7 @@ def separation(rows: list[dict], confusers: set[frozenset]) -> dict:
         "hard": de[hard],
         "auc": auc(de[same], de[~same]),
         "auc_hard": auc(de[same], de[hard]),
+        "auc_cue": auc(de_cue[same], de_cue[~same]),
     }
 
 
@@ -207,11 +210,21 @@ def main() -> int:
                 f"{np.median(d['hard']):.1f}" if len(d["hard"]) else "-",
                 f"{d['auc']:.3f}",
                 f"{d['auc_hard']:.3f}",
+                f"{d['auc_cue']:.3f}",
             ]
         )
     table(
         "Colour cue: Delta E 2000 between two fits' paints (hard = confusers or true paints within 10)",
-        ["set", "pairs same/diff/hard", "median same", "median diff", "median hard", "AUC", "AUC hard"],
+        [
+            "set",
+            "pairs same/diff/hard",
+            "median same",
+            "median diff",
+            "median hard",
+            "AUC",
+            "AUC hard",
+            f"AUC kL={CUE_KL:g}",
+        ],
         sep_rows,
     )
     light = [r for r in rows if r["name"] in LIGHT_NAMES]
@@ -236,6 +249,7 @@ def main() -> int:
                 "median_same": float(np.median(d["same"])),
                 "median_different": float(np.median(d["different"])),
                 "auc": d["auc"],
+                "auc_cue": d["auc_cue"],
                 "auc_hard": d["auc_hard"],
             }
             for s, d in sep.items()

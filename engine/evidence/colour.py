@@ -25,17 +25,25 @@ from engine.photometry.paint import colour_name, paint_estimate, srgb_to_lab
 MIN_BODY_TEXELS = 20  # body faces seen for full reliability
 NO_WINDOW_TRUST = 0.6  # no window seen: the clear-coat reflection stays in (dark paints read lighter)
 NIR_TRUST = 0.5  # one channel: lightness only
+# The lightness factor for comparing two fits' paints: lightness is the least stable part of a
+# paint seen in two images (lit side vs shadowed side), so its differences count half, as the
+# CIE's parametric factor kL = 2 does for textured samples. Chosen on apollo-dev/galleries (AUC
+# of ΔE as a same/different score 0.909 at kL = 1, 0.922 at 1.5 and at 2, 0.913 at 3), judged on
+# cycles-dev/galleries (0.870 -> 0.898) and apollo-dev/traffic (0.799 -> 0.799).
+CUE_KL = 2.0
 
 
 @dataclass(frozen=True)
 class Paint:
-    """A body paint: ``lab`` (3,) CIELAB D65 (NaN when nothing was seen), ``srgb`` (3,) 0-1,
-    ``name`` (engine.photometry.paint.colour_name; None when unknown), ``reliability`` 0-1."""
+    """A body paint: ``lab`` (3,) CIELAB D65 (NaN when nothing was seen; a* = b* = 0 for one
+    channel), ``srgb`` (3,) 0-1, ``name`` (engine.photometry.paint.colour_name; None when
+    unknown), ``reliability`` 0-1, ``channels`` of the image (3 visible, 1 nir)."""
 
     lab: np.ndarray
     srgb: np.ndarray
     name: str | None
     reliability: float
+    channels: int = 3
 
     @property
     def known(self) -> bool:
@@ -45,9 +53,10 @@ class Paint:
 UNKNOWN = Paint(np.full(3, np.nan), np.full(3, np.nan), None, 0.0)
 
 
-def delta_e2000(lab1, lab2) -> np.ndarray:
-    """CIEDE2000 colour difference (Sharma, Wu & Dalal 2005), kL = kC = kH = 1, over the last
-    axis (broadcast). Sharma's pair 1: (50, 2.6772, -79.7751) vs (50, 0, -82.7485) -> 2.0425."""
+def delta_e2000(lab1, lab2, kL: float = 1.0) -> np.ndarray:
+    """CIEDE2000 colour difference (Sharma, Wu & Dalal 2005), kC = kH = 1 and the lightness
+    factor ``kL`` (1: the standard ΔE00; ``CUE_KL`` for the cue), over the last axis (broadcast).
+    Sharma's pair 1: (50, 2.6772, -79.7751) vs (50, 0, -82.7485) -> 2.0425."""
     L1, a1, b1 = np.moveaxis(np.asarray(lab1, np.float64), -1, 0)
     L2, a2, b2 = np.moveaxis(np.asarray(lab2, np.float64), -1, 0)
     Cbar = (np.hypot(a1, b1) + np.hypot(a2, b2)) / 2
@@ -73,7 +82,7 @@ def delta_e2000(lab1, lab2) -> np.ndarray:
     )
     dtheta = 30 * np.exp(-(((hbp - 275) / 25) ** 2))
     Rc = 2 * np.sqrt(Cbp**7 / (Cbp**7 + 25.0**7))
-    Sl = 1 + 0.015 * (Lbp - 50) ** 2 / np.sqrt(20 + (Lbp - 50) ** 2)
+    Sl = kL * (1 + 0.015 * (Lbp - 50) ** 2 / np.sqrt(20 + (Lbp - 50) ** 2))
     Sc, Sh = 1 + 0.045 * Cbp, 1 + 0.015 * Cbp * T
     Rt = -np.sin(np.radians(2 * dtheta)) * Rc
     return np.sqrt((dLp / Sl) ** 2 + (dCp / Sc) ** 2 + (dHp / Sh) ** 2 + Rt * (dCp / Sc) * (dHp / Sh))
@@ -95,13 +104,16 @@ def paint_of(fit) -> Paint:
             lab[1:] = 0.0
         rel = min(1.0, n_body / MIN_BODY_TEXELS)
         rel *= (1.0 if has_window else NO_WINDOW_TRUST) * (NIR_TRUST if rgb.size == 1 else 1.0)
-        paint = Paint(lab, srgb, colour_name(lab), float(rel))
+        paint = Paint(lab, srgb, colour_name(lab), float(rel), int(rgb.size))
     fit._cache["paint"] = paint
     return paint
 
 
-def colour_distance(paint_a: Paint, paint_b: Paint) -> float:
-    """ΔE2000 between two paints; NaN when either is unknown. Worked: white vs mid grey 33.4."""
-    if not (paint_a.known and paint_b.known):
+def colour_distance(paint_a: Paint, paint_b: Paint, kL: float = 1.0) -> float:
+    """ΔE2000 between two paints (``kL`` as in ``delta_e2000``; ``CUE_KL`` separates same from
+    different vehicles better); NaN when either is unknown or the two were seen in different
+    spectra (a NIR grey says nothing about a visible colour). Worked: white vs mid grey 33.4
+    (16.7 at kL = 2)."""
+    if not (paint_a.known and paint_b.known) or paint_a.channels != paint_b.channels:
         return math.nan
-    return float(delta_e2000(paint_a.lab, paint_b.lab))
+    return float(delta_e2000(paint_a.lab, paint_b.lab, kL))

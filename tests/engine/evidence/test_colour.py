@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from engine.core.mesh import PART_BODY, PART_WINDOW
-from engine.evidence.colour import UNKNOWN, Paint, colour_distance, delta_e2000, paint_of
+from engine.evidence.colour import CUE_KL, NIR_TRUST, UNKNOWN, Paint, colour_distance, delta_e2000, paint_of
 from engine.matching.fit import fit_image
 from engine.photometry.paint import SPECULAR_SHARE, paint_colour, srgb_encode, srgb_to_lab
 from tests.app.conftest import render_shot
@@ -37,6 +37,15 @@ def test_exception_unknown_paint_is_nan():
     grey = Paint(np.array([50.0, 0, 0]), np.full(3, 0.47), "grey", 1.0)
     assert math.isnan(colour_distance(UNKNOWN, grey))
     assert colour_distance(grey, grey) == pytest.approx(0.0)
+    nir = Paint(np.array([50.0, 0, 0]), np.full(3, 0.47), "grey", 0.5, channels=1)
+    assert math.isnan(colour_distance(grey, nir))  # a NIR grey says nothing about a visible colour
+
+
+def test_feature_lightness_factor_halves_lightness_only():
+    white, grey = np.array([100.0, 0, 0]), np.array([53.39, 0, 0])
+    assert float(delta_e2000(white, grey, kL=CUE_KL)) == pytest.approx(float(delta_e2000(white, grey)) / CUE_KL)
+    red, blue = np.array([50.0, 60, 40]), np.array([50.0, 20, -60])  # same lightness: kL changes nothing
+    assert float(delta_e2000(red, blue, kL=CUE_KL)) == pytest.approx(float(delta_e2000(red, blue)))
 
 
 def test_cardinality_vectorised_shapes():
@@ -91,3 +100,12 @@ def test_feature_black_under_sky_reads_dark_and_white_light():
     black = srgb_to_lab(paint_colour(*_faces((0.003, 0.003, 0.004), 1.0, sky)))
     white = srgb_to_lab(paint_colour(*_faces((0.8, 0.8, 0.78), 1.0, sky)))
     assert black[0] < 15 < 80 < white[0], (black, white)
+
+
+def test_cardinality_nir_paint_is_lightness_only():
+    shot = render_shot(albedo=(0.8, 0.8, 0.8), size=(320, 240), spectrum="nir")
+    fit = fit_image(shot.image, "nir", model=shot.model, pose=json.loads(shot.pose_json))
+    p = paint_of(fit)
+    assert p.channels == 1 and p.known and p.lab.shape == (3,)
+    assert p.lab[1] == 0.0 and p.lab[2] == 0.0
+    assert 0 < p.reliability <= NIR_TRUST
