@@ -13,19 +13,24 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    the windows' median linear colour is taken off every body face. A black car, whose body
    shows little but the sky it reflects (L* ~30 as photographed), drops to its dark paint; a
    white car loses a few per cent; a red car loses the bluish sky sheen that greyed it.
-2. Lightness: the ``LIGHT_QUANTILE`` (85th) weighted percentile of the corrected faces'
+2. Lightness: the ``LIGHT_QUANTILE`` (80th) weighted percentile of the corrected faces'
    luminance, i.e. the sunlit side, neither the shadowed side nor the brightest glints.
-3. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (35th-65th percentile of
+3. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
    scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
    takes up part of the paint's own (balancing by it lowered apollo-dev's share within
    ΔE2000 15 from 64 to 60 % and traffic's from 63 to 54 %).
 
-The scale this leaves is the camera's exposure: on the development sets the in-image references
-measured (the road around the car, the tyres, the windows' level) spread more across images than
-the exposure does (``bench/bench_paint_colour.py``), so they are not used for the scale.
-``SPECULAR_SHARE`` and the two quantiles were chosen on apollo-dev/galleries and judged on
-cycles-dev/galleries and apollo-dev/traffic. One channel (NIR) gives a grey (lightness only).
+The scale this leaves is the camera's exposure. On the development sets that is not what limits
+the estimate: dividing it by the true irradiance of the road (the manifests' asphalt albedo
+and the road's level in the full image, measured only) leaves the spread of log(estimate /
+true) as wide as before (white 0.64 -> 0.58 IQR, silver 0.61 -> 0.63, black 0.75 -> 0.58), and
+the in-image references tried (the road in the crop, the tyres, the windows' level) widen it;
+which side of the body the sun lights and how well the template's faces sit on the car's own
+surfaces are what spread it. So no reference enters the scale.
+``SPECULAR_SHARE``, the quantile and the band were chosen on apollo-dev/galleries (share within
+ΔE2000 15 first, then the colour cue's same/different AUC) and judged on cycles-dev/galleries and
+apollo-dev/traffic. One channel (NIR) gives a grey (lightness only).
 
 Worked number: body faces at sRGB 0.8 (lit) and 0.2 (shadow) with black windows: no
 reflection to remove, the lit side's 0.8 is the swatch (L* 82.0, "white").
@@ -40,8 +45,8 @@ import numpy as np
 from engine.core.mesh import PART_BODY, PART_WINDOW
 
 SPECULAR_SHARE = 0.3  # share of the windows' linear colour taken as the body's clear-coat reflection
-LIGHT_QUANTILE = 85.0  # luminance percentile of the corrected body faces that gives the lightness
-CHROMA_BAND = (35.0, 65.0)  # luminance band of the body faces whose mean gives the chromaticity
+LIGHT_QUANTILE = 80.0  # luminance percentile of the corrected body faces that gives the lightness
+CHROMA_BAND = (20.0, 80.0)  # luminance band of the body faces whose mean gives the chromaticity
 MIN_FACES = 3  # body (window) faces needed for the body (reflection) estimate
 _LUMA = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB -> relative luminance Y
 _M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]])
