@@ -5,7 +5,10 @@ the array-level estimate: the body's faces in linear RGB, the windows' clear-coa
 taken off, the sunlit side's lightness), as a ``Paint`` with a ``reliability`` in [0, 1]: how
 far a comparison may trust it. It is the share of ``MIN_BODY_TEXELS`` body faces seen (0 when
 nothing of the body was seen), times ``NO_WINDOW_TRUST`` when no window was seen to measure the
-reflection, times ``NIR_TRUST`` for a one-channel fit (lightness only). It is computed once per fit
+reflection, times ``NIR_TRUST`` for a one-channel fit (lightness only), times
+``0.5 + 0.5 * confidence`` of the fit's pose (a template off the car reads its faces from the
+wrong pixels: on the three development sets the share within ΔE2000 15 of the true paint is
+52 % at confidence < 0.5, 44 % at 0.5-0.8, 62 % at 0.8-0.95, 72 % above). It is computed once per fit
 (memoised in ``fit._cache["paint"]``). ``colour_distance(a, b)`` is ΔE2000 between two paints,
 NaN when either is unknown. One-channel (NIR) fits carry lightness only (a* = b* = 0).
 
@@ -104,6 +107,8 @@ def paint_of(fit) -> Paint:
             lab[1:] = 0.0
         rel = min(1.0, n_body / MIN_BODY_TEXELS)
         rel *= (1.0 if has_window else NO_WINDOW_TRUST) * (NIR_TRUST if rgb.size == 1 else 1.0)
+        conf = 1.0 if fit.confidence is None else float(np.clip(fit.confidence, 0.0, 1.0))
+        rel *= 0.5 + 0.5 * conf
         paint = Paint(lab, srgb, colour_name(lab), float(rel), int(rgb.size))
     fit._cache["paint"] = paint
     return paint

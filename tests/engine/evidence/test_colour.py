@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -109,3 +110,12 @@ def test_cardinality_nir_paint_is_lightness_only():
     assert p.channels == 1 and p.known and p.lab.shape == (3,)
     assert p.lab[1] == 0.0 and p.lab[2] == 0.0
     assert 0 < p.reliability <= NIR_TRUST
+
+
+def test_feature_reliability_follows_pose_confidence():
+    shot = render_shot(albedo=(0.7, 0.1, 0.1), size=(320, 240))
+    fit = fit_image(shot.image, "visible", model=shot.model, pose=json.loads(shot.pose_json))
+    sure = paint_of(replace(fit, confidence=1.0, _cache={}))
+    unsure = paint_of(replace(fit, confidence=0.2, _cache={}))
+    assert np.allclose(sure.lab, unsure.lab)  # the same colour, trusted less
+    assert unsure.reliability == pytest.approx(0.6 * sure.reliability)
