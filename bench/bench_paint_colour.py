@@ -6,21 +6,23 @@ and the colour cue's separation of same- from different-vehicle pairs.
 Sets (read in place from ../shared/data, never copied): ``apollo`` = apollo-dev/galleries (10
 ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5),
 ``traffic`` = apollo-dev/traffic (30 cars x 5, paints by traffic frequency: white, black, grey
-and silver most of them). Each image is fitted as the service fits an upload with its box
+and silver most of them), ``pose`` = apollo-dev/pose (40 cars x 1: the swatch check only).
+Each image is fitted as the service fits an upload with its box
 (FitRecipe without template views, the manifest's box and intrinsics; pose and template
 searched), and its ``paint`` (``lab``: CIELAB under D65) is compared with the manifest's
 ``body_colour.srgb`` (in CIELAB) by CIEDE2000 (engine.evidence.colour.delta_e2000), and its
 ``name`` with the manifest's colour name.
 
 Printed: the Delta E 2000 distribution per set and over all (median, p90, max, the share
-<= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images), a row per vehicle (true colour,
+<= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images; the white/silver swatches with
+L* < 50 and the black ones with L* > 50 per set), a row per vehicle (true colour,
 median paint, median Delta E), the colour cue per set (ΔE2000 between the two images' paints of
 every pair: median for same-vehicle pairs, different-vehicle pairs and the hard ones, the
 manifest's confusers and different vehicles whose true paints lie within ΔE2000 10; the AUC of
 ΔE as a "different vehicle" score against all different pairs and against the hard ones, and
 with the cue's lightness factor engine.evidence.colour.CUE_KL against all different pairs), and
 the lightness check: white and silver cars never get a dark swatch (L* < 50), black cars never
-a light one (L* > 50). Exit 1 when a must-show fails.
+a light one (L* > 50). Exit 1 when a must-show fails (#28's, on the apollo and cycles galleries).
 Fits are cached as ``Fit.dumps`` under ``--cache`` (default: a folder in the system's temp
 directory, files named by folder and image, so a cache outlives engine changes: delete it to
 refit), so re-runs compare in seconds; first run ~15 min on 2 busy cores for all three sets.
@@ -39,7 +41,13 @@ from bench.common import parser, record, run, shared_data, table
 from engine.evidence.colour import CUE_KL, delta_e2000
 from engine.photometry.paint import srgb_to_lab
 
-SETS = {"apollo": "apollo-dev/galleries", "cycles": "cycles-dev/galleries", "traffic": "apollo-dev/traffic"}
+SETS = {
+    "apollo": "apollo-dev/galleries",
+    "cycles": "cycles-dev/galleries",
+    "traffic": "apollo-dev/traffic",
+    "pose": "apollo-dev/pose",
+}
+MUST_SHOW_SETS = ("apollo", "cycles")
 LIGHT_NAMES = ("white", "silver")
 DARK_NAMES = ("black",)
 
@@ -159,6 +167,8 @@ def main() -> int:
 
     def dist(sel: list[dict]) -> list[str]:
         d = np.array([r["de2000"] for r in sel])
+        light = [r for r in sel if r["name"] in LIGHT_NAMES]
+        dark = [r for r in sel if r["name"] in DARK_NAMES]
         return [
             str(len(d)),
             f"{np.median(d):.1f}",
@@ -166,12 +176,14 @@ def main() -> int:
             f"{d.max():.1f}",
             f"{100 * np.mean(d <= 10):.0f} %",
             f"{100 * np.mean(d <= 15):.0f} %",
+            f"{sum(r['paint_L'] < 50 for r in light)}/{len(light)}",
+            f"{sum(r['paint_L'] > 50 for r in dark)}/{len(dark)}",
         ]
 
-    sets = sorted({r["set"] for r in rows})
+    sets = list(dict.fromkeys(r["set"] for r in rows))
     table(
-        "Delta E 2000, paint swatch vs the manifest's body colour",
-        ["set", "images", "median", "p90", "max", "<= 10", "<= 15"],
+        "Delta E 2000, paint swatch vs the manifest's body colour (white/silver L* < 50, black L* > 50)",
+        ["set", "images", "median", "p90", "max", "<= 10", "<= 15", "white/silver dark", "black light"],
         [[s, *dist([r for r in rows if r["set"] == s])] for s in sets] + [["all", *dist(rows)]],
     )
     per = []
@@ -199,8 +211,10 @@ def main() -> int:
     )
     sep_rows, sep = [], {}
     for s in sets:
-        sep[s] = separation([r for r in rows if r["set"] == s], confuser_pairs(shared_data() / SETS[s]))
-        d = sep[s]
+        d = separation([r for r in rows if r["set"] == s], confuser_pairs(shared_data() / SETS[s]))
+        if not len(d["same"]):  # one image per vehicle (apollo-dev/pose): no same-vehicle pair
+            continue
+        sep[s] = d
         sep_rows.append(
             [
                 s,
@@ -227,11 +241,13 @@ def main() -> int:
         ],
         sep_rows,
     )
-    light = [r for r in rows if r["name"] in LIGHT_NAMES]
-    dark = [r for r in rows if r["name"] in DARK_NAMES]
+    # #28's must-show is on the galleries (apollo, cycles); other sets alone when only they ran.
+    judged = [r for r in rows if r["set"] in MUST_SHOW_SETS] or rows
+    light = [r for r in judged if r["name"] in LIGHT_NAMES]
+    dark = [r for r in judged if r["name"] in DARK_NAMES]
     light_dark = [r["file"] for r in light if r["paint_L"] < 50]
     dark_light = [r["file"] for r in dark if r["paint_L"] > 50]
-    share15 = float(np.mean(de <= 15))
+    share15 = float(np.mean([r["de2000"] <= 15 for r in judged]))
     named = float(np.mean([r["paint_name"] == r["name"].replace("dark_", "") for r in rows]))
     print(f"\nnamed as the manifest names the colour (dark_grey/dark_blue as grey/blue): {100 * named:.0f} %")
     print(
@@ -240,7 +256,8 @@ def main() -> int:
     )
     ok = share15 >= 0.9 and not light_dark and not dark_light
     print(
-        f"must-show (dE2000 <= 15 for >= 90 %, no dark white/silver, no light black): {'PASS' if ok else 'FAIL'} "
+        f"must-show on {'+'.join(sorted({r['set'] for r in judged}))} "
+        f"(dE2000 <= 15 for >= 90 %, no dark white/silver, no light black): {'PASS' if ok else 'FAIL'} "
         f"({100 * share15:.0f} % <= 15)"
     )
     record(
