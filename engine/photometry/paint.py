@@ -15,7 +15,11 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    white car loses a few per cent; a red car loses the bluish sky sheen that greyed it.
 2. Lightness: the ``LIGHT_QUANTILE`` (80th) weighted percentile of the corrected faces'
    luminance, i.e. the sunlit side, neither the shadowed side nor the brightest glints.
-3. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
+3. Incidence: even the lit faces see the sun obliquely, so their diffuse level is the albedo
+   times a cosine; the luminance above ``GAIN_KNEE`` (0.1, L* 38) is lifted by
+   ``INCIDENCE_GAIN`` (1.6 = 1 / cos 51 deg): Y' = Y + 0.6 (Y - 0.1). Below the knee what the
+   faces show is mostly the clear coat's reflection, which follows no cosine, and stays.
+4. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
    scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
    takes up part of the paint's own (balancing by it lowered apollo-dev's share within
@@ -28,12 +32,14 @@ true) as wide as before (white 0.64 -> 0.58 IQR, silver 0.61 -> 0.63, black 0.75
 the in-image references tried (the road in the crop, the tyres, the windows' level) widen it;
 which side of the body the sun lights and how well the template's faces sit on the car's own
 surfaces are what spread it. So no reference enters the scale.
-``SPECULAR_SHARE``, the quantile and the band were chosen on apollo-dev/galleries (share within
-ΔE2000 15 first, then the colour cue's same/different AUC) and judged on cycles-dev/galleries and
-apollo-dev/traffic. One channel (NIR) gives a grey (lightness only).
+``SPECULAR_SHARE``, the quantile, the band, the gain and its knee were chosen on
+apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
+black ones read light, and the colour cue's same/different AUC) and judged on
+cycles-dev/galleries, apollo-dev/traffic and apollo-dev/pose. One channel (NIR) gives a grey (lightness only).
 
-Worked number: body faces at sRGB 0.8 (lit) and 0.2 (shadow) with black windows: no
-reflection to remove, the lit side's 0.8 is the swatch (L* 82.0, "white").
+Worked number: body faces at sRGB 0.5 (lit, linear 0.214) and 0.2 (shadow) with black
+windows: no reflection to remove, the lit side's 0.214 lifts to 0.214 + 0.6 * 0.114 = 0.282,
+the swatch is sRGB 0.57 (L* 60.1, "silver").
 """
 
 from __future__ import annotations
@@ -47,6 +53,8 @@ from engine.core.mesh import PART_BODY, PART_WINDOW
 SPECULAR_SHARE = 0.3  # share of the windows' linear colour taken as the body's clear-coat reflection
 LIGHT_QUANTILE = 80.0  # luminance percentile of the corrected body faces that gives the lightness
 CHROMA_BAND = (20.0, 80.0)  # luminance band of the body faces whose mean gives the chromaticity
+INCIDENCE_GAIN = 1.6  # lit faces' diffuse level -> albedo: 1 / cos of a typical sun incidence (~51 deg)
+GAIN_KNEE = 0.1  # linear luminance below which the reading is mostly reflection, not lifted
 MIN_FACES = 3  # body (window) faces needed for the body (reflection) estimate
 _LUMA = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB -> relative luminance Y
 _M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]])
@@ -130,6 +138,7 @@ def paint_estimate(
         band = np.ones(len(lum), bool)
     mid = (v[band] * w[band, None]).sum(axis=0) / w[band].sum()
     mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
+    light += (INCIDENCE_GAIN - 1.0) * max(0.0, light - GAIN_KNEE)
     colour = mid * (light / mid_lum) if mid_lum > 1e-9 else np.full(C, light)
     if colour.max() > 1:  # brighter than white: keep the hue, at white's level
         colour = colour / colour.max()

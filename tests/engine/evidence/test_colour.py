@@ -14,7 +14,15 @@ import pytest
 from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.evidence.colour import CUE_KL, NIR_TRUST, UNKNOWN, Paint, colour_distance, delta_e2000, paint_of
 from engine.matching.fit import fit_image
-from engine.photometry.paint import LIGHT_QUANTILE, SPECULAR_SHARE, paint_colour, srgb_encode, srgb_to_lab
+from engine.photometry.paint import (
+    GAIN_KNEE,
+    INCIDENCE_GAIN,
+    LIGHT_QUANTILE,
+    SPECULAR_SHARE,
+    paint_colour,
+    srgb_encode,
+    srgb_to_lab,
+)
 from tests.app.conftest import render_shot
 
 # Sharma, Wu & Dalal (2005), table 1: pairs 1, 7, 13, 17, 25 with their ΔE00.
@@ -84,14 +92,18 @@ def _faces(albedo, light, sky, n=60, seed=0):
 def test_feature_round_trip_two_light_strengths(albedo):
     # Known albedo, known reflecting surface (the windows show the sky the clear coat mirrors).
     # Under the light strength it was photographed at, the paint is the albedo lit at the
-    # LIGHT_QUANTILE percentile of its shading (ΔE2000 <= 4); under a 1.25x brighter light (sky
-    # too) the hue stays (ΔE2000 <= 8: L* follows the exposure, the documented limit).
+    # LIGHT_QUANTILE percentile of its shading, lifted by the incidence gain (ΔE2000 <= 4);
+    # under a 1.25x brighter light (sky too) the hue stays (ΔE2000 <= 8: L* follows the
+    # exposure, the documented limit).
     lab = {}
     for light in (1.0, 1.25):
         vals, cnt, parts = _faces(albedo, light, sky=np.array([0.25, 0.3, 0.45]) * light)
         lab[light] = srgb_to_lab(paint_colour(vals, cnt, parts))
     shade = np.percentile(np.random.default_rng(0).uniform(0.2, 1.0, 60), LIGHT_QUANTILE)
-    want = srgb_to_lab(srgb_encode(np.asarray(albedo) * shade))
+    lit = np.asarray(albedo) * shade
+    y = float(lit @ [0.2126, 0.7152, 0.0722])
+    lift = (y + (INCIDENCE_GAIN - 1) * max(0.0, y - GAIN_KNEE)) / y
+    want = srgb_to_lab(srgb_encode(lit * lift))
     assert float(delta_e2000(lab[1.0], want)) <= 4.0, (lab[1.0], want)
     assert float(delta_e2000(lab[1.0], lab[1.25])) <= 8.0, lab
 

@@ -13,6 +13,8 @@ import pytest
 from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.matching.fit import fit_image
 from engine.photometry.paint import (
+    GAIN_KNEE,
+    INCIDENCE_GAIN,
     SPECULAR_SHARE,
     colour_name,
     paint_colour,
@@ -67,7 +69,9 @@ def test_lit_side_and_reflection_removed():
     vals = np.array([[0.8, 0.8, 0.8]] * 5 + [[0.2, 0.2, 0.2]] * 5 + [[1.0, 1.0, 1.0]] + [[0.0, 0.0, 0.0]] * 3)
     parts = np.array([PART_BODY] * 11 + [PART_WINDOW] * 3)
     c = paint_colour(vals, np.ones(14), parts)
-    assert np.allclose(c, 0.8, atol=0.05), c  # the lit side, not the mean 0.53 nor the glint
+    lit = float(srgb_decode(0.8))  # the lit side, not the mean 0.53 nor the glint; lifted
+    want = srgb_encode(lit + (INCIDENCE_GAIN - 1) * (lit - GAIN_KNEE))
+    assert np.allclose(c, want, atol=0.03), (c, want)
     # The same body under a bluish sky sheen that the windows show too: taken back off.
     sky = np.array([0.3, 0.4, 0.6])  # linear sheen on the windows; the body carries SPECULAR_SHARE of it
     lin = srgb_decode(vals)
@@ -75,7 +79,9 @@ def test_lit_side_and_reflection_removed():
     lin[11:] = sky
     c_sheen = paint_colour(srgb_encode(lin), np.ones(14), parts)
     assert np.allclose(c_sheen, c, atol=0.03), (c_sheen, c)
-    assert paint_colour(vals[:, :1], np.ones(14), parts)[0] == pytest.approx(0.8, abs=0.05)
+    assert paint_colour(vals[:, :1], np.ones(14), parts)[0] == pytest.approx(float(want), abs=0.03)
+    # A dark body (below the knee) is not lifted: sRGB 0.3 (linear 0.073) stays.
+    assert np.allclose(paint_colour(np.clip(vals, 0, 0.3), np.ones(14), parts), 0.3, atol=0.02)
 
 
 def test_exception_nothing_seen_is_null():
