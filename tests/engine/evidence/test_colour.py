@@ -131,3 +131,28 @@ def test_feature_reliability_follows_pose_confidence():
     unsure = paint_of(replace(fit, confidence=0.2, _cache={}))
     assert np.allclose(sure.lab, unsure.lab)  # the same colour, trusted less
     assert unsure.reliability == pytest.approx(0.6 * sure.reliability)
+
+
+@pytest.mark.parametrize(("albedo", "name"), [((0.85, 0.85, 0.85), "white"), ((0.7, 0.1, 0.1), "red")])
+def test_feature_rendered_round_trip_two_light_strengths(albedo, name):
+    # A template rendered with a known albedo (windows, wheels and lights in their own fixed
+    # albedos: the known reference surfaces) under a light and the same light 1.25x brighter,
+    # fitted at the known pose: the same colour name both times and ΔE2000 <= 10 between them
+    # (the estimate's scale is the exposure: 1.25x the light moves L* by ~8, the hue stays).
+    from engine.core.camera import Intrinsics, look_at
+    from engine.core.sh import sh_from_light
+    from engine.sim.synth import render_image
+    from engine.templates.registry import get_template
+
+    t = get_template("sedan")
+    K = Intrinsics.default(320, 240)
+    pose = look_at(35.0, 12.0, 9.0, target=(0.0, 0.0, t.dimensions_m[2] / 2))
+    paints = []
+    for strength in (0.8, 1.0):
+        sh = sh_from_light(np.array([0.3, -0.6, -0.7]), [strength] * 3, [0.3 * strength] * 3)
+        img = render_image(t, pose, K, albedo, sh, background="gradient", noise_std=0.01).image
+        fit = fit_image(img, "visible", model="sedan", pose={"R": pose.R.tolist(), "t": pose.t.tolist()})
+        paints.append(paint_of(fit))
+    assert [p.name for p in paints] == [name, name], paints
+    assert colour_distance(*paints) <= 10.0, paints
+    assert paints[1].lab[0] > paints[0].lab[0]  # the brighter light reads lighter, as stated
