@@ -16,6 +16,7 @@ from fastapi.responses import FileResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
+from app.api.routes.progress import ProgressIds
 from app.core.config import VERSION, Settings, get_settings
 from app.core.errors import install_error_handlers
 from app.core.guards import TrustedHosts, UnexpectedErrors
@@ -27,7 +28,19 @@ log = logging.getLogger("vmatch.api")
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 # Our routers, then the ones another module owns (included when present in this checkout).
-_ROUTERS = ("health", "models", "fit", "match", "galleries", "images", "jobs", "recognize", "previews", "calibrations")
+_ROUTERS = (
+    "health",
+    "models",
+    "fit",
+    "match",
+    "galleries",
+    "images",
+    "jobs",
+    "recognize",
+    "previews",
+    "calibrations",
+    "progress",
+)
 _OPTIONAL_ROUTERS = ("signatures", "handover", "reports", "tunnels")
 
 
@@ -124,7 +137,9 @@ def create_app(settings: Settings | None = None, runner: JobRunner | None = None
     def favicon():
         return RedirectResponse("/static/favicon.svg", status_code=308)
 
-    # Innermost first: an unexpected error answers one logged 500 and keeps the connection.
+    # Innermost first: a request sent with X-Progress-Id runs with its tracker (app.api.routes.progress);
+    # an unexpected error answers one logged 500 and keeps the connection.
+    app.add_middleware(ProgressIds)
     app.add_middleware(UnexpectedErrors)
     app.add_middleware(TrustedHosts, allowed=settings.trusted_hosts)
     # Outermost: the body cap runs before anything reads the body.

@@ -38,8 +38,9 @@ function fitFloor(fit) {
 }
 
 // Post `form` to `url` with `button` busy, the seconds elapsed ticking in the status line beside
-// how long the last such request took (kept in localStorage); the answer's data (null on an
-// error, already shown), with the calibrated floor of the form's spectrum loaded.
+// how long the last such request took (kept in localStorage), and the server's stage with its
+// estimate in the form's .stage-box (static/progress.js); the answer's data (null on an error,
+// already shown), with the calibrated floor of the form's spectrum loaded.
 async function postForm(form, url, button, label, waiting) {
   const fd = new FormData(form);
   const key = `vmatch-took-${url}`;
@@ -49,11 +50,15 @@ async function postForm(form, url, button, label, waiting) {
     (last ? ` (the last one took ${Math.round(last)} s; a busy server takes longer).` : " (usually 5-80 s)."));
   tick();
   const timer = setInterval(tick, 1000);
+  const pid = newProgressId();
+  const box = form.querySelector(".stage-box");
+  const follow = box ? followProgress(pid, box) : null;
   let res;
   try {
-    res = await busy(button, label, () => api("POST", url, fd));
+    res = await busy(button, label, () => api("POST", url, fd, { "X-Progress-Id": pid }));
   } finally {
     clearInterval(timer);
+    if (follow) follow.stop();
   }
   if (!res) return null;
   localStorage.setItem(key, String((Date.now() - t0) / 1000));

@@ -13,8 +13,8 @@ function apiKeyHeaders() {
   return key ? { "X-API-Key": key } : {};
 }
 
-async function api(method, url, body) {
-  const opts = { method, headers: apiKeyHeaders() };
+async function api(method, url, body, headers = {}) {
+  const opts = { method, headers: { ...apiKeyHeaders(), ...headers } };
   if (body instanceof FormData) {
     opts.body = body;
   } else if (body !== undefined) {
@@ -280,8 +280,10 @@ async function enroll(ev, g, node) {
   text.textContent = `fitting 0 of ${input.files.length}…`;
   setStatus(`Enrolling ${input.files.length} image(s) into “${g.name}”…`);
   const button = $("button[type=submit]", ev.target);
+  const pid = newProgressId(); // static/progress.js: the stage line under the bar
+  const follow = followProgress(pid, $(".g-stage", node));
   const ok = await busy(button, "Enrolling…", async () => {
-    const res = await api("POST", `/v1/galleries/${g.id}/images`, fd);
+    const res = await api("POST", `/v1/galleries/${g.id}/images`, fd, { "X-Progress-Id": pid });
     refused = res.data.refused || []; // a mixed batch: the unreadable files, with their reasons
     const total = input.files.length;
     if (res.status === 202) {
@@ -303,6 +305,7 @@ async function enroll(ev, g, node) {
     showRefused(node, refused);
     return enrolOutcome(total, 1, refused);
   });
+  follow.stop();
   bar.hidden = true;
   // The error is written on the card too, where the user is looking (the card may be far below the status line).
   text.textContent = ok ? "" : $("#status").textContent;

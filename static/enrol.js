@@ -112,7 +112,8 @@ function openRefit(g, node, img, done) {
   block.innerHTML = `<p class="hint">Draw the vehicle's box on <b></b>, then refit it.</p>` +
     `<div class="boxframe" tabindex="0"><img class="upload-preview refit-preview" draggable="false"><div class="box" hidden></div></div>` +
     `<input class="refit-box" hidden> <button type="button" class="primary refit-go">Refit with this box</button> ` +
-    `<button type="button" class="box-clear">Clear box</button> <button type="button" class="refit-cancel">Cancel</button>`;
+    `<button type="button" class="box-clear">Clear box</button> <button type="button" class="refit-cancel">Cancel</button>` +
+    `<div class="stage-box" hidden><progress max="1"></progress><p class="stage-line" role="status"></p></div>`;
   $("b", block).textContent = img.filename;
   const pic = $("img", block);
   pic.alt = `${img.filename}, to draw its box on`;
@@ -122,15 +123,18 @@ function openRefit(g, node, img, done) {
   $(".refit-go", block).addEventListener("click", async () => {
     const box = $(".refit-box", block).value.trim();
     if (!box) { setStatus("Draw the vehicle's box first.", "error"); return; }
+    const pid = newProgressId(); // static/progress.js: the stage line under the bar
+    const follow = followProgress(pid, $(".stage-box", block));
     const ok = await busy($(".refit-go", block), "Refitting…", async () => {
       const blob = await (await fetch(pic.src)).blob();
       const fd = new FormData();
       fd.append("image", blob, img.filename);
       fd.append("bbox", box);
-      const res = await api("POST", `/v1/galleries/${g.id}/images`, fd);
+      const res = await api("POST", `/v1/galleries/${g.id}/images`, fd, { "X-Progress-Id": pid });
       await api("DELETE", `/v1/images/${img.id}`);
       return res.data.images[0];
     });
+    follow.stop();
     if (!ok) return;
     block.remove();
     const c = ok.fit.confidence;

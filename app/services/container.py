@@ -17,6 +17,7 @@ from app.services.fit_cache import FitCache
 from app.services.fit_gate import FitGate
 from app.services.jobs import JobRunner, ThreadJobRunner, fail_interrupted_jobs
 from app.services.previews import PreviewStore
+from app.services.progress import ProgressStore
 from engine.core.errors import VmatchError
 
 log = logging.getLogger("vmatch.services")
@@ -46,6 +47,7 @@ class Services:
     calibrations: CalibrationStore | None = None
     extras: dict = field(default_factory=dict)
     fit_gate: FitGate = field(default_factory=lambda: FitGate(2, 8))
+    progress: ProgressStore = field(default_factory=ProgressStore)  # app.services.progress
 
     @classmethod
     def start(cls, settings: Settings, runner: JobRunner | None = None) -> Services:

@@ -24,6 +24,7 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
+from app.services import progress
 from app.services.fitting import FitOptions, fit_json, fit_prepared, fit_upload, prepare_upload, thumbnail_png
 from app.services.leases import Heartbeat, claim, hold, release
 from app.services.retrieval import descriptor_row
@@ -105,6 +106,7 @@ def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> d
     prepared = prepare_upload(upload, opts, services.settings)
     with services.fit_gate.slot():
         fit, image = fit_prepared(prepared, services.settings, template_views=True)
+    progress.stage("store")  # app.services.progress: the stages a client can follow
     row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")
     try:
@@ -120,6 +122,7 @@ def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> d
 
 def start_job(services, gallery_id: str, uploads: list[Upload], opts: EnrollOptions) -> str:
     """Stage the uploads, record a queued job, hand it to the runner; returns the job id."""
+    progress.begin("enrol", len(uploads))
     try:
         with services.sessions.begin() as s:
             job = Job(
@@ -152,6 +155,7 @@ def start_job(services, gallery_id: str, uploads: list[Upload], opts: EnrollOpti
             job_id = job.id
     except IntegrityError:  # the gallery was deleted since the request read it
         raise NotFoundError(f"gallery {gallery_id!r} does not exist") from None
+    progress.hand_over(services, job_id)  # the job thread goes on with the request's tracker
     services.runner.submit(run_enrollment_job, services, job_id)
     return job_id
 
@@ -159,7 +163,8 @@ def start_job(services, gallery_id: str, uploads: list[Upload], opts: EnrollOpti
 def run_enrollment_job(services, job_id: str) -> None:
     """Work through a job's staged uploads (any worker that has ``services`` can run it)."""
     try:
-        _run(services, job_id)
+        with progress.attached(progress.job_tracker(services, job_id), job=True):
+            _run(services, job_id)
     except Exception as exc:  # a bug, or the database went away: the job must still end
         log.exception("enrollment job %s crashed", job_id)
         if services.runner.lease_s is not None and isinstance(exc, OperationalError):
@@ -235,6 +240,7 @@ def _work(services, job_id: str, gallery_id: str | None, total: int, lost: threa
             upload = check_upload(data, filename, services.settings.max_pixels)
             opts = FitOptions(**options)
             fit, image = fit_upload(upload, opts, services.settings, template_views=True)
+            progress.stage("store")
             row = _image_row(gallery_id, upload, fit, image, services.settings)
             row.job_id, row.job_position = job_id, position
         except VmatchError as exc:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from app.services import progress
 from app.services.previews import PreviewStore
 from app.services.uploads import Upload
 from engine.core.camera import Intrinsics, Pose
@@ -79,7 +80,8 @@ def prepare_upload(upload: Upload, opts: FitOptions, settings) -> PreparedImage:
     """Decode the upload (reduced when large) and parse its box, intrinsics, model and pose, so
     a request with several images refuses a bad one before fitting any. InputError naming the
     part ("target 'b.png': bbox must be ...")."""
-    image, s = upload.decode_for_fit(opts.spectrum, settings.fit_max_side)
+    with progress.stage("decode"):  # the stages of a request followed by its client (app.services.progress)
+        image, s = upload.decode_for_fit(opts.spectrum, settings.fit_max_side)
     W, H = upload.info.width, upload.info.height
     try:
         box = _blank(opts.bbox)
@@ -107,15 +109,19 @@ def fit_prepared(p: PreparedImage, settings, template_views: bool = False) -> tu
     s = p.scale
     W, H = p.upload.info.width, p.upload.info.height
     recipe = fit_recipe(settings) if template_views else fit_recipe(settings).without_views()
-    fit = recipe.fit(
-        p.image,
-        p.opts.spectrum,
-        bbox=box_into(p.bbox, s),
-        intrinsics=intrinsics_into(p.intrinsics, s, W, H),
-        model=p.template,
-        pose=p.pose,
-        view=_blank(p.opts.view),
-    )
+    with progress.stage("fit"):  # recipe.fit in its two stages: the search, then the views
+        fit = recipe.without_views().fit(
+            p.image,
+            p.opts.spectrum,
+            bbox=box_into(p.bbox, s),
+            intrinsics=intrinsics_into(p.intrinsics, s, W, H),
+            model=p.template,
+            pose=p.pose,
+            view=_blank(p.opts.view),
+        )
+    if template_views:
+        with progress.stage("views"):
+            fit = recipe.add_views(p.image, fit)
     return fit_out_of(fit, s, W, H), p.image
 
 
@@ -167,11 +173,12 @@ def preview_scale(fit: Fit, image: np.ndarray) -> tuple[Fit, np.ndarray]:
 
 def fit_previews(fit: Fit, image: np.ndarray, store: PreviewStore) -> dict:
     """Write the overlay and re-rendered previews; returns their URLs."""
-    f, img = preview_scale(fit, image)
-    return {
-        "overlay": store.save("overlay", preview_overlay(f, img)),
-        "rerendered": store.save("rerendered", preview_rerendered(f, img)),
-    }
+    with progress.stage("previews"):
+        f, img = preview_scale(fit, image)
+        return {
+            "overlay": store.save("overlay", preview_overlay(f, img)),
+            "rerendered": store.save("rerendered", preview_rerendered(f, img)),
+        }
 
 
 def overlay_preview(fit: Fit, image: np.ndarray, store: PreviewStore) -> str:

@@ -29,6 +29,7 @@ import numpy as np
 from sqlalchemy import select
 
 from app.db.models import FitDescriptor, Image
+from app.services import progress
 from app.services.enrollment import enrolled_ids
 from app.services.fitting import (
     FitOptions,
@@ -70,10 +71,12 @@ def match_uploads(
 def _match_prepared(services, ref_p: PreparedImage, tgt_p: PreparedImage, ref_opts: FitOptions, method: str) -> dict:
     ref_fit, ref_img = fit_prepared(ref_p, services.settings, template_views=True)
     tgt_fit, tgt_img = fit_prepared(tgt_p, services.settings, template_views=True)
+    progress.stage("compare")  # app.services.progress: the stages a client can follow
     res = match_fits(ref_fit, tgt_fit, method=method)
     cal = services.calibrations.get(ref_opts.spectrum)
     answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)
     parts = part_residuals(res, ref_fit, tgt_fit)
+    progress.stage("previews")
     return {
         "nmd": _nmd_or_none(res.nmd),
         **res.template_fields(),
@@ -177,14 +180,17 @@ def _recognize_exhaustive(
 ) -> dict:
     probe, image = fit_prepared(prepared, services.settings)
     t_fit = time.perf_counter()
+    progress.stage("load")
     fits = services.fit_cache.get_many([c[0] for c in candidates], lambda ids: load_fits(services, ids))
     t_load = time.perf_counter()
     # The probe's template views only help against enrolled fits that have them (not those
     # enrolled before views existed, nor compact fits): about 2 s saved otherwise.
+    progress.stage("views")
     if any(getattr(f, "template_views", None) for f in fits):
         add_views(fit_recipe(services.settings), image, probe)
     t2 = time.perf_counter()
     probe_ms, load_ms = 1e3 * ((t_fit - t0) + (t2 - t_load)), 1e3 * (t_load - t_fit)  # views count as fitting
+    progress.stage("rank")
     ranked = rank(probe, candidates, fits, method)
     t3 = time.perf_counter()
     by_id = {c[0]: f for c, f in zip(candidates, fits)}
@@ -210,6 +216,7 @@ def _recognize_exhaustive(
 
 
 def _with_previews(services, probe: Fit, ranked: list[dict], by_id: dict, top_k: int, method: str) -> list[dict]:
+    progress.stage("previews")
     matches = []
     for m in ranked[:top_k]:
         relit = None
@@ -245,6 +252,7 @@ def recognize_two_stage(
     re-ranked by the NMD of ``method`` against their compact fits."""
     probe, _ = fit_prepared(prepared, services.settings)  # compact fits hold no template views
     t1 = time.perf_counter()
+    progress.stage("rank")
     ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()
     cal = services.calibrations.get(opts.spectrum)
