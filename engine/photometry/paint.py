@@ -22,8 +22,8 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
 4. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
    scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
-   takes up part of the paint's own (balancing by it lowered apollo-dev's share within
-   ΔE2000 15 from 64 to 60 % and traffic's from 63 to 54 %).
+   takes up part of the paint's own (with the first parameters, balancing by it lowered the share within
+   ΔE2000 15 on apollo-dev from 64 to 60 % and on traffic from 63 to 54 %).
 
 The scale this leaves is the camera's exposure. On the development sets that is not what limits
 the estimate: dividing it by the true irradiance of the road (the manifests' asphalt albedo
