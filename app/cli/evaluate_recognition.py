@@ -10,6 +10,10 @@ engine.sim.galleries and the Cycles set write it): an ablation without pose-sear
 An optional ``DIR/boxes.json`` ``{"<vehicle_id>/<image>": [x, y, w, h]}`` gives vehicle boxes
 (a detector's or an annotator's; engine.sim.galleries writes one): those images are fitted inside
 their box; ``--no-boxes`` ignores the file and locates every vehicle.
+With "full" among ``--methods`` the output also holds ``"evidence"``: each cue alone (nmd,
+colour, shape) and their fusion, rank-1 with the gallery model at every k, mAP, EER
+(engine.evaluation.evidence_eval), scored by the packaged evidence model of the folder's
+spectrum or ``--evidence FILE``; ``--no-evidence`` leaves it out.
 See engine.evaluation.recognition_eval for the protocol and the folder rules.
 """
 
@@ -36,7 +40,35 @@ def register(sub) -> None:
         "--methods", default=",".join(METHODS), help=f"comma-separated subset of {', '.join(METHODS)} (default all)"
     )
     add_fit_options(p)
+    add_evidence_options(p)
     p.set_defaults(func=run)
+
+
+def add_evidence_options(p) -> None:
+    """The evidence ablation (engine.evaluation.evidence_eval; shared with ``evaluate verification``)."""
+    p.add_argument(
+        "--evidence",
+        default=None,
+        metavar="FILE",
+        help="evidence model (vmatch-evidence-1 JSON) for the cue ablation and the fused row "
+        "(default: engine/evidence/calibrations/<spectrum>.json; on when 'full' is among --methods)",
+    )
+    p.add_argument("--no-evidence", action="store_true", help="leave out the evidence ablation (cues alone, fused)")
+
+
+def evidence_of(args):
+    """The ``evidence`` argument of the experiments: False, a loaded model, or None (the packaged default)."""
+    from app.cli import CliError
+
+    if args.no_evidence:
+        if args.evidence:
+            raise CliError("--evidence and --no-evidence exclude each other")
+        return False
+    if not args.evidence:
+        return None
+    from engine.evidence.fusion import load_evidence
+
+    return load_evidence(args.evidence)
 
 
 def add_fit_options(p) -> None:
@@ -139,4 +171,5 @@ def run(args) -> dict:
         use_boxes=not args.no_boxes,
         recipe=recipe_of(args),
         workers=workers_of(args),
+        evidence=evidence_of(args),
     )

@@ -9,6 +9,11 @@ or under ``$VMATCH_REPORTS_DIR``). ``--calibration FILE`` measures ECE and decis
 calibration instead of the packaged default of the folder's spectrum; ``--save-calibration FILE``
 writes the calibration made from this folder (serve it with ``VMATCH_CALIBRATION_FILE`` or
 ``PUT /v1/calibrations/{spectrum}``). Fits are cached as for ``evaluate recognition``.
+``"evidence"`` (with "full" among ``--methods``; ``--evidence FILE``, ``--no-evidence`` as for
+``evaluate recognition``): each cue alone and fused, AUC, EER, ECE, decision error, unsure share
+and the same-colour pairs called same. ``--save-evidence FILE`` writes an evidence model fitted
+on every image pair of this folder (the packaged defaults are made so: see
+engine/evidence/calibrations/README.md).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from engine.core.errors import InputError
 
 
 def register(sub) -> None:
-    from app.cli.evaluate_recognition import add_fit_options
+    from app.cli.evaluate_recognition import add_evidence_options, add_fit_options
     from engine.decision.calibration import DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT
     from engine.evaluation.recognition_eval import METHODS
 
@@ -58,13 +63,20 @@ def register(sub) -> None:
         default=DEFAULT_DIFFERENT_AT,
         help=f"saved calibration: p_same at or below which a pair is 'different' (default {DEFAULT_DIFFERENT_AT})",
     )
+    p.add_argument(
+        "--save-evidence",
+        default=None,
+        metavar="FILE",
+        help="write an evidence model (vmatch-evidence-1) fitted on every image pair of this folder",
+    )
     add_fit_options(p)
+    add_evidence_options(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> dict:
     from app.cli import parse_methods
-    from app.cli.evaluate_recognition import cache_dir, progress_mode, reports_base, workers_of
+    from app.cli.evaluate_recognition import cache_dir, evidence_of, progress_mode, reports_base, workers_of
     from app.cli.fit_cmd import recipe_of
     from engine.decision.calibration import load_calibration
     from engine.evaluation.recognition_eval import METHODS
@@ -77,6 +89,9 @@ def run(args) -> dict:
     save = Path(args.save_calibration).expanduser() if args.save_calibration else None
     if save is not None and save.is_dir():
         raise InputError(f"--save-calibration {save} is a folder; give a file name such as {save / 'calibration.json'}")
+    save_ev = Path(args.save_evidence).expanduser() if args.save_evidence else None
+    if save_ev is not None and save_ev.is_dir():
+        raise InputError(f"--save-evidence {save_ev} is a folder; give a file name such as {save_ev / 'visible.json'}")
     if args.out:
         out = Path(args.out)
     else:
@@ -97,7 +112,14 @@ def run(args) -> dict:
         known_poses=args.known_poses,
         recipe=recipe_of(args),
         workers=workers_of(args),
+        evidence=evidence_of(args),
+        make_evidence=save_ev is not None,
     )
+    made_ev = result.pop("made_evidence")
+    if save_ev is not None:
+        save_ev.parent.mkdir(parents=True, exist_ok=True)
+        save_ev.write_text(made_ev.dumps(), encoding="utf-8")
+        result["saved_evidence"] = str(save_ev)
     made = result.pop("made_calibration")
     if save is not None:
         if made is None:

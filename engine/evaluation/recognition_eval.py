@@ -274,6 +274,21 @@ def pose_agreement(fits: Sequence, names: Sequence[str], known: dict[str, KnownV
     }
 
 
+def evidence_model(evidence, spectrum: str, by_default: bool):
+    """The EvidenceModel an experiment uses: ``evidence`` itself, the packaged one of
+    ``spectrum`` when None and ``by_default``, or None (False); InputError for the other spectrum."""
+    if evidence is False or (evidence is None and not by_default):
+        return None
+    from engine.evidence.fusion import default_evidence
+
+    model = default_evidence(spectrum) if evidence is None or evidence is True else evidence
+    if model.spectrum != spectrum:
+        raise InputError(
+            f"the evidence model was made for {model.spectrum} images, not {spectrum}; they calibrate apart"
+        )
+    return model
+
+
 def run_recognition(
     root: str | Path,
     methods: Sequence[str] = METHODS,
@@ -284,6 +299,7 @@ def run_recognition(
     use_boxes: bool = True,
     recipe: FitRecipe = DEFAULT_RECIPE,
     workers: int = 1,
+    evidence=None,
 ) -> dict:
     """Run the experiment on a galleries folder; write the report when ``out_dir`` is given.
 
@@ -294,6 +310,9 @@ def run_recognition(
     ``recipe`` (engine.matching.recipe.FitRecipe): ``template_views`` False compares every pair
     under the reference's own template (the paper's scheme) instead of averaging over the
     shared car templates; ``adapted_shape`` fits with the adapted shape (engine.templates.shape).
+    ``evidence``: the evidence ablation (engine.evaluation.evidence_eval, under ``"evidence"``)
+    with this EvidenceModel; None: the packaged model of the folder's spectrum when "full" is
+    among ``methods``; False: none.
     """
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
@@ -305,6 +324,12 @@ def run_recognition(
     with worker_pool(workers) as pool:  # the workers fit, then compare
         fits = fit_gallery(gallery, cache, progress, known=known, boxes=boxes, recipe=recipe, pool=pool)
         matrices, method_seconds = _matrices(fits, cache, methods, gallery.n_images, progress, pool)
+        model = evidence_model(evidence, gallery.spectrum, "full" in methods)
+        if model is not None and "full" not in matrices:
+            full, secs = _matrices(fits, cache, ["full"], gallery.n_images, progress, pool)
+            matrices_full, method_seconds["full"] = full["full"], secs["full"]
+        elif model is not None:
+            matrices_full = matrices["full"]
     n = gallery.n_images
     rates = {m: recognition_rates(matrices[m], gallery.labels) for m in methods}
     result = {
@@ -344,6 +369,12 @@ def run_recognition(
             result["pose_check"] = pose_agreement(fits.fits, gallery.image_names(), load_known_views(gallery))
         except InputError:
             pass
+    if model is not None:
+        from .evidence_eval import evidence_recognition
+
+        t0 = time.perf_counter()
+        result["evidence"] = evidence_recognition(model, fits.fits, gallery.labels, matrices_full, gallery.root)
+        result["timings_s"]["evidence"] = round(time.perf_counter() - t0, 3)
     if out_dir is not None:
         result["report"] = str(write_recognition_report(out_dir, gallery, result, matrices, rates, fits.fits))
     return result

@@ -114,12 +114,36 @@ def write_recognition_report(
     vrows = [[vid] + [pct(rates[m].vehicle_rank1_k1[v]) for m in methods] for v, vid in enumerate(gallery.vehicle_ids)]
     hard = _hardest_probes(gallery, matrices[methods[0]], rates[methods[0]])
     body = _recognition_body(out, gallery, result, methods, sub, pngs, (head, rows), vrows, hard)
-    write_page(out / "index.html", title, "\n".join(body))
     md = [f"# {title}", "", sub, "", markdown_table(head, rows), "", markdown_table(["vehicle"] + methods, vrows)]
+    if result.get("evidence"):
+        body[4:4], md[5:5] = _evidence_section(result["evidence"])
+    write_page(out / "index.html", title, "\n".join(body))
     (out / "table.md").write_text("\n".join(md) + "\n", encoding="utf-8")
     full = _recognition_results(gallery, result, matrices, rates, fits)
     (out / "results.json").write_text(json.dumps(full, indent=1), encoding="utf-8")
     return out / "index.html"
+
+
+def _evidence_section(ev: dict) -> tuple[list[str], list[str]]:
+    """The evidence ablation (engine.evaluation.evidence_eval) as HTML and Markdown parts."""
+    from .evidence_eval import model_line, recognition_table
+
+    head, rows = recognition_table(ev)
+    line = model_line(ev)
+    html_part = [
+        "<h2>Evidence: each cue alone and fused (gallery model)</h2>",
+        f"<p>{html.escape(line)} A gallery of k images is one vehicle: its best view's NMD, its robust "
+        "mean paint, its median shape distance.</p>",
+        html_table(head, rows, "evidence"),
+    ]
+    return html_part, [
+        "## Evidence: each cue alone and fused (gallery model)",
+        "",
+        line,
+        "",
+        markdown_table(head, rows),
+        "",
+    ]
 
 
 def _recognition_plots(out: Path, gallery, result: dict, matrices: Mapping, rates: Mapping) -> dict[str, str]:

@@ -148,11 +148,17 @@ def run_verification(
     thresholds: tuple[float, float] = (DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT),
     recipe: FitRecipe = DEFAULT_RECIPE,
     workers: int = 1,
+    evidence=None,
+    make_evidence: bool = False,
 ) -> dict:
     """Run the protocol on a galleries folder; returns the contract's JSON plus detail, and
     under ``"made_calibration"`` the Calibration made from this folder (a Python object, for
-    the caller to save; not JSON). ``known_poses``: fit with the manifest's model and pose
-    (``load_known_views``; no pose search), which tells pose errors from matching errors.
+    the caller to save; not JSON). ``evidence``: the evidence ablation under ``"evidence"``
+    (engine.evaluation.evidence_eval; an EvidenceModel, None the packaged one when "full" is
+    among ``methods``, False none). ``make_evidence``: also fit an evidence model on every image
+    pair of this folder (the full method's NMD matrix, cached or computed), returned under
+    ``"made_evidence"`` (an EvidenceModel, for the caller to save). ``known_poses``: fit with
+    the manifest's model and pose (``load_known_views``; no pose search), which tells pose errors from matching errors.
     ``recipe`` as ``run_recognition`` (engine.matching.recipe.FitRecipe: template views,
     adapted shape); ``workers`` the fitting processes (engine.evaluation.parallel)."""
     unknown = [m for m in methods if m not in METHODS]
@@ -199,6 +205,9 @@ def run_verification(
     )
     said = recipe.searched(not known_poses).describe()
     templates_text, shape_text = said["templates"], said["shape"]
+    said = {"boxes": boxes_text, "templates": templates_text, "shape": shape_text}
+    asked = (evidence, methods, make_evidence)
+    evidence_part, made_ev = _evidence(gallery, fits, cache, pairs, nmds, asked, said, thresholds)
     made_cal = None
     if made:
         made_cal = Calibration(
@@ -245,6 +254,8 @@ def run_verification(
             "pairs": round(seconds, 3),
         },
     }
+    if evidence_part is not None:
+        result["evidence"] = evidence_part
     if out_dir is not None:
         from .verification_report import write_verification_report
 
@@ -252,7 +263,43 @@ def run_verification(
             write_verification_report(out_dir, gallery, result, pairs, nmds, probs, c_ref, c_tgt, calibration)
         )
     result["made_calibration"] = made_cal
+    result["made_evidence"] = made_ev
     return result
+
+
+def _evidence(gallery, fits, cache, pairs, nmds, asked: tuple, said: dict, thresholds: tuple):
+    """The evidence ablation on the pairs and, with ``make``, a model fitted on every pair
+    (run_verification; ``asked`` = (evidence, methods, make), ``said`` the fits' boxes,
+    templates and shape for the record's source)."""
+    from .evidence_eval import evidence_verification, fit_set_model
+    from .recognition_eval import _matrices, evidence_model
+
+    evidence, methods, make = asked
+    model = evidence_model(evidence, gallery.spectrum, "full" in methods)
+    N = gallery.n_images
+    full = cache.get_matrix(cache.matrix_key("full", fits.keys)) if (model is not None or make) else None
+    full = full if full is not None and full.shape == (N, N) else None
+    made = None
+    if make:
+        if full is None:
+            full = _matrices(fits, cache, ["full"], N, False)[0]["full"]
+        source = {
+            "data": str(gallery.root),
+            "n_vehicles": len(gallery.vehicle_ids),
+            "n_images": N,
+            "engine_version": cache.version,
+            **said,
+            "protocol": "vmatch evaluate verification --save-evidence: every image pair of the folder "
+            "(lower-index image the reference), same and different pairs weighted equally",
+        }
+        made = fit_set_model(fits.fits, gallery.labels, full, gallery.spectrum, source, thresholds)
+    if model is None:
+        return None, made
+    if full is None:
+        full = np.full((N, N), np.nan)
+        full[pairs.tgt, pairs.ref] = nmds["full"] if "full" in nmds else pair_distances(fits.fits, pairs, "full")
+    part = evidence_verification(model, fits.fits, gallery.labels, gallery.vehicle_ids, full, pairs, gallery.root)
+    return part, made
 
 
 def open_set_rates(

@@ -160,13 +160,26 @@ def write_verification_report(
             "<a href='results.json'>results.json</a>.</p>"
         ),
     ]
+    md = f"# {title}\n\n{sub}\n\n{markdown_table(head, rows)}\n"
+    if result.get("evidence"):
+        from .evidence_eval import model_line, verification_table
+
+        eh, er = verification_table(result["evidence"])
+        line = model_line(result["evidence"])
+        body[4:4] = [
+            "<h2>Evidence: each cue alone and fused</h2>",
+            f"<p>{html.escape(line)} Same-colour pairs: different vehicles of one true paint (manifest "
+            "confusers or within ΔE2000 10), none of which should be called same.</p>",
+            html_table(eh, er, "evidence"),
+        ]
+        md += f"\n## Evidence: each cue alone and fused\n\n{line}\n\n{markdown_table(eh, er)}\n"
     write_page(out / "index.html", title, "\n".join(body))
-    (out / "table.md").write_text(f"# {title}\n\n{sub}\n\n{markdown_table(head, rows)}\n", encoding="utf-8")
+    (out / "table.md").write_text(md, encoding="utf-8")
 
     def fin(x):
         return None if not np.isfinite(x) else round(float(x), 6)
 
-    full = {k: v for k, v in result.items() if k != "made_calibration"}
+    full = {k: v for k, v in result.items() if k not in ("made_calibration", "made_evidence")}
     full["experiment"] = "verification"
     full["pair_list"] = [
         {

@@ -1,0 +1,124 @@
+"""Fitting an evidence model (engine.evidence.fusion) on labelled pairs of one development set.
+
+Two steps, each a maximum-likelihood logistic fit with same and different pairs weighted to
+count equally (the model's prior is 0.5 whatever the mix of pairs):
+
+1. per cue, on the pairs where it is known: ``log_odds = r ** gamma * (a + b t(x))`` with
+   ``b <= 0`` (monotone), ``gamma`` in ``GAMMA_RANGE`` and a unit Gaussian prior on the
+   standardised slope (``SLOPE_RIDGE``, as engine.decision.calibration), so perfectly
+   separated development pairs still give a finite LLR;
+2. the cue weights: ``log_odds = sum_c w_c shrunk_c`` over every pair (a missing cue's
+   ``shrunk_c`` is 0), ``w_c`` in ``WEIGHT_RANGE`` with a Gaussian prior of width
+   ``1 / sqrt(WEIGHT_RIDGE)`` around 1 (naive Bayes): where two cues carry the same
+   information the data lower their weights.
+
+Worked number: 80 same and 700 different pairs weigh 780 / (2 * 80) = 4.875 and
+780 / (2 * 700) = 0.557 each; a cue that is never known on the pairs gets no model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engine.core.errors import InputError
+
+from .cues import CueMatrices
+from .fusion import DEFAULT_CLIP, CueModel, EvidenceModel, now_iso
+
+GAMMA_RANGE = (0.5, 3.0)
+WEIGHT_RANGE = (0.0, 2.0)
+SLOPE_RIDGE = 1.0
+WEIGHT_RIDGE = 2.0
+MIN_PAIRS = 4  # of each kind, for a cue to be modelled
+# The transform per cue: NMD as the calibration has it (ln), the colour and shape distances ln(1 + x).
+TRANSFORM_OF = {"nmd": ("log", 1e-4), "colour": ("log1p", 1e-4), "shape": ("log1p", 1e-4)}
+
+
+def _balanced_weights(y: np.ndarray) -> np.ndarray:
+    n, ns = len(y), int(y.sum())
+    return np.where(y, n / (2.0 * max(ns, 1)), n / (2.0 * max(n - ns, 1)))
+
+
+def _nll(z, y, w):
+    """Weighted logistic negative log-likelihood of log-odds ``z`` and its gradient in z."""
+    p = 0.5 * (1.0 + np.tanh(0.5 * z))
+    ll = np.where(y, np.logaddexp(0, -z), np.logaddexp(0, z))
+    return float(np.sum(w * ll)), w * (p - y)
+
+
+def fit_cue(x, r, same, name: str, clip: float = DEFAULT_CLIP) -> CueModel | None:
+    """Step 1 of the module docstring for one cue: distances ``x``, reliabilities ``r``,
+    labels ``same``; None when too few same or different pairs know the cue."""
+    from scipy.optimize import minimize
+
+    transform, floor = TRANSFORM_OF.get(name, ("log", 1e-4))
+    proto = CueModel(0.0, 0.0, transform=transform, floor=floor, clip=clip)
+    x, r, y = (np.asarray(v, np.float64).ravel() for v in (x, r, same))
+    y = y.astype(bool)
+    ok = np.isfinite(x) & (np.nan_to_num(r) > 0)
+    if y[ok].sum() < MIN_PAIRS or (~y[ok]).sum() < MIN_PAIRS:
+        return None
+    t, r, y = proto.t(x[ok]), np.clip(r[ok], 0, 1), y[ok]
+    w = _balanced_weights(y)
+    mu, sd = float(t.mean()), float(t.std()) or 1.0
+    z = (t - mu) / sd
+
+    def f(theta):
+        alpha, beta, gamma = theta
+        rg = r**gamma
+        v, g = _nll(rg * (alpha + beta * z), y, w)
+        lr = np.log(np.maximum(r, 1e-12))
+        grad = [float(np.sum(g * rg)), float(np.sum(g * rg * z)) + SLOPE_RIDGE * beta]
+        grad.append(float(np.sum(g * rg * lr * (alpha + beta * z))))
+        return v + 0.5 * SLOPE_RIDGE * beta**2, np.array(grad)
+
+    res = minimize(
+        f, np.array([0.0, -1.0, 1.0]), jac=True, method="L-BFGS-B", bounds=[(-50, 50), (-50, 0), GAMMA_RANGE]
+    )
+    alpha, beta, gamma = (float(v) for v in res.x)
+    b = beta / sd
+    pairs = {"same": int(y.sum()), "different": int((~y).sum())}
+    return CueModel(alpha - b * mu, b, gamma, 1.0, transform, floor, clip, {"pairs": pairs})
+
+
+def fit_weights(shrunk: dict[str, np.ndarray], same) -> dict[str, float]:
+    """Step 2: the cue weights (module docstring) from each cue's shrunk LLR per pair."""
+    from scipy.optimize import minimize
+
+    names = list(shrunk)
+    F = np.stack([np.asarray(shrunk[n], np.float64).ravel() for n in names], axis=1)
+    y = np.asarray(same, bool).ravel()
+    w = _balanced_weights(y)
+
+    def f(theta):
+        v, g = _nll(F @ theta, y, w)
+        return v + 0.5 * WEIGHT_RIDGE * float(np.sum((theta - 1) ** 2)), F.T @ g + WEIGHT_RIDGE * (theta - 1)
+
+    res = minimize(f, np.ones(len(names)), jac=True, method="L-BFGS-B", bounds=[WEIGHT_RANGE] * len(names))
+    return {n: float(v) for n, v in zip(names, res.x)}
+
+
+def fit_evidence_model(
+    cues: CueMatrices,
+    same,
+    spectrum: str,
+    source: dict | None = None,
+    thresholds: tuple[float, float] = (0.1, 0.9),
+    clip: float = DEFAULT_CLIP,
+) -> EvidenceModel:
+    """An EvidenceModel from labelled pairs: ``cues`` with one value per pair (any shape,
+    flattened alike with ``same``); ``source`` names the data (kept in the record, with the
+    pair counts). InputError when no cue can be modelled."""
+    y = np.asarray(same, bool).ravel()
+    models = {}
+    for name, x in cues.values.items():
+        m = fit_cue(x, cues.reliability[name], y, name, clip)
+        if m is not None:
+            models[name] = m
+    if not models:
+        raise InputError("an evidence model needs a few comparable same-vehicle and different-vehicle pairs")
+    shrunk = {n: m.shrunk(np.ravel(cues.values[n]), np.ravel(cues.reliability[n])) for n, m in models.items()}
+    for n, wt in fit_weights(shrunk, y).items():
+        models[n] = CueModel(**{**models[n].__dict__, "weight": wt})
+    src = {**(source or {}), "pairs": {"same": int(y.sum()), "different": int((~y).sum())}}
+    return EvidenceModel(spectrum, models, 0.5, thresholds[1], thresholds[0], now_iso(), src)

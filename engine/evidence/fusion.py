@@ -1,0 +1,327 @@
+"""One calibrated decision from all evidence: each cue a log-likelihood ratio, summed.
+
+Model (``EvidenceModel``, one per spectrum; a ``CueModel`` per cue of engine.evidence.cues)::
+
+    t_c      = ln(max(x, floor_c))   (transform "log")   or   ln(1 + x)   ("log1p")
+    llr_c    = clip(a_c + b_c * t_c, -clip_c, clip_c)     # b_c <= 0: a larger distance is never likelier "same"
+    shrunk_c = weight_c * r_c ** gamma_c * llr_c          # r_c the pair's reliability of the cue (cues.py)
+    log_odds = logit(prior) + sum_c shrunk_c              # naive Bayes; weight_c < 1 where cues overlap
+    p_same   = sigmoid(log_odds)
+
+A missing cue (NaN value, or reliability 0) contributes 0: it moves nothing from the prior.
+``a_c, b_c`` are a logistic fit of the cue alone on balanced same / different pairs (so
+``llr_c`` is that cue's log-likelihood ratio), ``gamma_c`` how fast doubt removes it, and
+``weight_c`` a joint logistic fit of the shrunk LLRs (engine.evidence.fitting); all fitted on
+one development set and judged on another.
+
+Decision as engine.decision.calibration: ``same`` at ``p_same >= same_at`` (0.9), ``different``
+at ``<= different_at`` (0.1), ``unsure`` between.
+
+Worked number: nmd cue a = -6, b = -3 (log), NMD 0.0498 (ln = -3.0): llr = 3.0; reliability
+0.8, gamma 1, weight 1: 2.4. Colour cue a = 4, b = -1.5 (log1p), ΔE 30 (ln 31 = 3.434):
+llr = -1.15 at reliability 1. log_odds = 0 + 2.4 - 1.15 = 1.25, p_same = 0.777: "unsure";
+the NMD alone (p 0.917) would have said "same".
+
+The record (JSON, ``EvidenceModel.to_json``; packaged defaults ``calibrations/<spectrum>.json``)::
+
+    {"format": "vmatch-evidence-1", "spectrum": "visible", "created_at": "2026-...Z",
+     "prior": 0.5, "thresholds": {"same": 0.9, "different": 0.1},
+     "cues": {"nmd": {"a", "b", "gamma", "weight", "transform", "floor", "clip", "pairs"}, ...},
+     "source": {"data": "...", "pairs": {"same": 80, "different": 700}, ...}}
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from engine.core.errors import InputError
+from engine.decision.calibration import DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT, SPECTRA, now_iso
+
+from .cues import CUES, CueMatrices, cue_matrices
+
+FORMAT = "vmatch-evidence-1"
+TRANSFORMS = ("log", "log1p")
+DEFAULT_CLIP = 6.0  # |llr| of one cue at most: p 0.9975 from one cue alone
+PACKAGE_DIR = Path(__file__).resolve().parent / "calibrations"
+_CUE_KEYS = ("a", "b", "gamma", "weight", "transform", "floor", "clip")
+
+__all__ = [
+    "FORMAT",
+    "CueModel",
+    "EvidenceModel",
+    "parse_evidence",
+    "loads_evidence",
+    "load_evidence",
+    "default_evidence",
+    "now_iso",
+]
+
+
+def sigmoid(x):
+    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(x, dtype=np.float64)))
+
+
+@dataclass(frozen=True)
+class CueModel:
+    """One cue's monotone LLR model (module docstring)."""
+
+    a: float
+    b: float
+    gamma: float = 1.0
+    weight: float = 1.0
+    transform: str = "log"
+    floor: float = 1e-4
+    clip: float = DEFAULT_CLIP
+    extra: dict = field(default_factory=dict, compare=False)  # what the fit reports (pairs, AUC)
+
+    def t(self, x) -> np.ndarray:
+        """The cue's transform of distances ``x`` (NaN stays NaN)."""
+        x = np.asarray(x, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if self.transform == "log":
+                return np.log(np.maximum(x, self.floor))
+            return np.log1p(np.maximum(x, 0.0))
+
+    def llr(self, x) -> np.ndarray:
+        """The cue's log-likelihood ratio at distances ``x``, before reliability; 0 where unknown."""
+        z = self.a + self.b * self.t(x)
+        return np.where(np.isfinite(z), np.clip(np.nan_to_num(z), -self.clip, self.clip), 0.0)
+
+    def shrunk(self, x, reliability=None) -> np.ndarray:
+        """``weight * r ** gamma * llr``: what the cue adds to the log-odds (0 when unknown)."""
+        r = 1.0 if reliability is None else np.clip(np.nan_to_num(np.asarray(reliability, np.float64)), 0, 1)
+        return self.weight * r**self.gamma * self.llr(x)
+
+    def to_json(self) -> dict:
+        return {
+            "a": round(float(self.a), 6),
+            "b": round(float(self.b), 6),
+            "gamma": round(float(self.gamma), 4),
+            "weight": round(float(self.weight), 4),
+            "transform": self.transform,
+            "floor": float(self.floor),
+            "clip": float(self.clip),
+            **self.extra,
+        }
+
+
+@dataclass(frozen=True)
+class EvidenceModel:
+    """One spectrum's evidence model: a ``CueModel`` per cue, the prior, the thresholds and
+    where it was fitted (``source``)."""
+
+    spectrum: str
+    cues: dict[str, CueModel]
+    prior: float = 0.5
+    same_at: float = DEFAULT_SAME_AT
+    different_at: float = DEFAULT_DIFFERENT_AT
+    created_at: str = ""
+    source: dict = field(default_factory=dict)
+
+    @classmethod
+    def load_default(cls, spectrum: str) -> EvidenceModel:
+        """The packaged model of ``spectrum`` (``default_evidence``)."""
+        return default_evidence(spectrum)
+
+    def only(self, names) -> EvidenceModel:
+        """This model with only the cues ``names`` (the ablation's "each cue alone"); a cue
+        alone counts at weight 1 (its own LLR)."""
+        keep = [n for n in names if n in self.cues]
+        if not keep:
+            raise InputError(f"the evidence model has none of the cues {', '.join(names)}")
+        solo = len(keep) == 1
+        return EvidenceModel(
+            self.spectrum,
+            {n: (CueModel(**{**self.cues[n].__dict__, "weight": 1.0}) if solo else self.cues[n]) for n in keep},
+            self.prior,
+            self.same_at,
+            self.different_at,
+            self.created_at,
+            self.source,
+        )
+
+    def llrs(self, cues: CueMatrices) -> dict[str, np.ndarray]:
+        """Each modelled cue's shrunk LLR over the matrices (0 where the cue is missing)."""
+        shape = cues.shape
+        return {
+            n: (
+                m.shrunk(cues.values[n], cues.reliability.get(n))
+                if n in cues.values
+                else np.zeros(shape, dtype=np.float64)
+            )
+            for n, m in self.cues.items()
+        }
+
+    def log_odds(self, cues: CueMatrices) -> np.ndarray:
+        """logit(prior) + the sum of the shrunk LLRs, per pair."""
+        base = math.log(self.prior / (1.0 - self.prior))
+        return base + sum(self.llrs(cues).values())
+
+    def p_same(self, cues: CueMatrices) -> np.ndarray:
+        return sigmoid(self.log_odds(cues))
+
+    def decide(self, p) -> np.ndarray:
+        """same / different / unsure per p_same (thresholds as engine.decision.calibration)."""
+        p = np.atleast_1d(np.asarray(p, dtype=np.float64))
+        return np.where(p >= self.same_at, "same", np.where(p <= self.different_at, "different", "unsure"))
+
+    def answer(self, cues: dict) -> dict:
+        """One pair: ``cues`` = ``{name: {"value", "reliability"}}`` (engine.evidence.cues.pair_cues;
+        a value None = unknown, a reliability left out = 1) → ``{"p_same", "decision",
+        "cues": {name: {"value", "llr"}}}`` (llr: what the cue added to the log-odds)."""
+        values = {n: np.array([[np.nan if c.get("value") is None else float(c["value"])]]) for n, c in cues.items()}
+        rel = {
+            n: np.array([[1.0 if c.get("reliability") is None else float(c["reliability"])]]) for n, c in cues.items()
+        }
+        m = CueMatrices(values, rel)
+        llrs = self.llrs(m)
+        p = float(self.p_same(m)[0, 0])
+        return {
+            "p_same": round(p, 4),
+            "decision": str(self.decide(p)[0]),
+            "cues": {
+                n: {"value": cues[n].get("value") if n in cues else None, "llr": round(float(llrs[n][0, 0]), 4)}
+                for n in self.cues
+            },
+        }
+
+    def answer_fits(self, reference, target, nmd: float | None = None) -> dict:
+        """``answer`` of two fits (``nmd`` of the reference relit into the target; None: matched here)."""
+        from .cues import pair_cues
+
+        return self.answer(pair_cues(reference, target, nmd))
+
+    def _head(self) -> dict:
+        th = {"same": self.same_at, "different": self.different_at}
+        return {"format": FORMAT, "spectrum": self.spectrum, "created_at": self.created_at, "thresholds": th}
+
+    def summary(self) -> dict:
+        """What an answer says about the model that made it."""
+        return {**self._head(), "cues": list(self.cues), "data": self.source.get("data")}
+
+    def to_json(self) -> dict:
+        cues = {n: m.to_json() for n, m in self.cues.items()}
+        return {**self._head(), "prior": float(self.prior), "cues": cues, "source": dict(self.source)}
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_json(), indent=1) + "\n"
+
+    def matrices(self, probes, enrolled, nmd=None) -> np.ndarray:
+        """p_same of P probe fits against E enrolled fits (engine.evidence.cues.cue_matrices)."""
+        return self.p_same(cue_matrices(probes, enrolled, nmd))
+
+
+# --------------------------------------------------------------------------- reading and checking
+
+
+def _number(obj: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.inf, default=None) -> float:
+    v = obj.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+        span = "" if (lo, hi) == (-math.inf, math.inf) else f" in [{lo:g}, {hi:g}]"
+        raise InputError(f"{where}: '{key}' must be a finite number{span}, got {v!r}")
+    return float(v)
+
+
+def _parse_cue(name: str, m, where: str) -> CueModel:
+    w = f"{where}, cue {name}"
+    if name not in CUES:
+        raise InputError(f"{where}: unknown cue {name!r}; the cues are {', '.join(CUES)}")
+    if not isinstance(m, dict):
+        raise InputError(f"{w} must be an object with 'a', 'b' and optionally 'gamma', 'weight', 'transform'")
+    b = _number(m, "b", w)
+    if b > 0:
+        raise InputError(f"{w}: 'b' must be <= 0 (a larger distance can never make 'same' likelier)")
+    transform = m.get("transform", "log")
+    if transform not in TRANSFORMS:
+        raise InputError(f"{w}: 'transform' must be one of {', '.join(TRANSFORMS)}, got {transform!r}")
+    return CueModel(
+        _number(m, "a", w),
+        b,
+        _number(m, "gamma", w, 0, 10, 1.0),
+        _number(m, "weight", w, 0, 10, 1.0),
+        transform,
+        _number(m, "floor", w, 1e-12, 1e6, 1e-4),
+        _number(m, "clip", w, 0.01, 50, DEFAULT_CLIP),
+        {k: v for k, v in m.items() if k not in _CUE_KEYS},
+    )
+
+
+def parse_evidence(obj, expected_spectrum: str | None = None, where: str = "evidence model") -> EvidenceModel:
+    """An EvidenceModel from its JSON object, checked field by field (InputError with a
+    sentence naming what is wrong). ``expected_spectrum``: refuse a record of the other spectrum."""
+    if not isinstance(obj, dict):
+        raise InputError(f"{where} must be a JSON object with 'format', 'spectrum', 'cues' and 'thresholds'")
+    if obj.get("format") != FORMAT:
+        raise InputError(f"{where} has format {obj.get('format')!r}; this vmatch reads {FORMAT!r}")
+    spectrum = obj.get("spectrum")
+    if spectrum not in SPECTRA:
+        raise InputError(f"{where}: 'spectrum' must be 'visible' or 'nir', got {spectrum!r}")
+    if expected_spectrum is not None and spectrum != expected_spectrum:
+        raise InputError(
+            f"{where} was made for {spectrum} images, not {expected_spectrum}; visible and nir calibrate apart"
+        )
+    cues = obj.get("cues")
+    if not isinstance(cues, dict) or not cues:
+        raise InputError(f"{where}: 'cues' must map cue names ({', '.join(CUES)}) to their models")
+    models = {str(n): _parse_cue(str(n), m, where) for n, m in cues.items()}
+    prior = _number(obj, "prior", where, 0.001, 0.999, 0.5)
+    th = obj.get("thresholds", {})
+    if not isinstance(th, dict):
+        raise InputError(f"{where}: 'thresholds' must be {{'same': p, 'different': p}}")
+    same_at = _number(th, "same", f"{where}, thresholds", 0, 1, DEFAULT_SAME_AT)
+    diff_at = _number(th, "different", f"{where}, thresholds", 0, 1, DEFAULT_DIFFERENT_AT)
+    if not diff_at < same_at:
+        raise InputError(
+            f"{where}: the 'different' threshold ({diff_at:g}) must lie below the 'same' one ({same_at:g})"
+        )
+    source = obj.get("source", {})
+    return EvidenceModel(
+        spectrum,
+        models,
+        prior,
+        same_at,
+        diff_at,
+        str(obj.get("created_at", "")),
+        source if isinstance(source, dict) else {},
+    )
+
+
+def _json_of(data: str | bytes, where: str):
+    try:
+        return json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        raise InputError(f"{where} is not valid JSON") from None
+
+
+def loads_evidence(
+    text: str | bytes, expected_spectrum: str | None = None, where: str = "evidence model"
+) -> EvidenceModel:
+    """``parse_evidence`` of JSON text (InputError when it is not JSON)."""
+    return parse_evidence(_json_of(text, where), expected_spectrum, where)
+
+
+def load_evidence(path: str | Path, expected_spectrum: str | None = None) -> EvidenceModel:
+    """Read and check an evidence model file (InputError: missing, unreadable, malformed, other spectrum)."""
+    p = Path(path).expanduser()
+    where = f"evidence model file {p}"
+    if not p.is_file():
+        raise InputError(f"{where} not found")
+    try:
+        return parse_evidence(_json_of(p.read_bytes(), where), expected_spectrum, where)
+    except OSError as exc:
+        raise InputError(f"cannot read {where}: {exc.strerror}") from None
+
+
+@functools.lru_cache(maxsize=4)
+def default_evidence(spectrum: str) -> EvidenceModel:
+    """The model shipped for ``spectrum`` (``calibrations/<spectrum>.json``, made by ``vmatch
+    evaluate verification DIR --save-evidence``; its ``source`` names the data)."""
+    if spectrum not in SPECTRA:
+        raise InputError(f"spectrum must be 'visible' or 'nir', got {spectrum!r}")
+    return load_evidence(PACKAGE_DIR / f"{spectrum}.json", spectrum)

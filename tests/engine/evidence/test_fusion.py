@@ -1,0 +1,195 @@
+"""The evidence model (engine.evidence.fusion) and its fitting (engine.evidence.fitting):
+record round trip and bad records, monotone LLRs, a missing cue adding nothing, the
+docstring's worked number, and two weak cues fused beating each alone on pairs the model
+was not fitted on."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from engine.core.errors import InputError
+from engine.evaluation.decision_metrics import verification_rates
+from engine.evidence.cues import CueMatrices
+from engine.evidence.fitting import _balanced_weights, fit_evidence_model
+from engine.evidence.fusion import (
+    FORMAT,
+    CueModel,
+    EvidenceModel,
+    default_evidence,
+    load_evidence,
+    loads_evidence,
+    parse_evidence,
+)
+
+
+def _model() -> EvidenceModel:
+    return EvidenceModel(
+        "visible",
+        {"nmd": CueModel(-6.0, -3.0), "colour": CueModel(4.0, -1.5, transform="log1p")},
+        source={"data": "hand", "pairs": {"same": 1, "different": 1}},
+        created_at="2026-12-24T00:00:00Z",
+    )
+
+
+def _one(**cues) -> CueMatrices:
+    return CueMatrices(
+        {k: np.array([[np.nan if v is None else v[0]]]) for k, v in cues.items()},
+        {k: np.array([[1.0 if v is None else v[1]]]) for k, v in cues.items()},
+    )
+
+
+# --------------------------------------------------------------------------- smoke
+
+
+def test_smoke_record_round_trip(tmp_path):
+    m = _model()
+    back = parse_evidence(m.to_json(), "visible")
+    assert back == m and back.to_json() == m.to_json()
+    assert back.to_json()["format"] == FORMAT == "vmatch-evidence-1"
+    path = tmp_path / "ev.json"
+    path.write_text(m.dumps())
+    assert load_evidence(path).to_json() == m.to_json()
+    assert loads_evidence(m.dumps()).cues["colour"].transform == "log1p"
+
+
+@pytest.mark.parametrize("spectrum", ["visible", "nir"])
+def test_smoke_packaged_defaults_load_and_name_their_data(spectrum):
+    m = default_evidence(spectrum)
+    assert m.spectrum == spectrum and m.cues
+    assert m.source.get("data") and m.source["pairs"]["same"] > 0
+    assert EvidenceModel.load_default(spectrum) is m
+
+
+def test_smoke_docstring_worked_number():
+    m = _model()
+    cues = _one(nmd=(math.exp(-3.0), 0.8), colour=(30.0, 1.0))
+    llr = m.llrs(cues)
+    assert llr["nmd"][0, 0] == pytest.approx(2.4, abs=1e-3)
+    assert llr["colour"][0, 0] == pytest.approx(4.0 - 1.5 * math.log(31.0), abs=1e-3)
+    assert float(m.p_same(cues)[0, 0]) == pytest.approx(0.777, abs=2e-3)
+    assert m.decide(m.p_same(cues))[0, 0] == "unsure"
+    assert float(m.only(["nmd"]).p_same(_one(nmd=(math.exp(-3.0), 0.8)))[0, 0]) == pytest.approx(0.917, abs=2e-3)
+
+
+# --------------------------------------------------------------------------- exception
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda o: o.update(format="vmatch-calibration-1"), "format"),
+        (lambda o: o.update(spectrum="uv"), "spectrum"),
+        (lambda o: o.update(cues={}), "cues"),
+        (lambda o: o["cues"].update(texture={"a": 1, "b": -1}), "unknown cue"),
+        (lambda o: o["cues"]["nmd"].update(b=0.5), "'b' must be <= 0"),
+        (lambda o: o["cues"]["nmd"].update(a="x"), "'a' must be a finite number"),
+        (lambda o: o["cues"]["nmd"].update(gamma=-1), "'gamma'"),
+        (lambda o: o["cues"]["nmd"].update(transform="sqrt"), "transform"),
+        (lambda o: o["cues"].update(nmd=[1, 2]), "must be an object"),
+        (lambda o: o.update(thresholds={"same": 0.2, "different": 0.5}), "must lie below"),
+        (lambda o: o.update(thresholds=[0.9]), "thresholds"),
+        (lambda o: o.update(prior=1.0), "'prior'"),
+    ],
+)
+def test_exception_bad_records_say_what_is_wrong(edit, words):
+    obj = json.loads(_model().dumps())
+    edit(obj)
+    with pytest.raises(InputError, match=words):
+        parse_evidence(obj)
+
+
+def test_exception_other_spectrum_bad_json_and_missing_file(tmp_path):
+    with pytest.raises(InputError, match="made for visible images, not nir"):
+        parse_evidence(_model().to_json(), "nir")
+    with pytest.raises(InputError, match="not valid JSON"):
+        loads_evidence(b"{nope")
+    with pytest.raises(InputError, match="must be a JSON object"):
+        parse_evidence([1, 2])
+    with pytest.raises(InputError, match="not found"):
+        load_evidence(tmp_path / "absent.json")
+    with pytest.raises(InputError, match="spectrum must be"):
+        default_evidence("uv")
+    with pytest.raises(InputError, match="none of the cues"):
+        _model().only(["shape"])
+
+
+def test_exception_fitting_needs_both_kinds_of_pair():
+    cues = CueMatrices({"nmd": np.array([0.1, 0.2, 0.3])}, {"nmd": np.ones(3)})
+    with pytest.raises(InputError, match="comparable same-vehicle and different-vehicle"):
+        fit_evidence_model(cues, [True, True, True], "visible")
+
+
+# --------------------------------------------------------------------------- cardinality
+
+
+def test_cardinality_matrices_keep_their_shape_and_a_missing_cue_matrix_counts_zero():
+    m = _model()
+    cues = CueMatrices({"nmd": np.full((3, 4), 0.1)}, {"nmd": np.ones((3, 4))})
+    llr = m.llrs(cues)
+    assert llr["nmd"].shape == llr["colour"].shape == (3, 4)
+    assert np.all(llr["colour"] == 0)
+    assert m.p_same(cues).shape == (3, 4)
+
+
+def test_cardinality_balanced_weights_worked_number():
+    w = _balanced_weights(np.r_[np.ones(80, bool), np.zeros(700, bool)])
+    assert w[0] == pytest.approx(4.875) and w[-1] == pytest.approx(780 / 1400)
+    assert w[:80].sum() == pytest.approx(w[80:].sum())
+
+
+# --------------------------------------------------------------------------- feature
+
+
+def test_feature_llr_monotone_and_clipped():
+    for cue in _model().cues.values():
+        x = np.geomspace(1e-5, 1e4, 400)
+        llr = cue.llr(x)
+        assert np.all(np.diff(llr) <= 1e-12)
+        assert llr.max() <= cue.clip and llr.min() >= -cue.clip
+
+
+def test_feature_missing_or_unreliable_cue_adds_nothing():
+    m = _model()
+    base = float(m.p_same(_one(nmd=(0.05, 1.0)))[0, 0])
+    assert float(m.p_same(_one(nmd=(0.05, 1.0), colour=None))[0, 0]) == pytest.approx(base)
+    assert float(m.p_same(_one(nmd=(0.05, 1.0), colour=(80.0, 0.0)))[0, 0]) == pytest.approx(base)
+    ans = m.answer({"nmd": {"value": None}, "colour": {"value": None}})
+    assert ans["p_same"] == pytest.approx(m.prior) and ans["decision"] == "unsure"
+    assert all(c["llr"] == 0 for c in ans["cues"].values())
+    half = m.answer({"nmd": {"value": 0.01, "reliability": 0.5}})["cues"]["nmd"]["llr"]
+    full = m.answer({"nmd": {"value": 0.01, "reliability": 1.0}})["cues"]["nmd"]["llr"]
+    assert 0 < half < full  # shrunk toward 0 by the reliability
+
+
+def _pairs(rng, n_same, n_diff, shift=1.0):
+    """Two independent weak cues: same pairs have log-distances ``shift`` lower (d' = 1)."""
+    y = np.r_[np.ones(n_same, bool), np.zeros(n_diff, bool)]
+    vals = {c: np.exp(rng.normal(0.0, 1.0, len(y)) - shift * y) for c in ("nmd", "colour")}
+    return CueMatrices(vals, {c: np.ones(len(y)) for c in vals}), y
+
+
+def test_feature_two_weak_cues_fused_beat_each_alone():
+    train, y = _pairs(np.random.default_rng(1), 150, 600)
+    test, yt = _pairs(np.random.default_rng(2), 150, 600)
+    m = fit_evidence_model(train, y, "visible", {"data": "synthetic"})
+    assert all(c.b < 0 for c in m.cues.values())
+    eer = {name: verification_rates(-m.only([name]).log_odds(test), yt)["eer"] for name in ("nmd", "colour")}
+    fused = verification_rates(-m.log_odds(test), yt)["eer"]
+    assert fused < min(eer.values()) - 0.03, (fused, eer)
+    assert m.source["pairs"] == {"same": 150, "different": 600} and m.source["data"] == "synthetic"
+
+
+def test_feature_fitted_weights_fall_for_a_duplicated_cue():
+    rng = np.random.default_rng(3)
+    cues, y = _pairs(rng, 200, 600)
+    dup = CueMatrices(
+        {"nmd": cues.values["nmd"], "colour": cues.values["nmd"].copy()},
+        {"nmd": np.ones(len(y)), "colour": np.ones(len(y))},
+    )
+    indep = fit_evidence_model(cues, y, "visible")
+    same = fit_evidence_model(dup, y, "visible")
+    assert sum(c.weight for c in same.cues.values()) < sum(c.weight for c in indep.cues.values())

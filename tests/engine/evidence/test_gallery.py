@@ -1,0 +1,98 @@
+"""Gallery models (engine.evidence.gallery): the robust mean paint, the exact rank-1 over
+every gallery choice, a constructed set where a gallery of four beats one image, and
+ranking galleries for one probe."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine.evidence.cues import FitEvidence, evidence_matrices
+from engine.evidence.fusion import CueModel, EvidenceModel
+from engine.evidence.gallery import gallery_cues, gallery_paint, rank1_by_gallery_size, rank_galleries
+
+
+def _ev(lab, rel=1.0, conf=1.0) -> FitEvidence:
+    return FitEvidence(conf, np.asarray(lab, np.float64), rel, None, 0.0)
+
+
+def _model(**cues) -> EvidenceModel:
+    return EvidenceModel("visible", cues)
+
+
+COLOUR = CueModel(6.0, -2.0, transform="log1p")
+NMD = CueModel(-6.0, -3.0)
+
+
+def test_smoke_gallery_paint_docstring_number():
+    lab, rel = gallery_paint([[90, 0, 0], [84, 0, 0]], [1.0, 0.5])
+    assert lab[0] == pytest.approx(88.0) and rel == pytest.approx(1.0)
+
+
+def test_exception_gallery_paint_of_unknown_members():
+    lab, rel = gallery_paint([[np.nan] * 3, [50, 0, 0]], [1.0, 0.0])
+    assert np.isnan(lab).all() and rel == 0.0
+
+
+def test_feature_gallery_paint_leaves_out_an_outlier_view():
+    lab, _ = gallery_paint([[60, 0, 0], [61, 0, 0], [59, 0, 0], [20, 40, 40]], [1, 1, 1, 1])
+    assert lab[0] == pytest.approx(60.0, abs=0.01)
+
+
+def test_cardinality_gallery_cues_are_one_column():
+    ev = [_ev([50 + i, 0, 0]) for i in range(5)]
+    cues = evidence_matrices(ev, ev, np.full((5, 5), 0.1))
+    g = gallery_cues(_model(nmd=NMD, colour=COLOUR), cues, ev, ev, [1, 2, 3])
+    assert all(v.shape == (5, 1) for v in g.values.values())
+
+
+def _noisy_set(seed: int, vehicles: int = 6, images: int = 5, sd: float = 14.0):
+    """Vehicles of distinct hues (chroma 30 on a circle, L* 60), each image's a*, b* off by
+    noise of ``sd``: one image often looks like a neighbour, the mean of four less often."""
+    rng = np.random.default_rng(seed)
+    labels = np.repeat(np.arange(vehicles), images)
+    ang = 2 * np.pi * np.arange(vehicles) / vehicles
+    truth = np.stack([np.full(vehicles, 60.0), 30 * np.cos(ang), 30 * np.sin(ang)], axis=1)
+    labs = truth[labels] + rng.normal(0, sd, (len(labels), 3)) * [0, 1, 1]
+    return labels, [_ev(lab) for lab in labs]
+
+
+def test_feature_k4_gallery_beats_k1():
+    labels, ev = _noisy_set(0)
+    cues = evidence_matrices(ev, ev, None)
+    rates, per_probe = rank1_by_gallery_size(_model(colour=COLOUR), cues, ev, labels)
+    assert list(rates) == [1, 2, 3, 4] and per_probe.shape == (len(labels),)
+    assert rates[4] > rates[1] + 0.1 and rates[2] > rates[1], rates
+
+
+def test_feature_k1_equals_the_pairwise_rank1():
+    # At k = 1 a gallery is one image: the rate is the image-pair protocol's (ties are misses).
+    from engine.evaluation.rates import recognition_rates
+
+    labels, ev = _noisy_set(1, vehicles=4)
+    m = _model(colour=COLOUR)
+    cues = evidence_matrices(ev, ev, None)
+    rates, _ = rank1_by_gallery_size(m, cues, ev, labels, gallery_sizes=[1])
+    D = -m.log_odds(cues)
+    np.fill_diagonal(D, np.nan)
+    assert rates[1] == pytest.approx(recognition_rates(D, labels, gallery_sizes=[1]).rank1_by_gallery_size[1])
+
+
+def test_feature_rank_galleries_best_first_with_its_cues():
+    class _Fit:  # what fit_evidence reads of a fit: a cached evidence
+        def __init__(self, ev):
+            self._cache = {"evidence": ev}
+            self.spectrum = "visible"
+
+    probe = _Fit(_ev([70, 0, 0]))
+    enrolled = [
+        ("i0", "red", _Fit(_ev([40, 50, 30]))),
+        ("i1", "grey", _Fit(_ev([69, 0, 0]))),
+        ("i2", "grey", _Fit(_ev([72, 0, 0]))),
+    ]
+    nmd = np.array([0.02, 0.05, 0.04])
+    ranked = rank_galleries(probe, enrolled, _model(nmd=NMD, colour=COLOUR), nmd=nmd)
+    assert [r["gallery_id"] for r in ranked] == ["grey", "red"]
+    assert ranked[0]["image_id"] == "i2" and ranked[0]["nmd"] == pytest.approx(0.04)
+    assert set(ranked[0]["cues"]) == {"nmd", "colour"} and ranked[0]["p_same"] > ranked[1]["p_same"]
+    assert rank_galleries(probe, [], _model(nmd=NMD)) == []
