@@ -19,7 +19,13 @@ ratios the manifest gives (``dims_lwh_m``: ln L/H, ln W/H); the share of same-ve
 agree on the category (#26: >= 90 %) against the share that agree on the fit's template today,
 the category against the manifest's; the ROC AUC of ``shape_distance`` for same against
 different pairs, over all pairs and over the pairs of one true colour name; the median ms of
-``shape_of`` per fit (not quiet unless the machine is). Ground truth is read for reporting only.
+``shape_of`` per fit (wall, and CPU over all threads; not quiet unless the machine is). Ground
+truth is read for reporting only. Exit 1 when #26's shape must-show (every ratio <= 1/3 and
+category agreement >= 90 %, on every set asked) fails.
+
+Measured (all three sets, not quiet): not met; the figures are in engine/evidence/shape.py's
+docstring (ln L/H within / between 1.95, 1.10, 0.81; category agreement 34, 29, 40 % against
+today's template 33, 46, 28 %). About 1 min from cached fits.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import json
 import math
 import statistics
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -85,10 +92,12 @@ def report_set(name: str, root: Path, cache_dir: Path, workers: int) -> dict:
     names = gallery.image_names()
     vehicles = {v["vehicle_id"]: v for v in man["vehicles"]}
     keep = [i for i, f in enumerate(fits) if f is not None]
-    descs, ms = {}, []
+    descs, ms, cpu = {}, [], []
     for i in keep:
         try:
+            c0 = time.process_time()
             descs[i] = shape_of(fits[i])
+            cpu.append(1e3 * (time.process_time() - c0))
             ms.append(descs[i].ms)
         except Exception as exc:  # reported, never silent: a fit without a readable shape
             print(f"  {names[i]}: no shape ({exc})")
@@ -149,7 +158,8 @@ def report_set(name: str, root: Path, cache_dir: Path, workers: int) -> dict:
     med_ms = statistics.median(ms) if ms else math.nan
     print(
         f"{name}: {len(descs)} of {len(fits)} images with a shape;"
-        f" shape_of median {med_ms:.0f} ms, max {max(ms, default=math.nan):.0f} ms"
+        f" shape_of median {med_ms:.0f} ms wall, max {max(ms, default=math.nan):.0f} ms;"
+        f" CPU time (all threads) median {statistics.median(cpu) if cpu else math.nan:.0f} ms"
     )
     out = {
         "ratios": ratios,

@@ -25,7 +25,8 @@ Each parameter has a reliability ``1 / variance`` (ln units): a side view cannot
 and their variances say so. Worked number: a side view's ``length_height`` sd 0.03 (3 %) has
 reliability 1111, a front view's sd 0.3 (30 %) reliability 11.
 
-The category (``compact``, ``sedan``, ``suv``, ``pickup``) is the template class whose own
+The category (``compact``, ``sedan``, ``suv``, ``pickup``: the car templates the views hold;
+the truck has no view) is the template class whose own
 proportions (the unstretched templates read by ``Landmarks.measure``) lie nearest to the
 vehicle's, in a distance that weights each parameter by its reliability; its ``scores`` are
 the softmax of minus half that squared distance, with the runner-up.
@@ -33,8 +34,20 @@ the softmax of minus half that squared distance, with the runner-up.
 ``shape_distance(a, b)``: sqrt of the mean over parameters of the squared difference over its
 combined variance (``var_a + var_b + FLOOR_SD**2``); NaN when no parameter is finite in both.
 
-Measured (bench/bench_shape.py, not quiet; see its docstring): the time of ``shape_of`` per fit
-and the within / between spreads per set.
+Measured (``python -m bench.bench_shape --sets apollo,traffic,cycles --workers 1``, the sets'
+boxes, default recipe; not quiet, 2 shared cores). ln(L/H) within / between vehicles (pooled
+sd about each vehicle's mean / sd of the vehicles' means): apollo-dev galleries 0.087 / 0.045
+(ratio 1.95; over the 24 of 50 images that read it to sd <= 0.08, 0.031 / 0.066 = 0.47),
+apollo-dev/traffic 0.066 / 0.060 (1.10; 59 of 150: 0.73), cycles-dev 0.080 / 0.098 (0.81; 10
+of 40: 0.75); ln(W/H) 1.49, 2.03, 1.76; greenhouse, cabin and ends are read to sd <= 0.08 by
+almost no image (the prior holds them). #26 asks for <= 1/3: not met. Category agreement of
+two images of one vehicle 34 / 29 / 40 % (the template that won today 33 / 46 / 28 %); AUC of
+``shape_distance`` same against different 0.54 / 0.54 / 0.65 (pairs of one true colour 0.59 /
+0.55 / 0.74). Why: a view's ln(L/H) error follows its pose's elevation error (apollo-dev, the
+views read to 8 %: correlation 0.71, 0.005 per degree; the views' elevation errors are 5-7 deg
+rms and the rotation freedom of the stretch fit moves them by < 0.5 deg), and the car's cast
+shadow joins its lower edge. ``shape_of`` costs 166-196 ms wall per fit (median), 164-171 ms
+CPU over all threads.
 """
 
 from __future__ import annotations

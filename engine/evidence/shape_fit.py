@@ -55,7 +55,8 @@ from engine.pose.model_edges import model_edges, project_points
 from .shape_parts import Landmarks, deform, landmarks, off_the_ground, rodrigues, turned, visible_stretched
 
 N_PARAMS = 11  # ln s_f, ln s_c, ln s_r, ln s_y, ln s_lo, ln s_hi, three small rotations (rad), du, dv
-PRIOR_SIGMA = 0.25  # prior sd of each ln stretch (a stretch of 1.28x is one sd)
+PRIOR_SIGMA = 0.25  # prior sd of each ln stretch about their mean (a proportion 1.28x the template's is one sd)
+SCALE_SIGMA = 1.0  # prior sd of the mean ln stretch (the distance: all but free)
 ROTATION_SIGMA = 0.06  # prior sd (rad, ~3.4 deg) of the rotation correction about the vehicle's centre
 TAU_FRAC = 0.06  # truncation as a fraction of the projected box's long side (engine.pose.work_frame)
 ITERATIONS = 6  # per pass (two passes)
@@ -183,15 +184,16 @@ class _Problem:
 
 
 def _prior(span_px: float) -> np.ndarray:
-    """The prior's precision matrix (N_PARAMS, N_PARAMS) on theta: each ln stretch sd
-    PRIOR_SIGMA, the front and rear pieces' ln stretch within SPLIT_SIGMA of the cabin's (one
-    crop rarely says where the bonnet ends), the rotations ROTATION_SIGMA, the shift
-    SHIFT_SIGMA of the box's long side ``span_px``."""
-    P = np.diag(
-        np.r_[
-            np.full(6, PRIOR_SIGMA**-2.0), np.full(3, ROTATION_SIGMA**-2.0), np.full(2, (SHIFT_SIGMA * span_px) ** -2.0)
-        ]
-    )
+    """The prior's precision matrix (N_PARAMS, N_PARAMS) on theta: the six ln stretches'
+    deviations from their mean sd PRIOR_SIGMA (their common part is the unknown distance, held
+    only by SCALE_SIGMA), the front and rear pieces' ln stretch within SPLIT_SIGMA of the
+    cabin's (one crop rarely says where the bonnet ends), the rotations ROTATION_SIGMA, the
+    shift SHIFT_SIGMA of the box's long side ``span_px``."""
+    P = np.zeros((N_PARAMS, N_PARAMS))
+    centre = np.eye(6) - np.full((6, 6), 1.0 / 6.0)
+    P[:6, :6] = centre / PRIOR_SIGMA**2 + np.full((6, 6), 1.0 / 36.0) / SCALE_SIGMA**2
+    P[6:9, 6:9] = np.eye(3) / ROTATION_SIGMA**2
+    P[9:, 9:] = np.eye(2) / (SHIFT_SIGMA * span_px) ** 2
     for k in (0, 2):
         d = np.zeros(N_PARAMS)
         d[k], d[1] = 1.0, -1.0
