@@ -117,6 +117,8 @@ def run(args) -> dict:
     )
     made_ev = result.pop("made_evidence")
     if save_ev is not None:
+        if made_ev is None:
+            raise InputError("no evidence model could be made: too few comparable same and different pairs")
         save_ev.parent.mkdir(parents=True, exist_ok=True)
         save_ev.write_text(made_ev.dumps(), encoding="utf-8")
         result["saved_evidence"] = str(save_ev)

@@ -7,9 +7,9 @@ confidences), ``colour`` (ΔE2000 of the paints), ``shape`` (engine.evidence.sha
 through the same evidence model (``--evidence FILE``, default the packaged one of the folder's
 spectrum, ``engine/evidence/calibrations/<spectrum>.json``): a cue alone is its own LLR.
 
-Recognition: rank-1 at k = 1 … m−1 with the gallery model (engine.evidence.gallery: best
-view's NMD, the gallery's robust mean paint, the median shape distance; exact over every
-choice of k images per vehicle), mAP, AUC and EER of the image-pair log-odds (k = 1).
+Recognition: rank-1 at k = 1 … m−1 with the gallery model (engine.evidence.gallery: the best
+view's NMD, the nearest member's paint, the median shape distance; exact over every choice of
+k images per vehicle), mAP, AUC and EER of the image-pair log-odds (k = 1).
 Verification (the folder's balanced pairs): AUC, EER, ECE, decision error, unsure share, and
 ``same_colour_pairs``: the different-vehicle pairs of one colour (the manifest's
 ``same_colour_*`` confusers, or true paints within ``SAME_COLOUR_DE`` ΔE2000) and how many the
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.evidence.cues import CUES, CueMatrices, cue_matrices, fit_evidence
+from engine.evidence.cues import CUES, CueMatrices, cue_matrices
 from engine.evidence.fitting import fit_evidence_model
 from engine.evidence.fusion import EvidenceModel
 from engine.evidence.gallery import rank1_by_gallery_size
@@ -72,13 +72,12 @@ def evidence_recognition(model: EvidenceModel, fits: Sequence, labels, nmd: np.n
     """The recognition ablation (module docstring) on one set's fits and full-method NMD matrix."""
     labels = np.asarray(labels)
     cues = set_cues(fits, nmd)
-    ev = [fit_evidence(f) for f in fits]
     rows = {}
     for row in EVIDENCE_ROWS:
         m = _row_model(model, row)
         if m is None:
             continue
-        r1, _ = rank1_by_gallery_size(m, cues, ev, labels)
+        r1, _ = rank1_by_gallery_size(m, cues, labels)
         D = -m.log_odds(cues)
         np.fill_diagonal(D, np.nan)
         d, same = matrix_pairs(D, labels)

@@ -132,8 +132,8 @@ def _evidence_section(ev: dict) -> tuple[list[str], list[str]]:
     line = model_line(ev)
     html_part = [
         "<h2>Evidence: each cue alone and fused (gallery model)</h2>",
-        f"<p>{html.escape(line)} A gallery of k images is one vehicle: its best view's NMD, its robust "
-        "mean paint, its median shape distance.</p>",
+        f"<p>{html.escape(line)} A gallery of k images is one vehicle: its best view's NMD, its nearest "
+        "member's paint, its median shape distance.</p>",
         html_table(head, rows, "evidence"),
     ]
     return html_part, [

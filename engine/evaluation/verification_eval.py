@@ -292,7 +292,10 @@ def _evidence(gallery, fits, cache, pairs, nmds, asked: tuple, said: dict, thres
             "protocol": "vmatch evaluate verification --save-evidence: every image pair of the folder "
             "(lower-index image the reference), same and different pairs weighted equally",
         }
-        made = fit_set_model(fits.fits, gallery.labels, full, gallery.spectrum, source, thresholds)
+        try:
+            made = fit_set_model(fits.fits, gallery.labels, full, gallery.spectrum, source, thresholds)
+        except InputError:  # too few comparable pairs of either kind: no model (the CLI says so)
+            made = None
     if model is None:
         return None, made
     if full is None:

@@ -6,7 +6,8 @@ count equally (the model's prior is 0.5 whatever the mix of pairs):
 1. per cue, on the pairs where it is known: ``log_odds = r ** gamma * (a + b t(x))`` with
    ``b <= 0`` (monotone), ``gamma`` in ``GAMMA_RANGE`` and a unit Gaussian prior on the
    standardised slope (``SLOPE_RIDGE``, as engine.decision.calibration), so perfectly
-   separated development pairs still give a finite LLR;
+   separated development pairs still give a finite LLR; a class-level cue's "same" side is
+   bounded by ``CLASS_SHARE`` (a prior, not fitted);
 2. the cue weights: ``log_odds = sum_c w_c shrunk_c`` over every pair (a missing cue's
    ``shrunk_c`` is 0), ``w_c`` in ``WEIGHT_RANGE`` with a Gaussian prior of width
    ``1 / sqrt(WEIGHT_RIDGE)`` around 1 (naive Bayes): where two cues carry the same
@@ -18,6 +19,8 @@ Worked number: 80 same and 700 different pairs weigh 780 / (2 * 80) = 4.875 and
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from engine.core.errors import InputError
@@ -25,13 +28,18 @@ from engine.core.errors import InputError
 from .cues import CueMatrices
 from .fusion import DEFAULT_CLIP, CueModel, EvidenceModel, now_iso
 
-GAMMA_RANGE = (0.5, 3.0)
+GAMMA_RANGE = (0.0, 3.0)
 WEIGHT_RANGE = (0.0, 2.0)
 SLOPE_RIDGE = 1.0
 WEIGHT_RIDGE = 2.0
 MIN_PAIRS = 4  # of each kind, for a cue to be modelled
 # The transform per cue: NMD as the calibration has it (ln), the colour and shape distances ln(1 + x).
 TRANSFORM_OF = {"nmd": ("log", 1e-4), "colour": ("log1p", 1e-4), "shape": ("log1p", 1e-4)}
+# Class-level cues: many vehicles share a paint or a body shape, so their agreement can say at
+# most ln(1 / the share of the commonest class) for "same" (``max_same``), whatever a
+# development set of few, distinct vehicles suggests: white is about 30 % of cars on the road
+# (ln(1 / 0.3) = 1.2), the commonest body type about 40 % (0.9). Disagreement keeps the full bound.
+CLASS_SHARE = {"colour": 0.3, "shape": 0.4}
 
 
 def _balanced_weights(y: np.ndarray) -> np.ndarray:
@@ -78,7 +86,9 @@ def fit_cue(x, r, same, name: str, clip: float = DEFAULT_CLIP) -> CueModel | Non
     alpha, beta, gamma = (float(v) for v in res.x)
     b = beta / sd
     pairs = {"same": int(y.sum()), "different": int((~y).sum())}
-    return CueModel(alpha - b * mu, b, gamma, 1.0, transform, floor, clip, {"pairs": pairs})
+    share = CLASS_SHARE.get(name)
+    top = None if share is None else round(-math.log(share), 4)
+    return CueModel(alpha - b * mu, b, gamma, 1.0, transform, floor, clip, top, {"pairs": pairs})
 
 
 def fit_weights(shrunk: dict[str, np.ndarray], same) -> dict[str, float]:

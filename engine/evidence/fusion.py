@@ -3,12 +3,18 @@
 Model (``EvidenceModel``, one per spectrum; a ``CueModel`` per cue of engine.evidence.cues)::
 
     t_c      = ln(max(x, floor_c))   (transform "log")   or   ln(1 + x)   ("log1p")
-    llr_c    = clip(a_c + b_c * t_c, -clip_c, clip_c)     # b_c <= 0: a larger distance is never likelier "same"
+    z_c      = a_c + b_c * t_c                            # b_c <= 0: a larger distance is never likelier "same"
+    llr_c    = B_c * tanh(z_c / B_c),  B_c = max_same_c if z_c > 0 else clip_c
     shrunk_c = weight_c * r_c ** gamma_c * llr_c          # r_c the pair's reliability of the cue (cues.py)
     log_odds = logit(prior) + sum_c shrunk_c              # naive Bayes; weight_c < 1 where cues overlap
     p_same   = sigmoid(log_odds)
 
-A missing cue (NaN value, or reliability 0) contributes 0: it moves nothing from the prior.
+The soft clip bounds what one cue can say (|llr_c| < clip_c, 6: p 0.9975 alone) and keeps
+the order of distances (a hard clip would tie every very small NMD, and a ranking of ties
+is a guess). ``max_same_c`` (default ``clip_c``) bounds the "same" side alone: a paint or a
+body shape is shared by many vehicles, so agreeing on it is weak evidence of one vehicle
+while disagreeing is strong evidence of two (engine.evidence.fitting.CLASS_SHARE). A missing
+cue (NaN value, or reliability 0) contributes 0: it moves nothing from the prior.
 ``a_c, b_c`` are a logistic fit of the cue alone on balanced same / different pairs (so
 ``llr_c`` is that cue's log-likelihood ratio), ``gamma_c`` how fast doubt removes it, and
 ``weight_c`` a joint logistic fit of the shrunk LLRs (engine.evidence.fitting); all fitted on
@@ -17,16 +23,17 @@ one development set and judged on another.
 Decision as engine.decision.calibration: ``same`` at ``p_same >= same_at`` (0.9), ``different``
 at ``<= different_at`` (0.1), ``unsure`` between.
 
-Worked number: nmd cue a = -6, b = -3 (log), NMD 0.0498 (ln = -3.0): llr = 3.0; reliability
-0.8, gamma 1, weight 1: 2.4. Colour cue a = 4, b = -1.5 (log1p), ΔE 30 (ln 31 = 3.434):
-llr = -1.15 at reliability 1. log_odds = 0 + 2.4 - 1.15 = 1.25, p_same = 0.777: "unsure";
-the NMD alone (p 0.917) would have said "same".
+Worked number: nmd cue a = -6, b = -3 (log), NMD 0.0498 (ln = -3.0): a + b t = 3.0, llr =
+6 tanh(0.5) = 2.77; reliability 0.8, gamma 1, weight 1: 2.22. Colour cue a = 4, b = -1.5
+(log1p), ΔE 30 (ln 31 = 3.434): a + b t = -1.15, llr = -1.14 at reliability 1. log_odds =
+0 + 2.22 - 1.14 = 1.08, p_same = 0.747: "unsure"; the NMD alone (p 0.902) would have said "same".
 
 The record (JSON, ``EvidenceModel.to_json``; packaged defaults ``calibrations/<spectrum>.json``)::
 
     {"format": "vmatch-evidence-1", "spectrum": "visible", "created_at": "2026-...Z",
      "prior": 0.5, "thresholds": {"same": 0.9, "different": 0.1},
-     "cues": {"nmd": {"a", "b", "gamma", "weight", "transform", "floor", "clip", "pairs"}, ...},
+     "cues": {"nmd": {"a", "b", "gamma", "weight", "transform", "floor", "clip", "pairs"},
+              "colour": {..., "max_same": 1.204}, ...},
      "source": {"data": "...", "pairs": {"same": 80, "different": 700}, ...}}
 """
 
@@ -47,9 +54,9 @@ from .cues import CUES, CueMatrices, cue_matrices
 
 FORMAT = "vmatch-evidence-1"
 TRANSFORMS = ("log", "log1p")
-DEFAULT_CLIP = 6.0  # |llr| of one cue at most: p 0.9975 from one cue alone
+DEFAULT_CLIP = 6.0  # |llr| of one cue stays below: p 0.9975 from one cue alone
 PACKAGE_DIR = Path(__file__).resolve().parent / "calibrations"
-_CUE_KEYS = ("a", "b", "gamma", "weight", "transform", "floor", "clip")
+_CUE_KEYS = ("a", "b", "gamma", "weight", "transform", "floor", "clip", "max_same")
 
 __all__ = [
     "FORMAT",
@@ -78,6 +85,7 @@ class CueModel:
     transform: str = "log"
     floor: float = 1e-4
     clip: float = DEFAULT_CLIP
+    max_same: float | None = None  # the bound on the "same" side (None: ``clip``)
     extra: dict = field(default_factory=dict, compare=False)  # what the fit reports (pairs, AUC)
 
     def t(self, x) -> np.ndarray:
@@ -91,7 +99,10 @@ class CueModel:
     def llr(self, x) -> np.ndarray:
         """The cue's log-likelihood ratio at distances ``x``, before reliability; 0 where unknown."""
         z = self.a + self.b * self.t(x)
-        return np.where(np.isfinite(z), np.clip(np.nan_to_num(z), -self.clip, self.clip), 0.0)
+        known = np.isfinite(z)
+        z = np.where(known, z, 0.0)
+        bound = np.where(z > 0, self.clip if self.max_same is None else self.max_same, self.clip)
+        return np.where(known, bound * np.tanh(z / bound), 0.0)
 
     def shrunk(self, x, reliability=None) -> np.ndarray:
         """``weight * r ** gamma * llr``: what the cue adds to the log-odds (0 when unknown)."""
@@ -107,6 +118,7 @@ class CueModel:
             "transform": self.transform,
             "floor": float(self.floor),
             "clip": float(self.clip),
+            **({} if self.max_same is None else {"max_same": float(self.max_same)}),
             **self.extra,
         }
 
@@ -248,6 +260,7 @@ def _parse_cue(name: str, m, where: str) -> CueModel:
         transform,
         _number(m, "floor", w, 1e-12, 1e6, 1e-4),
         _number(m, "clip", w, 0.01, 50, DEFAULT_CLIP),
+        None if m.get("max_same") is None else _number(m, "max_same", w, 0.01, 50),
         {k: v for k, v in m.items() if k not in _CUE_KEYS},
     )
 

@@ -1,15 +1,21 @@
 """Gallery models: k images of one vehicle scored as one vehicle, and ranking galleries.
 
-A gallery's evidence against a probe (``gallery_log_odds``), per cue:
-  * ``nmd``: its best view: the member whose shrunk NMD LLR is highest (the view closest to
-    the probe's, as the paper's best-of-gallery NMD);
-  * ``colour``: ΔE2000 between the probe's paint and the gallery's robust mean paint
-    (``gallery_paint``: members within ``OUTLIER_DE`` (or ``OUTLIER_SPREAD`` times the median
-    spread) of the per-channel weighted median, averaged with their reliabilities as
-    weights); reliability the probe's times ``1 - prod(1 - r_j)`` over the members kept (more views, surer paint);
+A gallery's evidence against a probe (``gallery_cues``), per cue:
+  * ``nmd`` and ``colour``: each from its best view: the member of the smallest distance
+    among those with some reliability (for the NMD the view closest to the probe's, the
+    paper's best-of-gallery NMD; for the paint the view whose light and angle made it look
+    most like the probe's), with that member's reliability;
   * ``shape``: the reliability-weighted median over the members of the probe's shape
     distance to each (a view whose shape came out wrong is outvoted).
 The fused log-odds is the model's (engine.evidence.fusion) over these gallery cues.
+
+Why the nearest paint rather than the gallery's mean paint: a paint read from one image
+still carries that image's light and viewing angle, so the member seen most like the probe
+matches it best. Measured when chosen (the cues of commit 7594cb8, a hard LLR clip),
+apollo-dev galleries with boxes, model fitted on cycles-dev, fused rank-1 at k = 1 … 4:
+73.1 76.6 81.6 86.3 % with the nearest paint, 73.1 74.4 75.1 75.8 % with the
+reliability-weighted robust mean paint; traffic 23.3 27.5 29.8 31.2 against 23.3 26.8 28.0
+29.2 % (colour alone at k = 4: 80.9 against 68.4 % on the galleries).
 
 ``rank1_by_gallery_size`` is the recognition protocol of engine.evaluation.recognition_eval
 with the gallery model: every image the probe once, each vehicle's gallery k of its images
@@ -17,8 +23,8 @@ with the gallery model: every image the probe once, each vehicle's gallery k of 
 averaged exactly over every choice of k images per vehicle (independently per vehicle:
 ``mean_own prod_rival P(rival < own)``; at most ``MAX_SUBSETS`` seeded choices per vehicle).
 
-Worked number: two members of paints L* 90 and 84 (a* = b* = 0), reliabilities 1 and 0.5,
-give a gallery paint L* 88 (weights 2 : 1) of reliability 1 - 0 * 0.5 = 1.
+Worked number: a probe at ΔE 4 and 12 from a gallery's two members, a rival's one member at
+ΔE 6: the gallery's colour is its nearer member's, 4, and it outranks the rival on colour.
 """
 
 from __future__ import annotations
@@ -29,12 +35,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .colour import CUE_KL, delta_e2000
-from .cues import CueMatrices, FitEvidence, evidence_matrices, fit_evidence
+from .cues import CueMatrices, evidence_matrices, fit_evidence
 from .fusion import EvidenceModel, default_evidence
 
-OUTLIER_DE = 10.0
-OUTLIER_SPREAD = 3.0
 MAX_SUBSETS = 64
 
 
@@ -42,21 +45,6 @@ def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
     o = np.argsort(x)
     c = np.cumsum(w[o])
     return float(x[o][np.searchsorted(c, 0.5 * c[-1])])
-
-
-def gallery_paint(labs: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, float]:
-    """A gallery's robust mean paint (module docstring) from its members' Lab (k, 3) and
-    reliabilities (k,): (Lab (3,), reliability); NaN and 0 when no member's paint is known."""
-    labs, rel = np.asarray(labs, np.float64).reshape(-1, 3), np.asarray(rel, np.float64).ravel()
-    ok = np.isfinite(labs).all(axis=1) & (rel > 0)
-    if not ok.any():
-        return np.full(3, np.nan), 0.0
-    L, r = labs[ok], rel[ok]
-    med = np.array([_weighted_median(L[:, c], r) for c in range(3)])
-    de = delta_e2000(L, med[None, :])
-    keep = de <= max(OUTLIER_DE, OUTLIER_SPREAD * float(np.median(de)))
-    lab = (L[keep] * r[keep, None]).sum(axis=0) / r[keep].sum()
-    return lab, float(1.0 - np.prod(1.0 - r[keep]))
 
 
 def _weighted_median_rows(values: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -72,31 +60,19 @@ def _weighted_median_rows(values: np.ndarray, weights: np.ndarray) -> tuple[np.n
     return med, rel
 
 
-def gallery_cues(
-    model: EvidenceModel, cues: CueMatrices, probes: Sequence[FitEvidence], enrolled: Sequence[FitEvidence], members
-) -> CueMatrices:
+def gallery_cues(model: EvidenceModel, cues: CueMatrices, members) -> CueMatrices:
     """The gallery-level cues (module docstring) of every probe against one gallery (its
     member columns ``members`` of ``cues``), as (P, 1) matrices."""
     members = np.asarray(members, dtype=np.int64)
     P = cues.shape[0]
     values, rel = {}, {}
-    if "nmd" in cues.values:
-        v, r = cues.values["nmd"][:, members], cues.reliability["nmd"][:, members]
-        nm = model.cues.get("nmd")
-        score = nm.shrunk(v, r) if nm is not None else -np.nan_to_num(v, nan=np.inf)
-        score = np.where(np.isfinite(v), score, -np.inf)
-        best = np.argmax(score, axis=1)
-        values["nmd"] = v[np.arange(P), best][:, None]
-        rel["nmd"] = r[np.arange(P), best][:, None]
-    lab, r_g = gallery_paint(
-        np.array([enrolled[j].lab for j in members]), [enrolled[j].paint_reliability for j in members]
-    )
-    probe_lab = np.array([p.lab for p in probes]).reshape(P, 3)
-    with np.errstate(invalid="ignore"):
-        values["colour"] = delta_e2000(probe_lab, lab[None, :], CUE_KL).reshape(P, 1)
-    chans = {enrolled[j].channels for j in members}
-    values["colour"][[p.channels not in chans for p in probes]] = np.nan
-    rel["colour"] = (np.array([p.paint_reliability for p in probes]) * r_g)[:, None]
+    for name in ("nmd", "colour"):
+        if name not in cues.values:
+            continue
+        v, r = cues.values[name][:, members], cues.reliability[name][:, members]
+        best = np.argmin(np.where(np.isfinite(v) & (r > 0), v, np.inf), axis=1)
+        values[name] = v[np.arange(P), best][:, None]
+        rel[name] = r[np.arange(P), best][:, None]
     if "shape" in cues.values:
         med, r = _weighted_median_rows(cues.values["shape"][:, members], cues.reliability["shape"][:, members])
         values["shape"], rel["shape"] = med[:, None], r[:, None]
@@ -105,12 +81,10 @@ def gallery_cues(
     return CueMatrices(values, rel)
 
 
-def gallery_log_odds(
-    model: EvidenceModel, cues: CueMatrices, probes: Sequence[FitEvidence], enrolled: Sequence[FitEvidence], groups
-) -> np.ndarray:
+def gallery_log_odds(model: EvidenceModel, cues: CueMatrices, groups) -> np.ndarray:
     """(P, G) fused log-odds of every probe against each gallery of ``groups`` (member
-    column indices into ``cues`` / ``enrolled``)."""
-    cols = [model.log_odds(gallery_cues(model, cues, probes, enrolled, g))[:, 0] for g in groups]
+    column indices into ``cues``)."""
+    cols = [model.log_odds(gallery_cues(model, cues, g))[:, 0] for g in groups]
     return np.stack(cols, axis=1) if cols else np.zeros((cues.shape[0], 0))
 
 
@@ -124,13 +98,12 @@ def _subsets(members: np.ndarray, k: int, rng: np.random.Generator) -> list[tupl
 def rank1_by_gallery_size(
     model: EvidenceModel,
     cues: CueMatrices,
-    evidence: Sequence[FitEvidence],
     labels,
     gallery_sizes: Sequence[int] | None = None,
     seed: int = 0,
 ) -> tuple[dict[int, float], np.ndarray]:
     """Rank-1 rate per gallery size of the gallery model on a set whose every image is both a
-    probe and an enrolled image (``cues`` N × N, diagonal unused, ``evidence`` per image),
+    probe and an enrolled image (``cues`` N × N, diagonal unused),
     with the protocol of the module docstring; also each probe's rate at the smallest k.
     ``gallery_sizes`` defaults to 1 … m−1 (m the fewest images of a vehicle)."""
     labels = np.asarray(labels)
@@ -143,7 +116,7 @@ def rank1_by_gallery_size(
     out, first = {}, None
     for k in ks:
         subsets = {v: _subsets(members[v], k, rng) for v in vehicles}
-        scores = {v: gallery_log_odds(model, cues, evidence, evidence, subsets[v]) for v in vehicles}
+        scores = {v: gallery_log_odds(model, cues, subsets[v]) for v in vehicles}
         per_probe = np.zeros(N)
         for i in range(N):
             u = labels[i]
@@ -189,7 +162,7 @@ def rank_galleries(
         groups.setdefault(str(gid), []).append(j)
     ranked = []
     for gid, cols in groups.items():
-        g = gallery_cues(model, cues, probe, ev, cols)
+        g = gallery_cues(model, cues, cols)
         llrs = model.llrs(g)
         lo = float(model.log_odds(g)[0, 0])
         d = cues.values["nmd"][0, cols]

@@ -68,11 +68,13 @@ def test_smoke_docstring_worked_number():
     m = _model()
     cues = _one(nmd=(math.exp(-3.0), 0.8), colour=(30.0, 1.0))
     llr = m.llrs(cues)
-    assert llr["nmd"][0, 0] == pytest.approx(2.4, abs=1e-3)
-    assert llr["colour"][0, 0] == pytest.approx(4.0 - 1.5 * math.log(31.0), abs=1e-3)
-    assert float(m.p_same(cues)[0, 0]) == pytest.approx(0.777, abs=2e-3)
+    assert llr["nmd"][0, 0] == pytest.approx(0.8 * 6 * math.tanh(0.5), abs=1e-6)
+    assert llr["nmd"][0, 0] == pytest.approx(2.22, abs=5e-3)
+    assert llr["colour"][0, 0] == pytest.approx(-1.14, abs=5e-3)
+    assert float(m.p_same(cues)[0, 0]) == pytest.approx(0.747, abs=2e-3)
     assert m.decide(m.p_same(cues))[0, 0] == "unsure"
-    assert float(m.only(["nmd"]).p_same(_one(nmd=(math.exp(-3.0), 0.8)))[0, 0]) == pytest.approx(0.917, abs=2e-3)
+    alone = m.only(["nmd"])
+    assert float(alone.p_same(_one(nmd=(math.exp(-3.0), 0.8)))[0, 0]) == pytest.approx(0.902, abs=2e-3)
 
 
 # --------------------------------------------------------------------------- exception
@@ -144,12 +146,30 @@ def test_cardinality_balanced_weights_worked_number():
 # --------------------------------------------------------------------------- feature
 
 
-def test_feature_llr_monotone_and_clipped():
+def test_feature_llr_strictly_monotone_and_bounded():
     for cue in _model().cues.values():
-        x = np.geomspace(1e-5, 1e4, 400)
+        x = np.geomspace(1e-3, 1e3, 400)
         llr = cue.llr(x)
-        assert np.all(np.diff(llr) <= 1e-12)
-        assert llr.max() <= cue.clip and llr.min() >= -cue.clip
+        assert np.all(np.diff(llr) < 0)  # the soft clip keeps the order: no ties among small distances
+        assert llr.max() < cue.clip and llr.min() > -cue.clip
+
+
+def test_feature_max_same_bounds_agreement_only():
+    cue = CueModel(4.0, -1.5, transform="log1p", max_same=1.2)
+    near, far = cue.llr(np.array([0.0, 0.5])), cue.llr(np.array([400.0]))
+    assert np.all(near < 1.2) and near[0] > near[1] > 0  # agreement: weak, still ordered
+    assert far[0] < -3.0  # disagreement keeps its strength
+    back = parse_evidence(EvidenceModel("visible", {"colour": cue}).to_json())
+    assert back.cues["colour"].max_same == 1.2
+
+
+def test_feature_fitted_class_cues_are_bounded_for_same():
+    from engine.evidence.fitting import CLASS_SHARE
+
+    cues, y = _pairs(np.random.default_rng(4), 100, 300)
+    m = fit_evidence_model(cues, y, "visible")
+    assert m.cues["colour"].max_same == pytest.approx(-math.log(CLASS_SHARE["colour"]), abs=1e-4)
+    assert m.cues["nmd"].max_same is None
 
 
 def test_feature_missing_or_unreliable_cue_adds_nothing():
