@@ -121,9 +121,11 @@ def rank1_by_gallery_size(
         for i in range(N):
             u = labels[i]
             own_cols = [c for c, s in enumerate(subsets[u]) if i not in s]
-            if not own_cols:  # every sampled choice held the probe: draw ones without it
-                continue
-            own = scores[u][i, own_cols]
+            if math.comb(len(members[u]), k) <= MAX_SUBSETS:
+                own = scores[u][i, own_cols]
+            else:  # sampled choices: the probe's own gallery drawn from its other images
+                own_sets = _subsets(members[u][members[u] != i], k, rng)
+                own = gallery_log_odds(model, cues.rows([i]), own_sets)[0]
             win = np.ones(len(own))
             for v in vehicles:
                 if v != u:

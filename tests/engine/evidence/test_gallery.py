@@ -96,6 +96,22 @@ def test_feature_k1_equals_the_pairwise_rank1():
     assert rates[1] == pytest.approx(recognition_rates(D, labels, gallery_sizes=[1]).rank1_by_gallery_size[1])
 
 
+def test_cardinality_sampled_galleries_never_hold_the_probe():
+    # 3 vehicles x 10 images, k = 9: C(10, 9) = 10 choices, enumerated; k = 5: C(10, 5) = 252,
+    # more than MAX_SUBSETS, sampled (the probe's own gallery from its 9 other images).
+    # Vehicle 0's paints are L* 0, 10, ... 90, the rivals' 5, 15, ... 95 (one rival shifted by
+    # 0.5): every own image is 10 from the probe and some rival one at most 5.5, so a probe
+    # wins only if its own gallery held itself.
+    labels = np.repeat(np.arange(3), 10)
+    L = np.r_[np.arange(10) * 10.0, np.arange(10) * 10.0 + 5, np.arange(10) * 10.0 + 5.5]
+    ev = [_ev([x, 0, 0]) for x in L]
+    cues = evidence_matrices(ev, ev, None)
+    for k in (9, 5):
+        rates, per_probe = rank1_by_gallery_size(_model(colour=COLOUR), cues, labels, gallery_sizes=[k])
+        assert per_probe[:10].max() < 0.5, (k, per_probe[:10])
+        assert 0.0 <= rates[k] <= 1.0
+
+
 def test_feature_rank_galleries_best_first_with_its_cues():
     class _Fit:  # what fit_evidence reads of a fit: a cached evidence
         def __init__(self, ev):
