@@ -25,8 +25,8 @@ cue added ("after", the detail cue given to the fitting as one more cue matrix, 
 gamma and weight it fits like the others), fitted on every image pair of one set and judged on
 another, never on the set fitted on: cycles → apollo, cycles → traffic, apollo → cycles.
 Judged: rank-1 at gallery size 1 and 4 (gallery cues as engine.evidence.gallery; the detail
-cue, which that module does not know, enters the gallery's cues as the median over members),
-AUC and EER of the image-pair log-odds at k = 1.
+cue, which that module does not know, enters the gallery's cues as the median over members,
+or the least with ``--detail-gallery min``), AUC and EER of the image-pair log-odds at k = 1.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import math
 import statistics
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -138,16 +139,15 @@ def rank1(gallery_score, labels: np.ndarray, ks=KS) -> dict[int, float]:
     return out
 
 
-def median_score(D: np.ndarray):
-    """A cue alone as a gallery score: minus the median distance over the members (NaN: -inf)."""
+def median_score(D: np.ndarray, how: str = "median"):
+    """A distance as a gallery score: minus the median (or the least, ``how="min"``) distance
+    over the members, per probe (none known: -inf)."""
+    reduce = np.nanmin if how == "min" else np.nanmedian
 
     def score(members):
-        with np.errstate(all="ignore"):
-            import warnings
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                m = np.nanmedian(D[:, members], axis=1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a probe with no known distance
+            m = reduce(D[:, members], axis=1)
         return np.where(np.isfinite(m), -m, -np.inf)
 
     return score
@@ -199,13 +199,13 @@ def fit_model(s: dict, with_detail: bool, source: str):
     return fit_evidence_model(pc, s["labels"][i] == s["labels"][j], "visible", {"data": source})
 
 
-def judge(model, s: dict, with_detail: bool) -> dict:
+def judge(model, s: dict, with_detail: bool, how: str = "median") -> dict:
     """Rank-1 at k = 1, 4 with the gallery cues, AUC and EER of the pair log-odds."""
     from engine.evaluation.decision_metrics import matrix_pairs, verification_rates
     from engine.evidence.gallery import gallery_cues
 
     c = cues_of(s, with_detail)
-    med = median_score(s["detail"])
+    med = median_score(s["detail"], how)
 
     def score(members):
         g = gallery_cues(model, c, members)
@@ -278,6 +278,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--cache-dir", type=Path, default=Path("~/.cache/vmatch/fits").expanduser())
     ap.add_argument("--cycles", type=Path, default=CYCLES_BOXES)
+    ap.add_argument("--detail-gallery", choices=("median", "min"), default="median")
     args = ap.parse_args()
     wanted = [s.strip() for s in args.sets.split(",") if s.strip()]
     bad = [s for s in wanted if s not in SETS]
@@ -294,7 +295,7 @@ def main() -> int:
             continue
         for tag, wd in (("before (nmd+colour+shape)", False), ("after (+detail)", True)):
             m = fit_model(data[src], wd, src)
-            r = judge(m, data[dst], wd)
+            r = judge(m, data[dst], wd, args.detail_gallery)
             fused[f"{src}->{dst} {tag}"] = {**r, "weights": {n: c.weight for n, c in m.cues.items()}}
             w = " ".join(f"{n} {c.weight:.2f}" for n, c in m.cues.items())
             rows.append([f"{src} → {dst}", tag] + [f"{100 * r['rank1'][k]:.1f} %" for k in KS])

@@ -140,16 +140,18 @@ def _jacobians(centres: np.ndarray, axes: np.ndarray, pose, K) -> np.ndarray:
 
 @dataclass
 class DetailView:
-    """One template's detail map of one image: ``features`` (N_CELLS, len(FEATURES)) NaN
-    where unseen and ``pixels`` (N_CELLS,) crop pixels behind each cell."""
+    """One template's detail map of one image, over the cells it saw only (a few hundred
+    bytes a view): ``cells`` (n,) increasing cell ids, ``features`` (n, len(FEATURES)) and
+    ``pixels`` (n,) the crop pixels behind each."""
 
     template: str
+    cells: np.ndarray
     features: np.ndarray
     pixels: np.ndarray
 
     @property
-    def seen(self) -> np.ndarray:
-        return np.isfinite(self.features[:, 0])
+    def seen(self) -> int:
+        return int(len(self.cells))
 
 
 @dataclass
@@ -169,7 +171,7 @@ class DetailDescriptor:
     @property
     def cells_seen(self) -> int:
         """Cells the main view saw."""
-        return int(self.main.seen.sum())
+        return self.main.seen
 
 
 def _gbuf(fit):
@@ -199,7 +201,7 @@ def view_detail(fit) -> DetailView:
     feats = np.full((N_CELLS, len(FEATURES)), np.nan)
     pixels = np.zeros(N_CELLS)
     if inside.sum() < MIN_PIXELS:
-        return DetailView(fit.template.id, feats, pixels)
+        return _sparse(fit.template.id, feats, pixels)
     eps = 0.05 * max(float(np.median(Y[inside])), 1e-4)
     L = np.log(Y + eps)
     gy, gx = np.gradient(L)
@@ -250,9 +252,12 @@ def view_detail(fit) -> DetailView:
         dk = np.bincount(c, weights=(la < math.log(DARK_RATIO)).astype(np.float64), minlength=N_CELLS)
         feats[seen, 2] = ll[seen] / pixels[seen]
         feats[seen, 3] = dk[seen] / pixels[seen]
-    feats[~np.all(np.isfinite(feats), axis=1)] = np.nan
-    pixels[~np.isfinite(feats[:, 0])] = 0
-    return DetailView(fit.template.id, feats, pixels)
+    return _sparse(fit.template.id, feats, pixels)
+
+
+def _sparse(template: str, feats: np.ndarray, pixels: np.ndarray) -> DetailView:
+    keep = np.flatnonzero(np.all(np.isfinite(feats), axis=1) & (pixels > 0))
+    return DetailView(template, keep, feats[keep], pixels[keep].astype(np.float64))
 
 
 def detail_of(fit) -> DetailDescriptor:
@@ -281,12 +286,12 @@ def view_distance(a: DetailView, b: DetailView, features=None) -> tuple[float, f
     under ``MIN_COMMON`` common cells. ``features``: column indices to use (default all).
     Worked number: two cells of equal weight, level differences 0.3 and -0.1 (mean 0.1):
     centred 0.2 and -0.2, |d| / 0.5 = 0.4 on that feature."""
-    both = (a.pixels > 0) & (b.pixels > 0)
-    if int(both.sum()) < MIN_COMMON:
+    _, ia, ib = np.intersect1d(a.cells, b.cells, assume_unique=True, return_indices=True)
+    if len(ia) < MIN_COMMON:
         return math.nan, 0.0
     cols = slice(None) if features is None else list(features)
-    d = a.features[both][:, cols] - b.features[both][:, cols]
-    w = np.sqrt(np.minimum(a.pixels[both], b.pixels[both]))
+    d = a.features[ia][:, cols] - b.features[ib][:, cols]
+    w = np.sqrt(np.minimum(a.pixels[ia], b.pixels[ib]))
     d = d - (w[:, None] * d).sum(0) / w.sum()
     cell = (np.abs(d) / SCALES[cols]).mean(axis=1)
     return float((w * cell).sum() / w.sum()), float(w.sum())

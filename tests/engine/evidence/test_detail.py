@@ -20,6 +20,7 @@ from engine.evidence.detail import (
     FEATURES,
     GRID,
     MIN_COMMON,
+    MIN_PIXELS,
     N_CELLS,
     DetailDescriptor,
     DetailView,
@@ -83,19 +84,20 @@ def test_smoke_detail_of_a_fit(shots):
 
 
 def test_smoke_worked_number_of_view_distance():
-    f = np.full((N_CELLS, len(FEATURES)), np.nan)
-    px = np.zeros(N_CELLS)
-    fa, fb = f.copy(), f.copy()
-    idx = np.arange(MIN_COMMON)
-    fa[idx] = 0.0
-    fb[idx] = 0.0
-    fb[idx[: MIN_COMMON // 2], 2] = 0.3  # the level feature: half the cells differ by 0.3
-    fb[idx[MIN_COMMON // 2 :], 2] = -0.1
-    pa, pb = px.copy(), px.copy()
-    pa[idx] = pb[idx] = 16
-    d, w = view_distance(DetailView("sedan", fa, pa), DetailView("sedan", fb, pb), [2])
+    cells = np.arange(MIN_COMMON) * 7
+    fa = np.zeros((MIN_COMMON, len(FEATURES)))
+    fb = fa.copy()
+    fb[: MIN_COMMON // 2, 2] = 0.3  # the level feature: half the cells differ by 0.3, half by -0.1
+    fb[MIN_COMMON // 2 :, 2] = -0.1
+    px = np.full(MIN_COMMON, 16.0)
+    d, w = view_distance(DetailView("sedan", cells, fa, px), DetailView("sedan", cells, fb, px), [2])
     assert d == pytest.approx(0.4)  # the docstring's worked number: centred +-0.2, / 0.5
     assert w == pytest.approx(4.0 * MIN_COMMON)
+    # A view that shares only some cells compares over those: one cell fewer is still enough.
+    more = DetailView("sedan", np.r_[cells[1:], 999], np.r_[fb[1:], fb[:1]], np.r_[px[1:], 16.0])
+    assert math.isfinite(
+        view_distance(DetailView("sedan", np.r_[cells, 999], np.r_[fa, fa[:1]], np.r_[px, 16.0]), more)[0]
+    )
 
 
 # --------------------------------------------------------------------------- feature
@@ -142,7 +144,7 @@ def test_exception_detail_of_needs_a_fit():
 
 def test_exception_distance_nan_when_too_little_is_seen_by_both(shots):
     a = detail_of(shots["a60"])
-    empty = DetailView("sedan", np.full((N_CELLS, len(FEATURES)), np.nan), np.zeros(N_CELLS))
+    empty = DetailView("sedan", np.zeros(0, np.int64), np.zeros((0, len(FEATURES))), np.zeros(0))
     blind = DetailDescriptor({"sedan": empty}, "sedan")
     assert math.isnan(detail_distance(a, blind))
     assert view_distance(a.main, empty) == (pytest.approx(math.nan, nan_ok=True), 0.0)
@@ -157,7 +159,20 @@ def test_cardinality_cells_and_features(shots):
     assert cell.shape == (mesh.n_triangles,) and axes.shape == (mesh.n_triangles, 3, 2)
     assert cell.min() >= 0 and cell.max() < N_CELLS == GRID[0] * GRID[1] * GRID[2] * 5
     v = detail_of(shots["a60"]).main
-    assert v.features.shape == (N_CELLS, len(FEATURES)) and v.pixels.shape == (N_CELLS,)
-    # A cell is seen with every feature or not at all, and only where pixels back it.
-    assert np.array_equal(np.isfinite(v.features).all(axis=1), v.pixels > 0)
-    assert np.array_equal(np.isfinite(v.features).any(axis=1), v.pixels > 0)
+    n = v.seen
+    assert v.cells.shape == (n,) and v.features.shape == (n, len(FEATURES)) and v.pixels.shape == (n,)
+    assert np.all(np.diff(v.cells) > 0) and v.cells.max() < N_CELLS  # increasing cell ids
+    assert np.isfinite(v.features).all() and (v.pixels >= MIN_PIXELS).all()
+
+
+def test_cardinality_one_channel_nir_fit():
+    tpl = get_template("sedan")
+    pose = look_at(azimuth_deg=60.0, elevation_deg=12.0, distance_m=9.5)
+    g = get_renderer().render(tpl.render, pose, K)
+    sh = sh_from_light(np.array([0.3, -0.4, 0.85]), 1.0, 0.4).reshape(1, 9)
+    img = np.full((K.height, K.width, 1), 0.35, np.float32)
+    m = g.tri >= 0
+    img[m] = np.clip(_texture("a")[g.tri[m], :1] * shading(g.normals[m], sh), 0, 1)
+    d = detail_of(fit_image(img, "nir", intrinsics=K, model="sedan", pose=pose))
+    assert d.cells_seen >= MIN_COMMON and d.main.features.shape[1] == len(FEATURES)
+    assert np.isfinite(d.main.features).all()
