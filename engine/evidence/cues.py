@@ -7,13 +7,16 @@ Cues (``CUES``; each a distance, lower = more alike, NaN = not known for the pai
     ``nmd_against_many``;
   * ``colour``: ΔE2000 between the two body paints (``engine.evidence.colour``, with its
     cue's lightness factor ``CUE_KL``; NaN across spectra);
-  * ``shape``: the distance of the two fits' shape descriptors (``engine.evidence.shape``).
+  * ``shape``: the distance of the two fits' shape descriptors (``engine.evidence.shape``);
+  * ``detail``: the distance of the two fits' detail maps (``engine.evidence.detail``: edges
+    and fine reflectance per surface cell of the template).
 
 Reliabilities, in [0, 1], one per cue and pair (``CueMatrices.reliability``): ``nmd`` the
 product of the two fits' pose confidences (a failed fit 0, a fit without one 1); ``colour``
 the product of the two paints' reliabilities; ``shape`` the product of the two shape
 reliabilities (1 for a known descriptor: its per-parameter variances already enter
-``shape_distance``). ``engine.evidence.fusion`` shrinks each cue's log-likelihood ratio toward 0
+``shape_distance``); ``detail`` 1 where both maps are known (``detail_distance`` weighs
+the cells by the pixels behind them). ``engine.evidence.fusion`` shrinks each cue's log-likelihood ratio toward 0
 by its reliability, so a doubtful cue says little and a missing one nothing.
 
 Each fit's evidence (confidence, paint, shape) is computed once and kept in
@@ -35,9 +38,10 @@ import numpy as np
 
 from engine.core.errors import InputError
 from engine.evidence.colour import CUE_KL, delta_e2000, paint_of
+from engine.evidence.detail import detail_distance, detail_of
 from engine.evidence.shape import shape_distance, shape_of
 
-CUES = ("nmd", "colour", "shape")
+CUES = ("nmd", "colour", "shape", "detail")
 # A shape descriptor's own variances already weigh what each view saw (engine.evidence.shape),
 # so a known descriptor counts in full.
 SHAPE_RELIABILITY = 1.0
@@ -56,6 +60,7 @@ class FitEvidence:
     shape: object | None
     shape_reliability: float
     channels: int = 3
+    detail: object | None = None
 
 
 MISSING = FitEvidence(0.0, np.full(3, np.nan), 0.0, None, 0.0)
@@ -82,6 +87,10 @@ def fit_evidence(fit) -> FitEvidence:
         shape = shape_of(fit)
     except InputError:  # no template of the fit shows edges in its crop: no shape to read
         shape = None
+    try:
+        detail = detail_of(fit)
+    except InputError:
+        detail = None
     lab = np.asarray(paint.lab, np.float64) if paint.known else np.full(3, np.nan)
     ev = FitEvidence(
         _unit(fit.confidence),
@@ -90,6 +99,7 @@ def fit_evidence(fit) -> FitEvidence:
         shape,
         0.0 if shape is None else SHAPE_RELIABILITY,
         int(getattr(paint, "channels", fit.channels)),
+        detail,
     )
     fit._cache["evidence"] = ev
     return ev
@@ -122,14 +132,17 @@ class CueMatrices:
         )
 
 
-def _shape_matrix(probes: Sequence[FitEvidence], enrolled: Sequence[FitEvidence]) -> np.ndarray:
+def _pair_matrix(probes, enrolled, attr: str, distance) -> np.ndarray:
+    """``distance`` of every probe's and enrolled fit's ``attr`` descriptor (NaN where either is None)."""
     out = np.full((len(probes), len(enrolled)), np.nan)
     for i, p in enumerate(probes):
-        if p.shape is None:
+        a = getattr(p, attr)
+        if a is None:
             continue
         for j, e in enumerate(enrolled):
-            if e.shape is not None:
-                out[i, j] = shape_distance(p.shape, e.shape)
+            b = getattr(e, attr)
+            if b is not None:
+                out[i, j] = distance(a, b)
     return out
 
 
@@ -155,8 +168,10 @@ def evidence_matrices(
     other = np.not_equal.outer([p.channels for p in probes], [e.channels for e in enrolled])
     values["colour"][other] = np.nan
     rel["colour"] = np.outer([p.paint_reliability for p in probes], [e.paint_reliability for e in enrolled])
-    values["shape"] = _shape_matrix(probes, enrolled)
+    values["shape"] = _pair_matrix(probes, enrolled, "shape", shape_distance)
     rel["shape"] = np.outer([p.shape_reliability for p in probes], [e.shape_reliability for e in enrolled])
+    values["detail"] = _pair_matrix(probes, enrolled, "detail", detail_distance)
+    rel["detail"] = np.ones((P, E))
     for k in values:
         rel[k] = np.where(np.isfinite(values[k]), rel[k], 0.0)
     return CueMatrices(values, rel)

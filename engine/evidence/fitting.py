@@ -33,8 +33,8 @@ WEIGHT_RANGE = (0.0, 2.0)
 SLOPE_RIDGE = 1.0
 WEIGHT_RIDGE = 2.0
 MIN_PAIRS = 4  # of each kind, for a cue to be modelled
-# The transform per cue: NMD as the calibration has it (ln), the colour and shape distances ln(1 + x).
-TRANSFORM_OF = {"nmd": ("log", 1e-4), "colour": ("log1p", 1e-4), "shape": ("log1p", 1e-4)}
+# The transform per cue: NMD and detail ln x (ratio-like), the colour and shape distances ln(1 + x).
+TRANSFORM_OF = {"nmd": ("log", 1e-4), "colour": ("log1p", 1e-4), "shape": ("log1p", 1e-4), "detail": ("log", 1e-4)}
 # Class-level cues: many vehicles share a paint or a body shape, so their agreement can say at
 # most ln(1 / the share of the commonest class) for "same" (``max_same``), whatever a
 # development set of few, distinct vehicles suggests: white is about 30 % of cars on the road

@@ -1,12 +1,16 @@
 """Gallery models: k images of one vehicle scored as one vehicle, and ranking galleries.
 
 A gallery's evidence against a probe (``gallery_cues``), per cue:
-  * ``nmd`` and ``colour``: each from its best view: the member of the smallest distance
-    among those with some reliability (for the NMD the view closest to the probe's, the
-    paper's best-of-gallery NMD; for the paint the view whose light and angle made it look
-    most like the probe's), with that member's reliability;
+  * ``nmd``, ``colour`` and ``detail``: each from its best view: the member of the smallest
+    distance among those with some reliability (for the NMD the view closest to the probe's,
+    the paper's best-of-gallery NMD; for the paint the view whose light and angle made it
+    look most like the probe's; for the detail maps the view that saw the same cells),
+    with that member's reliability;
   * ``shape``: the reliability-weighted median over the members of the probe's shape
     distance to each (a view whose shape came out wrong is outvoted).
+(``GALLERY_RULE``.) Detail from the best view rather than the median, fused rank-1 k = 3, 4
+(model fitted on cycles-dev): apollo-dev galleries 83.9 88.0 against 81.6 86.6 %, traffic
+46.8 50.5 against 35.8 39.7 %; shape from the best view instead: 84.2 88.4 and 46.1 49.4 %.
 The fused log-odds is the model's (engine.evidence.fusion) over these gallery cues.
 
 Why the nearest paint rather than the gallery's mean paint: a paint read from one image
@@ -39,6 +43,9 @@ from .cues import CueMatrices, evidence_matrices, fit_evidence
 from .fusion import EvidenceModel, default_evidence
 
 MAX_SUBSETS = 64
+# How a gallery's members give one value per cue: "best" (the member of the smallest
+# distance) or "median" (the reliability-weighted median of the members' distances).
+GALLERY_RULE = {"nmd": "best", "colour": "best", "shape": "median", "detail": "best"}
 
 
 def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
@@ -66,16 +73,17 @@ def gallery_cues(model: EvidenceModel, cues: CueMatrices, members) -> CueMatrice
     members = np.asarray(members, dtype=np.int64)
     P = cues.shape[0]
     values, rel = {}, {}
-    for name in ("nmd", "colour"):
+    for name, rule in GALLERY_RULE.items():
         if name not in cues.values:
             continue
         v, r = cues.values[name][:, members], cues.reliability[name][:, members]
+        if rule == "median":
+            med, mr = _weighted_median_rows(v, r)
+            values[name], rel[name] = med[:, None], mr[:, None]
+            continue
         best = np.argmin(np.where(np.isfinite(v) & (r > 0), v, np.inf), axis=1)
         values[name] = v[np.arange(P), best][:, None]
         rel[name] = r[np.arange(P), best][:, None]
-    if "shape" in cues.values:
-        med, r = _weighted_median_rows(cues.values["shape"][:, members], cues.reliability["shape"][:, members])
-        values["shape"], rel["shape"] = med[:, None], r[:, None]
     for k in values:
         rel[k] = np.where(np.isfinite(values[k]), rel[k], 0.0)
     return CueMatrices(values, rel)

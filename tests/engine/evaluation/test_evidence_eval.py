@@ -31,7 +31,7 @@ def rec_run(tiny_set, tmp_path_factory):
 def test_smoke_recognition_has_every_row_and_the_report_its_table(rec_run):
     res, out = rec_run
     ev = res["evidence"]
-    assert list(ev["rows"]) == ["nmd", "colour", "shape", "fused"]
+    assert list(ev["rows"]) == ["nmd", "colour", "shape", "detail", "fused"]
     for row in ev["rows"].values():
         assert list(row["rank1_by_gallery_size"]) == ["1"]
         assert 0 <= row["rank1_by_gallery_size"]["1"] <= 1 and 0 <= row["auc"] <= 1

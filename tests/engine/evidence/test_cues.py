@@ -12,6 +12,7 @@ import pytest
 
 from engine.evidence.colour import CUE_KL, colour_distance, paint_of
 from engine.evidence.cues import CUES, MISSING, FitEvidence, cue_matrices, evidence_matrices, fit_evidence, pair_cues
+from engine.evidence.detail import detail_distance, detail_of
 from engine.evidence.shape import shape_distance, shape_of
 from engine.matching.fit import fit_image
 from tests.app.conftest import render_shot
@@ -98,9 +99,12 @@ def test_feature_matrix_equals_pairs_one_by_one(fits):
             assert m.values["colour"][i, j] == pytest.approx(
                 colour_distance(paint_of(p), paint_of(e), CUE_KL), abs=1e-9
             )
-            want = shape_distance(shape_of(p), shape_of(e))
-            got = m.values["shape"][i, j]
-            assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want)
+            for name, want in (
+                ("shape", shape_distance(shape_of(p), shape_of(e))),
+                ("detail", detail_distance(detail_of(p), detail_of(e))),
+            ):
+                got = m.values[name][i, j]
+                assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want), name
     assert m.values["colour"][0, 2] > m.values["colour"][0, 1]  # red vs white beyond red vs red
 
 
