@@ -11,7 +11,21 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-Spectrum = Literal["visible", "nir"]
+# The models of decisions (calibrations, the evidence, residuals) live in app.schemas_decision;
+# imported here so every response model can still be imported from app.schemas.
+from app.schemas_decision import (  # noqa: F401
+    CalibrationIn,
+    CalibrationOut,
+    CalibrationsOut,
+    CalibrationSummary,
+    CueOut,
+    Decision,
+    EvidenceOut,
+    RegionResidual,
+    Residuals,
+    Spectrum,
+)
+
 JobState = Literal["queued", "running", "done", "failed"]
 MatchMethod = Literal["full", "uniform_albedo", "average_texture", "no_illumination"]
 
@@ -149,36 +163,6 @@ class MatchPreviews(BaseModel):
     )
 
 
-Decision = Literal["same", "different", "unsure"]
-
-
-class CalibrationSummary(BaseModel):
-    model_config = ConfigDict(extra="allow")
-    spectrum: Spectrum
-    created_at: str = Field(..., description="when the calibration was made (ISO 8601, UTC)")
-    thresholds: dict[str, float] = Field(
-        ..., description="p_same at or above 'same' is same, at or below 'different' is different, unsure between"
-    )
-    data: str | None = Field(None, description="the galleries folder the calibration was made on")
-
-
-class RegionResidual(BaseModel):
-    value: float | None = Field(
-        ...,
-        description="the NMD the pair would have if the whole vehicle differed as "
-        "this region does (null: too few shared pixels)",
-    )
-    pixels: int = Field(..., description="shared pixels in the region (at the target's working crop)")
-    share: float = Field(..., description="the region's share of the squared distance")
-
-
-class Residuals(BaseModel):
-    regions: dict[str, RegionResidual] = Field(
-        ..., description="body, roof, bonnet_boot, sides, ends (front and rear faces), glass_wheels_lights"
-    )
-    most_different: str | None = Field(None, description="the region (other than body as a whole) that differs most")
-
-
 class MatchResponse(BaseModel):
     nmd: float | None = Field(
         ...,
@@ -213,6 +197,11 @@ class MatchResponse(BaseModel):
         ge=0.0,
         le=1.0,
         description="calibrated probability that the two show one vehicle (for as many same as different pairs)",
+    )
+    evidence: EvidenceOut | None = Field(
+        None,
+        description="the full method's decision from all the evidence: each cue and its log-likelihood "
+        "ratio (null: the paper's methods, or VMATCH_EVIDENCE=false, decide by the NMD calibration)",
     )
     calibration: CalibrationSummary | None = None
     residuals: Residuals | None = None
@@ -306,10 +295,15 @@ class RecognizeMatch(BaseModel):
     gallery_name: str
     nmd: float | None = Field(..., description="best NMD over the gallery's images (null: nothing comparable)")
     image_id: str = Field(..., description="the enrolled image that gave the best NMD")
+    # Order: best first. With the full method, by the gallery's fused evidence (p_same, the
+    # log-odds in evidence); with the paper's methods or VMATCH_EVIDENCE=false, lowest NMD first.
     p_same: float | None = Field(
         None, ge=0.0, le=1.0, description="calibrated probability that the probe is this gallery's vehicle"
     )
     decision: Decision | None = None
+    evidence: EvidenceOut | None = Field(
+        None, description="the gallery's fused evidence (full method): its best views' cues and their LLRs"
+    )
     previews: RecognizeMatchPreviews
 
 
@@ -356,30 +350,3 @@ _ERROR_TEXT = {
 def error_responses(*codes: int) -> dict[int, dict]:
     """OpenAPI entries for error answers, all ``{"detail": str}``."""
     return {c: {"model": ErrorOut, "description": _ERROR_TEXT[c]} for c in codes}
-
-
-class CalibrationIn(BaseModel):
-    """A calibration as ``vmatch evaluate verification --save-calibration`` writes it."""
-
-    model_config = ConfigDict(extra="allow")
-    spectrum: Spectrum
-    methods: dict[str, dict] = Field(
-        ...,
-        description="per method {'a', 'b', 'gamma', 'prior'}: "
-        "p_same = w sigmoid(a + b ln nmd) + (1 - w) prior, "
-        "w = (confidence_ref confidence_target)^gamma",
-    )
-    thresholds: dict[str, float] | None = Field(None, description="{'same': p, 'different': p}")
-    created_at: str | None = None
-    source: dict | None = Field(None, description="the data it was made on")
-
-
-class CalibrationOut(BaseModel):
-    origin: str = Field(..., description="'uploaded', 'file <path>' (VMATCH_CALIBRATION_FILE) or 'default'")
-    calibration: dict = Field(..., description="the calibration record (format vmatch-calibration-1)")
-
-
-class CalibrationsOut(BaseModel):
-    visible: CalibrationOut
-    nir: CalibrationOut
-    problems: list[str] = Field(default_factory=list, description="calibration files refused at start")

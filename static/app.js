@@ -96,6 +96,47 @@ function fmtP(p) {
   return p === null || p === undefined ? "n/a" : p.toFixed(3);
 }
 
+// ---------------------------------------------------------------- evidence (app.services.evidence)
+
+const CUE_LABEL = { nmd: "relit appearance (NMD)", colour: "paint colour (ΔE2000)", shape: "proportions", detail: "details (lamps, grille, trim)" };
+function cueValue(name, v) {
+  if (v === null || v === undefined) return "not seen";
+  return name === "nmd" ? fmtNmd(v) : v.toFixed(name === "colour" ? 1 : 2);
+}
+function cueSide(llr) {
+  if (llr === null || llr === undefined || Math.abs(llr) < 0.05) return "says little";
+  const how = Math.abs(llr) >= 2 ? "strongly " : "";
+  return llr > 0 ? `${how}for same` : `${how}for different`;
+}
+// The evidence behind a decision: one row per cue, what it measured and which way it pulled.
+function showEvidence(table, evidence) {
+  table.hidden = !evidence;
+  const body = $("tbody", table);
+  body.replaceChildren();
+  if (!evidence) return;
+  for (const [name, c] of Object.entries(evidence.cues)) {
+    const tr = document.createElement("tr");
+    tr.className = c.llr > 0.05 ? "for-same" : c.llr < -0.05 ? "for-different" : "";
+    for (const text of [CUE_LABEL[name] || name, cueValue(name, c.value), cueSide(c.llr),
+      c.llr === null ? "–" : (c.llr > 0 ? "+" : "") + c.llr.toFixed(2)]) {
+      const td = document.createElement("td");
+      td.textContent = text;
+      tr.appendChild(td);
+    }
+    body.appendChild(tr);
+  }
+}
+// The cue that pulled hardest each way, in words (the decision is their sum).
+function evidenceText(ev) {
+  const cues = Object.entries(ev.cues).filter(([, c]) => typeof c.llr === "number");
+  const strongest = (sign) => cues.filter(([, c]) => sign * c.llr > 0.05).sort((a, b) => sign * (b[1].llr - a[1].llr))[0];
+  const pro = strongest(1), con = strongest(-1);
+  const bits = [];
+  if (pro) bits.push(`the ${CUE_LABEL[pro[0]] || pro[0]} speaks for one vehicle`);
+  if (con) bits.push(`the ${CUE_LABEL[con[0]] || con[0]} for two`);
+  return bits.length ? `Weighing every cue: ${bits.join(", ")}.` : "No cue says much either way.";
+}
+
 // Why the answer is what it is, in one or two sentences.
 function whyText(m) {
   const confs = [["reference", m.reference], ["target", m.target]]
@@ -106,6 +147,8 @@ function whyText(m) {
     const noBox = confs.filter((w) => !m.boxes[w]);
     parts.push(`The fit of the ${confs.join(" and the ")} is uncertain, so the NMD says little` +
       (noBox.length ? `; draw the vehicle's box on the ${noBox.join(" and the ")} and try again.` : " (with the box given: check the overlays)."));
+  } else if (m.evidence) {
+    parts.push(evidenceText(m.evidence));
   } else if (m.decision === "unsure") {
     parts.push("The NMD lies between what same and different vehicles usually give.");
   }
@@ -148,6 +191,7 @@ async function onMatch(ev) {
   $("#match-verdict").className = `verdict ${m.decision || ""}`;
   $("#match-psame").textContent = fmtP(m.p_same);
   $("#match-why").textContent = verdict ? whyText(m) : "";
+  showEvidence($("#match-evidence"), m.evidence);
   if (m.previews.residual) $("#match-residual").src = m.previews.residual; else $("#match-residual").removeAttribute("src");
   showParts($("#match-parts"), m.residuals);
   $("#match-nmd").textContent = fmtNmd(m.nmd);

@@ -36,7 +36,9 @@ async function onRecognize(ev) {
   $("#recognize-result").hidden = false;
   $("#recognize-summary").innerHTML = `${sentence(fitSummary("Probe", r.probe, boxGiven(form, "bbox")))} Compared with ` +
     `${r.compared} enrolled image${r.compared === 1 ? "" : "s"} in ${r.timings_ms.rank.toFixed(0)} ms. ` +
-    "Galleries are ranked by NMD; p_same also weighs how sure both fits are, so it need not fall as the NMD rises.";
+    (r.matches.some((m) => m.evidence)
+      ? "Galleries are ranked as whole vehicles by all the evidence (relit appearance, paint colour, proportions, details), best first."
+      : "Galleries are ranked by NMD; p_same also weighs how sure both fits are, so it need not fall as the NMD rises.");
   const top = rankOneDecision(r);
   const osEl = $("#recognize-openset");
   if (top && OPEN_SET_TEXT[top.decision]) {
@@ -44,7 +46,7 @@ async function onRecognize(ev) {
     osEl.textContent = OPEN_SET_TEXT[top.decision](top.name ? `“${top.name}”` : "no gallery", fmtP(top.p_same));
     const laterSame = r.matches.slice(1).find((m) => m.decision === "same");
     if (top.decision !== "same" && laterSame) {
-      osEl.textContent += ` “${laterSame.gallery_name}”, further down by NMD, is a confident match (p_same ${fmtP(laterSame.p_same)}).`;
+      osEl.textContent += ` “${laterSame.gallery_name}”, further down, is a confident match (p_same ${fmtP(laterSame.p_same)}).`;
     }
   } else {
     osEl.className = "verdict";
@@ -58,12 +60,14 @@ async function onRecognize(ev) {
     li.dataset.decision = m.decision || "";
     li.innerHTML = `<span class="rank">${i + 1}</span>
       <div class="who"><b></b> <span class="pill verdict-pill ${m.decision || ""}"></span>
-        <span class="muted">NMD ${fmtNmd(m.nmd)}, p_same ${fmtP(m.p_same)}</span><div class="bar"><div class="bar-fill"></div></div></div>
+        <span class="muted">NMD ${fmtNmd(m.nmd)}, p_same ${fmtP(m.p_same)}</span><div class="bar"><div class="bar-fill"></div></div>
+        <span class="cues muted"></span></div>
       <img class="thumb-img" alt="best enrolled image">
       <img class="relit" alt="enrolled image relit in the probe's pose">`;
     $(".who b", li).textContent = m.gallery_name;
     $(".verdict-pill", li).textContent = VERDICT[m.decision] || "";
     paintBar($(".bar-fill", li), m.nmd);
+    if (m.evidence) $(".cues", li).textContent = evidenceText(m.evidence); // app.js
     $(".thumb-img", li).src = `/v1/images/${m.image_id}/thumbnail.png`;
     const relit = $(".relit", li);
     if (m.previews.relit) relit.src = m.previews.relit; else relit.remove();

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 from engine.core.imageio import read_image, write_png
 from engine.pose.view_prior import VIEWS
@@ -113,7 +114,18 @@ def register(sub) -> None:
         "--calibration",
         default=None,
         metavar="FILE",
-        help="calibration for p_same and the decision (default: the packaged one of the spectrum)",
+        help="NMD calibration for p_same and the decision of the paper's methods and of --no-evidence "
+        "(default: the packaged one of the spectrum)",
+    )
+    m.add_argument(
+        "--evidence",
+        default=None,
+        metavar="FILE",
+        help="evidence model deciding the full method from all cues (NMD, paint colour, shape, detail; "
+        "default: the packaged one of the spectrum; engine.evidence)",
+    )
+    m.add_argument(
+        "--no-evidence", action="store_true", help="decide by the NMD calibration alone, as the paper's methods do"
     )
     m.add_argument("--out", default=None, metavar="DIR", help="write relit.png, target_rerendered.png, residual.png")
     add_recipe_options(m)
@@ -140,12 +152,18 @@ def run_fit(args) -> dict:
 
 
 def run_match(args) -> dict:
+    from app.services.evidence import model_for, pair_answer
     from engine.decision.calibration import default_calibration, load_calibration
     from engine.decision.residuals import part_residuals, preview_residual
     from engine.matching.match import match_fits, preview_relit, preview_target_rerendered
 
-    # The calibration first: a bad file is refused before any fitting.
+    # The calibration and the evidence model first: a bad file is refused before any fitting.
     cal = load_calibration(args.calibration, args.spectrum) if args.calibration else default_calibration(args.spectrum)
+    evidence = SimpleNamespace(
+        evidence=not args.no_evidence, evidence_file=args.evidence, nir_evidence_file=args.evidence
+    )
+    if evidence.evidence:
+        model_for(evidence, args.spectrum)
     side = {}
     for name in ("reference", "target"):
         g = lambda k: getattr(args, f"{name}_{k}")  # noqa: E731
@@ -170,7 +188,7 @@ def run_match(args) -> dict:
     return {
         "nmd": nmd,
         **res.template_fields(),
-        **cal.answer(nmd, side["reference"].confidence, side["target"].confidence, args.method),
+        **pair_answer(evidence, side["reference"], side["target"], nmd, args.method, cal),
         "calibration": cal.summary(),
         "residuals": {"regions": parts["regions"], "most_different": parts["most_different"]},
         "method": args.method,

@@ -119,6 +119,19 @@ class Settings(BaseSettings):
         "takes precedence",
     )
     nir_calibration_file: Path | None = Field(None, description="the same for nir images")
+    evidence: bool = Field(
+        True,
+        description="the full method's matches and recognitions are decided by all the evidence "
+        "(NMD, paint colour, shape and detail cues fused: engine.evidence) and recognition ranks "
+        "galleries as whole vehicles by it; false: the NMD calibration and the lowest NMD, as the "
+        "paper's methods always are",
+    )
+    evidence_file: Path | None = Field(
+        None,
+        description="evidence model (JSON, as `vmatch evaluate verification --save-evidence` writes) "
+        "for visible images; default: the packaged one",
+    )
+    nir_evidence_file: Path | None = Field(None, description="the same for nir images")
     reports_dir: Path = Field(
         Path("reports"), description="evaluation reports served at /reports/ (what `vmatch evaluate` writes)"
     )

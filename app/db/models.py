@@ -104,6 +104,9 @@ class Image(Base):
     fit_blob: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
     original: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
     thumbnail: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
+    # The fit's evidence (engine.evidence.store: paint, shape, detail), computed at enrolment so
+    # a ranking reads it instead of recomputing; NULL for images enrolled before revision 0008.
+    evidence: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
     # The enrollment job and input position that wrote the row (NULL for a single upload): a
     # retried job finds what an earlier attempt committed, and the unique pair makes a second

@@ -25,11 +25,13 @@ from sqlalchemy.exc import IntegrityError, OperationalError
 
 from app.db.models import Gallery, Image, Job, JobInput, utcnow
 from app.services import progress
+from app.services.evidence import stored_evidence
 from app.services.fitting import FitOptions, fit_json, fit_prepared, fit_upload, prepare_upload, thumbnail_png
 from app.services.leases import Heartbeat, claim, hold, release
 from app.services.retrieval import descriptor_row
 from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
+from engine.evidence.store import attach_evidence
 from engine.matching.fit import Fit
 from engine.matching.work_view import parse_bbox
 from engine.retrieval.compact import CompactFit
@@ -91,13 +93,18 @@ def _image_row(gallery_id: str, upload: Upload, fit: Fit, image, settings) -> Im
         fit_blob=fit.dumps() if settings.store_full_fits else b"",
         original=upload.data,
         thumbnail=thumbnail_png(image, settings.thumbnail_px),
+        evidence=stored_evidence(fit),  # app.services.evidence: read by every later ranking
         descriptor=descriptor_row(fit),
     )
 
 
 def _ranked_form(services, fit: Fit, row: Image):
     """What the exhaustive ranking of this process holds for the new image: the fit as stored."""
-    return fit if services.settings.store_full_fits else CompactFit.loads(row.descriptor.compact)
+    if services.settings.store_full_fits:
+        return fit
+    compact = CompactFit.loads(row.descriptor.compact)
+    attach_evidence(compact, row.evidence)
+    return compact
 
 
 def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> dict:

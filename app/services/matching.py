@@ -1,16 +1,20 @@
 """Matching two uploads, and recognition of a probe against every enrolled image.
 
-Both answer with a decision from the calibration in force for the spectrum
-(app.services.calibrations, engine.decision.calibration): a match gets ``p_same`` and
-``decision`` (same / different / unsure) next to its NMD, plus the per-part residual
-(engine.decision.residuals) and its heat map preview; recognition gets each ranked gallery's
-``p_same`` and ``open_set``: the best gallery's decision, ``enrolled`` only when it is "same"
-(otherwise the probe is answered "not enrolled", and the ranked list still follows).
+Both answer with one decision: with the ``full`` method, from all the evidence (the NMD,
+paint colour, shape and detail cues fused: app.services.evidence, engine.evidence); with the
+paper's methods, from the NMD calibration in force for the spectrum (app.services.calibrations,
+engine.decision.calibration). A match gets ``p_same`` and ``decision`` (same / different /
+unsure) next to its NMD, ``evidence`` (each cue's value and log-likelihood ratio), plus the
+per-part residual (engine.decision.residuals) and its heat map preview; recognition gets each
+ranked gallery's ``p_same`` and ``open_set``: the best gallery's decision, ``enrolled`` only
+when it is "same" (otherwise the probe is answered "not enrolled", and the ranked list still
+follows).
 
 Recognition fits the probe once, scores it against all enrolled fits of its spectrum with
 ``engine.matching.match.nmd_against_many`` (the probe's pose is rendered once per template and reused),
-ranks galleries by their best (lowest) NMD, and draws relit previews only for the top_k:
-the enrolled image relit in the probe's pose and lighting.
+ranks galleries as whole vehicles by their fused evidence (``full``; engine.evidence.gallery)
+or by their best (lowest) NMD (the paper's methods), and draws relit previews only for the
+top_k: the enrolled image relit in the probe's pose and lighting.
 
 At scale (``VMATCH_RETRIEVAL_MIN_IMAGES`` or more enrolled images of the spectrum, default
 2,000) recognition is two-stage: the probe's descriptor (engine.retrieval.descriptor) is searched
@@ -31,6 +35,7 @@ from sqlalchemy import select
 from app.db.models import FitDescriptor, Image
 from app.services import progress
 from app.services.enrollment import enrolled_ids
+from app.services.evidence import pair_answer, ranked_by_evidence, uses_evidence
 from app.services.fitting import (
     FitOptions,
     PreparedImage,
@@ -45,6 +50,7 @@ from app.services.retrieval import retrieval_for
 from app.services.uploads import Upload
 from engine.core.errors import NotFoundError
 from engine.decision.residuals import part_residuals, preview_residual
+from engine.evidence.store import attach_evidence
 from engine.matching.fit import Fit
 from engine.matching.match import match_fits, nmd_against_many, preview_relit, preview_target_rerendered
 from engine.retrieval.compact import COMPACT_METHODS, CompactFit
@@ -74,7 +80,7 @@ def _match_prepared(services, ref_p: PreparedImage, tgt_p: PreparedImage, ref_op
     progress.stage("compare")  # app.services.progress: the stages a client can follow
     res = match_fits(ref_fit, tgt_fit, method=method)
     cal = services.calibrations.get(ref_opts.spectrum)
-    answer = cal.answer(_nmd_or_none(res.nmd), ref_fit.confidence, tgt_fit.confidence, method)
+    answer = pair_answer(services.settings, ref_fit, tgt_fit, _nmd_or_none(res.nmd), method, cal)
     parts = part_residuals(res, ref_fit, tgt_fit)
     progress.stage("previews")
     return {
@@ -104,24 +110,42 @@ def load_fits(services, ids: list[str]) -> dict[str, Fit | CompactFit]:
     with services.sessions() as s:
         for i in range(0, len(ids), 500):
             rows = s.execute(
-                select(Image.id, Image.fit_blob, FitDescriptor.compact)
+                select(Image.id, Image.fit_blob, FitDescriptor.compact, Image.evidence)
                 .outerjoin(FitDescriptor)
                 .where(Image.id.in_(ids[i : i + 500]))
             ).all()
-            for image_id, blob, compact in rows:
-                out[image_id] = Fit.loads(blob) if blob or compact is None else CompactFit.loads(compact)
+            for image_id, blob, compact, evidence in rows:
+                fit = Fit.loads(blob) if blob or compact is None else CompactFit.loads(compact)
+                attach_evidence(fit, evidence)  # computed at enrolment (app.services.evidence)
+                out[image_id] = fit
     return out
 
 
 def rank(
-    probe: Fit, candidates: list[tuple[str, str, str]], fits: list[Fit | None], method: str = "full"
+    probe: Fit,
+    candidates: list[tuple[str, str, str]],
+    fits: list[Fit | None],
+    method: str = "full",
+    settings=None,
 ) -> list[dict]:
-    """Galleries ranked by their best NMD (lowest first; not comparable = last)."""
+    """Galleries ranked for ``probe``: by the fused gallery evidence when ``settings`` say so
+    for ``method`` (app.services.evidence), else by their best NMD (lowest first; not
+    comparable = last)."""
     keep = [(c, f) for c, f in zip(candidates, fits) if f is not None]
     if not keep:
         return []
     scores = np.asarray(nmd_against_many(probe, [f for _, f in keep], method=method), dtype=np.float64)
+    if settings is not None and uses_evidence(settings, method):
+        return ranked_by_evidence(settings, probe, [c for c, _ in keep], [f for _, f in keep], scores)
     return rank_scores([c for c, _ in keep], scores)
+
+
+def _decide_ranked(services, probe: Fit, ranked: list[dict], by_id: dict, method: str, cal) -> None:
+    """Each ranked gallery's ``p_same`` and ``decision``: the fused evidence's when the ranking
+    carries it, else the NMD calibration's."""
+    for m in ranked:
+        if "evidence" not in m:
+            m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
 
 
 def rank_scores(candidates: list[tuple[str, str, str]], scores) -> list[dict]:
@@ -191,12 +215,11 @@ def _recognize_exhaustive(
     t2 = time.perf_counter()
     probe_ms, load_ms = 1e3 * ((t_fit - t0) + (t2 - t_load)), 1e3 * (t_load - t_fit)  # views count as fitting
     progress.stage("rank")
-    ranked = rank(probe, candidates, fits, method)
+    ranked = rank(probe, candidates, fits, method, services.settings)
     t3 = time.perf_counter()
     by_id = {c[0]: f for c, f in zip(candidates, fits)}
     cal = services.calibrations.get(opts.spectrum)
-    for m in ranked:
-        m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
+    _decide_ranked(services, probe, ranked, by_id, method, cal)
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
     return {
@@ -238,7 +261,11 @@ def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dic
     t0 = time.perf_counter()
     fits = [c.fit for c in found]
     scores = compact_nmd_many(probe, fits) if method == "full" else nmd_against_many(probe, fits, method=method)
-    ranked = rank_scores([(c.image_id, c.gallery_id, c.gallery_name) for c in found], scores)
+    cands = [(c.image_id, c.gallery_id, c.gallery_name) for c in found]
+    if uses_evidence(services.settings, method):
+        ranked = ranked_by_evidence(services.settings, probe, cands, fits, np.asarray(scores, np.float64))
+    else:
+        ranked = rank_scores(cands, scores)
     ms["rank"] = 1e3 * (time.perf_counter() - t0)
     ms["candidates"] = len(found)
     return ranked, {c.image_id: c.fit for c in found}, ms
@@ -256,8 +283,7 @@ def recognize_two_stage(
     ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()
     cal = services.calibrations.get(opts.spectrum)
-    for m in ranked:
-        m.update(cal.answer(m["nmd"], by_id[m["image_id"]].confidence, probe.confidence, method))
+    _decide_ranked(services, probe, ranked, by_id, method, cal)
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
     return {

@@ -31,6 +31,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from app.db.models import FitDescriptor, Gallery, Image
+from engine.evidence.store import attach_evidence
 from engine.matching.fit import Fit
 from engine.retrieval.compact import CompactFit
 from engine.retrieval.descriptor import describe, index_vectors
@@ -191,14 +192,21 @@ class Retrieval:
             for i in range(0, len(seqs), 500):
                 q = (
                     select(
-                        FitDescriptor.seq, FitDescriptor.image_id, Image.gallery_id, Gallery.name, FitDescriptor.compact
+                        FitDescriptor.seq,
+                        FitDescriptor.image_id,
+                        Image.gallery_id,
+                        Gallery.name,
+                        FitDescriptor.compact,
+                        Image.evidence,
                     )
                     .join(Image, Image.id == FitDescriptor.image_id)
                     .join(Gallery, Gallery.id == Image.gallery_id)
                     .where(FitDescriptor.seq.in_(seqs[i : i + 500]))
                 )
-                for seq, image_id, gallery_id, name, blob in s.execute(q):
-                    out[seq] = Candidate(seq, image_id, gallery_id, name, CompactFit.loads(blob))
+                for seq, image_id, gallery_id, name, blob, evidence in s.execute(q):
+                    fit = CompactFit.loads(blob)
+                    attach_evidence(fit, evidence)  # the re-rank fuses it (app.services.evidence)
+                    out[seq] = Candidate(seq, image_id, gallery_id, name, fit)
         return out
 
 

@@ -57,6 +57,12 @@ def test_same_and_different_verdicts_with_p_same_and_heat_map(page, photos):
     assert diff["decision"] == "Different vehicles" and "different" in diff["verdict_class"]
     assert diff["p_same"] <= 0.1
     assert "differ most" in diff["why"]
+    # The evidence behind it, cue by cue (app.services.evidence): the red and the blue paint pull apart.
+    rows = page.locator("#match-evidence tbody tr")
+    assert page.is_visible("#match-evidence") and rows.count() >= 3
+    colour = page.locator("#match-evidence tbody tr", has_text="paint colour")
+    assert "for different" in colour.text_content()
+    assert "Weighing every cue" in diff["why"]
     # The heat map is a served PNG next to the relit reference and the re-rendered target.
     for sel in ("#match-relit", "#match-tgt-rerendered", "#match-ref-overlay", "#match-tgt-overlay"):
         page.wait_for_function(f"document.querySelector('{sel}').naturalWidth > 32")

@@ -49,7 +49,8 @@ def test_match_answers_a_decision_next_to_the_nmd(client, shot, shot2):
     assert m["decision"] in ("same", "different", "unsure") and 0 <= m["p_same"] <= 1
     assert m["calibration"]["spectrum"] == "visible"
     cal = default_calibration("visible")
-    assert m == {**m, **cal.answer(m["nmd"], m["reference"]["confidence"], m["target"]["confidence"])}
+    # The NMD calibration's own answer rides along; the full method decides by all the evidence.
+    assert m["evidence"]["nmd_only"] == cal.answer(m["nmd"], m["reference"]["confidence"], m["target"]["confidence"])
     assert set(m["residuals"]["regions"]) >= {"body", "roof", "bonnet_boot", "sides"}
     png = client.get(m["previews"]["residual"])
     assert png.status_code == 200 and png.headers["content-type"] == "image/png"
@@ -66,9 +67,10 @@ def test_an_uploaded_calibration_is_in_force_and_survives_a_restart(client_facto
     assert r.status_code == 200, r.text
     assert r.json()["origin"] == "uploaded" and r.json()["calibration"]["source"]["data"] == "a test folder"
     same, diff = _match(c, shot, shot2), _match(c, shot, other)
+    same, diff = same["evidence"]["nmd_only"], diff["evidence"]["nmd_only"]  # what the calibration decides
     assert same["decision"] == "same" and same["p_same"] > 0.9
     assert diff["decision"] == "different" and diff["p_same"] < 0.1
-    assert same["calibration"]["data"] == "a test folder"
+    assert _match(c, shot, shot2)["calibration"]["data"] == "a test folder"
     c.__exit__(None, None, None)
     again = client_factory()  # same data folder: the upload is stored
     assert again.get("/v1/calibrations/visible").json()["origin"] == "uploaded"

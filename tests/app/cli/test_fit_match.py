@@ -130,10 +130,9 @@ def test_fit_nir_with_intrinsics(scene):
     assert j["albedo"][0] == pytest.approx(0.5, rel=0.03)
 
 
-@pytest.mark.slow
-def test_match_prints_nmd_and_both_fits(scene, tmp_path):
-    d, poses = scene
-    r = vmatch(
+def _match_known(d, poses, *extra):
+    """``vmatch match`` of the scene's two sedans at their known poses, with ``extra`` options."""
+    return vmatch(
         "match",
         d / "ref.png",
         d / "tgt.png",
@@ -145,17 +144,25 @@ def test_match_prints_nmd_and_both_fits(scene, tmp_path):
         "sedan",
         "--target-pose",
         poses["tgt"],
-        "--out",
-        tmp_path,
+        *extra,
     )
+
+
+@pytest.mark.slow
+def test_match_prints_nmd_and_both_fits(scene, tmp_path):
+    d, poses = scene
+    r = _match_known(d, poses, "--out", tmp_path)
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
     assert {"nmd", "decision", "p_same", "residuals", "calibration", "reference", "target"} <= set(j)
     assert 0 <= j["nmd"] < 0.1 and j["common_pixels"] > 500
     from engine.decision.calibration import default_calibration
 
-    # Known poses (confidence 1): the packaged calibration's answer for this NMD.
-    assert {k: j[k] for k in ("p_same", "decision")} == default_calibration("visible").answer(j["nmd"], 1.0, 1.0)
+    # Known poses (confidence 1): the NMD calibration alone says what the packaged one says for
+    # this NMD; the answer is the fused evidence's (app.services.evidence), which the NMD cue is part of.
+    assert j["evidence"]["nmd_only"] == default_calibration("visible").answer(j["nmd"], 1.0, 1.0)
+    assert j["evidence"]["cues"]["nmd"]["value"] == pytest.approx(j["nmd"])
+    assert j["decision"] == "same" and j["p_same"] >= 0.9
     assert j["calibration"]["spectrum"] == "visible" and j["residuals"]["most_different"] is not None
     assert j["reference"]["pose"]["azimuth_deg"] == pytest.approx(30)
     assert j["target"]["pose"]["azimuth_deg"] == pytest.approx(75)
@@ -173,24 +180,15 @@ def test_match_with_a_calibration_file(scene, tmp_path):
         "source": {"data": "hand-made"},
     }
     (tmp_path / "cal.json").write_text(json.dumps(cal))
-    r = vmatch(
-        "match",
-        d / "ref.png",
-        d / "tgt.png",
-        "--reference-model",
-        "sedan",
-        "--reference-pose",
-        poses["ref"],
-        "--target-model",
-        "sedan",
-        "--target-pose",
-        poses["tgt"],
-        "--calibration",
-        tmp_path / "cal.json",
-    )
+    r = _match_known(d, poses, "--calibration", tmp_path / "cal.json")
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
-    assert j["decision"] == "same" and j["p_same"] > 0.9 and j["calibration"]["data"] == "hand-made"
+    assert j["evidence"]["nmd_only"]["decision"] == "same" and j["calibration"]["data"] == "hand-made"
+    # --no-evidence: the calibration file decides alone.
+    r = _match_known(d, poses, "--calibration", tmp_path / "cal.json", "--no-evidence")
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    assert "evidence" not in j and j["decision"] == "same" and j["p_same"] > 0.9
 
 
 @pytest.mark.parametrize(
@@ -208,6 +206,23 @@ def test_a_bad_calibration_file_is_one_line(scene, tmp_path, content, needle):
     if content is not None:
         path.write_text(content)
     r = vmatch("match", d / "ref.png", d / "tgt.png", "--calibration", path)
+    assert needle in _one_line_error(r)
+
+
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        (None, "not found"),
+        ("{oops", "JSON"),
+        ('{"format": "vmatch-evidence-1", "spectrum": "nir", "cues": {}}', "nir"),
+    ],
+)
+def test_a_bad_evidence_file_is_one_line_before_any_fit(scene, tmp_path, content, needle):
+    d, _ = scene
+    path = tmp_path / "evidence.json"
+    if content is not None:
+        path.write_text(content)
+    r = vmatch("match", d / "ref.png", d / "tgt.png", "--evidence", path)
     assert needle in _one_line_error(r)
 
 

@@ -49,7 +49,7 @@ def test_upgrade_of_empty_database_matches_models(database_url):
         "tunnel_matches",
         "fit_descriptors",
     } <= tables
-    assert version == "0007_match_evidence"
+    assert version == "0008_image_evidence"
 
 
 def test_upgrade_is_idempotent(database_url):
