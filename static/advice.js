@@ -144,8 +144,22 @@ function fitSummary(title, fit, hadBox = false) {
   const shape = h && Math.abs(h - 1) > 1e-6
     ? ` <span class="shape">(${h.toFixed(1)}× its height: ${dims} m)</span>` : "";
   return `<b>${title}</b>: model <b>${esc(fit.model)}</b>${shape}, azimuth ${azimuth(p.azimuth_deg)}°, ` +
-    `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, paint ${paintSwatch(fit)} ` +
+    `elevation ${p.elevation_deg.toFixed(0)}°, ${p.distance_m.toFixed(1)} m, ${endSeen(fit)}paint ${paintSwatch(fit)} ` +
     `(fit ${fit.timings_ms.total.toFixed(0)} ms${sure})${fitWarning(title, fit, hadBox)}${seen}`;
+}
+
+// Which end the camera sees (the contract's front_rear: p = the calibrated chance the fit is not
+// turned round). Below TURN_DOUBT the page says so instead of drawing one end as certain.
+const TURN_DOUBT = 0.8;
+function endSeen(fit) {
+  const fr = fit.front_rear;
+  if (!fr || !fr.view || typeof fr.p !== "number") return "";
+  const end = fr.view === "side" ? "the side" : `the ${fr.view}`;
+  if (fr.p < TURN_DOUBT) {
+    const other = fr.view === "side" ? "facing the other way" : "turned round";
+    return `<span class="unsure turn-doubt">sees ${end}, but could be ${other} (p ${fr.p.toFixed(2)} that it is not)</span>, `;
+  }
+  return `sees ${end} (p ${fr.p.toFixed(2)}), `;
 }
 
 // Under the relit preview: the grey checker is the target's vehicle where the reference shows

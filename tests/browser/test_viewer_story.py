@@ -53,13 +53,13 @@ REGIONS = {
 }
 
 
-def _match(page, photo, ref_conf, tgt_conf, box_on_ref: bool):
+def _match(page, photo, ref_conf, tgt_conf, box_on_ref: bool, ref_extra=None, tgt_extra=None):
     answer = {
         "nmd": 0.2,
         "decision": "unsure",
         "p_same": 0.5,
-        "reference": _fit(ref_conf),
-        "target": _fit(tgt_conf),
+        "reference": {**_fit(ref_conf), **(ref_extra or {})},
+        "target": {**_fit(tgt_conf), **(tgt_extra or {})},
         "residuals": {"regions": REGIONS, "most_different": "roof"},
         "previews": {
             k: PIXEL for k in ("relit", "target_rerendered", "reference_overlay", "target_overlay", "residual")
@@ -206,3 +206,17 @@ def test_waiting_shows_seconds_and_the_last_duration(page, photo):
     seen = page.evaluate("window.__seen")
     assert any(re.search(r"[12] s elapsed", t) for t in seen), seen
     assert any("the last one took 3 s" in t or "the last one took 2 s" in t for t in seen), seen
+
+
+def test_a_fit_that_could_be_turned_round_says_so(page, photo):
+    ref, tgt, _ = _match(
+        page,
+        photo,
+        0.95,
+        0.95,
+        box_on_ref=False,
+        ref_extra={"front_rear": {"view": "rear", "p": 0.62}},
+        tgt_extra={"front_rear": {"view": "front", "p": 0.97}},
+    )
+    assert "sees the rear, but could be turned round (p 0.62" in ref, ref
+    assert "sees the front (p 0.97)" in tgt and "turned round" not in tgt, tgt
