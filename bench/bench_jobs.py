@@ -114,7 +114,7 @@ def main() -> None:
         }
         per_round = args.jobs * args.images
         shots = make_shots(per_round)
-        clients = {name: TestClient(create_app(s)) for name, s in modes.items()}
+        clients = {name: TestClient(create_app(s), base_url="http://127.0.0.1") for name, s in modes.items()}
         for c in clients.values():
             c.__enter__()
         times: dict[str, list[float]] = {name: [] for name in modes}

@@ -69,11 +69,11 @@ def build(services: Services, n_enrolled: int, n_distinct: int) -> None:
         )
     with services.sessions() as s:
         seeds = s.query(Image).all()
-        blobs = [(im.gallery_id, im, im.fit_blob) for im in seeds]
+        blobs = [(im.gallery_id, im, im.fit_blob, im.evidence) for im in seeds]
     # Copies of the stored fits (in new galleries) up to n_enrolled images.
     with services.sessions.begin() as s:
         for k in range(n_enrolled - n_distinct):
-            gid, im, blob = blobs[k % len(blobs)]
+            gid, im, blob, evidence = blobs[k % len(blobs)]
             g = Gallery(name=f"copy {k:05d}", spectrum="visible")
             s.add(g)
             s.flush()
@@ -88,6 +88,7 @@ def build(services: Services, n_enrolled: int, n_distinct: int) -> None:
                     height=im.height,
                     fit_json=im.fit_json,
                     fit_blob=blob,
+                    evidence=evidence,  # stored at enrolment (app.services.evidence)
                     original=b"-",
                     thumbnail=b"-",
                 )
@@ -130,10 +131,14 @@ def main() -> None:
             t = time.perf_counter()
             fits = services.fit_cache.get_many(ids, lambda m: load_fits(services, m))
             t_load = time.perf_counter() - t
-            ranked = rank(probe, cands, fits)
+            ranked = rank(probe, cands, fits, settings=services.settings)
             return t_load, ranked
 
         def warm():
+            fits = services.fit_cache.get_many(ids, lambda m: load_fits(services, m))
+            return rank(probe, cands, fits, settings=services.settings)
+
+        def warm_nmd_only():  # the paper's ranking (lowest NMD), side by side
             fits = services.fit_cache.get_many(ids, lambda m: load_fits(services, m))
             return rank(probe, cands, fits)
 
@@ -148,6 +153,7 @@ def main() -> None:
 
         first_ms, preload_ms = timed(after_preload, max(1, args.repeat // 2))
         ranked_warm, warm_ms = timed(warm, args.repeat)
+        _, warm_nmd_ms = timed(warm_nmd_only, args.repeat)
         assert [m["gallery_id"] for m in ranked_cold] == [m["gallery_id"] for m in ranked_warm]
         table(
             f"1. ranking a fitted probe against {len(ids)} enrolled images (median of {args.repeat})",
@@ -157,7 +163,8 @@ def main() -> None:
                 ["  of which load + Fit.loads", f"{1e3 * load_s:.0f}", ""],
                 ["preload at start (background)", f"{preload_ms - first_ms:.0f}", ""],
                 ["first ranking after preload", f"{first_ms:.0f}", f"{first_ms / 1000:.2f}x"],
-                ["warm: cached fits + rank", f"{warm_ms:.0f}", f"{warm_ms / 1000:.2f}x"],
+                ["warm: cached fits + rank (all the evidence)", f"{warm_ms:.0f}", f"{warm_ms / 1000:.2f}x"],
+                ["warm: cached fits + rank by NMD only", f"{warm_nmd_ms:.0f}", f"{warm_nmd_ms / 1000:.2f}x"],
             ],
         )
         one = services.fit_cache.get_many(ids[:1], lambda m: load_fits(services, m))[0]
@@ -193,7 +200,7 @@ def main() -> None:
 
         from app.main import create_app
 
-        with TestClient(create_app(settings)) as client:
+        with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
             data = {"model": "sedan", "pose": probe_shot.pose_json, "top_k": "5"}
             files = {"probe": ("probe.png", probe_shot.png, "image/png")}
             cache = client.app.state.services.fit_cache
