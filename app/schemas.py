@@ -80,6 +80,20 @@ class PaintOut(BaseModel):
     name: str | None = Field(None, description="a plain colour name: white, silver, grey, black, red, blue, ...")
 
 
+class FrontRearOut(BaseModel):
+    """Which end of the vehicle the camera sees most and how sure the fit is of it."""
+
+    view: Literal["front", "rear", "side"] = Field(
+        ..., description="front: |azimuth| <= 60 deg, rear: >= 120, else side (engine.pose.front_rear)"
+    )
+    p: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="calibrated probability that the fit is not turned round (1.0 for a pose the caller gave)",
+    )
+
+
 class FitOut(BaseModel):
     """The contract's fit result."""
 
@@ -114,6 +128,7 @@ class FitOut(BaseModel):
         description="how far the fit can be trusted: among fits of confidence c about a "
         "fraction c has the azimuth within 20 deg (1.0 for a pose the caller gave)",
     )
+    front_rear: FrontRearOut | None = Field(None, description="the end seen and how sure the fit is of it")
     candidates: list[CandidateOut] = Field(
         default_factory=list,
         description="without a box: every distinct vehicle the search saw, the fitted one first "

@@ -55,7 +55,16 @@ DATA = ROOT.parent / "shared" / "data"
 JITTER_SHIFT = 0.04
 JITTER_SCALE = (0.93, 1.08)
 JITTER_BOXES = 5
-FILL_MARGIN = 0.04  # ``fill`` mode: the crop around the box, fraction of its size on each side
+FILL_MARGIN = 0.04
+TURNED_DEG = 150.0  # an azimuth this far off (or more) is the vehicle turned round
+CALIBRATION_BINS = (
+    0.0,
+    0.5,
+    0.7,
+    0.9,
+    0.97,
+    1.0,
+)  # ``fill`` mode: the crop around the box, fraction of its size on each side
 
 
 def manifest_cases(root: Path, n: int | None) -> list[dict]:
@@ -145,6 +154,7 @@ def fit_one(case: dict, img: np.ndarray, bbox, recipe: FitRecipe) -> dict:
         "height_scale": j["shape"]["params"]["height_scale"],
         "el_signed": None if case["el"] is None else j["pose"]["elevation_deg"] - case["el"],
         "confidence": j.get("confidence"),
+        "front_rear": j.get("front_rear"),
         "ms": fit_ms,
         "choice_cost": fit.evidence.get("choice_cost"),
         "rival_cost": fit.evidence.get("rival_cost"),
@@ -189,6 +199,32 @@ def summary(rows: list[dict], truth_within=(20.0,)) -> dict:
     }
     for t in truth_within:
         out[f"within_{t:g}"] = int(np.sum(az <= t))
+    # Turned round: 150-210 deg off (the front/rear flip); others: neither within 20 nor turned.
+    out["turned"] = int(np.sum(az >= TURNED_DEG))
+    out["others"] = int(np.sum((az > 20.0) & (az < TURNED_DEG)))
+    return out
+
+
+def calibration(rows: list[dict], edges=CALIBRATION_BINS) -> list[dict]:
+    """The ``front_rear`` probability's calibration: per bin of stated p, the fits in it, their
+    mean p and the share not turned round (azimuth error below 90 deg: the end seen is right)."""
+    got = [
+        (r["front_rear"]["p"], r["az_err"] < 90.0)
+        for r in rows
+        if r.get("front_rear") and r["front_rear"].get("p") is not None
+    ]
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        b = [(p, ok) for p, ok in got if lo <= p < hi or (hi == edges[-1] and p == hi)]
+        if b:
+            out.append(
+                {
+                    "bin": [lo, hi],
+                    "n": len(b),
+                    "stated": float(np.mean([p for p, _ in b])),
+                    "right": float(np.mean([ok for _, ok in b])),
+                }
+            )
     return out
 
 
@@ -196,6 +232,7 @@ def print_row(label: str, s: dict) -> None:
     within = "  ".join(f"<= {k[7:]} deg {s[k]:3d}/{s['n']}" for k in s if k.startswith("within_"))
     el = "  n/a" if s["median_el_err"] is None else f"{s['median_el_err']:5.1f}"
     extra = f"  spread {s['median_spread']:5.1f}" if "median_spread" in s else ""
+    within += f"  turned {s['turned']:3d}  others {s['others']:3d}"
     print(
         f"{label:16s} az med {s['median_az_err']:6.1f}  {within}  el med {el}  class {s['right_class']:2d}/{s['n']}"
         f"  failed {s['failed']}  ms med {s['median_ms']:6.0f} p90 {s['p90_ms']:6.0f}{extra}"
@@ -269,10 +306,18 @@ def main() -> None:
                             ),
                         )
             s = summary(rows, within)
+            s["front_rear_calibration"] = calibration([r for r in rows if "error" not in r])
             if spreads:
                 s["median_spread"] = float(np.median(spreads))
             print_row(f"{name}/{mode}", s)
             report[f"{name}/{mode}"] = {"summary": s, "rows": rows}
+    every = [r for v in report.values() for r in v["rows"] if "error" not in r]
+    print("front_rear p (every set and mode above): stated -> share not turned round")
+    for b in calibration(every):
+        print(
+            f"  p in [{b['bin'][0]:.2f}, {b['bin'][1]:.2f}]  n {b['n']:4d}"
+            f"  stated {b['stated']:.3f}  right {b['right']:.3f}"
+        )
     if a.json:
         a.json.write_text(json.dumps(report, indent=1, default=float))
 

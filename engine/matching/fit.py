@@ -39,6 +39,7 @@ from engine.photometry.albedo_map import TexelMap, estimate_albedo_map, raw_texe
 from engine.photometry.lighting import estimate_lighting
 from engine.photometry.paint import paint_json
 from engine.photometry.reflectance import estimate_albedo_from_render
+from engine.pose.front_rear import front_rear_json, front_rear_view
 from engine.pose.view_prior import check_view
 from engine.render.renderer import RenderOutput, get_renderer
 from engine.templates.shape import height_scale_of, shape_params, stretched
@@ -99,6 +100,8 @@ class Fit(TemplateById):
     template_views: dict = field(default_factory=dict)
     height_scale: float = 1.0  # the adapted shape: the template stretched in height (engine.templates.shape)
     view_prior: str | None = None  # the caller's prior on the end seen (engine.pose.view_prior)
+    # The end seen and the probability that the fit is not turned round (engine.pose.front_rear).
+    front_rear: dict | None = None
     # The box the winning pose search ran in: the caller's, or without one the rough box
     # engine.pose.no_box handed to the box search (None: no search). Template views search in it.
     search_box: tuple | None = None
@@ -167,6 +170,7 @@ class Fit(TemplateById):
                 for t, v in self.template_views.items()
             },
             **({"view_prior": self.view_prior} if self.view_prior else {}),
+            "front_rear": front_rear_json(self.front_rear, self.pose),
         }
 
     def dumps(self) -> bytes:
@@ -255,6 +259,7 @@ class Fit(TemplateById):
             template_views={f[5:]: cls.loads(bytes(z[f])) for f in z.files if f.startswith("view:")},
             height_scale=h,
             view_prior=check_view(meta.get("view_prior")),
+            front_rear=meta.get("front_rear"),
         )
 
 
@@ -315,6 +320,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, vi
         # The pose search's stages (edges, coarse, quick, shape, refine, choice, polish) for benchmarks.
         timings.update({f"pose.{k}": float(v) for k, v in est.details.get("stage_ms", {}).items()})
         confidence = float(est.details.get("confidence", 0.0))
+        front_rear = est.details.get("front_rear")
         evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}
         found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
         candidates = list(est.details.get("candidates", []))
@@ -326,6 +332,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, vi
         the_pose = pose_of(pose)
         found_box = None
         confidence, evidence = 1.0, {}  # the caller's pose is taken as the truth
+        front_rear = {"view": front_rear_view(the_pose.azimuth_deg), "p": 1.0}
         candidates, search_box = [], None
     box = projected_box(template, the_pose, K)
     if pose is not None:
@@ -374,6 +381,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, vi
         _template=template,
         height_scale=height_scale_of(template),
         view_prior=view if pose is None else None,
+        front_rear=front_rear,
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

@@ -31,7 +31,7 @@ from engine.core.camera import Intrinsics, Pose
 from engine.core.mesh import PART_BODY, PART_WINDOW, Template
 from engine.core.sh import sh_basis
 
-__all__ = ["appearance_residual", "appearance_terms", "shading_factor"]
+__all__ = ["appearance_residual", "appearance_terms", "end_zones", "shading_factor"]
 
 MAX_SIDE = 200  # px: the image is judged at most this large (shading is smooth)
 MIN_BODY_PX = 40
@@ -88,7 +88,7 @@ LAMP_WEIGHT = 0.5
 _zones: dict[str, np.ndarray] = {}
 
 
-def _end_zones(mesh) -> np.ndarray:
+def end_zones(mesh) -> np.ndarray:
     """Per face of ``mesh``: +1 front end zone, -1 rear end zone, 0 neither (cached by key)."""
     z = _zones.get(mesh.key)
     if z is None:
@@ -116,7 +116,7 @@ def _lamp_term(img: np.ndarray, g, body: np.ndarray, mesh) -> float:
     ref = max(float(q_paint), 0.0)
     zone = np.zeros(g.tri.shape, np.int8)
     hit = g.tri >= 0
-    zone[hit] = _end_zones(mesh)[g.tri[hit]]
+    zone[hit] = end_zones(mesh)[g.tri[hit]]
     out = 0.0
     for sgn in (1, -1):
         m = zone == sgn

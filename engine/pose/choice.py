@@ -42,6 +42,9 @@ GROUND_WEIGHT = 0.05
 # (3.6 -> 4.1 deg); unstretched templates only, 39 / 24 / 1. KITTI 000001's van turns to a
 # front view as a 1.4x compact at 0.94x the cost of the sedan's true rear view.
 SHAPE_WEIGHT = 0.1
+# The front/rear twin (``turned_twin``, engine.pose.front_rear): a pose within TWIN_DEG of the
+# winner's a + 180 or 180 - a is the other end's answer.
+TWIN_DEG = 35.0
 N_FINAL_REFINE = 2  # the best candidates on edges x shading refined before the priors judge
 
 
@@ -84,7 +87,7 @@ def joint_choice(
     quick: dict[str, list[Candidate]],
     flips: bool = True,
     view: str | None = None,
-) -> tuple[Candidate, dict[str, float], float, float]:
+) -> tuple[Candidate, dict[str, float], float, float, tuple[Candidate, float] | None]:
     """Template and flip chosen together (step 4 of the module docstring).
 
     The candidates: each refined template's result, its three flips after the quick search
@@ -98,7 +101,9 @@ def joint_choice(
     distance x 2, the worst factor, above any judged cost since it is 1.5x behind -, the
     winner's cost in work-frame px, the *rival's* cost: the lowest among the candidates whose
     azimuth is more than RIVAL_DEG from the winner's - a flip or another view -, inf when
-    none was judged; ``engine.pose.confidence`` reads the ratio of the two)."""
+    none was judged; ``engine.pose.confidence`` reads the ratio of the two) - and the
+    *twin*, (candidate, cost) of the best pose of the winner's other end (``turned_twin``;
+    None when none was searched), which ``engine.pose.front_rear`` weighs against it)."""
     cands = list(refined)
     done = {c.template.search.key for c in refined}  # ``quick`` is keyed by search mesh (stretched variants apart)
     cands += [q[0] for k, q in quick.items() if k not in done]
@@ -111,6 +116,8 @@ def joint_choice(
         # A flip far behind on the edges cannot win on shading (it saves a render each).
         best = min(c.score.robust for c in cands + tried)
         cands += [f for f in tried if f.score.robust <= FLIP_KEEP * best]
+    else:
+        tried = []
     # A caller's view prior (engine.pose.view_prior): only poses of the end it names compete;
     # a refined front view of a rear-view image then loses to its flip.
     if view is not None:
@@ -118,6 +125,7 @@ def joint_choice(
         if not kept:
             raise NoVehicleFound(f"no pose seen from the vehicle's {view} fits the image")
         cands, refined = kept, [r for r in refined if any(r is c for c in kept)]
+        tried = [f for f in tried if pose_in_view(f.pose, view)]
     # The same holds for the other templates' quick results (a render each).
     best = min(c.score.robust for c in cands)
     cands = [c for c in cands if any(c is r for r in refined) or c.score.robust <= FLIP_KEEP * best]
@@ -125,15 +133,18 @@ def joint_choice(
     # shading alone are refined on the fine level first when they were not (a front/rear flip
     # placed from the library sits up to 20 % off its box until a fine search scales it).
     base = [choice_cost(img, K, c) for c in cands]
+    fine = list(refined)
     for i in np.argsort(base)[:N_FINAL_REFINE]:
         c = cands[int(i)]
         if not any(c is r for r in refined):
             again = refine_candidate(c, wf, levels=(1,), jumps=0)
             cands.append(again)
+            fine.append(again)
             base.append(choice_cost(img, K, again))
     costs = [b * prior_factor(c, wf) for b, c in zip(base, cands)]
     i = int(np.argmin(costs))
     win, win_cost = cands[i], costs[i]
+    twin = turned_twin(img, K, wf, win, cands, costs, tried, fine)
     scores: dict[str, float] = {}  # per template id: a stretched variant counts as its template
     for c, v in zip(cands, costs):
         scores[c.template.id] = min(scores.get(c.template.id, math.inf), v / wf.scale)
@@ -144,7 +155,34 @@ def joint_choice(
             scores[k] = min(scores.get(k, math.inf), 2.0 * q[0].score.robust / wf.scale)
     az = win.pose.azimuth_deg
     rival = min((v for c, v in zip(cands, costs) if angle_diff(c.pose.azimuth_deg, az) > RIVAL_DEG), default=math.inf)
-    return win, scores, win_cost, float(rival)
+    return win, scores, win_cost, float(rival), twin
+
+
+def is_turned(a: float, b: float) -> bool:
+    """Whether azimuth ``a`` is a turned-round twin of ``b``: within TWIN_DEG of b + 180 or
+    of its mirror 180 - b, and more than RIVAL_DEG from b (a side view's mirror is itself).
+    Worked numbers: 200 and 140 are twins of 20; 95 is no twin of 85."""
+    near = min(angle_diff(a, b + 180.0), angle_diff(a, 180.0 - b))
+    return near <= TWIN_DEG and angle_diff(a, b) > RIVAL_DEG
+
+
+def turned_twin(img, K, wf: WorkFrame, win: Candidate, cands, costs, tried, fine) -> tuple[Candidate, float] | None:
+    """The best candidate of the other end (``is_turned``) among the choice's candidates and
+    the searched flips, refined on the fine level when it was not (as the winner was), with
+    its choice cost x priors; None when no pose of the other end was searched."""
+    a = win.pose.azimuth_deg
+    seen = {id(c) for c in cands}
+    every = list(zip(cands, costs)) + [(f, choice_cost(img, K, f, wf)) for f in tried if id(f) not in seen]
+    pool = [(c, v) for c, v in every if is_turned(c.pose.azimuth_deg, a)]
+    if not pool:
+        return None
+    twin, cost = min(pool, key=lambda cv: cv[1])
+    if not any(twin is f for f in fine):
+        again = refine_candidate(twin, wf, levels=(1,), jumps=0)
+        c2 = choice_cost(img, K, again, wf)
+        if c2 < cost:
+            twin, cost = again, c2
+    return twin, float(cost)
 
 
 def prior_factor(cand: Candidate, wf: WorkFrame) -> float:

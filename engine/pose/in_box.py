@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -15,6 +16,7 @@ from engine.templates.shape import base_key, height_variants
 from .choice import joint_choice, projected_box
 from .coarse import Candidate, template_candidates
 from .confidence import fit_confidence
+from .front_rear import decide, front_rear_view
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
 from .work_frame import WorkFrame, amodal_boxes, make_work_frame
 
@@ -118,9 +120,13 @@ def recover_in_box(
         tried = [refine_candidate(c, wf, levels=(0, 1)) for c in quick[k][: settings.n_refine_each]]
         refined.append(min(tried + quick[k][:1], key=lambda c: c.score.robust))
     tr = time.perf_counter()
-    win, choice_scores, win_cost, rival_cost = joint_choice(
+    win, choice_scores, win_cost, rival_cost, twin = joint_choice(
         img, K, wf, refined, quick, flips=settings.flip_check, view=settings.view
     )
+    # Front or rear (engine.pose.front_rear): how likely the winner is not turned round,
+    # against the best pose of its other end.
+    twin_cost = twin[1] if twin is not None else math.inf
+    p_end = decide(win_cost, twin_cost)
     tp = time.perf_counter()
     win = polish(win, wf)
     t2 = time.perf_counter()
@@ -145,6 +151,8 @@ def recover_in_box(
             "rival_cost": rival_cost,
             "confidence": fit_confidence(win_cost, rival_cost),
             "truncated": len(hyps) > 1,
+            "front_rear": {"view": front_rear_view(win.pose.azimuth_deg), "p": float(p_end)},
+            "twin": None if twin is None else {"model": twin[0].template.id, "pose": twin[0].pose, "cost": twin_cost},
             "stage_ms": {
                 "edges": (te - t0) * 1e3,
                 "coarse": (tc - te) * 1e3,

@@ -44,6 +44,13 @@ Pipeline of ``recover_pose``:
    camera priors weigh in (the projected box must fill the caller's box, the camera must
    not be below the ground). Edges alone confuse a box-like outline with its flips and
    near-alike templates.
+   **Front or rear** (``engine.pose.front_rear``): the best pose of the winner's other end
+   (within 35 deg of a + 180 or 180 - a, ``engine.pose.choice.turned_twin``) is kept to the
+   end and refined on the fine level as the winner was; the log ratio of its cost to the
+   winner's gives the calibrated probability that the winner is not turned round (the fit's
+   ``front_rear``: the end seen, front |a| <= 60, rear >= 120, else side, and that p). The
+   winner is kept: lamp, grille and plate cues measured against the costs turned more right
+   fits round than wrong ones back (that module's docstring).
 5. **Polish** (``engine.pose.in_box.polish``): the winner searched once more on the fine
    level with all its visible edge points; kept when its robust distance drops.
 

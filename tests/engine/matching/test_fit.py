@@ -20,6 +20,7 @@ from engine.templates.registry import get_template
 
 FIT_KEYS = {
     "model",
+    "front_rear",
     "category",
     "shape",
     "confidence",
@@ -85,6 +86,7 @@ def test_fit_json_names_category_shape_and_confidence(sedan_fit):
     assert set(j["shape"]["params"]) == {"length_scale", "width_scale", "height_scale"}
     assert j["confidence"] == 1.0  # the caller's pose is taken as the truth
     assert j["candidates"] == []  # only a search without a box reports what else it saw
+    assert j["front_rear"] == {"view": "front", "p": 1.0}  # azimuth 35: the front; the caller's pose
     back = Fit.loads(fit.dumps())
     assert back.confidence == 1.0 and back.to_json()["category"] == "sedan"
 
@@ -149,6 +151,9 @@ def test_pose_search_path_when_no_pose_is_given():
     assert j["bbox"] == list(s.gbuf.bbox)
     assert abs(j["pose"]["azimuth_deg"] - 35) < 15
     assert np.allclose(fit.albedo, [0.6, 0.2, 0.1], rtol=0.1)
+    # The search says which end it sees and how sure it is that the fit is not turned round.
+    assert j["front_rear"]["view"] == "front" and 0.5 < j["front_rear"]["p"] <= 1.0
+    assert Fit.loads(fit.dumps()).to_json()["front_rear"] == j["front_rear"]
 
 
 def test_model_alone_searches_that_templates_pose(sedan_fit):

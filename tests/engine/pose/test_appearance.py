@@ -115,7 +115,7 @@ def test_red_tail_lamps_favour_the_rear_view_even_when_they_fill_the_close_view(
     body's own 0.9 quantile as the paint reference the lamps set that reference themselves and
     the term was 0.)"""
     from engine.core.mesh import PART_BODY
-    from engine.pose.appearance import _end_zones, appearance_terms
+    from engine.pose.appearance import appearance_terms, end_zones
     from engine.render.renderer import get_renderer
 
     tpl = get_template("compact")
@@ -126,7 +126,7 @@ def test_red_tail_lamps_favour_the_rear_view_even_when_they_fill_the_close_view(
     g = get_renderer().render(tpl.render, pose, K)
     zone = np.zeros(g.tri.shape, np.int8)
     hit = g.tri >= 0
-    zone[hit] = _end_zones(tpl.render)[g.tri[hit]]
+    zone[hit] = end_zones(tpl.render)[g.tri[hit]]
     rear = zone == -1
     # Lamps: the outer sixths of the rear zone, over the middle half of its height.
     cols, rows = np.flatnonzero(rear.any(axis=0)), np.flatnonzero(rear.any(axis=1))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from engine.core.camera import Intrinsics
-from engine.pose.choice import BOX_IOU_OK, GROUND_WEIGHT, flipped_candidates, prior_factor, projected_box
+from engine.pose.choice import BOX_IOU_OK, GROUND_WEIGHT, flipped_candidates, is_turned, prior_factor, projected_box
 from engine.pose.coarse import Candidate, angle_diff
 from engine.pose.library import aimed_pose
 from engine.pose.work_frame import make_work_frame
@@ -59,3 +59,21 @@ def test_flips_are_placed_in_the_candidates_box(scene):
         bx = projected_box(tpl, f.pose, wf.K)
         # Placed by its box, not turned in place: its size is the candidate's within the grid.
         assert np.sqrt(bx[2] * bx[3]) == pytest.approx(np.sqrt(wf.box[2] * wf.box[3]), rel=0.25)
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "turned"),
+    [
+        (200.0, 20.0, True),
+        (140.0, 20.0, True),
+        (160.0, 20.0, True),
+        (95.0, 85.0, False),
+        (30.0, 20.0, False),
+        (-170.0, 10.0, True),
+        (90.0, 20.0, False),
+    ],
+)
+def test_turned_twins_are_the_other_ends_poses(a, b, turned):
+    """a + 180 and 180 - a (within 35 deg) are the other end; a side view's mirror, 10 deg
+    away, and a pose 70 deg round are not."""
+    assert is_turned(a, b) is turned

@@ -69,6 +69,18 @@ def test_estimate_fields(case, templates):
     # The winner has the lowest cost, so the best answer at another azimuth costs no less.
     assert est.details["rival_cost"] >= est.details["choice_cost"]
     assert 0.0 <= est.details["confidence"] <= 1.0
+    # Front or rear: the end seen, how sure, and the twin of the other end it was weighed against.
+    fr, twin = est.details["front_rear"], est.details["twin"]
+    assert fr["view"] in ("front", "rear", "side") and 0.0 <= fr["p"] <= 1.0
+    assert twin is not None and twin["cost"] >= 0
+    assert (
+        min(
+            angle_error_deg(twin["pose"].azimuth_deg, est.pose.azimuth_deg + 180),
+            angle_error_deg(twin["pose"].azimuth_deg, 180 - est.pose.azimuth_deg),
+        )
+        <= 35
+    )
+    assert (fr["p"] > 0.5) == (twin["cost"] > 0.989 * est.details["choice_cost"])  # decide's logistic
     x, y, w, h = est.bbox
     gx, gy, gw, gh = case.bbox
     assert abs(x - gx) < 0.15 * gw and abs(w - gw) < 0.2 * gw and abs(h - gh) < 0.2 * gh

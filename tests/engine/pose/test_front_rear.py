@@ -1,0 +1,110 @@
+"""Front or rear: the end features of a pose and the decision against its turned-round twin."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from engine.core.camera import Intrinsics
+from engine.core.sh import sh_from_light
+from engine.pose.appearance import end_zones
+from engine.pose.front_rear import FEATURES, decide, end_features, front_rear_json, front_rear_view, twin_z
+from engine.pose.library import aimed_pose
+from engine.sim.synth import render_image
+from engine.templates.registry import get_template
+
+
+def _scene(paint, lamp=(0.45, 0.0, 0.02), az=160.0):
+    """A compact seen from behind-left with deep red tail lamps painted on its rear end zone
+    and a dark grille with white head lamps on the front zone (where in sight); the true
+    pose and its a + 180 turn about the origin."""
+    from engine.render.renderer import get_renderer
+
+    tpl = get_template("compact")
+    K = Intrinsics.default(240, 180)
+    pose = aimed_pose(az, 20.0, 6.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
+    sh = np.repeat(sh_from_light(np.array([0.3, -0.5, -0.8]), 0.8, 0.3), 3, axis=0)
+    img = render_image(tpl, pose, K, paint, sh, background="grey", noise_std=0.0).image.copy()
+    g = get_renderer().render(tpl.render, pose, K)
+    zone = np.zeros(g.tri.shape, np.int8)
+    hit = g.tri >= 0
+    zone[hit] = end_zones(tpl.render)[g.tri[hit]]
+    v = np.mgrid[0 : img.shape[0], 0 : img.shape[1]][0]
+    for sgn in (-1, 1):
+        m = zone == sgn
+        if m.sum() == 0:
+            continue
+        rows = np.flatnonzero(m.any(axis=1))
+        band = (
+            m & (v > rows.min() + 0.3 * (rows.max() - rows.min())) & (v < rows.min() + 0.6 * (rows.max() - rows.min()))
+        )
+        img[band] = lamp if sgn == -1 else (0.05, 0.05, 0.05)
+    turned = type(pose)(pose.R @ np.diag([-1.0, -1.0, 1.0]), pose.t)
+    return img, tpl, K, pose, turned
+
+
+# ---- smoke / cardinality -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("az", "view"), [(30.0, "front"), (-150.0, "rear"), (100.0, "side"), (180.0, "rear")])
+def test_front_rear_view_sectors(az, view):
+    assert front_rear_view(az) == view
+
+
+def test_features_cover_every_name_and_grey_images_give_zero():
+    tpl = get_template("sedan")
+    K = Intrinsics.default(160, 120)
+    pose = aimed_pose(30.0, 15.0, 9.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
+    f = end_features(np.full((120, 160, 1), 0.5, np.float32), tpl, pose, K)
+    assert set(f) == set(FEATURES) | {"ends", "lamps"}
+    assert all(v == 0.0 for v in f.values())
+
+
+def test_front_rear_json_reads_a_stored_value_and_falls_back_to_the_pose():
+    K = Intrinsics.default(160, 120)
+    pose = aimed_pose(170.0, 15.0, 9.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
+    assert front_rear_json({"view": "front", "p": 0.8}, pose) == {"view": "front", "p": 0.8}
+    assert front_rear_json(None, pose) == {"view": "rear", "p": None}
+
+
+# ---- exception ---------------------------------------------------------------------------
+
+
+def test_vehicle_behind_the_camera_gives_zero_features():
+    tpl = get_template("sedan")
+    K = Intrinsics.default(160, 120)
+    pose = aimed_pose(30.0, 15.0, 9.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
+    behind = type(pose)(pose.R, pose.t * np.array([1.0, 1.0, -1.0]))
+    f = end_features(np.full((120, 160, 3), 0.5, np.float32), tpl, behind, K)
+    assert all(v == 0.0 for v in f.values())
+
+
+# ---- feature -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("paint", [(0.8, 0.8, 0.8), (0.55, 0.08, 0.08)], ids=["white", "red"])
+def test_tail_lamps_make_the_turned_pose_put_its_front_on_red(paint):
+    """Deep red lamps in the rear zone: the turn (its front where the lamps are) has more
+    front redness than the true rear view, on white and on red paint alike."""
+    img, tpl, K, pose, turned = _scene(paint)
+    at_true, at_turn = end_features(img, tpl, pose, K), end_features(img, tpl, turned, K)
+    assert at_turn["red"] > at_true["red"] + 0.02
+    assert at_turn["deep"] >= at_true["deep"]
+
+
+def test_decide_is_one_half_at_a_tie_less_the_intercept_and_grows_with_the_twins_cost():
+    """p rises with the twin's cost over the winner's, caps at a twin 3x behind (or none),
+    and a tie gives the fitted intercept's sigmoid (0.515 at A = 0.062)."""
+    assert decide(2.0, 2.0) == pytest.approx(1.0 / (1.0 + math.exp(-0.062)), abs=1e-3)
+    assert decide(2.0, 3.0) > decide(2.0, 2.2) > decide(2.0, 2.0) > decide(2.0, 1.8)
+    assert decide(2.0, math.inf) == pytest.approx(decide(1.0, 3.0))
+    assert decide(2.0, 100.0) == pytest.approx(decide(2.0, math.inf))
+    assert decide(2.0, 2.2) == pytest.approx(0.644, abs=0.002)  # the docstring's worked numbers
+    assert decide(2.0, 3.0) == pytest.approx(0.911, abs=0.002)
+    assert decide(math.inf, 2.0) == 0.5
+
+
+def test_twin_z_sign_follows_the_cost_ratio():
+    assert twin_z(2.0, 3.0) > 0.0 > twin_z(2.0, 1.5)
