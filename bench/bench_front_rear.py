@@ -13,10 +13,10 @@ features of both (``end_features``). Printed:
   two is within 30 deg while the other is over 90 off: how often its sign agrees with the
   truth (positive = the winner is right), per set;
 * the logistic ``p = 1 / (1 + exp(-(A + B ln ratio [+ W f])))`` fitted on ``--fit-set``
-  (label: the winner's azimuth error under 90 deg) with the cost ratio alone and with each
-  feature, judged on the other sets: log loss, the calibration table (stated p against the
-  share right), and what turning the winner round at p < 0.5 would do (within 20 deg,
-  turned round 150-210 deg, others).
+  (label: the winner's azimuth error under 90 deg) with the cost ratio alone, with the
+  decision's lamp cue (``lamp_ends``) and with each feature, judged on the other sets: log
+  loss, the calibration table (stated p against the share right), and what turning the
+  winner round at p < 0.5 would do (within 20 deg, turned round 150-210 deg, others).
 
 ``--rows`` keeps the fits (a pickle) and ``--load`` reads them back instead of fitting.
 """
@@ -40,8 +40,8 @@ from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
 from engine.matching.work_view import parse_bbox  # noqa: E402
-from engine.pose.front_rear import FEATURES, end_features  # noqa: E402
-from engine.pose.search import recover_pose  # noqa: E402
+from engine.pose.front_rear import FEATURES, end_features, lamp_ends  # noqa: E402
+from engine.pose.search import PoseSearchSettings, recover_pose  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
 BINS = (0.0, 0.5, 0.7, 0.9, 0.97, 1.0)
@@ -95,7 +95,7 @@ def fit_rows(sets, modes, seed: int = 0) -> list[dict]:
 def _one(name, mode, c, img, K, box) -> dict:
     try:
         with single_thread_blas():
-            est = recover_pose(img, K, bbox=box)
+            est = recover_pose(img, K, bbox=box, settings=PoseSearchSettings(turn_round=False))
     except VmatchError as exc:
         return {"set": name, "mode": mode, "name": c["name"], "error": str(exc)}
     tw = est.details.get("twin")
@@ -109,6 +109,7 @@ def _one(name, mode, c, img, K, box) -> dict:
         "err_win": angle_error_deg(est.pose.azimuth_deg, c["az"]),
         "err_twin": None if tw is None else angle_error_deg(tw["pose"].azimuth_deg, c["az"]),
         "f_win": end_features(img, win_t, est.pose, K),
+        "poses": (est.model, est.pose.to_dict(), None if tw is None else (tw["model"], tw["pose"].to_dict())),
     }
     if tw is not None:
         from engine.templates.registry import get_template
@@ -122,7 +123,7 @@ def features(r: dict, names) -> np.ndarray:
     ratio = c2 / c1 if math.isfinite(c2) else 3.0
     x = [1.0, math.log(min(max(ratio, 1 / 3), 3))]
     ft = r.get("f_twin", r["f_win"])
-    return np.array(x + [ft[k] - r["f_win"][k] for k in names])
+    return np.array(x + [lamp_ends(r["f_win"], ft) if k == "lamp_ends" else ft[k] - r["f_win"][k] for k in names])
 
 
 def logistic(X: np.ndarray, y: np.ndarray, l2: float = 0.1) -> np.ndarray:
@@ -162,15 +163,15 @@ def main() -> None:
             and min(r["err_win"], r["err_twin"]) < 30
             and max(r["err_win"], r["err_twin"]) > 90
         ]
-        X = np.array([features(r, FEATURES)[1:] for r in pairs]).reshape(len(pairs), -1)
+        X = np.array([features(r, FEATURES + ("lamp_ends",))[1:] for r in pairs]).reshape(len(pairs), -1)
         y = np.array([r["err_win"] < r["err_twin"] for r in pairs])
         cells = []
-        for j, k in enumerate(("cost",) + FEATURES):
+        for j, k in enumerate(("cost",) + FEATURES + ("lamp_ends",)):
             m = np.abs(X[:, j]) > 0.02 if len(pairs) else np.zeros(0, bool)
             cells.append(f"{k} {((X[m, j] > 0) == y[m]).mean():.2f}/{m.sum()}" if m.sum() else f"{k} -")
         print(f"  {s:7s} pairs {len(pairs):3d}: " + "  ".join(cells))
     train = groups.get(a.fit_set, [])
-    for extra in [()] + [(k,) for k in FEATURES]:
+    for extra in [(), ("lamp_ends",)] + [(k,) for k in FEATURES]:
         X = np.array([features(r, extra) for r in train])
         y = np.array([r["err_win"] < 90 for r in train], float)
         w = logistic(X, y)
@@ -186,7 +187,7 @@ def main() -> None:
             turned = [r["err_twin"] if q < 0.5 and r["err_twin"] is not None else r["err_win"] for q, r in zip(p, rr)]
             print(f"  {s:7s} n {len(rr):3d}  log loss {ll:.3f}  winner: {outcome([r['err_win'] for r in rr])}")
             print(f"  {'':7s}        turned round at p < 0.5: {outcome(turned)}")
-            if not extra:
+            if not extra or extra == ("lamp_ends",):
                 for lo, hi in zip(BINS[:-1], BINS[1:]):
                     m = (p >= lo) & ((p < hi) | (hi == 1.0))
                     if m.sum():

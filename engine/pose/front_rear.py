@@ -3,25 +3,37 @@
 Edges cannot tell azimuth ``a`` from its twins ``a + 180`` and (a mirror at low elevation)
 ``180 - a`` on a box-like vehicle: the outline is the same. ``engine.pose.choice`` keeps
 the best pose of the other end (``turned_twin``) to the end of the search, refined on the
-fine level as the winner was, and ``decide`` says how likely the winner is the right end:
+fine level as the winner was, and ``decide`` weighs the two:
 
-    p = 1 / (1 + exp(-(A + B ln(min(max(twin_cost / win_cost, 1/3), 3)))))
+    p = 1 / (1 + exp(-(A + B ln(min(max(twin_cost / win_cost, 1/3), 3)) + C lamp)))
 
 with the two choice costs (edges x shading x camera priors, ``engine.pose.choice``; no twin
-searched: the cap 3). Fitted by maximum likelihood on cycles-dev/galleries (manifest boxes
-and five jittered boxes per image, 240 fits, 69 % not turned round: azimuth error under 90
-deg) and judged on apollo-dev/pose (240 fits) and vehicle-rear + KITTI (9):
-``python -m bench.bench_front_rear``. On apollo-dev stated 0.62 was right 0.85 of the time
-(60 fits), 0.80 -> 0.99 (140), 0.94 -> 0.97 (37): cautious there, where the costs are
-surer than on cycles-dev's toys. Worked number: costs 2.0 and 2.2 give z = 0.062 + 5.58 ln
-1.1 = 0.594, p = 0.64; a twin 1.5x behind, z = 2.325, p = 0.91.
+searched: the cap 3) and the lamp cue ``lamp_ends``: where the image shows lamp-red pixels
+on the vehicle (redder than its paint, ``lamps``), the pose that shows more of its rear
+(``ends``) is the likelier. p is the probability that the winner is the right end; below
+0.5 the search turns the winner round (and says 1 - p). Fitted by maximum likelihood on
+cycles-dev/galleries (manifest boxes and five jittered boxes per image, 240 fits; label:
+azimuth error under 90 deg) and judged on apollo-dev/pose (240 fits), vehicle-rear (6) and
+KITTI (3): ``python -m bench.bench_front_rear``. The lamp cue's sign agreed with the truth in
+every pair where it spoke (|cue| > 0.02, winner or twin right and the other over 90 off: 37
+cycles-dev, 51 apollo-dev, 5 vehicle-rear, 2 KITTI). Turning round at p < 0.5 (judged sets,
+before -> after, within 20 deg / turned round / others): apollo-dev boxes 39/0/1 -> 39/0/1,
+jittered boxes 184/9/7 -> 185/9/6, vehicle-rear 4/0/2 -> 5/0/1 (a rear view fitted as a
+front view), KITTI 1/1/1 -> 2/0/1; on cycles-dev itself jittered 102/50/48 -> 107/45/48,
+boxes 24/8/8 -> 23/8/9. Calibration of the p the fit reports (judged sets, after the turn,
+249 fits, 95 % right): stated 0.62 -> right 0.85 (74 fits), 0.79 -> 1.00 (118), 0.93 ->
+0.96 (24), 0.99 -> 1.00 (33): cautious where the edges are surer than on the toys it was
+fitted on. Worked number: costs 2.0 and 2.2, no lamps: z = 0.094 + 4.258 ln 1.1 = 0.500,
+p = 0.62; the same with the lamp cue -0.5 (the twin shows the rear where lamps are): z =
+-2.353, p = 0.087, turned round (p 0.91).
 
-Measured on the same fits, the lamp and end cues below did not beat the costs, so they are
-not in ``p`` and the winner is never turned round on them: ``end_features`` gives, per
-pose, front-minus-rear statistics of the vehicle's *ends* as the pose places them
-(``engine.pose.appearance.end_zones``, the faces within 0.35 m of the front / rear), each
-a zone's value minus the whole vehicle's (a zone out of sight counts 0; the twin, which
-swaps the zones over the same pixels, gets about the opposite sign):
+``end_features`` gives, per pose, ``ends`` (front minus rear share of the vehicle's pixels,
+``engine.pose.appearance.end_zones``: the faces within 0.35 m of the front / rear),
+``lamps`` (share of pixels redder than DEEP_RED and than the paint's upper quartile by
+LAMP_OVER_PAINT) and ``paint`` (that quartile; above RED_BODY the cue is off), and
+front-minus-rear statistics of the ends as the pose places them, each a zone's value minus
+the whole vehicle's (a zone out of sight counts 0; the twin, which swaps the zones over the
+same pixels, gets about the opposite sign). Those were measured and are not in ``p``:
 
 * ``red``: mean redness ``(R - max(G, B)) / (R + 0.05)`` clamped at 0;
 * ``deep``: share of deep saturated red pixels (redness above DEEP_RED, darker than the
@@ -30,24 +42,17 @@ swaps the zones over the same pixels, gets about the opposite sign):
   (head lamps, chrome, plates); ``dark``: share darker than half the median grey (grille);
 * ``red_hi`` / ``white_hi``: the zones' 90th percentiles of redness / of achromatic grey.
 
-Which way the twin's minus the winner's feature points, where the two disagree by more than
-0.02 (winner or twin within 30 deg, the other over 90 off; apollo-dev / cycles-dev, boxes and
-jittered boxes): ``deep`` agreed with the truth in 0.87 of 101 / 0.80 of 50 pairs, ``red``
-0.83 / 0.72, ``red_hi`` 0.79 / 0.60, ``bright`` and ``white_hi`` 0.40-0.49 (number plates at
-both ends), ``dark`` 0.32 / 0.58 (the same cues on the lower end zones only - below half the
+Which way the twin's minus the winner's feature points (pairs as above; apollo-dev /
+cycles-dev): ``deep`` agreed with the truth in 0.87 of 101 / 0.80 of 50 pairs, ``red`` 0.83 /
+0.72, ``red_hi`` 0.79 / 0.60, ``bright`` and ``white_hi`` 0.40-0.49 (number plates at both
+ends), ``dark`` 0.32 / 0.58 (the same cues on the lower end zones only - below half the
 height, no glass - and a grille-texture term did no better: dark 0.36 / 0.49, texture 0.45
-/ 0.55). But the costs agree in 0.96 of 201 / 0.74 of 159, and fitted on cycles-dev beside
-the cost ratio the lamp cues took weights of the wrong sign (``red`` -2.1, ``deep`` -1.1:
-where the costs are unsure, lamps mislead as often), and turning fits round at p < 0.5 with
-them lost apollo-dev fits (223 of 240 within 20 deg -> 214 with ``red``, 211 with
-``deep``); log loss on apollo-dev 0.294 costs alone, 0.316 / 0.318 with them. (ApolloCar3D's
-CAD cars carry one paint over lamps and body alike, and the toys of cycles-dev have
-lamp-coloured patches: neither set shows real tail lamps.) Nor did a second template's own
-verdict (its best pose at each end): where the winner or its twin was right, the runner-up
-template's ratio pointed to the other end in 14 of 69 boxed fits, 5 of them rightly.
-Turning the winner round at p < 0.5 on the costs alone (its twin came out cheaper once
-refined) changed 2 of 489 fits (cycles-dev jittered boxes, 102 -> 104 within 20 deg, none
-turned round less); the winner stays and p says how sure it is.
+/ 0.55). Fitted on cycles-dev beside the cost ratio, ``red`` and ``deep`` took weights of
+the wrong sign (-2.1, -1.1) and turning round with them lost apollo-dev fits (jittered and
+plain boxes, 223 of 240 within 20 deg -> 214 / 211): shadowed red paint passes for lamps.
+Nor did a second template's own verdict (its best pose at each end) help: where the winner
+or its twin was right, the runner-up template's ratio pointed to the other end in 14 of 69
+boxed fits, 5 of them rightly.
 
 The image is judged in a crop around the projected vehicle (grown by 10 %), at most
 MAX_SIDE px across: a 40 px car in a large photo keeps its own pixels.
@@ -63,20 +68,21 @@ import numpy as np
 from engine.core.camera import Intrinsics, Pose
 from engine.core.mesh import Template
 
-from .appearance import end_zones
+from .appearance import RED_BODY, end_zones
 
-__all__ = ["FEATURES", "end_features", "decide", "front_rear_json", "front_rear_view"]
+__all__ = ["FEATURES", "end_features", "decide", "front_rear_json", "front_rear_view", "lamp_ends"]
 
 MAX_SIDE = 160
 MIN_ZONE_PX = 8
 DEEP_RED = 0.45
 HI_QUANTILE = 0.9
-POSE_KEYS = ("ends", "lamps")  # end_features' pose-level entries beside FEATURES
+POSE_KEYS = ("ends", "lamps", "paint")  # end_features' pose-level entries beside FEATURES
 LAMP_OVER_PAINT = 0.15
 FEATURES = ("red", "deep", "bright", "dark", "red_hi", "white_hi")
 # ``decide``'s logistic (fitted on cycles-dev, module docstring); the cost ratio is capped at
 # MAX_RATIO either way.
-A, B = 0.062, 5.58
+A, B, C = 0.094, 4.258, 5.706
+LAMP_SHARE = 0.02  # lamp-red share of the vehicle's pixels at which the lamp cue is tanh(1) = 0.76 strong
 MAX_RATIO = 3.0
 FRONT_DEG, REAR_DEG = 60.0, 120.0  # |azimuth| at most FRONT_DEG: front view; at least REAR_DEG: rear
 
@@ -171,20 +177,37 @@ def end_features(image: np.ndarray, template: Template, pose: Pose, K: Intrinsic
     out["ends"] = float(((zone == 1).sum() - (zone == -1).sum()) / n)
     q_paint = float(np.quantile(red[hit], 0.75))
     out["lamps"] = float(((red > max(DEEP_RED, q_paint + LAMP_OVER_PAINT)) & hit).sum() / n)
+    out["paint"] = q_paint
     return out
 
 
-def twin_z(win_cost: float, twin_cost: float) -> float:
-    """The logistic's argument ``A + B ln(min(max(twin_cost / win_cost, 1/3), 3))`` (no twin:
-    the cap, 3): positive when the winner is more likely the right end."""
+def lamp_ends(f_win: dict, f_twin: dict) -> float:
+    """The lamp cue of the decision: ``tanh(L / LAMP_SHARE) * (ends(twin) - ends(win))``,
+    L the mean lamp-red share of the two poses' vehicle pixels and ``ends`` a pose's front
+    minus rear share (``end_features``): where the image has lamp-red pixels, the pose that
+    shows more of its rear is favoured. Positive: the winner shows more rear. Worked number:
+    lamps on 4 % of the pixels (tanh 2 = 0.96), winner ends -0.8 (a rear view), twin +0.8:
+    0.96 * 1.6 = 1.54. On paint whose upper-quartile redness is above RED_BODY (0.2, as the
+    lamp term of ``engine.pose.appearance``) the cue is 0: shadowed red paint passes for lamps
+    (apollo-dev q22, a maroon SUV's front, read as tail lamps on 2.4 % of its pixels)."""
+    if max(f_win.get("paint", 0.0), f_twin.get("paint", 0.0)) > RED_BODY:
+        return 0.0  # red, maroon, orange paint: its shadows are as deep a red as a lamp
+    L = 0.5 * (f_win.get("lamps", 0.0) + f_twin.get("lamps", 0.0))
+    return float(math.tanh(L / LAMP_SHARE) * (f_twin.get("ends", 0.0) - f_win.get("ends", 0.0)))
+
+
+def twin_z(win_cost: float, twin_cost: float, lamp: float = 0.0) -> float:
+    """The logistic's argument ``A + B ln(min(max(twin_cost / win_cost, 1/3), 3)) + C lamp``
+    (no twin: the cap, 3; ``lamp``: ``lamp_ends``): positive when the winner is more likely
+    the right end."""
     ratio = twin_cost / win_cost if math.isfinite(twin_cost) and win_cost > 0 else MAX_RATIO
-    return A + B * math.log(min(max(ratio, 1.0 / MAX_RATIO), MAX_RATIO))
+    return A + B * math.log(min(max(ratio, 1.0 / MAX_RATIO), MAX_RATIO)) + C * lamp
 
 
-def decide(win_cost: float, twin_cost: float) -> float:
-    """The probability that the winner (choice cost ``win_cost``) is not turned round against
-    the best pose of its other end (``twin_cost``, inf when none was searched): the winner is
-    kept whatever it is (turning it round on this evidence lost fits: module docstring)."""
+def decide(win_cost: float, twin_cost: float, lamp: float = 0.0) -> float:
+    """The probability that the winner (choice cost ``win_cost``) is the right end against the
+    best pose of its other end (``twin_cost``, inf when none was searched; ``lamp`` the
+    ``lamp_ends`` cue of the two); below 0.5 the search turns the winner round."""
     if not math.isfinite(win_cost) or win_cost <= 0:
         return 0.5
-    return float(1.0 / (1.0 + math.exp(-twin_z(win_cost, twin_cost))))
+    return float(1.0 / (1.0 + math.exp(-twin_z(win_cost, twin_cost, lamp))))

@@ -16,7 +16,7 @@ from engine.templates.shape import base_key, height_variants
 from .choice import joint_choice, projected_box
 from .coarse import Candidate, template_candidates
 from .confidence import fit_confidence
-from .front_rear import decide, front_rear_view
+from .front_rear import decide, end_features, front_rear_view, lamp_ends
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
 from .work_frame import WorkFrame, amodal_boxes, make_work_frame
 
@@ -55,6 +55,7 @@ class PoseSearchSettings:
     n_refine_templates: int = N_REFINE
     n_refine_each: int = 1
     flip_check: bool = True
+    turn_round: bool = True  # the front/rear decision (engine.pose.front_rear) may turn the winner round
 
 
 DEFAULT_SEARCH = PoseSearchSettings()  # the measured defaults (a shared frozen value)
@@ -123,10 +124,19 @@ def recover_in_box(
     win, choice_scores, win_cost, rival_cost, twin = joint_choice(
         img, K, wf, refined, quick, flips=settings.flip_check, view=settings.view
     )
-    # Front or rear (engine.pose.front_rear): how likely the winner is not turned round,
-    # against the best pose of its other end.
+    # Front or rear (engine.pose.front_rear): the winner against the best pose of its other
+    # end, on their costs and the lamps; turned round when the twin is the likelier end.
     twin_cost = twin[1] if twin is not None else math.inf
-    p_end = decide(win_cost, twin_cost)
+    lamp = 0.0
+    if twin is not None:
+        lamp = lamp_ends(
+            end_features(img, win.template, win.pose, K), end_features(img, twin[0].template, twin[0].pose, K)
+        )
+    p_end = decide(win_cost, twin_cost, lamp)
+    turned = settings.turn_round and p_end < 0.5 and twin is not None
+    if turned:
+        rival_cost = min(rival_cost, win_cost)
+        (win, win_cost), twin, twin_cost, p_end = twin, (win, win_cost), win_cost, 1.0 - p_end
     tp = time.perf_counter()
     win = polish(win, wf)
     t2 = time.perf_counter()
@@ -153,6 +163,8 @@ def recover_in_box(
             "truncated": len(hyps) > 1,
             "front_rear": {"view": front_rear_view(win.pose.azimuth_deg), "p": float(p_end)},
             "twin": None if twin is None else {"model": twin[0].template.id, "pose": twin[0].pose, "cost": twin_cost},
+            "lamp": lamp,
+            "turned_round": turned,
             "stage_ms": {
                 "edges": (te - t0) * 1e3,
                 "coarse": (tc - te) * 1e3,

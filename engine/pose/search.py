@@ -47,10 +47,10 @@ Pipeline of ``recover_pose``:
    **Front or rear** (``engine.pose.front_rear``): the best pose of the winner's other end
    (within 35 deg of a + 180 or 180 - a, ``engine.pose.choice.turned_twin``) is kept to the
    end and refined on the fine level as the winner was; the log ratio of its cost to the
-   winner's gives the calibrated probability that the winner is not turned round (the fit's
-   ``front_rear``: the end seen, front |a| <= 60, rear >= 120, else side, and that p). The
-   winner is kept: lamp, grille and plate cues measured against the costs turned more right
-   fits round than wrong ones back (that module's docstring).
+   winner's and a lamp cue (lamp-red pixels: the pose showing more of its rear is the
+   likelier) give the calibrated probability that the winner is the right end; below 0.5
+   the twin wins (the fit's ``front_rear``: the end seen, front |a| <= 60, rear >= 120, else
+   side, and that probability).
 5. **Polish** (``engine.pose.in_box.polish``): the winner searched once more on the fine
    level with all its visible edge points; kept when its robust distance drops.
 

@@ -10,7 +10,16 @@ import pytest
 from engine.core.camera import Intrinsics
 from engine.core.sh import sh_from_light
 from engine.pose.appearance import end_zones
-from engine.pose.front_rear import FEATURES, decide, end_features, front_rear_json, front_rear_view, twin_z
+from engine.pose.front_rear import (
+    FEATURES,
+    A,
+    decide,
+    end_features,
+    front_rear_json,
+    front_rear_view,
+    lamp_ends,
+    twin_z,
+)
 from engine.pose.library import aimed_pose
 from engine.sim.synth import render_image
 from engine.templates.registry import get_template
@@ -58,7 +67,7 @@ def test_features_cover_every_name_and_grey_images_give_zero():
     K = Intrinsics.default(160, 120)
     pose = aimed_pose(30.0, 15.0, 9.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
     f = end_features(np.full((120, 160, 1), 0.5, np.float32), tpl, pose, K)
-    assert set(f) == set(FEATURES) | {"ends", "lamps"}
+    assert set(f) == set(FEATURES) | {"ends", "lamps", "paint"}
     assert all(v == 0.0 for v in f.values())
 
 
@@ -94,16 +103,34 @@ def test_tail_lamps_make_the_turned_pose_put_its_front_on_red(paint):
     assert at_turn["deep"] >= at_true["deep"]
 
 
-def test_decide_is_one_half_at_a_tie_less_the_intercept_and_grows_with_the_twins_cost():
+def test_decide_grows_with_the_twins_cost_and_caps_it():
     """p rises with the twin's cost over the winner's, caps at a twin 3x behind (or none),
-    and a tie gives the fitted intercept's sigmoid (0.515 at A = 0.062)."""
-    assert decide(2.0, 2.0) == pytest.approx(1.0 / (1.0 + math.exp(-0.062)), abs=1e-3)
+    and a tie without lamps gives the fitted intercept's sigmoid."""
+    assert decide(2.0, 2.0) == pytest.approx(1.0 / (1.0 + math.exp(-A)))
     assert decide(2.0, 3.0) > decide(2.0, 2.2) > decide(2.0, 2.0) > decide(2.0, 1.8)
     assert decide(2.0, math.inf) == pytest.approx(decide(1.0, 3.0))
     assert decide(2.0, 100.0) == pytest.approx(decide(2.0, math.inf))
-    assert decide(2.0, 2.2) == pytest.approx(0.644, abs=0.002)  # the docstring's worked numbers
-    assert decide(2.0, 3.0) == pytest.approx(0.911, abs=0.002)
     assert decide(math.inf, 2.0) == 0.5
+
+
+def test_lamp_ends_worked_number_and_sign():
+    win, twin = {"lamps": 0.04, "ends": -0.8}, {"lamps": 0.04, "ends": 0.8}
+    assert lamp_ends(win, twin) == pytest.approx(math.tanh(2.0) * 1.6)  # the docstring's 1.54
+    assert lamp_ends(twin, win) == pytest.approx(-lamp_ends(win, twin))
+    assert lamp_ends({"lamps": 0.0, "ends": -0.8}, {"lamps": 0.0, "ends": 0.8}) == 0.0  # no lamps: no cue
+    assert lamp_ends({**win, "paint": 0.4}, {**twin, "paint": 0.4}) == 0.0  # red paint: no cue
+    assert decide(2.0, 2.0, lamp_ends(twin, win)) < 0.5 < decide(2.0, 2.0, lamp_ends(win, twin))
+
+
+def test_lamps_turn_a_front_answer_of_a_rear_view_round():
+    """A white compact from behind-left with red tail lamps: the turned pose (its front
+    towards the camera) as winner, the true rear view as twin, equal edge costs: the lamp cue
+    says the twin, p below one half; the true pose as winner is kept."""
+    img, tpl, K, pose, turned = _scene((0.8, 0.8, 0.8))
+    f_true, f_turn = end_features(img, tpl, pose, K), end_features(img, tpl, turned, K)
+    assert f_true["lamps"] > 0.005 and f_true["ends"] < 0.0 < f_turn["ends"]
+    assert decide(2.0, 2.0, lamp_ends(f_turn, f_true)) < 0.5
+    assert decide(2.0, 2.0, lamp_ends(f_true, f_turn)) > 0.5
 
 
 def test_twin_z_sign_follows_the_cost_ratio():
