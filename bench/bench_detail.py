@@ -16,7 +16,7 @@ the different-vehicle pairs of one true colour (manifest ``body_colour`` within 
 ``SAME_COLOUR_DE``, or a ``same_colour_*`` confuser of the manifest: where colour cannot help),
 the colour and NMD cues' AUC on the same pairs, rank-1 of each cue alone at gallery size 1 and
 4 (the protocol of engine.evidence.gallery.rank1_by_gallery_size, exact over every choice of
-k images; a gallery's detail distance is the median over its members), the median ms of
+k images; a gallery's distance is its members' least, or median: ``--detail-gallery``), the median ms of
 ``detail_of`` per fit and µs per ``detail_distance`` (wall; not quiet unless the machine is).
 
 Fused (engine.evidence: cues.cue_matrices, fitting.fit_evidence_model, gallery.gallery_cues,
@@ -25,8 +25,8 @@ cue added ("after", the detail cue given to the fitting as one more cue matrix, 
 gamma and weight it fits like the others), fitted on every image pair of one set and judged on
 another, never on the set fitted on: cycles → apollo, cycles → traffic, apollo → cycles.
 Judged: rank-1 at gallery size 1 and 4 (gallery cues as engine.evidence.gallery; the detail
-cue, which that module does not know, enters the gallery's cues as the median over members,
-or the least with ``--detail-gallery min``), AUC and EER of the image-pair log-odds at k = 1.
+cue enters the gallery's cues as the least distance over the members, the best view, or the
+median with ``--detail-gallery median``), AUC and EER of the image-pair log-odds at k = 1.
 """
 
 from __future__ import annotations
@@ -182,6 +182,8 @@ def cues_of(s: dict, with_detail: bool):
 
     c = cue_matrices(s["fits"], s["fits"], s["nmd"])
     values, rel = dict(c.values), dict(c.reliability)
+    values.pop("detail", None)  # once cues.py knows the cue: "before" is without it, "after" this bench's
+    rel.pop("detail", None)
     if with_detail:
         values["detail"] = s["detail"]
         rel["detail"] = np.where(np.isfinite(s["detail"]), 1.0, 0.0)
@@ -223,7 +225,7 @@ def judge(model, s: dict, with_detail: bool, how: str = "median") -> dict:
     return {"rank1": r1, "auc": v["auc"], "eer": v["eer"]}
 
 
-def report_set(name: str, s: dict) -> dict:
+def report_set(name: str, s: dict, how: str = "min") -> dict:
     """The detail cue alone on one set (module docstring)."""
     from engine.evidence.cues import cue_matrices
     from engine.evidence.detail import FEATURES
@@ -236,9 +238,10 @@ def report_set(name: str, s: dict) -> dict:
     c = cue_matrices(s["fits"], s["fits"], s["nmd"])
     nmd_sym = np.fmin(c.values["nmd"], c.values["nmd"].T)  # the pair's AUC: either orientation
     rows, out = [], {}
-    for cue, M in (("detail", D), ("colour", c.values["colour"]), ("shape", c.values["shape"]), ("nmd", nmd_sym)):
+    cols = (("detail", D), ("colour", c.values["colour"]), ("shape", c.values["shape"]), ("nmd", nmd_sym))
+    for cue, M in cols:
         a, h = pair_auc(M, same, np.ones_like(same)), pair_auc(M, same, hard)
-        r1 = rank1(median_score(c.values["nmd"] if cue == "nmd" else M), labels)  # nmd[i, j]: j relit into i
+        r1 = rank1(median_score(c.values["nmd"] if cue == "nmd" else M, how), labels)  # nmd[i, j]: j relit into i
         out[cue] = {"auc": a, "auc_same_colour": h, "rank1": r1}
         rows.append([cue, f"{a:.3f}", f"{h:.3f}"] + [f"{100 * r1[k]:.1f} %" for k in KS])
     feats = feature_aucs(s["fits"], same, hard)
@@ -278,7 +281,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--cache-dir", type=Path, default=Path("~/.cache/vmatch/fits").expanduser())
     ap.add_argument("--cycles", type=Path, default=CYCLES_BOXES)
-    ap.add_argument("--detail-gallery", choices=("median", "min"), default="median")
+    ap.add_argument("--detail-gallery", choices=("median", "min"), default="min")
     args = ap.parse_args()
     wanted = [s.strip() for s in args.sets.split(",") if s.strip()]
     bad = [s for s in wanted if s not in SETS]
@@ -288,7 +291,7 @@ def main() -> int:
     for name in wanted:
         root = args.cycles if name == "cycles" else shared_data() / SETS[name]
         data[name] = load_set(root, args.cache_dir, args.workers)
-        alone[name] = report_set(name, data[name])
+        alone[name] = report_set(name, data[name], args.detail_gallery)
     fused, rows = {}, []
     for src, dst in JUDGED:
         if src not in data or dst not in data:

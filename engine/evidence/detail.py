@@ -50,17 +50,22 @@ sets' boxes, default recipe, not quiet; 2 shared cores). AUC same against differ
 pairs / same-vehicle against different vehicles of one true colour: apollo-dev galleries 0.727
 / 0.723, apollo-dev/traffic 0.700 / 0.613, cycles-dev 0.724 / 0.810 (the colour cue 0.937 /
 0.635, 0.835 / 0.543, 0.912 / 0.611; the NMD 0.883 / 0.528, 0.711 / 0.551, 0.853 / 0.462).
-Rank-1 of the cue alone at gallery size 1: 40 / 23 / 33 % (NMD alone 63 / 17 / 69 %). Added
-to the fusion (nmd + colour + shape) fitted on cycles-dev: apollo-dev rank-1 k=1 71.6 -> 74.6
-%, k=4 75.9 -> 84.4 %, EER 15.3 -> 14.0 %; traffic 21.5 -> 31.2 %, 24.8 -> 39.7 %, EER 26.6
--> 27.0 %; fitted on apollo-dev, cycles-dev 77.5 -> 79.6 %, 92.8 -> 95.4 %, EER 16.6 -> 16.2
-%. ``detail_of`` 30-70 ms wall per fit (median; four template views rendered at the crop),
+Rank-1 of the cue alone at gallery size 1 / 4 (a gallery's least distance): 40 / 57 %,
+23 / 45 %, 33 / 46 % (the NMD alone 66 / 71 %, 18 / 22 %, 71 / 85 %). Added to the fusion
+(nmd + colour + shape; the gallery's detail distance its best view's, the least), fitted on
+cycles-dev: apollo-dev rank-1 k=1 71.6 -> 74.6 %, k=4 75.9 -> 88.0 %, EER 15.3 -> 14.0 %;
+traffic 21.5 -> 31.2 %, 24.8 -> 50.5 %, EER 26.6 -> 27.0 %; fitted on apollo-dev: cycles-dev
+77.5 -> 79.6 %, 92.8 -> 95.0 %, EER 16.6 -> 16.2 % (the median over the members instead: k=4
+84.4, 39.7, 95.4 %). ``detail_of`` 30-70 ms wall per fit (median; four template views rendered at the crop),
 ``detail_distance`` ~0.1 ms a pair. Tried and left out: per-cell chromaticity (ln R/G, ln
 B/G against the body's) raises the AUC over all pairs (0.77 / 0.72 / 0.80) but lowers it
 for one colour (0.59 / 0.60 / 0.66): it repeats the colour cue; the mean over templates
 instead of the least; a one-bin shift search along the length and a front-rear flip (better
 on apollo-dev, worse on cycles-dev); coarser (8 x 2 x 4, 6 x 2 x 3) or finer (16 x 3 x 8)
-cells (within 0.03; these four with the mean over templates).
+cells (within 0.03; these four with the mean over templates). A second cheap cue, a
+histogram of the body pixels in CIELAB (L* less its median, a*, b*; 8 x 8 x 8 bins,
+Hellinger distance; a scratch run, not built): AUC 0.840 / 0.686 / 0.871, one colour 0.626 /
+0.570 / 0.520: mostly the colour cue again.
 """
 
 from __future__ import annotations
