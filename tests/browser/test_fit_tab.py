@@ -75,7 +75,13 @@ def test_fit_tab_on_a_real_photo(page, shared_data):
     page.click("#fit-button")
     _fitted(page)
     lines = page.evaluate("window.__lines")
-    # Each poll shows one of the fit's three stages with the time left (a stage may pass between polls).
-    labels = ("Reading the image", "Fitting the image: pose search, paint and light", "Drawing the overlay")
+    # Each poll shows one of the fit's three stages with the time left (a stage may pass between
+    # polls; on a busy machine a poll can land while the upload is still being received).
+    labels = (
+        "Receiving the upload",
+        "Reading the image",
+        "Fitting the image: pose search, paint and light",
+        "Drawing the overlay",
+    )
     shown = [t for t in lines if re.match(r"^.+, stage [1-3] of 3 — about \d+ s left", t)]
     assert shown and all(t.startswith(labels) for t in shown), lines
