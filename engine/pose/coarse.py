@@ -77,7 +77,7 @@ def flip_azimuths(a: float) -> list[float]:
 
 
 def template_candidates(
-    tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_views: int = 14, box=None
+    tpl: Template, wf: WorkFrame, n_keep: int = 3, n_fine_views: int = 14, box=None, sides=None
 ) -> list[Candidate]:
     """Coarse search of one template in a work frame: its ``n_keep`` best distinct
     placements and the flips of the best, as 3D poses (unscored: ``score`` None).
@@ -85,14 +85,20 @@ def template_candidates(
     Two stages: every view at a few placements on the coarse pyramid level, then the best
     ``n_fine_views`` views (plus the front/rear/mirror alternatives of the best) over a finer
     placement grid on the fine level. ``box`` (work px; default the frame's box): where the
-    views are placed (an amodal hypothesis of a truncated vehicle)."""
+    views are placed (an amodal hypothesis of a truncated vehicle). ``sides`` (left, top,
+    right, bottom) open sides of ``box`` (engine.pose.work_frame.open_sides): each view is
+    placed by the box's closed sides only (``anchored_layout``)."""
     lib = view_library(tpl.search)
     emc, _, _ = wf.levels[0]
     em, K, tau = wf.fine
     box = wf.box if box is None else box
     placed = place_views(lib, K, box)
+    anchor = None
+    if sides is not None and any(sides):
+        placed, anchor = anchored_layout(lib, K, box, sides)
+    layout = placed.norm_uv if anchor is None else anchor[0]
     box_c = tuple(b * 0.5 for b in box)
-    sc0, _ = coarse_scores(lib, emc, box_c, JITTER_WIDE, stride=3, layout=placed.norm_uv)
+    sc0, _ = coarse_scores(lib, emc, box_c, JITTER_WIDE, stride=3, layout=layout)
     view0 = sc0.min(1)
     order = np.argsort(view0)
     views = list(order[:n_fine_views])
@@ -101,7 +107,7 @@ def template_candidates(
         near = views_near(lib.azimuth, lib.elevation, fa, e0)
         views.extend(int(v) for v in near)
     views = np.unique(np.asarray(views, np.int64))
-    sc, place = coarse_scores(lib, em, box, JITTER_FINE, views=views, layout=placed.norm_uv)
+    sc, place = coarse_scores(lib, em, box, JITTER_FINE, views=views, layout=layout)
     best_j = sc.argmin(1)
     view_sc = sc[np.arange(len(views)), best_j]
     order = np.argsort(view_sc)
@@ -122,8 +128,11 @@ def template_candidates(
                 picks.append(i)
     out = []
     for i in picks:
-        cu, cv, sz = place[i, best_j[i]]
         v = int(views[i])
+        cu, cv, sz = place[i, best_j[i]]
+        if anchor is not None:  # the placement of the box's frame -> the view's own centre and size
+            _, off, ratio, S = anchor
+            cu, cv, sz = cu + sz * off[v, 0] / S, cv + sz * off[v, 1] / S, sz * ratio[v]
         out.append(
             Candidate(
                 tpl,
@@ -135,6 +144,48 @@ def template_candidates(
             )
         )
     return out
+
+
+def anchored_layout(lib: ViewLibrary, K, box, sides) -> tuple:
+    """Every view placed by the closed sides of a box cut by the image border.
+
+    The box's open sides (left, top, right, bottom; True where the box touches the image
+    border) are not the vehicle's edges: a view's size comes from the closed axis (its height
+    fills a box open on the left or right, its width one open at the top or bottom; open on
+    both axes, the smallest size that covers the box), and it is pushed against the closed
+    side of each axis (centred on an axis open on both sides). Returns (PlacedViews re-projected
+    at the median anchored size, (layouts in the box's frame (V, P, 2) for ``coarse_scores``,
+    view centre - box centre (V, 2) px, view size / box size (V,), box size px)). Worked
+    number: box (0, 10, 60, 40) open on the left, a view twice as wide as high (extent
+    2 x 1 at size 1): size 40, 80 px wide, its right edge on the box's at 59.5, centre 19.5."""
+    x, y, w, h = (float(v) for v in box)
+    left, top, right, bottom = (bool(s) for s in sides)
+    S = math.sqrt(max(w * h, 1.0))
+    placed = place_views(lib, K, box)
+    for _ in range(2):  # sizes from the layouts, then the layouts re-projected at those sizes
+        pts = np.where(lib.weight[..., None] > 0, placed.norm_uv, np.nan)
+        ext = np.maximum(np.nanmax(pts, axis=1) - np.nanmin(pts, axis=1), 1e-3)  # (V, 2) per unit size
+        sx, sy = w / ext[:, 0], h / ext[:, 1]
+        x_open, y_open = left or right, top or bottom
+        size = sy if x_open and not y_open else sx if y_open and not x_open else np.maximum(sx, sy)
+        m = float(np.median(size))
+        placed = place_views(lib, K, (x + w / 2 - m / 2, y + h / 2 - m / 2, m, m))
+    cen = np.stack(
+        [_anchor(x - 0.5, w, size * ext[:, 0], left, right), _anchor(y - 0.5, h, size * ext[:, 1], top, bottom)], 1
+    )
+    off = cen - np.array([x + w / 2 - 0.5, y + h / 2 - 0.5])
+    ratio = size / S
+    layout = (off[:, None, :] / S + ratio[:, None, None] * placed.norm_uv).astype(np.float32)
+    return placed, (layout, off, ratio, S)
+
+
+def _anchor(lo: float, span: float, length: np.ndarray, open_lo: bool, open_hi: bool) -> np.ndarray:
+    """Centres of extents ``length`` in [lo, lo + span] pushed against its closed end."""
+    if open_lo and not open_hi:
+        return lo + span - length / 2
+    if open_hi and not open_lo:
+        return lo + length / 2
+    return np.full_like(length, lo + span / 2)
 
 
 def placed_views_near(tpl: Template, wf: WorkFrame, azimuths, elevation: float, box) -> list[Candidate]:

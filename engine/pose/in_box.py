@@ -18,7 +18,7 @@ from .coarse import Candidate, template_candidates
 from .confidence import fit_confidence
 from .front_rear import decide, end_features, front_rear_view, lamp_ends
 from .local_search import QUICK_ITER, QUICK_POINTS, refine_candidate
-from .work_frame import WorkFrame, amodal_boxes, make_work_frame
+from .work_frame import WorkFrame, amodal_boxes, make_work_frame, open_reach, open_sides
 
 REJECT_FRAC = 0.62  # robust distance above REJECT_FRAC * tau: nothing vehicle-like fits
 # Quick searches only for coarse placements within COARSE_KEEP of the best coarse score over
@@ -99,10 +99,11 @@ def recover_in_box(
     # placed too, in one frame that reaches over them all (engine.pose.work_frame).
     H, W = img.shape[:2]
     hyps = amodal_boxes(box, W, H)
-    reach = _union(hyps) if len(hyps) > 1 else None
+    sides = open_sides(box, W, H)
+    reach = _union(hyps + [open_reach(box, sides)]) if len(hyps) > 1 else None
     wf = make_work_frame(img, K, box, reach=reach)
     te = time.perf_counter()
-    quick, coarse_s = _quick_searches(wf, hyps, templates)
+    quick, coarse_s = _quick_searches(wf, hyps, templates, sides=sides)
     tc = te + coarse_s  # the coarse search's end (its quick searches follow it)
     tq = time.perf_counter()
     # Adapted shape: the leading templates' stretched variants (engine.templates.shape) join
@@ -111,7 +112,8 @@ def recover_in_box(
         leading = _leaders(quick)[:STRETCH_LEADING]
         variants = [v for k in leading for v in height_variants(quick[k][0].template)]
         if variants:
-            quick.update(_quick_searches(wf, hyps, variants, best=min(c.coarse for q in quick.values() for c in q))[0])
+            best = min(c.coarse for q in quick.values() for c in q)
+            quick.update(_quick_searches(wf, hyps, variants, best=best, sides=sides)[0])
     t1 = time.perf_counter()
     # The paper's step: the best templates are refined fully (coarse-to-fine, visibility
     # re-rendered), from their best quick results.
@@ -161,6 +163,8 @@ def recover_in_box(
             "rival_cost": rival_cost,
             "confidence": fit_confidence(win_cost, rival_cost),
             "truncated": len(hyps) > 1,
+            # The box's sides at the image border: not the vehicle's edges there.
+            "open_sides": [n for n, o in zip(("left", "top", "right", "bottom"), sides) if o],
             "front_rear": {"view": front_rear_view(win.pose.azimuth_deg), "p": float(p_end)},
             "twin": None if twin is None else {"model": twin[0].template.id, "pose": twin[0].pose, "cost": twin_cost},
             "lamp": lamp,
@@ -192,7 +196,7 @@ def _leaders(quick: dict[str, list[Candidate]]) -> list[str]:
     return sorted(best.values(), key=lambda k: quick[k][0].score.robust)
 
 
-def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -> tuple[dict, float]:
+def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None, sides=None) -> tuple[dict, float]:
     """Per template (keyed by its search mesh: a stretched variant is a template of its own
     here) its quick-searched coarse placements, best first: each template's best placement
     and those within COARSE_KEEP of the best coarse score over all (``best``, else over
@@ -202,6 +206,8 @@ def _quick_searches(wf: WorkFrame, hyps, templates, best: float | None = None) -
     coarse = {}
     for tpl in templates:
         cs = [c for b in hyps for c in template_candidates(tpl, wf, box=wf.to_work(b))]
+        if sides is not None and any(sides):  # and each view placed by the box's closed sides alone
+            cs += template_candidates(tpl, wf, sides=sides)
         # Over several hypotheses, a template's best few placements go on (each costs a quick search).
         coarse[tpl.search.key] = sorted(cs, key=lambda c: c.coarse)[: MAX_PLACEMENTS if len(hyps) > 1 else None]
     coarse_s = time.perf_counter() - t0

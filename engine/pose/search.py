@@ -11,8 +11,10 @@ Pipeline of ``recover_pose``:
    ``WORK_SIZE`` px across
    (the *work frame*, ``engine.pose.work_frame``: ``K`` cropped and scaled, so a pose means
    the same in both frames). A box touching the image border holds a vehicle cut off there:
-   its amodal hypotheses (the open sides stretched by 30 and 60 %) are placed as well, in a
-   frame that reaches past the image, where unseen model points cost half the truncation.
+   its amodal hypotheses (the open sides stretched by 30 and 60 %) are placed as well, and
+   every view placed by the box's closed sides alone (``engine.pose.coarse.anchored_layout``:
+   its size from the closed axis, pushed against the closed side; ``details["open_sides"]``),
+   in a frame that reaches past the image, where unseen model points cost half the truncation.
 2. **Which model** (coarse search, ``engine.pose.coarse``): every template's viewpoint library (azimuth every 10 deg
    over the full circle x elevations 0-40 deg, ``engine.pose.library``) is placed into the
    box over a few scales and shifts and scored with the truncated oriented model->image

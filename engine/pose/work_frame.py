@@ -46,6 +46,12 @@ BORDER_PX = 2.0
 BORDER_FRAC = 0.01
 EXTEND = (0.3, 0.6)
 UNSEEN_FRAC = 0.5  # model points off the image cost this fraction of tau
+# The frame of a truncated box reaches OPEN_REACH of the box's size past each open side
+# (``open_reach``): a view placed by the closed sides alone (engine.pose.coarse.anchored_layout)
+# may be far larger than the visible part. On 12 of our renders cut 60 % off on the left
+# (tests/engine/pose/test_work_frame.py) the stretched hypotheses alone kept 4 within 20 deg,
+# the anchored views in the hypotheses' own reach (0.6) 4, in a reach of 1.5 11.
+OPEN_REACH = 1.5
 
 
 @dataclass
@@ -89,6 +95,14 @@ def open_sides(box, width: int, height: int) -> tuple[bool, bool, bool, bool]:
     x, y, w, h = (float(v) for v in box)
     tol = max(BORDER_PX, BORDER_FRAC * max(w, h))
     return (x <= tol, y <= tol, x + w >= width - tol, y + h >= height - tol)
+
+
+def open_reach(box, sides, f: float = OPEN_REACH) -> tuple[float, float, float, float]:
+    """``box`` [x, y, w, h] pushed ``f`` of its size past each open side (left, top, right,
+    bottom). Worked number: (0, 10, 60, 40) open on the left, f 1.5: (-90, 10, 150, 40)."""
+    x, y, w, h = (float(v) for v in box)
+    left, top, right, bottom = (float(bool(s)) for s in sides)
+    return (x - f * w * left, y - f * h * top, w * (1 + f * (left + right)), h * (1 + f * (top + bottom)))
 
 
 def amodal_boxes(box, width: int, height: int) -> list[tuple[float, float, float, float]]:

@@ -93,6 +93,7 @@ def test_fit_with_model_and_pose_prints_the_fit_and_writes_previews(scene, tmp_p
         "candidates",
         "template_views",
         "paint",
+        "front_rear",
     }
     assert j["category"] == "sedan" and len(j["shape"]["dimensions_m"]) == 3
     assert j["model"] == "sedan" and j["model_scores"] == {}
