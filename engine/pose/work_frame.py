@@ -99,9 +99,16 @@ def open_sides(box, width: int, height: int) -> tuple[bool, bool, bool, bool]:
 
 def open_reach(box, sides, f: float = OPEN_REACH) -> tuple[float, float, float, float]:
     """``box`` [x, y, w, h] pushed ``f`` of its size past each open side (left, top, right,
-    bottom). Worked number: (0, 10, 60, 40) open on the left, f 1.5: (-90, 10, 150, 40)."""
+    bottom), when no axis is open on both sides: a box open on both sides of an axis holds a
+    vehicle wider (or taller) than the image, near the camera, whose extent the amodal
+    hypotheses' own reach holds (vehicle-rear's camera 2, open left, top and right: with
+    this reach there too, 3 of its 3 frames 40-60 deg off, without it 1). Worked number:
+    (0, 10, 60, 40) open on the left, f 1.5: (-90, 10, 150, 40); open on the left and right
+    as well, the box itself."""
     x, y, w, h = (float(v) for v in box)
     left, top, right, bottom = (float(bool(s)) for s in sides)
+    if (left and right) or (top and bottom):
+        return (x, y, w, h)
     return (x - f * w * left, y - f * h * top, w * (1 + f * (left + right)), h * (1 + f * (top + bottom)))
 
 

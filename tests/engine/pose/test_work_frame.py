@@ -23,7 +23,8 @@ def test_open_sides_worked_number():
 
 def test_open_reach_worked_number():
     assert open_reach((0, 10, 60, 40), (True, False, False, False), 1.5) == (-90.0, 10.0, 150.0, 40.0)
-    assert open_reach((5, 0, 60, 40), (False, True, False, True), 0.5) == (5.0, -20.0, 60.0, 80.0)
+    assert open_reach((5, 0, 60, 40), (False, True, False, False), 0.5) == (5.0, -20.0, 60.0, 60.0)
+    assert open_reach((0, 0, 60, 40), (True, True, True, False), 1.5) == (0.0, 0.0, 60.0, 40.0)
 
 
 def test_amodal_boxes_worked_number():
