@@ -49,9 +49,12 @@ from .fit_inputs import (  # resolve_template and TemplateById are also imported
     chamfer_at,
     check_image,
     intrinsics_for,
+    kept_twin,
     pose_of,
     resolve_template,
     stored_height,
+    twin_json,
+    twin_of,
 )
 from .work_view import parse_bbox, projected_box, work_crop, work_view
 
@@ -102,6 +105,7 @@ class Fit(TemplateById):
     view_prior: str | None = None  # the caller's prior on the end seen (engine.pose.view_prior)
     # The end seen and the probability that the fit is not turned round (engine.pose.front_rear).
     front_rear: dict | None = None
+    twin: dict | None = None  # {"model", "pose"} of the turned-round answer when front_rear p < TWIN_P
     # The box the winning pose search ran in: the caller's, or without one the rough box
     # engine.pose.no_box handed to the box search (None: no search). Template views search in it.
     search_box: tuple | None = None
@@ -191,6 +195,7 @@ class Fit(TemplateById):
                 "evidence": {k: (float(v) if math.isfinite(v) else None) for k, v in self.evidence.items()},
                 "timings_ms_all": {k: float(v) for k, v in self.timings_ms.items()},
                 "search_box": None if self.search_box is None else [float(v) for v in self.search_box],
+                "twin": twin_json(self.twin),
                 "format": 1,
             }
         )
@@ -260,6 +265,7 @@ class Fit(TemplateById):
             height_scale=h,
             view_prior=check_view(meta.get("view_prior")),
             front_rear=meta.get("front_rear"),
+            twin=twin_of(meta),
         )
 
 
@@ -320,7 +326,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, vi
         # The pose search's stages (edges, coarse, quick, shape, refine, choice, polish) for benchmarks.
         timings.update({f"pose.{k}": float(v) for k, v in est.details.get("stage_ms", {}).items()})
         confidence = float(est.details.get("confidence", 0.0))
-        front_rear = est.details.get("front_rear")
+        front_rear, twin = est.details.get("front_rear"), kept_twin(est.details)
         evidence = {k: est.details[k] for k in ("choice_cost", "rival_cost") if k in est.details}
         found_box = tuple(int(v) for v in est.bbox) if est.bbox is not None else None
         candidates = list(est.details.get("candidates", []))
@@ -332,7 +338,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, vi
         the_pose = pose_of(pose)
         found_box = None
         confidence, evidence = 1.0, {}  # the caller's pose is taken as the truth
-        front_rear = {"view": front_rear_view(the_pose.azimuth_deg), "p": 1.0}
+        front_rear, twin = {"view": front_rear_view(the_pose.azimuth_deg), "p": 1.0}, None
         candidates, search_box = [], None
     box = projected_box(template, the_pose, K)
     if pose is not None:
@@ -382,6 +388,7 @@ def _fit_image(image, spectrum, bbox, intrinsics, model, pose, adapted_shape, vi
         height_scale=height_scale_of(template),
         view_prior=view if pose is None else None,
         front_rear=front_rear,
+        twin=twin,
     )
     t5 = time.perf_counter()
     fit.comparable_albedo()

@@ -86,6 +86,31 @@ def pose_of(pose) -> Pose:
     return Pose.from_dict(pose)
 
 
+# A fit whose front/rear probability (engine.pose.front_rear) is below TWIN_P keeps its
+# turned-round twin's pose, and the matcher compares it both ways (engine.matching.twin).
+TWIN_P = 0.8
+
+
+def kept_twin(details: dict) -> dict | None:
+    """The pose search's twin ``{"model", "pose"}`` when its front/rear p is below TWIN_P, else
+    None. Worked number: p 0.62 keeps the twin, p 0.93 does not."""
+    fr, twin = details.get("front_rear") or {}, details.get("twin")
+    if twin is None or float(fr.get("p", 1.0)) >= TWIN_P:
+        return None
+    return {"model": str(twin["model"]), "pose": twin["pose"]}
+
+
+def twin_json(twin: dict | None) -> dict | None:
+    """A kept twin as stored JSON (``twin_of`` reverses it)."""
+    return None if twin is None else {"model": twin["model"], "pose": twin["pose"].to_dict()}
+
+
+def twin_of(meta: dict) -> dict | None:
+    """The twin of a stored fit's meta (None for fits stored before it existed, or without one)."""
+    t = meta.get("twin")
+    return None if not t else {"model": str(t["model"]), "pose": Pose.from_dict(t["pose"])}
+
+
 def chamfer_at(img: np.ndarray, template: Template, pose: Pose, K: Intrinsics) -> float:
     """Eq. 1.1 of a given pose (engine.pose.scoring.score_pose)."""
     from engine.pose.scoring import score_pose

@@ -54,6 +54,7 @@ from engine.templates.shape import base_key
 from .fit import Fit
 from .previews import checker, filled_texels
 from .template_views import SHARED_TEMPLATES, blend, mean_finite, pair_weight, shares_templates
+from .twin import twin_fit
 
 METHODS = ("full", "uniform_albedo", "average_texture", "no_illumination")
 COMPARE = ("rerendered", "image")
@@ -63,6 +64,11 @@ _UNIFORM = ("uniform_albedo", "average_texture")
 # rank-1 at one gallery image: 0.961 without it, 0.975 at 1 (nearest neighbour 1.000 both);
 # 1 keeps the texel pattern an equal partner of the colour.
 FULL_COLOUR_WEIGHT = 1.0
+# Flip-ambiguous fits compared both ways (``_twin_ways``, engine.matching.twin): off. Measured
+# (full method, machine loaded, fits of the same search): apollo-dev galleries with boxes
+# rank-1 k=1 65.3 -> 64.2 %, k=4 69.8 -> 64.2 %, EER 20.8 -> 21.4 %: the lower of two NMDs
+# favours the pairs of other vehicles as much as the same one's.
+TWIN_WAYS = False
 
 
 @dataclass
@@ -241,7 +247,25 @@ def match_fits(
         if lam > 0:
             shared = _shared_nmd_many(target, [reference], method, compare, colour_weight)
             res.nmd = float(blend(res.nmd, shared, lam)[0])
+    res.nmd = float(_twin_ways(target, [reference], np.array([res.nmd]), method, compare, colour_weight)[0])
     return res
+
+
+def _twin_ways(target, references: list, out: np.ndarray, method: str, compare: str, colour_weight: float):
+    """``out`` (R,) lowered where a flip-ambiguous fit's twin (engine.matching.twin) compares
+    better: the references relit into the target's twin, each reference's twin into the target."""
+    if not TWIN_WAYS:
+        return out
+    out = np.array(out, float)
+    tt = twin_fit(target)
+    if tt is not None:
+        out = np.fmin(out, _nmd_own_many(tt, references, method, compare, colour_weight))
+    rt = [twin_fit(r) for r in references]
+    idx = [i for i, r in enumerate(rt) if r is not None]
+    if idx:
+        d = _nmd_own_many(target, [rt[i] for i in idx], method, compare, colour_weight)
+        out[idx] = np.fmin(out[idx], d)
+    return out
 
 
 def _match_own(reference: Fit, target: Fit, method: str, compare: str, colour_weight: float) -> MatchResult:
@@ -297,7 +321,7 @@ def nmd_against_many(
     if len(shared):
         d = _shared_nmd_many(target, [references[i] for i in shared], method, compare, colour_weight)
         out[shared] = blend(out[shared], d, lam[shared])
-    return out
+    return _twin_ways(target, references, out, method, compare, colour_weight)
 
 
 def _shared_nmd_many(target: Fit, references: list, method: str, compare: str, colour_weight: float) -> np.ndarray:
