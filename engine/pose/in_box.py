@@ -39,6 +39,11 @@ POLISH_POINTS = 100_000
 # stretched variants (engine.templates.shape.height_variants; a truck among them has none).
 STRETCH_LEADING = 2
 MAX_PLACEMENTS = 4  # coarse placements kept per template when a truncated box has several hypotheses
+# A box at the bottom border keeps its stretched hypotheses only: placed by its other sides
+# (engine.pose.coarse.anchored_layout) the 4 of our 100 synthetic bench_fit cases whose box
+# touches the bottom (wheels on the border) went from 3 to 2 within 15 deg and from 4 to 2
+# right templates (a truck turned round as a compact, one fitted as a pickup).
+OPEN_BOTTOM = False
 
 
 @dataclass(frozen=True)
@@ -99,7 +104,10 @@ def recover_in_box(
     # placed too, in one frame that reaches over them all (engine.pose.work_frame).
     H, W = img.shape[:2]
     hyps = amodal_boxes(box, W, H)
-    sides = open_sides(box, W, H)
+    # The box's closed sides place the views (and the frame reaches past the open ones) except
+    # at the bottom border: OPEN_BOTTOM.
+    opened = open_sides(box, W, H)
+    sides = (*opened[:3], opened[3] and OPEN_BOTTOM)
     reach = _union(hyps + [open_reach(box, sides)]) if len(hyps) > 1 else None
     wf = make_work_frame(img, K, box, reach=reach)
     te = time.perf_counter()
@@ -164,7 +172,7 @@ def recover_in_box(
             "confidence": fit_confidence(win_cost, rival_cost),
             "truncated": len(hyps) > 1,
             # The box's sides at the image border: not the vehicle's edges there.
-            "open_sides": [n for n, o in zip(("left", "top", "right", "bottom"), sides) if o],
+            "open_sides": [n for n, o in zip(("left", "top", "right", "bottom"), opened) if o],
             "front_rear": {"view": front_rear_view(win.pose.azimuth_deg), "p": float(p_end)},
             "twin": None if twin is None else {"model": twin[0].template.id, "pose": twin[0].pose, "cost": twin_cost},
             "lamp": lamp,
