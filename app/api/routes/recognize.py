@@ -1,4 +1,4 @@
-"""``POST /v1/recognize``: rank the galleries for a probe image (best NMD first)."""
+"""``POST /v1/recognize``: rank the galleries for a probe image (best first)."""
 
 from typing import Annotated
 
@@ -29,9 +29,10 @@ def recognize(
     method: Annotated[MatchMethod, Form(description="comparison method (the paper's variants)")] = "full",
 ):
     """Recognise a probe image among the galleries of its spectrum: the probe is fitted, the
-    galleries are ranked by their best NMD (lowest first; the first ``top_k`` with relit
-    previews), each with the calibrated decision, and ``open_set`` says whether the probe's
-    vehicle is enrolled at all."""
+    galleries are ranked as whole vehicles by all the evidence (the full method: NMD, paint,
+    shape, detail fused, app.services.evidence) or by their best NMD (the paper's methods;
+    lowest first), the first ``top_k`` with relit previews, each with the calibrated decision,
+    and ``open_set`` says whether the probe's vehicle is enrolled at all."""
     with services.fit_gate.reserve():  # its place in line: served in arrival order
         upload = read_upload(probe, services.settings.max_pixels, "probe")
         answer = recognize_upload(
