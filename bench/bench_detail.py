@@ -3,8 +3,8 @@
     .venv/bin/python -m bench.bench_detail [--sets apollo,traffic,cycles] [--workers 1] [--json OUT]
 
 Sets (read in place, never copied): ``apollo`` = apollo-dev/galleries (10 cars x 5),
-``traffic`` = apollo-dev/traffic (30 x 5), ``cycles`` = /work/sets/cycles-boxes (cycles-dev
-galleries with the manifest's boxes as boxes.json; ``--cycles DIR`` elsewhere). Each image is
+``traffic`` = apollo-dev/traffic (30 x 5), ``cycles`` = cycles-dev/galleries inside the
+manifest's boxes (it has no boxes.json; ``--cycles DIR`` another copy). Each image is
 fitted as ``vmatch evaluate recognition`` fits it (engine.evaluation.recognition_eval.fit_gallery,
 its FitCache under ``--cache-dir``, the default recipe: template views on) inside the set's
 boxes, and the full method's NMD matrix is the evaluation's cached one (computed and cached
@@ -44,8 +44,7 @@ import numpy as np
 
 from bench.common import parser, record, run, shared_data, table
 
-SETS = {"apollo": "apollo-dev/galleries", "traffic": "apollo-dev/traffic", "cycles": None}
-CYCLES_BOXES = Path("/work/sets/cycles-boxes")
+SETS = {"apollo": "apollo-dev/galleries", "traffic": "apollo-dev/traffic", "cycles": "cycles-dev/galleries"}
 SAME_COLOUR_DE = 10.0
 JUDGED = (("cycles", "apollo"), ("cycles", "traffic"), ("apollo", "cycles"))
 KS = (1, 4)
@@ -280,7 +279,7 @@ def main() -> int:
     ap.add_argument("--sets", default="apollo,traffic,cycles")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--cache-dir", type=Path, default=Path("~/.cache/vmatch/fits").expanduser())
-    ap.add_argument("--cycles", type=Path, default=CYCLES_BOXES)
+    ap.add_argument("--cycles", type=Path, default=None, help="cycles-dev galleries folder (default: the shared one)")
     ap.add_argument("--detail-gallery", choices=("median", "min"), default="min")
     args = ap.parse_args()
     wanted = [s.strip() for s in args.sets.split(",") if s.strip()]
@@ -289,7 +288,7 @@ def main() -> int:
         sys.exit(f"bench_detail: unknown set(s) {', '.join(bad)}; choose from {', '.join(SETS)}")
     data, alone = {}, {}
     for name in wanted:
-        root = args.cycles if name == "cycles" else shared_data() / SETS[name]
+        root = args.cycles if name == "cycles" and args.cycles else shared_data() / SETS[name]
         data[name] = load_set(root, args.cache_dir, args.workers)
         alone[name] = report_set(name, data[name], args.detail_gallery)
     fused, rows = {}, []
