@@ -143,8 +143,7 @@ class Calibration:
 
     def decide(self, p) -> np.ndarray:
         """Decision per p_same (see module docstring)."""
-        p = np.atleast_1d(np.asarray(p, dtype=np.float64))
-        return np.where(p >= self.same_at, "same", np.where(p <= self.different_at, "different", "unsure"))
+        return decide(p, self.same_at, self.different_at)
 
     def answer(self, nmd, conf_ref=None, conf_tgt=None, method: str = "full") -> dict:
         """``{"p_same", "decision"}`` for one pair."""
@@ -181,12 +180,56 @@ def now_iso() -> str:
 # --------------------------------------------------------------------------- reading and checking
 
 
-def _number(obj: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
-    v = obj.get(key)
+# The record checks below are shared with engine.evidence.fusion's records (one wording).
+
+
+def checked_number(obj: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.inf, default=None) -> float:
+    """``obj[key]`` (``default`` when absent) as a finite float in [lo, hi], else InputError."""
+    v = obj.get(key, default)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
         span = "" if (lo, hi) == (-math.inf, math.inf) else f" in [{lo:g}, {hi:g}]"
         raise InputError(f"{where}: '{key}' must be a finite number{span}, got {v!r}")
     return float(v)
+
+
+def checked_spectrum(obj: dict, expected_spectrum: str | None, where: str) -> str:
+    """The record's ``spectrum``; InputError when it is none of SPECTRA or not the one expected."""
+    spectrum = obj.get("spectrum")
+    if spectrum not in SPECTRA:
+        raise InputError(f"{where}: 'spectrum' must be 'visible' or 'nir', got {spectrum!r}")
+    if expected_spectrum is not None and spectrum != expected_spectrum:
+        raise InputError(
+            f"{where} was made for {spectrum} images, not {expected_spectrum}; visible and nir calibrate apart"
+        )
+    return spectrum
+
+
+def checked_thresholds(obj: dict, where: str) -> tuple[float, float]:
+    """The record's ``thresholds`` as (same_at, different_at), defaults 0.9 and 0.1, different below same."""
+    th = obj.get("thresholds", {})
+    if not isinstance(th, dict):
+        raise InputError(f"{where}: 'thresholds' must be {{'same': p, 'different': p}}")
+    same_at = checked_number(th, "same", f"{where}, thresholds", 0, 1, DEFAULT_SAME_AT)
+    diff_at = checked_number(th, "different", f"{where}, thresholds", 0, 1, DEFAULT_DIFFERENT_AT)
+    if not diff_at < same_at:
+        raise InputError(
+            f"{where}: the 'different' threshold ({diff_at:g}) must lie below the 'same' one ({same_at:g})"
+        )
+    return same_at, diff_at
+
+
+def json_of(text: str | bytes, where: str):
+    """Parsed JSON text; InputError "... is not valid JSON" otherwise."""
+    try:
+        return json.loads(text)
+    except (ValueError, UnicodeDecodeError):
+        raise InputError(f"{where} is not valid JSON") from None
+
+
+def decide(p, same_at: float, different_at: float) -> np.ndarray:
+    """same / different / unsure per p_same (module docstring)."""
+    p = np.atleast_1d(np.asarray(p, dtype=np.float64))
+    return np.where(p >= same_at, "same", np.where(p <= different_at, "different", "unsure"))
 
 
 def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "calibration") -> Calibration:
@@ -196,13 +239,7 @@ def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "c
         raise InputError(f"{where} must be a JSON object with 'spectrum', 'methods' and 'thresholds'")
     if obj.get("format", FORMAT) != FORMAT:
         raise InputError(f"{where} has format {obj.get('format')!r}; this vmatch reads {FORMAT!r}")
-    spectrum = obj.get("spectrum")
-    if spectrum not in SPECTRA:
-        raise InputError(f"{where}: 'spectrum' must be 'visible' or 'nir', got {spectrum!r}")
-    if expected_spectrum is not None and spectrum != expected_spectrum:
-        raise InputError(
-            f"{where} was made for {spectrum} images, not {expected_spectrum}; visible and nir calibrate apart"
-        )
+    spectrum = checked_spectrum(obj, expected_spectrum, where)
     methods = obj.get("methods")
     if not isinstance(methods, dict) or not methods:
         raise InputError(f"{where}: 'methods' must map method names to {{'a', 'b', 'gamma', 'prior'}}")
@@ -211,28 +248,18 @@ def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "c
         w = f"{where}, method {name}"
         if not isinstance(m, dict):
             raise InputError(f"{w} must be an object with 'a', 'b', 'gamma', 'prior'")
-        b = _number(m, "b", w)
+        b = checked_number(m, "b", w)
         if b > 0:
             raise InputError(f"{w}: 'b' must be <= 0 (a larger NMD can never make 'same' likelier)")
         extra = {k: v for k, v in m.items() if k not in ("a", "b", "gamma", "prior")}
         out[str(name)] = MethodCalibration(
-            _number(m, "a", w),
+            checked_number(m, "a", w),
             b,
-            _number({"gamma": m.get("gamma", 1.0)}, "gamma", w, 0, 10),
-            _number({"prior": m.get("prior", 0.5)}, "prior", w, 0.001, 0.999),
+            checked_number(m, "gamma", w, 0, 10, 1.0),
+            checked_number(m, "prior", w, 0.001, 0.999, 0.5),
             extra,
         )
-    th = obj.get("thresholds", {})
-    if not isinstance(th, dict):
-        raise InputError(f"{where}: 'thresholds' must be {{'same': p, 'different': p}}")
-    same_at = _number({"same": th.get("same", DEFAULT_SAME_AT)}, "same", f"{where}, thresholds", 0, 1)
-    diff_at = _number(
-        {"different": th.get("different", DEFAULT_DIFFERENT_AT)}, "different", f"{where}, thresholds", 0, 1
-    )
-    if not diff_at < same_at:
-        raise InputError(
-            f"{where}: the 'different' threshold ({diff_at:g}) must lie below the 'same' one ({same_at:g})"
-        )
+    same_at, diff_at = checked_thresholds(obj, where)
     source = obj.get("source", {})
     created = obj.get("created_at", "")
     return Calibration(spectrum, out, same_at, diff_at, str(created), source if isinstance(source, dict) else {})
@@ -241,11 +268,7 @@ def parse_calibration(obj, expected_spectrum: str | None = None, where: str = "c
 def loads_calibration(
     text: str | bytes, expected_spectrum: str | None = None, where: str = "calibration"
 ) -> Calibration:
-    try:
-        obj = json.loads(text)
-    except (ValueError, UnicodeDecodeError):
-        raise InputError(f"{where} is not valid JSON") from None
-    return parse_calibration(obj, expected_spectrum, where)
+    return parse_calibration(json_of(text, where), expected_spectrum, where)
 
 
 def load_calibration(path: str | Path, expected_spectrum: str | None = None) -> Calibration:

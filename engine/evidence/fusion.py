@@ -48,7 +48,17 @@ from pathlib import Path
 import numpy as np
 
 from engine.core.errors import InputError
-from engine.decision.calibration import DEFAULT_DIFFERENT_AT, DEFAULT_SAME_AT, SPECTRA, now_iso
+from engine.decision.calibration import (
+    DEFAULT_DIFFERENT_AT,
+    DEFAULT_SAME_AT,
+    SPECTRA,
+    checked_number,
+    checked_spectrum,
+    checked_thresholds,
+    decide,
+    json_of,
+    now_iso,
+)
 
 from .cues import CUES, CueMatrices, cue_matrices
 
@@ -180,8 +190,7 @@ class EvidenceModel:
 
     def decide(self, p) -> np.ndarray:
         """same / different / unsure per p_same (thresholds as engine.decision.calibration)."""
-        p = np.atleast_1d(np.asarray(p, dtype=np.float64))
-        return np.where(p >= self.same_at, "same", np.where(p <= self.different_at, "different", "unsure"))
+        return decide(p, self.same_at, self.different_at)
 
     def answer(self, cues: dict) -> dict:
         """One pair: ``cues`` = ``{name: {"value", "reliability"}}`` (engine.evidence.cues.pair_cues;
@@ -232,35 +241,27 @@ class EvidenceModel:
 # --------------------------------------------------------------------------- reading and checking
 
 
-def _number(obj: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.inf, default=None) -> float:
-    v = obj.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-        span = "" if (lo, hi) == (-math.inf, math.inf) else f" in [{lo:g}, {hi:g}]"
-        raise InputError(f"{where}: '{key}' must be a finite number{span}, got {v!r}")
-    return float(v)
-
-
 def _parse_cue(name: str, m, where: str) -> CueModel:
     w = f"{where}, cue {name}"
     if name not in CUES:
         raise InputError(f"{where}: unknown cue {name!r}; the cues are {', '.join(CUES)}")
     if not isinstance(m, dict):
         raise InputError(f"{w} must be an object with 'a', 'b' and optionally 'gamma', 'weight', 'transform'")
-    b = _number(m, "b", w)
+    b = checked_number(m, "b", w)
     if b > 0:
         raise InputError(f"{w}: 'b' must be <= 0 (a larger distance can never make 'same' likelier)")
     transform = m.get("transform", "log")
     if transform not in TRANSFORMS:
         raise InputError(f"{w}: 'transform' must be one of {', '.join(TRANSFORMS)}, got {transform!r}")
     return CueModel(
-        _number(m, "a", w),
+        checked_number(m, "a", w),
         b,
-        _number(m, "gamma", w, 0, 10, 1.0),
-        _number(m, "weight", w, 0, 10, 1.0),
+        checked_number(m, "gamma", w, 0, 10, 1.0),
+        checked_number(m, "weight", w, 0, 10, 1.0),
         transform,
-        _number(m, "floor", w, 1e-12, 1e6, 1e-4),
-        _number(m, "clip", w, 0.01, 50, DEFAULT_CLIP),
-        None if m.get("max_same") is None else _number(m, "max_same", w, 0.01, 50),
+        checked_number(m, "floor", w, 1e-12, 1e6, 1e-4),
+        checked_number(m, "clip", w, 0.01, 50, DEFAULT_CLIP),
+        None if m.get("max_same") is None else checked_number(m, "max_same", w, 0.01, 50),
         {k: v for k, v in m.items() if k not in _CUE_KEYS},
     )
 
@@ -272,27 +273,13 @@ def parse_evidence(obj, expected_spectrum: str | None = None, where: str = "evid
         raise InputError(f"{where} must be a JSON object with 'format', 'spectrum', 'cues' and 'thresholds'")
     if obj.get("format") != FORMAT:
         raise InputError(f"{where} has format {obj.get('format')!r}; this vmatch reads {FORMAT!r}")
-    spectrum = obj.get("spectrum")
-    if spectrum not in SPECTRA:
-        raise InputError(f"{where}: 'spectrum' must be 'visible' or 'nir', got {spectrum!r}")
-    if expected_spectrum is not None and spectrum != expected_spectrum:
-        raise InputError(
-            f"{where} was made for {spectrum} images, not {expected_spectrum}; visible and nir calibrate apart"
-        )
+    spectrum = checked_spectrum(obj, expected_spectrum, where)
     cues = obj.get("cues")
     if not isinstance(cues, dict) or not cues:
         raise InputError(f"{where}: 'cues' must map cue names ({', '.join(CUES)}) to their models")
     models = {str(n): _parse_cue(str(n), m, where) for n, m in cues.items()}
-    prior = _number(obj, "prior", where, 0.001, 0.999, 0.5)
-    th = obj.get("thresholds", {})
-    if not isinstance(th, dict):
-        raise InputError(f"{where}: 'thresholds' must be {{'same': p, 'different': p}}")
-    same_at = _number(th, "same", f"{where}, thresholds", 0, 1, DEFAULT_SAME_AT)
-    diff_at = _number(th, "different", f"{where}, thresholds", 0, 1, DEFAULT_DIFFERENT_AT)
-    if not diff_at < same_at:
-        raise InputError(
-            f"{where}: the 'different' threshold ({diff_at:g}) must lie below the 'same' one ({same_at:g})"
-        )
+    prior = checked_number(obj, "prior", where, 0.001, 0.999, 0.5)
+    same_at, diff_at = checked_thresholds(obj, where)
     source = obj.get("source", {})
     return EvidenceModel(
         spectrum,
@@ -305,18 +292,11 @@ def parse_evidence(obj, expected_spectrum: str | None = None, where: str = "evid
     )
 
 
-def _json_of(data: str | bytes, where: str):
-    try:
-        return json.loads(data)
-    except (ValueError, UnicodeDecodeError):
-        raise InputError(f"{where} is not valid JSON") from None
-
-
 def loads_evidence(
     text: str | bytes, expected_spectrum: str | None = None, where: str = "evidence model"
 ) -> EvidenceModel:
     """``parse_evidence`` of JSON text (InputError when it is not JSON)."""
-    return parse_evidence(_json_of(text, where), expected_spectrum, where)
+    return parse_evidence(json_of(text, where), expected_spectrum, where)
 
 
 def load_evidence(path: str | Path, expected_spectrum: str | None = None) -> EvidenceModel:
@@ -326,7 +306,7 @@ def load_evidence(path: str | Path, expected_spectrum: str | None = None) -> Evi
     if not p.is_file():
         raise InputError(f"{where} not found")
     try:
-        return parse_evidence(_json_of(p.read_bytes(), where), expected_spectrum, where)
+        return parse_evidence(json_of(p.read_bytes(), where), expected_spectrum, where)
     except OSError as exc:
         raise InputError(f"cannot read {where}: {exc.strerror}") from None
 
