@@ -115,18 +115,18 @@ def run(args) -> dict:
         evidence=evidence_of(args),
         make_evidence=save_ev is not None,
     )
-    made_ev = result.pop("made_evidence")
-    if save_ev is not None:
-        if made_ev is None:
-            raise InputError("no evidence model could be made: too few comparable same and different pairs")
-        save_ev.parent.mkdir(parents=True, exist_ok=True)
-        save_ev.write_text(made_ev.dumps(), encoding="utf-8")
-        result["saved_evidence"] = str(save_ev)
-    made = result.pop("made_calibration")
-    if save is not None:
-        if made is None:
-            raise InputError("no calibration could be made: too few comparable same and different pairs")
-        save.parent.mkdir(parents=True, exist_ok=True)
-        save.write_text(made.dumps(), encoding="utf-8")
-        result["saved_calibration"] = str(save)
+    _save(result, "evidence", "evidence model", save_ev)
+    _save(result, "calibration", "calibration", save)
     return result
+
+
+def _save(result: dict, kind: str, what: str, path: Path | None) -> None:
+    """Write the record the run made (``result["made_<kind>"]``, always taken out) to ``path``."""
+    made = result.pop(f"made_{kind}")
+    if path is None:
+        return
+    if made is None:
+        raise InputError(f"no {what} could be made: too few comparable same and different pairs")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(made.dumps(), encoding="utf-8")
+    result[f"saved_{kind}"] = str(path)

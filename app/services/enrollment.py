@@ -31,6 +31,7 @@ from app.services.leases import Heartbeat, claim, hold, release
 from app.services.retrieval import descriptor_row
 from app.services.uploads import Upload, check_upload
 from engine.core.errors import InputError, NotFoundError, VmatchError
+from engine.evidence.cues import fit_evidence
 from engine.evidence.store import attach_evidence
 from engine.matching.fit import Fit
 from engine.matching.work_view import parse_bbox
@@ -113,6 +114,7 @@ def enroll_one(services, gallery_id: str, upload: Upload, opts: FitOptions) -> d
     prepared = prepare_upload(upload, opts, services.settings)
     with services.fit_gate.slot():
         fit, image = fit_prepared(prepared, services.settings, template_views=True)
+        fit_evidence(fit)  # its paint, shape and detail (~0.3 s, memoised): fitting work, inside the gate
     progress.stage("store")  # app.services.progress: the stages a client can follow
     row = _image_row(gallery_id, upload, fit, image, services.settings)
     gone = NotFoundError(f"gallery {gallery_id!r} was deleted while the image was being fitted")

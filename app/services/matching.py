@@ -135,12 +135,18 @@ def rank(
     if not keep:
         return []
     scores = np.asarray(nmd_against_many(probe, [f for _, f in keep], method=method), dtype=np.float64)
+    return _ranked(settings, probe, [c for c, _ in keep], [f for _, f in keep], scores, method)
+
+
+def _ranked(settings, probe: Fit, candidates: list, fits: list, scores, method: str) -> list[dict]:
+    """Galleries ranked from the NMDs ``scores`` of ``fits``: by the fused evidence when
+    ``settings`` say so for ``method``, else by the best NMD."""
     if settings is not None and uses_evidence(settings, method):
-        return ranked_by_evidence(settings, probe, [c for c, _ in keep], [f for _, f in keep], scores)
-    return rank_scores([c for c, _ in keep], scores)
+        return ranked_by_evidence(settings, probe, candidates, fits, np.asarray(scores, np.float64))
+    return rank_scores(candidates, scores)
 
 
-def _decide_ranked(services, probe: Fit, ranked: list[dict], by_id: dict, method: str, cal) -> None:
+def _decide_ranked(probe: Fit, ranked: list[dict], by_id: dict, method: str, cal) -> None:
     """Each ranked gallery's ``p_same`` and ``decision``: the fused evidence's when the ranking
     carries it, else the NMD calibration's."""
     for m in ranked:
@@ -219,7 +225,7 @@ def _recognize_exhaustive(
     t3 = time.perf_counter()
     by_id = {c[0]: f for c, f in zip(candidates, fits)}
     cal = services.calibrations.get(opts.spectrum)
-    _decide_ranked(services, probe, ranked, by_id, method, cal)
+    _decide_ranked(probe, ranked, by_id, method, cal)
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
     return {
@@ -262,10 +268,7 @@ def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dic
     fits = [c.fit for c in found]
     scores = compact_nmd_many(probe, fits) if method == "full" else nmd_against_many(probe, fits, method=method)
     cands = [(c.image_id, c.gallery_id, c.gallery_name) for c in found]
-    if uses_evidence(services.settings, method):
-        ranked = ranked_by_evidence(services.settings, probe, cands, fits, np.asarray(scores, np.float64))
-    else:
-        ranked = rank_scores(cands, scores)
+    ranked = _ranked(services.settings, probe, cands, fits, scores, method)
     ms["rank"] = 1e3 * (time.perf_counter() - t0)
     ms["candidates"] = len(found)
     return ranked, {c.image_id: c.fit for c in found}, ms
@@ -283,7 +286,7 @@ def recognize_two_stage(
     ranked, by_id, ms = two_stage_rank(services, probe, method)
     t3 = time.perf_counter()
     cal = services.calibrations.get(opts.spectrum)
-    _decide_ranked(services, probe, ranked, by_id, method, cal)
+    _decide_ranked(probe, ranked, by_id, method, cal)
     matches = _with_previews(services, probe, ranked, by_id, top_k, method)
     t4 = time.perf_counter()
     return {
