@@ -227,20 +227,21 @@ def main() -> int:
                 f"{d['auc_cue']:.3f}",
             ]
         )
-    table(
-        "Colour cue: Delta E 2000 between two fits' paints (hard = confusers or true paints within 10)",
-        [
-            "set",
-            "pairs same/diff/hard",
-            "median same",
-            "median diff",
-            "median hard",
-            "AUC",
-            "AUC hard",
-            f"AUC kL={CUE_KL:g}",
-        ],
-        sep_rows,
-    )
+    if sep_rows:  # apollo-dev/pose alone has no pair of one vehicle
+        table(
+            "Colour cue: Delta E 2000 between two fits' paints (hard = confusers or true paints within 10)",
+            [
+                "set",
+                "pairs same/diff/hard",
+                "median same",
+                "median diff",
+                "median hard",
+                "AUC",
+                "AUC hard",
+                f"AUC kL={CUE_KL:g}",
+            ],
+            sep_rows,
+        )
     # #28's must-show is on the galleries (apollo, cycles); other sets alone when only they ran.
     judged = [r for r in rows if r["set"] in MUST_SHOW_SETS] or rows
     light = [r for r in judged if r["name"] in LIGHT_NAMES]

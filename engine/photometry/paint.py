@@ -13,12 +13,24 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    the windows' median linear colour is taken off every body face. A black car, whose body
    shows little but the sky it reflects (L* ~30 as photographed), drops to its dark paint; a
    white car loses a few per cent; a red car loses the bluish sky sheen that greyed it.
-2. Lightness: the ``LIGHT_QUANTILE`` (80th) weighted percentile of the corrected faces'
-   luminance, i.e. the sunlit side, neither the shadowed side nor the brightest glints.
-3. Incidence: even the lit faces see the sun obliquely, so their diffuse level is the albedo
-   times a cosine; the luminance above ``GAIN_KNEE`` (0.1, L* 38) is lifted by
-   ``INCIDENCE_GAIN`` (1.6 = 1 / cos 51 deg): Y' = Y + 0.6 (Y - 0.1). Below the knee what the
-   faces show is mostly the clear coat's reflection, which follows no cosine, and stays.
+2. Achromatic or chromatic: the saturation 1 - min/max of the middle tones' mean colour (step
+   4) against ``SATURATION_RAMP`` (0.3-0.6): below 0.3 the paint is read as achromatic (white,
+   silver, grey, black), above 0.6 as chromatic, in between the two lightnesses are blended
+   linearly. One channel (NIR) has no saturation and is read as chromatic (the former
+   reading; no NIR set was measured).
+3. Lightness. Chromatic: the ``LIGHT_QUANTILE`` (80th) weighted percentile of the corrected
+   faces' luminance, the sunlit side, lifted for the sun's incidence above ``GAIN_KNEE``
+   (0.1, L* 38) by ``INCIDENCE_GAIN`` (1.6 = 1 / cos 51 deg): Y' = Y + 0.6 (Y - 0.1).
+   Achromatic: the photographed body spans a far narrower range than the greys do (on
+   apollo-dev/galleries a white car's faces read L* 56-99, a metallic silver's 40-75: it
+   mirrors the road; a black one's 25-45), so the ``ACHROMATIC_QUANTILE`` (60th) is stretched
+   above ``ACHROMATIC_KNEE`` (0.045, L* 25) by ``ACHROMATIC_GAIN`` (4.0): Y' = Y + 3 (Y - 0.045);
+   that gain is no cosine: it undoes the sky-lit sides, the road a metallic paint mirrors and
+   the background faces of a template that sits a little off the car. Below either knee the
+   reading is mostly the clear coat's reflection, which follows no cosine, and stays. The
+   stretch is kept off chromatic paints because it amplifies the exposure (1.25x the light
+   moved a rendered red car's paint by ΔE2000 17 with it, 9 without) and because their faces
+   did not read too dark (apollo red, green, blue read L* 8-12 too light).
 4. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
    scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
@@ -30,16 +42,34 @@ the estimate: dividing it by the true irradiance of the road (the manifests' asp
 and the road's level in the full image, measured only) leaves the spread of log(estimate /
 true) as wide as before (white 0.64 -> 0.58 IQR, silver 0.61 -> 0.63, black 0.75 -> 0.58), and
 the in-image references tried (the road in the crop, the tyres, the windows' level) widen it;
-which side of the body the sun lights and how well the template's faces sit on the car's own
-surfaces are what spread it. So no reference enters the scale.
-``SPECULAR_SHARE``, the quantile, the band, the gain and its knee were chosen on
-apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
-black ones read light, and the colour cue's same/different AUC) and judged on
-cycles-dev/galleries, apollo-dev/traffic and apollo-dev/pose. One channel (NIR) gives a grey (lightness only).
+the road's level in the crop, the asphalt albedo, the sun's strength and the overcast flag each
+correlate with the lightness error by |r| <= 0.24 on every set. Which side of the body the sun
+lights and how well the template's faces sit on the car's own surfaces are what spread it. So
+no reference enters the scale. Lightness is what limits the swatch: with the true L* and this
+a*b*, 96 / 88 / 99 % of apollo / cycles / traffic would lie within ΔE2000 15.
 
-Worked number: body faces at sRGB 0.5 (lit, linear 0.214) and 0.2 (shadow) with black
-windows: no reflection to remove, the lit side's 0.214 lifts to 0.214 + 0.6 * 0.114 = 0.282,
-the swatch is sRGB 0.57 (L* 60.1, "silver").
+Also tried and measured, and left out (apollo / cycles / traffic share within ΔE2000 15, with
+one stretch for every paint, (0.2, 60th, 3.5, 0.045), as the reference: 74 / 65 / 85 %): the
+body read from the image's pixels instead of the faces (GrabCut in the match crop seeded by
+the fitted silhouette, the crop's border background; body-part pixels, clipped ones out):
+72 / 68 / 81 %, the colour cue's AUC on apollo 0.917 -> 0.880 (the face medians are the
+steadier reading; averaging the two: 72 / 68 / 83 %); the hue of the most saturated faces
+(the least reflection-washed, chromatic paints only): 74 / 65 / 85 % at best, the AUC on
+cycles down to 0.83; snapping low-saturation paints to grey: no change, AUCs down. The
+stretch on every paint (the best apollo share, 78 %, at (0.3, 60th, 4.0, 0.045)) lowered the
+cue's AUC on cycles (0.870 -> 0.862) and broke the exposure check above; on achromatic paints
+only it holds both.
+
+``SPECULAR_SHARE``, the quantiles, the band, the gains, their knees and the ramp were chosen on
+apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
+black ones read light, and the colour cue's same/different AUC, not below the former 0.914)
+and judged on cycles-dev/galleries, apollo-dev/traffic and apollo-dev/pose (bench.bench_paint_colour).
+
+Worked number: grey body faces at sRGB 0.5 (lit, linear 0.214) and 0.2 (shadow), more lit
+than shadowed, with black windows: no reflection to remove, saturation 0 (achromatic), the
+lit side's 0.214 stretches to 0.214 + 3 * 0.169 = 0.721, the swatch is sRGB 0.87 (L* 88,
+"white"); the same faces in red (saturation 1, chromatic) keep the former lift,
+0.214 + 0.6 * 0.114 = 0.282 in luminance.
 """
 
 from __future__ import annotations
@@ -55,6 +85,10 @@ LIGHT_QUANTILE = 80.0  # luminance percentile of the corrected body faces that g
 CHROMA_BAND = (20.0, 80.0)  # luminance band of the body faces whose mean gives the chromaticity
 INCIDENCE_GAIN = 1.6  # lit faces' diffuse level -> albedo: 1 / cos of a typical sun incidence (~51 deg)
 GAIN_KNEE = 0.1  # linear luminance below which the reading is mostly reflection, not lifted
+ACHROMATIC_QUANTILE = 60.0  # the achromatic paints' luminance percentile (step 3)
+ACHROMATIC_GAIN = 4.0  # the achromatic paints' stretch of the photographed lightness
+ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which an achromatic reading stays
+SATURATION_RAMP = (0.3, 0.6)  # middle tones' 1 - min/max: achromatic below, chromatic above
 MIN_FACES = 3  # body (window) faces needed for the body (reflection) estimate
 _LUMA = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB -> relative luminance Y
 _M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]])
@@ -108,6 +142,24 @@ def weighted_percentile(x: np.ndarray, w: np.ndarray, q: float) -> float:
     return float(np.interp(q / 100 * ws.sum(), cum, xs))
 
 
+def chromatic_weight(colour) -> float:
+    """How chromatic a linear colour reads, 0 (achromatic) to 1 (chromatic): its saturation
+    1 - min/max along ``SATURATION_RAMP``; one channel gives 1 (no saturation to tell).
+    (0.2, 0.2, 0.21) -> saturation 0.05 -> 0; (0.39, 0.004, 0.004) -> 0.99 -> 1; 0.45 -> 0.5."""
+    c = np.asarray(colour, np.float64)
+    if c.size < 3:
+        return 1.0
+    sat = 1.0 - float(c.min()) / max(float(c.max()), 1e-9)
+    lo, hi = SATURATION_RAMP
+    return float(np.clip((sat - lo) / (hi - lo), 0.0, 1.0))
+
+
+def _stretched(lum: np.ndarray, w: np.ndarray, quantile: float, gain: float, knee: float) -> float:
+    """The ``quantile`` of the faces' luminance, stretched by ``gain`` above ``knee`` (step 3)."""
+    light = weighted_percentile(lum, w, quantile)
+    return light + (gain - 1.0) * max(0.0, light - knee)
+
+
 def paint_estimate(
     raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray
 ) -> tuple[list[float], int, bool]:
@@ -131,14 +183,16 @@ def paint_estimate(
         spec = np.array([weighted_percentile(wv[:, c], ww, 50.0) for c in range(C)])
         v = np.clip(v - SPECULAR_SHARE * spec, 0.0, None)
     lum = v @ _LUMA if C == 3 else v[:, 0]
-    light = weighted_percentile(lum, w, LIGHT_QUANTILE)
     lo, hi = (weighted_percentile(lum, w, q) for q in CHROMA_BAND)
     band = (lum >= lo) & (lum <= hi)
     if band.sum() < MIN_FACES:
         band = np.ones(len(lum), bool)
     mid = (v[band] * w[band, None]).sum(axis=0) / w[band].sum()
     mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
-    light += (INCIDENCE_GAIN - 1.0) * max(0.0, light - GAIN_KNEE)
+    chromatic = chromatic_weight(mid)
+    light = chromatic * _stretched(lum, w, LIGHT_QUANTILE, INCIDENCE_GAIN, GAIN_KNEE)
+    if chromatic < 1.0:
+        light += (1.0 - chromatic) * _stretched(lum, w, ACHROMATIC_QUANTILE, ACHROMATIC_GAIN, ACHROMATIC_KNEE)
     colour = mid * (light / mid_lum) if mid_lum > 1e-9 else np.full(C, light)
     if colour.max() > 1:  # brighter than white: keep the hue, at white's level
         colour = colour / colour.max()

@@ -13,9 +13,13 @@ import pytest
 from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.matching.fit import fit_image
 from engine.photometry.paint import (
+    ACHROMATIC_GAIN,
+    ACHROMATIC_KNEE,
     GAIN_KNEE,
     INCIDENCE_GAIN,
+    SATURATION_RAMP,
     SPECULAR_SHARE,
+    chromatic_weight,
     colour_name,
     paint_colour,
     paint_json,
@@ -64,14 +68,19 @@ def test_lab_and_names():
         assert colour_name(srgb_to_lab(rgb)) == name, (rgb, srgb_to_lab(rgb))
 
 
+def _lift(y: float, gain: float, knee: float) -> float:
+    return y + (gain - 1) * max(0.0, y - knee)
+
+
 def test_lit_side_and_reflection_removed():
-    # Body faces: half lit (0.8 grey), half in shadow (0.2); a glint (1.0); black windows.
-    vals = np.array([[0.8, 0.8, 0.8]] * 5 + [[0.2, 0.2, 0.2]] * 5 + [[1.0, 1.0, 1.0]] + [[0.0, 0.0, 0.0]] * 3)
+    # Grey body faces: half lit (0.5), half in shadow (0.2); a glint (1.0); black windows.
+    vals = np.array([[0.5, 0.5, 0.5]] * 5 + [[0.2, 0.2, 0.2]] * 5 + [[1.0, 1.0, 1.0]] + [[0.0, 0.0, 0.0]] * 3)
     parts = np.array([PART_BODY] * 11 + [PART_WINDOW] * 3)
     c = paint_colour(vals, np.ones(14), parts)
-    lit = float(srgb_decode(0.8))  # the lit side, not the mean 0.53 nor the glint; lifted
-    want = srgb_encode(lit + (INCIDENCE_GAIN - 1) * (lit - GAIN_KNEE))
+    lit = float(srgb_decode(0.5))  # the lit side, not the mean nor the glint; achromatic: stretched
+    want = srgb_encode(_lift(lit, ACHROMATIC_GAIN, ACHROMATIC_KNEE))
     assert np.allclose(c, want, atol=0.03), (c, want)
+    assert srgb_to_lab(c)[0] > 80  # the worked number: a grey read at sRGB 0.5 is a white paint
     # The same body under a bluish sky sheen that the windows show too: taken back off.
     sky = np.array([0.3, 0.4, 0.6])  # linear sheen on the windows; the body carries SPECULAR_SHARE of it
     lin = srgb_decode(vals)
@@ -79,9 +88,32 @@ def test_lit_side_and_reflection_removed():
     lin[11:] = sky
     c_sheen = paint_colour(srgb_encode(lin), np.ones(14), parts)
     assert np.allclose(c_sheen, c, atol=0.03), (c_sheen, c)
-    assert paint_colour(vals[:, :1], np.ones(14), parts)[0] == pytest.approx(float(want), abs=0.03)
-    # A dark body (below the knee) is not lifted: sRGB 0.3 (linear 0.073) stays.
-    assert np.allclose(paint_colour(np.clip(vals, 0, 0.3), np.ones(14), parts), 0.3, atol=0.02)
+    # One channel has no saturation: the chromatic (former) lift.
+    nir = paint_colour(vals[:, :1], np.ones(14), parts)[0]
+    assert nir == pytest.approx(float(srgb_encode(_lift(lit, INCIDENCE_GAIN, GAIN_KNEE))), abs=0.03)
+    # A dark grey body (below the knee) is not lifted: at 0.8 of the knee it stays.
+    dark = float(srgb_encode(0.8 * ACHROMATIC_KNEE))
+    assert np.allclose(paint_colour(np.clip(vals, 0, dark), np.ones(14), parts), dark, atol=0.02)
+
+
+def test_feature_chromatic_paint_keeps_the_incidence_lift():
+    # Red faces, lit and shadowed: saturated, so the lit side gets the incidence lift only.
+    red_lit, red_shadow = np.array([0.5, 0.05, 0.05]), np.array([0.2, 0.02, 0.02])  # linear
+    lin = np.vstack([[red_lit] * 6 + [red_shadow] * 4 + [[0.0, 0.0, 0.0]] * 3])
+    parts = np.array([PART_BODY] * 10 + [PART_WINDOW] * 3)
+    c = srgb_decode(paint_colour(srgb_encode(lin), np.ones(13), parts))
+    y_lit = float(red_lit @ [0.2126, 0.7152, 0.0722])
+    assert float(c @ [0.2126, 0.7152, 0.0722]) == pytest.approx(_lift(y_lit, INCIDENCE_GAIN, GAIN_KNEE), rel=0.05)
+    assert colour_name(srgb_to_lab(srgb_encode(c))) == "red"
+
+
+def test_chromatic_weight_ramp():
+    assert chromatic_weight([0.2, 0.2, 0.21]) == 0.0
+    assert chromatic_weight([0.39, 0.004, 0.004]) == 1.0
+    lo, hi = SATURATION_RAMP
+    mid = (lo + hi) / 2  # saturation halfway along the ramp: half chromatic
+    assert chromatic_weight([1.0, 1.0 - mid, 1.0 - mid]) == pytest.approx(0.5)
+    assert chromatic_weight([0.7]) == 1.0
 
 
 def test_exception_nothing_seen_is_null():
