@@ -16,21 +16,22 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
 2. Achromatic or chromatic: the saturation 1 - min/max of the middle tones' mean colour (step
    4) against ``SATURATION_RAMP`` (0.3-0.6): below 0.3 the paint is read as achromatic (white,
    silver, grey, black), above 0.6 as chromatic, in between the two lightnesses are blended
-   linearly. One channel (NIR) has no saturation and is read as chromatic (the former
-   reading; no NIR set was measured).
+   linearly. One channel (NIR) has no saturation and is read as chromatic (no NIR set
+   was measured).
 3. Lightness. Chromatic: the ``LIGHT_QUANTILE`` (80th) weighted percentile of the corrected
-   faces' luminance, the sunlit side, lifted for the sun's incidence above ``GAIN_KNEE``
-   (0.1, L* 38) by ``INCIDENCE_GAIN`` (1.6 = 1 / cos 51 deg): Y' = Y + 0.6 (Y - 0.1).
-   Achromatic: the photographed body spans a far narrower range than the greys do (on
-   apollo-dev/galleries a white car's faces read L* 56-99, a metallic silver's 40-75: it
-   mirrors the road; a black one's 25-45), so the ``ACHROMATIC_QUANTILE`` (60th) is stretched
-   above ``ACHROMATIC_KNEE`` (0.045, L* 25) by ``ACHROMATIC_GAIN`` (4.0): Y' = Y + 3 (Y - 0.045);
-   that gain is no cosine: it undoes the sky-lit sides, the road a metallic paint mirrors and
-   the background faces of a template that sits a little off the car. Below either knee the
-   reading is mostly the clear coat's reflection, which follows no cosine, and stays. The
-   stretch is kept off chromatic paints because it amplifies the exposure (1.25x the light
-   moved a rendered red car's paint by ΔE2000 17 with it, 9 without) and because their faces
-   did not read too dark (apollo red, green, blue read L* 8-12 too light).
+   faces' luminance, the sunlit side, stretched above ``GAIN_KNEE`` (0.2, L* 52) by
+   ``INCIDENCE_GAIN`` (2.5): Y' = Y + 1.5 (Y - 0.2), which lifts the light paints (yellow,
+   light blue) that the lit side shows too dark and leaves the dark ones (red, green, blue,
+   which read L* 8-12 too light on apollo-dev) alone. Achromatic: the photographed body spans a
+   far narrower range than the greys do (on apollo-dev/galleries a white car's faces read
+   L* 56-99, a metallic silver's 40-75: it mirrors the road; a black one's 25-45), so the
+   ``ACHROMATIC_QUANTILE`` (60th) is stretched above ``ACHROMATIC_KNEE`` (0.045, L* 25) by
+   ``ACHROMATIC_GAIN`` (4.0): Y' = Y + 3 (Y - 0.045). Neither gain is a cosine of the sun's
+   incidence: they undo the sky-lit sides, the road a metallic paint mirrors and the background
+   faces of a template that sits a little off the car. Below either knee the reading is mostly
+   the clear coat's reflection and stays. The low knee is kept off chromatic paints because a
+   stretch there amplifies the exposure: the light 1.25x brighter moved a rendered red car's
+   paint by ΔE2000 17 with it, 7.6 with these constants (9 with the former 1.6 above 0.1).
 4. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
    scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
@@ -58,7 +59,9 @@ steadier reading; averaging the two: 72 / 68 / 83 %); the hue of the most satura
 cycles down to 0.83; snapping low-saturation paints to grey: no change, AUCs down. The
 stretch on every paint (the best apollo share, 78 %, at (0.3, 60th, 4.0, 0.045)) lowered the
 cue's AUC on cycles (0.870 -> 0.862) and broke the exposure check above; on achromatic paints
-only it holds both.
+only it holds both. A finer grid's best apollo share for the achromatic stretch (the 55th
+percentile, gain 5.0: one image more) lowered the cue's AUC on cycles to 0.847, so the AUC
+on the other sets guarded the choice too.
 
 ``SPECULAR_SHARE``, the quantiles, the band, the gains, their knees and the ramp were chosen on
 apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
@@ -68,8 +71,8 @@ and judged on cycles-dev/galleries, apollo-dev/traffic and apollo-dev/pose (benc
 Worked number: grey body faces at sRGB 0.5 (lit, linear 0.214) and 0.2 (shadow), more lit
 than shadowed, with black windows: no reflection to remove, saturation 0 (achromatic), the
 lit side's 0.214 stretches to 0.214 + 3 * 0.169 = 0.721, the swatch is sRGB 0.87 (L* 88,
-"white"); the same faces in red (saturation 1, chromatic) keep the former lift,
-0.214 + 0.6 * 0.114 = 0.282 in luminance.
+"white"); the same faces in red (saturation 1, chromatic) read 0.214 + 1.5 * 0.014 = 0.235
+in luminance.
 """
 
 from __future__ import annotations
@@ -83,8 +86,8 @@ from engine.core.mesh import PART_BODY, PART_WINDOW
 SPECULAR_SHARE = 0.3  # share of the windows' linear colour taken as the body's clear-coat reflection
 LIGHT_QUANTILE = 80.0  # luminance percentile of the corrected body faces that gives the lightness
 CHROMA_BAND = (20.0, 80.0)  # luminance band of the body faces whose mean gives the chromaticity
-INCIDENCE_GAIN = 1.6  # lit faces' diffuse level -> albedo: 1 / cos of a typical sun incidence (~51 deg)
-GAIN_KNEE = 0.1  # linear luminance below which the reading is mostly reflection, not lifted
+INCIDENCE_GAIN = 2.5  # the chromatic paints' stretch of the lit side's lightness (step 3)
+GAIN_KNEE = 0.2  # linear luminance (L* 52) below which a chromatic reading stays
 ACHROMATIC_QUANTILE = 60.0  # the achromatic paints' luminance percentile (step 3)
 ACHROMATIC_GAIN = 4.0  # the achromatic paints' stretch of the photographed lightness
 ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which an achromatic reading stays

@@ -96,15 +96,18 @@ def test_lit_side_and_reflection_removed():
     assert np.allclose(paint_colour(np.clip(vals, 0, dark), np.ones(14), parts), dark, atol=0.02)
 
 
-def test_feature_chromatic_paint_keeps_the_incidence_lift():
-    # Red faces, lit and shadowed: saturated, so the lit side gets the incidence lift only.
-    red_lit, red_shadow = np.array([0.5, 0.05, 0.05]), np.array([0.2, 0.02, 0.02])  # linear
-    lin = np.vstack([[red_lit] * 6 + [red_shadow] * 4 + [[0.0, 0.0, 0.0]] * 3])
+@pytest.mark.parametrize(("lit", "name"), [((0.5, 0.05, 0.05), "red"), ((0.8, 0.6, 0.02), "yellow")])
+def test_feature_chromatic_paint_reads_the_lit_side(lit, name):
+    # Lit and shadowed faces of a saturated paint: the lit side's luminance, stretched only
+    # above the chromatic knee (red's 0.15 stays, yellow's 0.60 is lifted), the hue kept.
+    lit = np.asarray(lit)
+    lin = np.vstack([[lit] * 6 + [0.4 * lit] * 4 + [[0.0, 0.0, 0.0]] * 3])
     parts = np.array([PART_BODY] * 10 + [PART_WINDOW] * 3)
-    c = srgb_decode(paint_colour(srgb_encode(lin), np.ones(13), parts))
-    y_lit = float(red_lit @ [0.2126, 0.7152, 0.0722])
-    assert float(c @ [0.2126, 0.7152, 0.0722]) == pytest.approx(_lift(y_lit, INCIDENCE_GAIN, GAIN_KNEE), rel=0.05)
-    assert colour_name(srgb_to_lab(srgb_encode(c))) == "red"
+    c = paint_colour(srgb_encode(lin), np.ones(13), parts)
+    y_lit = float(lit @ [0.2126, 0.7152, 0.0722])
+    want = min(_lift(y_lit, INCIDENCE_GAIN, GAIN_KNEE), 1.0 / float(lit.max() / (lit @ [0.2126, 0.7152, 0.0722])))
+    assert float(srgb_decode(c) @ [0.2126, 0.7152, 0.0722]) == pytest.approx(want, rel=0.05)
+    assert colour_name(srgb_to_lab(c)) == name
 
 
 def test_chromatic_weight_ramp():
