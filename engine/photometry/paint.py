@@ -34,7 +34,11 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    paint by ΔE2000 17 with it, 7.6 with these constants (9 with the former 1.6 above 0.1).
 4. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
-   scaled to that luminance. No white balance by the fitted light: the lighting fit's colour
+   scaled to that luminance. For a chromatic paint the band is taken among the faces whose
+   saturation is above the ``HUE_SATURATION_QUANTILE`` (30th) only: the reflection adds a
+   neutral light and a template's face that sits on a black roof, a tyre or the road is
+   grey, so the least saturated faces are the least the paint's (blended by the weight of
+   step 2). No white balance by the fitted light: the lighting fit's colour
    takes up part of the paint's own (with the first parameters, balancing by it lowered the share within
    ΔE2000 15 on apollo-dev from 64 to 60 % and on traffic from 63 to 54 %).
 
@@ -54,9 +58,9 @@ one stretch for every paint, (0.2, 60th, 3.5, 0.045), as the reference: 74 / 65 
 body read from the image's pixels instead of the faces (GrabCut in the match crop seeded by
 the fitted silhouette, the crop's border background; body-part pixels, clipped ones out):
 72 / 68 / 81 %, the colour cue's AUC on apollo 0.917 -> 0.880 (the face medians are the
-steadier reading; averaging the two: 72 / 68 / 83 %); the hue of the most saturated faces
-(the least reflection-washed, chromatic paints only): 74 / 65 / 85 % at best, the AUC on
-cycles down to 0.83; snapping low-saturation paints to grey: no change, AUCs down. The
+steadier reading; averaging the two: 72 / 68 / 83 %); the hue and the lightness of a
+chromatic paint both from its saturated faces (above the 50th or 70th percentile): the AUC on
+cycles down to 0.81-0.88; snapping low-saturation paints to grey: no change, AUCs down. The
 stretch on every paint (the best apollo share, 78 %, at (0.3, 60th, 4.0, 0.045)) lowered the
 cue's AUC on cycles (0.870 -> 0.862) and broke the exposure check above; on achromatic paints
 only it holds both. A finer grid's best apollo share for the achromatic stretch (the 55th
@@ -65,7 +69,8 @@ on the other sets guarded the choice too.
 
 ``SPECULAR_SHARE``, the quantiles, the band, the gains, their knees and the ramp were chosen on
 apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
-black ones read light, and the colour cue's same/different AUC, not below the former 0.914)
+black ones read light, and the colour cue's same/different AUC, not below the former 0.914;
+the hue's saturation quantile kept the apollo share, 84 %, and raised its AUC 0.925 -> 0.927)
 and judged on cycles-dev/galleries, apollo-dev/traffic and apollo-dev/pose (bench.bench_paint_colour).
 
 Worked number: grey body faces at sRGB 0.5 (lit, linear 0.214) and 0.2 (shadow), more lit
@@ -92,6 +97,7 @@ ACHROMATIC_QUANTILE = 60.0  # the achromatic paints' luminance percentile (step 
 ACHROMATIC_GAIN = 4.0  # the achromatic paints' stretch of the photographed lightness
 ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which an achromatic reading stays
 SATURATION_RAMP = (0.3, 0.6)  # middle tones' 1 - min/max: achromatic below, chromatic above
+HUE_SATURATION_QUANTILE = 30.0  # a chromatic paint's hue: the faces saturated above this percentile
 MIN_FACES = 3  # body (window) faces needed for the body (reflection) estimate
 _LUMA = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB -> relative luminance Y
 _M = np.array([[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]])
@@ -163,6 +169,24 @@ def _stretched(lum: np.ndarray, w: np.ndarray, quantile: float, gain: float, kne
     return light + (gain - 1.0) * max(0.0, light - knee)
 
 
+def _middle_tones(v: np.ndarray, w: np.ndarray, lum: np.ndarray) -> np.ndarray:
+    """The weighted mean colour of the faces in the ``CHROMA_BAND`` of luminance (all faces
+    when fewer than ``MIN_FACES`` lie in it)."""
+    lo, hi = (weighted_percentile(lum, w, q) for q in CHROMA_BAND)
+    band = (lum >= lo) & (lum <= hi)
+    if band.sum() < MIN_FACES:
+        band = np.ones(len(lum), bool)
+    return (v[band] * w[band, None]).sum(axis=0) / w[band].sum()
+
+
+def _chromatic_hue(v: np.ndarray, w: np.ndarray, lum: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """The middle tones of the faces saturated at least as the ``HUE_SATURATION_QUANTILE``
+    (step 4), ``mid`` when fewer than ``MIN_FACES`` are."""
+    sat = 1.0 - v.min(axis=1) / np.maximum(v.max(axis=1), 1e-9)
+    keep = sat >= weighted_percentile(sat, w, HUE_SATURATION_QUANTILE)
+    return _middle_tones(v[keep], w[keep], lum[keep]) if keep.sum() >= MIN_FACES else mid
+
+
 def paint_estimate(
     raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray
 ) -> tuple[list[float], int, bool]:
@@ -186,13 +210,13 @@ def paint_estimate(
         spec = np.array([weighted_percentile(wv[:, c], ww, 50.0) for c in range(C)])
         v = np.clip(v - SPECULAR_SHARE * spec, 0.0, None)
     lum = v @ _LUMA if C == 3 else v[:, 0]
-    lo, hi = (weighted_percentile(lum, w, q) for q in CHROMA_BAND)
-    band = (lum >= lo) & (lum <= hi)
-    if band.sum() < MIN_FACES:
-        band = np.ones(len(lum), bool)
-    mid = (v[band] * w[band, None]).sum(axis=0) / w[band].sum()
-    mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
+    mid = _middle_tones(v, w, lum)
     chromatic = chromatic_weight(mid)
+    if C == 3 and 0.0 < chromatic and mid.sum() > 1e-9:  # chromaticities blended by the weight
+        hue = _chromatic_hue(v, w, lum, mid)
+        if hue.sum() > 1e-9:
+            mid = mid.sum() * (chromatic * hue / hue.sum() + (1.0 - chromatic) * mid / mid.sum())
+    mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
     light = chromatic * _stretched(lum, w, LIGHT_QUANTILE, INCIDENCE_GAIN, GAIN_KNEE)
     if chromatic < 1.0:
         light += (1.0 - chromatic) * _stretched(lum, w, ACHROMATIC_QUANTILE, ACHROMATIC_GAIN, ACHROMATIC_KNEE)

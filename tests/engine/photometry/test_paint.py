@@ -110,6 +110,18 @@ def test_feature_chromatic_paint_reads_the_lit_side(lit, name):
     assert colour_name(srgb_to_lab(c)) == name
 
 
+def test_feature_chromatic_hue_from_its_saturated_faces():
+    # A yellow body of which a third of the faces the template calls body sit on a grey
+    # (a black roof under the sky's sheen, the road): the hue is the yellow faces' own.
+    yellow, grey = np.array([0.6, 0.4, 0.02]), np.array([0.3, 0.3, 0.3])  # linear, one luminance band
+    lin = np.vstack([[yellow] * 8 + [grey] * 4 + [[0.0, 0.0, 0.0]] * 3])
+    parts = np.array([PART_BODY] * 12 + [PART_WINDOW] * 3)
+    c = srgb_decode(paint_colour(srgb_encode(lin), np.ones(15), parts))
+    assert np.allclose(c / c.sum(), yellow / yellow.sum(), atol=0.01), (c / c.sum(), yellow / yellow.sum())
+    mixed = (8 * yellow + 4 * grey) / 12  # what the middle tones' mean alone would give
+    assert 1 - c.min() / c.max() > 1 - mixed.min() / mixed.max() + 0.15  # 0.97 against 0.77
+
+
 def test_chromatic_weight_ramp():
     assert chromatic_weight([0.2, 0.2, 0.21]) == 0.0
     assert chromatic_weight([0.39, 0.004, 0.004]) == 1.0
