@@ -32,6 +32,11 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    the clear coat's reflection and stays. The low knee is kept off chromatic paints because a
    stretch there amplifies the exposure: the light 1.25x brighter moved a rendered red car's
    paint by ΔE2000 17 with it, 7.6 with these constants (9 with the former 1.6 above 0.1).
+   Yellow (a chromatic paint whose swatch has a hue in ``YELLOW_HUES``, colour_name's
+   yellow, 70-105 deg) is the one hue whose car paints are light (sRGB's most saturated yellow
+   has luminance 0.93, red 0.21, blue 0.07), and its faces read as dim as a white car's (the
+   cycles-dev yellow at L* 45-55, the paint 79): it is read on the achromatic scale. This
+   adds no constant; on apollo-dev it raised the share 84 -> 88 %.
 4. Chromaticity: the mean colour of the faces in the ``CHROMA_BAND`` (20th-80th percentile of
    luminance: the paint's middle tones, where a glint or a deep shadow does not wash the hue)
    scaled to that luminance. For a chromatic paint the band is taken among the faces whose
@@ -97,6 +102,7 @@ ACHROMATIC_QUANTILE = 60.0  # the achromatic paints' luminance percentile (step 
 ACHROMATIC_GAIN = 4.0  # the achromatic paints' stretch of the photographed lightness
 ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which an achromatic reading stays
 SATURATION_RAMP = (0.3, 0.6)  # middle tones' 1 - min/max: achromatic below, chromatic above
+YELLOW_HUES = (70.0, 105.0)  # CIELAB hue angles (deg) of colour_name's yellow: read on the achromatic scale
 HUE_SATURATION_QUANTILE = 30.0  # a chromatic paint's hue: the faces saturated above this percentile
 MIN_FACES = 3  # body (window) faces needed for the body (reflection) estimate
 _LUMA = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB -> relative luminance Y
@@ -125,9 +131,9 @@ def colour_name(lab) -> str:
         return "white" if L >= 80 else "silver" if L >= 58 else "grey" if L >= 18 else "black"
     if h < 40 or h >= 340:
         return "red" if L < 70 else "pink"
-    if h < 70:
+    if h < YELLOW_HUES[0]:
         return "brown" if L < 50 else "orange"
-    if h < 105:
+    if h < YELLOW_HUES[1]:
         return "yellow" if L >= 60 else "brown"
     if h < 190:
         return "green"
@@ -217,14 +223,29 @@ def paint_estimate(
         if hue.sum() > 1e-9:
             mid = mid.sum() * (chromatic * hue / hue.sum() + (1.0 - chromatic) * mid / mid.sum())
     mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
+    light_scale = _stretched(lum, w, ACHROMATIC_QUANTILE, ACHROMATIC_GAIN, ACHROMATIC_KNEE)
     light = chromatic * _stretched(lum, w, LIGHT_QUANTILE, INCIDENCE_GAIN, GAIN_KNEE)
-    if chromatic < 1.0:
-        light += (1.0 - chromatic) * _stretched(lum, w, ACHROMATIC_QUANTILE, ACHROMATIC_GAIN, ACHROMATIC_KNEE)
-    colour = mid * (light / mid_lum) if mid_lum > 1e-9 else np.full(C, light)
-    if colour.max() > 1:  # brighter than white: keep the hue, at white's level
+    light += (1.0 - chromatic) * light_scale
+    colour = _at_level(mid, mid_lum, light)
+    if C == 3 and chromatic > 0.0 and is_yellow(srgb_to_lab(colour)):  # a light hue: the light scale
+        colour = _at_level(mid, mid_lum, light_scale)
+    return [float(c) for c in colour], n_body, has_win
+
+
+def _at_level(mid: np.ndarray, mid_lum: float, light: float) -> np.ndarray:
+    """``mid``'s colour at luminance ``light``, sRGB-encoded 0-1 (brighter than white: the hue
+    kept at white's level)."""
+    colour = mid * (light / mid_lum) if mid_lum > 1e-9 else np.full(len(mid), light)
+    if colour.max() > 1:
         colour = colour / colour.max()
-    colour = srgb_encode(colour)
-    return [float(c) for c in np.clip(colour, 0.0, 1.0)], n_body, has_win
+    return np.clip(srgb_encode(colour), 0.0, 1.0)
+
+
+def is_yellow(lab) -> bool:
+    """Whether a CIELAB colour has a yellow hue (``YELLOW_HUES``, colour_name's yellow, chroma
+    12 or more): (79, -3, 78) yes (hue 92 deg), (36, 58, 45) no (38 deg, red)."""
+    _, a, b = (float(v) for v in lab)
+    return math.hypot(a, b) >= 12 and YELLOW_HUES[0] <= math.degrees(math.atan2(b, a)) % 360 < YELLOW_HUES[1]
 
 
 def paint_colour(raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray) -> list[float]:

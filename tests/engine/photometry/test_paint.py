@@ -15,12 +15,14 @@ from engine.matching.fit import fit_image
 from engine.photometry.paint import (
     ACHROMATIC_GAIN,
     ACHROMATIC_KNEE,
+    ACHROMATIC_QUANTILE,
     GAIN_KNEE,
     INCIDENCE_GAIN,
     SATURATION_RAMP,
     SPECULAR_SHARE,
     chromatic_weight,
     colour_name,
+    is_yellow,
     paint_colour,
     paint_json,
     srgb_decode,
@@ -96,18 +98,31 @@ def test_lit_side_and_reflection_removed():
     assert np.allclose(paint_colour(np.clip(vals, 0, dark), np.ones(14), parts), dark, atol=0.02)
 
 
-@pytest.mark.parametrize(("lit", "name"), [((0.5, 0.05, 0.05), "red"), ((0.8, 0.6, 0.02), "yellow")])
-def test_feature_chromatic_paint_reads_the_lit_side(lit, name):
+@pytest.mark.parametrize(
+    ("lit", "name", "light_scale"),
+    [((0.5, 0.05, 0.05), "red", False), ((0.25, 0.17, 0.005), "yellow", True), ((0.03, 0.08, 0.5), "blue", False)],
+)
+def test_feature_chromatic_paint_reads_the_lit_side(lit, name, light_scale):
     # Lit and shadowed faces of a saturated paint: the lit side's luminance, stretched only
-    # above the chromatic knee (red's 0.15 stays, yellow's 0.60 is lifted), the hue kept.
+    # above the chromatic knee (red's 0.15 and blue's 0.10 stay); a yellow hue (luminance
+    # 0.17) takes the achromatic stretch, up to the brightest its hue allows. The hue kept.
     lit = np.asarray(lit)
     lin = np.vstack([[lit] * 6 + [0.4 * lit] * 4 + [[0.0, 0.0, 0.0]] * 3])
     parts = np.array([PART_BODY] * 10 + [PART_WINDOW] * 3)
     c = paint_colour(srgb_encode(lin), np.ones(13), parts)
     y_lit = float(lit @ [0.2126, 0.7152, 0.0722])
-    want = min(_lift(y_lit, INCIDENCE_GAIN, GAIN_KNEE), 1.0 / float(lit.max() / (lit @ [0.2126, 0.7152, 0.0722])))
+    if light_scale:
+        want = _lift(
+            weighted_percentile(np.r_[[y_lit] * 6, [0.4 * y_lit] * 4], np.ones(10), ACHROMATIC_QUANTILE),
+            ACHROMATIC_GAIN,
+            ACHROMATIC_KNEE,
+        )
+    else:
+        want = _lift(y_lit, INCIDENCE_GAIN, GAIN_KNEE)
+    want = min(want, y_lit / float(lit.max()))  # no channel above 1
     assert float(srgb_decode(c) @ [0.2126, 0.7152, 0.0722]) == pytest.approx(want, rel=0.05)
     assert colour_name(srgb_to_lab(c)) == name
+    assert is_yellow(srgb_to_lab(c)) == light_scale
 
 
 def test_feature_chromatic_hue_from_its_saturated_faces():
