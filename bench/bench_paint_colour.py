@@ -6,7 +6,9 @@ and the colour cue's separation of same- from different-vehicle pairs.
 Sets (read in place from ../shared/data, never copied): ``apollo`` = apollo-dev/galleries (10
 ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5),
 ``traffic`` = apollo-dev/traffic (30 cars x 5, paints by traffic frequency: white, black, grey
-and silver most of them), ``pose`` = apollo-dev/pose (40 cars x 1: the swatch check only).
+and silver most of them), ``pose`` = apollo-dev/pose (40 cars x 1: the swatch check only, no
+pair table). engine.photometry.paint's constants were chosen on ``apollo``: judge it on the
+others.
 Each image is fitted as the service fits an upload with its box
 (FitRecipe without template views, the manifest's box and intrinsics; pose and template
 searched), and its ``paint`` (``lab``: CIELAB under D65) is compared with the manifest's

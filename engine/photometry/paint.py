@@ -53,24 +53,29 @@ and the road's level in the full image, measured only) leaves the spread of log(
 true) as wide as before (white 0.64 -> 0.58 IQR, silver 0.61 -> 0.63, black 0.75 -> 0.58), and
 the in-image references tried (the road in the crop, the tyres, the windows' level) widen it;
 the road's level in the crop, the asphalt albedo, the sun's strength and the overcast flag each
-correlate with the lightness error by |r| <= 0.24 on every set. Which side of the body the sun
+correlate with the lightness error by |r| <= 0.24 on every set (the former parameters). Which side of the body the sun
 lights and how well the template's faces sit on the car's own surfaces are what spread it. So
 no reference enters the scale. Lightness is what limits the swatch: with the true L* and this
-a*b*, 96 / 88 / 99 % of apollo / cycles / traffic would lie within ΔE2000 15.
+a*b*, 98 / 90 / 99 / 100 % of apollo / cycles / traffic / pose would lie within ΔE2000 15
+(88 / 70 / 81 / 72 % with this L*).
 
-Also tried and measured, and left out (apollo / cycles / traffic share within ΔE2000 15, with
-one stretch for every paint, (0.2, 60th, 3.5, 0.045), as the reference: 74 / 65 / 85 %): the
-body read from the image's pixels instead of the faces (GrabCut in the match crop seeded by
-the fitted silhouette, the crop's border background; body-part pixels, clipped ones out):
-72 / 68 / 81 %, the colour cue's AUC on apollo 0.917 -> 0.880 (the face medians are the
-steadier reading; averaging the two: 72 / 68 / 83 %); the hue and the lightness of a
-chromatic paint both from its saturated faces (above the 50th or 70th percentile): the AUC on
-cycles down to 0.81-0.88; snapping low-saturation paints to grey: no change, AUCs down. The
-stretch on every paint (the best apollo share, 78 %, at (0.3, 60th, 4.0, 0.045)) lowered the
-cue's AUC on cycles (0.870 -> 0.862) and broke the exposure check above; on achromatic paints
-only it holds both. A finer grid's best apollo share for the achromatic stretch (the 55th
-percentile, gain 5.0: one image more) lowered the cue's AUC on cycles to 0.847, so the AUC
-on the other sets guarded the choice too.
+Also tried and measured, and left out (apollo / cycles / traffic share within ΔE2000 15):
+- The body read from the image's pixels instead of the faces, these steps on the pixels of
+  the match crop: inside the fitted silhouette 90 / 70 / 81 % against the faces' 88 / 70 /
+  81 %; GrabCut's vehicle (seeded by the silhouette, the crop's border background) 78 / 70 /
+  81 %, the colour cue's AUC on apollo 0.943 -> 0.910. The silvers read too dark (the
+  cycles-dev pickup at L* 38-42) read the same from the pixels: they are photographed so,
+  the template's fit is not what darkens them. (With one stretch for every paint, GrabCut's
+  pixels gave 72 / 68 / 81 % against 74 / 65 / 85 %.)
+- The hue and the lightness of a chromatic paint both from its saturated faces (above the
+  50th or 70th percentile): the AUC on cycles down to 0.81-0.88.
+- Achromatic paints' a* b* shrunk towards grey (by the chromatic weight): apollo 88 -> 86 %,
+  its AUC 0.943 -> 0.925.
+- The stretch on every paint (the best apollo share then, 78 %, at (0.3, 60th, 4.0, 0.045))
+  lowered the cue's AUC on cycles (0.870 -> 0.862) and broke the exposure check above; on
+  achromatic paints only it holds both. A finer grid's best apollo share for the achromatic
+  stretch (the 55th percentile, gain 5.0: one image more) lowered the cue's AUC on cycles to
+  0.847, so the AUC on the other sets guarded the choice too.
 
 ``SPECULAR_SHARE``, the quantiles, the band, the gains, their knees and the ramp were chosen on
 apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
