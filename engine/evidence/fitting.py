@@ -7,14 +7,28 @@ count equally (the model's prior is 0.5 whatever the mix of pairs):
    ``b <= 0`` (monotone), ``gamma`` in ``GAMMA_RANGE`` and a unit Gaussian prior on the
    standardised slope (``SLOPE_RIDGE``, as engine.decision.calibration), so perfectly
    separated development pairs still give a finite LLR; a class-level cue's "same" side is
-   bounded by ``CLASS_SHARE`` (a prior, not fitted);
+   bounded by ``CLASS_SHARE`` (a prior, not fitted). The paint (``CONDITION_ON``) is fitted
+   first, on every pair; every other cue on the pairs whose paints agree (the paint's LLR
+   above 0), because that is the question it has to answer in the sum: given one paint, is
+   it one car? Fitted on every pair, the NMD learns how well it tells a red toy from a blue
+   one, which the paint already said, and says "same" for two white cars (the chain rule:
+   ``P(nmd, colour | same) = P(colour | same) P(nmd | colour, same)``; conditioning on
+   agreement is its approximation where it matters). Too few agreeing pairs (``MIN_PAIRS`` of
+   each kind): that cue is fitted on every pair;
 2. the cue weights: ``log_odds = sum_c w_c shrunk_c`` over every pair (a missing cue's
    ``shrunk_c`` is 0), ``w_c`` in ``WEIGHT_RANGE`` with a Gaussian prior of width
    ``1 / sqrt(WEIGHT_RIDGE)`` around 1 (naive Bayes): where two cues carry the same
    information the data lower their weights.
 
 Worked number: 80 same and 700 different pairs weigh 780 / (2 * 80) = 4.875 and
-780 / (2 * 700) = 0.557 each; a cue that is never known on the pairs gets no model.
+780 / (2 * 700) = 0.557 each; a cue that is never known on the pairs gets no model. On
+cycles-dev (8 vehicles x 5 images, manifest boxes) 68 of the 80 same and 99 of the 700
+different pairs agree on the paint: the NMD, shape and detail are fitted on those 167.
+Measured when chosen (the packaged model fitted on cycles-dev, judged on apollo-dev;
+``vmatch evaluate verification``'s pairs): apollo-dev/traffic different cars of one paint
+called "same" 803 -> 431 of 1,400, decision error 11.5 -> 4.5 %, ECE 0.162 -> 0.100, unsure
+35 -> 51 %; apollo-dev galleries 16 -> 9 of 50, ECE 0.047 -> 0.056; rank-1 at k = 1 within a
+point either way (galleries 75.0 -> 74.2 %, traffic 29.3 -> 29.5 %; docs/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -40,6 +54,8 @@ TRANSFORM_OF = {"nmd": ("log", 1e-4), "colour": ("log1p", 1e-4), "shape": ("log1
 # development set of few, distinct vehicles suggests: white is about 30 % of cars on the road
 # (ln(1 / 0.3) = 1.2), the commonest body type about 40 % (0.9). Disagreement keeps the full bound.
 CLASS_SHARE = {"colour": 0.3, "shape": 0.4}
+# The cue fitted on every pair first; the others on the pairs where it agrees (module docstring).
+CONDITION_ON = "colour"
 
 
 def _balanced_weights(y: np.ndarray) -> np.ndarray:
@@ -121,8 +137,22 @@ def fit_evidence_model(
     pair counts). InputError when no cue can be modelled."""
     y = np.asarray(same, bool).ravel()
     models = {}
+    agree = np.ones(len(y), bool)
+    first = cues.values.get(CONDITION_ON)
+    if first is not None:
+        m = fit_cue(first, cues.reliability[CONDITION_ON], y, CONDITION_ON, clip)
+        if m is not None:
+            models[CONDITION_ON] = m
+            agree = np.ravel(m.llr(np.ravel(first))) > 0
     for name, x in cues.values.items():
-        m = fit_cue(x, cues.reliability[name], y, name, clip)
+        if name == CONDITION_ON:
+            continue
+        x, r = np.ravel(x), np.ravel(cues.reliability[name])
+        m = fit_cue(x[agree], r[agree], y[agree], name, clip) if not agree.all() else None
+        if m is not None:
+            m = CueModel(**{**m.__dict__, "extra": {**m.extra, "given": f"{CONDITION_ON} agrees"}})
+        else:  # too few pairs agree on the paint (or no paint): every pair
+            m = fit_cue(x, r, y, name, clip)
         if m is not None:
             models[name] = m
     if not models:

@@ -4,16 +4,19 @@ Model (``EvidenceModel``, one per spectrum; a ``CueModel`` per cue of engine.evi
 
     t_c      = ln(max(x, floor_c))   (transform "log")   or   ln(1 + x)   ("log1p")
     z_c      = a_c + b_c * t_c                            # b_c <= 0: a larger distance is never likelier "same"
-    llr_c    = B_c * tanh(z_c / B_c),  B_c = max_same_c if z_c > 0 else clip_c
-    shrunk_c = weight_c * r_c ** gamma_c * llr_c          # r_c the pair's reliability of the cue (cues.py)
+    llr_c    = clip_c * tanh(z_c / clip_c)
+    v_c      = weight_c * r_c ** gamma_c * llr_c          # r_c the pair's reliability of the cue (cues.py)
+    shrunk_c = M_c * tanh(v_c / M_c) if v_c > 0 else v_c,  M_c = max_same_c (none: no bound)
     log_odds = logit(prior) + sum_c shrunk_c              # naive Bayes; weight_c < 1 where cues overlap
     p_same   = sigmoid(log_odds)
 
 The soft clip bounds what one cue can say (|llr_c| < clip_c, 6: p 0.9975 alone) and keeps
 the order of distances (a hard clip would tie every very small NMD, and a ranking of ties
-is a guess). ``max_same_c`` (default ``clip_c``) bounds the "same" side alone: a paint or a
-body shape is shared by many vehicles, so agreeing on it is weak evidence of one vehicle
-while disagreeing is strong evidence of two (engine.evidence.fitting.CLASS_SHARE). A missing
+is a guess). ``max_same_c`` bounds what the cue adds on the "same" side, after its weight:
+a paint or a body shape is shared by many vehicles, so agreeing on it is weak evidence of
+one vehicle (at most ln(1 / the share of the commonest class)) while disagreeing is strong
+evidence of two (engine.evidence.fitting.CLASS_SHARE). The bound comes last so that no
+weight lifts agreement past it (a weight 1.31 on a bound 1.20 applied first added 1.58). A missing
 cue (NaN value, or reliability 0) contributes 0: it moves nothing from the prior.
 ``a_c, b_c`` are a logistic fit of the cue alone on balanced same / different pairs (so
 ``llr_c`` is that cue's log-likelihood ratio), ``gamma_c`` how fast doubt removes it, and
@@ -27,6 +30,8 @@ Worked number: nmd cue a = -6, b = -3 (log), NMD 0.0498 (ln = -3.0): a + b t = 3
 6 tanh(0.5) = 2.77; reliability 0.8, gamma 1, weight 1: 2.22. Colour cue a = 4, b = -1.5
 (log1p), ΔE 30 (ln 31 = 3.434): a + b t = -1.15, llr = -1.14 at reliability 1. log_odds =
 0 + 2.22 - 1.14 = 1.08, p_same = 0.747: "unsure"; the NMD alone (p 0.902) would have said "same".
+The colour at ΔE 2 instead (ln 3 = 1.099: z = 2.35, llr 2.24) with weight 1.3 and max_same 1.2:
+v = 2.91, shrunk = 1.2 tanh(2.43) = 1.18, never above 1.2.
 
 The record (JSON, ``EvidenceModel.to_json``; packaged defaults ``calibrations/<spectrum>.json``)::
 
@@ -107,17 +112,20 @@ class CueModel:
             return np.log1p(np.maximum(x, 0.0))
 
     def llr(self, x) -> np.ndarray:
-        """The cue's log-likelihood ratio at distances ``x``, before reliability; 0 where unknown."""
+        """The cue's log-likelihood ratio at distances ``x``, before reliability, weight and the
+        class bound (``shrunk``); 0 where unknown."""
         z = self.a + self.b * self.t(x)
         known = np.isfinite(z)
-        z = np.where(known, z, 0.0)
-        bound = np.where(z > 0, self.clip if self.max_same is None else self.max_same, self.clip)
-        return np.where(known, bound * np.tanh(z / bound), 0.0)
+        return np.where(known, self.clip * np.tanh(np.where(known, z, 0.0) / self.clip), 0.0)
 
     def shrunk(self, x, reliability=None) -> np.ndarray:
-        """``weight * r ** gamma * llr``: what the cue adds to the log-odds (0 when unknown)."""
+        """What the cue adds to the log-odds: ``weight * r ** gamma * llr``, its "same" side then
+        bounded by ``max_same`` (module docstring); 0 when unknown."""
         r = 1.0 if reliability is None else np.clip(np.nan_to_num(np.asarray(reliability, np.float64)), 0, 1)
-        return self.weight * r**self.gamma * self.llr(x)
+        v = self.weight * r**self.gamma * self.llr(x)
+        if self.max_same is None:
+            return v
+        return np.where(v > 0, self.max_same * np.tanh(v / self.max_same), v)
 
     def to_json(self) -> dict:
         return {

@@ -156,9 +156,21 @@ def test_feature_llr_strictly_monotone_and_bounded():
 
 def test_feature_max_same_bounds_agreement_only():
     cue = CueModel(4.0, -1.5, transform="log1p", max_same=1.2)
-    near, far = cue.llr(np.array([0.0, 0.5])), cue.llr(np.array([400.0]))
+    near, far = cue.shrunk(np.array([0.0, 0.5])), cue.shrunk(np.array([400.0]))
     assert np.all(near < 1.2) and near[0] > near[1] > 0  # agreement: weak, still ordered
     assert far[0] < -3.0  # disagreement keeps its strength
+    assert cue.llr(np.array([0.0]))[0] > 1.2  # the cue's own LLR is not bounded: what it adds is
+
+
+def test_feature_max_same_bound_holds_after_the_weight():
+    # The docstring's worked number: ΔE 2, weight 1.3, bound 1.2 -> adds 1.18, never above 1.2.
+    cue = CueModel(4.0, -1.5, weight=1.3, transform="log1p", max_same=1.2)
+    assert cue.shrunk(np.array([2.0]))[0] == pytest.approx(
+        1.2 * math.tanh(1.3 * 6 * math.tanh(2.352 / 6) / 1.2), abs=2e-3
+    )
+    assert cue.shrunk(np.geomspace(1e-3, 1e3, 200)).max() < 1.2
+    heavy = CueModel(4.0, -1.5, weight=2.0, transform="log1p", max_same=1.2)
+    assert heavy.shrunk(np.array([400.0]))[0] == pytest.approx(2.0 * cue.llr(np.array([400.0]))[0])
     back = parse_evidence(EvidenceModel("visible", {"colour": cue}).to_json())
     assert back.cues["colour"].max_same == 1.2
 
@@ -213,3 +225,23 @@ def test_feature_fitted_weights_fall_for_a_duplicated_cue():
     indep = fit_evidence_model(cues, y, "visible")
     same = fit_evidence_model(dup, y, "visible")
     assert sum(c.weight for c in same.cues.values()) < sum(c.weight for c in indep.cues.values())
+
+
+def test_feature_a_cue_that_repeats_the_paint_says_nothing_once_the_paint_agrees():
+    # Two paint classes; 30 % of the different-vehicle pairs share a paint. The NMD here only
+    # knows whether the paints agree (no identity beyond it): fitted on the pairs whose paint
+    # agrees it must learn ~nothing, so two cars of one paint are never called "same".
+    rng = np.random.default_rng(5)
+    n_same, n_diff = 200, 800
+    y = np.r_[np.ones(n_same, bool), np.zeros(n_diff, bool)]
+    one_paint = y | (rng.random(len(y)) < 0.3)
+    colour = np.where(one_paint, rng.uniform(0.5, 4.0, len(y)), rng.uniform(20.0, 60.0, len(y)))
+    nmd = np.exp(np.where(one_paint, -2.5, -0.5) + 0.3 * rng.normal(size=len(y)))
+    cues = CueMatrices({"colour": colour, "nmd": nmd}, {"colour": np.ones(len(y)), "nmd": np.ones(len(y))})
+    m = fit_evidence_model(cues, y, "visible")
+    assert m.cues["nmd"].extra["given"] == "colour agrees"
+    assert abs(m.cues["nmd"].b) < 0.5  # nearly flat: nothing beyond the paint
+    twins = one_paint & ~y
+    p = m.p_same(cues)
+    assert np.all(m.decide(p[twins]) != "same")
+    assert np.median(p[y]) > np.median(p[~one_paint])  # the paint still separates
