@@ -1,24 +1,52 @@
 """Front or rear (engine.pose.front_rear): the winner against its turned-round twin.
 
-    .venv/bin/python -m bench.bench_front_rear [--sets apollo,cycles,rear,kitti] [--modes box,jitter,small]
-                                               [--fit-set cycles] [--rows OUT.pkl] [--load OUT.pkl]
+    .venv/bin/python -m bench.bench_front_rear [--sets apollo,cycles,galleries,rear,kitti]
+        [--modes box,jitter,small] [--fit-set cycles] [--grille-set galleries]
+        [--rows OUT.pkl] [--load OUT.pkl [--refeature]]
 
-Modes: ``box`` (the manifest's), ``jitter`` (bench_real_fit's five boxes), ``small`` (the
-image shrunk so the box is 30-80 px long, as KITTI's cars: ``shrunk``). Per fit (the pose
-search as ``engine.matching.fit.fit_image`` runs it: integer box, one BLAS thread) the winner
-and the twin (``details["twin"]``), their choice costs and azimuth errors, and the end
-features of both (``end_features``). Printed:
+Sets: bench_real_fit's, and ``galleries`` (apollo-dev/galleries: 50 renders of 10 CAD cars,
+none of them a mesh of apollo-dev/pose). Modes: ``box`` (the manifest's), ``jitter``
+(bench_real_fit's five boxes), ``small`` (the image shrunk so the box is 30-80 px long, as
+KITTI's cars: ``shrunk``). Per fit (the pose search as ``engine.matching.fit.fit_image`` runs
+it: integer box, one BLAS thread, never turned round) the winner and the twin
+(``details["twin"]``), their choice costs and azimuth errors, and the end features of both
+(``end_features``). Printed:
 
-* per feature, where the twin's minus the winner's differs by more than 0.02 and one of the
-  two is within 30 deg while the other is over 90 off: how often its sign agrees with the
-  truth (positive = the winner is right), per set;
+* per feature and cue, where the twin's minus the winner's differs by more than 0.02 and one
+  of the two is within 30 deg while the other is over 90 off: how often its sign agrees with
+  the truth (positive = the winner is right), per set;
 * the logistic ``p = 1 / (1 + exp(-(A + B ln ratio [+ W f])))`` fitted on ``--fit-set``
   (label: the winner's azimuth error under 90 deg) with the cost ratio alone, with the
   decision's lamp cue (``lamp_ends``) and with each feature, judged on the other sets: log
   loss, the calibration table (stated p against the share right), and what turning the
-  winner round at p < 0.5 would do (within 20 deg, turned round 150-210 deg, others).
+  winner round at p < 0.5 would do (within 20 deg, turned round 150-210 deg, others);
+* the grille cue (``grille_shares``, ``grille_ends``; measured here, not in the decision): its
+  weight D, band share and smallest vehicle fitted on ``--grille-set`` beside the
+  cost-and-lamp logistic of ``--fit-set`` (held fixed; ``--bands``: the band's height too),
+  every set judged with both (calibration: the stated p of the answer given against the
+  share of answers not turned round); then the same with the decision as shipped
+  (``decide``).
 
-``--rows`` keeps the fits (a pickle) and ``--load`` reads them back instead of fitting.
+What the grille cue did (main e448184, ``--sets apollo,cycles,galleries,rear,kitti --modes
+box,jitter,small --bands``; within 20 deg / turned round / others). Its sign agreed with the
+truth in 0.82 of 202 apollo-dev/pose pairs and 0.77 of 229 apollo-dev/galleries pairs, but
+0.57 of 152 on the cycles-dev toys and 1 of 3 vehicle-rear, 0 of 2 KITTI pairs: on real
+rears the band falls on black bumpers and the shadow under the vehicle (KITTI 000001's dark
+truck, 000002's dark car). Fitted on apollo-dev/galleries (D 3.34, share 0.05, no size
+guard; fitted on cycles-dev it takes the wrong sign, D -0.85 at share 0.25) beside the
+cycles-dev logistic [0.15, 4.056, 6.199], against the decision as shipped: apollo-dev/pose
+boxes 39/0/1 -> 39/0/1, jittered 185/9/6 -> 186/7/7 (q14's dark-grilled pickup and one q28
+box turned right, one q09 box wrong), shrunk 38/2/0 -> 39/1/0; vehicle-rear 5/0/1 -> 5/0/1;
+KITTI 2/0/1 -> 1/1/1 (the truck turned to a front, at z = -0.05: fitted on galleries' boxes
+and jitter alone, D 3.24, it stays 2/0/1); cycles-dev boxes 23/8/9 -> 25/5/10, jittered
+108/44/48 -> 105/45/50, shrunk 23/7/10 -> 22/6/12. Its band's height fitted on galleries as
+well, (0.4, 0.55) of the height (log loss 0.147, against 0.159), judged worse:
+apollo-dev/pose boxes 38/1/1, jittered 182/11/7, KITTI 1/1/1. A gain of one fit in 200 that
+a better fit of its own parameters takes back, and the wrong sign on real rears: not in
+``decide``.
+
+``--rows`` keeps the fits (a pickle) and ``--load`` reads them back instead of fitting;
+``--refeature`` recomputes the end features of loaded box and jitter rows at their poses.
 """
 
 from __future__ import annotations
@@ -34,13 +62,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.bench_real_fit import DATA, JITTER_BOXES, jittered, kitti_cases, manifest_cases, rear_cases  # noqa: E402
+from bench.bench_real_fit import JITTER_BOXES, jittered, set_loaders  # noqa: E402
 from engine.core.blas import single_thread_blas  # noqa: E402
 from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
 from engine.matching.work_view import parse_bbox  # noqa: E402
-from engine.pose.front_rear import FEATURES, end_features, lamp_ends  # noqa: E402
+from engine.pose.appearance import END_ZONE_M  # noqa: E402
+from engine.pose.front_rear import FEATURES, _crop, decide, end_features, lamp_ends  # noqa: E402
 from engine.pose.search import PoseSearchSettings, recover_pose  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
@@ -64,16 +93,73 @@ def shrunk(img: np.ndarray, K: Intrinsics, box, long_px: float):
     return small, K2, [(x + 0.5) * sx - 0.5, (y + 0.5) * sy - 0.5, w * sx, h * sy]
 
 
+LOADERS = set_loaders()
+# The grille cue (measured, not in the decision: ``grille_shares``, ``grille_ends``).
+GRILLE_Z = (0.15, 0.5)  # the band's height, share of the mesh's (set before any fit; BANDS fitted later)
+GRILLE_HALF_WIDTH = 0.45  # ... within this share of its half-width of the centre line
+GRILLE_DARK = 0.5  # a band pixel is dark under this x the vehicle's median value (max of R, G, B)
+MIN_GRILLE_PX = 20  # an end's band with fewer pixels (in the <= 160 px crop) is unseen
+UNSEEN = -1.0
+SIGN_SHARE = 0.05  # the share the sign-agreement table uses (what fit_grille gives on galleries)
+SHARES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)  # the band's dark share between a rear and a front, tried
+BANDS = ((0.15, 0.5), (0.25, 0.5), (0.35, 0.5), (0.35, 0.6), (0.4, 0.55), (0.45, 0.6), (0.35, 0.7))  # GRILLE_Z tried
+MIN_PXS = (0.0, 1000.0, 2000.0, 4000.0, 8000.0)  # the vehicle's area in caller px under which the cue is off, tried
+
+
+def grille_shares(img: np.ndarray, template, pose, K: Intrinsics, band=GRILLE_Z) -> tuple[float, float, float]:
+    """(front, rear, px) of ``template`` at ``pose`` over ``img``: per end face as the pose
+    places it, the share of its *grille band*'s pixels darker than GRILLE_DARK x the vehicle's
+    median value (UNSEEN under MIN_GRILLE_PX pixels), and the vehicle's area in caller px.
+    The band is where a front has its grille and air intake between the head lamps and a
+    rear its bumper and boot lid: within END_ZONE_M of that end, ``band`` of the search mesh's
+    height, within GRILLE_HALF_WIDTH of its half-width of the centre line (each pixel's
+    vehicle-frame point back-projected from the render's depth, ``X = R^T (z K^-1 [u v 1] - t)``),
+    judged in ``engine.pose.front_rear``'s crop (at most 160 px)."""
+    from engine.render.renderer import get_renderer
+
+    got = _crop(img, template, pose, K) if img.ndim == 3 and img.shape[2] == 3 else None
+    if got is None:
+        return UNSEEN, UNSEEN, 0.0
+    im, Kc = got
+    g = get_renderer().render(template.search, pose, Kc)
+    hit = g.tri >= 0
+    if hit.sum() < 4 * MIN_GRILLE_PX:
+        return UNSEEN, UNSEEN, 0.0
+    v, u = np.mgrid[0 : hit.shape[0], 0 : hit.shape[1]]
+    z = np.where(hit, g.depth, 0.0)
+    P = (np.stack([(u - Kc.cx) / Kc.fx * z, (v - Kc.cy) / Kc.fy * z, z], -1) - pose.t) @ pose.R
+    V = template.search.vertices
+    lo, hi = V.min(0), V.max(0)
+    height = (P[..., 2] - lo[2]) / max(hi[2] - lo[2], 1e-6)
+    m = hit & (height > band[0]) & (height < band[1])
+    m &= np.abs(P[..., 1]) < GRILLE_HALF_WIDTH * max(np.abs(V[:, 1]).max(), 1e-6)
+    val = im.max(-1)
+    dark = val < GRILLE_DARK * float(np.median(val[hit]))
+    ends = [m & (P[..., 0] > hi[0] - END_ZONE_M), m & (P[..., 0] < lo[0] + END_ZONE_M)]
+    f, r = (float(dark[e].mean()) if e.sum() >= MIN_GRILLE_PX else UNSEEN for e in ends)
+    return f, r, float(hit.sum() * (K.fx / Kc.fx) ** 2)
+
+
+def grille_ends(g_win, g_twin, share: float, min_px: float = 0.0) -> float:
+    """``s(win) - s(twin)``, ``s = (front - share) + (share - rear)`` over the ends a pose
+    shows (``grille_shares``; an unseen end adds 0): a front view should show a dark band, a
+    rear view a band of paint, plate and bumper. Positive: the winner is the more consistent;
+    0 for a vehicle under ``min_px``. Worked number: a rear view square-on, its band 2 % dark,
+    share 0.1: the pose calling it the rear scores 0.08, the twin calling it the front -0.08,
+    cue 0.16."""
+    if g_twin is None or 0.5 * (g_win[2] + g_twin[2]) < min_px:
+        return 0.0
+
+    def s(g):
+        return (0.0 if g[0] == UNSEEN else g[0] - share) + (0.0 if g[1] == UNSEEN else share - g[1])
+
+    return float(s(g_win) - s(g_twin))
+
+
 def fit_rows(sets, modes, seed: int = 0) -> list[dict]:
-    loaders = {
-        "apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", None),
-        "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", None),
-        "rear": rear_cases,
-        "kitti": kitti_cases,
-    }
     rows = []
     for name in sets:
-        cases = loaders[name]()
+        cases = LOADERS[name]()
         for mode in modes:
             if mode in ("jitter", "small") and name in ("rear", "kitti"):
                 continue
@@ -109,13 +195,99 @@ def _one(name, mode, c, img, K, box) -> dict:
         "err_win": angle_error_deg(est.pose.azimuth_deg, c["az"]),
         "err_twin": None if tw is None else angle_error_deg(tw["pose"].azimuth_deg, c["az"]),
         "f_win": end_features(img, win_t, est.pose, K),
+        "g_win": grille_shares(img, win_t, est.pose, K),
+        "g_twin": None,
         "poses": (est.model, est.pose.to_dict(), None if tw is None else (tw["model"], tw["pose"].to_dict())),
     }
     if tw is not None:
         from engine.templates.registry import get_template
 
         r["f_twin"] = end_features(img, get_template(tw["model"]), tw["pose"], K)
+        r["g_twin"] = grille_shares(img, get_template(tw["model"]), tw["pose"], K)
     return r
+
+
+def refeature(rows: list[dict], band=GRILLE_Z, grille_only: bool = False) -> None:
+    """The end features (``end_features``, ``grille_shares`` with ``band``) of every ``box`` /
+    ``jitter`` row recomputed at its stored poses (the fits are the same; a new cue needs no
+    refit)."""
+    from engine.core.camera import Pose
+    from engine.templates.registry import get_template
+
+    cases = {(s, c["name"]): c for s in {r["set"] for r in rows} for c in LOADERS[s]()}
+    for r in rows:
+        if "error" in r or r["mode"] not in ("box", "jitter"):
+            continue
+        c = cases[(r["set"], r["name"])]
+        img = read_image(c["path"])
+        H, W = img.shape[:2]
+        K = Intrinsics.default(W, H) if c["K"] is None else Intrinsics(*c["K"], W, H)
+        model, pose, tw = r["poses"]
+        for key, (m, d) in (("win", (model, pose)), ("twin", tw)) if tw is not None else (("win", (model, pose)),):
+            tpl, ps = get_template(m), Pose.from_dict(d)
+            r["g_" + key] = grille_shares(img, tpl, ps, K, band)
+            if not grille_only:
+                r["f_" + key] = end_features(img, tpl, ps, K)
+
+
+def grille_column(rr: list[dict], share: float, min_px: float = 0.0) -> np.ndarray:
+    return np.array([grille_ends(r["g_win"], r.get("g_twin"), share, min_px) for r in rr])
+
+
+def fit_grille(rr: list[dict], w: np.ndarray, verbose: bool = True) -> tuple[float, float, float, float]:
+    """(D, share, min px): the grille cue's weight, band share and smallest vehicle by maximum
+    likelihood on ``rr`` with the cost-and-lamp logistic ``w`` as a fixed offset (share and
+    size over SHARES x MIN_PXS, D by Newton) and its log loss."""
+    y = np.array([r["err_win"] < 90 for r in rr], float)
+    off = np.array([features(r, ("lamp_ends",)) for r in rr]) @ w
+    best = None
+    for share, min_px in [(s, v) for s in SHARES for v in MIN_PXS]:
+        g = grille_column(rr, share, min_px)
+        d = 0.0
+        for _ in range(50):
+            p = 1 / (1 + np.exp(-(off + d * g)))
+            d -= (g @ (p - y) + 0.1 * d) / (g @ (g * p * (1 - p)) + 0.1)
+        p = 1 / (1 + np.exp(-(off + d * g)))
+        ll = float(-np.mean(np.where(y > 0, np.log(p), np.log(1 - p))))
+        if verbose:
+            print(f"  share {share:.2f} min px {min_px:5.0f}: D {d:6.2f}  log loss {ll:.4f}")
+        if best is None or ll < best[0] - 1e-6:
+            best = (ll, d, share, min_px)
+    return best[1], best[2], best[3], best[0]
+
+
+def fit_bands(rows: list[dict], w: np.ndarray, grille_set: str) -> None:
+    """The grille band's height over BANDS: each band's best fit (``fit_grille``) on the box
+    and jitter rows of ``grille_set``, their grille shares recomputed."""
+    import copy
+
+    rr = [copy.deepcopy(r) for r in rows if r["set"] == grille_set and r["mode"] in ("box", "jitter")]
+    print(f"grille band's height fitted on {grille_set} (box and jitter):")
+    for band in BANDS:
+        refeature(rr, band, grille_only=True)
+        d, share, min_px, ll = fit_grille(rr, w, verbose=False)
+        print(f"  band {band}: D {d:.2f} share {share:.2f} min px {min_px:.0f}  log loss {ll:.4f}")
+
+
+def judge(groups: dict, prob) -> None:
+    """Per set and mode: the winner as the search left it, and after turning it round at
+    ``prob(r) < 0.5``; the calibration of the probability of the answer given."""
+    for s, rr in groups.items():
+        for mode in dict.fromkeys(r["mode"] for r in rr):
+            m_rr = [r for r in rr if r["mode"] == mode]
+            p = np.array([prob(r) for r in m_rr])
+            turned = [r["err_twin"] if q < 0.5 and r["err_twin"] is not None else r["err_win"] for q, r in zip(p, m_rr)]
+            print(f"  {s + '/' + mode:17s} winner {outcome([r['err_win'] for r in m_rr])}")
+            print(f"  {'':17s} decided {outcome(turned)}")
+        p = np.array([prob(r) for r in rr])
+        flip = np.array([q < 0.5 and r["err_twin"] is not None for q, r in zip(p, rr)])
+        stated = np.where(flip, 1 - p, p)
+        ok = np.array([(r["err_twin"] if f else r["err_win"]) < 90 for f, r in zip(flip, rr)])
+        for lo, hi in zip(BINS[:-1], BINS[1:]):
+            m = (stated >= lo) & ((stated < hi) | (hi == 1.0))
+            if m.sum():
+                print(f"      p [{lo:.2f}, {hi:.2f}]  n {m.sum():3d}  stated {stated[m].mean():.3f}", end="")
+                print(f"  right {ok[m].mean():.3f}")
 
 
 def features(r: dict, names) -> np.ndarray:
@@ -123,7 +295,11 @@ def features(r: dict, names) -> np.ndarray:
     ratio = c2 / c1 if math.isfinite(c2) else 3.0
     x = [1.0, math.log(min(max(ratio, 1 / 3), 3))]
     ft = r.get("f_twin", r["f_win"])
-    return np.array(x + [lamp_ends(r["f_win"], ft) if k == "lamp_ends" else ft[k] - r["f_win"][k] for k in names])
+    cues = {
+        "lamp_ends": lambda: lamp_ends(r["f_win"], ft),
+        "grille_ends": lambda: grille_ends(r["g_win"], r.get("g_twin"), SIGN_SHARE),
+    }
+    return np.array(x + [cues[k]() if k in cues else ft[k] - r["f_win"][k] for k in names])
 
 
 def logistic(X: np.ndarray, y: np.ndarray, l2: float = 0.1) -> np.ndarray:
@@ -148,8 +324,13 @@ def main() -> None:
     ap.add_argument("--fit-set", default="cycles")
     ap.add_argument("--rows", type=Path, default=None)
     ap.add_argument("--load", type=Path, default=None)
+    ap.add_argument("--grille-set", default="galleries", help="the set the grille cue's weight and share are fitted on")
+    ap.add_argument("--refeature", action="store_true", help="recompute the end features of loaded rows")
+    ap.add_argument("--bands", action="store_true", help="fit the grille band's height too (BANDS)")
     a = ap.parse_args()
     rows = pickle.loads(a.load.read_bytes()) if a.load else fit_rows(a.sets.split(","), a.modes.split(","))
+    if a.refeature:
+        refeature(rows)
     if a.rows:
         a.rows.write_bytes(pickle.dumps(rows))
     rows = [r for r in rows if "error" not in r]
@@ -163,10 +344,10 @@ def main() -> None:
             and min(r["err_win"], r["err_twin"]) < 30
             and max(r["err_win"], r["err_twin"]) > 90
         ]
-        X = np.array([features(r, FEATURES + ("lamp_ends",))[1:] for r in pairs]).reshape(len(pairs), -1)
+        X = np.array([features(r, FEATURES + ("lamp_ends", "grille_ends"))[1:] for r in pairs]).reshape(len(pairs), -1)
         y = np.array([r["err_win"] < r["err_twin"] for r in pairs])
         cells = []
-        for j, k in enumerate(("cost",) + FEATURES + ("lamp_ends",)):
+        for j, k in enumerate(("cost",) + FEATURES + ("lamp_ends", "grille_ends")):
             m = np.abs(X[:, j]) > 0.02 if len(pairs) else np.zeros(0, bool)
             cells.append(f"{k} {((X[m, j] > 0) == y[m]).mean():.2f}/{m.sum()}" if m.sum() else f"{k} -")
         print(f"  {s:7s} pairs {len(pairs):3d}: " + "  ".join(cells))
@@ -195,6 +376,23 @@ def main() -> None:
                             f"      p [{lo:.2f}, {hi:.2f}]  n {m.sum():3d}"
                             f"  stated {p[m].mean():.3f}  right {ok[m].mean():.3f}"
                         )
+
+    X = np.array([features(r, ("lamp_ends",)) for r in train])
+    w = logistic(X, np.array([r["err_win"] < 90 for r in train], float))
+    print(f"grille cue fitted on {a.grille_set} beside the cost-and-lamp logistic {np.round(w, 3).tolist()}:")
+    if a.bands:
+        fit_bands(rows, w, a.grille_set)
+    d, share, min_px, _ = fit_grille(groups.get(a.grille_set, []), w)
+    print(
+        f"  -> D {d:.3f}, share {share:.2f}, min px {min_px:.0f}; judged (every set but {a.fit_set}"
+        f" and {a.grille_set} is held out), the cost-and-lamp logistic of {a.fit_set} plus the grille cue:"
+    )
+    judge(
+        groups,
+        lambda r: 1 / (1 + np.exp(-(features(r, ("lamp_ends",)) @ w + d * grille_column([r], share, min_px)[0]))),
+    )
+    print("the decision as shipped (engine.pose.front_rear.decide, no grille cue):")
+    judge(groups, lambda r: decide(*r["costs"], lamp_ends(r["f_win"], r.get("f_twin", r["f_win"]))))
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ Sets (read in place from ../shared/data, never copied):
   stratified over the circle; the manifest's box and intrinsics; class = the manifest's
   ``vehicles[].category`` (sedan, suv, compact).
 * ``cycles``: cycles-dev/galleries, 40 Cycles renders of 8 Kenney toy vehicles; same fields.
+* ``galleries``: apollo-dev/galleries, 50 Cycles renders of 10 other ApolloCar3D cars (none a
+  mesh of apollo-dev/pose; the recognition galleries); same fields.
 * ``rear``: vehicle-rear, six real rear-view frames of one white VW Gol (truth: azimuth 180);
   the box is the visible car as a user draws it (``engine.evaluation.vehicle_rear``, by eye:
   the camera's crops cut the roof off at the top and, for camera 2, the sides), so the fit
@@ -117,6 +119,18 @@ def kitti_cases() -> list[dict]:
         }
         for v in kitti_vehicles(DATA / "kitti")
     ]
+
+
+def set_loaders(n: int | None = None) -> dict:
+    """Per set name (module docstring) a function giving its cases (the first ``n`` of a
+    manifest set)."""
+    return {
+        "apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", n),
+        "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", n),
+        "galleries": lambda: manifest_cases(DATA / "apollo-dev" / "galleries", n),
+        "rear": rear_cases,
+        "kitti": kitti_cases,
+    }
 
 
 def jittered(box, rng, W: int, H: int) -> list[float]:
@@ -263,12 +277,7 @@ def main() -> None:
     ap.add_argument("--adapt-shape", dest="adapted_shape", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     recipe = FitRecipe(adapted_shape=a.adapted_shape, template_views=a.template_views)
-    loaders = {
-        "apollo": lambda: manifest_cases(DATA / "apollo-dev" / "pose", a.n),
-        "cycles": lambda: manifest_cases(DATA / "cycles-dev" / "galleries", a.n),
-        "rear": rear_cases,
-        "kitti": kitti_cases,
-    }
+    loaders = set_loaders(a.n)
     report: dict = {}
     print(f"{'set/mode':16s} (azimuth errors in deg; class = fitted category equals the truth's)")
     for name in a.sets.split(","):
