@@ -7,14 +7,30 @@ the gallery; its last view is held out for probes. Gallery vehicle v copies base
 pattern), each of its images one real view's compact fit times that change times image noise.
 Rows go to ``galleries``, ``images`` and ``fit_descriptors`` (the real descriptor and compact
 fit), with ``executemany`` in one transaction per chunk. The image rows hold empty original,
-thumbnail and full-fit bytes: the two-stage path reads only ``fit_descriptors``, and the disk
-figure is then what ``VMATCH_STORE_FULL_FITS=false`` stores, uploads left out (the bench says so).
+thumbnail and full-fit bytes: the two-stage path reads only ``fit_descriptors`` and
+``images.evidence``, and the disk figure is then what ``VMATCH_STORE_FULL_FITS=false`` stores,
+uploads left out (the bench says so).
+
+Evidence (``images.evidence``, engine.evidence.store bytes, what enrolment stores): the base
+view's own ``fit_evidence`` (pose confidence, shape and detail descriptors: the vehicle's), its
+paint read again by ``engine.photometry.paint.paint_estimate`` from the view's per-face image
+colours under the vehicle's change: linear colour times ``Perturbation.factors`` of the render
+mesh (body, window, wheel and light factors and the pattern) times image noise, clipped at 1
+(saturation), so the swatch follows what the change does to the photographed body. E.g. the red
+apollo-dev a0_0 (Lab 27.2, 38.9, 23.9) with its body faces times (1.4, 0.9, 1.0) reads (28.6,
+45.8, 28.3). The paint's reliability (faces seen, windows, pose) is the base's. Cost: ~2.4 ms
+of paint estimate and ~0.6 ms of encoding per image (4.3 KB each on average), ~10 ms per
+image with the rest of the bulk write on the shared 2-core machine (~11 s per 1,000). The
+probe (``Gallery.probe``) gets its paint the same way from the held-out view, and the base
+probe's shape and detail (its ``fit_evidence``, timed once per base: ``Base.probe_evidence_ms``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sqlite3
+import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -24,7 +40,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import fit_cases, load_cases, shared_data
+from engine.evidence.cues import FitEvidence, fit_evidence
+from engine.evidence.store import evidence_to_bytes
 from engine.matching.fit import Fit
+from engine.photometry.paint import paint_estimate, srgb_decode, srgb_encode, srgb_to_lab
 from engine.retrieval.compact import CompactFit
 from engine.retrieval.descriptor import describe_many
 from engine.retrieval.gallery_sim import Perturbation, noisy
@@ -40,6 +59,24 @@ class Base:
     probe: Fit  # the held-out view (full fit)
     probe_file: Path
     probe_intrinsics: str
+    evidence: list[FitEvidence]  # the gallery views' own evidence
+    raw: list[tuple[np.ndarray, np.ndarray]]  # the gallery views' (raw_texels, raw_count)
+    probe_evidence: FitEvidence
+    probe_evidence_ms: float  # what fit_evidence cost on the probe's full fit
+
+
+def changed_paint(
+    ev: FitEvidence, raw: np.ndarray, count: np.ndarray, parts: np.ndarray, fac: np.ndarray
+) -> FitEvidence:
+    """``ev`` with the paint ``paint_estimate`` reads from the faces' sRGB colours ``raw`` (F, C)
+    with linear factors ``fac`` (F, C) applied (module docstring); unchanged when unknown."""
+    if not np.isfinite(ev.lab).all():
+        return ev
+    seen = srgb_encode(np.clip(srgb_decode(raw) * fac, 0.0, 1.0))
+    rgb = np.asarray(paint_estimate(seen, count, parts)[0], np.float64)
+    if not np.isfinite(rgb).all():
+        return ev
+    return dataclasses.replace(ev, lab=srgb_to_lab(rgb))
 
 
 def load_bases(cache_root: Path, datasets=("cycles-dev", "apollo-dev")) -> list[Base]:
@@ -53,14 +90,22 @@ def load_bases(cache_root: Path, datasets=("cycles-dev", "apollo-dev")) -> list[
         for vid, items in by.items():
             c_last, f_last = items[-1]
             K = c_last["K"]
+            t0 = time.perf_counter()
+            probe_ev = fit_evidence(f_last)
+            probe_ms = 1e3 * (time.perf_counter() - t0)
+            views = [f for _, f in items[:GALLERY_VIEWS]]
             bases.append(
                 Base(
                     vid,
                     items[0][1].model,
-                    [CompactFit.from_fit(f) for _, f in items[:GALLERY_VIEWS]],
+                    [CompactFit.from_fit(f) for f in views],
                     f_last,
                     Path(c_last["file"]),
                     f"{K.fx},{K.fy},{K.cx},{K.cy}",
+                    [fit_evidence(f) for f in views],
+                    [(np.asarray(f.raw_texels, np.float32), np.asarray(f.raw_count)) for f in views],
+                    probe_ev,
+                    probe_ms,
                 )
             )
     return bases
@@ -118,7 +163,9 @@ class Gallery:
             p = self.perturbation(mine)
             fac = p.factors(t.search).astype(np.float32)  # (B, S, C)
             mfac = p.mean_colour_factor(t.search)
-            for view in base.views:
+            rfac = p.factors(t.render).astype(np.float32)  # (B, F render, C): the paint's faces
+            parts = t.render.face_parts
+            for view, ev, (raw, count) in zip(base.views, base.evidence, base.raw):
                 tex = noisy(view.search_albedo.astype(np.float32)[None] * fac, rng).astype(np.float16)
                 mean = view.mean_colour[None] * mfac
                 vec = describe_many(t, tex, mean)
@@ -129,8 +176,12 @@ class Gallery:
                     ).dumps(),
                     range(len(mine)),
                 )
+                seen = noisy(rfac, rng)
+                evs = self._pool.map(
+                    lambda k: evidence_to_bytes(changed_paint(ev, raw, count, parts, seen[k])), range(len(mine))
+                )
                 fj = json.dumps({"model": base.model})
-                for k, (v, blob) in enumerate(zip(mine, blobs)):
+                for k, (v, blob, evb) in enumerate(zip(mine, blobs, evs)):
                     iid = uuid.uuid4().hex
                     img.append(
                         (
@@ -146,6 +197,7 @@ class Gallery:
                             b"",
                             b"",
                             b"",
+                            evb,
                             now,
                         )
                     )
@@ -156,8 +208,8 @@ class Gallery:
             con.executemany("INSERT INTO galleries (id, name, spectrum, created_at) VALUES (?,?,?,?)", gal)
             con.executemany(
                 "INSERT INTO images (id, gallery_id, spectrum, filename, media_type, sha256, width, "
-                "height, fit_json, fit_blob, original, thumbnail, created_at) "
-                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                "height, fit_json, fit_blob, original, thumbnail, evidence, created_at) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 img,
             )
             con.executemany(
@@ -179,7 +231,9 @@ class Gallery:
 
     def probe(self, rng: np.random.Generator) -> tuple[Fit, int]:
         """A full probe fit of a random enrolled vehicle, seen in its base's held-out view
-        (its match albedo and mean colour under the vehicle's change, plus image noise)."""
+        (its match albedo, mean colour and per-face image colours under the vehicle's change,
+        plus image noise), its evidence attached: the held-out view's shape and detail, the
+        paint read from the changed faces (module docstring)."""
         v = int(rng.integers(self.vehicles))
         base = self.bases[v % len(self.bases)]
         f = base.probe
@@ -188,4 +242,8 @@ class Gallery:
         out = Fit(**{k: getattr(f, k) for k in f.__dataclass_fields__ if k != "_cache"})
         out.match_albedo = noisy(f.comparable_albedo() * p.factors(mesh)[0].astype(np.float32), rng)
         out.mean_colour = f.mean_colour * p.mean_colour_factor(mesh)[0]
+        fac = noisy(p.factors(mesh)[0].astype(np.float32), rng)
+        out.raw_texels = srgb_encode(np.clip(srgb_decode(f.raw_texels) * fac, 0.0, 1.0)).astype(np.float32)
+        raw = np.asarray(f.raw_texels, np.float32)
+        out._cache["evidence"] = changed_paint(base.probe_evidence, raw, f.raw_count, mesh.face_parts, fac)
         return out, v
