@@ -19,8 +19,8 @@ mesh (body, window, wheel and light factors and the pattern) times image noise, 
 (saturation), so the swatch follows what the change does to the photographed body. E.g. the red
 apollo-dev a0_0 (Lab 27.2, 38.9, 23.9) with its body faces times (1.4, 0.9, 1.0) reads (28.6,
 45.8, 28.3). The paint's reliability (faces seen, windows, pose) is the base's. Cost: ~2.4 ms
-of paint estimate and ~0.6 ms of encoding per image (4.3 KB each on average), ~10 ms per
-image with the rest of the bulk write on the shared 2-core machine (~11 s per 1,000). The
+of paint estimate and ~0.6 ms of encoding per image (4.3 KB each on average); with the rest of
+the bulk write 5-11 ms per image on the shared 2-core machine (544 s from 1,000 to 100,000). The
 probe (``Gallery.probe``) gets its paint the same way from the held-out view, and the base
 probe's shape and detail (its ``fit_evidence``, timed once per base: ``Base.probe_evidence_ms``).
 """
