@@ -45,6 +45,23 @@ apollo-dev/pose boxes 38/1/1, jittered 182/11/7, KITTI 1/1/1. A gain of one fit 
 a better fit of its own parameters takes back, and the wrong sign on real rears: not in
 ``decide``.
 
+The red-paint lamp cue (``engine.pose.front_rear``: on paint whose upper-quartile redness is
+above RED_BODY only ``lit`` lamp-red pixels count, as bright as the vehicle's median value and
+more saturated than its upper quartile; weight C_RED, printed last as fitted on ``--fit-set``
+with A, B, C held). On the stored poses of main 6fa43e4 (``--load ... --refeature``; within
+20 / turned round / others), the cue as it was (off on red paint) -> the lamp share ungated
+(front-rear-2's lead, weight 2.21 refitted on cycles-dev here) -> gated ``lit`` (1.95):
+apollo-dev/pose boxes 39/0/1 -> 38/1/1 (q22, the maroon SUV's front: its lamp-red pixels
+are shadows at value 0.16 against the median 0.27) -> 39/0/1; jittered 185/9/6 -> 186/8/6
+(q22 x5 wrong, q23 / q38 x6 right; front-rear-2 had 187/7/6 at 2.23) -> 191/3/6;
+apollo-dev/galleries boxes 49/0/1 and jittered 244/2/4 throughout; vehicle-rear 5/0/1 and
+KITTI 2/0/1 (no red paint) throughout; cycles-dev (fitted on) boxes 23/8/9 -> 24/7/9 ->
+24/7/9, jittered 108/44/48 -> 112/39/49 -> 111/40/49. Saturation alone does not tell the
+shadows: q22's are more saturated (median 0.67) than its paint's upper quartile (0.45);
+brightness does. The same gates against the paint's own pixels (redness above RED_BODY)
+instead of the whole vehicle's: 31/4/0 of apollo's 35 red jittered fits (weight 0.73),
+against 34/1/0.
+
 ``--rows`` keeps the fits (a pickle) and ``--load`` reads them back instead of fitting;
 ``--refeature`` recomputes the end features of loaded box and jitter rows at their poses.
 """
@@ -63,13 +80,23 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.bench_real_fit import JITTER_BOXES, jittered, set_loaders  # noqa: E402
+from bench.front_rear_grille import (  # noqa: E402
+    BANDS,
+    GRILLE_Z,
+    MIN_PXS,
+    SHARES,
+    SIGN_SHARE,
+    grille_column,
+    grille_ends,
+    grille_shares,
+)
 from engine.core.blas import single_thread_blas  # noqa: E402
 from engine.core.camera import Intrinsics  # noqa: E402
 from engine.core.errors import VmatchError  # noqa: E402
 from engine.core.imageio import read_image  # noqa: E402
 from engine.matching.work_view import parse_bbox  # noqa: E402
-from engine.pose.appearance import END_ZONE_M  # noqa: E402
-from engine.pose.front_rear import FEATURES, _crop, decide, end_features, lamp_ends  # noqa: E402
+from engine.pose.appearance import RED_BODY  # noqa: E402
+from engine.pose.front_rear import C_RED, FEATURES, C, decide, end_features, lamp_ends, twin_z  # noqa: E402
 from engine.pose.search import PoseSearchSettings, recover_pose  # noqa: E402
 from engine.sim.pose_cases import angle_error_deg  # noqa: E402
 
@@ -94,66 +121,6 @@ def shrunk(img: np.ndarray, K: Intrinsics, box, long_px: float):
 
 
 LOADERS = set_loaders()
-# The grille cue (measured, not in the decision: ``grille_shares``, ``grille_ends``).
-GRILLE_Z = (0.15, 0.5)  # the band's height, share of the mesh's (set before any fit; BANDS fitted later)
-GRILLE_HALF_WIDTH = 0.45  # ... within this share of its half-width of the centre line
-GRILLE_DARK = 0.5  # a band pixel is dark under this x the vehicle's median value (max of R, G, B)
-MIN_GRILLE_PX = 20  # an end's band with fewer pixels (in the <= 160 px crop) is unseen
-UNSEEN = -1.0
-SIGN_SHARE = 0.05  # the share the sign-agreement table uses (what fit_grille gives on galleries)
-SHARES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)  # the band's dark share between a rear and a front, tried
-BANDS = ((0.15, 0.5), (0.25, 0.5), (0.35, 0.5), (0.35, 0.6), (0.4, 0.55), (0.45, 0.6), (0.35, 0.7))  # GRILLE_Z tried
-MIN_PXS = (0.0, 1000.0, 2000.0, 4000.0, 8000.0)  # the vehicle's area in caller px under which the cue is off, tried
-
-
-def grille_shares(img: np.ndarray, template, pose, K: Intrinsics, band=GRILLE_Z) -> tuple[float, float, float]:
-    """(front, rear, px) of ``template`` at ``pose`` over ``img``: per end face as the pose
-    places it, the share of its *grille band*'s pixels darker than GRILLE_DARK x the vehicle's
-    median value (UNSEEN under MIN_GRILLE_PX pixels), and the vehicle's area in caller px.
-    The band is where a front has its grille and air intake between the head lamps and a
-    rear its bumper and boot lid: within END_ZONE_M of that end, ``band`` of the search mesh's
-    height, within GRILLE_HALF_WIDTH of its half-width of the centre line (each pixel's
-    vehicle-frame point back-projected from the render's depth, ``X = R^T (z K^-1 [u v 1] - t)``),
-    judged in ``engine.pose.front_rear``'s crop (at most 160 px)."""
-    from engine.render.renderer import get_renderer
-
-    got = _crop(img, template, pose, K) if img.ndim == 3 and img.shape[2] == 3 else None
-    if got is None:
-        return UNSEEN, UNSEEN, 0.0
-    im, Kc = got
-    g = get_renderer().render(template.search, pose, Kc)
-    hit = g.tri >= 0
-    if hit.sum() < 4 * MIN_GRILLE_PX:
-        return UNSEEN, UNSEEN, 0.0
-    v, u = np.mgrid[0 : hit.shape[0], 0 : hit.shape[1]]
-    z = np.where(hit, g.depth, 0.0)
-    P = (np.stack([(u - Kc.cx) / Kc.fx * z, (v - Kc.cy) / Kc.fy * z, z], -1) - pose.t) @ pose.R
-    V = template.search.vertices
-    lo, hi = V.min(0), V.max(0)
-    height = (P[..., 2] - lo[2]) / max(hi[2] - lo[2], 1e-6)
-    m = hit & (height > band[0]) & (height < band[1])
-    m &= np.abs(P[..., 1]) < GRILLE_HALF_WIDTH * max(np.abs(V[:, 1]).max(), 1e-6)
-    val = im.max(-1)
-    dark = val < GRILLE_DARK * float(np.median(val[hit]))
-    ends = [m & (P[..., 0] > hi[0] - END_ZONE_M), m & (P[..., 0] < lo[0] + END_ZONE_M)]
-    f, r = (float(dark[e].mean()) if e.sum() >= MIN_GRILLE_PX else UNSEEN for e in ends)
-    return f, r, float(hit.sum() * (K.fx / Kc.fx) ** 2)
-
-
-def grille_ends(g_win, g_twin, share: float, min_px: float = 0.0) -> float:
-    """``s(win) - s(twin)``, ``s = (front - share) + (share - rear)`` over the ends a pose
-    shows (``grille_shares``; an unseen end adds 0): a front view should show a dark band, a
-    rear view a band of paint, plate and bumper. Positive: the winner is the more consistent;
-    0 for a vehicle under ``min_px``. Worked number: a rear view square-on, its band 2 % dark,
-    share 0.1: the pose calling it the rear scores 0.08, the twin calling it the front -0.08,
-    cue 0.16."""
-    if g_twin is None or 0.5 * (g_win[2] + g_twin[2]) < min_px:
-        return 0.0
-
-    def s(g):
-        return (0.0 if g[0] == UNSEEN else g[0] - share) + (0.0 if g[1] == UNSEEN else share - g[1])
-
-    return float(s(g_win) - s(g_twin))
 
 
 def fit_rows(sets, modes, seed: int = 0) -> list[dict]:
@@ -228,10 +195,6 @@ def refeature(rows: list[dict], band=GRILLE_Z, grille_only: bool = False) -> Non
             r["g_" + key] = grille_shares(img, tpl, ps, K, band)
             if not grille_only:
                 r["f_" + key] = end_features(img, tpl, ps, K)
-
-
-def grille_column(rr: list[dict], share: float, min_px: float = 0.0) -> np.ndarray:
-    return np.array([grille_ends(r["g_win"], r.get("g_twin"), share, min_px) for r in rr])
 
 
 def fit_grille(rr: list[dict], w: np.ndarray, verbose: bool = True) -> tuple[float, float, float, float]:
@@ -312,6 +275,23 @@ def logistic(X: np.ndarray, y: np.ndarray, l2: float = 0.1) -> np.ndarray:
     return w
 
 
+def fit_red_weight(rr: list[dict]) -> float:
+    """C_RED by maximum likelihood (Newton, a small ridge) on the red-paint rows of ``rr``
+    (upper-quartile redness above RED_BODY at either pose), the decision's A, B, C held: the
+    red cue ``lamp_ends`` / (C_RED / C) beside the offset ``twin_z`` without it."""
+    red = [r for r in rr if "f_twin" in r and max(r["f_win"]["paint"], r["f_twin"]["paint"]) > RED_BODY]
+    if not red:
+        return 0.0
+    off = np.array([twin_z(*r["costs"]) for r in red])
+    x = np.array([lamp_ends(r["f_win"], r["f_twin"]) * C / C_RED for r in red])
+    y = np.array([r["err_win"] < 90 for r in red], float)
+    d = 0.0
+    for _ in range(60):
+        p = 1 / (1 + np.exp(-(off + d * x)))
+        d -= (x @ (p - y) + 0.1 * d) / (x @ (x * p * (1 - p)) + 0.1)
+    return float(d)
+
+
 def outcome(errs) -> str:
     e = np.asarray(errs)
     return f"within 20 {np.sum(e <= 20):3d}  turned {np.sum(e >= 150):3d}  others {np.sum((e > 20) & (e < 150)):3d}"
@@ -379,18 +359,21 @@ def main() -> None:
 
     X = np.array([features(r, ("lamp_ends",)) for r in train])
     w = logistic(X, np.array([r["err_win"] < 90 for r in train], float))
-    print(f"grille cue fitted on {a.grille_set} beside the cost-and-lamp logistic {np.round(w, 3).tolist()}:")
-    if a.bands:
-        fit_bands(rows, w, a.grille_set)
-    d, share, min_px, _ = fit_grille(groups.get(a.grille_set, []), w)
-    print(
-        f"  -> D {d:.3f}, share {share:.2f}, min px {min_px:.0f}; judged (every set but {a.fit_set}"
-        f" and {a.grille_set} is held out), the cost-and-lamp logistic of {a.fit_set} plus the grille cue:"
-    )
-    judge(
-        groups,
-        lambda r: 1 / (1 + np.exp(-(features(r, ("lamp_ends",)) @ w + d * grille_column([r], share, min_px)[0]))),
-    )
+    if groups.get(a.grille_set) and all("g_win" in r for r in groups[a.grille_set]):
+        print(f"grille cue fitted on {a.grille_set} beside the cost-and-lamp logistic {np.round(w, 3).tolist()}:")
+        if a.bands:
+            fit_bands(rows, w, a.grille_set)
+        d, share, min_px, _ = fit_grille(groups[a.grille_set], w)
+        print(
+            f"  -> D {d:.3f}, share {share:.2f}, min px {min_px:.0f}; judged (every set but {a.fit_set}"
+            f" and {a.grille_set} is held out), the cost-and-lamp logistic of {a.fit_set} plus the grille cue:"
+        )
+        judge(
+            groups,
+            lambda r: 1 / (1 + np.exp(-(features(r, ("lamp_ends",)) @ w + d * grille_column([r], share, min_px)[0]))),
+        )
+    c_red = fit_red_weight(train)
+    print(f"red paint's lamp weight (lit lamps, A, B, C held) fitted on {a.fit_set}: {c_red:.3f} (shipped {C_RED})")
     print("the decision as shipped (engine.pose.front_rear.decide, no grille cue):")
     judge(groups, lambda r: decide(*r["costs"], lamp_ends(r["f_win"], r.get("f_twin", r["f_win"]))))
 

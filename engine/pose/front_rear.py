@@ -10,7 +10,8 @@ fine level as the winner was, and ``decide`` weighs the two:
 with the two choice costs (edges x shading x camera priors, ``engine.pose.choice``; no twin
 searched: the cap 3) and the lamp cue ``lamp_ends``: where the image shows lamp-red pixels
 on the vehicle (redder than its paint, ``lamps``), the pose that shows more of its rear
-(``ends``) is the likelier. p is the probability that the winner is the right end; below
+(``ends``) is the likelier (on red paint only the ``lit`` lamp pixels count, weighted
+C_RED / C: ``lamp_ends``). p is the probability that the winner is the right end; below
 0.5 the search turns the winner round (and says 1 - p). Fitted by maximum likelihood on
 cycles-dev/galleries (manifest boxes and five jittered boxes per image, 240 fits; label:
 azimuth error under 90 deg) and judged on apollo-dev/pose (240 fits), vehicle-rear (6) and
@@ -27,10 +28,26 @@ fitted on. Worked number: costs 2.0 and 2.2, no lamps: z = 0.094 + 4.258 ln 1.1 
 p = 0.62; the same with the lamp cue -0.5 (the twin shows the rear where lamps are): z =
 -2.353, p = 0.087, turned round (p 0.91).
 
+Red paint (upper-quartile redness above RED_BODY): its shadows are as deep a red as a lamp,
+so the lamp share there counts only ``lit`` pixels, at least as bright as the vehicle's
+median value (max of R, G, B) and more saturated than its upper quartile of (max - min) /
+max; C_RED = 1.947 fitted on cycles-dev's 30 red-paint fits with A, B, C held
+(``bench_front_rear``). On apollo-dev q22 (maroon SUV, front view) the lamp-red pixels lie
+at value 0.16 against the median 0.27 and none is lit; q23 / q38's tail lamps keep 0.3-0.8 %
+of the pixels lit. Judged (stored winner / twin poses, before -> after, within 20 / turned
+round / others): apollo-dev/pose boxes 39/0/1 -> 39/0/1, jittered 185/9/6 -> 191/3/6 (q23 x3,
+q38 x3 turned right), apollo-dev/galleries boxes 49/0/1 and jittered 244/2/4 unchanged,
+vehicle-rear 5/0/1, KITTI 2/0/1 unchanged; cycles-dev (fitted on) boxes 23/8/9 -> 24/7/9,
+jittered 108/44/48 -> 111/40/49. Calibration over the judged sets (549 fits, right 0.974 ->
+0.985), stated -> right (fits): 0.63 -> 0.94 (122), 0.80 -> 1.00 (295), 0.93 -> 0.98 (49),
+0.99 -> 1.00 (83).
+
 ``end_features`` gives, per pose, ``ends`` (front minus rear share of the vehicle's pixels,
 ``engine.pose.appearance.end_zones``: the faces within 0.35 m of the front / rear),
 ``lamps`` (share of pixels redder than DEEP_RED and than the paint's upper quartile by
-LAMP_OVER_PAINT) and ``paint`` (that quartile; above RED_BODY the cue is off), and
+LAMP_OVER_PAINT), ``lit`` (those as bright as the median and more saturated than the upper
+quartile, the lamps on red paint) and ``paint`` (that quartile; above RED_BODY only ``lit``
+counts), and
 front-minus-rear statistics of the ends as the pose places them, each a zone's value minus
 the whole vehicle's (a zone out of sight counts 0; the twin, which swaps the zones over the
 same pixels, gets about the opposite sign). Those were measured and are not in ``p``:
@@ -76,12 +93,13 @@ MAX_SIDE = 160
 MIN_ZONE_PX = 8
 DEEP_RED = 0.45
 HI_QUANTILE = 0.9
-POSE_KEYS = ("ends", "lamps", "paint")  # end_features' pose-level entries beside FEATURES
+POSE_KEYS = ("ends", "lamps", "lit", "paint")  # end_features' pose-level entries beside FEATURES
 LAMP_OVER_PAINT = 0.15
 FEATURES = ("red", "deep", "bright", "dark", "red_hi", "white_hi")
 # ``decide``'s logistic (fitted on cycles-dev, module docstring); the cost ratio is capped at
 # MAX_RATIO either way.
 A, B, C = 0.094, 4.258, 5.706
+C_RED = 1.947  # the lamp cue's weight on red paint (``lit`` lamps), fitted on cycles-dev's red rows beside A, B, C
 LAMP_SHARE = 0.02  # lamp-red share of the vehicle's pixels at which the lamp cue is tanh(1) = 0.76 strong
 MAX_RATIO = 3.0
 FRONT_DEG, REAR_DEG = 60.0, 120.0  # |azimuth| at most FRONT_DEG: front view; at least REAR_DEG: rear
@@ -176,7 +194,14 @@ def end_features(image: np.ndarray, template: Template, pose: Pose, K: Intrinsic
     n = float(hit.sum())
     out["ends"] = float(((zone == 1).sum() - (zone == -1).sum()) / n)
     q_paint = float(np.quantile(red[hit], 0.75))
-    out["lamps"] = float(((red > max(DEEP_RED, q_paint + LAMP_OVER_PAINT)) & hit).sum() / n)
+    lamp = (red > max(DEEP_RED, q_paint + LAMP_OVER_PAINT)) & hit
+    out["lamps"] = float(lamp.sum() / n)
+    # ``lit``: those lamp-red pixels at least as bright as the vehicle's median value (max of
+    # R, G, B) and more saturated than its upper quartile: a lamp, not a shadow on dark red.
+    val = img.max(-1)
+    sat = chroma / np.maximum(val, 1e-3)
+    lit = lamp & (val >= float(np.median(val[hit]))) & (sat > float(np.quantile(sat[hit], 0.75)))
+    out["lit"] = float(lit.sum() / n)
     out["paint"] = q_paint
     return out
 
@@ -188,12 +213,18 @@ def lamp_ends(f_win: dict, f_twin: dict) -> float:
     shows more of its rear is favoured. Positive: the winner shows more rear. Worked number:
     lamps on 4 % of the pixels (tanh 2 = 0.96), winner ends -0.8 (a rear view), twin +0.8:
     0.96 * 1.6 = 1.54. On paint whose upper-quartile redness is above RED_BODY (0.2, as the
-    lamp term of ``engine.pose.appearance``) the cue is 0: shadowed red paint passes for lamps
-    (apollo-dev q22, a maroon SUV's front, read as tail lamps on 2.4 % of its pixels)."""
+    lamp term of ``engine.pose.appearance``: red, maroon, orange) its shadows are as deep a red
+    as a lamp (apollo-dev q22, a maroon SUV's front, read as tail lamps on 2.4 % of its pixels,
+    at value 0.16 against the paint's median 0.27), so L counts only the ``lit`` lamp pixels
+    (as bright as the paint's median and more saturated than its upper quartile: q22 0 %) and
+    the cue is weighted C_RED / C (0.34). Worked number: red paint, lit lamps on 0.5 % (tanh
+    0.25 = 0.245), winner ends +0.6, twin -0.8: 0.245 * -1.4 * 0.34 = -0.117."""
+    ends = f_twin.get("ends", 0.0) - f_win.get("ends", 0.0)
     if max(f_win.get("paint", 0.0), f_twin.get("paint", 0.0)) > RED_BODY:
-        return 0.0  # red, maroon, orange paint: its shadows are as deep a red as a lamp
+        L = 0.5 * (f_win.get("lit", 0.0) + f_twin.get("lit", 0.0))
+        return float(C_RED / C * math.tanh(L / LAMP_SHARE) * ends)
     L = 0.5 * (f_win.get("lamps", 0.0) + f_twin.get("lamps", 0.0))
-    return float(math.tanh(L / LAMP_SHARE) * (f_twin.get("ends", 0.0) - f_win.get("ends", 0.0)))
+    return float(math.tanh(L / LAMP_SHARE) * ends)
 
 
 def twin_z(win_cost: float, twin_cost: float, lamp: float = 0.0) -> float:

@@ -11,8 +11,10 @@ from engine.core.camera import Intrinsics
 from engine.core.sh import sh_from_light
 from engine.pose.appearance import end_zones
 from engine.pose.front_rear import (
+    C_RED,
     FEATURES,
     A,
+    C,
     decide,
     end_features,
     front_rear_json,
@@ -67,7 +69,7 @@ def test_features_cover_every_name_and_grey_images_give_zero():
     K = Intrinsics.default(160, 120)
     pose = aimed_pose(30.0, 15.0, 9.0, np.array([0.0, 0.0, 0.7]), K, np.array([K.cx, K.cy]))
     f = end_features(np.full((120, 160, 1), 0.5, np.float32), tpl, pose, K)
-    assert set(f) == set(FEATURES) | {"ends", "lamps", "paint"}
+    assert set(f) == set(FEATURES) | {"ends", "lamps", "lit", "paint"}
     assert all(v == 0.0 for v in f.values())
 
 
@@ -118,7 +120,9 @@ def test_lamp_ends_worked_number_and_sign():
     assert lamp_ends(win, twin) == pytest.approx(math.tanh(2.0) * 1.6)  # the docstring's 1.54
     assert lamp_ends(twin, win) == pytest.approx(-lamp_ends(win, twin))
     assert lamp_ends({"lamps": 0.0, "ends": -0.8}, {"lamps": 0.0, "ends": 0.8}) == 0.0  # no lamps: no cue
-    assert lamp_ends({**win, "paint": 0.4}, {**twin, "paint": 0.4}) == 0.0  # red paint: no cue
+    assert lamp_ends({**win, "paint": 0.4}, {**twin, "paint": 0.4}) == 0.0  # red paint: only lit lamps count
+    red_win, red_twin = {"lit": 0.005, "ends": 0.6, "paint": 0.4}, {"lit": 0.005, "ends": -0.8, "paint": 0.4}
+    assert lamp_ends(red_win, red_twin) == pytest.approx(C_RED / C * math.tanh(0.25) * -1.4)  # the docstring's -0.117
     assert decide(2.0, 2.0, lamp_ends(twin, win)) < 0.5 < decide(2.0, 2.0, lamp_ends(win, twin))
 
 
@@ -135,3 +139,28 @@ def test_lamps_turn_a_front_answer_of_a_rear_view_round():
 
 def test_twin_z_sign_follows_the_cost_ratio():
     assert twin_z(2.0, 3.0) > 0.0 > twin_z(2.0, 1.5)
+
+
+# ---- feature: red and maroon paint ---------------------------------------------------------
+
+
+def test_a_shadow_on_maroon_paint_is_lamp_red_but_not_lit():
+    """A dull red compact whose rear band is a shadow of its hue (darker than the paint):
+    deep enough a red to count as ``lamps``, but none of it ``lit``, so the red-paint cue is
+    silent and equal costs keep the winner either way."""
+    img, tpl, K, pose, turned = _scene((0.6, 0.25, 0.25), lamp=(0.2, 0.0, 0.02))
+    f_true, f_turn = end_features(img, tpl, pose, K), end_features(img, tpl, turned, K)
+    assert f_true["paint"] > 0.2 and f_true["lamps"] > 0.005
+    assert f_true["lit"] == 0.0 == f_turn["lit"]
+    assert lamp_ends(f_turn, f_true) == 0.0
+
+
+def test_lit_lamps_on_red_paint_turn_a_front_answer_round():
+    """A red compact from behind with tail lamps brighter and more saturated than its paint:
+    they count as ``lit``, and with equal costs the turned pose (its front where the lamps
+    are) loses to the true rear view."""
+    img, tpl, K, pose, turned = _scene((0.55, 0.08, 0.08), lamp=(0.95, 0.0, 0.0))
+    f_true, f_turn = end_features(img, tpl, pose, K), end_features(img, tpl, turned, K)
+    assert f_true["paint"] > 0.2 and f_true["lit"] > 0.005
+    assert f_true["lit"] <= f_true["lamps"]
+    assert decide(2.0, 2.0, lamp_ends(f_turn, f_true)) < 0.5 < decide(2.0, 2.0, lamp_ends(f_true, f_turn))
