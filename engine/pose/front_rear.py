@@ -40,7 +40,11 @@ q38 x3 turned right), apollo-dev/galleries boxes 49/0/1 and jittered 244/2/4 unc
 vehicle-rear 5/0/1, KITTI 2/0/1 unchanged; cycles-dev (fitted on) boxes 23/8/9 -> 24/7/9,
 jittered 108/44/48 -> 111/40/49. Calibration over the judged sets (549 fits, right 0.974 ->
 0.985), stated -> right (fits): 0.63 -> 0.94 (122), 0.80 -> 1.00 (295), 0.93 -> 0.98 (49),
-0.99 -> 1.00 (83).
+0.99 -> 1.00 (83). The whole fit (``bench_real_fit``, every set, box / jitter / no box) agreed:
+apollo-dev/pose jittered 185/9/6 -> 191/3/6 (spread 5.9 -> 5.5 deg), apollo-dev/galleries no
+box 47/1/2 -> 48/0/2, cycles-dev boxes 23/8/9 -> 24/7/9, jittered 108/44/48 -> 111/40/49,
+every other row unchanged; synthetic ``bench_fit --n 100 --no-locate`` template 96 %, azimuth
+within 15 deg 96 % before and after.
 
 ``end_features`` gives, per pose, ``ends`` (front minus rear share of the vehicle's pixels,
 ``engine.pose.appearance.end_zones``: the faces within 0.35 m of the front / rear),
