@@ -260,7 +260,10 @@ def two_stage_rank(services, probe: Fit, method: str = "full") -> tuple[list[dic
     """Galleries ranked for a fitted probe through the index: (ranked, {image id: CompactFit},
     timings ms ``{"search", "load", "rank"}`` plus ``indexed``)."""
     found, ms = retrieval_for(services).candidates(
-        probe.spectrum, query_vector(probe), services.settings.retrieval_candidates
+        probe.spectrum,
+        query_vector(probe),
+        services.settings.retrieval_candidates,
+        with_evidence=uses_evidence(services.settings, method),
     )
     if not found:
         raise NotFoundError(f"no gallery holds enrolled {probe.spectrum} images yet; enroll some first")

@@ -162,9 +162,13 @@ class Retrieval:
             return True
         return self.size(spectrum) >= n
 
-    def candidates(self, spectrum: str, query: np.ndarray, k: int) -> tuple[list[Candidate], dict]:
+    def candidates(
+        self, spectrum: str, query: np.ndarray, k: int, with_evidence: bool = True
+    ) -> tuple[list[Candidate], dict]:
         """The ``k`` enrolled fits best for ``query`` (engine.retrieval.descriptor.query_vector of
-        the probe) that still exist (module docstring)."""
+        the probe) that still exist (module docstring); ``with_evidence``: each fit's stored
+        evidence attached (the fused re-rank's; decoding 300 costs ~0.1 s, so an NMD-only
+        re-rank leaves it)."""
         t0 = time.perf_counter()
         index = self.refresh(spectrum)
         if index is None:
@@ -174,7 +178,7 @@ class Retrieval:
             t1 = time.perf_counter()
             ids, _ = index.search(query, k)
             t2 = time.perf_counter()
-            found = self._load(ids)
+            found = self._load(ids, with_evidence)
             search_ms += 1e3 * (t2 - t1)
             load_ms += 1e3 * (time.perf_counter() - t2)
             gone = [int(i) for i in ids if int(i) not in found]
@@ -185,7 +189,7 @@ class Retrieval:
         info = {"search": search_ms, "load": load_ms, "indexed": len(index)}
         return [found[int(i)] for i in ids if int(i) in found], info
 
-    def _load(self, ids: np.ndarray) -> dict[int, Candidate]:
+    def _load(self, ids: np.ndarray, with_evidence: bool = True) -> dict[int, Candidate]:
         out: dict[int, Candidate] = {}
         seqs = [int(i) for i in ids]
         with self.sessions() as s:
@@ -205,7 +209,8 @@ class Retrieval:
                 )
                 for seq, image_id, gallery_id, name, blob, evidence in s.execute(q):
                     fit = CompactFit.loads(blob)
-                    attach_evidence(fit, evidence)  # the re-rank fuses it (app.services.evidence)
+                    if with_evidence:
+                        attach_evidence(fit, evidence)  # the re-rank fuses it (app.services.evidence)
                     out[seq] = Candidate(seq, image_id, gallery_id, name, fit)
         return out
 

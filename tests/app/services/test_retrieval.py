@@ -143,3 +143,24 @@ def test_without_full_fits_every_ranking_uses_the_compact_ones(client_factory, d
         "/v1/recognize", files=[probe.part("probe")], data={**known_pose_fields(probe), "method": "no_illumination"}
     )
     assert bad.status_code == 400 and "full fit" in bad.json()["detail"]
+
+
+# ----------------------------------------------------------------------------- feature
+
+
+@pytest.mark.slow
+def test_candidates_carry_their_stored_evidence_only_when_the_re_rank_fuses_it(client_factory, shots, probe):
+    import numpy as np
+
+    from app.services.retrieval import retrieval_for
+
+    c = client_factory(retrieval_min_images=1)
+    for name, s in list(shots.items())[:2]:
+        _enroll(c, name, s)
+    r = retrieval_for(c.app.state.services)
+    query = np.zeros(r.refresh("visible").dim, np.float32)
+    fused, _ = r.candidates("visible", query, 5)
+    bare, _ = r.candidates("visible", query, 5, with_evidence=False)
+    assert len(fused) == len(bare) == 2
+    assert all("evidence" in x.fit._cache for x in fused)  # read from images.evidence
+    assert not any("evidence" in x.fit._cache for x in bare)  # an NMD-only re-rank skips the decoding
