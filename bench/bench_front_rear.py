@@ -206,10 +206,7 @@ def fit_grille(rr: list[dict], w: np.ndarray, verbose: bool = True) -> tuple[flo
     best = None
     for share, min_px in [(s, v) for s in SHARES for v in MIN_PXS]:
         g = grille_column(rr, share, min_px)
-        d = 0.0
-        for _ in range(50):
-            p = 1 / (1 + np.exp(-(off + d * g)))
-            d -= (g @ (p - y) + 0.1 * d) / (g @ (g * p * (1 - p)) + 0.1)
+        d = offset_weight(off, g, y, iters=50)
         p = 1 / (1 + np.exp(-(off + d * g)))
         ll = float(-np.mean(np.where(y > 0, np.log(p), np.log(1 - p))))
         if verbose:
@@ -285,10 +282,16 @@ def fit_red_weight(rr: list[dict]) -> float:
     off = np.array([twin_z(*r["costs"]) for r in red])
     x = np.array([lamp_ends(r["f_win"], r["f_twin"]) * C / C_RED for r in red])
     y = np.array([r["err_win"] < 90 for r in red], float)
+    return offset_weight(off, x, y, iters=60)
+
+
+def offset_weight(off: np.ndarray, x: np.ndarray, y: np.ndarray, iters: int, ridge: float = 0.1) -> float:
+    """The weight d of one cue ``x`` beside a fixed log-odds offset ``off`` by maximum likelihood
+    (``p = sigmoid(off + d x)``, Newton steps, a ``ridge`` on d) for labels ``y``."""
     d = 0.0
-    for _ in range(60):
+    for _ in range(iters):
         p = 1 / (1 + np.exp(-(off + d * x)))
-        d -= (x @ (p - y) + 0.1 * d) / (x @ (x * p * (1 - p)) + 0.1)
+        d -= (x @ (p - y) + ridge * d) / (x @ (x * p * (1 - p)) + ridge)
     return float(d)
 
 

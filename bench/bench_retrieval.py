@@ -33,8 +33,8 @@ the re-rank fuses NMD, paint, shape and detail per gallery, app.services.evidenc
     ``recall``: the exhaustive NMD top-1 is among the candidates (the same for both).
   * disk: the database file per image, the descriptor + compact fit bytes and the evidence
     bytes per image (and what decoding ``VMATCH_RETRIEVAL_CANDIDATES`` of them costs: part of
-    ``load`` in both modes, since app.services.retrieval reads and attaches the evidence
-    whether or not the re-rank uses it); memory: the index's bytes per image and the process's resident set.
+    ``load`` with the evidence only, since app.services.retrieval attaches it only when the
+    re-rank fuses it); memory: the index's bytes per image and the process's resident set.
 """
 
 from __future__ import annotations
@@ -180,16 +180,6 @@ def main() -> None:
                 evidence_from_bytes(b)
             decode_ms = 1e3 * (time.perf_counter() - t)
             rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-            for mode, _ in modes:
-                lat, stage, full, agree, recall, own = per_mode[mode]
-                st = "/".join(f"{pct(stage[k], 50):.0f}" for k in ("search", "load", "rank"))
-                rows.append((n, mode, pct(lat, 50), pct(lat, 95), st, pct(full, 50), pct(full, 95), own, agree, recall))
-                print(
-                    f"size {n} {mode}: two-stage p50 {pct(lat, 50):.0f} ms p95 {pct(lat, 95):.0f} ms "
-                    f"(search/load/rank p50 {st}), with fit p50 {pct(full, 50):.0f} ms p95 {pct(full, 95):.0f} ms, "
-                    f"own top-1 {own:.3f}, agree {agree}, recall {recall}",
-                    flush=True,
-                )
             print(
                 f"size {n}: gen {gen_s:.0f} s, refresh {refresh_s:.2f} s, cold rebuild {cold_s:.2f} s, "
                 f"disk {db_bytes / n / 1024:.1f} KB/img (descriptor+compact {(dv + dc) / 1024:.2f} KB, "
@@ -198,8 +188,20 @@ def main() -> None:
                 flush=True,
             )
             sizes_row = (db_bytes / n / 1024, (dv + dc) / 1024, (de or 0) / 1024, index.memory_bytes / n, rss)
-            rows[-2] += sizes_row + (gen_s, cold_s)
-            rows[-1] += sizes_row + (gen_s, cold_s)
+            for mode, _ in modes:
+                lat, stage, full, agree, recall, own = per_mode[mode]
+                st = "/".join(f"{pct(stage[k], 50):.0f}" for k in ("search", "load", "rank"))
+                rows.append(
+                    (n, mode, pct(lat, 50), pct(lat, 95), st, pct(full, 50), pct(full, 95), own, agree, recall)
+                    + sizes_row
+                    + (gen_s, cold_s)
+                )
+                print(
+                    f"size {n} {mode}: two-stage p50 {pct(lat, 50):.0f} ms p95 {pct(lat, 95):.0f} ms "
+                    f"(search/load/rank p50 {st}), with fit p50 {pct(full, 50):.0f} ms p95 {pct(full, 95):.0f} ms, "
+                    f"own top-1 {own:.3f}, agree {agree}, recall {recall}",
+                    flush=True,
+                )
     finally:
         services.close()
         if not args.keep:

@@ -65,14 +65,23 @@ class Base:
     probe_evidence_ms: float  # what fit_evidence cost on the probe's full fit
 
 
+def changed_faces(raw: np.ndarray, fac: np.ndarray) -> np.ndarray:
+    """The faces' sRGB colours ``raw`` (F, C) under linear factors ``fac`` (F, C), clipped at 1."""
+    return srgb_encode(np.clip(srgb_decode(raw) * fac, 0.0, 1.0)).astype(np.float32)
+
+
 def changed_paint(
     ev: FitEvidence, raw: np.ndarray, count: np.ndarray, parts: np.ndarray, fac: np.ndarray
 ) -> FitEvidence:
     """``ev`` with the paint ``paint_estimate`` reads from the faces' sRGB colours ``raw`` (F, C)
     with linear factors ``fac`` (F, C) applied (module docstring); unchanged when unknown."""
+    return paint_of_faces(ev, changed_faces(raw, fac), count, parts)
+
+
+def paint_of_faces(ev: FitEvidence, seen: np.ndarray, count: np.ndarray, parts: np.ndarray) -> FitEvidence:
+    """``ev`` with the paint read from the (changed) faces' sRGB colours ``seen``."""
     if not np.isfinite(ev.lab).all():
         return ev
-    seen = srgb_encode(np.clip(srgb_decode(raw) * fac, 0.0, 1.0))
     rgb = np.asarray(paint_estimate(seen, count, parts)[0], np.float64)
     if not np.isfinite(rgb).all():
         return ev
@@ -242,8 +251,6 @@ class Gallery:
         out = Fit(**{k: getattr(f, k) for k in f.__dataclass_fields__ if k != "_cache"})
         out.match_albedo = noisy(f.comparable_albedo() * p.factors(mesh)[0].astype(np.float32), rng)
         out.mean_colour = f.mean_colour * p.mean_colour_factor(mesh)[0]
-        fac = noisy(p.factors(mesh)[0].astype(np.float32), rng)
-        out.raw_texels = srgb_encode(np.clip(srgb_decode(f.raw_texels) * fac, 0.0, 1.0)).astype(np.float32)
-        raw = np.asarray(f.raw_texels, np.float32)
-        out._cache["evidence"] = changed_paint(base.probe_evidence, raw, f.raw_count, mesh.face_parts, fac)
+        out.raw_texels = changed_faces(f.raw_texels, noisy(p.factors(mesh)[0].astype(np.float32), rng))
+        out._cache["evidence"] = paint_of_faces(base.probe_evidence, out.raw_texels, f.raw_count, mesh.face_parts)
         return out, v

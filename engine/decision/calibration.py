@@ -271,16 +271,24 @@ def loads_calibration(
     return parse_calibration(json_of(text, where), expected_spectrum, where)
 
 
+def read_record(path: str | Path, what: str) -> tuple[bytes, str]:
+    """The bytes of a record file and the words that name it in errors (``"<what> file
+    <path>"``); InputError "... not found" or "cannot read ...". Shared by the calibrations
+    and the evidence models (engine.evidence.fusion)."""
+    p = Path(path).expanduser()
+    where = f"{what} file {p}"
+    if not p.is_file():
+        raise InputError(f"{where} not found")
+    try:
+        return p.read_bytes(), where
+    except OSError as exc:
+        raise InputError(f"cannot read {where}: {exc.strerror}") from None
+
+
 def load_calibration(path: str | Path, expected_spectrum: str | None = None) -> Calibration:
     """Read and check a calibration file (InputError: missing, unreadable, malformed, other spectrum)."""
-    p = Path(path).expanduser()
-    if not p.is_file():
-        raise InputError(f"calibration file not found: {p}")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read calibration file {p}: {exc.strerror}") from None
-    return loads_calibration(data, expected_spectrum, f"calibration file {p}")
+    data, where = read_record(path, "calibration")
+    return loads_calibration(data, expected_spectrum, where)
 
 
 @functools.lru_cache(maxsize=4)

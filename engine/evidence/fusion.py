@@ -63,6 +63,7 @@ from engine.decision.calibration import (
     decide,
     json_of,
     now_iso,
+    read_record,
 )
 
 from .cues import CUES, CueMatrices, cue_matrices
@@ -309,14 +310,8 @@ def loads_evidence(
 
 def load_evidence(path: str | Path, expected_spectrum: str | None = None) -> EvidenceModel:
     """Read and check an evidence model file (InputError: missing, unreadable, malformed, other spectrum)."""
-    p = Path(path).expanduser()
-    where = f"evidence model file {p}"
-    if not p.is_file():
-        raise InputError(f"{where} not found")
-    try:
-        return parse_evidence(json_of(p.read_bytes(), where), expected_spectrum, where)
-    except OSError as exc:
-        raise InputError(f"cannot read {where}: {exc.strerror}") from None
+    data, where = read_record(path, "evidence model")
+    return loads_evidence(data, expected_spectrum, where)
 
 
 @functools.lru_cache(maxsize=4)

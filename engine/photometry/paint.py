@@ -128,11 +128,19 @@ def srgb_to_lab(rgb) -> np.ndarray:
     return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
 
 
+GREY_CHROMA = 12.0  # CIELAB chroma under which a colour is named a grey (no hue)
+
+
+def _lightness_chroma_hue(lab) -> tuple[float, float, float]:
+    """L*, chroma C*ab and hue angle h (deg, 0-360) of a CIELAB colour: (50, 0, 10) -> 50, 10, 90."""
+    L, a, b = (float(v) for v in lab)
+    return L, math.hypot(a, b), math.degrees(math.atan2(b, a)) % 360
+
+
 def colour_name(lab) -> str:
     """A plain name for a CIELAB colour: greys by lightness (chroma under 12), else by hue."""
-    L, a, b = (float(v) for v in lab)
-    C, h = math.hypot(a, b), math.degrees(math.atan2(b, a)) % 360
-    if C < 12:
+    L, C, h = _lightness_chroma_hue(lab)
+    if C < GREY_CHROMA:
         return "white" if L >= 80 else "silver" if L >= 58 else "grey" if L >= 18 else "black"
     if h < 40 or h >= 340:
         return "red" if L < 70 else "pink"
@@ -162,6 +170,13 @@ def weighted_percentile(x: np.ndarray, w: np.ndarray, q: float) -> float:
     return float(np.interp(q / 100 * ws.sum(), cum, xs))
 
 
+def saturation(v) -> np.ndarray:
+    """HSV saturation 1 - min/max of linear colours ``v`` (..., C) along the last axis:
+    (0.4, 0.2, 0.1) -> 0.75."""
+    v = np.asarray(v, np.float64)
+    return 1.0 - v.min(axis=-1) / np.maximum(v.max(axis=-1), 1e-9)
+
+
 def chromatic_weight(colour) -> float:
     """How chromatic a linear colour reads, 0 (achromatic) to 1 (chromatic): its saturation
     1 - min/max along ``SATURATION_RAMP``; one channel gives 1 (no saturation to tell).
@@ -169,7 +184,7 @@ def chromatic_weight(colour) -> float:
     c = np.asarray(colour, np.float64)
     if c.size < 3:
         return 1.0
-    sat = 1.0 - float(c.min()) / max(float(c.max()), 1e-9)
+    sat = float(saturation(c))
     lo, hi = SATURATION_RAMP
     return float(np.clip((sat - lo) / (hi - lo), 0.0, 1.0))
 
@@ -193,7 +208,7 @@ def _middle_tones(v: np.ndarray, w: np.ndarray, lum: np.ndarray) -> np.ndarray:
 def _chromatic_hue(v: np.ndarray, w: np.ndarray, lum: np.ndarray, mid: np.ndarray) -> np.ndarray:
     """The middle tones of the faces saturated at least as the ``HUE_SATURATION_QUANTILE``
     (step 4), ``mid`` when fewer than ``MIN_FACES`` are."""
-    sat = 1.0 - v.min(axis=1) / np.maximum(v.max(axis=1), 1e-9)
+    sat = saturation(v)
     keep = sat >= weighted_percentile(sat, w, HUE_SATURATION_QUANTILE)
     return _middle_tones(v[keep], w[keep], lum[keep]) if keep.sum() >= MIN_FACES else mid
 
@@ -249,8 +264,8 @@ def _at_level(mid: np.ndarray, mid_lum: float, light: float) -> np.ndarray:
 def is_yellow(lab) -> bool:
     """Whether a CIELAB colour has a yellow hue (``YELLOW_HUES``, colour_name's yellow, chroma
     12 or more): (79, -3, 78) yes (hue 92 deg), (36, 58, 45) no (38 deg, red)."""
-    _, a, b = (float(v) for v in lab)
-    return math.hypot(a, b) >= 12 and YELLOW_HUES[0] <= math.degrees(math.atan2(b, a)) % 360 < YELLOW_HUES[1]
+    _, C, h = _lightness_chroma_hue(lab)
+    return C >= GREY_CHROMA and YELLOW_HUES[0] <= h < YELLOW_HUES[1]
 
 
 def paint_colour(raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray) -> list[float]:

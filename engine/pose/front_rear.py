@@ -32,19 +32,15 @@ Red paint (upper-quartile redness above RED_BODY): its shadows are as deep a red
 so the lamp share there counts only ``lit`` pixels, at least as bright as the vehicle's
 median value (max of R, G, B) and more saturated than its upper quartile of (max - min) /
 max; C_RED = 1.947 fitted on cycles-dev's 30 red-paint fits with A, B, C held
-(``bench_front_rear``). On apollo-dev q22 (maroon SUV, front view) the lamp-red pixels lie
-at value 0.16 against the median 0.27 and none is lit; q23 / q38's tail lamps keep 0.3-0.8 %
-of the pixels lit. Judged (stored winner / twin poses, before -> after, within 20 / turned
-round / others): apollo-dev/pose boxes 39/0/1 -> 39/0/1, jittered 185/9/6 -> 191/3/6 (q23 x3,
-q38 x3 turned right), apollo-dev/galleries boxes 49/0/1 and jittered 244/2/4 unchanged,
-vehicle-rear 5/0/1, KITTI 2/0/1 unchanged; cycles-dev (fitted on) boxes 23/8/9 -> 24/7/9,
-jittered 108/44/48 -> 111/40/49. Calibration over the judged sets (549 fits, right 0.974 ->
-0.985), stated -> right (fits): 0.63 -> 0.94 (122), 0.80 -> 1.00 (295), 0.93 -> 0.98 (49),
-0.99 -> 1.00 (83). The whole fit (``bench_real_fit``, every set, box / jitter / no box) agreed:
+(``bench_front_rear``, whose docstring has the measurements). On apollo-dev q22 (maroon SUV,
+front view) the lamp-red pixels lie at value 0.16 against the median 0.27 and none is lit;
+q23 / q38's tail lamps keep 0.3-0.8 % of the pixels lit. The whole fit (``bench_real_fit``,
+every set, box / jitter / no box, before -> after, within 20 / turned round / others):
 apollo-dev/pose jittered 185/9/6 -> 191/3/6 (spread 5.9 -> 5.5 deg), apollo-dev/galleries no
-box 47/1/2 -> 48/0/2, cycles-dev boxes 23/8/9 -> 24/7/9, jittered 108/44/48 -> 111/40/49,
-every other row unchanged; synthetic ``bench_fit --n 100 --no-locate`` template 96 %, azimuth
-within 15 deg 96 % before and after.
+box 47/1/2 -> 48/0/2, cycles-dev (fitted on) boxes 23/8/9 -> 24/7/9, jittered 108/44/48 ->
+111/40/49, every other row unchanged; the front_rear calibration over the held-out sets (549
+fits) right 0.974 -> 0.985; synthetic ``bench_fit --n 100 --no-locate`` template 96 %,
+azimuth within 15 deg 96 % before and after.
 
 ``end_features`` gives, per pose, ``ends`` (front minus rear share of the vehicle's pixels,
 ``engine.pose.appearance.end_zones``: the faces within 0.35 m of the front / rear),
@@ -171,7 +167,8 @@ def end_features(image: np.ndarray, template: Template, pose: Pose, K: Intrinsic
     zone[hit] = end_zones(template.search)[g.tri[hit]]
     grey = img.mean(-1)
     red = np.maximum((img[..., 0] - np.maximum(img[..., 1], img[..., 2])) / (img[..., 0] + 0.05), 0.0)
-    chroma = img.max(-1) - img.min(-1)
+    val = img.max(-1)  # HSV value: ``chroma`` here, ``lit`` below
+    chroma = val - img.min(-1)
     gv = grey[hit]
     q25, q50, q75, q90 = np.quantile(gv, [0.25, 0.5, 0.75, 0.9])
     white = np.where(chroma < 0.15, grey, 0.0) / max(float(q50), 1e-3)
@@ -202,7 +199,6 @@ def end_features(image: np.ndarray, template: Template, pose: Pose, K: Intrinsic
     out["lamps"] = float(lamp.sum() / n)
     # ``lit``: those lamp-red pixels at least as bright as the vehicle's median value (max of
     # R, G, B) and more saturated than its upper quartile: a lamp, not a shadow on dark red.
-    val = img.max(-1)
     sat = chroma / np.maximum(val, 1e-3)
     lit = lamp & (val >= float(np.median(val[hit]))) & (sat > float(np.quantile(sat[hit], 0.75)))
     out["lit"] = float(lit.sum() / n)
