@@ -18,7 +18,8 @@ searched), and its ``paint`` (``lab``: CIELAB under D65) is compared with the ma
 Printed: the Delta E 2000 distribution per set and over all (median, p90, max, the share
 <= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images; the white/silver swatches with
 L* < 50 and the black ones with L* > 50 per set), a row per vehicle (true colour,
-median paint, median Delta E), the colour cue per set (ΔE2000 between the two images' paints of
+median paint, median Delta E), the colour cue per set (ΔE2000 between the two images' paints as the cue reads them, on
+the comparison scale of engine.photometry.paint, of
 every pair: median for same-vehicle pairs, different-vehicle pairs and the hard ones, the
 manifest's confusers and different vehicles whose true paints lie within ΔE2000 10; the AUC of
 ΔE as a "different vehicle" score against all different pairs and against the hard ones, and
@@ -99,10 +100,11 @@ def auc(pos: np.ndarray, neg: np.ndarray) -> float:
 
 
 def separation(rows: list[dict], confusers: set[frozenset]) -> dict:
-    """The colour cue on image pairs of one set: ΔE2000 between the two fits' paints for
-    same-vehicle pairs, different-vehicle pairs, and the hard ones (the manifest's confusers,
-    and different vehicles whose true paints lie within ΔE2000 10 of each other)."""
-    lab = np.array([r["paint"] for r in rows], np.float64)
+    """The colour cue on image pairs of one set: ΔE2000 between the two fits' paints as the cue
+    reads them (engine.evidence.colour.paint_of: the comparison scale) for same-vehicle pairs,
+    different-vehicle pairs, and the hard ones (the manifest's confusers, and different vehicles
+    whose true paints lie within ΔE2000 10 of each other)."""
+    lab = np.array([r["cue_lab"] for r in rows], np.float64)
     true = srgb_to_lab([r["srgb"] for r in rows])
     i, j = np.triu_indices(len(rows), 1)
     de = delta_e2000(lab[i], lab[j])
@@ -126,6 +128,7 @@ def fitted(cases: list[dict], cache: Path, workers: int) -> list[dict]:
     core by the evaluation's own pool (engine.evaluation.parallel.fit_images)."""
     from engine.core.camera import Intrinsics
     from engine.evaluation.parallel import fit_images
+    from engine.evidence.colour import paint_of
     from engine.matching.fit import Fit
     from engine.matching.recipe import FitRecipe
 
@@ -147,7 +150,10 @@ def fitted(cases: list[dict], cache: Path, workers: int) -> list[dict]:
     out = []
     for i, c in enumerate(cases):
         paint = fits[i].to_json()["paint"]
-        out.append({**c, "paint": paint["lab"], "paint_name": paint["name"], "model": fits[i].model})
+        cue_lab = paint_of(fits[i]).lab.tolist()
+        out.append(
+            {**c, "paint": paint["lab"], "cue_lab": cue_lab, "paint_name": paint["name"], "model": fits[i].model}
+        )
     return out
 
 

@@ -82,7 +82,7 @@ def paint_of_faces(ev: FitEvidence, seen: np.ndarray, count: np.ndarray, parts: 
     """``ev`` with the paint read from the (changed) faces' sRGB colours ``seen``."""
     if not np.isfinite(ev.lab).all():
         return ev
-    rgb = np.asarray(paint_estimate(seen, count, parts)[0], np.float64)
+    rgb = np.asarray(paint_estimate(seen, count, parts, for_comparison=True)[0], np.float64)
     if not np.isfinite(rgb).all():
         return ev
     return dataclasses.replace(ev, lab=srgb_to_lab(rgb))

@@ -2,7 +2,9 @@
 
 ``paint_of(fit)`` is the paint the contract's ``paint`` shows (engine.photometry.paint holds
 the array-level estimate: the body's faces in linear RGB, the windows' clear-coat reflection
-taken off, the sunlit side's lightness), as a ``Paint`` with a ``reliability`` in [0, 1]: how
+taken off, the sunlit side's lightness), read on the comparison scale (``for_comparison``: an
+achromatic paint's lightness keeps the order of the readings, where the swatch's tone curve
+flattens white and silver together; paint.py, "Two scales"), as a ``Paint`` with a ``reliability`` in [0, 1]: how
 far a comparison may trust it. It is the share of ``MIN_BODY_TEXELS`` body faces seen (0 when
 nothing of the body was seen), times ``NO_WINDOW_TRUST`` when no window was seen to measure the
 reflection, times ``NIR_TRUST`` for a one-channel fit (lightness only), times
@@ -96,7 +98,9 @@ def paint_of(fit) -> Paint:
     got = fit._cache.get("paint")
     if got is not None:
         return got
-    rgb, n_body, has_window = paint_estimate(fit.raw_texels, fit.raw_count, fit.template.render.face_parts)
+    rgb, n_body, has_window = paint_estimate(
+        fit.raw_texels, fit.raw_count, fit.template.render.face_parts, for_comparison=True
+    )
     rgb = np.asarray(rgb, np.float64)
     if not np.isfinite(rgb).all():
         paint = UNKNOWN

@@ -24,12 +24,20 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    light blue) that the lit side shows too dark and leaves the dark ones (red, green, blue,
    which read L* 8-12 too light on apollo-dev) alone. Achromatic: the photographed body spans a
    far narrower range than the greys do (on apollo-dev/galleries a white car's faces read
-   L* 56-99, a metallic silver's 40-75: it mirrors the road; a black one's 25-45), so the
-   ``ACHROMATIC_QUANTILE`` (60th) is stretched above ``ACHROMATIC_KNEE`` (0.045, L* 25) by
-   ``ACHROMATIC_GAIN`` (4.0): Y' = Y + 3 (Y - 0.045). Neither gain is a cosine of the sun's
-   incidence: they undo the sky-lit sides, the road a metallic paint mirrors and the background
-   faces of a template that sits a little off the car. Below either knee the reading is mostly
-   the clear coat's reflection and stays. The low knee is kept off chromatic paints because a
+   L* 56-99, a metallic silver's 40-75: it mirrors the road; a black one's 25-45), and the
+   classes' readings overlap (the ``ACHROMATIC_QUANTILE``, 60th, of the corrected faces, in
+   L*: black median 19, dark grey 22, grey 31, silver 42-56, white 61-82 on the development
+   sets, a white's 10th-90th percentile 45-93). The reading goes through ``ACHROMATIC_TONE``,
+   a monotone tone curve in L* (knots linearly interpolated): readings under 20 are a black
+   paint's clear coat (-> L* 5 at 20), 30 a grey (-> 40), from 40 on the curve flattens
+   (40 -> 72, 50 -> 80, 70 and over -> 92), because a silver and a white read alike there: a
+   swatch at L* 80 lies within ΔE2000 8.4 of a white at L* 93 and 6.5 of a silver at 71, where a stretch that
+   kept the reading's order sent the silvers that read light to L* 95. The knots were fitted
+   on apollo-dev (galleries and traffic, 200 images: a greedy search over the knots for the
+   share within ΔE2000 15) and judged on cycles-dev/galleries and apollo-dev/pose. Neither
+   curve is a cosine of the sun's incidence: they undo the sky-lit sides, the road a metallic
+   paint mirrors and the background faces of a template that sits a little off the car. The
+   chromatic stretch's low knee is kept off chromatic paints because a
    stretch there amplifies the exposure: the light 1.25x brighter moved a rendered red car's
    paint by ΔE2000 17 with it, 7.6 with these constants (9 with the former 1.6 above 0.1).
    Yellow (a chromatic paint whose swatch has a hue in ``YELLOW_HUES``, colour_name's
@@ -57,7 +65,20 @@ correlate with the lightness error by |r| <= 0.24 on every set (the former param
 lights and how well the template's faces sit on the car's own surfaces are what spread it. So
 no reference enters the scale. Lightness is what limits the swatch: with the true L* and this
 a*b*, 98 / 90 / 99 / 100 % of apollo / cycles / traffic / pose would lie within ΔE2000 15
-(88 / 70 / 81 / 72 % with this L*).
+(92 / 78 / 84 / 85 % with this L*; 88 / 70 / 81 / 72 % with the former stretch, Y' = Y + 3 (Y - 0.045)
+above L* 25).
+
+Two scales. The swatch (``paint_json``, the fit JSON's ``paint``) is the best single guess of
+the paint a person would name, so its tone curve flattens where white and silver read alike.
+Two photographs of one car read alike too, and the order of their readings is what tells a
+white from a silver beside it: the colour cue (engine.evidence.colour.paint_of) compares
+paints read ``for_comparison``, an achromatic lightness on the former stretch, which keeps that
+order (Y' = Y + 3 (Y - 0.045) above L* 25, ``ACHROMATIC_GAIN``, ``ACHROMATIC_KNEE``); hue and
+chroma are the same in both. Measured with the cue on the tone curve instead (the evidence
+models refitted, `vmatch evaluate`, rank-1 k=1 / k=4, EER): apollo-dev galleries 74.1 -> 73.1 /
+80.2 -> 80.8 %, located 72.0 -> 70.6 / 84.4 -> 79.0 %, traffic 30.2 -> 29.1 / 44.1 -> 42.4 %,
+cycles-dev 75.1 -> 76.1 / 88.8 -> 89.2 %; verification EER apollo-dev 12.0 -> 10.0 %, cycles-dev
+11.3 -> 15.0 %: no better overall, worse where a must-show was met.
 
 Also tried and measured, and left out (apollo / cycles / traffic share within ΔE2000 15):
 - The body read from the image's pixels instead of the faces, these steps on the pixels of
@@ -76,8 +97,14 @@ Also tried and measured, and left out (apollo / cycles / traffic share within Δ
   achromatic paints only it holds both. A finer grid's best apollo share for the achromatic
   stretch (the 55th percentile, gain 5.0: one image more) lowered the cue's AUC on cycles to
   0.847, so the AUC on the other sets guarded the choice too.
+- The tone curve on other percentiles, each fitted as ``ACHROMATIC_TONE`` was: the 50th, 70th,
+  80th and 90th fit apollo-dev no better and read cycles-dev 57-68 %. A chromatic tone curve
+  and a lightness ramp of its own fitted with it: apollo-dev 94 / 87 % but cycles-dev 75 -> 72
+  and pose 88 -> 82 %: it did not transfer. A saturation ramp lowered for dark paints (for the
+  cycles-dev dark-blue van, read as black): its saturated faces are not blue (one magenta),
+  one image more.
 
-``SPECULAR_SHARE``, the quantiles, the band, the gains, their knees and the ramp were chosen on
+``SPECULAR_SHARE``, the quantiles, the band, the chromatic gain, its knee and the ramp were chosen on
 apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
 black ones read light, and the colour cue's same/different AUC, not below the former 0.914;
 the hue's saturation quantile kept the apollo share, 84 %, and raised its AUC 0.925 -> 0.927)
@@ -85,9 +112,9 @@ and judged on cycles-dev/galleries, apollo-dev/traffic and apollo-dev/pose (benc
 
 Worked number: grey body faces at sRGB 0.5 (lit, linear 0.214) and 0.2 (shadow), more lit
 than shadowed, with black windows: no reflection to remove, saturation 0 (achromatic), the
-lit side's 0.214 stretches to 0.214 + 3 * 0.169 = 0.721, the swatch is sRGB 0.87 (L* 88,
-"white"); the same faces in red (saturation 1, chromatic) read 0.214 + 1.5 * 0.014 = 0.235
-in luminance.
+lit side's 0.214 (L* 53.4) reads on the tone curve as L* 80 + 3.4 * 12 / 20 = 82.0, the swatch
+is sRGB 0.80 (luminance 0.603, "white"); the same faces in red (saturation 1, chromatic)
+read 0.214 + 1.5 * 0.014 = 0.235 in luminance.
 """
 
 from __future__ import annotations
@@ -104,8 +131,10 @@ CHROMA_BAND = (20.0, 80.0)  # luminance band of the body faces whose mean gives 
 INCIDENCE_GAIN = 2.5  # the chromatic paints' stretch of the lit side's lightness (step 3)
 GAIN_KNEE = 0.2  # linear luminance (L* 52) below which a chromatic reading stays
 ACHROMATIC_QUANTILE = 60.0  # the achromatic paints' luminance percentile (step 3)
-ACHROMATIC_GAIN = 4.0  # the achromatic paints' stretch of the photographed lightness
-ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which an achromatic reading stays
+ACHROMATIC_GAIN = 4.0  # the comparison scale's stretch of an achromatic reading (``for_comparison``)
+ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which the comparison scale's reading stays
+ACHROMATIC_TONE = ((0.0, 0.0), (20.0, 5.0), (30.0, 40.0), (40.0, 72.0), (50.0, 80.0), (70.0, 92.0), (100.0, 92.0))
+# ^ the achromatic paints' tone curve: (reading, swatch) in L*, linearly interpolated (step 3)
 SATURATION_RAMP = (0.3, 0.6)  # middle tones' 1 - min/max: achromatic below, chromatic above
 YELLOW_HUES = (70.0, 105.0)  # CIELAB hue angles (deg) of colour_name's yellow: read on the achromatic scale
 HUE_SATURATION_QUANTILE = 30.0  # a chromatic paint's hue: the faces saturated above this percentile
@@ -195,6 +224,26 @@ def _stretched(lum: np.ndarray, w: np.ndarray, quantile: float, gain: float, kne
     return light + (gain - 1.0) * max(0.0, light - knee)
 
 
+def lightness(y) -> np.ndarray:
+    """CIE L* (0-100) of relative luminance ``y`` (0-1): 0.214 -> 53.4, 0.008 -> 7.2."""
+    y = np.clip(np.asarray(y, np.float64), 0.0, None)
+    return np.where(y > (6 / 29) ** 3, 116 * np.cbrt(y) - 16, y * (29 / 3) ** 3)
+
+
+def luminance(L) -> np.ndarray:
+    """Relative luminance of CIE L* (the inverse of ``lightness``): 82.0 -> 0.603."""
+    f = (np.asarray(L, np.float64) + 16) / 116
+    return np.where(f > 6 / 29, f**3, 3 * (6 / 29) ** 2 * (f - 4 / 29))
+
+
+def achromatic_level(lum: np.ndarray, w: np.ndarray) -> float:
+    """An achromatic paint's luminance: the ``ACHROMATIC_QUANTILE`` of the faces' luminance
+    through ``ACHROMATIC_TONE`` (step 3): a reading of L* 53.4 -> 82.0 (luminance 0.603)."""
+    reading = float(lightness(weighted_percentile(lum, w, ACHROMATIC_QUANTILE)))
+    knots, levels = zip(*ACHROMATIC_TONE)
+    return float(luminance(np.interp(reading, knots, levels)))
+
+
 def _middle_tones(v: np.ndarray, w: np.ndarray, lum: np.ndarray) -> np.ndarray:
     """The weighted mean colour of the faces in the ``CHROMA_BAND`` of luminance (all faces
     when fewer than ``MIN_FACES`` lie in it)."""
@@ -214,10 +263,13 @@ def _chromatic_hue(v: np.ndarray, w: np.ndarray, lum: np.ndarray, mid: np.ndarra
 
 
 def paint_estimate(
-    raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray
+    raw_texels: np.ndarray, raw_count: np.ndarray, face_parts: np.ndarray, for_comparison: bool = False
 ) -> tuple[list[float], int, bool]:
     """(the swatch colour in sRGB 0-1, NaN when nothing was seen; the body faces it rests on;
-    whether the windows gave the reflection estimate): the module docstring's steps."""
+    whether the windows gave the reflection estimate): the module docstring's steps.
+    ``for_comparison``: an achromatic paint's lightness on the comparison scale (the reading
+    stretched by ``ACHROMATIC_GAIN`` above ``ACHROMATIC_KNEE``, its order kept) instead of the
+    swatch's tone curve; the colour cue compares on it (module docstring, "Two scales")."""
     vals = np.asarray(raw_texels, np.float64)
     cnt = np.asarray(raw_count, np.float64)
     C = vals.shape[1]
@@ -243,7 +295,10 @@ def paint_estimate(
         if hue.sum() > 1e-9:
             mid = mid.sum() * (chromatic * hue / hue.sum() + (1.0 - chromatic) * mid / mid.sum())
     mid_lum = float(mid @ _LUMA) if C == 3 else float(mid[0])
-    light_scale = _stretched(lum, w, ACHROMATIC_QUANTILE, ACHROMATIC_GAIN, ACHROMATIC_KNEE)
+    if for_comparison:
+        light_scale = _stretched(lum, w, ACHROMATIC_QUANTILE, ACHROMATIC_GAIN, ACHROMATIC_KNEE)
+    else:
+        light_scale = achromatic_level(lum, w)
     light = chromatic * _stretched(lum, w, LIGHT_QUANTILE, INCIDENCE_GAIN, GAIN_KNEE)
     light += (1.0 - chromatic) * light_scale
     colour = _at_level(mid, mid_lum, light)

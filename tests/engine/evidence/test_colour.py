@@ -15,10 +15,15 @@ from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.evidence.colour import CUE_KL, NIR_TRUST, UNKNOWN, Paint, colour_distance, delta_e2000, paint_of
 from engine.matching.fit import fit_image
 from engine.photometry.paint import (
+    ACHROMATIC_QUANTILE,
+    ACHROMATIC_TONE,
     GAIN_KNEE,
     INCIDENCE_GAIN,
     LIGHT_QUANTILE,
     SPECULAR_SHARE,
+    chromatic_weight,
+    lightness,
+    luminance,
     paint_colour,
     srgb_encode,
     srgb_to_lab,
@@ -92,18 +97,24 @@ def _faces(albedo, light, sky, n=60, seed=0):
 def test_feature_round_trip_two_light_strengths(albedo):
     # Known albedo, known reflecting surface (the windows show the sky the clear coat mirrors).
     # Under the light strength it was photographed at, the paint is the albedo lit at the
-    # LIGHT_QUANTILE percentile of its shading, lifted by the incidence gain (ΔE2000 <= 4);
+    # LIGHT_QUANTILE percentile of its shading, lifted by the incidence gain (a chromatic
+    # paint), or lit at the ACHROMATIC_QUANTILE and read through the tone curve (ΔE2000 <= 4);
     # under a 1.25x brighter light (sky too) the hue stays (ΔE2000 <= 8: L* follows the
     # exposure, the documented limit).
     lab = {}
     for light in (1.0, 1.25):
         vals, cnt, parts = _faces(albedo, light, sky=np.array([0.25, 0.3, 0.45]) * light)
         lab[light] = srgb_to_lab(paint_colour(vals, cnt, parts))
-    shade = np.percentile(np.random.default_rng(0).uniform(0.2, 1.0, 60), LIGHT_QUANTILE)
-    lit = np.asarray(albedo) * shade
-    y = float(lit @ [0.2126, 0.7152, 0.0722])
-    lift = (y + (INCIDENCE_GAIN - 1) * max(0.0, y - GAIN_KNEE)) / y
-    want = srgb_to_lab(srgb_encode(lit * lift))
+    shades = np.random.default_rng(0).uniform(0.2, 1.0, 60)
+    if chromatic_weight(albedo) == 1.0:
+        lit = np.asarray(albedo) * np.percentile(shades, LIGHT_QUANTILE)
+        y = float(lit @ [0.2126, 0.7152, 0.0722])
+        want = srgb_to_lab(srgb_encode(lit * (y + (INCIDENCE_GAIN - 1) * max(0.0, y - GAIN_KNEE)) / y))
+    else:  # achromatic: the tone curve's L*, the albedo's own (near-neutral) chromaticity
+        lit = np.asarray(albedo) * np.percentile(shades, ACHROMATIC_QUANTILE)
+        knots, levels = zip(*ACHROMATIC_TONE)
+        level = float(luminance(np.interp(float(lightness(lit @ [0.2126, 0.7152, 0.0722])), knots, levels)))
+        want = srgb_to_lab(srgb_encode(lit * level / float(lit @ [0.2126, 0.7152, 0.0722])))
     assert float(delta_e2000(lab[1.0], want)) <= 4.0, (lab[1.0], want)
     assert float(delta_e2000(lab[1.0], lab[1.25])) <= 8.0, lab
 

@@ -13,9 +13,8 @@ import pytest
 from engine.core.mesh import PART_BODY, PART_WINDOW
 from engine.matching.fit import fit_image
 from engine.photometry.paint import (
-    ACHROMATIC_GAIN,
-    ACHROMATIC_KNEE,
     ACHROMATIC_QUANTILE,
+    ACHROMATIC_TONE,
     GAIN_KNEE,
     INCIDENCE_GAIN,
     SATURATION_RAMP,
@@ -23,7 +22,10 @@ from engine.photometry.paint import (
     chromatic_weight,
     colour_name,
     is_yellow,
+    lightness,
+    luminance,
     paint_colour,
+    paint_estimate,
     paint_json,
     srgb_decode,
     srgb_encode,
@@ -74,15 +76,39 @@ def _lift(y: float, gain: float, knee: float) -> float:
     return y + (gain - 1) * max(0.0, y - knee)
 
 
+def _toned(y: float) -> float:
+    """The achromatic tone curve applied by hand: luminance -> L* -> knots -> luminance."""
+    knots, levels = zip(*ACHROMATIC_TONE)
+    return float(luminance(np.interp(float(lightness(y)), knots, levels)))
+
+
+def test_lightness_round_trip():
+    assert float(lightness(0.214)) == pytest.approx(53.38, abs=0.01)
+    assert float(lightness(0.008)) == pytest.approx(7.23, abs=0.01)  # the linear toe
+    y = np.array([0.0, 0.001, 0.008856, 0.05, 0.603, 1.0])
+    assert np.allclose(luminance(lightness(y)), y, atol=1e-12)
+
+
+def test_feature_achromatic_tone_curve():
+    knots, levels = (np.array(v) for v in zip(*ACHROMATIC_TONE))
+    assert knots[0] == 0 and knots[-1] == 100 and np.all(np.diff(knots) > 0)
+    assert np.all(np.diff(levels) >= 0)  # monotone: a lighter reading never gives a darker swatch
+    # The flat top: every reading from 45 on lands where a white (L* 93) and a silver (71) are
+    # both near (white and silver read alike there); a black's clear coat (under 20) stays dark.
+    top = np.interp(np.arange(45, 101), knots, levels)
+    assert top.min() >= 74 and top.max() <= 93
+    assert np.interp(20, knots, levels) <= 10
+
+
 def test_lit_side_and_reflection_removed():
     # Grey body faces: half lit (0.5), half in shadow (0.2); a glint (1.0); black windows.
     vals = np.array([[0.5, 0.5, 0.5]] * 5 + [[0.2, 0.2, 0.2]] * 5 + [[1.0, 1.0, 1.0]] + [[0.0, 0.0, 0.0]] * 3)
     parts = np.array([PART_BODY] * 11 + [PART_WINDOW] * 3)
     c = paint_colour(vals, np.ones(14), parts)
-    lit = float(srgb_decode(0.5))  # the lit side, not the mean nor the glint; achromatic: stretched
-    want = srgb_encode(_lift(lit, ACHROMATIC_GAIN, ACHROMATIC_KNEE))
+    lit = float(srgb_decode(0.5))  # the lit side, not the mean nor the glint; achromatic: toned
+    want = srgb_encode(_toned(lit))
     assert np.allclose(c, want, atol=0.03), (c, want)
-    assert srgb_to_lab(c)[0] > 80  # the worked number: a grey read at sRGB 0.5 is a white paint
+    assert srgb_to_lab(c)[0] == pytest.approx(82.0, abs=0.5)  # the worked number: L* 53.4 read is a white
     # The same body under a bluish sky sheen that the windows show too: taken back off.
     sky = np.array([0.3, 0.4, 0.6])  # linear sheen on the windows; the body carries SPECULAR_SHARE of it
     lin = srgb_decode(vals)
@@ -93,9 +119,10 @@ def test_lit_side_and_reflection_removed():
     # One channel has no saturation: the chromatic (former) lift.
     nir = paint_colour(vals[:, :1], np.ones(14), parts)[0]
     assert nir == pytest.approx(float(srgb_encode(_lift(lit, INCIDENCE_GAIN, GAIN_KNEE))), abs=0.03)
-    # A dark grey body (below the knee) is not lifted: at 0.8 of the knee it stays.
-    dark = float(srgb_encode(0.8 * ACHROMATIC_KNEE))
-    assert np.allclose(paint_colour(np.clip(vals, 0, dark), np.ones(14), parts), dark, atol=0.02)
+    # A body that reads L* 15 (a black paint's clear coat) goes darker: 15 * 5 / 20 = L* 3.75.
+    dark = float(srgb_encode(luminance(15.0)))
+    black = srgb_to_lab(paint_colour(np.clip(vals, 0, dark), np.ones(14), parts))[0]
+    assert black == pytest.approx(3.75, abs=0.3)
 
 
 @pytest.mark.parametrize(
@@ -105,18 +132,14 @@ def test_lit_side_and_reflection_removed():
 def test_feature_chromatic_paint_reads_the_lit_side(lit, name, light_scale):
     # Lit and shadowed faces of a saturated paint: the lit side's luminance, stretched only
     # above the chromatic knee (red's 0.15 and blue's 0.10 stay); a yellow hue (luminance
-    # 0.17) takes the achromatic stretch, up to the brightest its hue allows. The hue kept.
+    # 0.17) takes the achromatic tone curve, up to the brightest its hue allows. The hue kept.
     lit = np.asarray(lit)
     lin = np.vstack([[lit] * 6 + [0.4 * lit] * 4 + [[0.0, 0.0, 0.0]] * 3])
     parts = np.array([PART_BODY] * 10 + [PART_WINDOW] * 3)
     c = paint_colour(srgb_encode(lin), np.ones(13), parts)
     y_lit = float(lit @ [0.2126, 0.7152, 0.0722])
     if light_scale:
-        want = _lift(
-            weighted_percentile(np.r_[[y_lit] * 6, [0.4 * y_lit] * 4], np.ones(10), ACHROMATIC_QUANTILE),
-            ACHROMATIC_GAIN,
-            ACHROMATIC_KNEE,
-        )
+        want = _toned(weighted_percentile(np.r_[[y_lit] * 6, [0.4 * y_lit] * 4], np.ones(10), ACHROMATIC_QUANTILE))
     else:
         want = _lift(y_lit, INCIDENCE_GAIN, GAIN_KNEE)
     want = min(want, y_lit / float(lit.max()))  # no channel above 1
@@ -154,3 +177,22 @@ def test_exception_nothing_seen_is_null():
 def test_weighted_percentile():
     assert weighted_percentile(np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.0, 2.0]), 50) == pytest.approx(7 / 3)
     assert weighted_percentile(np.array([5.0]), np.array([3.0]), 90) == 5.0
+
+
+def test_feature_two_scales_swatch_and_comparison():
+    # A white-ish and a silver-ish reading (lit faces at L* 60 and 40, black windows): the
+    # swatch's tone curve puts them at L* 86 and 72 (a person's best guess for each), the
+    # comparison scale keeps them apart (the former stretch: L* 99.6 and 62.9).
+    parts = np.array([PART_BODY] * 10 + [PART_WINDOW] * 3)
+
+    def faces(L):
+        grey = float(srgb_encode(luminance(L)))
+        return np.array([[grey] * 3] * 10 + [[0.0] * 3] * 3)
+
+    swatch = [srgb_to_lab(paint_colour(faces(L), np.ones(13), parts))[0] for L in (60.0, 40.0)]
+    compared = [
+        srgb_to_lab(paint_estimate(faces(L), np.ones(13), parts, for_comparison=True)[0])[0] for L in (60.0, 40.0)
+    ]
+    assert swatch == pytest.approx([86.0, 72.0], abs=0.5)  # 60 -> 80 + 10 * 12 / 20; 40 -> 72
+    assert compared == pytest.approx([99.6, 62.9], abs=0.5)
+    assert abs(compared[0] - compared[1]) > 2 * abs(swatch[0] - swatch[1])
