@@ -125,9 +125,9 @@ class FitOut(BaseModel):
     albedo: list[float | None] = Field(..., description="uniform body albedo per channel")
     paint: PaintOut | None = Field(
         None,
-        description="the body colour a person sees: the body as photographed (its sunlit side), "
-        "white-balanced by the fitted light (engine.photometry.paint); albedo is on the light's "
-        "free scale and is no colour to show",
+        description="the body colour a person sees: the body as photographed (its sunlit side, the "
+        "clear coat's reflection taken off; white, silver, grey and black on a tone curve: "
+        "engine.photometry.paint); albedo is on the light's free scale and is no colour to show",
     )
     sh: list[list[float]] = Field(..., description="per channel, 9 SH coefficients in contract order")
     spectrum: Spectrum
