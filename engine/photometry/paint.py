@@ -31,14 +31,15 @@ sRGB, of the faces labelled body; windows, wheels and lights apart), in linear R
    a monotone tone curve in L* (knots linearly interpolated): readings under 20 are a black
    paint's clear coat (-> L* 5 at 20), 30 a grey (-> 40), from 40 on the curve flattens
    (40 -> 72, 50 -> 80, 70 and over -> 92), because a silver and a white read alike there: a
-   swatch at L* 80 lies within ΔE2000 8.4 of a white at L* 93 and 6.5 of a silver at 71, where a stretch that
-   kept the reading's order sent the silvers that read light to L* 95. The knots were fitted
+   swatch at L* 80 lies within ΔE2000 8.4 of a white at L* 93 and 6.5 of a silver at 71,
+   where a stretch that kept the reading's order sent the silvers that read light to L* 95
+   (the comparison scale keeps that stretch: "Two scales" below). The knots were fitted
    on apollo-dev (galleries and traffic, 200 images: a greedy search over the knots for the
    share within ΔE2000 15) and judged on cycles-dev/galleries and apollo-dev/pose. Neither
    curve is a cosine of the sun's incidence: they undo the sky-lit sides, the road a metallic
    paint mirrors and the background faces of a template that sits a little off the car. The
-   chromatic stretch's low knee is kept off chromatic paints because a
-   stretch there amplifies the exposure: the light 1.25x brighter moved a rendered red car's
+   achromatic curve's steep toe (L* 20-40) is kept off chromatic paints because a stretch
+   there amplifies the exposure: the light 1.25x brighter moved a rendered red car's
    paint by ΔE2000 17 with it, 7.6 with these constants (9 with the former 1.6 above 0.1).
    Yellow (a chromatic paint whose swatch has a hue in ``YELLOW_HUES``, colour_name's
    yellow, 70-105 deg) is the one hue whose car paints are light (sRGB's most saturated yellow
