@@ -104,6 +104,8 @@ Also tried and measured, and left out (apollo / cycles / traffic share within Δ
   and pose 88 -> 82 %: it did not transfer. A saturation ramp lowered for dark paints (for the
   cycles-dev dark-blue van, read as black): its saturated faces are not blue (one magenta),
   one image more.
+- The body's upward faces (normal z above 0.9, 0.7 or 0.5: roof, bonnet, a pickup's bed) left
+  out: cycles-dev 78 -> 80-82 %, but traffic 84 -> 83 and pose 85 -> 75-78 %.
 
 ``SPECULAR_SHARE``, the quantiles, the band, the chromatic gain, its knee and the ramp were chosen on
 apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
