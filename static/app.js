@@ -99,6 +99,14 @@ function fmtP(p) {
 // ---------------------------------------------------------------- evidence (app.services.evidence)
 
 const CUE_LABEL = { nmd: "relit appearance (NMD)", colour: "paint colour (ΔE2000)", shape: "proportions", detail: "details (lamps, grille, trim)" };
+// What each cue measures, as the row's tooltip (engine/evidence: cues.py, colour.py, shape.py, detail.py).
+const CUE_HELP = {
+  nmd: "normalized matching distance of the reference relit into the target's pose and light (0 = identical up to brightness)",
+  colour: "ΔE2000 between the two paints as the cue compares them: lightness counts half and keeps the order of the two " +
+    "photographs' readings, so it can differ from the ΔE between the two swatches shown",
+  shape: "distance between the proportions read from each image (a class cue: many vehicles share them)",
+  detail: "distance between the vehicle's own edges and dark details per surface cell, where both images saw them",
+};
 function cueValue(name, v) {
   if (v === null || v === undefined) return "not seen";
   return name === "nmd" ? fmtNmd(v) : v.toFixed(name === "colour" ? 1 : 2);
@@ -123,6 +131,7 @@ function showEvidence(table, evidence) {
       td.textContent = text;
       tr.appendChild(td);
     }
+    if (CUE_HELP[name]) tr.firstChild.title = CUE_HELP[name];
     body.appendChild(tr);
   }
 }

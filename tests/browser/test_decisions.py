@@ -62,6 +62,8 @@ def test_same_and_different_verdicts_with_p_same_and_heat_map(page, photos):
     assert page.is_visible("#match-evidence") and rows.count() >= 3
     colour = page.locator("#match-evidence tbody tr", has_text="paint colour")
     assert "for different" in colour.text_content()
+    # Each cue's row says what it measures; the paint's says its ΔE is the cue's, not the swatches'.
+    assert "swatches" in colour.locator("td").first.get_attribute("title")
     assert "Weighing every cue" in diff["why"]
     # The heat map is a served PNG next to the relit reference and the re-rendered target.
     for sel in ("#match-relit", "#match-tgt-rerendered", "#match-ref-overlay", "#match-tgt-overlay"):
