@@ -136,8 +136,8 @@ GAIN_KNEE = 0.2  # linear luminance (L* 52) below which a chromatic reading stay
 ACHROMATIC_QUANTILE = 60.0  # the achromatic paints' luminance percentile (step 3)
 ACHROMATIC_GAIN = 4.0  # the comparison scale's stretch of an achromatic reading (``for_comparison``)
 ACHROMATIC_KNEE = 0.045  # linear luminance (L* 25) below which the comparison scale's reading stays
+# The achromatic paints' tone curve (step 3): (reading, swatch) in L*, linearly interpolated.
 ACHROMATIC_TONE = ((0.0, 0.0), (20.0, 5.0), (30.0, 40.0), (40.0, 72.0), (50.0, 80.0), (70.0, 92.0), (100.0, 92.0))
-# ^ the achromatic paints' tone curve: (reading, swatch) in L*, linearly interpolated (step 3)
 SATURATION_RAMP = (0.3, 0.6)  # middle tones' 1 - min/max: achromatic below, chromatic above
 YELLOW_HUES = (70.0, 105.0)  # CIELAB hue angles (deg) of colour_name's yellow: read on the achromatic scale
 HUE_SATURATION_QUANTILE = 30.0  # a chromatic paint's hue: the faces saturated above this percentile
@@ -153,10 +153,15 @@ def srgb_decode(c) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+def _lab_f(t) -> np.ndarray:
+    """CIELAB's companding of a white-relative tristimulus value (cube root, linear toe)."""
+    t = np.asarray(t, np.float64)
+    return np.where(t > (6 / 29) ** 3, np.cbrt(t), t / (3 * (6 / 29) ** 2) + 4 / 29)
+
+
 def srgb_to_lab(rgb) -> np.ndarray:
     """sRGB (0-1, ..., 3) -> CIELAB (D65)."""
-    xyz = srgb_decode(rgb) @ _M.T / _WHITE
-    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    f = _lab_f(srgb_decode(rgb) @ _M.T / _WHITE)
     return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
 
 
@@ -229,8 +234,7 @@ def _stretched(lum: np.ndarray, w: np.ndarray, quantile: float, gain: float, kne
 
 def lightness(y) -> np.ndarray:
     """CIE L* (0-100) of relative luminance ``y`` (0-1): 0.214 -> 53.4, 0.008 -> 7.2."""
-    y = np.clip(np.asarray(y, np.float64), 0.0, None)
-    return np.where(y > (6 / 29) ** 3, 116 * np.cbrt(y) - 16, y * (29 / 3) ** 3)
+    return 116 * _lab_f(np.clip(np.asarray(y, np.float64), 0.0, None)) - 16
 
 
 def luminance(L) -> np.ndarray:

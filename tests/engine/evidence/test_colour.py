@@ -16,14 +16,12 @@ from engine.evidence.colour import CUE_KL, NIR_TRUST, UNKNOWN, Paint, colour_dis
 from engine.matching.fit import fit_image
 from engine.photometry.paint import (
     ACHROMATIC_QUANTILE,
-    ACHROMATIC_TONE,
     GAIN_KNEE,
     INCIDENCE_GAIN,
     LIGHT_QUANTILE,
     SPECULAR_SHARE,
+    achromatic_level,
     chromatic_weight,
-    lightness,
-    luminance,
     paint_colour,
     srgb_encode,
     srgb_to_lab,
@@ -112,9 +110,8 @@ def test_feature_round_trip_two_light_strengths(albedo):
         want = srgb_to_lab(srgb_encode(lit * (y + (INCIDENCE_GAIN - 1) * max(0.0, y - GAIN_KNEE)) / y))
     else:  # achromatic: the tone curve's L*, the albedo's own (near-neutral) chromaticity
         lit = np.asarray(albedo) * np.percentile(shades, ACHROMATIC_QUANTILE)
-        knots, levels = zip(*ACHROMATIC_TONE)
-        level = float(luminance(np.interp(float(lightness(lit @ [0.2126, 0.7152, 0.0722])), knots, levels)))
-        want = srgb_to_lab(srgb_encode(lit * level / float(lit @ [0.2126, 0.7152, 0.0722])))
+        y = float(lit @ [0.2126, 0.7152, 0.0722])
+        want = srgb_to_lab(srgb_encode(lit * achromatic_level(np.array([y]), np.ones(1)) / y))
     assert float(delta_e2000(lab[1.0], want)) <= 4.0, (lab[1.0], want)
     assert float(delta_e2000(lab[1.0], lab[1.25])) <= 8.0, lab
 

@@ -19,6 +19,7 @@ from engine.photometry.paint import (
     INCIDENCE_GAIN,
     SATURATION_RAMP,
     SPECULAR_SHARE,
+    achromatic_level,
     chromatic_weight,
     colour_name,
     is_yellow,
@@ -77,9 +78,8 @@ def _lift(y: float, gain: float, knee: float) -> float:
 
 
 def _toned(y: float) -> float:
-    """The achromatic tone curve applied by hand: luminance -> L* -> knots -> luminance."""
-    knots, levels = zip(*ACHROMATIC_TONE)
-    return float(luminance(np.interp(float(lightness(y)), knots, levels)))
+    """The achromatic level of faces that all read luminance ``y`` (the tone curve alone)."""
+    return achromatic_level(np.array([y]), np.ones(1))
 
 
 def test_lightness_round_trip():
