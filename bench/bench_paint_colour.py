@@ -1,7 +1,8 @@
 """Paint colour: the swatch each fit shows (the contract's ``paint``) against the true body colour,
 and the colour cue's separation of same- from different-vehicle pairs.
 
-    .venv/bin/python -m bench.bench_paint_colour [--sets apollo,cycles,traffic] [--workers 2] [--cache DIR] [--json OUT]
+    .venv/bin/python -m bench.bench_paint_colour [--sets apollo,cycles,traffic] [--workers 2] [--cache DIR]
+                                                 [--true-pose] [--json OUT]
 
 Sets (read in place from ../shared/data, never copied): ``apollo`` = apollo-dev/galleries (10
 ApolloCar3D cars x 5 Cycles renders), ``cycles`` = cycles-dev/galleries (8 Kenney vehicles x 5),
@@ -13,7 +14,9 @@ Each image is fitted as the service fits an upload with its box
 (FitRecipe without template views, the manifest's box and intrinsics; pose and template
 searched), and its ``paint`` (``lab``: CIELAB under D65) is compared with the manifest's
 ``body_colour.srgb`` (in CIELAB) by CIEDE2000 (engine.evidence.colour.delta_e2000), and its
-``name`` with the manifest's colour name.
+``name`` with the manifest's colour name. ``--true-pose`` fits each image at the manifest's
+pose under the template of its category instead (no search): the swatch where the fit is
+right, which tells the estimator's share of the error from the fit's.
 
 Printed: the Delta E 2000 distribution per set and over all (median, p90, max, the share
 <= 10 and <= 15: #28 asks for <= 15 on >= 90 % of the images; the white/silver swatches with
@@ -58,6 +61,7 @@ DARK_NAMES = ("black",)
 def cases(root: Path) -> list[dict]:
     man = json.loads((root / "manifest.json").read_text())
     colour = {v["vehicle_id"]: v["body_colour"] for v in man["vehicles"]}
+    category = {v["vehicle_id"]: v["category"] for v in man["vehicles"]}  # a template id on every set
     out = []
     for rec in man["images"]:
         k = rec["intrinsics"]
@@ -69,6 +73,10 @@ def cases(root: Path) -> list[dict]:
                 "K": [k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"]],
                 "name": colour[rec["vehicle_id"]]["name"],
                 "srgb": colour[rec["vehicle_id"]]["srgb"],
+                "true_view": {
+                    "model": category[rec["vehicle_id"]],
+                    "pose": {key: rec["pose"][key] for key in ("R", "t")},
+                },
             }
         )
     return out
@@ -123,19 +131,26 @@ def separation(rows: list[dict], confusers: set[frozenset]) -> dict:
     }
 
 
-def fitted(cases: list[dict], cache: Path, workers: int) -> list[dict]:
+def fitted(cases: list[dict], cache: Path, workers: int, true_pose: bool = False) -> list[dict]:
     """Each case with its fit's paint: fits cached in ``cache`` (Fit.dumps) or made on every
-    core by the evaluation's own pool (engine.evaluation.parallel.fit_images)."""
+    core by the evaluation's own pool (engine.evaluation.parallel.fit_images). ``true_pose``:
+    fitted at the manifest's pose under the template of the vehicle's category (no search:
+    what the estimator reads where the fit is right; cached apart, ``*_true.npz``)."""
     from engine.core.camera import Intrinsics
     from engine.evaluation.parallel import fit_images
     from engine.evidence.colour import paint_of
     from engine.matching.fit import Fit
     from engine.matching.recipe import FitRecipe
 
-    paths = [cache / f"{Path(c['file']).parent.name}_{Path(c['file']).stem}.npz" for c in cases]
+    tag = "_true" if true_pose else ""
+    paths = [cache / f"{Path(c['file']).parent.name}_{Path(c['file']).stem}{tag}.npz" for c in cases]
     fits = {i: Fit.loads(p.read_bytes()) for i, p in enumerate(paths) if p.exists()}
     tasks = [
-        (i, Path(c["file"]), {"bbox": c["bbox"], "intrinsics": Intrinsics(*c["K"])})
+        (
+            i,
+            Path(c["file"]),
+            {"bbox": c["bbox"], "intrinsics": Intrinsics(*c["K"]), **(c["true_view"] if true_pose else {})},
+        )
         for i, c in enumerate(cases)
         if i not in fits
     ]
@@ -162,11 +177,19 @@ def main() -> int:
     ap.add_argument("--sets", default="apollo,cycles,traffic")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "vmatch-bench-paint")
+    ap.add_argument(
+        "--true-pose",
+        action="store_true",
+        help="fit at the manifest's pose and category template (the fit's share apart)",
+    )
     args = ap.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     for name in args.sets.split(","):
-        rows += [{**r, "set": name} for r in fitted(cases(shared_data() / SETS[name]), args.cache, args.workers)]
+        rows += [
+            {**r, "set": name}
+            for r in fitted(cases(shared_data() / SETS[name]), args.cache, args.workers, args.true_pose)
+        ]
     true_lab = srgb_to_lab([r["srgb"] for r in rows])
     paint_lab = np.array([r["paint"] for r in rows], np.float64)
     de = delta_e2000(true_lab, paint_lab)

@@ -106,6 +106,9 @@ Also tried and measured, and left out (apollo / cycles / traffic share within Δ
   one image more.
 - The body's upward faces (normal z above 0.9, 0.7 or 0.5: roof, bonnet, a pickup's bed) left
   out: cycles-dev 78 -> 80-82 %, but traffic 84 -> 83 and pose 85 -> 75-78 %.
+- Not the fit: at the manifest's pose under the category's template (bench_paint_colour
+  ``--true-pose``) the share is 90 / 72 / 83 % (pose 75 %) against the fitted 92 / 78 / 84 %
+  (85 %); the swatch over the template views (median, pooled faces) no better (docs/RESULTS.md).
 
 ``SPECULAR_SHARE``, the quantiles, the band, the chromatic gain, its knee and the ramp were chosen on
 apollo-dev/galleries (the share within ΔE2000 15, the white/silver swatches read dark and the
