@@ -44,8 +44,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import parser, record, run, shared_data, table
+from engine.evaluation.gallery_folder import manifest_view
 from engine.evidence.colour import CUE_KL, delta_e2000
 from engine.photometry.paint import srgb_to_lab
+from engine.templates.registry import list_templates
 
 SETS = {
     "apollo": "apollo-dev/galleries",
@@ -61,7 +63,8 @@ DARK_NAMES = ("black",)
 def cases(root: Path) -> list[dict]:
     man = json.loads((root / "manifest.json").read_text())
     colour = {v["vehicle_id"]: v["body_colour"] for v in man["vehicles"]}
-    category = {v["vehicle_id"]: v["category"] for v in man["vehicles"]}  # a template id on every set
+    vehicles = {v["vehicle_id"]: v for v in man["vehicles"]}
+    ids = {t.id for t in list_templates()}
     out = []
     for rec in man["images"]:
         k = rec["intrinsics"]
@@ -73,10 +76,8 @@ def cases(root: Path) -> list[dict]:
                 "K": [k["fx"], k["fy"], k["cx"], k["cy"], rec["width"], rec["height"]],
                 "name": colour[rec["vehicle_id"]]["name"],
                 "srgb": colour[rec["vehicle_id"]]["srgb"],
-                "true_view": {
-                    "model": category[rec["vehicle_id"]],
-                    "pose": {key: rec["pose"][key] for key in ("R", "t")},
-                },
+                # The template and pose --true-pose fits at (the known-pose evaluation's rule).
+                "true_view": manifest_view(rec, vehicles[rec["vehicle_id"]], ids, str(root / rec["file"])),
             }
         )
     return out
@@ -149,7 +150,11 @@ def fitted(cases: list[dict], cache: Path, workers: int, true_pose: bool = False
         (
             i,
             Path(c["file"]),
-            {"bbox": c["bbox"], "intrinsics": Intrinsics(*c["K"]), **(c["true_view"] if true_pose else {})},
+            {
+                "bbox": c["bbox"],
+                "intrinsics": Intrinsics(*c["K"]),
+                **({"model": c["true_view"].model, "pose": c["true_view"].pose} if true_pose else {}),
+            },
         )
         for i, c in enumerate(cases)
         if i not in fits

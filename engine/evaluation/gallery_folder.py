@@ -253,10 +253,19 @@ def load_known_views(gallery: GallerySet) -> dict[str, KnownView]:
         if rec is None or "pose" not in rec:
             raise InputError(f"{path} gives no pose for {name}")
         veh = vehicles.get(rec.get("vehicle_id", name.split("/")[0]), {})
-        model = rec.get("template") or veh.get("template") or veh.get("category")
-        if model not in ids:
-            raise InputError(f"{path} names no known template for {name} (got {model!r})")
-        k = rec.get("intrinsics")
-        K = None if not k else tuple(float(k[c]) for c in ("fx", "fy", "cx", "cy"))
-        out[name] = KnownView(model, rec["pose"], K)
+        out[name] = manifest_view(rec, veh, ids, f"{path} for {name}")
     return out
+
+
+def manifest_view(rec: dict, vehicle: dict, template_ids: set[str], where: str) -> KnownView:
+    """The known view of one manifest image record ``rec`` (with ``"pose"``) of ``vehicle``: the
+    model is the image's ``template``, else the vehicle's ``template``, else its ``category``,
+    and must be one of ``template_ids`` (InputError naming ``where`` otherwise); intrinsics
+    from the record's ``{fx, fy, cx, cy}`` when it has them. Shared by ``load_known_views``
+    and the benchmarks that read a flat manifest (bench_paint_colour ``--true-pose``)."""
+    model = rec.get("template") or vehicle.get("template") or vehicle.get("category")
+    if model not in template_ids:
+        raise InputError(f"{where} names no known template (got {model!r})")
+    k = rec.get("intrinsics")
+    K = None if not k else tuple(float(k[c]) for c in ("fx", "fy", "cx", "cy"))
+    return KnownView(model, rec["pose"], K)

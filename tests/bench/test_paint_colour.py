@@ -22,9 +22,9 @@ needs_data = pytest.mark.skipif(not (POSE_SET / "manifest.json").is_file(), reas
 def test_every_case_names_a_template_and_a_pose(name):
     ids = {t.id for t in list_templates()}
     for c in cases(shared_data() / SETS[name]):
-        assert c["true_view"]["model"] in ids
-        assert np.asarray(c["true_view"]["pose"]["R"]).shape == (3, 3)
-        assert np.asarray(c["true_view"]["pose"]["t"]).shape == (3,)
+        assert c["true_view"].model in ids
+        assert np.asarray(c["true_view"].pose["R"]).shape == (3, 3)
+        assert np.asarray(c["true_view"].pose["t"]).shape == (3,)
 
 
 # feature
@@ -34,9 +34,9 @@ def test_every_case_names_a_template_and_a_pose(name):
 def test_true_pose_fits_at_the_manifest_pose_and_caches_apart(tmp_path: Path):
     case = cases(POSE_SET)[:1]
     row = fitted(case, tmp_path, workers=1, true_pose=True)[0]
-    assert row["model"] == case[0]["true_view"]["model"]
+    assert row["model"] == case[0]["true_view"].model
     (blob,) = tmp_path.iterdir()
     assert blob.name == f"pose_{Path(case[0]['file']).stem}_true.npz"
     fit = Fit.loads(blob.read_bytes())
-    assert np.allclose(fit.pose.R, case[0]["true_view"]["pose"]["R"], atol=1e-6)
+    assert np.allclose(fit.pose.R, case[0]["true_view"].pose["R"], atol=1e-6)
     assert len(row["paint"]) == 3 and all(np.isfinite(row["paint"]))

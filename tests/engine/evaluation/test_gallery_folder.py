@@ -146,6 +146,19 @@ def test_known_views_of_the_cycles_set(shared_data):
     assert known["g5_truck_white/g5_truck_white_3.png"].intrinsics[0] > 0
 
 
+def test_manifest_view_prefers_the_image_template_then_the_vehicle_then_its_category():
+    pose = {"R": np.eye(3).tolist(), "t": [0, 0, 10]}
+    ids = {"sedan", "suv"}
+    assert gf.manifest_view({"pose": pose, "template": "suv"}, {"category": "sedan"}, ids, "x").model == "suv"
+    assert gf.manifest_view({"pose": pose}, {"template": "suv", "category": "sedan"}, ids, "x").model == "suv"
+    view = gf.manifest_view(
+        {"pose": pose, "intrinsics": {"fx": 5, "fy": 6, "cx": 1, "cy": 2}}, {"category": "sedan"}, ids, "x"
+    )
+    assert (view.model, view.pose, view.intrinsics) == ("sedan", pose, (5.0, 6.0, 1.0, 2.0))
+    with pytest.raises(InputError, match="q07.png names no known template"):
+        gf.manifest_view({"pose": pose}, {"category": "van"}, ids, "q07.png")
+
+
 def test_known_views_errors(tiny_set, tmp_path):
     g = tmp_path / "g"
     shutil.copytree(tiny_set, g)
